@@ -1,0 +1,129 @@
+//! `interreflect bench`: medians of the pipeline's hot steps on a scene, in a form that can
+//! be compared across runs and machines (`--json`).
+
+use anyhow::Result;
+use serde::Serialize;
+use std::time::Instant;
+
+use crate::model::Rgb;
+use crate::model::progress::Progress;
+use crate::model::radiosity;
+use crate::pipeline::Prepared;
+use crate::scene::{SceneFile, ShapeDef};
+
+/// Medians in milliseconds.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResult {
+    /// Scene name.
+    pub scene: String,
+    /// Number of patches.
+    pub patches: usize,
+    /// Repetitions each median is taken over.
+    pub repeats: usize,
+    /// All form factors.
+    pub form_factors_ms: f64,
+    /// One forward solve, three channels, from a cold start.
+    pub forward_rgb_ms: f64,
+    /// Iterations of that solve (green channel).
+    pub forward_iterations: usize,
+    /// One reverse step, three channels.
+    pub reverse_rgb_ms: f64,
+    /// Worker threads used.
+    pub threads: usize,
+}
+
+fn median(mut samples: Vec<f64>) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    let m = samples.len() / 2;
+    if samples.len() % 2 == 1 {
+        samples[m]
+    } else {
+        0.5 * (samples[m - 1] + samples[m])
+    }
+}
+
+fn time_ms(f: impl FnOnce()) -> f64 {
+    let start = Instant::now();
+    f();
+    start.elapsed().as_secs_f64() * 1e3
+}
+
+/// Multiplies every patch count of a scene by `factor` (2 turns 84 x 60 into 168 x 120).
+pub fn scale_patches(scene: &mut SceneFile, factor: u32) {
+    for screen in &mut scene.screens {
+        match &mut screen.shape {
+            ShapeDef::Corner { columns, rows, .. }
+            | ShapeDef::Cylinder { columns, rows, .. }
+            | ShapeDef::Dome { columns, rows, .. }
+            | ShapeDef::Sphere { columns, rows, .. } => {
+                *columns *= factor;
+                *rows *= factor;
+            }
+            ShapeDef::Cave {
+                patches_per_metre, ..
+            } => *patches_per_metre *= f64::from(factor),
+        }
+    }
+}
+
+/// Times form factors, a forward RGB solve and a reverse RGB step, `repeats` times each.
+pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResult> {
+    let repeats = repeats.max(1);
+    let installation = scene.build(origin)?;
+    let mut ff_times = Vec::new();
+    for _ in 0..repeats.saturating_sub(1) {
+        ff_times.push(time_ms(|| {
+            let _ = installation.form_factors(&Progress::new());
+        }));
+    }
+    let prepared = Prepared::new(installation, &Progress::new())?;
+    ff_times.push(prepared.form_factor_time.as_secs_f64() * 1e3);
+
+    // A realistic right-hand side: the emission that would show a smooth gradient target.
+    let n = prepared.installation.patches.len();
+    let reflectance = prepared.uncoated_reflectance();
+    let gain = prepared.total_gain();
+    let target: Rgb = std::array::from_fn(|c| {
+        (0..n)
+            .map(|x| gain[x] * reflectance[c][x] * (0.2 + 0.6 * ((x * (c + 1)) % 97) as f64 / 97.0))
+            .collect()
+    });
+    let solver = prepared.installation.solver;
+    let mut reverse_times = Vec::new();
+    let mut emission = None;
+    for _ in 0..repeats {
+        reverse_times.push(time_ms(|| {
+            emission = Some(radiosity::reverse(
+                &prepared.form_factors,
+                &reflectance,
+                &target,
+            ));
+        }));
+    }
+    let emission = emission.expect("at least one repeat")?;
+    let mut forward_times = Vec::new();
+    let mut iterations = 0;
+    for _ in 0..repeats {
+        let mut outcome = None;
+        forward_times.push(time_ms(|| {
+            outcome = Some(radiosity::forward(
+                &prepared.form_factors,
+                &reflectance,
+                &emission,
+                None,
+                &solver,
+            ));
+        }));
+        iterations = outcome.expect("ran")?.1.iterations[1];
+    }
+    Ok(BenchResult {
+        scene: scene.name.clone(),
+        patches: n,
+        repeats,
+        form_factors_ms: median(ff_times),
+        forward_rgb_ms: median(forward_times),
+        forward_iterations: iterations,
+        reverse_rgb_ms: median(reverse_times),
+        threads: rayon::current_num_threads(),
+    })
+}

@@ -1,0 +1,13 @@
+//! interreflect: inter-reflection compensation for immersive projection screens.
+//!
+//! The crate is layered (see ARCHITECTURE.md): [`model`] is the Bevy-free numeric core (a
+//! crate of its own, so nothing in it can reach for Bevy); [`scene`] reads, validates and
+//! builds scene files into the model's types; [`pipeline`] runs the computations a scene
+//! needs; [`export`] and [`bench`] back the command line.
+
+pub use interreflect_model as model;
+
+pub mod bench;
+pub mod export;
+pub mod pipeline;
+pub mod scene;

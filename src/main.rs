@@ -1,0 +1,171 @@
+//! The `interreflect` command line.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use interreflect::model::progress::Progress;
+use interreflect::pipeline::{self, Prepared};
+use interreflect::scene::{self, Installation};
+use interreflect::{bench, export};
+
+#[derive(Parser)]
+#[command(
+    name = "interreflect",
+    version,
+    about = "Inter-reflection compensation for immersive projection screens",
+    long_about = "Inter-reflection compensation for immersive projection screens: radiosity, \
+                  reverse radiosity and photochromic reflectance modulation.\n\n\
+                  Without a command, computes the embedded default scene (the paper's corner) \
+                  and prints a summary."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Compute a scene (default: the embedded corner) and print a summary.
+    Run {
+        /// Scene file (RON).
+        scene: Option<PathBuf>,
+    },
+    /// Validate a scene file and report what it contains.
+    Check {
+        /// Scene file (RON).
+        scene: PathBuf,
+    },
+    /// Write patches.csv, form_factors.npy and led_weights.npy.
+    Export {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Time form factors, a forward RGB solve and a reverse RGB step (medians).
+    Bench {
+        /// Scene file (default: the embedded corner).
+        scene: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Repetitions per figure.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+        /// Multiply every patch count by this (2: 84 x 60 becomes 168 x 120).
+        #[arg(long, default_value_t = 1)]
+        scale: u32,
+    },
+}
+
+fn main() {
+    if let Err(error) = run(Cli::parse()) {
+        eprintln!("error: {error:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command.unwrap_or(Command::Run { scene: None }) {
+        Command::Run { scene } => {
+            let installation = load(scene.as_deref())?;
+            let prepared = prepare(installation)?;
+            print!("{}", pipeline::summary(&prepared)?);
+        }
+        Command::Check { scene } => {
+            let installation = load(Some(&scene))?;
+            println!("{}: ok", installation.origin);
+            for s in &installation.patches.surfaces {
+                println!(
+                    "  surface {:<16} {} x {} patches",
+                    s.name, s.columns, s.rows
+                );
+            }
+            println!(
+                "  {} patches, {} projector(s), {} UV LEDs, {} occluder(s)",
+                installation.patches.len(),
+                installation.projectors.len(),
+                installation.led_count(),
+                installation.occluders.len()
+            );
+        }
+        Command::Export { scene, out } => {
+            let installation = load(Some(&scene))?;
+            let prepared = prepare(installation)?;
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            let patches = &prepared.installation.patches;
+            export::write_patches_csv(&out.join("patches.csv"), patches)?;
+            export::write_form_factors(&out.join("form_factors.npy"), &prepared.form_factors)?;
+            export::write_npy_f32(
+                &out.join("led_weights.npy"),
+                prepared.installation.led_count(),
+                patches.len(),
+                &prepared.led_weights,
+            )?;
+            println!(
+                "wrote patches.csv, form_factors.npy ({n} x {n}), led_weights.npy ({} x {n}) to {}",
+                prepared.installation.led_count(),
+                out.display(),
+                n = patches.len()
+            );
+        }
+        Command::Bench {
+            scene,
+            json,
+            repeats,
+            scale,
+        } => {
+            let (mut file, origin) = scene::load_or_default(scene.as_deref())?;
+            anyhow::ensure!(scale >= 1, "--scale must be at least 1");
+            bench::scale_patches(&mut file, scale);
+            let result = bench::run(&file, &origin, repeats)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&result)?);
+            } else {
+                println!(
+                    "scene           {} ({} patches, {} threads)",
+                    result.scene, result.patches, result.threads
+                );
+                println!(
+                    "form factors    {:8.1} ms (median of {})",
+                    result.form_factors_ms, result.repeats
+                );
+                println!(
+                    "forward RGB     {:8.1} ms ({} iterations)",
+                    result.forward_rgb_ms, result.forward_iterations
+                );
+                println!("reverse RGB     {:8.1} ms", result.reverse_rgb_ms);
+            }
+        }
+    }
+    Ok(())
+}
+
+fn load(path: Option<&Path>) -> Result<Installation> {
+    let (file, origin) = scene::load_or_default(path)?;
+    Ok(file.build(&origin)?)
+}
+
+/// Runs the pipeline with a progress bar on the terminal.
+fn prepare(installation: Installation) -> Result<Prepared> {
+    let progress = Progress::new();
+    let bar = ProgressBar::new(1000).with_style(
+        ProgressStyle::with_template("form factors {bar:40} {percent:>3}% {elapsed}")
+            .expect("valid template"),
+    );
+    let prepared = std::thread::scope(|scope| {
+        let worker = scope.spawn(|| Prepared::new(installation, &progress));
+        while !worker.is_finished() {
+            bar.set_position((progress.fraction() * 1000.0) as u64);
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        worker.join().expect("pipeline thread panicked")
+    });
+    bar.finish_and_clear();
+    prepared
+}

@@ -1,0 +1,231 @@
+//! Form factors against references that do not come from this code: closed-form
+//! configuration factors, the sphere's uniform factor, reciprocity and enclosure.
+
+use super::*;
+use crate::geometry::{CaveFaces, Pose, Screen, ScreenShape};
+
+/// Perpendicular rectangles sharing an edge of length `l`: factor from the rectangle of
+/// width `w` to the one of height `h` (Howell's catalogue, C-14).
+fn perpendicular_common_edge(w: f64, h: f64, l: f64) -> f64 {
+    let (w, h) = (w / l, h / l);
+    let (w2, h2) = (w * w, h * h);
+    let s = (w2 + h2).sqrt();
+    let a = (1.0 + w2) * (1.0 + h2) / (1.0 + w2 + h2);
+    let b = (w2 * (1.0 + w2 + h2) / ((1.0 + w2) * (w2 + h2))).powf(w2);
+    let c = (h2 * (1.0 + h2 + w2) / ((1.0 + h2) * (h2 + w2))).powf(h2);
+    (w * (1.0 / w).atan() + h * (1.0 / h).atan() - s * (1.0 / s).atan() + 0.25 * (a * b * c).ln())
+        / (PI * w)
+}
+
+fn corner(width: f64, height: f64, per_wall: u32, rows: u32) -> PatchTable {
+    PatchTable::build(&[Screen {
+        name: "c".into(),
+        shape: ScreenShape::Corner {
+            wall_width: width,
+            height,
+            columns: 2 * per_wall,
+            rows,
+        },
+        pose: Pose::from_position_ypr_deg(DVec3::new(0.3, -0.2, 1.0), DVec3::new(25.0, 0.0, 10.0)),
+    }])
+}
+
+/// `sum_{x in from} A_x sum_{y in to} F_xy / sum_{x in from} A_x`.
+fn aggregate(table: &PatchTable, ff: &FormFactors, from: &[usize], to: &[usize]) -> f64 {
+    let exchange: f64 = from
+        .iter()
+        .map(|&x| table.areas[x] * to.iter().map(|&y| f64::from(ff.get(x, y))).sum::<f64>())
+        .sum();
+    exchange / from.iter().map(|&x| table.areas[x]).sum::<f64>()
+}
+
+fn check_corner(width: f64, height: f64) {
+    let n = 20;
+    let table = corner(width, height, n, n);
+    let ff = compute(&table, None, &Progress::new()).unwrap();
+    let left: Vec<usize> = table.surfaces[0].patch_range().collect();
+    let right: Vec<usize> = table.surfaces[1].patch_range().collect();
+
+    let exact = perpendicular_common_edge(width, width, height);
+    let got = aggregate(&table, &ff, &left, &right);
+    let error = (got - exact).abs() / exact;
+    assert!(
+        error < 1e-3,
+        "{width} x {height} m walls: wall-to-wall {got} vs closed form {exact} ({:.3} %)",
+        100.0 * error
+    );
+
+    // The left wall's column next to the edge is itself a rectangle sharing the edge.
+    let column: Vec<usize> = left
+        .iter()
+        .copied()
+        .filter(|&x| table.grid[x].0 == n - 1)
+        .collect();
+    let exact = perpendicular_common_edge(width / f64::from(n), width, height);
+    let got = aggregate(&table, &ff, &column, &right);
+    let error = (got - exact).abs() / exact;
+    assert!(
+        error < 5e-3,
+        "{width} x {height} m walls: edge column {got} vs closed form {exact} ({:.3} %)",
+        100.0 * error
+    );
+}
+
+#[test]
+fn closed_form_reference_is_the_published_value() {
+    assert!((perpendicular_common_edge(1.0, 1.0, 1.0) - 0.2000438).abs() < 5e-8);
+}
+
+#[test]
+fn perpendicular_unit_walls_match_the_closed_form() {
+    check_corner(1.0, 1.0);
+}
+
+#[test]
+fn perpendicular_one_by_two_walls_match_the_closed_form() {
+    check_corner(1.0, 2.0);
+    check_corner(2.0, 1.0);
+}
+
+#[test]
+fn inside_a_sphere_every_factor_is_the_area_fraction() {
+    let radius = 1.7;
+    let table = PatchTable::build(&[Screen {
+        name: "s".into(),
+        shape: ScreenShape::Sphere {
+            radius,
+            columns: 24,
+            rows: 12,
+        },
+        pose: Pose::from_position_ypr_deg(DVec3::new(0.5, 1.0, -2.0), DVec3::new(30.0, 40.0, 0.0)),
+    }]);
+    let ff = compute(&table, None, &Progress::new()).unwrap();
+    let sphere_area = 4.0 * PI * radius * radius;
+    for x in 0..table.len() {
+        for y in 0..table.len() {
+            let exact = table.areas[y] / sphere_area;
+            let got = f64::from(ff.get(x, y));
+            assert!(
+                (got - exact).abs() <= 0.01 * exact,
+                "F[{x}][{y}] = {got}, expected {exact}"
+            );
+        }
+    }
+    for (x, sum) in ff.row_sums().iter().enumerate() {
+        assert!((sum - 1.0).abs() < 5e-3, "row {x} sums to {sum}");
+    }
+}
+
+fn screens_for_invariants() -> Vec<Vec<Screen>> {
+    let pose = Pose::IDENTITY;
+    vec![
+        vec![Screen {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 0.07,
+                height: 0.1,
+                columns: 28,
+                rows: 20,
+            },
+            pose,
+        }],
+        vec![Screen {
+            name: "cylinder".into(),
+            shape: ScreenShape::Cylinder {
+                radius: 1.0,
+                height: 0.8,
+                angle: 0.75 * PI,
+                columns: 24,
+                rows: 12,
+            },
+            pose,
+        }],
+        vec![Screen {
+            name: "dome".into(),
+            shape: ScreenShape::Dome {
+                radius: 1.0,
+                cap_angle: 0.5 * PI,
+                columns: 24,
+                rows: 12,
+            },
+            pose,
+        }],
+        vec![Screen {
+            name: "cave".into(),
+            shape: ScreenShape::Cave {
+                width: 3.0,
+                height: 2.4,
+                depth: 2.0,
+                faces: CaveFaces::ALL,
+                patches_per_metre: 4.0,
+            },
+            pose,
+        }],
+    ]
+}
+
+#[test]
+fn reciprocity_enclosure_and_positivity_hold_on_every_shape() {
+    for screens in screens_for_invariants() {
+        let table = PatchTable::build(&screens);
+        let ff = compute(&table, None, &Progress::new()).unwrap();
+        let n = table.len();
+        let mut largest = 0.0f64;
+        for x in 0..n {
+            for y in 0..n {
+                largest = largest.max(table.areas[x] * f64::from(ff.get(x, y)));
+            }
+        }
+        for x in 0..n {
+            for y in 0..n {
+                let f = ff.get(x, y);
+                assert!(f >= 0.0, "{}: F[{x}][{y}] = {f}", screens[0].name);
+                let asymmetry = (table.areas[x] * f64::from(f)
+                    - table.areas[y] * f64::from(ff.get(y, x)))
+                .abs();
+                assert!(
+                    asymmetry <= 1e-3 * largest,
+                    "{}: reciprocity off by {asymmetry} at ({x}, {y})",
+                    screens[0].name
+                );
+            }
+        }
+        for (x, sum) in ff.row_sums().iter().enumerate() {
+            assert!(
+                *sum <= 1.0 + 1e-4,
+                "{}: row {x} sums to {sum}",
+                screens[0].name
+            );
+        }
+    }
+}
+
+#[test]
+fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
+    // A CAVE is open toward the audience; a second, mirrored CAVE shuts it into a closed
+    // box, whose rows must then sum to 1 (every ray leaving a face lands on a face).
+    let cave = |name: &str, pose| Screen {
+        name: name.into(),
+        shape: ScreenShape::Cave {
+            width: 2.0,
+            height: 2.0,
+            depth: 1.0,
+            faces: CaveFaces::ALL,
+            patches_per_metre: 6.0,
+        },
+        pose,
+    };
+    // Rotating by pi about X and lifting by the height puts the second CAVE at z in [0, 1].
+    let mirrored = Pose {
+        position: DVec3::new(0.0, 2.0, 0.0),
+        rotation: glam::DQuat::from_rotation_x(PI),
+    };
+    let table = PatchTable::build(&[cave("a", Pose::IDENTITY), cave("b", mirrored)]);
+    let ff = compute(&table, None, &Progress::new()).unwrap();
+    for (x, sum) in ff.row_sums().iter().enumerate() {
+        assert!(
+            (sum - 1.0).abs() < 2e-3,
+            "row {x} of the closed box sums to {sum}"
+        );
+    }
+}

@@ -1,0 +1,213 @@
+//! UV LEDs behind the screen and their influence `w_kx` on the photochromic layer
+//! (paper Eq. 1): `l_x = sum_k v_k w_kx`.
+
+use glam::DVec3;
+use std::f64::consts::PI;
+
+use crate::geometry::PatchTable;
+
+/// How one LED's light spreads over the screen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LedSpread {
+    /// Isotropic 2-D Gaussian on the surface around the LED's foot point (the paper's model),
+    /// standard deviation in metres.
+    Gaussian {
+        /// Standard deviation, metres.
+        sigma: f64,
+    },
+    /// A physical point source behind the screen: `cos^m(emission angle) * cos(incidence) / d^2`,
+    /// scaled so that the foot point gets the peak.
+    PointSource {
+        /// Exponent `m` of the angular profile (1 = Lambertian).
+        exponent: f64,
+    },
+}
+
+/// One UV LED.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Led {
+    /// Position, metres (behind the surface).
+    pub position: DVec3,
+    /// Index of the surface it shines on, in the patch table.
+    pub surface: usize,
+    /// The point of the surface in front of it.
+    pub foot: DVec3,
+    /// The surface normal at the foot (the LED shines along it).
+    pub axis: DVec3,
+}
+
+/// LEDs sharing a spread and a peak illuminance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LedArray {
+    /// The LEDs.
+    pub leds: Vec<Led>,
+    /// Their point spread.
+    pub spread: LedSpread,
+    /// UV illuminance at the foot point at full drive (the unit `l` is measured in).
+    pub peak: f64,
+}
+
+/// Places a honeycomb of LEDs behind surface `surface`: `columns` x `rows`, `pitch` metres
+/// between neighbours in a row, rows `pitch * sqrt(3) / 2` apart with odd rows shifted by
+/// half a pitch, the whole pattern centred on the surface and moved by `offset` metres
+/// (along u, v); `depth` metres behind the screen. LEDs that fall off the surface are
+/// dropped.
+pub fn honeycomb(
+    patches: &PatchTable,
+    surface: usize,
+    pitch: f64,
+    columns: u32,
+    rows: u32,
+    offset: (f64, f64),
+    depth: f64,
+) -> Vec<Led> {
+    let grid = &patches.surfaces[surface];
+    let (length_u, length_v) = grid.surface.extent();
+    let row_spacing = pitch * 3f64.sqrt() / 2.0;
+    let shifted = if rows > 1 { 0.5 * pitch } else { 0.0 };
+    let width = f64::from(columns.saturating_sub(1)) * pitch + shifted;
+    let height = f64::from(rows.saturating_sub(1)) * row_spacing;
+    let start_u = 0.5 * (length_u - width) + offset.0;
+    let start_v = 0.5 * (length_v - height) + offset.1;
+    let mut leds = Vec::new();
+    for row in 0..rows {
+        for column in 0..columns {
+            let s =
+                start_u + f64::from(column) * pitch + if row % 2 == 1 { 0.5 * pitch } else { 0.0 };
+            let t = start_v + f64::from(row) * row_spacing;
+            if let Some(led) = led_at(patches, surface, s, t, depth) {
+                leds.push(led);
+            }
+        }
+    }
+    leds
+}
+
+/// The LED `depth` metres behind surface `surface` at surface coordinates `(s, t)` metres
+/// (along u and v from the (0, 0) corner); `None` off the surface.
+pub fn led_at(patches: &PatchTable, surface: usize, s: f64, t: f64, depth: f64) -> Option<Led> {
+    let grid = &patches.surfaces[surface];
+    let (length_u, length_v) = grid.surface.extent();
+    let (u, v) = (s / length_u, t / length_v);
+    if !(0.0..=1.0).contains(&u) || !(0.0..=1.0).contains(&v) {
+        return None;
+    }
+    let foot = grid.surface.point(u, v);
+    Some(Led {
+        position: foot.position - foot.normal * depth,
+        surface,
+        foot: foot.position,
+        axis: foot.normal,
+    })
+}
+
+/// The K x N influence matrix `w_kx` (row-major, f32): UV illuminance at patch x from LED k
+/// at full drive. An LED lights only the surface it sits behind.
+pub fn influence(patches: &PatchTable, array: &LedArray) -> Vec<f32> {
+    let n = patches.len();
+    let mut w = vec![0.0f32; array.leds.len() * n];
+    for (k, led) in array.leds.iter().enumerate() {
+        let row = &mut w[k * n..(k + 1) * n];
+        let grid = &patches.surfaces[led.surface];
+        let depth2 = led.foot.distance_squared(led.position);
+        for x in grid.patch_range() {
+            let c = patches.centres[x];
+            let value = match array.spread {
+                LedSpread::Gaussian { sigma } => {
+                    (-c.distance_squared(led.foot) / (2.0 * sigma * sigma)).exp()
+                }
+                LedSpread::PointSource { exponent } => {
+                    let d = c - led.position;
+                    let d2 = d.length_squared();
+                    let length = d2.sqrt();
+                    let emission = led.axis.dot(d) / length;
+                    let incidence = patches.normals[x].dot(d) / length;
+                    if emission <= 0.0 || incidence <= 0.0 {
+                        0.0
+                    } else {
+                        emission.powf(exponent) * incidence * depth2 / d2
+                    }
+                }
+            };
+            row[x] = (array.peak * value) as f32;
+        }
+    }
+    w
+}
+
+/// Total UV flux a Gaussian spot of standard deviation `sigma` and peak `peak` delivers to an
+/// infinite plane (for sanity checks of layouts): `2 pi sigma^2 peak`.
+pub fn gaussian_flux(sigma: f64, peak: f64) -> f64 {
+    2.0 * PI * sigma * sigma * peak
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Pose, Screen, ScreenShape};
+
+    fn corner() -> PatchTable {
+        PatchTable::build(&[Screen {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 0.07,
+                height: 0.1,
+                columns: 84,
+                rows: 60,
+            },
+            pose: Pose::IDENTITY,
+        }])
+    }
+
+    #[test]
+    fn paper_layout_puts_sixty_leds_behind_each_wall() {
+        let table = corner();
+        for surface in 0..2 {
+            let leds = honeycomb(&table, surface, 0.0115, 6, 10, (0.0, 0.0), 0.01);
+            assert_eq!(leds.len(), 60);
+            for led in &leds {
+                // Behind the screen: on the far side of the surface normal.
+                assert!((led.position - led.foot).dot(led.axis) < 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn gaussian_spread_integrates_to_its_flux() {
+        let table = corner();
+        let leds = honeycomb(&table, 1, 0.0115, 1, 1, (0.0, 0.0), 0.01);
+        let sigma = 0.004;
+        let array = LedArray {
+            leds,
+            spread: LedSpread::Gaussian { sigma },
+            peak: 2.0,
+        };
+        let w = influence(&table, &array);
+        let flux: f64 = w
+            .iter()
+            .zip(&table.areas)
+            .map(|(w, a)| f64::from(*w) * a)
+            .sum();
+        let expected = gaussian_flux(sigma, 2.0);
+        assert!(
+            (flux - expected).abs() < 0.01 * expected,
+            "{flux} vs {expected}"
+        );
+        // Only the wall the LED is behind.
+        assert!(w[..table.surfaces[1].first_patch].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn point_source_peaks_at_its_foot() {
+        let table = corner();
+        let leds = honeycomb(&table, 0, 0.01, 1, 1, (0.0, 0.0), 0.02);
+        let array = LedArray {
+            leds,
+            spread: LedSpread::PointSource { exponent: 1.0 },
+            peak: 1.0,
+        };
+        let w = influence(&table, &array);
+        let max = w.iter().cloned().fold(0.0f32, f32::max);
+        assert!(max > 0.98 && max <= 1.0);
+    }
+}

@@ -1,0 +1,641 @@
+//! Radiosity (paper Eq. 5–8): `B = E + diag(r) F B`, i.e. `K B = E` with
+//! `K = I - diag(r) F`.
+//!
+//! * Forward: given emission `E` and reflectance `r`, solve for `B`. With reciprocal form
+//!   factors (`A_x F_xy` symmetric) `diag(r) F` is similar to the symmetric matrix
+//!   `T S T` with `S = diag(A) F` and `T = sqrt(diag(r / A))`, and `I - T S T` is positive
+//!   definite whenever every reflectance is below 1. Conjugate gradients on that system
+//!   need one pass over F per iteration for all three channels (Bi-CGSTAB, the paper's
+//!   choice, needs two); its true residual is `T` times the symmetrised one, so the stopping
+//!   test is on the residual the caller asked about. A matrix without areas is solved with
+//!   Bi-CGSTAB.
+//! * Reverse: given the wanted radiosity `B~`, `E = K B~` (one product).
+
+use serde::Serialize;
+
+use crate::Rgb;
+use crate::form_factor::FormFactors;
+
+/// Stopping rule of the forward solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolverOptions {
+    /// Relative residual `|E - K B| / |E|` to reach, per channel.
+    pub tolerance: f64,
+    /// Iterations allowed before giving up.
+    pub max_iterations: usize,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-6,
+            max_iterations: 1000,
+        }
+    }
+}
+
+/// What a forward solve did.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SolveReport {
+    /// `"conjugate-gradient"` (symmetrised) or `"bicgstab"`.
+    pub method: &'static str,
+    /// Iterations (passes over F) per channel.
+    pub iterations: [usize; 3],
+    /// Final relative residual `|E - K B| / |E|` per channel, recomputed from scratch.
+    pub relative_residual: [f64; 3],
+    /// The tolerance asked for.
+    pub tolerance: f64,
+    /// Whether every channel reached the tolerance.
+    pub converged: bool,
+}
+
+/// Why a forward solve failed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    /// A vector does not have one entry per patch.
+    #[error("{what} has {len} entries but there are {patches} patches")]
+    Dimension {
+        /// Which input.
+        what: &'static str,
+        /// Its length.
+        len: usize,
+        /// Number of patches.
+        patches: usize,
+    },
+    /// A reflectance outside (0, 1) makes the system singular or meaningless.
+    #[error("reflectance {value} of patch {patch} (channel {channel}) is outside (0, 1)")]
+    Reflectance {
+        /// Patch index.
+        patch: usize,
+        /// 0 = R, 1 = G, 2 = B.
+        channel: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// The tolerance was not reached; the best iterate is kept in `radiosity`.
+    #[error(
+        "forward solve did not converge: relative residual {:.3e} (channel {channel}) after {} iterations, tolerance {:.1e}",
+        report.relative_residual[*channel], report.iterations[*channel], report.tolerance
+    )]
+    NotConverged {
+        /// First channel that missed the tolerance.
+        channel: usize,
+        /// The state reached.
+        report: SolveReport,
+        /// The last iterate, for callers that want to look at it anyway.
+        radiosity: Box<Rgb>,
+    },
+    /// The iteration broke down (a zero or negative curvature, or a non-finite value):
+    /// the matrix is not what the method needs.
+    #[error("{method} broke down at iteration {iteration} (channel {channel}): {reason}")]
+    Breakdown {
+        /// The method that broke down.
+        method: &'static str,
+        /// Iteration at which it happened.
+        iteration: usize,
+        /// 0 = R, 1 = G, 2 = B.
+        channel: usize,
+        /// What went wrong.
+        reason: &'static str,
+    },
+}
+
+fn check_inputs(ff: &FormFactors, reflectance: &Rgb, emission: &Rgb) -> Result<(), SolveError> {
+    let n = ff.n();
+    for (what, field) in [("reflectance", reflectance), ("emission", emission)] {
+        for channel in field {
+            if channel.len() != n {
+                return Err(SolveError::Dimension {
+                    what,
+                    len: channel.len(),
+                    patches: n,
+                });
+            }
+        }
+    }
+    for (channel, values) in reflectance.iter().enumerate() {
+        if let Some((patch, &value)) = values
+            .iter()
+            .enumerate()
+            .find(|(_, r)| !(**r > 0.0 && **r < 1.0))
+        {
+            return Err(SolveError::Reflectance {
+                patch,
+                channel,
+                value,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `K b = b - r (F b)` for three channels: the reverse step, and the residual check.
+pub fn apply_k(ff: &FormFactors, reflectance: &Rgb, b: &Rgb) -> Rgb {
+    let n = ff.n();
+    let mut fb: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    {
+        let [o0, o1, o2] = &mut fb;
+        ff.apply_rgb([&b[0], &b[1], &b[2]], [o0, o1, o2]);
+    }
+    for c in 0..3 {
+        for x in 0..n {
+            fb[c][x] = b[c][x] - reflectance[c][x] * fb[c][x];
+        }
+    }
+    fb
+}
+
+/// Reverse radiosity (paper Eq. 6): the emission that makes the screen show `target`.
+pub fn reverse(ff: &FormFactors, reflectance: &Rgb, target: &Rgb) -> Result<Rgb, SolveError> {
+    check_inputs(ff, reflectance, target)?;
+    Ok(apply_k(ff, reflectance, target))
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// True relative residuals `|E - K B| / |E|` (0 where E = 0 and B = 0).
+pub fn relative_residuals(
+    ff: &FormFactors,
+    reflectance: &Rgb,
+    emission: &Rgb,
+    b: &Rgb,
+) -> [f64; 3] {
+    let kb = apply_k(ff, reflectance, b);
+    std::array::from_fn(|c| {
+        let e = norm(&emission[c]);
+        let r = kb[c]
+            .iter()
+            .zip(&emission[c])
+            .map(|(k, e)| (e - k) * (e - k))
+            .sum::<f64>()
+            .sqrt();
+        if e > 0.0 { r / e } else { r }
+    })
+}
+
+/// Forward radiosity (paper Eq. 12): solves `(I - diag(r) F) B = E` per channel to
+/// `options.tolerance`, starting from `initial` when given (a previous solution makes a
+/// warm start).
+pub fn forward(
+    ff: &FormFactors,
+    reflectance: &Rgb,
+    emission: &Rgb,
+    initial: Option<&Rgb>,
+    options: &SolverOptions,
+) -> Result<(Rgb, SolveReport), SolveError> {
+    check_inputs(ff, reflectance, emission)?;
+    if let Some(b0) = initial {
+        check_inputs(ff, reflectance, b0)?;
+    }
+    let (b, mut report) = match ff.areas() {
+        Some(areas) => conjugate_gradient(ff, areas, reflectance, emission, initial, options)?,
+        None => bicgstab(ff, reflectance, emission, initial, options)?,
+    };
+    report.relative_residual = relative_residuals(ff, reflectance, emission, &b);
+    report.converged = report
+        .relative_residual
+        .iter()
+        .all(|&r| r <= options.tolerance);
+    if let Some(channel) = report
+        .relative_residual
+        .iter()
+        .position(|&r| r > options.tolerance)
+    {
+        return Err(SolveError::NotConverged {
+            channel,
+            report,
+            radiosity: Box::new(b),
+        });
+    }
+    Ok((b, report))
+}
+
+/// Conjugate gradients on `(I - T S T) y = T^-1 E`, `B = T y`, three channels sharing
+/// each pass over F. Restarts from the true residual when the recurrence has drifted.
+fn conjugate_gradient(
+    ff: &FormFactors,
+    areas: &[f64],
+    reflectance: &Rgb,
+    emission: &Rgb,
+    initial: Option<&Rgb>,
+    options: &SolverOptions,
+) -> Result<(Rgb, SolveReport), SolveError> {
+    const METHOD: &str = "conjugate-gradient";
+    let n = ff.n();
+    let t: Rgb = std::array::from_fn(|c| {
+        (0..n)
+            .map(|x| (reflectance[c][x] / areas[x]).sqrt())
+            .collect()
+    });
+    let e_norm: [f64; 3] = std::array::from_fn(|c| norm(&emission[c]));
+
+    // y = T^-1 B; the right-hand side is T^-1 E; T S T y is t * (S (t * y)).
+    let mut y: Rgb = std::array::from_fn(|c| match initial {
+        Some(b0) => (0..n).map(|x| b0[c][x] / t[c][x]).collect(),
+        None => vec![0.0; n],
+    });
+    let mut iterations = [0usize; 3];
+    let mut w: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut u: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    // Applies I - T S T to `v` (three channels) into `out`.
+    let operator = |v: &Rgb, w: &mut Rgb, u: &mut Rgb, out: &mut Rgb| {
+        for c in 0..3 {
+            for x in 0..n {
+                w[c][x] = t[c][x] * v[c][x];
+            }
+        }
+        {
+            let [u0, u1, u2] = u;
+            ff.apply_exchange_rgb([&w[0], &w[1], &w[2]], [u0, u1, u2])
+                .expect("reciprocal matrix");
+        }
+        for c in 0..3 {
+            for x in 0..n {
+                out[c][x] = v[c][x] - t[c][x] * u[c][x];
+            }
+        }
+    };
+
+    let mut residual: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut direction: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut a_direction: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let true_residual_ok = |c: usize, r: &[f64]| {
+        let scaled: f64 = r
+            .iter()
+            .zip(&t[c])
+            .map(|(r, t)| (r * t) * (r * t))
+            .sum::<f64>()
+            .sqrt();
+        scaled <= options.tolerance * e_norm[c]
+    };
+
+    let mut total = 0usize;
+    // Each restart recomputes the residual from scratch; a couple are plenty.
+    for restart in 0..4 {
+        // From a zero start the residual is the right-hand side: no pass over F needed.
+        let zero_start = restart == 0 && initial.is_none();
+        if !zero_start {
+            operator(&y, &mut w, &mut u, &mut a_direction);
+        }
+        let mut active = [false; 3];
+        let mut rr = [0.0f64; 3];
+        for c in 0..3 {
+            for x in 0..n {
+                let ay = if zero_start { 0.0 } else { a_direction[c][x] };
+                residual[c][x] = emission[c][x] / t[c][x] - ay;
+            }
+            direction[c].copy_from_slice(&residual[c]);
+            rr[c] = dot(&residual[c], &residual[c]);
+            active[c] = !true_residual_ok(c, &residual[c]);
+        }
+        if !active.iter().any(|&a| a) {
+            break;
+        }
+        while active.iter().any(|&a| a) && total < options.max_iterations {
+            operator(&direction, &mut w, &mut u, &mut a_direction);
+            total += 1;
+            for c in 0..3 {
+                if !active[c] {
+                    continue;
+                }
+                iterations[c] += 1;
+                let curvature = dot(&direction[c], &a_direction[c]);
+                if !(curvature > 0.0) || !curvature.is_finite() {
+                    return Err(SolveError::Breakdown {
+                        method: METHOD,
+                        iteration: iterations[c],
+                        channel: c,
+                        reason: "non-positive curvature: the form factors are not reciprocal or a reflectance is not below 1",
+                    });
+                }
+                let alpha = rr[c] / curvature;
+                for x in 0..n {
+                    y[c][x] += alpha * direction[c][x];
+                    residual[c][x] -= alpha * a_direction[c][x];
+                }
+                let rr_new = dot(&residual[c], &residual[c]);
+                if true_residual_ok(c, &residual[c]) {
+                    active[c] = false;
+                    continue;
+                }
+                let beta = rr_new / rr[c];
+                rr[c] = rr_new;
+                for x in 0..n {
+                    direction[c][x] = residual[c][x] + beta * direction[c][x];
+                }
+            }
+        }
+        if total >= options.max_iterations {
+            break;
+        }
+    }
+    let b: Rgb = std::array::from_fn(|c| (0..n).map(|x| t[c][x] * y[c][x]).collect());
+    Ok((
+        b,
+        SolveReport {
+            method: METHOD,
+            iterations,
+            relative_residual: [f64::NAN; 3],
+            tolerance: options.tolerance,
+            converged: false,
+        },
+    ))
+}
+
+/// Bi-CGSTAB (van der Vorst 1992) on `K B = E`, for matrices not known to be reciprocal.
+fn bicgstab(
+    ff: &FormFactors,
+    reflectance: &Rgb,
+    emission: &Rgb,
+    initial: Option<&Rgb>,
+    options: &SolverOptions,
+) -> Result<(Rgb, SolveReport), SolveError> {
+    const METHOD: &str = "bicgstab";
+    let n = ff.n();
+    let mut b: Rgb = match initial {
+        Some(b0) => b0.clone(),
+        None => std::array::from_fn(|_| vec![0.0; n]),
+    };
+    let kb = apply_k(ff, reflectance, &b);
+    let mut r: Rgb = std::array::from_fn(|c| (0..n).map(|x| emission[c][x] - kb[c][x]).collect());
+    let r_hat = r.clone();
+    let e_norm: [f64; 3] = std::array::from_fn(|c| norm(&emission[c]));
+    let mut rho = [1.0f64; 3];
+    let mut alpha = [1.0f64; 3];
+    let mut omega = [1.0f64; 3];
+    let mut v: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut p: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut s: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut active: [bool; 3] =
+        std::array::from_fn(|c| norm(&r[c]) > options.tolerance * e_norm[c]);
+    let mut iterations = [0usize; 3];
+    let breakdown = |iteration, channel, reason| SolveError::Breakdown {
+        method: METHOD,
+        iteration,
+        channel,
+        reason,
+    };
+    let mut total = 0;
+    while active.iter().any(|&a| a) && total < options.max_iterations {
+        total += 1;
+        for c in 0..3 {
+            if !active[c] {
+                continue;
+            }
+            iterations[c] += 1;
+            let rho_new = dot(&r_hat[c], &r[c]);
+            if rho_new == 0.0 || !rho_new.is_finite() {
+                return Err(breakdown(iterations[c], c, "rho vanished"));
+            }
+            let beta = (rho_new / rho[c]) * (alpha[c] / omega[c]);
+            rho[c] = rho_new;
+            for x in 0..n {
+                p[c][x] = r[c][x] + beta * (p[c][x] - omega[c] * v[c][x]);
+            }
+        }
+        let kp = apply_k(ff, reflectance, &p);
+        for c in 0..3 {
+            if active[c] {
+                v[c].copy_from_slice(&kp[c]);
+                let denominator = dot(&r_hat[c], &v[c]);
+                if denominator == 0.0 || !denominator.is_finite() {
+                    return Err(breakdown(iterations[c], c, "r_hat . v vanished"));
+                }
+                alpha[c] = rho[c] / denominator;
+                for x in 0..n {
+                    s[c][x] = r[c][x] - alpha[c] * v[c][x];
+                }
+            }
+        }
+        let ks = apply_k(ff, reflectance, &s);
+        for c in 0..3 {
+            if !active[c] {
+                continue;
+            }
+            let tt = dot(&ks[c], &ks[c]);
+            omega[c] = if tt > 0.0 {
+                dot(&ks[c], &s[c]) / tt
+            } else {
+                0.0
+            };
+            for x in 0..n {
+                b[c][x] += alpha[c] * p[c][x] + omega[c] * s[c][x];
+                r[c][x] = s[c][x] - omega[c] * ks[c][x];
+            }
+            if norm(&r[c]) <= options.tolerance * e_norm[c] {
+                active[c] = false;
+            } else if omega[c] == 0.0 {
+                return Err(breakdown(iterations[c], c, "omega vanished (stagnation)"));
+            }
+        }
+    }
+    Ok((
+        b,
+        SolveReport {
+            method: METHOD,
+            iterations,
+            relative_residual: [f64::NAN; 3],
+            tolerance: options.tolerance,
+            converged: false,
+        },
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{PatchTable, Pose, Screen, ScreenShape};
+    use crate::progress::Progress;
+    use crate::{form_factor, rgb_filled};
+
+    fn sphere(radius: f64) -> (PatchTable, FormFactors) {
+        let table = PatchTable::build(&[Screen {
+            name: "furnace".into(),
+            shape: ScreenShape::Sphere {
+                radius,
+                columns: 24,
+                rows: 12,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let ff = form_factor::compute(&table, None, &Progress::new()).unwrap();
+        (table, ff)
+    }
+
+    fn corner() -> (PatchTable, FormFactors) {
+        let table = PatchTable::build(&[Screen {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 0.07,
+                height: 0.1,
+                columns: 24,
+                rows: 16,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let ff = form_factor::compute(&table, None, &Progress::new()).unwrap();
+        (table, ff)
+    }
+
+    #[test]
+    fn furnace_closed_sphere_gives_e_over_one_minus_r() {
+        let (table, ff) = sphere(2.0);
+        let n = table.len();
+        for (r, e) in [(0.5, 1.0), (0.9, 3.0), (0.99, 0.2)] {
+            let reflectance = [vec![r; n], vec![0.5 * r; n], vec![0.1; n]];
+            let emission = rgb_filled(n, [e, e, 2.0 * e]);
+            let (b, report) = forward(
+                &ff,
+                &reflectance,
+                &emission,
+                None,
+                &SolverOptions::default(),
+            )
+            .unwrap();
+            assert!(report.converged);
+            for c in 0..3 {
+                let expected = emission[c][0] / (1.0 - reflectance[c][0]);
+                for x in 0..n {
+                    assert!(
+                        (b[c][x] - expected).abs() <= 1e-3 * expected,
+                        "r = {}: B = {} vs {expected}",
+                        reflectance[c][0],
+                        b[c][x]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn reverse_then_forward_returns_the_target() {
+        let (table, ff) = corner();
+        let n = table.len();
+        let reflectance: Rgb = std::array::from_fn(|c| {
+            (0..n)
+                .map(|x| 0.4 + 0.5 * ((x * (c + 3)) % 7) as f64 / 7.0)
+                .collect()
+        });
+        let target: Rgb = std::array::from_fn(|c| {
+            (0..n)
+                .map(|x| 50.0 + ((x * 13 + c * 5) % 200) as f64)
+                .collect()
+        });
+        let emission = reverse(&ff, &reflectance, &target).unwrap();
+        // At the default tolerance the error is small against the image's range ...
+        let (b, _) = forward(
+            &ff,
+            &reflectance,
+            &emission,
+            None,
+            &SolverOptions::default(),
+        )
+        .unwrap();
+        let peak = target.iter().flatten().cloned().fold(0.0, f64::max);
+        for c in 0..3 {
+            for x in 0..n {
+                assert!((b[c][x] - target[c][x]).abs() <= 1e-5 * peak);
+            }
+        }
+        // ... and a tighter solve brings every patch to 1e-5 of its own value.
+        let tight = SolverOptions {
+            tolerance: 1e-9,
+            ..SolverOptions::default()
+        };
+        let (b, _) = forward(&ff, &reflectance, &emission, None, &tight).unwrap();
+        for c in 0..3 {
+            for x in 0..n {
+                assert!(
+                    (b[c][x] - target[c][x]).abs() <= 1e-5 * target[c][x],
+                    "patch {x}: {} vs {}",
+                    b[c][x],
+                    target[c][x]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn bicgstab_agrees_with_conjugate_gradients() {
+        let (table, ff) = corner();
+        let n = table.len();
+        let plain = FormFactors::from_dense(n, ff.to_dense(), None);
+        let reflectance = rgb_filled(n, [0.9, 0.6, 0.3]);
+        let emission: Rgb = std::array::from_fn(|c| (0..n).map(|x| ((x + c) % 5) as f64).collect());
+        let options = SolverOptions::default();
+        let (cg, cg_report) = forward(&ff, &reflectance, &emission, None, &options).unwrap();
+        let (bi, bi_report) = forward(&plain, &reflectance, &emission, None, &options).unwrap();
+        assert_eq!(cg_report.method, "conjugate-gradient");
+        assert_eq!(bi_report.method, "bicgstab");
+        for c in 0..3 {
+            for x in 0..n {
+                assert!((cg[c][x] - bi[c][x]).abs() <= 1e-5 * cg[c][x].abs().max(1.0));
+            }
+        }
+    }
+
+    #[test]
+    fn warm_start_from_the_solution_needs_no_iteration() {
+        let (table, ff) = corner();
+        let n = table.len();
+        let reflectance = rgb_filled(n, [0.8, 0.8, 0.8]);
+        let emission = rgb_filled(n, [1.0, 2.0, 3.0]);
+        let options = SolverOptions::default();
+        let (b, cold) = forward(&ff, &reflectance, &emission, None, &options).unwrap();
+        let (_, warm) = forward(&ff, &reflectance, &emission, Some(&b), &options).unwrap();
+        assert!(cold.iterations[0] > 2);
+        assert_eq!(warm.iterations, [0, 0, 0]);
+    }
+
+    #[test]
+    fn too_few_iterations_is_reported_not_hidden() {
+        // (Not the sphere: its form factors have rank one, so CG is exact in two steps.)
+        let (table, ff) = corner();
+        let n = table.len();
+        let reflectance = rgb_filled(n, [0.99, 0.99, 0.99]);
+        let emission: Rgb = std::array::from_fn(|_| (0..n).map(|x| (x % 3) as f64).collect());
+        let options = SolverOptions {
+            tolerance: 1e-12,
+            max_iterations: 2,
+        };
+        match forward(&ff, &reflectance, &emission, None, &options) {
+            Err(error @ SolveError::NotConverged { .. }) => {
+                let message = error.to_string();
+                assert!(message.contains("did not converge"), "{message}");
+                assert!(message.contains("tolerance 1.0e-12"), "{message}");
+            }
+            other => panic!("expected NotConverged, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn reflectance_outside_the_open_unit_interval_is_refused() {
+        let (table, ff) = corner();
+        let n = table.len();
+        let mut reflectance = rgb_filled(n, [0.5, 0.5, 0.5]);
+        reflectance[1][7] = 1.0;
+        let emission = rgb_filled(n, [1.0, 1.0, 1.0]);
+        let error = forward(
+            &ff,
+            &reflectance,
+            &emission,
+            None,
+            &SolverOptions::default(),
+        )
+        .unwrap_err();
+        assert_eq!(
+            error,
+            SolveError::Reflectance {
+                patch: 7,
+                channel: 1,
+                value: 1.0
+            }
+        );
+    }
+}

@@ -1,0 +1,145 @@
+//! The computations a scene needs, in pipeline order: patches (built with the scene) ->
+//! form factors -> projector gains -> LED influence. The command line runs them directly
+//! for now; the Bevy simulation plugin runs the same functions as systems.
+
+use anyhow::Result;
+use std::time::{Duration, Instant};
+
+use crate::model::form_factor::FormFactors;
+use crate::model::progress::Progress;
+use crate::model::radiosity::{self, SolveReport};
+use crate::model::{Rgb, rgb_filled};
+use crate::scene::Installation;
+
+/// The scene-dependent quantities every method needs.
+#[derive(Debug)]
+pub struct Prepared {
+    /// The validated scene.
+    pub installation: Installation,
+    /// Form factors.
+    pub form_factors: FormFactors,
+    /// `G_x` per projector.
+    pub gains: Vec<Vec<f64>>,
+    /// `w_kx`, K x N row-major.
+    pub led_weights: Vec<f32>,
+    /// How long the form factors took.
+    pub form_factor_time: Duration,
+}
+
+impl Prepared {
+    /// Runs the pipeline up to the LED influence.
+    pub fn new(installation: Installation, progress: &Progress) -> Result<Self> {
+        let start = Instant::now();
+        let form_factors = installation.form_factors(progress)?;
+        let form_factor_time = start.elapsed();
+        let gains = installation.gains();
+        let led_weights = installation.led_influence();
+        Ok(Self {
+            installation,
+            form_factors,
+            gains,
+            led_weights,
+            form_factor_time,
+        })
+    }
+
+    /// Sum of all projectors' gains per patch.
+    pub fn total_gain(&self) -> Vec<f64> {
+        let n = self.installation.patches.len();
+        (0..n)
+            .map(|x| self.gains.iter().map(|g| g[x]).sum())
+            .collect()
+    }
+
+    /// Reflectance `r_max` on every patch.
+    pub fn uncoated_reflectance(&self) -> Rgb {
+        rgb_filled(
+            self.installation.patches.len(),
+            self.installation.file.material.r_max,
+        )
+    }
+
+    /// The screen lit white by every projector with no UV: emission and radiosity.
+    pub fn white_field(&self) -> Result<(Rgb, Rgb, SolveReport)> {
+        let reflectance = self.uncoated_reflectance();
+        let gain = self.total_gain();
+        let projector = &self.installation.projectors[0];
+        let emission: Rgb = std::array::from_fn(|c| {
+            gain.iter()
+                .map(|&g| reflectance[c][0] * projector.irradiance(g, 1.0))
+                .collect()
+        });
+        let (radiosity, report) = radiosity::forward(
+            &self.form_factors,
+            &reflectance,
+            &emission,
+            None,
+            &self.installation.solver,
+        )?;
+        Ok((emission, radiosity, report))
+    }
+}
+
+/// A human-readable summary of a prepared scene and its white field: how much light the
+/// screen throws back onto itself.
+pub fn summary(prepared: &Prepared) -> Result<String> {
+    let inst = &prepared.installation;
+    let n = inst.patches.len();
+    let row_sums = prepared.form_factors.row_sums();
+    let (lo, hi) = row_sums
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
+    let lit = prepared.total_gain().iter().filter(|&&g| g > 0.0).count();
+    let start = Instant::now();
+    let (emission, radiosity, report) = prepared.white_field()?;
+    let solve_time = start.elapsed();
+    let lift: Vec<f64> = (0..n)
+        .filter(|&x| emission[1][x] > 0.0)
+        .map(|x| radiosity[1][x] / emission[1][x] - 1.0)
+        .collect();
+    let mean_lift = lift.iter().sum::<f64>() / lift.len().max(1) as f64;
+    let max_lift = lift.iter().cloned().fold(0.0, f64::max);
+    let mut text = String::new();
+    use std::fmt::Write;
+    writeln!(text, "scene        {} ({})", inst.name, inst.origin)?;
+    for s in &inst.patches.surfaces {
+        writeln!(
+            text,
+            "surface      {:<16} {} x {} patches",
+            s.name, s.columns, s.rows
+        )?;
+    }
+    writeln!(
+        text,
+        "patches      {n}, {:.4} m^2",
+        inst.patches.total_area()
+    )?;
+    writeln!(
+        text,
+        "form factors {:.0} ms, {:.1} MiB stored, row sums {lo:.4} .. {hi:.4}",
+        prepared.form_factor_time.as_secs_f64() * 1e3,
+        prepared.form_factors.stored_bytes() as f64 / f64::from(1u32 << 20)
+    )?;
+    writeln!(
+        text,
+        "projectors   {} lighting {lit} of {n} patches",
+        inst.projectors.len()
+    )?;
+    writeln!(
+        text,
+        "UV LEDs      {} in {} arrays",
+        inst.led_count(),
+        inst.led_arrays.len()
+    )?;
+    writeln!(
+        text,
+        "white field  inter-reflection adds {:.1} % to the directly reflected light on average, up to {:.1} % ({} solve: {} iterations, residual {:.1e}, {:.1} ms)",
+        100.0 * mean_lift,
+        100.0 * max_lift,
+        report.method,
+        report.iterations[1],
+        report.relative_residual[1],
+        solve_time.as_secs_f64() * 1e3
+    )?;
+    Ok(text)
+}
