@@ -306,7 +306,7 @@ fn conjugate_gradient(
                 }
                 iterations[c] += 1;
                 let curvature = dot(&direction[c], &a_direction[c]);
-                if !(curvature > 0.0) || !curvature.is_finite() {
+                if curvature.is_nan() || curvature <= 0.0 || curvature.is_infinite() {
                     return Err(SolveError::Breakdown {
                         method: METHOD,
                         iteration: iterations[c],

@@ -1,1 +1,26 @@
+//! Integration tests: one binary (each test binary links the whole crate), one module per
+//! area.
 
+mod cli;
+mod export;
+mod scene_errors;
+
+use std::path::{Path, PathBuf};
+
+/// The shipped corner scene's text.
+pub fn corner_text() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/corner.ron"))
+        .expect("scenes/corner.ron")
+}
+
+/// A small corner (12 x 8 patches) for fast end-to-end runs.
+pub fn small_corner_text() -> String {
+    corner_text().replace("columns: 84, rows: 60", "columns: 12, rows: 8")
+}
+
+/// Writes `text` to `name` in a fresh temporary directory.
+pub fn scene_file(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
+    let path = dir.path().join(name);
+    std::fs::write(&path, text).expect("write scene");
+    path
+}

@@ -164,9 +164,11 @@ impl FormFactors {
             Some(areas) => {
                 assert_eq!(areas.len(), n, "one area per patch");
                 let scaled = areas.clone();
+                let all_rows = 0..n;
+                let whole = std::slice::from_ref(&all_rows);
                 Self::build_symmetric::<()>(
                     areas,
-                    &[0..n],
+                    whole,
                     |_, _| true,
                     |row| {
                         for (columns, values) in row.parts {

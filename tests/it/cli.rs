@@ -1,0 +1,78 @@
+//! The command line, as a user runs it.
+
+use std::process::Command;
+
+use crate::{corner_text, scene_file, small_corner_text};
+
+fn interreflect(args: &[&str]) -> (bool, String, String) {
+    let output = Command::new(env!("CARGO_BIN_EXE_interreflect"))
+        .args(args)
+        .output()
+        .expect("run interreflect");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn check_accepts_the_shipped_scenes_and_refuses_a_broken_one() {
+    for name in ["corner", "cylinder", "dome", "cave"] {
+        let path = format!("{}/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let (ok, out, err) = interreflect(&["check", &path]);
+        assert!(ok, "{name}: {err}");
+        assert!(out.contains("ok"), "{out}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let broken = scene_file(
+        &dir,
+        "bad.ron",
+        &corner_text().replace("gamma: 2.2", "gamma: -1.0"),
+    );
+    let (ok, _, err) = interreflect(&["check", broken.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(
+        err.contains("bad.ron") && err.contains("projectors[0].gamma"),
+        "{err}"
+    );
+}
+
+#[test]
+fn default_run_summarises_the_embedded_corner() {
+    let (ok, out, err) = interreflect(&[]);
+    assert!(ok, "{err}");
+    assert!(out.contains("5040"), "{out}");
+    assert!(out.contains("inter-reflection adds"), "{out}");
+}
+
+#[test]
+fn export_writes_the_three_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let (ok, _, err) = interreflect(&[
+        "export",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    for file in ["patches.csv", "form_factors.npy", "led_weights.npy"] {
+        assert!(out.join(file).metadata().unwrap().len() > 0, "{file}");
+    }
+}
+
+#[test]
+fn bench_json_has_the_comparable_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let (ok, out, err) =
+        interreflect(&["bench", scene.to_str().unwrap(), "--json", "--repeats", "3"]);
+    assert!(ok, "{err}");
+    let json: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(json["patches"], 96);
+    for key in ["form_factors_ms", "forward_rgb_ms", "reverse_rgb_ms"] {
+        assert!(json[key].as_f64().unwrap() >= 0.0, "{key}");
+    }
+}

@@ -1,0 +1,153 @@
+//! Every refusal of a bad scene names the file, the place and what is wrong.
+
+use interreflect::scene::{self, SceneError};
+
+use crate::{corner_text, scene_file};
+
+/// Loads and builds `text` from a file called `broken.ron`; returns the error message.
+fn refusal(text: &str) -> String {
+    let dir = tempfile::tempdir().unwrap();
+    let path = scene_file(&dir, "broken.ron", text);
+    let error = scene::load(&path)
+        .and_then(|s| s.build(&path.display().to_string()).map(|_| ()))
+        .expect_err("the scene must be refused");
+    let message = error.to_string();
+    assert!(
+        message.contains("broken.ron"),
+        "the message names the file: {message}"
+    );
+    message
+}
+
+#[test]
+fn the_shipped_scenes_are_accepted() {
+    for name in ["corner", "cylinder", "dome", "cave"] {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}.ron"));
+        let installation = scene::load(&path).unwrap().build(name).unwrap();
+        assert!(installation.patches.len() > 1000, "{name}");
+        assert!(installation.led_count() > 0, "{name}");
+    }
+    let corner = scene::default_scene().build("default").unwrap();
+    assert_eq!(corner.patches.len(), 84 * 60);
+    assert_eq!(
+        corner.led_count(),
+        120,
+        "the paper's prototype: 60 LEDs per wall"
+    );
+}
+
+#[test]
+fn malformed_ron_names_line_and_column() {
+    let text = corner_text().replace("wall_width: 0.07,", "wall_width: 0.07,,");
+    let line = text.lines().position(|l| l.contains("0.07,,")).unwrap() + 1;
+    let message = refusal(&text);
+    assert!(
+        message.contains(&format!(":{line}:")),
+        "line {line} in: {message}"
+    );
+}
+
+#[test]
+fn unknown_fields_are_named() {
+    let message = refusal(&corner_text().replace("rows: 60", "rows: 60, colums: 3"));
+    assert!(message.contains("colums"), "{message}");
+    let line = corner_text()
+        .lines()
+        .position(|l| l.contains("rows: 60"))
+        .unwrap()
+        + 1;
+    assert!(message.contains(&format!(":{line}:")), "{message}");
+}
+
+#[test]
+fn non_positive_sizes_are_refused() {
+    let message = refusal(&corner_text().replace("wall_width: 0.07", "wall_width: -0.07"));
+    assert!(message.contains("screens[0].shape.wall_width"), "{message}");
+    assert!(message.contains("-0.07"), "{message}");
+    let message = refusal(&corner_text().replace("height: 0.1, columns", "height: 0.0, columns"));
+    assert!(message.contains("screens[0].shape.height"), "{message}");
+    let message = refusal(&corner_text().replace("rows: 60", "rows: 0"));
+    assert!(message.contains("screens[0].shape.rows"), "{message}");
+}
+
+#[test]
+fn reflectance_outside_the_unit_interval_is_refused() {
+    let message =
+        refusal(&corner_text().replace("r_max: (0.8, 0.8, 0.8)", "r_max: (0.8, 1.2, 0.8)"));
+    assert!(message.contains("material.r_max[1]"), "{message}");
+    assert!(
+        message.contains("(0, 1)") && message.contains("1.2"),
+        "{message}"
+    );
+    let message =
+        refusal(&corner_text().replace("r_min: (0.4, 0.4, 0.4)", "r_min: (0.0, 0.4, 0.4)"));
+    assert!(message.contains("material.r_min[0]"), "{message}");
+}
+
+#[test]
+fn a_matrix_too_large_for_memory_says_how_much_it_needs() {
+    // 2 million patches: a 16 TB matrix, too big for any machine.
+    let message =
+        refusal(&corner_text().replace("columns: 84, rows: 60", "columns: 2000, rows: 1000"));
+    assert!(message.contains("2000000 patches"), "{message}");
+    assert!(message.contains("14901.2 GiB"), "{message}");
+    // And against a given budget, deterministically.
+    let scene = scene::parse(&corner_text(), "budget.ron").unwrap();
+    let error = scene.build_with_memory("budget.ron", 50 << 20).unwrap_err();
+    assert!(matches!(error, SceneError::Invalid { .. }));
+    assert!(error.to_string().contains("0.1 GiB"), "{error}");
+}
+
+#[test]
+fn a_projector_that_sees_no_patch_is_refused() {
+    let message = refusal(&corner_text().replace(
+        "look_at: (0.0, 0.05, 0.0),\n            fov_y_deg",
+        "look_at: (0.0, 0.05, 1.0),\n            fov_y_deg",
+    ));
+    assert!(message.contains("projectors[0]"), "{message}");
+    assert!(message.contains("sees no patch"), "{message}");
+}
+
+#[test]
+fn leds_must_be_behind_a_screen() {
+    let message =
+        refusal(&corner_text().replace("surface: \"corner/left\"", "surface: \"corner/middle\""));
+    assert!(
+        message.contains("leds[0].surface") && message.contains("corner/middle"),
+        "{message}"
+    );
+    assert!(message.contains("corner/left, corner/right"), "{message}");
+    let message = refusal(&corner_text().replacen(
+        "layout: Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
+        "layout: Explicit(positions: [(0.01, 0.02), (0.2, 0.05)])",
+        1,
+    ));
+    assert!(message.contains("leds[0].layout.positions[1]"), "{message}");
+    assert!(message.contains("not behind"), "{message}");
+    let message =
+        refusal(&corner_text().replacen("columns: 6, rows: 10", "columns: 9, rows: 10", 1));
+    assert!(
+        message.contains("leds[0].layout") && message.contains("fall outside"),
+        "{message}"
+    );
+}
+
+#[test]
+fn an_unreadable_file_says_so() {
+    let error = scene::load(std::path::Path::new("/nonexistent/scene.ron")).unwrap_err();
+    let message = error.to_string();
+    assert!(
+        message.contains("/nonexistent/scene.ron") && message.contains("cannot read"),
+        "{message}"
+    );
+}
+
+#[test]
+fn saving_and_loading_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("saved.ron");
+    let original = scene::default_scene();
+    scene::save(&original, &path).unwrap();
+    assert_eq!(scene::load(&path).unwrap(), original);
+}
