@@ -14,13 +14,18 @@
 //! irradiance times reflectance. Per-patch colour quantities are [`Rgb`] fields:
 //! one `Vec<f64>` per channel (struct-of-arrays, as the solvers want them).
 
+pub mod camera;
 pub mod form_factor;
 pub mod geometry;
 pub mod led;
+pub mod led_fit;
+pub mod metrics;
+pub mod phc;
 pub mod progress;
 pub mod projector;
 pub mod quadrature;
 pub mod radiosity;
+pub mod render;
 mod simd;
 pub mod visibility;
 

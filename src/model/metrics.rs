@@ -1,0 +1,218 @@
+//! Error measures between what the viewer perceives and the target.
+//!
+//! * Per-patch MSE on the 0–255 scale (paper Table 1): mean over patches and channels of
+//!   `(255 (B - B~) / s)^2`.
+//! * SSIM (Wang, Bovik, Sheikh, Simoncelli 2004) between two images: Gaussian window
+//!   sigma 1.5 truncated at 3.5 sigma (11 x 11), K1 = 0.01, K2 = 0.03, population
+//!   covariances, borders mirrored, the map's 5-pixel border excluded from the mean, and
+//!   colour channels averaged: the conventions of scikit-image's `structural_similarity(
+//!   gaussian_weights=True, sigma=1.5, use_sample_covariance=False)`, against which the
+//!   tests check it.
+
+use crate::Rgb;
+
+/// Per-patch MSE on the 0–255 scale of radiosity `b` against target `target`, with white at
+/// radiosity `white`.
+pub fn patch_mse(b: &Rgb, target: &Rgb, white: f64) -> f64 {
+    let n = b[0].len();
+    if n == 0 {
+        return 0.0;
+    }
+    let scale = 255.0 / white;
+    let sum: f64 = (0..3)
+        .map(|c| {
+            b[c].iter()
+                .zip(&target[c])
+                .map(|(x, t)| {
+                    let e = (x - t) * scale;
+                    e * e
+                })
+                .sum::<f64>()
+        })
+        .sum();
+    sum / (3 * n) as f64
+}
+
+/// A single-channel image, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plane {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Values, row-major from the top-left.
+    pub data: Vec<f64>,
+}
+
+fn gaussian_kernel(sigma: f64, truncate: f64) -> Vec<f64> {
+    let radius = (truncate * sigma + 0.5) as i64;
+    let mut k: Vec<f64> = (-radius..=radius)
+        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f64 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    k
+}
+
+/// Index into [0, n) mirrored with the edge repeated (`d c b a | a b c d | d c b a`).
+fn reflect(i: i64, n: i64) -> usize {
+    let period = 2 * n;
+    let m = i.rem_euclid(period);
+    (if m < n { m } else { period - 1 - m }) as usize
+}
+
+fn filter(plane: &Plane, kernel: &[f64]) -> Vec<f64> {
+    let (w, h) = (plane.width as i64, plane.height as i64);
+    let r = (kernel.len() / 2) as i64;
+    let mut rows = vec![0.0; plane.data.len()];
+    for y in 0..h {
+        for x in 0..w {
+            rows[(y * w + x) as usize] = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, kv)| kv * plane.data[(y * w) as usize + reflect(x + k as i64 - r, w)])
+                .sum();
+        }
+    }
+    let mut out = vec![0.0; plane.data.len()];
+    for y in 0..h {
+        for x in 0..w {
+            out[(y * w + x) as usize] = kernel
+                .iter()
+                .enumerate()
+                .map(|(k, kv)| kv * rows[reflect(y + k as i64 - r, h) * w as usize + x as usize])
+                .sum();
+        }
+    }
+    out
+}
+
+/// Mean SSIM of two same-sized single-channel images with the given data range.
+///
+/// # Panics
+/// If the sizes differ.
+pub fn ssim_plane(a: &Plane, b: &Plane, data_range: f64) -> f64 {
+    assert_eq!(
+        (a.width, a.height),
+        (b.width, b.height),
+        "SSIM needs equal sizes"
+    );
+    let kernel = gaussian_kernel(1.5, 3.5);
+    let product = |p: &Plane, q: &Plane| Plane {
+        width: p.width,
+        height: p.height,
+        data: p.data.iter().zip(&q.data).map(|(x, y)| x * y).collect(),
+    };
+    let (ua, ub) = (filter(a, &kernel), filter(b, &kernel));
+    let uaa = filter(&product(a, a), &kernel);
+    let ubb = filter(&product(b, b), &kernel);
+    let uab = filter(&product(a, b), &kernel);
+    let c1 = (0.01 * data_range).powi(2);
+    let c2 = (0.03 * data_range).powi(2);
+    let pad = kernel.len() / 2;
+    let (w, h) = (a.width, a.height);
+    let mut sum = 0.0;
+    let mut count = 0usize;
+    for y in pad..h.saturating_sub(pad) {
+        for x in pad..w.saturating_sub(pad) {
+            let i = y * w + x;
+            let (ma, mb) = (ua[i], ub[i]);
+            let va = uaa[i] - ma * ma;
+            let vb = ubb[i] - mb * mb;
+            let cov = uab[i] - ma * mb;
+            sum += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
+                / ((ma * ma + mb * mb + c1) * (va + vb + c2));
+            count += 1;
+        }
+    }
+    if count == 0 { 1.0 } else { sum / count as f64 }
+}
+
+/// Mean SSIM over the three channels of two RGB images (`[r, g, b]` per pixel, row-major),
+/// on the 0–255 scale.
+pub fn ssim_rgb(a: &[[f64; 3]], b: &[[f64; 3]], width: usize, height: usize) -> f64 {
+    (0..3)
+        .map(|c| {
+            let plane = |img: &[[f64; 3]]| Plane {
+                width,
+                height,
+                data: img.iter().map(|p| p[c]).collect(),
+            };
+            ssim_plane(&plane(a), &plane(b), 255.0)
+        })
+        .sum::<f64>()
+        / 3.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(name: &str) -> image::DynamicImage {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../assets/targets")
+            .join(name);
+        image::open(path).unwrap()
+    }
+
+    /// Reference values from scikit-image 0.26 `structural_similarity(x, y,
+    /// gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=255)` on the
+    /// same crops and distortions.
+    #[test]
+    fn ssim_matches_scikit_image() {
+        let camera = load("camera.png").to_luma8();
+        let (w, h) = (128usize, 96usize);
+        let x: Vec<f64> = (0..h)
+            .flat_map(|i| (0..w).map(move |j| (i, j)))
+            .map(|(i, j)| f64::from(camera.get_pixel(200 + j as u32, 100 + i as u32)[0]))
+            .collect();
+        let y: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                let (i, j) = ((k / w) as f64, (k % w) as f64);
+                (v * 0.7 + 30.0 + 20.0 * (i / 7.0).sin() * (j / 5.0).cos())
+                    .round_ties_even()
+                    .clamp(0.0, 255.0)
+            })
+            .collect();
+        let inverted: Vec<f64> = x.iter().map(|v| 255.0 - v).collect();
+        let plane = |data: Vec<f64>| Plane {
+            width: w,
+            height: h,
+            data,
+        };
+        let s = ssim_plane(&plane(x.clone()), &plane(y), 255.0);
+        assert!((s - 0.8590286491644131).abs() < 1e-9, "{s}");
+        let s = ssim_plane(&plane(x.clone()), &plane(inverted), 255.0);
+        assert!((s - -0.2945160565028967).abs() < 1e-9, "{s}");
+        assert!((ssim_plane(&plane(x.clone()), &plane(x), 255.0) - 1.0).abs() < 1e-12);
+
+        let coffee = load("coffee.png").to_rgb8();
+        let (w, h) = (100usize, 64usize);
+        let mut a = Vec::new();
+        let mut b = Vec::new();
+        for i in 0..h {
+            for j in 0..w {
+                let p = coffee.get_pixel(80 + j as u32, 50 + i as u32);
+                let original: [f64; 3] = std::array::from_fn(|c| f64::from(p[c]));
+                a.push(original);
+                b.push(std::array::from_fn(|c| {
+                    (original[c] * 0.9 + 10.0 * (i as f64 / 3.0 + c as f64).sin())
+                        .round_ties_even()
+                        .clamp(0.0, 255.0)
+                }));
+            }
+        }
+        let s = ssim_rgb(&a, &b, w, h);
+        assert!((s - 0.9315316668896632).abs() < 1e-9, "{s}");
+    }
+
+    #[test]
+    fn mse_is_on_the_0_255_scale() {
+        let b: Rgb = std::array::from_fn(|_| vec![1.0, 2.0]);
+        let t: Rgb = std::array::from_fn(|_| vec![1.0, 1.0]);
+        // Errors of 0 and 1 radiosity unit with white = 2: 0 and 127.5 on the 0-255 scale.
+        assert!((patch_mse(&b, &t, 2.0) - 127.5 * 127.5 / 2.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,229 @@
+//! Rendering per-patch quantities into camera images by ray casting: what the viewer
+//! perceives, what the projector must be sent, the target as the viewer sees it.
+//!
+//! Each pixel's ray is cast once against a BVH of the patches (two triangles per patch) and
+//! the hit is kept as a surface point `(surface, u, v)`; any number of fields can then be
+//! shaded from the same hits. Shading is bilinear between patch centres over the surface's
+//! grid (smooth across patches, clamped at surface borders, wrapped around spheres).
+
+use glam::{DVec3, Vec3A};
+use obvhs::{
+    BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray, ray::RayHit,
+    triangle::Triangle,
+};
+use rayon::prelude::*;
+use std::time::Duration;
+
+use crate::Rgb;
+use crate::camera::Camera;
+use crate::geometry::{PatchTable, Surface};
+
+/// Where a pixel's ray meets the screens.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Index of the surface hit.
+    pub surface: u32,
+    /// Surface parameter along u.
+    pub u: f64,
+    /// Surface parameter along v.
+    pub v: f64,
+}
+
+/// The screens as triangles, ready for ray casting.
+pub struct ScreenRaycaster {
+    bvh: CwBvh,
+    triangles: Vec<Triangle>,
+    /// Surface index and the (u, v) parameters of each triangle's vertices.
+    parameters: Vec<(u32, [[f64; 2]; 3])>,
+}
+
+impl std::fmt::Debug for ScreenRaycaster {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScreenRaycaster")
+            .field("triangles", &self.triangles.len())
+            .finish()
+    }
+}
+
+fn to_vec3a(v: DVec3) -> Vec3A {
+    Vec3A::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+impl ScreenRaycaster {
+    /// Builds the BVH over every patch.
+    pub fn new(patches: &PatchTable) -> Self {
+        let mut triangles = Vec::with_capacity(2 * patches.len());
+        let mut parameters = Vec::with_capacity(2 * patches.len());
+        for x in 0..patches.len() {
+            let c = patches.corners(x);
+            let [u0, u1, v0, v1] = patches.cells[x];
+            let uv = [[u0, v0], [u1, v0], [u1, v1], [u0, v1]];
+            for [a, b, d] in [[0, 1, 2], [0, 2, 3]] {
+                triangles.push(Triangle {
+                    v0: to_vec3a(c[a]),
+                    v1: to_vec3a(c[b]),
+                    v2: to_vec3a(c[d]),
+                });
+                parameters.push((patches.surface_of[x], [uv[a], uv[b], uv[d]]));
+            }
+        }
+        let bvh = build_cwbvh_from_tris(
+            &triangles,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
+        Self {
+            bvh,
+            triangles,
+            parameters,
+        }
+    }
+
+    fn cast(&self, origin: DVec3, direction: DVec3) -> Option<Hit> {
+        let ray = Ray::new(to_vec3a(origin), to_vec3a(direction), 0.0, f32::INFINITY);
+        let mut hit = RayHit::none();
+        if !self.bvh.ray_traverse(ray, &mut hit, |r, id| {
+            self.triangles[self.bvh.primitive_indices[id] as usize].intersect(r)
+        }) {
+            return None;
+        }
+        let index = self.bvh.primitive_indices[hit.primitive_id as usize] as usize;
+        let triangle = &self.triangles[index];
+        // Barycentric coordinates of the hit point (obvhs' helper assumes unit-area
+        // triangles), in f64.
+        let point = origin + direction * f64::from(hit.t);
+        let [a, b, c] = [triangle.v0, triangle.v1, triangle.v2]
+            .map(|v| DVec3::new(v.x.into(), v.y.into(), v.z.into()));
+        let (e1, e2, q) = (b - a, c - a, point - a);
+        let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let (q1, q2) = (q.dot(e1), q.dot(e2));
+        let denominator = d11 * d22 - d12 * d12;
+        let b1 = ((d22 * q1 - d12 * q2) / denominator).clamp(0.0, 1.0);
+        let b2 = ((d11 * q2 - d12 * q1) / denominator).clamp(0.0, 1.0 - b1);
+        let b0 = 1.0 - b1 - b2;
+        let (surface, p) = self.parameters[index];
+        Some(Hit {
+            surface,
+            u: b0 * p[0][0] + b1 * p[1][0] + b2 * p[2][0],
+            v: b0 * p[0][1] + b1 * p[1][1] + b2 * p[2][1],
+        })
+    }
+
+    /// The hit of every pixel of `camera`, row-major from the top-left.
+    pub fn hits(&self, camera: &Camera) -> Vec<Option<Hit>> {
+        let (w, h) = camera.resolution;
+        (0..w as usize * h as usize)
+            .into_par_iter()
+            .map(|i| {
+                let (px, py) = ((i % w as usize) as f64 + 0.5, (i / w as usize) as f64 + 0.5);
+                let (origin, direction) = camera.ray(px, py);
+                // A ray along the shared edge of two triangles can slip between them.
+                self.cast(origin, direction).or_else(|| {
+                    let (o, d) = camera.ray(px + 1e-3, py + 1e-3);
+                    self.cast(o, d)
+                })
+            })
+            .collect()
+    }
+}
+
+/// Smoothly interpolated value of a per-patch field at a surface point.
+pub fn sample(patches: &PatchTable, field: &Rgb, hit: &Hit) -> [f64; 3] {
+    let grid = &patches.surfaces[hit.surface as usize];
+    let (cols, rows) = (grid.columns as i64, grid.rows as i64);
+    let wraps = matches!(grid.surface, Surface::Sphere { .. });
+    let gu = hit.u * cols as f64 - 0.5;
+    let gv = hit.v * rows as f64 - 0.5;
+    let (i0, j0) = (gu.floor() as i64, gv.floor() as i64);
+    let (fu, fv) = (gu - i0 as f64, gv - j0 as f64);
+    let column = |i: i64| {
+        if wraps {
+            i.rem_euclid(cols)
+        } else {
+            i.clamp(0, cols - 1)
+        }
+    };
+    let row = |j: i64| j.clamp(0, rows - 1);
+    let index = |i: i64, j: i64| grid.first_patch + (row(j) * cols + column(i)) as usize;
+    let corners = [
+        (index(i0, j0), (1.0 - fu) * (1.0 - fv)),
+        (index(i0 + 1, j0), fu * (1.0 - fv)),
+        (index(i0, j0 + 1), (1.0 - fu) * fv),
+        (index(i0 + 1, j0 + 1), fu * fv),
+    ];
+    std::array::from_fn(|c| corners.iter().map(|&(x, w)| w * field[c][x]).sum())
+}
+
+/// Renders a per-patch field through precomputed hits; pixels that see no screen get
+/// `background`.
+pub fn shade(
+    patches: &PatchTable,
+    hits: &[Option<Hit>],
+    field: &Rgb,
+    background: [f64; 3],
+) -> Vec<[f64; 3]> {
+    hits.par_iter()
+        .map(|hit| match hit {
+            Some(h) => sample(patches, field, h),
+            None => background,
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Projection;
+    use crate::geometry::{Pose, Screen, ScreenShape};
+
+    #[test]
+    fn a_linear_field_renders_as_itself() {
+        let patches = PatchTable::build(&[Screen {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 1.0,
+                height: 1.0,
+                columns: 20,
+                rows: 10,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        // Field = height of the patch centre: bilinear interpolation reproduces it exactly
+        // away from the top and bottom rows.
+        let field: Rgb = std::array::from_fn(|_| patches.centres.iter().map(|c| c.y).collect());
+        let camera = Camera::looking_at(
+            DVec3::new(0.0, 0.5, 3.0),
+            DVec3::new(0.0, 0.5, 0.0),
+            DVec3::Y,
+            Projection::Orthographic { height: 1.2 },
+            (120, 100),
+        );
+        let caster = ScreenRaycaster::new(&patches);
+        let hits = caster.hits(&camera);
+        let image = shade(&patches, &hits, &field, [-1.0; 3]);
+        let mut checked = 0;
+        for (i, hit) in hits.iter().enumerate() {
+            let (px, py) = ((i % 120) as f64 + 0.5, (i / 120) as f64 + 0.5);
+            let (origin, _) = camera.ray(px, py);
+            if let Some(h) = hit {
+                let y = patches.surfaces[h.surface as usize]
+                    .surface
+                    .point(h.u, h.v)
+                    .position
+                    .y;
+                if (0.05..0.95).contains(&y) {
+                    assert!(
+                        (image[i][0] - y).abs() < 1e-3,
+                        "pixel {i}: {} vs {y}",
+                        image[i][0]
+                    );
+                    assert!((origin.y - y).abs() < 1e-3);
+                    checked += 1;
+                }
+            } else {
+                assert_eq!(image[i], [-1.0; 3]);
+            }
+        }
+        assert!(checked > 5000, "{checked}");
+    }
+}
