@@ -11,3 +11,4 @@ pub mod bench;
 pub mod export;
 pub mod pipeline;
 pub mod scene;
+pub mod simulate;

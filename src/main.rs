@@ -6,9 +6,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use interreflect::model::compensation::{Method, UpdateRule};
 use interreflect::model::progress::Progress;
 use interreflect::pipeline::{self, Prepared};
 use interreflect::scene::{self, Installation};
+use interreflect::simulate::{self, Stage};
 use interreflect::{bench, export};
 
 #[derive(Parser)]
@@ -46,6 +48,22 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Compensate a target image with a method and write images, arrays and a report.
+    Simulate {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Target image (PNG or JPEG, 8 or 16 bit, grey or colour).
+        #[arg(long)]
+        target: PathBuf,
+        /// direct, projection or proposed.
+        #[arg(long, default_value = "proposed")]
+        method: String,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        proposed: ProposedArgs,
+    },
     /// Time form factors, a forward RGB solve and a reverse RGB step (medians).
     Bench {
         /// Scene file (default: the embedded corner).
@@ -60,6 +78,46 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         scale: u32,
     },
+}
+
+/// Settings of the `proposed` method.
+#[derive(clap::Args, Clone, Debug)]
+struct ProposedArgs {
+    /// Reflectance update: eq15 (multiplicative) or eq16 (additive).
+    #[arg(long, default_value = "eq15")]
+    rule: String,
+    /// Step size phi.
+    #[arg(long, default_value_t = 1.0)]
+    phi: f64,
+    /// Iteration limit M.
+    #[arg(long, default_value_t = 30)]
+    iterations: usize,
+    /// Stop when the MSE changes by less than this (0-255 scale; the paper's 1.0).
+    #[arg(long, default_value_t = 1.0)]
+    epsilon: f64,
+    /// Also stop when the MSE changes by less than this fraction of itself.
+    #[arg(long)]
+    relative_tolerance: Option<f64>,
+}
+
+impl ProposedArgs {
+    fn apply(&self, method: Method) -> Result<Method> {
+        Ok(match method {
+            Method::Proposed(mut options) => {
+                options.rule = match self.rule.as_str() {
+                    "eq15" => UpdateRule::Eq15,
+                    "eq16" => UpdateRule::Eq16,
+                    other => anyhow::bail!("unknown update rule `{other}`; choose eq15 or eq16"),
+                };
+                options.phi = self.phi;
+                options.max_iterations = self.iterations;
+                options.epsilon = self.epsilon;
+                options.relative_tolerance = self.relative_tolerance;
+                Method::Proposed(options)
+            }
+            other => other,
+        })
+    }
 }
 
 fn main() {
@@ -112,6 +170,33 @@ fn run(cli: Cli) -> Result<()> {
                 prepared.installation.led_count(),
                 out.display(),
                 n = patches.len()
+            );
+        }
+        Command::Simulate {
+            scene,
+            target,
+            method,
+            out,
+            proposed,
+        } => {
+            let method = proposed.apply(simulate::parse_method(&method)?)?;
+            let image = simulate::load_target(&target)?;
+            let installation = load(Some(&scene))?;
+            let stage = Stage::new(prepare(installation)?);
+            let simulation = stage.simulate(&image, &method, &Progress::new())?;
+            simulate::write_outputs(&stage, &simulation, &out)?;
+            let s = &simulation.solution;
+            println!(
+                "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; wrote {}",
+                stage.prepared.installation.name,
+                s.method,
+                image.name,
+                s.mse,
+                simulation.ssim,
+                s.iterations,
+                s.best_iteration,
+                s.timings_ms.total,
+                out.display()
             );
         }
         Command::Bench {

@@ -15,6 +15,7 @@
 //! one `Vec<f64>` per channel (struct-of-arrays, as the solvers want them).
 
 pub mod camera;
+pub mod compensation;
 pub mod form_factor;
 pub mod geometry;
 pub mod led;
