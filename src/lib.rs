@@ -10,5 +10,6 @@ pub use interreflect_model as model;
 pub mod bench;
 pub mod export;
 pub mod pipeline;
+pub mod reproduce;
 pub mod scene;
 pub mod simulate;

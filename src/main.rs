@@ -11,7 +11,7 @@ use interreflect::model::progress::Progress;
 use interreflect::pipeline::{self, Prepared};
 use interreflect::scene::{self, Installation};
 use interreflect::simulate::{self, Stage};
-use interreflect::{bench, export};
+use interreflect::{bench, export, reproduce};
 
 #[derive(Parser)]
 #[command(
@@ -63,6 +63,13 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         proposed: ProposedArgs,
+    },
+    /// Rerun the paper's simulation study: corner, cylinder, dome (and the corner with a
+    /// 30:1 coating) x six images x three methods.
+    Reproduce {
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Time form factors, a forward RGB solve and a reverse RGB step (medians).
     Bench {
@@ -196,6 +203,14 @@ fn run(cli: Cli) -> Result<()> {
                 s.iterations,
                 s.best_iteration,
                 s.timings_ms.total,
+                out.display()
+            );
+        }
+        Command::Reproduce { out } => {
+            let study = reproduce::run(&out)?;
+            print!("{}", reproduce::table(&study));
+            println!(
+                "wrote fig6_*.png, fig8_*.png and reproduce.json to {}",
                 out.display()
             );
         }

@@ -9,6 +9,8 @@
 //!   `r~ = r - phi (r / B) e` (Eq. 15) or `r~ = r - phi e / s` (Eq. 16) -> the LED drive
 //!   values that display `r~` best -> their reflectance is the next `r`. Stops after `M`
 //!   iterations or when the MSE changes by less than `epsilon`; the best iterate is kept.
+//!   "Best" for the LEDs is, by default, weighted by the radiosity error each reflectance
+//!   error implies ([`LedWeighting`]); the paper's unweighted fit is an option.
 
 use std::time::Instant;
 
@@ -32,6 +34,18 @@ pub enum UpdateRule {
     Eq16,
 }
 
+/// How the LED projection weighs each patch's reflectance error.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum LedWeighting {
+    /// Plain least squares in reflectance (the paper's statement of the projection).
+    Uniform,
+    /// Each error weighted by `(B / r)^2`: the radiosity error it implies, by the same
+    /// linearisation `dB = (B / r) dr` that Eq. 15 uses. Keeps the LEDs from darkening
+    /// bright patches (which would then need more light than the projector has) for the
+    /// sake of dark ones.
+    Radiosity,
+}
+
 /// Settings of the proposed method.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ProposedOptions {
@@ -47,6 +61,8 @@ pub struct ProposedOptions {
     pub relative_tolerance: Option<f64>,
     /// The LED fit run every iteration.
     pub led_fit: LedFitOptions,
+    /// Weights of the LED fit.
+    pub weighting: LedWeighting,
 }
 
 impl Default for ProposedOptions {
@@ -58,6 +74,7 @@ impl Default for ProposedOptions {
             epsilon: 1.0,
             relative_tolerance: None,
             led_fit: LedFitOptions::default(),
+            weighting: LedWeighting::Radiosity,
         }
     }
 }
@@ -419,10 +436,21 @@ fn proposed(
                 .collect()
         });
         let fit_start = Instant::now();
-        let fit = led_fit::fit(
+        let importance: Option<Rgb> = match options.weighting {
+            LedWeighting::Uniform => None,
+            LedWeighting::Radiosity => Some(std::array::from_fn(|c| {
+                (0..n)
+                    .map(|x| {
+                        (current.radiosity[c][x] / (reflectance[c][x] * problem.white)).powi(2)
+                    })
+                    .collect()
+            })),
+        };
+        let fit = led_fit::fit_weighted(
             material,
             problem.led_weights,
             &wanted,
+            importance.as_ref(),
             Some(&values),
             &options.led_fit,
         );

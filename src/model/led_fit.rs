@@ -70,13 +70,14 @@ pub fn display(
     (l, r)
 }
 
-fn cost_of(reflectance: &Rgb, wanted: &Rgb) -> f64 {
+fn cost_of(reflectance: &Rgb, wanted: &Rgb, importance: Option<&Rgb>) -> f64 {
     (0..3)
         .map(|c| {
             reflectance[c]
                 .iter()
                 .zip(&wanted[c])
-                .map(|(r, w)| (r - w) * (r - w))
+                .enumerate()
+                .map(|(x, (r, w))| importance.map_or(1.0, |i| i[c][x]) * (r - w) * (r - w))
                 .sum::<f64>()
         })
         .sum()
@@ -91,6 +92,19 @@ pub fn fit(
     initial: Option<&[f64]>,
     options: &LedFitOptions,
 ) -> LedFit {
+    fit_weighted(material, weights, wanted, None, initial, options)
+}
+
+/// [`fit`] with a non-negative importance per patch and channel multiplying each squared
+/// error: `min_v sum_x sum_c i_cx (r~_cx - f_c(l_x))^2`.
+pub fn fit_weighted(
+    material: &PhcMaterial,
+    weights: &[f32],
+    wanted: &Rgb,
+    importance: Option<&Rgb>,
+    initial: Option<&[f64]>,
+    options: &LedFitOptions,
+) -> LedFit {
     let n = wanted[0].len();
     let k = if n == 0 { 0 } else { weights.len() / n };
     let mut values: Vec<f64> = match initial {
@@ -98,7 +112,7 @@ pub fn fit(
         None => vec![0.0; k],
     };
     let (mut l, mut r) = display(material, weights, n, &values);
-    let mut cost = cost_of(&r, wanted);
+    let mut cost = cost_of(&r, wanted, importance);
     if k == 0 {
         return LedFit {
             values,
@@ -121,9 +135,10 @@ pub fn fit(
             let mut d = 0.0;
             let mut g = 0.0;
             for c in 0..3 {
+                let weight = importance.map_or(1.0, |i| i[c][x]);
                 let slope = material.slope(c, l[x]);
-                d += slope * slope;
-                g += slope * (r[c][x] - wanted[c][x]);
+                d += weight * slope * slope;
+                g += weight * slope * (r[c][x] - wanted[c][x]);
             }
             column_weight[x] = g;
             let root = d.sqrt();
@@ -162,7 +177,7 @@ pub fn fit(
                 trial[i] = (trial[i] + step[p]).clamp(0.0, 1.0);
             }
             let (trial_l, trial_r) = display(material, weights, n, &trial);
-            let trial_cost = cost_of(&trial_r, wanted);
+            let trial_cost = cost_of(&trial_r, wanted, importance);
             if trial_cost < cost {
                 let decrease = (cost - trial_cost) / cost.max(f64::MIN_POSITIVE);
                 values = trial;
@@ -245,7 +260,7 @@ mod tests {
                 for b in 0..=steps {
                     let v = [a as f64 / steps as f64, b as f64 / steps as f64];
                     let (_, r) = display(&m, &w, n, &v);
-                    best = best.min(cost_of(&r, &wanted));
+                    best = best.min(cost_of(&r, &wanted, None));
                 }
             }
             assert!(

@@ -1,0 +1,405 @@
+//! `interreflect reproduce`: the paper's simulation study (Sec. 4) — corner, cylinder and
+//! dome at 84 x 60 patches, six natural images, three methods — plus the corner with a
+//! future 30:1 photochromic coating. Prints a table in the shape of the paper's Table 1
+//! beside its figures, writes a montage per screen in the manner of its Fig. 6, a plot of
+//! MSE per iteration per screen (its Fig. 8) and a JSON with every number.
+
+use anyhow::{Context, Result};
+use image::{RgbImage, imageops};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+use serde::Serialize;
+use std::path::Path;
+
+use crate::model::compensation::Method;
+use crate::model::progress::Progress;
+use crate::pipeline::Prepared;
+use crate::scene;
+use crate::simulate::{self, Simulation, Stage, TargetImage};
+
+/// The study's screens: name, scene text, and the paper's averaged MSE (direct,
+/// projection only, proposed) where it reports one.
+pub const SCREENS: [(&str, &str, Option<[f64; 3]>); 4] = [
+    (
+        "corner",
+        include_str!("../scenes/corner.ron"),
+        Some([1272.6, 105.9, 53.2]),
+    ),
+    (
+        "cylinder",
+        include_str!("../scenes/cylinder.ron"),
+        Some([209.6, 21.0, 13.4]),
+    ),
+    (
+        "dome",
+        include_str!("../scenes/dome.ron"),
+        Some([270.5, 38.8, 18.8]),
+    ),
+    (
+        "corner-30to1",
+        include_str!("../scenes/corner-30to1.ron"),
+        None,
+    ),
+];
+
+/// The six target images (assets/targets, licences in LICENSES.md beside them).
+pub const IMAGES: [(&str, &[u8]); 6] = [
+    (
+        "astronaut",
+        include_bytes!("../assets/targets/astronaut.png"),
+    ),
+    ("camera", include_bytes!("../assets/targets/camera.png")),
+    ("chelsea", include_bytes!("../assets/targets/chelsea.png")),
+    ("coffee", include_bytes!("../assets/targets/coffee.png")),
+    ("rocket", include_bytes!("../assets/targets/rocket.jpg")),
+    ("ihc", include_bytes!("../assets/targets/ihc.png")),
+];
+
+const METHODS: [&str; 3] = ["direct", "projection", "proposed"];
+
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+/// One run's numbers.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunRecord {
+    /// Screen.
+    pub screen: String,
+    /// Image.
+    pub image: String,
+    /// Method.
+    pub method: String,
+    /// Per-patch MSE (0–255).
+    pub mse: f64,
+    /// SSIM of the perceived image.
+    pub ssim: f64,
+    /// Iterations.
+    pub iterations: usize,
+    /// MSE per iteration.
+    pub mse_history: Vec<f64>,
+    /// Milliseconds for the whole method.
+    pub total_ms: f64,
+    /// Milliseconds per iteration.
+    pub per_iteration_ms: Vec<f64>,
+}
+
+/// One row of the summary table.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScreenSummary {
+    /// Screen.
+    pub screen: String,
+    /// Averaged MSE per method (direct, projection, proposed).
+    pub mse: [f64; 3],
+    /// Averaged SSIM per method.
+    pub ssim: [f64; 3],
+    /// `mse[2] / mse[1]`.
+    pub ratio: f64,
+    /// The paper's averaged MSE, where it has them.
+    pub paper_mse: Option<[f64; 3]>,
+    /// Median milliseconds per `proposed` iteration (after the first).
+    pub proposed_iteration_ms: f64,
+}
+
+/// Everything the study produced.
+#[derive(Clone, Debug, Serialize)]
+pub struct Study {
+    /// Every run.
+    pub runs: Vec<RunRecord>,
+    /// Per-screen averages.
+    pub summary: Vec<ScreenSummary>,
+}
+
+fn decode(name: &str, bytes: &[u8]) -> Result<TargetImage> {
+    let image = image::load_from_memory(bytes).with_context(|| format!("embedded image {name}"))?;
+    Ok(TargetImage {
+        name: name.to_string(),
+        pixels: image.to_rgb32f(),
+    })
+}
+
+fn to_rgb_image(pixels: &[[f64; 3]], width: u32, height: u32) -> RgbImage {
+    RgbImage::from_raw(
+        width,
+        height,
+        pixels
+            .iter()
+            .flat_map(|p| p.map(|v| v.round().clamp(0.0, 255.0) as u8))
+            .collect(),
+    )
+    .expect("size matches")
+}
+
+/// Runs the study, writing pictures and `reproduce.json` into `out`.
+pub fn run(out: &Path) -> Result<Study> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    let images = IMAGES
+        .iter()
+        .map(|(name, bytes)| decode(name, bytes))
+        .collect::<Result<Vec<_>>>()?;
+    let total = (SCREENS.len() * IMAGES.len() * METHODS.len()) as u64;
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template("{msg:28} {bar:40} {pos}/{len} {elapsed}").expect("template"),
+    );
+    let mut runs = Vec::new();
+    let mut summary = Vec::new();
+    for (screen, text, paper) in SCREENS {
+        bar.set_message(format!("{screen}: form factors"));
+        let installation = scene::parse(text, screen)?.build(screen)?;
+        let stage = Stage::new(Prepared::new(installation, &Progress::new())?);
+        let mut simulations: Vec<Vec<Simulation>> = Vec::new();
+        for image in &images {
+            let mut per_method = Vec::new();
+            for method in METHODS {
+                bar.set_message(format!("{screen}: {} {method}", image.name));
+                let method = Method::from_name(method).expect("known method");
+                let simulation = stage.simulate(image, &method, &Progress::new())?;
+                let s = &simulation.solution;
+                runs.push(RunRecord {
+                    screen: screen.to_string(),
+                    image: image.name.clone(),
+                    method: s.method.to_string(),
+                    mse: s.mse,
+                    ssim: simulation.ssim,
+                    iterations: s.iterations,
+                    mse_history: s.mse_history.clone(),
+                    total_ms: s.timings_ms.total,
+                    per_iteration_ms: s.timings_ms.per_iteration.clone(),
+                });
+                per_method.push(simulation);
+                bar.inc(1);
+            }
+            simulations.push(per_method);
+        }
+        let average = |f: &dyn Fn(&Simulation) -> f64, m: usize| {
+            simulations.iter().map(|row| f(&row[m])).sum::<f64>() / simulations.len() as f64
+        };
+        let mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.solution.mse, m));
+        let ssim: [f64; 3] = std::array::from_fn(|m| average(&|s| s.ssim, m));
+        let mut iteration_ms: Vec<f64> = simulations
+            .iter()
+            .flat_map(|row| {
+                row[2]
+                    .solution
+                    .timings_ms
+                    .per_iteration
+                    .iter()
+                    .skip(1)
+                    .copied()
+            })
+            .collect();
+        iteration_ms.sort_by(f64::total_cmp);
+        summary.push(ScreenSummary {
+            screen: screen.to_string(),
+            mse,
+            ssim,
+            ratio: mse[2] / mse[1],
+            paper_mse: paper,
+            proposed_iteration_ms: iteration_ms
+                .get(iteration_ms.len() / 2)
+                .copied()
+                .unwrap_or(0.0),
+        });
+        write_montage(
+            &out.join(format!("fig6_{screen}.png")),
+            &stage,
+            &images,
+            &simulations,
+        )?;
+        write_history_plot(
+            &out.join(format!("fig8_{screen}.png")),
+            screen,
+            &images,
+            &simulations,
+        )?;
+    }
+    bar.finish_and_clear();
+    let study = Study { runs, summary };
+    std::fs::write(
+        out.join("reproduce.json"),
+        serde_json::to_string_pretty(&study)?,
+    )
+    .with_context(|| format!("cannot write {}", out.join("reproduce.json").display()))?;
+    Ok(study)
+}
+
+/// The summary in the shape of the paper's Table 1, with its figures beside ours.
+pub fn table(study: &Study) -> String {
+    let mut text = String::new();
+    use std::fmt::Write;
+    let _ = writeln!(
+        text,
+        "{:<14} {:>10} {:>10} {:>10} {:>7} | {:>6} {:>6} {:>6} | paper: {:>7} {:>7} {:>7} {:>6}",
+        "screen",
+        "direct",
+        "proj.only",
+        "proposed",
+        "ratio",
+        "SSIM d",
+        "SSIM p",
+        "SSIM x",
+        "direct",
+        "proj.",
+        "prop.",
+        "ratio"
+    );
+    for s in &study.summary {
+        let paper = match s.paper_mse {
+            Some(p) => format!(
+                "{:>7.1} {:>7.1} {:>7.1} {:>6.2}",
+                p[0],
+                p[1],
+                p[2],
+                p[2] / p[1]
+            ),
+            None => format!("{:>7} {:>7} {:>7} {:>6}", "-", "-", "-", "-"),
+        };
+        let _ = writeln!(
+            text,
+            "{:<14} {:>10.1} {:>10.1} {:>10.1} {:>7.2} | {:>6.3} {:>6.3} {:>6.3} |        {paper}",
+            s.screen, s.mse[0], s.mse[1], s.mse[2], s.ratio, s.ssim[0], s.ssim[1], s.ssim[2]
+        );
+    }
+    let _ = writeln!(
+        text,
+        "(averaged per-patch MSE on the 0-255 scale over six images; SSIM averaged likewise)"
+    );
+    for s in &study.summary {
+        let _ = writeln!(
+            text,
+            "{}: median {:.0} ms per proposed iteration",
+            s.screen, s.proposed_iteration_ms
+        );
+    }
+    text
+}
+
+/// Fig. 6 style: a row per image; columns target, the three methods' perceived images, and
+/// their difference maps.
+fn write_montage(
+    path: &Path,
+    stage: &Stage,
+    images: &[TargetImage],
+    simulations: &[Vec<Simulation>],
+) -> Result<()> {
+    let (vw, vh) = stage.viewer.resolution;
+    let cell_h = 180u32;
+    let cell_w = (f64::from(cell_h) * f64::from(vw) / f64::from(vh)).round() as u32;
+    let (header, gap) = (28u32, 4u32);
+    let columns = [
+        "target",
+        "direct",
+        "projection",
+        "proposed",
+        "diff direct",
+        "diff projection",
+        "diff proposed",
+    ];
+    let width = columns.len() as u32 * (cell_w + gap) + gap;
+    let height = header + images.len() as u32 * (cell_h + gap) + gap;
+    let mut canvas = RgbImage::from_pixel(width, height, image::Rgb([255, 255, 255]));
+    for (row, per_method) in simulations.iter().enumerate() {
+        let mut cells = vec![to_rgb_image(&per_method[0].seen_target, vw, vh)];
+        cells.extend(
+            per_method
+                .iter()
+                .map(|s| to_rgb_image(&s.perceived, vw, vh)),
+        );
+        cells.extend(per_method.iter().map(|s| {
+            to_rgb_image(
+                &simulate::difference_image(&s.perceived, &s.seen_target),
+                vw,
+                vh,
+            )
+        }));
+        for (column, cell) in cells.iter().enumerate() {
+            let resized = imageops::resize(cell, cell_w, cell_h, imageops::FilterType::Triangle);
+            let x = gap + column as u32 * (cell_w + gap);
+            let y = header + gap + row as u32 * (cell_h + gap);
+            imageops::replace(&mut canvas, &resized, i64::from(x), i64::from(y));
+        }
+    }
+    let mut buffer = canvas.into_raw();
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (width, height)).into_drawing_area();
+        let style = ("sans-serif", 16).into_font().color(&BLACK);
+        for (column, label) in columns.iter().enumerate() {
+            let x = (gap + column as u32 * (cell_w + gap) + 4) as i32;
+            root.draw_text(label, &style, (x, 6))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        for (row, image) in images.iter().enumerate() {
+            let y = (header + gap + row as u32 * (cell_h + gap) + 4) as i32;
+            root.draw_text(
+                &image.name,
+                &("sans-serif", 14).into_font().color(&YELLOW),
+                (gap as i32 + 4, y),
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    RgbImage::from_raw(width, height, buffer)
+        .expect("size")
+        .save(path)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Fig. 8 style: MSE per iteration of the proposed method, one line per image.
+fn write_history_plot(
+    path: &Path,
+    screen: &str,
+    images: &[TargetImage],
+    simulations: &[Vec<Simulation>],
+) -> Result<()> {
+    let histories: Vec<&[f64]> = simulations
+        .iter()
+        .map(|row| row[2].solution.mse_history.as_slice())
+        .collect();
+    let longest = histories.iter().map(|h| h.len()).max().unwrap_or(1).max(2);
+    let peak = histories
+        .iter()
+        .flat_map(|h| h.iter())
+        .cloned()
+        .fold(1.0, f64::max);
+    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{screen}: MSE per iteration (proposed)"),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0usize..longest - 1, 0.0..peak * 1.05)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration (0 = uniform r_max: projection only)")
+        .y_desc("MSE (0-255 scale)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    for (k, (history, image)) in histories.iter().zip(images).enumerate() {
+        let colour = Palette99::pick(k).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                history.iter().copied().enumerate(),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .label(image.name.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
