@@ -295,11 +295,7 @@ pub fn solve(
 ) -> Result<Solution, MethodError> {
     let start = Instant::now();
     let n = problem.n();
-    let k = if n == 0 {
-        0
-    } else {
-        problem.led_weights.len() / n
-    };
+    let k = problem.led_weights.len().checked_div(n).unwrap_or(0);
     let r_max = problem.uniform_reflectance();
     let mut timings = Timings::default();
     let finish = |e: Evaluation,

@@ -106,7 +106,7 @@ pub fn fit_weighted(
     options: &LedFitOptions,
 ) -> LedFit {
     let n = wanted[0].len();
-    let k = if n == 0 { 0 } else { weights.len() / n };
+    let k = weights.len().checked_div(n).unwrap_or(0);
     let mut values: Vec<f64> = match initial {
         Some(v) => v.iter().map(|x| x.clamp(0.0, 1.0)).collect(),
         None => vec![0.0; k],

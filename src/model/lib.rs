@@ -14,6 +14,10 @@
 //! irradiance times reflectance. Per-patch colour quantities are [`Rgb`] fields:
 //! one `Vec<f64>` per channel (struct-of-arrays, as the solvers want them).
 
+// Numeric loops index several parallel arrays (struct-of-arrays per patch and channel);
+// an index reads better there than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod camera;
 pub mod compensation;
 pub mod form_factor;

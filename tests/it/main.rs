@@ -4,6 +4,8 @@
 mod cli;
 mod export;
 mod scene_errors;
+mod simulate;
+mod study;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,195 @@
+//! `simulate`'s files agree with each other and with `export`, and bad targets are refused
+//! clearly.
+
+use interreflect::export::read_npy_f32;
+use interreflect::model::Rgb;
+use interreflect::model::form_factor::FormFactors;
+use interreflect::model::led_fit;
+use interreflect::model::progress::Progress;
+use interreflect::model::radiosity::{self, SolverOptions};
+use interreflect::pipeline::Prepared;
+use interreflect::scene;
+use interreflect::simulate::{self, Stage};
+
+use crate::small_corner_text;
+
+fn columns(path: &std::path::Path) -> (usize, Rgb) {
+    let (n, three, data) = read_npy_f32(path).unwrap();
+    assert_eq!(three, 3, "{}", path.display());
+    (
+        n,
+        std::array::from_fn(|c| (0..n).map(|x| f64::from(data[3 * x + c])).collect()),
+    )
+}
+
+#[test]
+fn written_arrays_are_one_consistent_forward_solve() {
+    let dir = tempfile::tempdir().unwrap();
+    let installation = scene::parse(&small_corner_text(), "small")
+        .unwrap()
+        .build("small")
+        .unwrap();
+    let stage = Stage::new(Prepared::new(installation, &Progress::new()).unwrap());
+    let target = simulate::load_target(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png"),
+    )
+    .unwrap();
+    let simulation = stage
+        .simulate(
+            &target,
+            &simulate::parse_method("proposed").unwrap(),
+            &Progress::new(),
+        )
+        .unwrap();
+    simulate::write_outputs(&stage, &simulation, dir.path()).unwrap();
+    interreflect::export::write_form_factors(
+        &dir.path().join("form_factors.npy"),
+        &stage.prepared.form_factors,
+    )
+    .unwrap();
+    let k = stage.prepared.installation.led_count();
+    let n = stage.prepared.installation.patches.len();
+    interreflect::export::write_npy_f32(
+        &dir.path().join("led_weights.npy"),
+        k,
+        n,
+        &stage.prepared.led_weights,
+    )
+    .unwrap();
+
+    for file in [
+        "perceived.png",
+        "target.png",
+        "projector.png",
+        "reflectance.png",
+        "difference.png",
+        "intensity.png",
+        "leds.csv",
+        "report.json",
+    ] {
+        assert!(
+            dir.path().join(file).metadata().unwrap().len() > 0,
+            "{file}"
+        );
+    }
+    let perceived = image::open(dir.path().join("perceived.png")).unwrap();
+    let seen = image::open(dir.path().join("target.png")).unwrap();
+    assert_eq!(
+        (perceived.width(), perceived.height()),
+        (seen.width(), seen.height())
+    );
+
+    // radiosity.npy = forward solve of form_factors.npy with reflectance.npy and emission.npy.
+    let (_, _, f) = read_npy_f32(&dir.path().join("form_factors.npy")).unwrap();
+    let plain = FormFactors::from_dense(n, f, None);
+    let (_, reflectance) = columns(&dir.path().join("reflectance.npy"));
+    let (_, emission) = columns(&dir.path().join("emission.npy"));
+    let (_, written) = columns(&dir.path().join("radiosity.npy"));
+    let options = SolverOptions {
+        tolerance: 1e-8,
+        ..SolverOptions::default()
+    };
+    let (solved, _) = radiosity::forward(&plain, &reflectance, &emission, None, &options).unwrap();
+    let peak = written.iter().flatten().cloned().fold(0.0, f64::max);
+    for c in 0..3 {
+        for x in 0..n {
+            assert!(
+                (solved[c][x] - written[c][x]).abs() <= 1e-4 * written[c][x].max(1e-3 * peak),
+                "patch {x}: {} vs {}",
+                solved[c][x],
+                written[c][x]
+            );
+        }
+    }
+
+    // leds.csv holds values within their bounds, and reflectance.npy is what they display.
+    let csv = std::fs::read_to_string(dir.path().join("leds.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("index,screen,x,y,z,value"));
+    let values: Vec<f64> = lines
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(values.len(), k);
+    assert!(values.iter().all(|v| (0.0..=1.0).contains(v)));
+    assert!(
+        values.iter().any(|&v| v > 0.0),
+        "the proposed method switched some LED on"
+    );
+    let (_, _, w) = read_npy_f32(&dir.path().join("led_weights.npy")).unwrap();
+    let (_, displayed) = led_fit::display(&stage.material, &w, n, &values);
+    for c in 0..3 {
+        for x in 0..n {
+            assert!(
+                (displayed[c][x] - reflectance[c][x]).abs() < 1e-6,
+                "patch {x}"
+            );
+        }
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+            .unwrap();
+    for key in [
+        "method",
+        "mse",
+        "ssim",
+        "iterations",
+        "mse_history",
+        "timings_ms",
+        "solver",
+    ] {
+        assert!(!report[key].is_null(), "report.json lacks {key}");
+    }
+    assert_eq!(report["method"], "proposed");
+}
+
+#[test]
+fn sixteen_bit_grey_targets_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("grey16.png");
+    let image = image::ImageBuffer::from_fn(64, 48, |x, y| {
+        image::Luma([((x * 1000 + y * 300) % 65536) as u16])
+    });
+    image.save(&path).unwrap();
+    let target = simulate::load_target(&path).unwrap();
+    let resampled = simulate::resample(&target, 32, 24);
+    assert!(resampled.iter().all(|p| p[0] == p[1] && p[1] == p[2]));
+    assert!(resampled.iter().any(|p| p[0] > 100.0));
+}
+
+#[test]
+fn unreadable_and_empty_images_are_refused_with_their_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let corrupt = dir.path().join("corrupt.png");
+    let mut bytes = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png"),
+    )
+    .unwrap();
+    bytes.truncate(200);
+    std::fs::write(&corrupt, &bytes).unwrap();
+    let message = format!("{:#}", simulate::load_target(&corrupt).unwrap_err());
+    assert!(
+        message.contains("corrupt.png") && message.contains("not a readable image"),
+        "{message}"
+    );
+
+    let empty = dir.path().join("empty.png");
+    std::fs::write(&empty, b"").unwrap();
+    let message = format!("{:#}", simulate::load_target(&empty).unwrap_err());
+    assert!(message.contains("empty.png"), "{message}");
+
+    let missing = dir.path().join("missing.jpg");
+    let message = format!("{:#}", simulate::load_target(&missing).unwrap_err());
+    assert!(
+        message.contains("missing.jpg") && message.contains("cannot open"),
+        "{message}"
+    );
+}
+
+#[test]
+fn unknown_method_names_list_the_known_ones() {
+    let message = simulate::parse_method("best").unwrap_err().to_string();
+    assert!(
+        message.contains("`best`") && message.contains("direct, projection, proposed"),
+        "{message}"
+    );
+}
