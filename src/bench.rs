@@ -1,15 +1,19 @@
 //! `interreflect bench`: medians of the pipeline's hot steps on a scene, in a form that can
-//! be compared across runs and machines (`--json`).
+//! be compared across runs and machines (`--json`): form factors, a forward and a reverse
+//! RGB step, one iteration and a whole run of the `proposed` method.
 
 use anyhow::Result;
 use serde::Serialize;
 use std::time::Instant;
 
 use crate::model::Rgb;
+use crate::model::compensation::Method;
 use crate::model::progress::Progress;
 use crate::model::radiosity;
 use crate::pipeline::Prepared;
+use crate::reproduce;
 use crate::scene::{SceneFile, ShapeDef};
+use crate::simulate::Stage;
 
 /// Medians in milliseconds.
 #[derive(Clone, Debug, Serialize)]
@@ -28,6 +32,13 @@ pub struct BenchResult {
     pub forward_iterations: usize,
     /// One reverse step, three channels.
     pub reverse_rgb_ms: f64,
+    /// Median of the `proposed` method's iterations (a reverse step, a forward solve and an
+    /// LED fit each) on the embedded `camera` target.
+    pub proposed_iteration_ms: f64,
+    /// A whole `proposed` run (to the paper's stopping rule) on that target.
+    pub proposed_run_ms: f64,
+    /// Iterations of that run.
+    pub proposed_iterations: usize,
     /// Worker threads used.
     pub threads: usize,
 }
@@ -116,7 +127,27 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         }));
         iterations = outcome.expect("ran")?.1.iterations[1];
     }
+    let stage = Stage::new(prepared);
+    let target = reproduce::embedded_target("camera")?;
+    let method = Method::from_name("proposed").expect("known method");
+    let mut run_times = Vec::new();
+    let mut iteration_times = Vec::new();
+    let mut proposed_iterations = 0;
+    for _ in 0..repeats {
+        let simulation = stage.simulate(&target, &method, &Progress::new())?;
+        let timings = &simulation.solution.timings_ms;
+        run_times.push(timings.total);
+        iteration_times.extend(timings.per_iteration.iter().skip(1).copied());
+        proposed_iterations = simulation.solution.iterations;
+    }
     Ok(BenchResult {
+        proposed_iteration_ms: if iteration_times.is_empty() {
+            0.0
+        } else {
+            median(iteration_times)
+        },
+        proposed_run_ms: median(run_times),
+        proposed_iterations,
         scene: scene.name.clone(),
         patches: n,
         repeats,

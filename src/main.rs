@@ -240,6 +240,12 @@ fn run(cli: Cli) -> Result<()> {
                     result.forward_rgb_ms, result.forward_iterations
                 );
                 println!("reverse RGB     {:8.1} ms", result.reverse_rgb_ms);
+                println!(
+                    "proposed        {:8.1} ms per iteration, {:.1} ms per run ({} iterations, camera target)",
+                    result.proposed_iteration_ms,
+                    result.proposed_run_ms,
+                    result.proposed_iterations
+                );
             }
         }
     }

@@ -108,6 +108,15 @@ pub struct Study {
     pub summary: Vec<ScreenSummary>,
 }
 
+/// One of the six embedded target images by name.
+pub fn embedded_target(name: &str) -> Result<TargetImage> {
+    let (_, bytes) = IMAGES
+        .iter()
+        .find(|(n, _)| *n == name)
+        .with_context(|| format!("no embedded target called {name}"))?;
+    decode(name, bytes)
+}
+
 fn decode(name: &str, bytes: &[u8]) -> Result<TargetImage> {
     let image = image::load_from_memory(bytes).with_context(|| format!("embedded image {name}"))?;
     Ok(TargetImage {

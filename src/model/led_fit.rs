@@ -122,15 +122,28 @@ pub fn fit_weighted(
             iterations: 0,
         };
     }
-    let w = DMatrix::from_fn(k, n, |i, x| f64::from(weights[i * n + x]));
+    // Each LED lights a small part of the screen: the Gauss–Newton model is assembled
+    // from the non-negligible weights of each patch. Costs and the displayed pattern always
+    // use every weight.
+    let largest = weights.iter().fold(0.0f32, |m, &w| m.max(w.abs()));
+    let cutoff = 1e-7 * largest;
+    let lit_by: Vec<Vec<(usize, f64)>> = (0..n)
+        .map(|x| {
+            (0..k)
+                .filter_map(|i| {
+                    let w = weights[i * n + x];
+                    (w.abs() > cutoff).then_some((i, f64::from(w)))
+                })
+                .collect()
+        })
+        .collect();
     let mut damping = 1e-3;
     let mut iterations = 0;
     while iterations < options.max_iterations {
         iterations += 1;
-        // Gauss–Newton model: J = diag-per-channel slopes times W^T.
-        let mut scaled = w.clone();
-        let mut jt_res = DVector::zeros(k);
-        let mut column_weight = vec![0.0; n];
+        // Gauss–Newton model: J = per-channel slopes times W^T, J^T J = W diag(d) W^T.
+        let mut normal = DMatrix::<f64>::zeros(k, k);
+        let mut jt_res = DVector::<f64>::zeros(k);
         for x in 0..n {
             let mut d = 0.0;
             let mut g = 0.0;
@@ -140,16 +153,20 @@ pub fn fit_weighted(
                 d += weight * slope * slope;
                 g += weight * slope * (r[c][x] - wanted[c][x]);
             }
-            column_weight[x] = g;
-            let root = d.sqrt();
-            for i in 0..k {
-                scaled[(i, x)] *= root;
+            let leds = &lit_by[x];
+            for (p, &(i, wi)) in leds.iter().enumerate() {
+                jt_res[i] += wi * g;
+                let dwi = d * wi;
+                for &(j, wj) in &leds[p..] {
+                    normal[(i, j)] += dwi * wj;
+                }
             }
         }
         for i in 0..k {
-            jt_res[i] = (0..n).map(|x| w[(i, x)] * column_weight[x]).sum::<f64>();
+            for j in 0..i {
+                normal[(i, j)] = normal[(j, i)];
+            }
         }
-        let normal = &scaled * scaled.transpose();
         // Variables pinned at a bound by the gradient stay there this step.
         let free: Vec<usize> = (0..k)
             .filter(|&i| {

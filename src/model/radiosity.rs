@@ -193,15 +193,49 @@ pub fn forward(
     if let Some(b0) = initial {
         check_inputs(ff, reflectance, b0)?;
     }
-    let (b, mut report) = match ff.areas() {
-        Some(areas) => conjugate_gradient(ff, areas, reflectance, emission, initial, options)?,
-        None => bicgstab(ff, reflectance, emission, initial, options)?,
-    };
-    report.relative_residual = relative_residuals(ff, reflectance, emission, &b);
-    report.converged = report
-        .relative_residual
-        .iter()
-        .all(|&r| r <= options.tolerance);
+    // The recurrences' residuals can drift from the true one; the true residual is
+    // recomputed after each run, and a run that missed restarts from where it stopped.
+    const RUNS: usize = 3;
+    let mut start = initial.cloned();
+    let mut iterations = [0usize; 3];
+    let (mut b, mut report);
+    let mut run = 0;
+    loop {
+        let remaining = SolverOptions {
+            max_iterations: options.max_iterations
+                - iterations
+                    .iter()
+                    .max()
+                    .copied()
+                    .unwrap_or(0)
+                    .min(options.max_iterations),
+            ..*options
+        };
+        (b, report) = match ff.areas() {
+            Some(areas) => {
+                conjugate_gradient(ff, areas, reflectance, emission, start.as_ref(), &remaining)?
+            }
+            None => bicgstab(ff, reflectance, emission, start.as_ref(), &remaining)?,
+        };
+        for c in 0..3 {
+            iterations[c] += report.iterations[c];
+        }
+        report.relative_residual = relative_residuals(ff, reflectance, emission, &b);
+        report.converged = report
+            .relative_residual
+            .iter()
+            .all(|&r| r <= options.tolerance);
+        run += 1;
+        if report.converged
+            || run == RUNS
+            || remaining.max_iterations == 0
+            || report.iterations == [0; 3]
+        {
+            break;
+        }
+        start = Some(b.clone());
+    }
+    report.iterations = iterations;
     if let Some(channel) = report
         .relative_residual
         .iter()
@@ -276,10 +310,11 @@ fn conjugate_gradient(
     };
 
     let mut total = 0usize;
-    // Each restart recomputes the residual from scratch; a couple are plenty.
-    for restart in 0..4 {
+    // One run; `forward` checks the true residual and restarts from the result if the
+    // recurrence drifted.
+    {
         // From a zero start the residual is the right-hand side: no pass over F needed.
-        let zero_start = restart == 0 && initial.is_none();
+        let zero_start = initial.is_none();
         if !zero_start {
             operator(&y, &mut w, &mut u, &mut a_direction);
         }
@@ -293,9 +328,6 @@ fn conjugate_gradient(
             direction[c].copy_from_slice(&residual[c]);
             rr[c] = dot(&residual[c], &residual[c]);
             active[c] = !true_residual_ok(c, &residual[c]);
-        }
-        if !active.iter().any(|&a| a) {
-            break;
         }
         while active.iter().any(|&a| a) && total < options.max_iterations {
             operator(&direction, &mut w, &mut u, &mut a_direction);
@@ -330,9 +362,6 @@ fn conjugate_gradient(
                     direction[c][x] = residual[c][x] + beta * direction[c][x];
                 }
             }
-        }
-        if total >= options.max_iterations {
-            break;
         }
     }
     let b: Rgb = std::array::from_fn(|c| (0..n).map(|x| t[c][x] * y[c][x]).collect());

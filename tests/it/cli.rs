@@ -72,7 +72,13 @@ fn bench_json_has_the_comparable_keys() {
     assert!(ok, "{err}");
     let json: serde_json::Value = serde_json::from_str(&out).unwrap();
     assert_eq!(json["patches"], 96);
-    for key in ["form_factors_ms", "forward_rgb_ms", "reverse_rgb_ms"] {
+    for key in [
+        "form_factors_ms",
+        "forward_rgb_ms",
+        "reverse_rgb_ms",
+        "proposed_iteration_ms",
+        "proposed_run_ms",
+    ] {
         assert!(json[key].as_f64().unwrap() >= 0.0, "{key}");
     }
 }

@@ -317,6 +317,58 @@ mod tests {
     }
 
     #[test]
+    fn an_occluder_blocks_exactly_the_pairs_it_stands_between() {
+        use crate::geometry::CaveFaces;
+        use crate::visibility::{Occluder, OcclusionScene};
+        // The left and right faces of a 2 m CAVE, and a wall-high box between them up to
+        // 1 m: pairs of patches both below 1 m cannot see each other, pairs above can.
+        let table = PatchTable::build(&[Screen {
+            name: "cave".into(),
+            shape: ScreenShape::Cave {
+                width: 2.0,
+                height: 2.0,
+                depth: 2.0,
+                faces: CaveFaces {
+                    front: false,
+                    left: true,
+                    right: true,
+                    floor: false,
+                    ceiling: false,
+                },
+                patches_per_metre: 4.0,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let open = compute(&table, None, &Progress::new()).unwrap();
+        let scene = OcclusionScene::build(&[Occluder::Box {
+            min: DVec3::new(-0.2, -0.1, -2.5),
+            max: DVec3::new(0.2, 1.0, 0.5),
+        }])
+        .unwrap();
+        let shadowed = compute(&table, Some(&scene), &Progress::new()).unwrap();
+        let (left, right) = (
+            table.surfaces[0].patch_range(),
+            table.surfaces[1].patch_range(),
+        );
+        let (mut blocked, mut kept) = (0, 0);
+        for x in left {
+            for y in right.clone() {
+                assert!(open.get(x, y) > 0.0);
+                let (hx, hy) = (table.centres[x].y, table.centres[y].y);
+                if hx < 1.0 && hy < 1.0 {
+                    assert_eq!(shadowed.get(x, y), 0.0, "({x}, {y}) at heights {hx}, {hy}");
+                    assert_eq!(shadowed.get(y, x), 0.0);
+                    blocked += 1;
+                } else if hx > 1.0 && hy > 1.0 {
+                    assert_eq!(shadowed.get(x, y), open.get(x, y));
+                    kept += 1;
+                }
+            }
+        }
+        assert!(blocked > 0 && kept > 0);
+    }
+
+    #[test]
     fn flat_patches_do_not_see_their_own_plane() {
         let table = corner(1.0, 1.0, 4, 4);
         let ff = compute(&table, None, &Progress::new()).unwrap();
