@@ -3,7 +3,9 @@
 //! The crate is layered (see ARCHITECTURE.md): [`model`] is the Bevy-free numeric core (a
 //! crate of its own, so nothing in it can reach for Bevy); [`scene`] reads, validates and
 //! builds scene files into the model's types; [`pipeline`] runs the computations a scene
-//! needs; [`export`] and [`bench`] back the command line.
+//! needs and [`simulate`] the compensation methods on it; [`sim`] runs all of that as a Bevy
+//! plugin (with or without a window); [`export`], [`reproduce`] and [`bench`] back the
+//! command line.
 
 pub use interreflect_model as model;
 
@@ -12,4 +14,5 @@ pub mod export;
 pub mod pipeline;
 pub mod reproduce;
 pub mod scene;
+pub mod sim;
 pub mod simulate;

@@ -10,7 +10,7 @@ use interreflect::model::compensation::{Method, UpdateRule};
 use interreflect::model::progress::Progress;
 use interreflect::pipeline::{self, Prepared};
 use interreflect::scene::{self, Installation};
-use interreflect::simulate::{self, Stage};
+use interreflect::simulate;
 use interreflect::{bench, export, reproduce};
 
 #[derive(Parser)]
@@ -188,9 +188,11 @@ fn run(cli: Cli) -> Result<()> {
         } => {
             let method = proposed.apply(simulate::parse_method(&method)?)?;
             let image = simulate::load_target(&target)?;
-            let installation = load(Some(&scene))?;
-            let stage = Stage::new(prepare(installation)?);
-            let simulation = stage.simulate(&image, &method, &Progress::new())?;
+            let (file, origin) = scene::load_or_default(Some(&scene))?;
+            // Validate before starting the app, so a bad scene fails with its own message.
+            file.build(&origin)?;
+            let (stage, simulation) =
+                interreflect::sim::headless::simulate(file, &origin, image.clone(), method)?;
             simulate::write_outputs(&stage, &simulation, &out)?;
             let s = &simulation.solution;
             println!(

@@ -3,6 +3,7 @@
 //! for now; the Bevy simulation plugin runs the same functions as systems.
 
 use anyhow::Result;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::model::form_factor::FormFactors;
@@ -16,8 +17,8 @@ use crate::scene::Installation;
 pub struct Prepared {
     /// The validated scene.
     pub installation: Installation,
-    /// Form factors.
-    pub form_factors: FormFactors,
+    /// Form factors (shared: the ECS keeps them across changes that leave geometry alone).
+    pub form_factors: Arc<FormFactors>,
     /// `G_x` per projector.
     pub gains: Vec<Vec<f64>>,
     /// `w_kx`, K x N row-major.
@@ -30,17 +31,29 @@ impl Prepared {
     /// Runs the pipeline up to the LED influence.
     pub fn new(installation: Installation, progress: &Progress) -> Result<Self> {
         let start = Instant::now();
-        let form_factors = installation.form_factors(progress)?;
-        let form_factor_time = start.elapsed();
+        let form_factors = Arc::new(installation.form_factors(progress)?);
+        Ok(Self::with_form_factors(
+            installation,
+            form_factors,
+            start.elapsed(),
+        ))
+    }
+
+    /// Completes the pipeline with form factors computed before (for the same geometry).
+    pub fn with_form_factors(
+        installation: Installation,
+        form_factors: Arc<FormFactors>,
+        form_factor_time: Duration,
+    ) -> Self {
         let gains = installation.gains();
         let led_weights = installation.led_influence();
-        Ok(Self {
+        Self {
             installation,
             form_factors,
             gains,
             led_weights,
             form_factor_time,
-        })
+        }
     }
 
     /// Sum of all projectors' gains per patch.

@@ -4,6 +4,7 @@
 mod cli;
 mod export;
 mod scene_errors;
+mod sim;
 mod simulate;
 mod study;
 

@@ -1,0 +1,89 @@
+//! The ECS simulation headless: what re-runs after which change, results in the
+//! components, and agreement with the direct (non-ECS) path.
+
+use bevy::prelude::*;
+use std::time::Duration;
+
+use interreflect::model::compensation::Method;
+use interreflect::model::progress::Progress;
+use interreflect::pipeline::Prepared;
+use interreflect::scene;
+use interreflect::sim::{PhcPatch, Projector, Screen, SimStatus, UvLed, headless};
+use interreflect::simulate::{self, Stage};
+
+use crate::small_corner_text;
+
+fn camera() -> simulate::TargetImage {
+    simulate::load_target(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png"),
+    )
+    .unwrap()
+}
+
+fn runs(app: &App) -> (u64, u64) {
+    let status = app.world().resource::<SimStatus>();
+    (status.form_factor_runs, status.solve_runs)
+}
+
+#[test]
+fn changes_rerun_exactly_what_they_invalidate() {
+    let file = scene::parse(&small_corner_text(), "small").unwrap();
+    let mut app = headless::app();
+    headless::load(
+        &mut app,
+        file,
+        "small",
+        camera(),
+        Method::from_name("proposed").unwrap(),
+    );
+    let (stage, first) = headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
+    assert_eq!(runs(&app), (1, 1));
+
+    // Results land in the components: one PhcPatch per patch, one UvLed per LED.
+    let world = app.world_mut();
+    let mut patches: Vec<PhcPatch> = world.query::<&PhcPatch>().iter(world).copied().collect();
+    patches.sort_by_key(|p| p.index);
+    assert_eq!(patches.len(), 96);
+    for p in &patches {
+        let expected = first.solution.radiosity[1][p.index] * 255.0 / stage.white;
+        assert!((f64::from(p.radiosity[1]) - expected).abs() < 1e-3 * expected.max(1.0));
+    }
+    let world = app.world_mut();
+    let leds = world.query::<&UvLed>().iter(world).count();
+    assert_eq!(leds, 120);
+
+    // A projector's gamma: the optimisation runs again, the form factors do not.
+    let world = app.world_mut();
+    let mut projector = world.query::<&mut Projector>().single_mut(world).unwrap();
+    projector.def.gamma = 2.4;
+    let (_, second) = headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
+    assert_eq!(runs(&app), (1, 2));
+    assert_ne!(first.solution.mse, second.solution.mse);
+
+    // Moving a screen: both.
+    let world = app.world_mut();
+    let mut screen = world.query::<&mut Screen>().single_mut(world).unwrap();
+    screen.def.rotation_deg[0] += 10.0;
+    headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
+    assert_eq!(runs(&app), (2, 3));
+}
+
+#[test]
+fn the_headless_app_and_the_direct_path_give_the_same_numbers() {
+    let text = small_corner_text();
+    let file = scene::parse(&text, "small").unwrap();
+    let method = Method::from_name("proposed").unwrap();
+    let (stage, via_ecs) = headless::simulate(file.clone(), "small", camera(), method).unwrap();
+    let direct_stage =
+        Stage::new(Prepared::new(file.build("small").unwrap(), &Progress::new()).unwrap());
+    let direct = direct_stage
+        .simulate(&camera(), &method, &Progress::new())
+        .unwrap();
+    assert_eq!(stage.white, direct_stage.white);
+    assert_eq!(via_ecs.solution.mse_history, direct.solution.mse_history);
+    assert_eq!(via_ecs.solution.led_values, direct.solution.led_values);
+    assert_eq!(via_ecs.ssim, direct.ssim);
+    for c in 0..3 {
+        assert_eq!(via_ecs.solution.radiosity[c], direct.solution.radiosity[c]);
+    }
+}
