@@ -16,3 +16,4 @@ pub mod reproduce;
 pub mod scene;
 pub mod sim;
 pub mod simulate;
+pub mod view;

@@ -20,8 +20,8 @@ use interreflect::{bench, export, reproduce};
     about = "Inter-reflection compensation for immersive projection screens",
     long_about = "Inter-reflection compensation for immersive projection screens: radiosity, \
                   reverse radiosity and photochromic reflectance modulation.\n\n\
-                  Without a command, computes the embedded default scene (the paper's corner) \
-                  and prints a summary."
+                  Without a command, opens the viewer on the embedded default scene (the \
+                  paper's corner)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -30,7 +30,30 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Compute a scene (default: the embedded corner) and print a summary.
+    /// Open the 3D viewer (the default command).
+    View {
+        /// Scene file (default: the embedded corner).
+        scene: Option<PathBuf>,
+        /// Target image (default: the embedded camera image).
+        #[arg(long)]
+        target: Option<PathBuf>,
+        /// direct, projection or proposed.
+        #[arg(long, default_value = "proposed")]
+        method: String,
+        /// viewer, orbit, walk or compare.
+        #[arg(long, default_value = "orbit")]
+        camera: String,
+        /// Hide the panels.
+        #[arg(long)]
+        hide_ui: bool,
+        /// With --screenshot: frames to render once the solution is shown.
+        #[arg(long, default_value_t = 5)]
+        frames: u32,
+        /// Save a screenshot after --frames frames and exit.
+        #[arg(long)]
+        screenshot: Option<PathBuf>,
+    },
+    /// Compute a scene (default: the embedded corner) headless and print a summary.
     Run {
         /// Scene file (RON).
         scene: Option<PathBuf>,
@@ -135,7 +158,50 @@ fn main() {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    match cli.command.unwrap_or(Command::Run { scene: None }) {
+    let default = Command::View {
+        scene: None,
+        target: None,
+        method: "proposed".into(),
+        camera: "orbit".into(),
+        hide_ui: false,
+        frames: 5,
+        screenshot: None,
+    };
+    match cli.command.unwrap_or(default) {
+        Command::View {
+            scene,
+            target,
+            method,
+            camera,
+            hide_ui,
+            frames,
+            screenshot,
+        } => {
+            let method = simulate::parse_method(&method)?;
+            let camera = interreflect::view::CameraMode::from_name(&camera).with_context(|| {
+                format!("unknown camera `{camera}`; choose one of: viewer, orbit, walk, compare")
+            })?;
+            let target = match target {
+                Some(path) => simulate::load_target(&path)?,
+                None => reproduce::embedded_target("camera")?,
+            };
+            let (file, origin) = scene::load_or_default(scene.as_deref())?;
+            file.build(&origin)?;
+            let exit = interreflect::view::run(interreflect::view::ViewOptions {
+                scene: file,
+                origin,
+                path: scene,
+                target,
+                method,
+                camera,
+                hide_ui,
+                frames,
+                screenshot,
+            });
+            if let bevy::app::AppExit::Error(code) = exit {
+                anyhow::bail!("the viewer stopped with an error (code {code})");
+            }
+        }
         Command::Run { scene } => {
             let installation = load(scene.as_deref())?;
             let prepared = prepare(installation)?;

@@ -244,6 +244,7 @@ fn scaled(field: &Rgb, factor: f64) -> Rgb {
 }
 
 /// The outcome of one simulation.
+#[derive(Clone)]
 pub struct Simulation {
     /// The target's name.
     pub target_name: String,

@@ -21,6 +21,9 @@
 //! Nothing here renders or opens windows: the plugin runs with `MinimalPlugins` (that is
 //! how the command line uses it, see [`headless`]) as well as inside the viewer.
 
+// Bevy systems take their world access as parameters; long signatures are the norm there.
+#![allow(clippy::type_complexity, clippy::too_many_arguments)]
+
 pub mod headless;
 
 use bevy::prelude::*;
@@ -61,6 +64,8 @@ impl Plugin for SimPlugin {
             .init_resource::<SimResults>()
             .init_resource::<SimTasks>()
             .init_resource::<MethodChoice>()
+            .init_resource::<Rerun>()
+            .init_resource::<CompareMethods>()
             .add_message::<LoadScene>()
             .add_message::<SolutionReady>()
             .configure_sets(
@@ -197,6 +202,14 @@ impl Default for MethodChoice {
     }
 }
 
+/// Bumped to run the method again with nothing changed.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Rerun(pub u64);
+
+/// Also run `direct` and `projection` beside the chosen method (the comparison view).
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CompareMethods(pub bool);
+
 /// What the simulation is doing, for the UI and for tests.
 #[derive(Resource, Clone, Debug, Default)]
 pub struct SimStatus {
@@ -236,6 +249,8 @@ pub struct SimResults {
     pub stage: Option<Arc<Stage>>,
     /// The last solution.
     pub simulation: Option<Arc<Simulation>>,
+    /// With [`CompareMethods`]: direct, projection only and proposed, in that order.
+    pub comparison: Vec<Arc<Simulation>>,
 }
 
 /// What the form factors depend on.
@@ -261,9 +276,11 @@ struct SolveKey {
     target: String,
     target_pixels: usize,
     method: Method,
+    rerun: u64,
+    compare: bool,
 }
 
-type SolveOutput = anyhow::Result<(Stage, Simulation)>;
+type SolveOutput = anyhow::Result<(Stage, Simulation, Vec<Simulation>)>;
 
 #[derive(Resource, Default)]
 struct SimTasks {
@@ -457,6 +474,8 @@ fn run_solve(
     mut status: ResMut<SimStatus>,
     mut results: ResMut<SimResults>,
     method: Res<MethodChoice>,
+    rerun: Res<Rerun>,
+    compare: Res<CompareMethods>,
     targets: Query<&Target>,
 ) {
     let Some(scene) = status.scene.clone() else {
@@ -476,6 +495,8 @@ fn run_solve(
         target: target.image.name.clone(),
         target_pixels: target.image.pixels.len(),
         method: method.0,
+        rerun: rerun.0,
+        compare: compare.0,
     };
     if let Some((task_key, task, _, started)) = &mut tasks.solve {
         if *task_key == key {
@@ -488,9 +509,10 @@ fn run_solve(
             status.solve_progress = None;
             status.last_solve_time = Some(started.elapsed());
             match outcome {
-                Ok((stage, simulation)) => {
+                Ok((stage, simulation, comparison)) => {
                     results.stage = Some(Arc::new(stage));
                     results.simulation = Some(Arc::new(simulation));
+                    results.comparison = comparison.into_iter().map(Arc::new).collect();
                     status.error = None;
                 }
                 Err(error) => status.error = Some(format!("{error:#}")),
@@ -509,12 +531,24 @@ fn run_solve(
     let task_progress = progress.clone();
     let image = target.image.clone();
     let chosen = method.0;
+    let with_comparison = compare.0;
     let task = AsyncComputeTaskPool::get().spawn(async move {
         let installation = scene.build(&scene.name)?;
         let prepared = Prepared::with_form_factors(installation, form_factors, Duration::ZERO);
         let stage = Stage::new(prepared);
         let simulation = stage.simulate(&image, &chosen, &task_progress)?;
-        Ok((stage, simulation))
+        let mut comparison = Vec::new();
+        if with_comparison {
+            for name in ["direct", "projection", "proposed"] {
+                let method = Method::from_name(name).expect("known method");
+                comparison.push(if method.name() == chosen.name() {
+                    simulation.clone()
+                } else {
+                    stage.simulate(&image, &method, &Progress::new())?
+                });
+            }
+        }
+        Ok((stage, simulation, comparison))
     });
     status.solve_runs += 1;
     status.solve_progress = Some(progress.clone());

@@ -40,7 +40,7 @@ fn check_accepts_the_shipped_scenes_and_refuses_a_broken_one() {
 
 #[test]
 fn default_run_summarises_the_embedded_corner() {
-    let (ok, out, err) = interreflect(&[]);
+    let (ok, out, err) = interreflect(&["run"]);
     assert!(ok, "{err}");
     assert!(out.contains("5040"), "{out}");
     assert!(out.contains("inter-reflection adds"), "{out}");

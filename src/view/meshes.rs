@@ -1,0 +1,249 @@
+//! Screen meshes coloured by a per-patch quantity.
+//!
+//! Each surface becomes a grid mesh with two vertices per patch along each direction; a
+//! vertex's colour is the per-patch field interpolated at its surface point exactly as
+//! `simulate`'s renderer does (bilinear between patch centres), and the GPU interpolates
+//! between vertices, so shading is smooth across patches.
+
+use bevy::asset::RenderAssetUsages;
+use bevy::camera::visibility::RenderLayers;
+use bevy::mesh::{Indices, PrimitiveTopology};
+use bevy::prelude::*;
+use std::sync::Arc;
+
+use crate::model::Rgb;
+use crate::model::render::{self, Hit};
+use crate::sim::SimResults;
+use crate::simulate::{self, Simulation, Stage};
+
+use super::ViewSettings;
+use super::cameras::CameraMode;
+
+/// Vertices per patch edge, minus one.
+const SUBDIVISION: u32 = 2;
+
+/// What the screens are coloured by.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Quantity {
+    /// The radiosity the viewer perceives (0–255 as in `perceived.png`).
+    #[default]
+    Perceived,
+    /// The target radiosity.
+    Target,
+    /// Photochromic reflectance.
+    Reflectance,
+    /// UV illuminance from the LEDs (normalised to its maximum).
+    Uv,
+    /// Projector input.
+    ProjectorInput,
+    /// Red where brighter than the target, green where darker.
+    Difference,
+    /// Pseudo-colour (viridis) of the perceived luminance.
+    PseudoColour,
+}
+
+impl Quantity {
+    /// Every quantity, in menu order.
+    pub const ALL: [Quantity; 7] = [
+        Quantity::Perceived,
+        Quantity::Target,
+        Quantity::Reflectance,
+        Quantity::Uv,
+        Quantity::ProjectorInput,
+        Quantity::Difference,
+        Quantity::PseudoColour,
+    ];
+
+    /// Menu label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Quantity::Perceived => "perceived radiosity",
+            Quantity::Target => "target",
+            Quantity::Reflectance => "reflectance",
+            Quantity::Uv => "UV illuminance",
+            Quantity::ProjectorInput => "projector input",
+            Quantity::Difference => "difference to target",
+            Quantity::PseudoColour => "pseudo-colour",
+        }
+    }
+}
+
+/// A mesh showing one surface; `slot` is the comparison column (`None`: the main view).
+#[derive(Component, Clone, Copy, Debug)]
+pub struct ScreenMesh {
+    surface: usize,
+    slot: Option<usize>,
+}
+
+#[derive(Default)]
+pub struct BuiltFor {
+    stage: Option<Arc<Stage>>,
+    compare: bool,
+}
+
+pub fn rebuild_meshes(
+    mut commands: Commands,
+    results: Res<SimResults>,
+    settings: Res<ViewSettings>,
+    existing: Query<Entity, With<ScreenMesh>>,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+    mut built: Local<BuiltFor>,
+) {
+    let Some(stage) = &results.stage else {
+        return;
+    };
+    let compare = settings.camera == CameraMode::Compare;
+    if built.stage.as_ref().is_some_and(|s| Arc::ptr_eq(s, stage)) && built.compare == compare {
+        return;
+    }
+    for entity in &existing {
+        commands.entity(entity).despawn();
+    }
+    let material = materials.add(StandardMaterial {
+        base_color: Color::WHITE,
+        unlit: true,
+        cull_mode: None,
+        ..default()
+    });
+    let slots: Vec<Option<usize>> = if compare {
+        vec![Some(0), Some(1), Some(2)]
+    } else {
+        vec![None]
+    };
+    let patches = &stage.prepared.installation.patches;
+    for slot in slots {
+        for (surface, grid) in patches.surfaces.iter().enumerate() {
+            let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
+            let mut positions = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
+            let mut normals = Vec::with_capacity(positions.capacity());
+            for j in 0..=nv {
+                for i in 0..=nu {
+                    let p = grid
+                        .surface
+                        .point(f64::from(i) / f64::from(nu), f64::from(j) / f64::from(nv));
+                    positions.push(p.position.as_vec3().to_array());
+                    normals.push(p.normal.as_vec3().to_array());
+                }
+            }
+            let mut indices = Vec::with_capacity((6 * nu * nv) as usize);
+            for j in 0..nv {
+                for i in 0..nu {
+                    let a = j * (nu + 1) + i;
+                    let (b, c, d) = (a + 1, a + nu + 2, a + nu + 1);
+                    indices.extend_from_slice(&[a, b, c, a, c, d]);
+                }
+            }
+            let colours = vec![[0.0f32, 0.0, 0.0, 1.0]; positions.len()];
+            let mesh = Mesh::new(
+                PrimitiveTopology::TriangleList,
+                RenderAssetUsages::default(),
+            )
+            .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+            .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
+            .with_inserted_attribute(Mesh::ATTRIBUTE_COLOR, colours)
+            .with_inserted_indices(Indices::U32(indices));
+            let layer = slot.map_or(0, |s| s + 1);
+            commands.spawn((
+                Name::new(format!("mesh of {}", grid.name)),
+                Mesh3d(meshes.add(mesh)),
+                MeshMaterial3d(material.clone()),
+                Transform::IDENTITY,
+                RenderLayers::layer(layer),
+                ScreenMesh { surface, slot },
+            ));
+        }
+    }
+    built.stage = Some(stage.clone());
+    built.compare = compare;
+}
+
+fn scaled(field: &Rgb, factor: f64) -> Rgb {
+    std::array::from_fn(|c| field[c].iter().map(|v| v * factor).collect())
+}
+
+/// The display fields (0–255) of a quantity: the main one and, for the difference, the
+/// target to compare with.
+fn fields(stage: &Stage, simulation: &Simulation, quantity: Quantity) -> (Rgb, Option<Rgb>) {
+    let solution = &simulation.solution;
+    let scale = 255.0 / stage.white;
+    match quantity {
+        Quantity::Perceived | Quantity::PseudoColour => (scaled(&solution.radiosity, scale), None),
+        Quantity::Target => (scaled(&simulation.target, scale), None),
+        Quantity::Reflectance => (scaled(&solution.reflectance, 255.0), None),
+        Quantity::Uv => {
+            let peak = solution.uv.iter().cloned().fold(0.0, f64::max).max(1e-12);
+            (
+                std::array::from_fn(|_| solution.uv.iter().map(|l| 255.0 * l / peak).collect()),
+                None,
+            )
+        }
+        Quantity::ProjectorInput => (scaled(&solution.projector_input, 255.0), None),
+        Quantity::Difference => (
+            scaled(&solution.radiosity, scale),
+            Some(scaled(&simulation.target, scale)),
+        ),
+    }
+}
+
+pub fn recolour_meshes(
+    results: Res<SimResults>,
+    settings: Res<ViewSettings>,
+    screen_meshes: Query<(&ScreenMesh, &Mesh3d)>,
+    added: Query<(), Added<ScreenMesh>>,
+    mut meshes: ResMut<Assets<Mesh>>,
+) {
+    if !(results.is_changed() || settings.is_changed() || !added.is_empty()) {
+        return;
+    }
+    let (Some(stage), Some(simulation)) = (&results.stage, &results.simulation) else {
+        return;
+    };
+    let patches = &stage.prepared.installation.patches;
+    let main = fields(stage, simulation, settings.quantity);
+    let compared: Vec<(Rgb, Option<Rgb>)> = results
+        .comparison
+        .iter()
+        .map(|s| fields(stage, s, settings.quantity))
+        .collect();
+    for (screen_mesh, handle) in &screen_meshes {
+        let (field, reference) = match screen_mesh.slot {
+            None => &main,
+            Some(slot) => match compared.get(slot) {
+                Some(f) => f,
+                None => &main,
+            },
+        };
+        let grid = &patches.surfaces[screen_mesh.surface];
+        let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
+        let mut colours = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
+        for j in 0..=nv {
+            for i in 0..=nu {
+                let hit = Hit {
+                    surface: screen_mesh.surface as u32,
+                    u: f64::from(i) / f64::from(nu),
+                    v: f64::from(j) / f64::from(nv),
+                };
+                let value = render::sample(patches, field, &hit);
+                let shown = match (settings.quantity, reference) {
+                    (Quantity::Difference, Some(target)) => simulate::difference_image(
+                        &[value],
+                        &[render::sample(patches, target, &hit)],
+                    )[0],
+                    (Quantity::PseudoColour, _) => simulate::pseudo_colour(&[value])[0],
+                    _ => value,
+                };
+                let c = Color::srgb(
+                    (shown[0] / 255.0).clamp(0.0, 1.0) as f32,
+                    (shown[1] / 255.0).clamp(0.0, 1.0) as f32,
+                    (shown[2] / 255.0).clamp(0.0, 1.0) as f32,
+                )
+                .to_linear();
+                colours.push([c.red, c.green, c.blue, 1.0]);
+            }
+        }
+        if let Some(mut mesh) = meshes.get_mut(&handle.0) {
+            mesh.insert_attribute(Mesh::ATTRIBUTE_COLOR, colours);
+        }
+    }
+}

@@ -1,0 +1,367 @@
+//! The 3D viewer: the simulation's results drawn on the screens, seen from the viewer's
+//! pose, walked through, orbited or compared method by method, with egui panels to edit
+//! the installation while the simulation keeps up in the background.
+//!
+//! # The view, stage by stage ([`ViewSet`])
+//!
+//! 1. [`ViewSet::Input`] — camera controls (walk, orbit) and LED picking read the input.
+//! 2. [`ViewSet::Meshes`] — when the lit scene changes, one mesh per surface (and per
+//!    method in the comparison view) is built; when the solution or the shown quantity
+//!    changes, their vertex colours are refilled from the per-patch fields.
+//! 3. [`ViewSet::Overlay`] — gizmos for the projectors' frusta, the LEDs and the viewer.
+//! 4. [`ViewSet::Automation`] — hot reload of the scene file, and for `--screenshot` the
+//!    frame counting, the capture and the exit.
+//!
+//! The panels run in bevy_egui's pass ([`ui`]). Colours are shown as computed: unlit
+//! materials, no tonemapping, vertex colours converted from the 0–255 display scale as
+//! sRGB, so a pixel shows the value `simulate` writes into its PNGs.
+
+// Bevy systems take their world access as parameters; long signatures are the norm there.
+#![allow(clippy::type_complexity, clippy::too_many_arguments)]
+
+mod cameras;
+mod meshes;
+mod overlay;
+pub mod ui;
+
+use bevy::prelude::*;
+use std::path::PathBuf;
+use std::time::SystemTime;
+
+use crate::sim::{LoadScene, SimSet, SimStatus};
+
+pub use ui::UiState;
+
+pub use cameras::CameraMode;
+pub use meshes::Quantity;
+
+/// The view's stages, after the simulation's.
+#[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ViewSet {
+    /// Camera controls and picking.
+    Input,
+    /// Screen meshes and their colours.
+    Meshes,
+    /// Gizmos.
+    Overlay,
+    /// Hot reload, screenshots, frame counting.
+    Automation,
+}
+
+/// What the view shows and how.
+#[derive(Resource, Clone, Debug, PartialEq)]
+pub struct ViewSettings {
+    /// The quantity the screens are coloured by.
+    pub quantity: Quantity,
+    /// The active camera.
+    pub camera: CameraMode,
+    /// Hide the panels (for screenshots and demos).
+    pub hide_ui: bool,
+    /// Draw projector frusta, LEDs and the viewer pose.
+    pub overlays: bool,
+    /// Walk-through speed, metres per second.
+    pub walk_speed: f32,
+}
+
+impl Default for ViewSettings {
+    fn default() -> Self {
+        Self {
+            quantity: Quantity::Perceived,
+            camera: CameraMode::Orbit,
+            hide_ui: false,
+            overlays: true,
+            walk_speed: 0.5,
+        }
+    }
+}
+
+/// The scene file shown, watched for changes on disk.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct SceneFileWatch {
+    /// The file (`None` for the embedded default).
+    pub path: Option<PathBuf>,
+    /// Its modification time when last loaded.
+    pub modified: Option<SystemTime>,
+    /// Seconds since the last check.
+    pub since_check: f32,
+}
+
+/// Render a number of frames after the first solution, save a screenshot, exit.
+#[derive(Resource, Clone, Debug)]
+pub struct ScreenshotRequest {
+    /// Where to save it.
+    pub path: PathBuf,
+    /// Frames to render after the first solution is shown.
+    pub frames: u32,
+    /// Frames rendered so far after the solution.
+    pub counted: u32,
+    /// Whether the capture was requested.
+    pub requested: bool,
+    /// Frames waited after the request.
+    pub waited: u32,
+}
+
+/// Frame times while the simulation works, for the closing note and the UI.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct FrameTimes {
+    /// Seconds per frame of frames during which a task was running.
+    pub busy: Vec<f32>,
+    /// Seconds per frame of idle frames.
+    pub idle: Vec<f32>,
+}
+
+/// Adds the viewer: meshes, cameras, overlays, panels, hot reload, screenshots.
+pub struct ViewPlugin;
+
+impl Plugin for ViewPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_resource::<ViewSettings>()
+            .init_resource::<SceneFileWatch>()
+            .init_resource::<FrameTimes>()
+            .init_resource::<cameras::CameraRig>()
+            .insert_resource(ClearColor(Color::srgb(0.05, 0.05, 0.06)))
+            .configure_sets(
+                Update,
+                (
+                    ViewSet::Input,
+                    ViewSet::Meshes,
+                    ViewSet::Overlay,
+                    ViewSet::Automation,
+                )
+                    .chain()
+                    .after(SimSet::Publish),
+            )
+            .add_systems(Startup, cameras::spawn_cameras)
+            .add_systems(
+                Update,
+                (
+                    cameras::apply_camera_mode,
+                    cameras::walk,
+                    cameras::orbit,
+                    cameras::frame_viewer,
+                )
+                    .chain()
+                    .in_set(ViewSet::Input),
+            )
+            .add_systems(
+                Update,
+                (meshes::rebuild_meshes, meshes::recolour_meshes)
+                    .chain()
+                    .in_set(ViewSet::Meshes),
+            )
+            .add_systems(Update, overlay::draw_overlays.in_set(ViewSet::Overlay))
+            .add_systems(
+                Update,
+                (
+                    watch_scene_file,
+                    sync_comparison,
+                    record_frame_times,
+                    take_screenshot,
+                )
+                    .in_set(ViewSet::Automation),
+            )
+            .add_systems(bevy_egui::EguiPrimaryContextPass, ui::panels);
+    }
+}
+
+/// What `interreflect view` opens.
+pub struct ViewOptions {
+    /// The scene.
+    pub scene: crate::scene::SceneFile,
+    /// Where it came from.
+    pub origin: String,
+    /// The file to watch for changes (`None` for the embedded scene).
+    pub path: Option<PathBuf>,
+    /// The target image.
+    pub target: crate::simulate::TargetImage,
+    /// The method.
+    pub method: crate::model::compensation::Method,
+    /// The camera.
+    pub camera: CameraMode,
+    /// Hide the panels.
+    pub hide_ui: bool,
+    /// With `screenshot`: frames to render after the first solution.
+    pub frames: u32,
+    /// Save a screenshot there and exit.
+    pub screenshot: Option<PathBuf>,
+}
+
+/// Opens the viewer window and runs until it is closed (or the screenshot is taken).
+pub fn run(options: ViewOptions) -> AppExit {
+    use bevy::window::WindowResolution;
+    let resolution = if options.camera == CameraMode::Viewer {
+        options.scene.viewer.resolution
+    } else {
+        (1280, 720)
+    };
+    let mut app = App::new();
+    app.add_plugins(
+        DefaultPlugins
+            .set(WindowPlugin {
+                primary_window: Some(Window {
+                    title: format!("interreflect — {}", options.scene.name),
+                    resolution: WindowResolution::new(resolution.0, resolution.1)
+                        .with_scale_factor_override(1.0),
+                    resizable: options.screenshot.is_none(),
+                    ..default()
+                }),
+                ..default()
+            })
+            .set(bevy::render::RenderPlugin {
+                synchronous_pipeline_compilation: true,
+                ..default()
+            }),
+    )
+    .add_plugins((
+        bevy_egui::EguiPlugin::default(),
+        crate::sim::SimPlugin,
+        ViewPlugin,
+    ))
+    .insert_resource(ViewSettings {
+        camera: options.camera,
+        hide_ui: options.hide_ui,
+        ..default()
+    })
+    .insert_resource(SceneFileWatch {
+        modified: options
+            .path
+            .as_ref()
+            .and_then(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok()),
+        path: options.path.clone(),
+        since_check: 0.0,
+    });
+    if let Some(path) = options.screenshot {
+        app.insert_resource(ScreenshotRequest {
+            path,
+            frames: options.frames.max(1),
+            counted: 0,
+            requested: false,
+            waited: 0,
+        });
+    }
+    crate::sim::headless::load(
+        &mut app,
+        options.scene,
+        &options.origin,
+        options.target,
+        options.method,
+    );
+    app.run()
+}
+
+fn sync_comparison(settings: Res<ViewSettings>, mut compare: ResMut<crate::sim::CompareMethods>) {
+    let wanted = settings.camera == CameraMode::Compare;
+    if compare.0 != wanted {
+        compare.0 = wanted;
+    }
+}
+
+fn watch_scene_file(
+    time: Res<Time>,
+    mut watch: ResMut<SceneFileWatch>,
+    mut loads: MessageWriter<LoadScene>,
+    mut status: ResMut<SimStatus>,
+) {
+    watch.since_check += time.delta_secs();
+    if watch.since_check < 0.5 {
+        return;
+    }
+    watch.since_check = 0.0;
+    let Some(path) = watch.path.clone() else {
+        return;
+    };
+    let Ok(modified) = std::fs::metadata(&path).and_then(|m| m.modified()) else {
+        return;
+    };
+    if watch.modified == Some(modified) {
+        return;
+    }
+    watch.modified = Some(modified);
+    match crate::scene::load(&path) {
+        Ok(scene) => {
+            loads.write(LoadScene {
+                scene,
+                origin: path.display().to_string(),
+            });
+        }
+        // Keep what is shown; say why the edit was not taken.
+        Err(error) => status.error = Some(error.to_string()),
+    }
+}
+
+fn record_frame_times(time: Res<Time>, status: Res<SimStatus>, mut times: ResMut<FrameTimes>) {
+    let dt = time.delta_secs();
+    if dt <= 0.0 {
+        return;
+    }
+    if status.idle() {
+        times.idle.push(dt);
+    } else {
+        times.busy.push(dt);
+    }
+}
+
+fn take_screenshot(
+    mut commands: Commands,
+    request: Option<ResMut<ScreenshotRequest>>,
+    status: Res<SimStatus>,
+    times: Res<FrameTimes>,
+    mut exit: MessageWriter<AppExit>,
+) {
+    let Some(mut request) = request else {
+        return;
+    };
+    if status.solutions == 0 || !status.idle() {
+        if let Some(error) = &status.error
+            && status.idle()
+        {
+            error!("{error}");
+            exit.write(AppExit::error());
+        }
+        return;
+    }
+    if !request.requested {
+        request.counted += 1;
+        if request.counted >= request.frames {
+            request.requested = true;
+            commands
+                .spawn(bevy::render::view::screenshot::Screenshot::primary_window())
+                .observe(bevy::render::view::screenshot::save_to_disk(
+                    request.path.clone(),
+                ));
+        }
+        return;
+    }
+    request.waited += 1;
+    // The capture arrives a few frames after the request; give it time to be written.
+    if request.waited > 3 && request.path.exists() {
+        report_frame_times(&times);
+        exit.write(AppExit::Success);
+    } else if request.waited > 600 {
+        error!("the screenshot {} never arrived", request.path.display());
+        exit.write(AppExit::error());
+    }
+}
+
+/// Logs median and worst frame times, busy (a task running) and idle.
+pub fn report_frame_times(times: &FrameTimes) {
+    let stats = |v: &[f32]| {
+        if v.is_empty() {
+            return "no frames".to_string();
+        }
+        let mut sorted = v.to_vec();
+        sorted.sort_by(f32::total_cmp);
+        format!(
+            "{} frames, median {:.1} ms, 95th percentile {:.1} ms, worst {:.1} ms",
+            sorted.len(),
+            1e3 * sorted[sorted.len() / 2],
+            1e3 * sorted[(sorted.len() * 95 / 100).min(sorted.len() - 1)],
+            1e3 * sorted[sorted.len() - 1]
+        )
+    };
+    info!(
+        "frame times while the simulation worked: {}",
+        stats(&times.busy)
+    );
+    info!("frame times while idle: {}", stats(&times.idle));
+}

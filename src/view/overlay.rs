@@ -1,0 +1,129 @@
+//! Gizmos: each projector's frustum, the UV LEDs behind the screens (brighter the harder
+//! they are driven), and the viewer's pose.
+
+use bevy::prelude::*;
+
+use crate::scene::{ProjectionDef, ProjectorDef, ViewerDef};
+use crate::sim::{Projector, UvLed, Viewer};
+
+use super::ViewSettings;
+use super::cameras::CameraMode;
+
+fn v3(a: [f64; 3]) -> Vec3 {
+    Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32)
+}
+
+/// The four corners of a pinhole's image at `distance` along its axis.
+fn frustum_corners(
+    position: Vec3,
+    look_at: Vec3,
+    up: Vec3,
+    fov_y: f32,
+    aspect: f32,
+    distance: f32,
+) -> [Vec3; 4] {
+    let forward = (look_at - position).normalize_or_zero();
+    let right = forward.cross(up).normalize_or_zero();
+    let true_up = right.cross(forward);
+    let half_h = distance * (0.5 * fov_y).tan();
+    let half_w = half_h * aspect;
+    let centre = position + forward * distance;
+    [
+        centre - right * half_w - true_up * half_h,
+        centre + right * half_w - true_up * half_h,
+        centre + right * half_w + true_up * half_h,
+        centre - right * half_w + true_up * half_h,
+    ]
+}
+
+fn draw_projector(gizmos: &mut Gizmos, def: &ProjectorDef) {
+    let (position, look_at) = (v3(def.position), v3(def.look_at));
+    let distance = (look_at - position).length();
+    let aspect = def.resolution.0 as f32 / def.resolution.1 as f32;
+    let corners = frustum_corners(
+        position,
+        look_at,
+        v3(def.up),
+        (def.fov_y_deg as f32).to_radians(),
+        aspect,
+        distance,
+    );
+    let colour = Color::srgb(1.0, 0.85, 0.2);
+    for k in 0..4 {
+        gizmos.line(position, corners[k], colour);
+        gizmos.line(corners[k], corners[(k + 1) % 4], colour);
+    }
+    gizmos.sphere(position, 0.01 * distance, colour);
+}
+
+fn draw_viewer(gizmos: &mut Gizmos, def: &ViewerDef) {
+    let (position, look_at) = (v3(def.position), v3(def.look_at));
+    let distance = (look_at - position).length();
+    let aspect = def.resolution.0 as f32 / def.resolution.1 as f32;
+    let colour = Color::srgb(0.3, 0.8, 1.0);
+    match def.projection {
+        ProjectionDef::Perspective { fov_y_deg } => {
+            let corners = frustum_corners(
+                position,
+                look_at,
+                v3(def.up),
+                (fov_y_deg as f32).to_radians(),
+                aspect,
+                0.3 * distance,
+            );
+            for k in 0..4 {
+                gizmos.line(position, corners[k], colour);
+                gizmos.line(corners[k], corners[(k + 1) % 4], colour);
+            }
+        }
+        ProjectionDef::Orthographic { height } => {
+            // The viewing window at the eye and the axis to what it looks at.
+            let forward = (look_at - position).normalize_or_zero();
+            let right = forward.cross(v3(def.up)).normalize_or_zero();
+            let up = right.cross(forward);
+            let (hw, hh) = (0.5 * height as f32 * aspect, 0.5 * height as f32);
+            let c = [
+                position - right * hw - up * hh,
+                position + right * hw - up * hh,
+                position + right * hw + up * hh,
+                position - right * hw + up * hh,
+            ];
+            for k in 0..4 {
+                gizmos.line(c[k], c[(k + 1) % 4], colour);
+            }
+            gizmos.line(position, look_at, colour);
+        }
+    }
+}
+
+/// Draws the overlays every frame (gizmos are immediate).
+pub fn draw_overlays(
+    settings: Res<ViewSettings>,
+    mut gizmos: Gizmos,
+    projectors: Query<&Projector>,
+    viewers: Query<&Viewer>,
+    leds: Query<&UvLed>,
+) {
+    if !settings.overlays || matches!(settings.camera, CameraMode::Viewer) {
+        return;
+    }
+    for projector in &projectors {
+        draw_projector(&mut gizmos, &projector.def);
+    }
+    for viewer in &viewers {
+        draw_viewer(&mut gizmos, &viewer.def);
+    }
+    let scale = projectors.iter().next().map_or(0.01, |p| {
+        0.004 * (v3(p.def.look_at) - v3(p.def.position)).length()
+    });
+    for led in &leds {
+        let glow = 0.25 + 0.75 * led.value.clamp(0.0, 1.0);
+        gizmos
+            .sphere(
+                Vec3::from_array(led.position),
+                scale,
+                Color::srgb(0.55 * glow, 0.2 * glow, glow),
+            )
+            .resolution(8);
+    }
+}

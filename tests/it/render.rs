@@ -1,0 +1,94 @@
+//! The viewer renders what `simulate` computes: a screenshot from the viewer pose, on the
+//! software renderer under Xvfb, against `perceived.png` of the same scene and target.
+//! Needs `xvfb-run` and a Vulkan driver (Mesa's lavapipe); `.ci/run` installs both.
+
+use std::process::Command;
+
+use interreflect::model::metrics::ssim_rgb;
+
+fn pixels(image: &image::RgbImage) -> Vec<[f64; 3]> {
+    image.pixels().map(|p| p.0.map(f64::from)).collect()
+}
+
+#[test]
+fn the_viewer_pose_screenshot_matches_perceived_png() {
+    let have_xvfb = Command::new("sh")
+        .args(["-c", "command -v xvfb-run"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        have_xvfb,
+        "this test renders under Xvfb: apt-get install xvfb xauth mesa-vulkan-drivers libvulkan1 (see README)"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let scene = format!("{root}/scenes/corner.ron");
+    let target = format!("{root}/assets/targets/camera.png");
+    let binary = env!("CARGO_BIN_EXE_interreflect");
+    let out = dir.path().join("sim");
+    let status = Command::new(binary)
+        .args([
+            "simulate", &scene, "--target", &target, "--method", "proposed", "--out",
+        ])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let shot = dir.path().join("view.png");
+    let output = Command::new("xvfb-run")
+        .args([
+            "-a",
+            "-s",
+            "-screen 0 1280x720x24",
+            binary,
+            "view",
+            &scene,
+            "--target",
+            &target,
+        ])
+        .args([
+            "--method",
+            "proposed",
+            "--camera",
+            "viewer",
+            "--hide-ui",
+            "--frames",
+            "5",
+            "--screenshot",
+        ])
+        .arg(&shot)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "view failed: {}\n{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let perceived = image::open(out.join("perceived.png")).unwrap().to_rgb8();
+    let screenshot = image::open(&shot).unwrap().to_rgb8();
+    let screenshot = image::imageops::resize(
+        &screenshot,
+        perceived.width(),
+        perceived.height(),
+        image::imageops::FilterType::Triangle,
+    );
+    let (a, b) = (pixels(&perceived), pixels(&screenshot));
+    let mean = b.iter().map(|p| p[1]).sum::<f64>() / b.len() as f64;
+    let spread = (b.iter().map(|p| (p[1] - mean).powi(2)).sum::<f64>() / b.len() as f64).sqrt();
+    assert!(
+        spread > 20.0,
+        "the screenshot is blank or flat (standard deviation {spread:.1})"
+    );
+    let ssim = ssim_rgb(
+        &a,
+        &b,
+        perceived.width() as usize,
+        perceived.height() as usize,
+    );
+    assert!(
+        ssim >= 0.8,
+        "SSIM of the screenshot against perceived.png is {ssim:.3}"
+    );
+    eprintln!("viewer screenshot vs perceived.png: SSIM {ssim:.4}");
+}
