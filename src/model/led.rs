@@ -34,6 +34,8 @@ pub struct Led {
     pub foot: DVec3,
     /// The surface normal at the foot (the LED shines along it).
     pub axis: DVec3,
+    /// Surface coordinates `(s, t)` of the foot, metres along u and v.
+    pub coordinates: (f64, f64),
 }
 
 /// LEDs sharing a spread and a peak illuminance.
@@ -98,6 +100,7 @@ pub fn led_at(patches: &PatchTable, surface: usize, s: f64, t: f64, depth: f64) 
         surface,
         foot: foot.position,
         axis: foot.normal,
+        coordinates: (s, t),
     })
 }
 

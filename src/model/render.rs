@@ -79,7 +79,8 @@ impl ScreenRaycaster {
         }
     }
 
-    fn cast(&self, origin: DVec3, direction: DVec3) -> Option<Hit> {
+    /// The first screen point along a ray (unit `direction`), if any.
+    pub fn cast_ray(&self, origin: DVec3, direction: DVec3) -> Option<Hit> {
         let ray = Ray::new(to_vec3a(origin), to_vec3a(direction), 0.0, f32::INFINITY);
         let mut hit = RayHit::none();
         if !self.bvh.ray_traverse(ray, &mut hit, |r, id| {
@@ -118,9 +119,9 @@ impl ScreenRaycaster {
                 let (px, py) = ((i % w as usize) as f64 + 0.5, (i / w as usize) as f64 + 0.5);
                 let (origin, direction) = camera.ray(px, py);
                 // A ray along the shared edge of two triangles can slip between them.
-                self.cast(origin, direction).or_else(|| {
+                self.cast_ray(origin, direction).or_else(|| {
                     let (o, d) = camera.ray(px + 1e-3, py + 1e-3);
-                    self.cast(o, d)
+                    self.cast_ray(o, d)
                 })
             })
             .collect()

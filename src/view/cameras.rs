@@ -309,13 +309,14 @@ pub fn walk(
     motion: Res<AccumulatedMouseMotion>,
     scroll: Res<AccumulatedMouseScroll>,
     egui: Res<EguiWantsInput>,
+    picker: Res<super::LedPicker>,
     mut rig: ResMut<CameraRig>,
     mut camera: Query<&mut Transform, With<MainCamera>>,
 ) {
     if settings.camera != CameraMode::Walk {
         return;
     }
-    if !egui.wants_any_pointer_input() {
+    if !egui.wants_any_pointer_input() && !picker.dragging {
         if mouse.pressed(MouseButton::Left) || mouse.pressed(MouseButton::Right) {
             rig.walk_yaw -= 0.004 * motion.delta.x;
             rig.walk_pitch = (rig.walk_pitch - 0.004 * motion.delta.y).clamp(-1.5, 1.5);
@@ -363,13 +364,14 @@ pub fn orbit(
     motion: Res<AccumulatedMouseMotion>,
     scroll: Res<AccumulatedMouseScroll>,
     egui: Res<EguiWantsInput>,
+    picker: Res<super::LedPicker>,
     mut rig: ResMut<CameraRig>,
     mut camera: Query<&mut Transform, With<MainCamera>>,
 ) {
     if settings.camera != CameraMode::Orbit {
         return;
     }
-    if !egui.wants_any_pointer_input() {
+    if !egui.wants_any_pointer_input() && !picker.dragging {
         if mouse.pressed(MouseButton::Left) || mouse.pressed(MouseButton::Right) {
             rig.yaw -= 0.005 * motion.delta.x;
             rig.pitch = (rig.pitch + 0.005 * motion.delta.y).clamp(-1.5, 1.5);

@@ -22,6 +22,7 @@
 mod cameras;
 mod meshes;
 mod overlay;
+mod picking;
 pub mod ui;
 
 use bevy::prelude::*;
@@ -34,6 +35,7 @@ pub use ui::UiState;
 
 pub use cameras::CameraMode;
 pub use meshes::Quantity;
+pub use picking::LedPicker;
 
 /// The view's stages, after the simulation's.
 #[derive(SystemSet, Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -119,6 +121,7 @@ impl Plugin for ViewPlugin {
             .init_resource::<SceneFileWatch>()
             .init_resource::<FrameTimes>()
             .init_resource::<cameras::CameraRig>()
+            .init_resource::<picking::LedPicker>()
             .insert_resource(ClearColor(Color::srgb(0.05, 0.05, 0.06)))
             .configure_sets(
                 Update,
@@ -136,6 +139,7 @@ impl Plugin for ViewPlugin {
                 Update,
                 (
                     cameras::apply_camera_mode,
+                    picking::pick_leds,
                     cameras::walk,
                     cameras::orbit,
                     cameras::frame_viewer,

@@ -103,6 +103,8 @@ pub fn draw_overlays(
     projectors: Query<&Projector>,
     viewers: Query<&Viewer>,
     leds: Query<&UvLed>,
+    picker: Res<super::LedPicker>,
+    arrays: Query<(&crate::sim::UvLedArray, &Children)>,
 ) {
     if !settings.overlays || matches!(settings.camera, CameraMode::Viewer) {
         return;
@@ -116,6 +118,16 @@ pub fn draw_overlays(
     let scale = projectors.iter().next().map_or(0.01, |p| {
         0.004 * (v3(p.def.look_at) - v3(p.def.position)).length()
     });
+    if let Some((order, k)) = picker.selected
+        && let Some((_, children)) = arrays.iter().find(|(a, _)| a.order == order)
+        && let Some(led) = children.iter().filter_map(|c| leds.get(c).ok()).nth(k)
+    {
+        gizmos.sphere(Vec3::from_array(led.position), 2.5 * scale, Color::srgb(1.0, 1.0, 1.0));
+        if let Some((_, target)) = picker.drag_target {
+            gizmos.line(Vec3::from_array(led.position), target, Color::WHITE);
+            gizmos.sphere(target, 2.0 * scale, Color::srgb(1.0, 0.4, 1.0));
+        }
+    }
     for led in &leds {
         let glow = 0.25 + 0.75 * led.value.clamp(0.0, 1.0);
         gizmos
