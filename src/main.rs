@@ -52,6 +52,8 @@ enum Command {
         /// Save a screenshot after --frames frames and exit.
         #[arg(long)]
         screenshot: Option<PathBuf>,
+        #[command(flatten)]
+        proposed: ProposedArgs,
     },
     /// Compute a scene (default: the embedded corner) headless and print a summary.
     Run {
@@ -94,6 +96,11 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Drive the UV LED array over serial.
+    Hardware {
+        #[command(subcommand)]
+        command: HardwareCommand,
+    },
     /// Time form factors, a forward RGB solve and a reverse RGB step (medians).
     Bench {
         /// Scene file (default: the embedded corner).
@@ -108,6 +115,70 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         scale: u32,
     },
+}
+
+#[derive(Subcommand)]
+enum HardwareCommand {
+    /// List the serial ports.
+    Ports,
+    /// Send the drive values of a leds.csv (from `simulate`) as one frame.
+    Send {
+        /// Serial port.
+        #[arg(long)]
+        port: Option<String>,
+        /// leds.csv with `index,screen,x,y,z,value`.
+        #[arg(long)]
+        leds: PathBuf,
+        /// Print the frame in hex instead of sending it.
+        #[arg(long)]
+        dry_run: bool,
+        /// Milliseconds to wait for the reply before resending.
+        #[arg(long, default_value_t = 200)]
+        timeout_ms: u64,
+    },
+    /// Optimise a scene for a target, send the LED frame, write the projector image.
+    Run {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Target image.
+        #[arg(long)]
+        target: PathBuf,
+        /// Serial port.
+        #[arg(long)]
+        port: Option<String>,
+        /// Print the frame in hex instead of sending it.
+        #[arg(long)]
+        dry_run: bool,
+        /// Where to write the simulation's outputs (projector.png among them).
+        #[arg(long, default_value = "hardware-run")]
+        out: PathBuf,
+        /// Milliseconds to wait for the reply before resending.
+        #[arg(long, default_value_t = 200)]
+        timeout_ms: u64,
+    },
+}
+
+/// Sends one frame (or prints it with `dry_run`).
+fn send_frame(values: &[f64], port: Option<&str>, dry_run: bool, timeout_ms: u64) -> Result<()> {
+    use interreflect::hardware::{self, link, protocol};
+    let duties = hardware::duties(values);
+    if dry_run {
+        println!("{}", protocol::hex(&protocol::encode_frame(1, &duties)));
+        return Ok(());
+    }
+    let port = port.context(
+        "--port is required unless --dry-run is given (see `interreflect hardware ports`)",
+    )?;
+    let mut config = link::LinkConfig::new(port);
+    config.timeout = Duration::from_millis(timeout_ms);
+    let mut led_link = link::LedLink::new(config);
+    let sequence = led_link.send(&duties)?;
+    println!(
+        "frame {sequence} with {} LEDs acknowledged by {port} ({} retries)",
+        duties.len(),
+        led_link.stats.retries
+    );
+    Ok(())
 }
 
 /// Settings of the `proposed` method.
@@ -166,6 +237,13 @@ fn run(cli: Cli) -> Result<()> {
         hide_ui: false,
         frames: 5,
         screenshot: None,
+        proposed: ProposedArgs {
+            rule: "eq15".into(),
+            phi: 1.0,
+            iterations: 30,
+            epsilon: 1.0,
+            relative_tolerance: None,
+        },
     };
     match cli.command.unwrap_or(default) {
         Command::View {
@@ -176,8 +254,9 @@ fn run(cli: Cli) -> Result<()> {
             hide_ui,
             frames,
             screenshot,
+            proposed,
         } => {
-            let method = simulate::parse_method(&method)?;
+            let method = proposed.apply(simulate::parse_method(&method)?)?;
             let camera = interreflect::view::CameraMode::from_name(&camera).with_context(|| {
                 format!("unknown camera `{camera}`; choose one of: viewer, orbit, walk, compare")
             })?;
@@ -282,6 +361,53 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
+        Command::Hardware { command } => match command {
+            HardwareCommand::Ports => {
+                let ports = interreflect::hardware::link::ports();
+                if ports.is_empty() {
+                    println!("no serial ports found");
+                }
+                for port in ports {
+                    println!("{port}");
+                }
+            }
+            HardwareCommand::Send {
+                port,
+                leds,
+                dry_run,
+                timeout_ms,
+            } => {
+                let values = interreflect::hardware::read_leds_csv(&leds)?;
+                send_frame(&values, port.as_deref(), dry_run, timeout_ms)?;
+            }
+            HardwareCommand::Run {
+                scene,
+                target,
+                port,
+                dry_run,
+                out,
+                timeout_ms,
+            } => {
+                let image = simulate::load_target(&target)?;
+                let (file, origin) = scene::load_or_default(Some(&scene))?;
+                file.build(&origin)?;
+                let method = Method::from_name("proposed").expect("known method");
+                let (stage, simulation) =
+                    interreflect::sim::headless::simulate(file, &origin, image, method)?;
+                simulate::write_outputs(&stage, &simulation, &out)?;
+                send_frame(
+                    &simulation.solution.led_values,
+                    port.as_deref(),
+                    dry_run,
+                    timeout_ms,
+                )?;
+                println!(
+                    "MSE {:.2}; projector image in {}",
+                    simulation.solution.mse,
+                    out.join("projector.png").display()
+                );
+            }
+        },
         Command::Bench {
             scene,
             json,

@@ -118,7 +118,7 @@ fn base_camera(order: isize, active: bool) -> impl Bundle {
         },
         Tonemapping::None,
         DebandDither::Disabled,
-        Msaa::Sample4,
+        Msaa::Off,
     )
 }
 
@@ -150,7 +150,7 @@ pub fn spawn_cameras(mut commands: Commands, mut egui: ResMut<EguiGlobalSettings
             camera,
             Tonemapping::None,
             DebandDither::Disabled,
-            Msaa::Sample4,
+            Msaa::Off,
             RenderLayers::layer(slot + 1),
             CompareCamera(slot),
         ));

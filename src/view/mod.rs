@@ -293,7 +293,12 @@ fn watch_scene_file(
     }
 }
 
-fn record_frame_times(time: Res<Time>, status: Res<SimStatus>, mut times: ResMut<FrameTimes>) {
+fn record_frame_times(
+    time: Res<Time<Real>>,
+    status: Res<SimStatus>,
+    mut times: ResMut<FrameTimes>,
+) {
+    // Real time: the virtual clock clamps long frames to 250 ms.
     let dt = time.delta_secs();
     if dt <= 0.0 {
         return;

@@ -122,7 +122,11 @@ pub fn draw_overlays(
         && let Some((_, children)) = arrays.iter().find(|(a, _)| a.order == order)
         && let Some(led) = children.iter().filter_map(|c| leds.get(c).ok()).nth(k)
     {
-        gizmos.sphere(Vec3::from_array(led.position), 2.5 * scale, Color::srgb(1.0, 1.0, 1.0));
+        gizmos.sphere(
+            Vec3::from_array(led.position),
+            2.5 * scale,
+            Color::srgb(1.0, 1.0, 1.0),
+        );
         if let Some((_, target)) = picker.drag_target {
             gizmos.line(Vec3::from_array(led.position), target, Color::WHITE);
             gizmos.sphere(target, 2.0 * scale, Color::srgb(1.0, 0.4, 1.0));

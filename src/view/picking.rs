@@ -46,10 +46,18 @@ pub fn pick_leds(
     let Some(stage) = &results.stage else {
         return;
     };
-    if !picker.caster.as_ref().is_some_and(|(s, _)| Arc::ptr_eq(s, stage)) {
-        picker.caster = Some((stage.clone(), ScreenRaycaster::new(&stage.prepared.installation.patches)));
+    if !picker
+        .caster
+        .as_ref()
+        .is_some_and(|(s, _)| Arc::ptr_eq(s, stage))
+    {
+        picker.caster = Some((
+            stage.clone(),
+            ScreenRaycaster::new(&stage.prepared.installation.patches),
+        ));
     }
-    let (Some(cursor), Ok((camera, transform))) = (window.cursor_position(), camera.single()) else {
+    let (Some(cursor), Ok((camera, transform))) = (window.cursor_position(), camera.single())
+    else {
         return;
     };
     let installation = &stage.prepared.installation;
@@ -90,7 +98,10 @@ pub fn pick_leds(
             let grid = &caster_stage.prepared.installation.patches.surfaces[surface];
             let (lu, lv) = grid.surface.extent();
             let point = grid.surface.point(hit.u, hit.v).position;
-            picker.drag_target = Some(((hit.u * lu, hit.v * lv), Vec3::from_array(point.as_vec3().to_array())));
+            picker.drag_target = Some((
+                (hit.u * lu, hit.v * lv),
+                Vec3::from_array(point.as_vec3().to_array()),
+            ));
         }
         return;
     }
@@ -102,10 +113,13 @@ pub fn pick_leds(
     let Some(mut array) = arrays.iter_mut().find(|a| a.order == array_order) else {
         return;
     };
-    let mut positions: Vec<(f64, f64)> = installation.led_arrays[array_order].leds.iter().map(|l| l.coordinates).collect();
+    let mut positions: Vec<(f64, f64)> = installation.led_arrays[array_order]
+        .leds
+        .iter()
+        .map(|l| l.coordinates)
+        .collect();
     if let Some(p) = positions.get_mut(led_index) {
         *p = (s, t);
     }
     array.def.layout = LedLayoutDef::Explicit { positions };
 }
-

@@ -3,6 +3,7 @@
 
 mod cli;
 mod export;
+mod hardware;
 mod render;
 mod scene_errors;
 mod sim;

@@ -1,0 +1,301 @@
+//! The serial link against a fake LED driver on a real pseudo-terminal pair. The fake
+//! checks magic, version, count and CRC itself (its own CRC code, not the host's) and
+//! answers ACK or NAK as a test tells it to.
+
+use serialport::{SerialPort, TTYPort};
+use std::io::{Read, Write};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use interreflect::hardware::link::{LedLink, LinkConfig, LinkError};
+use interreflect::hardware::protocol;
+
+/// How the fake answers each frame it receives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Answer {
+    Ack,
+    Nak,
+    Silence,
+}
+
+fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    for &byte in bytes {
+        crc ^= u16::from(byte) << 8;
+        for _ in 0..8 {
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
+        }
+    }
+    crc
+}
+
+/// A frame as the fake device saw it.
+#[derive(Clone, Debug, PartialEq)]
+struct Received {
+    sequence: u8,
+    duties: Vec<u16>,
+    valid: bool,
+}
+
+/// Runs the fake device on `master` until it is told to stop (dropping the master closes
+/// the pty: the device "vanishes"). `expected` is the LED count it accepts.
+fn fake_device(
+    mut master: TTYPort,
+    expected: usize,
+    answers: Vec<Answer>,
+    seen: mpsc::Sender<Received>,
+    stop: mpsc::Receiver<()>,
+) {
+    master.set_timeout(Duration::from_millis(5)).unwrap();
+    let mut buffer: Vec<u8> = Vec::new();
+    let mut answered = 0usize;
+    let mut chunk = [0u8; 256];
+    loop {
+        if stop.try_recv().is_ok() {
+            return;
+        }
+        match master.read(&mut chunk) {
+            Ok(n) if n > 0 => buffer.extend_from_slice(&chunk[..n]),
+            _ => {}
+        }
+        // Resynchronise on the magic, then wait for a whole frame.
+        while buffer.len() >= 2 && buffer[..2] != [0xA5, 0x5A] {
+            buffer.remove(0);
+        }
+        if buffer.len() < 6 {
+            continue;
+        }
+        let count = usize::from(u16::from_le_bytes([buffer[4], buffer[5]]));
+        let length = 2 + 1 + 1 + 2 + 2 * count + 2;
+        if buffer.len() < length {
+            continue;
+        }
+        let frame: Vec<u8> = buffer.drain(..length).collect();
+        let sequence = frame[3];
+        let crc = u16::from_le_bytes([frame[length - 2], frame[length - 1]]);
+        let valid =
+            frame[2] == 1 && count == expected && crc == crc16_ccitt_false(&frame[2..length - 2]);
+        let duties = (0..count)
+            .map(|k| u16::from_le_bytes([frame[6 + 2 * k], frame[7 + 2 * k]]))
+            .collect();
+        let _ = seen.send(Received {
+            sequence,
+            duties,
+            valid,
+        });
+        let answer = if valid {
+            answers.get(answered).copied().unwrap_or(Answer::Ack)
+        } else {
+            Answer::Nak
+        };
+        answered += 1;
+        let reply = match answer {
+            Answer::Ack => Some([protocol::ACK, sequence]),
+            Answer::Nak => Some([protocol::NAK, sequence]),
+            Answer::Silence => None,
+        };
+        if let Some(reply) = reply {
+            master.write_all(&reply).unwrap();
+            master.flush().unwrap();
+        }
+    }
+}
+
+struct Device {
+    path: std::path::PathBuf,
+    seen: mpsc::Receiver<Received>,
+    stop: mpsc::Sender<()>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+/// Starts a fake device behind a stable path (a symlink to the pty, as udev's by-id links).
+fn start(link: &std::path::Path, expected: usize, answers: Vec<Answer>) -> Device {
+    let (master, slave) = TTYPort::pair().expect("a pseudo-terminal pair");
+    let name = slave.name().expect("pty name");
+    drop(slave);
+    let _ = std::fs::remove_file(link);
+    std::os::unix::fs::symlink(&name, link).unwrap();
+    let (seen_tx, seen) = mpsc::channel();
+    let (stop, stop_rx) = mpsc::channel();
+    let thread =
+        std::thread::spawn(move || fake_device(master, expected, answers, seen_tx, stop_rx));
+    Device {
+        path: link.to_path_buf(),
+        seen,
+        stop,
+        thread,
+    }
+}
+
+impl Device {
+    /// Unplugs it: the pty closes, the path disappears.
+    fn unplug(self) -> Vec<Received> {
+        let _ = self.stop.send(());
+        self.thread.join().unwrap();
+        let _ = std::fs::remove_file(&self.path);
+        self.seen.try_iter().collect()
+    }
+}
+
+fn config(path: &std::path::Path) -> LinkConfig {
+    let mut config = LinkConfig::new(path.display().to_string());
+    config.timeout = Duration::from_millis(200);
+    config
+}
+
+#[test]
+fn a_clean_send_is_acknowledged_and_arrives_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(&dir.path().join("ttyLED"), 3, vec![Answer::Ack]);
+    let mut link = LedLink::new(config(&device.path));
+    let duties = [0u16, 32768, 65535];
+    let sequence = link.send(&duties).unwrap();
+    assert_eq!(link.stats.acknowledged, 1);
+    assert_eq!(link.stats.retries, 0);
+    let received = device.unplug();
+    assert_eq!(
+        received,
+        vec![Received {
+            sequence,
+            duties: duties.to_vec(),
+            valid: true
+        }]
+    );
+}
+
+#[test]
+fn a_nak_is_followed_by_a_good_resend() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(
+        &dir.path().join("ttyLED"),
+        2,
+        vec![Answer::Nak, Answer::Ack],
+    );
+    let mut link = LedLink::new(config(&device.path));
+    let sequence = link.send(&[1, 2]).unwrap();
+    assert_eq!(
+        (link.stats.naks, link.stats.retries, link.stats.acknowledged),
+        (1, 1, 1)
+    );
+    let received = device.unplug();
+    assert_eq!(received.len(), 2);
+    assert!(
+        received
+            .iter()
+            .all(|r| r.sequence == sequence && r.duties == [1, 2])
+    );
+}
+
+#[test]
+fn a_wrong_led_count_is_rejected_every_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(&dir.path().join("ttyLED"), 4, vec![]);
+    let mut link = LedLink::new(config(&device.path));
+    let error = link.send(&[1, 2, 3]).unwrap_err();
+    assert!(
+        matches!(error, LinkError::Rejected { attempts: 4, .. }),
+        "{error}"
+    );
+    assert!(error.to_string().contains("rejected"), "{error}");
+    device.unplug();
+}
+
+#[test]
+fn a_silent_device_gives_a_clear_error_after_the_retries() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(&dir.path().join("ttyLED"), 2, vec![Answer::Silence; 10]);
+    let mut link = LedLink::new(config(&device.path));
+    let start_time = Instant::now();
+    let error = link.send(&[5, 6]).unwrap_err();
+    let elapsed = start_time.elapsed();
+    let message = error.to_string();
+    assert!(
+        matches!(error, LinkError::NoReply { attempts: 4, .. }),
+        "{message}"
+    );
+    assert!(
+        message.contains("no reply") && message.contains("4 tries") && message.contains("200 ms"),
+        "{message}"
+    );
+    assert!(
+        elapsed >= Duration::from_millis(4 * 200),
+        "gave up after {elapsed:?}"
+    );
+    assert_eq!(link.stats.timeouts, 4);
+    assert_eq!(device.unplug().len(), 4, "the first try and three resends");
+}
+
+#[test]
+fn a_device_that_vanishes_and_comes_back_is_reconnected() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ttyLED");
+    let device = start(&path, 2, vec![]);
+    let mut link = LedLink::new(config(&path));
+    link.send(&[1, 1]).unwrap();
+    assert_eq!(device.unplug().len(), 1);
+
+    // Gone: the frame fails with an I/O or open error, and the link knows it is down.
+    let error = link.send(&[2, 2]).unwrap_err();
+    assert!(
+        matches!(
+            error,
+            LinkError::Io { .. } | LinkError::Open { .. } | LinkError::NoReply { .. }
+        ),
+        "{error}"
+    );
+    if !matches!(error, LinkError::NoReply { .. }) {
+        assert!(!link.is_connected());
+    }
+    let error = link.send(&[2, 2]).unwrap_err();
+    assert!(
+        matches!(error, LinkError::Open { .. }),
+        "while unplugged, opening fails: {error}"
+    );
+    assert!(error.to_string().contains("ttyLED"), "{error}");
+
+    // Back (at another pty behind the same path): the next send reconnects and gets through.
+    let device = start(&path, 2, vec![]);
+    link.send(&[3, 3]).unwrap();
+    assert!(link.is_connected());
+    assert!(link.stats.connections >= 2);
+    let received = device.unplug();
+    assert_eq!(received.last().map(|r| r.duties.clone()), Some(vec![3, 3]));
+}
+
+#[test]
+fn send_dry_run_prints_the_frame_of_a_leds_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("leds.csv");
+    std::fs::write(
+        &csv,
+        "index,screen,x,y,z,value\n0,corner/left,0,0,0,1\n1,corner/left,0,0,0,0\n",
+    )
+    .unwrap();
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_interreflect"))
+        .args(["hardware", "send", "--dry-run", "--leds"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let hex = String::from_utf8_lossy(&output.stdout).trim().to_string();
+    let frame = protocol::encode_frame(1, &[65535, 0]);
+    assert_eq!(hex, protocol::hex(&frame));
+    assert!(hex.starts_with("A5 5A 01 01 02 00 FF FF 00 00"), "{hex}");
+
+    std::fs::write(&csv, "index,screen,x,y,z,value\n0,corner/left,0,0,0,1.5\n").unwrap();
+    let error = interreflect::hardware::read_leds_csv(&csv)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("leds.csv:2") && error.contains("outside [0, 1]"),
+        "{error}"
+    );
+}
