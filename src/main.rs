@@ -52,6 +52,15 @@ enum Command {
         /// Save a screenshot after --frames frames and exit.
         #[arg(long)]
         screenshot: Option<PathBuf>,
+        /// Open the projector output window: `fullscreen[:MONITOR]` or `windowed`.
+        #[arg(long)]
+        projector_window: Option<String>,
+        /// With --screenshot: also save the projector window there.
+        #[arg(long)]
+        projector_screenshot: Option<PathBuf>,
+        /// Serial port of the LED driver: every new solution is sent to it.
+        #[arg(long)]
+        port: Option<String>,
         #[command(flatten)]
         proposed: ProposedArgs,
     },
@@ -237,6 +246,9 @@ fn run(cli: Cli) -> Result<()> {
         hide_ui: false,
         frames: 5,
         screenshot: None,
+        projector_window: None,
+        projector_screenshot: None,
+        port: None,
         proposed: ProposedArgs {
             rule: "eq15".into(),
             phi: 1.0,
@@ -254,8 +266,26 @@ fn run(cli: Cli) -> Result<()> {
             hide_ui,
             frames,
             screenshot,
+            projector_window,
+            projector_screenshot,
+            port,
             proposed,
         } => {
+            use interreflect::hardware::projector_output::Placement;
+            let projector_window = match projector_window.as_deref() {
+                None => None,
+                Some("windowed") => Some(Placement::Windowed),
+                Some("fullscreen") => Some(Placement::Fullscreen(0)),
+                Some(other) => match other
+                    .strip_prefix("fullscreen:")
+                    .and_then(|m| m.parse().ok())
+                {
+                    Some(monitor) => Some(Placement::Fullscreen(monitor)),
+                    None => anyhow::bail!(
+                        "--projector-window takes `windowed`, `fullscreen` or `fullscreen:N`, not `{other}`"
+                    ),
+                },
+            };
             let method = proposed.apply(simulate::parse_method(&method)?)?;
             let camera = interreflect::view::CameraMode::from_name(&camera).with_context(|| {
                 format!("unknown camera `{camera}`; choose one of: viewer, orbit, walk, compare")
@@ -276,6 +306,9 @@ fn run(cli: Cli) -> Result<()> {
                 hide_ui,
                 frames,
                 screenshot,
+                projector_window,
+                projector_screenshot,
+                port,
             });
             if let bevy::app::AppExit::Error(code) = exit {
                 anyhow::bail!("the viewer stopped with an error (code {code})");

@@ -4,6 +4,7 @@
 
 pub mod link;
 pub mod plugin;
+pub mod projector_output;
 pub mod protocol;
 
 pub use plugin::HardwarePlugin;

@@ -73,12 +73,15 @@ impl Quantity {
 pub struct ScreenMesh {
     surface: usize,
     slot: Option<usize>,
+    /// Shown in the projector window (coloured by the projector input).
+    projector: bool,
 }
 
 #[derive(Default)]
 pub struct BuiltFor {
     stage: Option<Arc<Stage>>,
     compare: bool,
+    projector: bool,
 }
 
 pub fn rebuild_meshes(
@@ -88,13 +91,18 @@ pub fn rebuild_meshes(
     existing: Query<Entity, With<ScreenMesh>>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
+    output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
     mut built: Local<BuiltFor>,
 ) {
     let Some(stage) = &results.stage else {
         return;
     };
     let compare = settings.camera == CameraMode::Compare;
-    if built.stage.as_ref().is_some_and(|s| Arc::ptr_eq(s, stage)) && built.compare == compare {
+    let projector = output.is_some();
+    if built.stage.as_ref().is_some_and(|s| Arc::ptr_eq(s, stage))
+        && built.compare == compare
+        && built.projector == projector
+    {
         return;
     }
     for entity in &existing {
@@ -106,13 +114,16 @@ pub fn rebuild_meshes(
         cull_mode: None,
         ..default()
     });
-    let slots: Vec<Option<usize>> = if compare {
-        vec![Some(0), Some(1), Some(2)]
+    let mut roles: Vec<(Option<usize>, bool)> = if compare {
+        vec![(Some(0), false), (Some(1), false), (Some(2), false)]
     } else {
-        vec![None]
+        vec![(None, false)]
     };
+    if projector {
+        roles.push((None, true));
+    }
     let patches = &stage.prepared.installation.patches;
-    for slot in slots {
+    for (slot, for_projector) in roles {
         for (surface, grid) in patches.surfaces.iter().enumerate() {
             let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
             let mut positions = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
@@ -143,19 +154,28 @@ pub fn rebuild_meshes(
             .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
             .with_inserted_attribute(Mesh::ATTRIBUTE_COLOR, colours)
             .with_inserted_indices(Indices::U32(indices));
-            let layer = slot.map_or(0, |s| s + 1);
+            let layer = if for_projector {
+                crate::hardware::projector_output::PROJECTOR_LAYER
+            } else {
+                slot.map_or(0, |s| s + 1)
+            };
             commands.spawn((
                 Name::new(format!("mesh of {}", grid.name)),
                 Mesh3d(meshes.add(mesh)),
                 MeshMaterial3d(material.clone()),
                 Transform::IDENTITY,
                 RenderLayers::layer(layer),
-                ScreenMesh { surface, slot },
+                ScreenMesh {
+                    surface,
+                    slot,
+                    projector: for_projector,
+                },
             ));
         }
     }
     built.stage = Some(stage.clone());
     built.compare = compare;
+    built.projector = projector;
 }
 
 fn scaled(field: &Rgb, factor: f64) -> Rgb {
@@ -201,13 +221,20 @@ pub fn recolour_meshes(
     };
     let patches = &stage.prepared.installation.patches;
     let main = fields(stage, simulation, settings.quantity);
+    let projector_input = fields(stage, simulation, Quantity::ProjectorInput);
     let compared: Vec<(Rgb, Option<Rgb>)> = results
         .comparison
         .iter()
         .map(|s| fields(stage, s, settings.quantity))
         .collect();
     for (screen_mesh, handle) in &screen_meshes {
+        let quantity = if screen_mesh.projector {
+            Quantity::ProjectorInput
+        } else {
+            settings.quantity
+        };
         let (field, reference) = match screen_mesh.slot {
+            None if screen_mesh.projector => &projector_input,
             None => &main,
             Some(slot) => match compared.get(slot) {
                 Some(f) => f,
@@ -225,7 +252,7 @@ pub fn recolour_meshes(
                     v: f64::from(j) / f64::from(nv),
                 };
                 let value = render::sample(patches, field, &hit);
-                let shown = match (settings.quantity, reference) {
+                let shown = match (quantity, reference) {
                     (Quantity::Difference, Some(target)) => simulate::difference_image(
                         &[value],
                         &[render::sample(patches, target, &hit)],

@@ -101,6 +101,8 @@ pub struct ScreenshotRequest {
     pub requested: bool,
     /// Frames waited after the request.
     pub waited: u32,
+    /// Also capture the projector window there.
+    pub projector: Option<PathBuf>,
 }
 
 /// Frame times while the simulation works, for the closing note and the UI.
@@ -188,6 +190,12 @@ pub struct ViewOptions {
     pub frames: u32,
     /// Save a screenshot there and exit.
     pub screenshot: Option<PathBuf>,
+    /// Open the projector output window.
+    pub projector_window: Option<crate::hardware::projector_output::Placement>,
+    /// With `screenshot`: also capture the projector window there.
+    pub projector_screenshot: Option<PathBuf>,
+    /// Serial port of the LED driver to connect to.
+    pub port: Option<String>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -220,6 +228,10 @@ pub fn run(options: ViewOptions) -> AppExit {
         bevy_egui::EguiPlugin::default(),
         crate::sim::SimPlugin,
         ViewPlugin,
+        crate::hardware::HardwarePlugin {
+            port: options.port.clone(),
+        },
+        crate::hardware::projector_output::ProjectorOutputPlugin,
     ))
     .insert_resource(ViewSettings {
         camera: options.camera,
@@ -234,6 +246,11 @@ pub fn run(options: ViewOptions) -> AppExit {
         path: options.path.clone(),
         since_check: 0.0,
     });
+    if let Some(placement) = options.projector_window {
+        app.insert_resource(crate::hardware::projector_output::ProjectorOutput::new(
+            placement,
+        ));
+    }
     if let Some(path) = options.screenshot {
         app.insert_resource(ScreenshotRequest {
             path,
@@ -241,6 +258,7 @@ pub fn run(options: ViewOptions) -> AppExit {
             counted: 0,
             requested: false,
             waited: 0,
+            projector: options.projector_screenshot.clone(),
         });
     }
     crate::sim::headless::load(
@@ -313,6 +331,7 @@ fn record_frame_times(
 fn take_screenshot(
     mut commands: Commands,
     request: Option<ResMut<ScreenshotRequest>>,
+    output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
     status: Res<SimStatus>,
     times: Res<FrameTimes>,
     mut exit: MessageWriter<AppExit>,
@@ -338,16 +357,27 @@ fn take_screenshot(
                 .observe(bevy::render::view::screenshot::save_to_disk(
                     request.path.clone(),
                 ));
+            if let (Some(path), Some(window)) =
+                (&request.projector, output.as_ref().and_then(|o| o.window))
+            {
+                commands
+                    .spawn(bevy::render::view::screenshot::Screenshot::window(window))
+                    .observe(bevy::render::view::screenshot::save_to_disk(path.clone()));
+            }
         }
         return;
     }
     request.waited += 1;
     // The capture arrives a few frames after the request; give it time to be written.
-    if request.waited > 3 && request.path.exists() {
+    let projector_done = request.projector.as_ref().is_none_or(|p| p.exists());
+    if request.waited > 3 && request.path.exists() && projector_done {
         report_frame_times(&times);
         exit.write(AppExit::Success);
     } else if request.waited > 600 {
-        error!("the screenshot {} never arrived", request.path.display());
+        error!(
+            "the screenshot {} (or that of the projector window) never arrived",
+            request.path.display()
+        );
         exit.write(AppExit::error());
     }
 }

@@ -24,6 +24,83 @@ pub struct UiState {
     target_path: String,
     message: Option<String>,
     initialised: bool,
+    port: String,
+    ports: Vec<String>,
+}
+
+fn hardware_panel(
+    ui: &mut egui::Ui,
+    hardware: &mut crate::hardware::plugin::Hardware,
+    output: Option<ResMut<crate::hardware::projector_output::ProjectorOutput>>,
+    state: &mut UiState,
+) {
+    use crate::hardware::link::{LinkConfig, ports};
+    let link = hardware.snapshot();
+    if state.port.is_empty()
+        && let Some(port) = &link.port
+    {
+        state.port = port.clone();
+    }
+    ui.horizontal(|ui| {
+        ui.label("port");
+        ui.text_edit_singleline(&mut state.port);
+    });
+    ui.horizontal(|ui| {
+        if ui.button("list ports").clicked() {
+            state.ports = ports();
+            if state.ports.is_empty() {
+                state.message = Some("no serial ports found".into());
+            }
+        }
+        if ui.button("connect").clicked() && !state.port.is_empty() {
+            hardware.connect(LinkConfig::new(state.port.clone()));
+        }
+        if ui.button("disconnect").clicked() {
+            hardware.disconnect();
+        }
+    });
+    for port in state.ports.clone() {
+        if ui.selectable_label(state.port == port, &port).clicked() {
+            state.port = port;
+        }
+    }
+    let mut auto = hardware.auto_send;
+    ui.checkbox(&mut auto, "send every new solution");
+    if auto != hardware.auto_send {
+        hardware.auto_send = auto;
+    }
+    let stats = &link.stats;
+    ui.label(match (&link.port, link.connected) {
+        (Some(port), true) => format!("connected to {port}"),
+        (Some(port), false) => format!("{port}: not connected, retrying every second"),
+        (None, _) => "not connected".into(),
+    });
+    ui.label(format!(
+        "{} frames sent, {} retries, {} NAKs, {} timeouts, {} failures",
+        link.frames, stats.retries, stats.naks, stats.timeouts, stats.failures
+    ));
+    if let Some((sequence, when)) = stats.last_ack {
+        ui.label(format!(
+            "last ACK: frame {sequence}, {:.1} s ago",
+            when.elapsed().as_secs_f32()
+        ));
+    }
+    if let Some(error) = &stats.last_error {
+        ui.colored_label(egui::Color32::from_rgb(255, 150, 90), error);
+    }
+    if let Some(mut output) = output {
+        let mut pattern = output.pattern;
+        egui::ComboBox::from_label("projector shows")
+            .selected_text(pattern.label())
+            .show_ui(ui, |ui| {
+                for p in crate::hardware::projector_output::Pattern::ALL {
+                    ui.selectable_value(&mut pattern, p, p.label());
+                }
+            });
+        if pattern != output.pattern {
+            output.pattern = pattern;
+        }
+    }
 }
 
 fn drag(
@@ -125,6 +202,10 @@ pub fn panels(
     mut loads: MessageWriter<LoadScene>,
     mut watch: ResMut<SceneFileWatch>,
     times: Res<FrameTimes>,
+    (hardware, output): (
+        Option<ResMut<crate::hardware::plugin::Hardware>>,
+        Option<ResMut<crate::hardware::projector_output::ProjectorOutput>>,
+    ),
     mut state: Local<UiState>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?;
@@ -431,6 +512,12 @@ pub fn panels(
                         if material != scene_settings.material {
                             scene_settings.material = material;
                         }
+                    });
+                }
+
+                if let Some(mut hardware) = hardware {
+                    egui::CollapsingHeader::new("Hardware").show(ui, |ui| {
+                        hardware_panel(ui, &mut hardware, output, &mut state);
                     });
                 }
 

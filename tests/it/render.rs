@@ -6,6 +6,10 @@ use std::process::Command;
 
 use interreflect::model::metrics::ssim_rgb;
 
+/// Xvfb servers started at the same moment by `xvfb-run -a` can pick the same display:
+/// the render tests take turns.
+static DISPLAY: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn pixels(image: &image::RgbImage) -> Vec<[f64; 3]> {
     image.pixels().map(|p| p.0.map(f64::from)).collect()
 }
@@ -20,6 +24,7 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
         have_xvfb,
         "this test renders under Xvfb: apt-get install xvfb xauth mesa-vulkan-drivers libvulkan1 (see README)"
     );
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let root = env!("CARGO_MANIFEST_DIR");
     let scene = format!("{root}/scenes/corner.ron");
@@ -91,4 +96,87 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
         "SSIM of the screenshot against perceived.png is {ssim:.3}"
     );
     eprintln!("viewer screenshot vs perceived.png: SSIM {ssim:.4}");
+}
+
+/// The projector output window shows what `simulate` writes as `projector.png`.
+#[test]
+fn the_projector_window_shows_projector_png() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let scene = format!("{root}/scenes/corner.ron");
+    let target = format!("{root}/assets/targets/coffee.png");
+    let binary = env!("CARGO_BIN_EXE_interreflect");
+    let out = dir.path().join("sim");
+    let status = Command::new(binary)
+        .args([
+            "simulate", &scene, "--target", &target, "--method", "proposed", "--out",
+        ])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let (main, projector) = (
+        dir.path().join("main.png"),
+        dir.path().join("projector-window.png"),
+    );
+    let output = Command::new("xvfb-run")
+        .args([
+            "-a",
+            "-s",
+            "-screen 0 1920x1200x24",
+            binary,
+            "view",
+            &scene,
+            "--target",
+            &target,
+        ])
+        .args([
+            "--camera",
+            "viewer",
+            "--hide-ui",
+            "--frames",
+            "5",
+            "--projector-window",
+            "windowed",
+            "--screenshot",
+        ])
+        .arg(&main)
+        .arg("--projector-screenshot")
+        .arg(&projector)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "view failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let expected = image::open(out.join("projector.png")).unwrap().to_rgb8();
+    let shot = image::open(&projector).unwrap().to_rgb8();
+    assert_eq!(
+        shot.dimensions(),
+        expected.dimensions(),
+        "the window has the projector's resolution"
+    );
+    let (a, b) = (pixels(&expected), pixels(&shot));
+    let mean_difference = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).abs()).sum::<f64>() / 3.0)
+        .sum::<f64>()
+        / a.len() as f64;
+    let ssim = ssim_rgb(
+        &a,
+        &b,
+        expected.width() as usize,
+        expected.height() as usize,
+    );
+    eprintln!(
+        "projector window vs projector.png: SSIM {ssim:.4}, mean difference {mean_difference:.2} levels"
+    );
+    assert!(ssim >= 0.95, "SSIM {ssim:.3}");
+    assert!(
+        mean_difference < 3.0,
+        "mean difference {mean_difference:.2} levels"
+    );
 }
