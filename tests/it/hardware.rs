@@ -299,3 +299,77 @@ fn send_dry_run_prints_the_frame_of_a_leds_csv() {
         "{error}"
     );
 }
+
+/// The app's plugin: a solution goes out; the device is unplugged mid-run (reported, the
+/// app keeps running); it comes back and the newest frame is delivered after reconnection.
+#[test]
+fn the_plugin_reports_an_unplugged_device_and_reconnects() {
+    use bevy::prelude::*;
+    use interreflect::hardware::HardwarePlugin;
+    use interreflect::hardware::plugin::Hardware;
+    use interreflect::model::compensation::Method;
+    use interreflect::sim::{Rerun, headless};
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ttyLED");
+    let device = start(&path, 120, vec![]);
+    let mut app = headless::app();
+    app.add_plugins(HardwarePlugin {
+        port: Some(path.display().to_string()),
+    });
+    let file = interreflect::scene::parse(&crate::small_corner_text(), "small").unwrap();
+    let target = interreflect::simulate::load_target(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png"),
+    )
+    .unwrap();
+    headless::load(
+        &mut app,
+        file,
+        "small",
+        target,
+        Method::from_name("proposed").unwrap(),
+    );
+    headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
+
+    let wait_for =
+        |app: &mut App,
+         what: &str,
+         done: &dyn Fn(&interreflect::hardware::plugin::LinkState) -> bool| {
+            let start = Instant::now();
+            loop {
+                app.update();
+                let state = app.world().resource::<Hardware>().snapshot();
+                if done(&state) {
+                    return state;
+                }
+                assert!(
+                    start.elapsed() < Duration::from_secs(10),
+                    "timed out waiting for {what}: {state:?}"
+                );
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        };
+    let state = wait_for(&mut app, "the first frame", &|s| s.frames >= 1);
+    assert!(state.connected);
+    let received = device.unplug();
+    assert_eq!(received.len(), 1);
+    assert!(received[0].valid);
+
+    // Unplugged: a new solution cannot be sent; the state says so; the app keeps running.
+    app.world_mut().resource_mut::<Rerun>().0 += 1;
+    headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
+    let state = wait_for(&mut app, "the failure to be reported", &|s| {
+        !s.connected && s.stats.last_error.is_some()
+    });
+    assert_eq!(state.frames, 1);
+
+    // Back: the link thread reconnects and delivers the pending frame.
+    let device = start(&path, 120, vec![]);
+    let state = wait_for(&mut app, "the reconnection", &|s| s.frames >= 2);
+    assert!(state.connected && state.stats.connections >= 2, "{state:?}");
+    let received = device.unplug();
+    assert!(
+        received.iter().any(|r| r.valid),
+        "the pending frame arrived after reconnection"
+    );
+}
