@@ -164,7 +164,25 @@ enum HardwareCommand {
         /// Milliseconds to wait for the reply before resending.
         #[arg(long, default_value_t = 200)]
         timeout_ms: u64,
+        /// Then open the projector window (`fullscreen`, `fullscreen:N` or `windowed`) and
+        /// keep the LEDs in step with the app.
+        #[arg(long)]
+        show: Option<String>,
     },
+}
+
+/// Parses `windowed`, `fullscreen` or `fullscreen:N`.
+fn placement(text: &str) -> Result<interreflect::hardware::projector_output::Placement> {
+    use interreflect::hardware::projector_output::Placement;
+    match text {
+        "windowed" => Ok(Placement::Windowed),
+        "fullscreen" => Ok(Placement::Fullscreen(0)),
+        other => other
+            .strip_prefix("fullscreen:")
+            .and_then(|m| m.parse().ok())
+            .map(Placement::Fullscreen)
+            .with_context(|| format!("the projector window is `windowed`, `fullscreen` or `fullscreen:N`, not `{other}`")),
+    }
 }
 
 /// Sends one frame (or prints it with `dry_run`).
@@ -420,13 +438,19 @@ fn run(cli: Cli) -> Result<()> {
                 dry_run,
                 out,
                 timeout_ms,
+                show,
             } => {
+                let show = show.as_deref().map(placement).transpose()?;
                 let image = simulate::load_target(&target)?;
                 let (file, origin) = scene::load_or_default(Some(&scene))?;
                 file.build(&origin)?;
                 let method = Method::from_name("proposed").expect("known method");
-                let (stage, simulation) =
-                    interreflect::sim::headless::simulate(file, &origin, image, method)?;
+                let (stage, simulation) = interreflect::sim::headless::simulate(
+                    file.clone(),
+                    &origin,
+                    image.clone(),
+                    method,
+                )?;
                 simulate::write_outputs(&stage, &simulation, &out)?;
                 send_frame(
                     &simulation.solution.led_values,
@@ -439,6 +463,27 @@ fn run(cli: Cli) -> Result<()> {
                     simulation.solution.mse,
                     out.join("projector.png").display()
                 );
+                if let Some(placement) = show {
+                    // The app solves the same scene with the same systems and keeps the
+                    // LEDs and the projector in step with any edit.
+                    let exit = interreflect::view::run(interreflect::view::ViewOptions {
+                        scene: file,
+                        origin,
+                        path: Some(scene),
+                        target: image,
+                        method,
+                        camera: interreflect::view::CameraMode::Viewer,
+                        hide_ui: false,
+                        frames: 5,
+                        screenshot: None,
+                        projector_window: Some(placement),
+                        projector_screenshot: None,
+                        port: if dry_run { None } else { port },
+                    });
+                    if let bevy::app::AppExit::Error(code) = exit {
+                        anyhow::bail!("the viewer stopped with an error (code {code})");
+                    }
+                }
             }
         },
         Command::Bench {

@@ -105,6 +105,7 @@ pub fn draw_overlays(
     leds: Query<&UvLed>,
     picker: Res<super::LedPicker>,
     arrays: Query<(&crate::sim::UvLedArray, &Children)>,
+    results: Res<crate::sim::SimResults>,
 ) {
     if !settings.overlays || matches!(settings.camera, CameraMode::Viewer) {
         return;
@@ -130,6 +131,26 @@ pub fn draw_overlays(
         if let Some((_, target)) = picker.drag_target {
             gizmos.line(Vec3::from_array(led.position), target, Color::WHITE);
             gizmos.sphere(target, 2.0 * scale, Color::srgb(1.0, 0.4, 1.0));
+        }
+    }
+    // Each LED's spread: a circle of one standard deviation on the surface it lights.
+    if let Some(stage) = &results.stage {
+        for array in &stage.prepared.installation.led_arrays {
+            let crate::model::led::LedSpread::Gaussian { sigma } = array.spread else {
+                continue;
+            };
+            for led in &array.leds {
+                let centre = Vec3::from_array(led.foot.as_vec3().to_array());
+                let normal = Vec3::from_array(led.axis.as_vec3().to_array());
+                let rotation = Quat::from_rotation_arc(Vec3::Z, normal.normalize_or(Vec3::Z));
+                gizmos
+                    .circle(
+                        Isometry3d::new(centre + 1e-4 * normal, rotation),
+                        sigma as f32,
+                        Color::srgba(0.6, 0.3, 1.0, 0.35),
+                    )
+                    .resolution(24);
+            }
         }
     }
     for led in &leds {
