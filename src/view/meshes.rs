@@ -77,6 +77,10 @@ pub struct ScreenMesh {
     projector: bool,
 }
 
+/// An occluder drawn in the main view.
+#[derive(Component)]
+pub struct OccluderMesh;
+
 #[derive(Default)]
 pub struct BuiltFor {
     stage: Option<Arc<Stage>>,
@@ -88,7 +92,7 @@ pub fn rebuild_meshes(
     mut commands: Commands,
     results: Res<SimResults>,
     settings: Res<ViewSettings>,
-    existing: Query<Entity, With<ScreenMesh>>,
+    existing: Query<Entity, Or<(With<ScreenMesh>, With<OccluderMesh>)>>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
     output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
@@ -172,6 +176,32 @@ pub fn rebuild_meshes(
                 },
             ));
         }
+    }
+    // Occluders (a visitor, furniture) as grey solids in the main view.
+    let grey = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.35, 0.35, 0.38),
+        unlit: true,
+        ..default()
+    });
+    for occluder in &stage.prepared.installation.occluders {
+        let triangles = occluder.triangles();
+        let positions: Vec<[f32; 3]> = triangles
+            .iter()
+            .flat_map(|t| t.iter().map(|p| p.as_vec3().to_array()))
+            .collect();
+        let mesh = Mesh::new(
+            PrimitiveTopology::TriangleList,
+            RenderAssetUsages::default(),
+        )
+        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+        .with_computed_flat_normals();
+        commands.spawn((
+            Name::new("occluder"),
+            Mesh3d(meshes.add(mesh)),
+            MeshMaterial3d(grey.clone()),
+            Transform::IDENTITY,
+            OccluderMesh,
+        ));
     }
     built.stage = Some(stage.clone());
     built.compare = compare;

@@ -156,6 +156,99 @@ fn status_line(status: &SimStatus, results: &SimResults, method: &MethodChoice) 
     line
 }
 
+const SHAPE_KINDS: [&str; 5] = ["corner", "CAVE", "cylinder", "dome", "sphere"];
+
+fn shape_kind(shape: &ShapeDef) -> &'static str {
+    match shape {
+        ShapeDef::Corner { .. } => "corner",
+        ShapeDef::Cave { .. } => "CAVE",
+        ShapeDef::Cylinder { .. } => "cylinder",
+        ShapeDef::Dome { .. } => "dome",
+        ShapeDef::Sphere { .. } => "sphere",
+    }
+}
+
+/// A shape of another kind about the size of `shape`, with a similar number of patches.
+fn reshaped(shape: &ShapeDef, kind: &str) -> ShapeDef {
+    use crate::scene::CaveFace;
+    let (size, columns, rows) = match *shape {
+        ShapeDef::Corner {
+            wall_width,
+            height,
+            columns,
+            rows,
+        } => (wall_width.max(height), columns, rows),
+        ShapeDef::Cave {
+            width,
+            height,
+            depth,
+            patches_per_metre,
+            ..
+        } => {
+            let size = width.max(height).max(depth);
+            let n = (size * patches_per_metre).round().max(2.0) as u32;
+            (size, 2 * n, n)
+        }
+        ShapeDef::Cylinder {
+            radius,
+            height,
+            columns,
+            rows,
+            ..
+        } => (radius.max(height), columns, rows),
+        ShapeDef::Dome {
+            radius,
+            columns,
+            rows,
+            ..
+        }
+        | ShapeDef::Sphere {
+            radius,
+            columns,
+            rows,
+        } => (radius, columns, rows),
+    };
+    let columns = columns.max(2) + columns % 2;
+    match kind {
+        "corner" => ShapeDef::Corner {
+            wall_width: size,
+            height: size,
+            columns,
+            rows,
+        },
+        "CAVE" => ShapeDef::Cave {
+            width: size,
+            height: size,
+            depth: size,
+            faces: vec![
+                CaveFace::Front,
+                CaveFace::Left,
+                CaveFace::Right,
+                CaveFace::Floor,
+            ],
+            patches_per_metre: f64::from(rows) / size,
+        },
+        "cylinder" => ShapeDef::Cylinder {
+            radius: size,
+            height: size,
+            angle_deg: 120.0,
+            columns,
+            rows,
+        },
+        "dome" => ShapeDef::Dome {
+            radius: size,
+            cap_angle_deg: 90.0,
+            columns,
+            rows,
+        },
+        _ => ShapeDef::Sphere {
+            radius: size,
+            columns,
+            rows,
+        },
+    }
+}
+
 /// Names and numbers over the three columns of the comparison view.
 fn compare_labels(ctx: &egui::Context, settings: &ViewSettings, results: &SimResults) {
     let screen = ctx.viewport_rect();
@@ -405,6 +498,17 @@ pub fn panels(
                     for mut screen in &mut screens {
                         let mut def = screen.def.clone();
                         ui.label(format!("screen {}", def.name));
+                        let mut kind = shape_kind(&def.shape);
+                        egui::ComboBox::from_label("shape")
+                            .selected_text(kind)
+                            .show_ui(ui, |ui| {
+                                for k in SHAPE_KINDS {
+                                    ui.selectable_value(&mut kind, k, k);
+                                }
+                            });
+                        if kind != shape_kind(&def.shape) {
+                            def.shape = reshaped(&def.shape, kind);
+                        }
                         match &mut def.shape {
                             ShapeDef::Corner {
                                 wall_width,
