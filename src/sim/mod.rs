@@ -3,8 +3,8 @@
 //!
 //! # The pipeline, stage by stage ([`SimSet`])
 //!
-//! 1. [`SimSet::Load`] — a [`LoadScene`] message (from the command line, the UI or the file
-//!    watcher) replaces every scene entity: [`Screen`], [`Projector`], [`UvLedArray`],
+//! 1. [`SimSet::Load`] — a [`LoadScene`] message (from the command line, the UI or the
+//!    [`SceneFileWatch`] hot reload) replaces every scene entity: [`Screen`], [`Projector`], [`UvLedArray`],
 //!    [`Viewer`], plus the [`SceneSettings`] resource (material, solver, occluders).
 //! 2. [`SimSet::Assemble`] — when any of those changed, they are put back together into a
 //!    scene file and validated (errors land in [`SimStatus`]; the last good results stay).
@@ -25,6 +25,9 @@
 #![allow(clippy::type_complexity, clippy::too_many_arguments)]
 
 pub mod headless;
+mod watch;
+
+pub use watch::SceneFileWatch;
 
 use bevy::prelude::*;
 use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
@@ -64,6 +67,7 @@ impl Plugin for SimPlugin {
             .init_resource::<SimResults>()
             .init_resource::<SimTasks>()
             .init_resource::<MethodChoice>()
+            .init_resource::<SceneFileWatch>()
             .init_resource::<Rerun>()
             .init_resource::<CompareMethods>()
             .add_message::<LoadScene>()
@@ -79,7 +83,12 @@ impl Plugin for SimPlugin {
                 )
                     .chain(),
             )
-            .add_systems(Update, load_scene.in_set(SimSet::Load))
+            .add_systems(
+                Update,
+                (watch::watch_scene_file, load_scene)
+                    .chain()
+                    .in_set(SimSet::Load),
+            )
             .add_systems(Update, assemble_scene.in_set(SimSet::Assemble))
             .add_systems(Update, run_form_factors.in_set(SimSet::FormFactors))
             .add_systems(Update, run_solve.in_set(SimSet::Solve))

@@ -9,8 +9,9 @@
 //!    method in the comparison view) is built; when the solution or the shown quantity
 //!    changes, their vertex colours are refilled from the per-patch fields.
 //! 3. [`ViewSet::Overlay`] — gizmos for the projectors' frusta, the LEDs and the viewer.
-//! 4. [`ViewSet::Automation`] — hot reload of the scene file, and for `--screenshot` the
-//!    frame counting, the capture and the exit.
+//! 4. [`ViewSet::Automation`] — for `--screenshot`, the frame counting, the capture and
+//!    the exit. (Hot reload of the scene file is the simulation's, see
+//!    [`SceneFileWatch`](crate::sim::SceneFileWatch).)
 //!
 //! The panels run in bevy_egui's pass ([`ui`]). Colours are shown as computed: unlit
 //! materials, no tonemapping, vertex colours converted from the 0–255 display scale as
@@ -27,9 +28,8 @@ pub mod ui;
 
 use bevy::prelude::*;
 use std::path::PathBuf;
-use std::time::SystemTime;
 
-use crate::sim::{LoadScene, SimSet, SimStatus};
+use crate::sim::{SceneFileWatch, SimSet, SimStatus};
 
 pub use ui::UiState;
 
@@ -46,7 +46,7 @@ pub enum ViewSet {
     Meshes,
     /// Gizmos.
     Overlay,
-    /// Hot reload, screenshots, frame counting.
+    /// Screenshots, frame counting.
     Automation,
 }
 
@@ -75,17 +75,6 @@ impl Default for ViewSettings {
             walk_speed: 0.5,
         }
     }
-}
-
-/// The scene file shown, watched for changes on disk.
-#[derive(Resource, Clone, Debug, Default)]
-pub struct SceneFileWatch {
-    /// The file (`None` for the embedded default).
-    pub path: Option<PathBuf>,
-    /// Its modification time when last loaded.
-    pub modified: Option<SystemTime>,
-    /// Seconds since the last check.
-    pub since_check: f32,
 }
 
 /// Render a number of frames after the first solution, save a screenshot, exit.
@@ -120,7 +109,6 @@ pub struct ViewPlugin;
 impl Plugin for ViewPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<ViewSettings>()
-            .init_resource::<SceneFileWatch>()
             .init_resource::<FrameTimes>()
             .init_resource::<cameras::CameraRig>()
             .init_resource::<picking::LedPicker>()
@@ -158,13 +146,7 @@ impl Plugin for ViewPlugin {
             .add_systems(Update, overlay::draw_overlays.in_set(ViewSet::Overlay))
             .add_systems(
                 Update,
-                (
-                    watch_scene_file,
-                    sync_comparison,
-                    record_frame_times,
-                    take_screenshot,
-                )
-                    .in_set(ViewSet::Automation),
+                (sync_comparison, record_frame_times, take_screenshot).in_set(ViewSet::Automation),
             )
             .add_systems(bevy_egui::EguiPrimaryContextPass, ui::panels);
     }
@@ -238,14 +220,13 @@ pub fn run(options: ViewOptions) -> AppExit {
         hide_ui: options.hide_ui,
         ..default()
     })
-    .insert_resource(SceneFileWatch {
-        modified: options
+    .insert_resource(
+        options
             .path
-            .as_ref()
-            .and_then(|p| std::fs::metadata(p).and_then(|m| m.modified()).ok()),
-        path: options.path.clone(),
-        since_check: 0.0,
-    });
+            .clone()
+            .map(SceneFileWatch::new)
+            .unwrap_or_default(),
+    );
     if let Some(placement) = options.projector_window {
         app.insert_resource(crate::hardware::projector_output::ProjectorOutput::new(
             placement,
@@ -275,39 +256,6 @@ fn sync_comparison(settings: Res<ViewSettings>, mut compare: ResMut<crate::sim::
     let wanted = settings.camera == CameraMode::Compare;
     if compare.0 != wanted {
         compare.0 = wanted;
-    }
-}
-
-fn watch_scene_file(
-    time: Res<Time>,
-    mut watch: ResMut<SceneFileWatch>,
-    mut loads: MessageWriter<LoadScene>,
-    mut status: ResMut<SimStatus>,
-) {
-    watch.since_check += time.delta_secs();
-    if watch.since_check < 0.5 {
-        return;
-    }
-    watch.since_check = 0.0;
-    let Some(path) = watch.path.clone() else {
-        return;
-    };
-    let Ok(modified) = std::fs::metadata(&path).and_then(|m| m.modified()) else {
-        return;
-    };
-    if watch.modified == Some(modified) {
-        return;
-    }
-    watch.modified = Some(modified);
-    match crate::scene::load(&path) {
-        Ok(scene) => {
-            loads.write(LoadScene {
-                scene,
-                origin: path.display().to_string(),
-            });
-        }
-        // Keep what is shown; say why the edit was not taken.
-        Err(error) => status.error = Some(error.to_string()),
     }
 }
 

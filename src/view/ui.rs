@@ -15,7 +15,8 @@ use crate::sim::{
 };
 use crate::simulate;
 
-use super::{CameraMode, FrameTimes, Quantity, SceneFileWatch, ViewSettings};
+use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
+use crate::sim::SceneFileWatch;
 
 /// Text fields that are edited before they are applied.
 #[derive(Default)]

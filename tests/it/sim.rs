@@ -87,3 +87,56 @@ fn the_headless_app_and_the_direct_path_give_the_same_numbers() {
         assert_eq!(via_ecs.solution.radiosity[c], direct.solution.radiosity[c]);
     }
 }
+
+#[test]
+fn a_changed_scene_file_is_picked_up_without_restarting() {
+    use interreflect::sim::SceneFileWatch;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("live.ron");
+    std::fs::write(&path, small_corner_text()).unwrap();
+    let mut app = headless::app();
+    app.insert_resource(SceneFileWatch::new(path.clone()));
+    let file = scene::load(&path).unwrap();
+    headless::load(
+        &mut app,
+        file,
+        "live",
+        camera(),
+        Method::from_name("projection").unwrap(),
+    );
+    headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
+
+    // Edit the file on disk: a wider sheet.
+    std::thread::sleep(Duration::from_millis(20));
+    std::fs::write(
+        &path,
+        small_corner_text().replace("wall_width: 0.07", "wall_width: 0.08"),
+    )
+    .unwrap();
+    headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
+    let status = app.world().resource::<SimStatus>();
+    let scene = status.scene.as_ref().unwrap();
+    assert!(
+        matches!(scene.screens[0].shape, scene::ShapeDef::Corner { wall_width, .. } if wall_width == 0.08)
+    );
+    assert_eq!(status.form_factor_runs, 2, "new geometry, new form factors");
+
+    // A broken edit is reported and the last good scene stays.
+    std::fs::write(&path, "Scene(name: ").unwrap();
+    let start = std::time::Instant::now();
+    while app.world().resource::<SimStatus>().error.is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the broken file was not noticed"
+        );
+        app.update();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let status = app.world().resource::<SimStatus>();
+    assert!(
+        status.error.as_ref().unwrap().contains("live.ron"),
+        "{:?}",
+        status.error
+    );
+    assert!(status.scene.is_some());
+}
