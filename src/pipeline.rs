@@ -39,6 +39,32 @@ impl Prepared {
         ))
     }
 
+    /// Completes the pipeline with form factors computed before (for the same geometry),
+    /// reusing `previous`'s LED influence when the screens and LED arrays are unchanged.
+    pub fn reusing(
+        installation: Installation,
+        form_factors: Arc<FormFactors>,
+        previous: Option<&Prepared>,
+    ) -> Self {
+        let led_weights = match previous {
+            Some(p)
+                if p.installation.file.screens == installation.file.screens
+                    && p.installation.file.leds == installation.file.leds =>
+            {
+                p.led_weights.clone()
+            }
+            _ => installation.led_influence(),
+        };
+        let gains = installation.gains();
+        Self {
+            installation,
+            form_factors,
+            gains,
+            led_weights,
+            form_factor_time: previous.map_or(Duration::ZERO, |p| p.form_factor_time),
+        }
+    }
+
     /// Completes the pipeline with form factors computed before (for the same geometry).
     pub fn with_form_factors(
         installation: Installation,

@@ -157,14 +157,44 @@ pub struct Stage {
 impl Stage {
     /// Prepares the cameras of a prepared scene.
     pub fn new(prepared: Prepared) -> Self {
-        let caster = ScreenRaycaster::new(&prepared.installation.patches);
-        let viewer = viewer_camera(&prepared.installation.file.viewer);
-        let viewer_hits = caster.hits(&viewer);
+        Self::reusing(prepared, None)
+    }
+
+    /// Like [`new`](Self::new), but takes from `previous` whatever the change between the
+    /// two scenes left valid: the camera hits when the screens and that camera are
+    /// unchanged (the LED influence is reused by [`Prepared::reusing`]).
+    pub fn reusing(prepared: Prepared, previous: Option<&Stage>) -> Self {
+        let file = &prepared.installation.file;
+        let same_geometry = previous.filter(|p| {
+            let old = &p.prepared.installation.file;
+            old.screens == file.screens
+        });
+        let viewer = viewer_camera(&file.viewer);
+        let mut caster: Option<ScreenRaycaster> = None;
+        let mut cast = |camera: &Camera| {
+            caster
+                .get_or_insert_with(|| ScreenRaycaster::new(&prepared.installation.patches))
+                .hits(camera)
+        };
+        let viewer_hits = match same_geometry {
+            Some(p) if p.prepared.installation.file.viewer == file.viewer => p.viewer_hits.clone(),
+            _ => cast(&viewer),
+        };
         let projector_hits = prepared
             .installation
             .projectors
             .iter()
-            .map(|p| caster.hits(&Camera::of_projector(p)))
+            .enumerate()
+            .map(|(i, projector)| {
+                let camera = Camera::of_projector(projector);
+                match same_geometry.and_then(|p| {
+                    let old = p.prepared.installation.projectors.get(i)?;
+                    (Camera::of_projector(old) == camera).then(|| p.projector_hits[i].clone())
+                }) {
+                    Some(hits) => hits,
+                    None => cast(&camera),
+                }
+            })
             .collect();
         let gain = prepared.total_gain();
         let white = white_scale(&prepared, &gain);

@@ -11,9 +11,10 @@
 //! 3. [`SimSet::FormFactors`] — if the geometry (screens, occluders) differs from what the
 //!    current form factors were computed for, they are recomputed in a task.
 //! 4. [`SimSet::Solve`] — once the form factors match, any other change (projectors,
-//!    LEDs, viewer, target, material, method) starts one task that builds the lighting (gains,
-//!    LED influence, camera hits) and runs the chosen method. A newer change cancels an
-//!    older task.
+//!    LEDs, viewer, target, material, method) starts one task that brings the lighting up to
+//!    date — LED influence only if the LEDs or screens changed, camera ray hits only if that
+//!    camera or the screens changed, gains always (they are cheap) — and runs the chosen
+//!    method. A newer change cancels an older task.
 //! 5. [`SimSet::Publish`] — a finished solution is written into the [`PhcPatch`] children
 //!    of each screen and the [`UvLed`] children of each array, and announced with
 //!    [`SolutionReady`].
@@ -541,10 +542,12 @@ fn run_solve(
     let image = target.image.clone();
     let chosen = method.0;
     let with_comparison = compare.0;
+    let previous = results.stage.clone();
     let task = AsyncComputeTaskPool::get().spawn(async move {
         let installation = scene.build(&scene.name)?;
-        let prepared = Prepared::with_form_factors(installation, form_factors, Duration::ZERO);
-        let stage = Stage::new(prepared);
+        let previous = previous.as_deref();
+        let prepared = Prepared::reusing(installation, form_factors, previous.map(|s| &s.prepared));
+        let stage = Stage::reusing(prepared, previous);
         let simulation = stage.simulate(&image, &chosen, &task_progress)?;
         let mut comparison = Vec::new();
         if with_comparison {
