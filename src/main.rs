@@ -171,6 +171,16 @@ enum HardwareCommand {
     },
 }
 
+/// The viewer's exit as a result.
+fn viewer_result(exit: bevy::app::AppExit) -> Result<()> {
+    match exit {
+        bevy::app::AppExit::Error(code) => {
+            anyhow::bail!("the viewer stopped with an error (code {code})")
+        }
+        bevy::app::AppExit::Success => Ok(()),
+    }
+}
+
 /// Parses `windowed`, `fullscreen` or `fullscreen:N`.
 fn placement(text: &str) -> Result<interreflect::hardware::projector_output::Placement> {
     use interreflect::hardware::projector_output::Placement;
@@ -289,21 +299,7 @@ fn run(cli: Cli) -> Result<()> {
             port,
             proposed,
         } => {
-            use interreflect::hardware::projector_output::Placement;
-            let projector_window = match projector_window.as_deref() {
-                None => None,
-                Some("windowed") => Some(Placement::Windowed),
-                Some("fullscreen") => Some(Placement::Fullscreen(0)),
-                Some(other) => match other
-                    .strip_prefix("fullscreen:")
-                    .and_then(|m| m.parse().ok())
-                {
-                    Some(monitor) => Some(Placement::Fullscreen(monitor)),
-                    None => anyhow::bail!(
-                        "--projector-window takes `windowed`, `fullscreen` or `fullscreen:N`, not `{other}`"
-                    ),
-                },
-            };
+            let projector_window = projector_window.as_deref().map(placement).transpose()?;
             let method = proposed.apply(simulate::parse_method(&method)?)?;
             let camera = interreflect::view::CameraMode::from_name(&camera).with_context(|| {
                 format!("unknown camera `{camera}`; choose one of: viewer, orbit, walk, compare")
@@ -328,9 +324,7 @@ fn run(cli: Cli) -> Result<()> {
                 projector_screenshot,
                 port,
             });
-            if let bevy::app::AppExit::Error(code) = exit {
-                anyhow::bail!("the viewer stopped with an error (code {code})");
-            }
+            viewer_result(exit)?;
         }
         Command::Run { scene } => {
             let installation = load(scene.as_deref())?;
@@ -480,9 +474,7 @@ fn run(cli: Cli) -> Result<()> {
                         projector_screenshot: None,
                         port: if dry_run { None } else { port },
                     });
-                    if let bevy::app::AppExit::Error(code) = exit {
-                        anyhow::bail!("the viewer stopped with an error (code {code})");
-                    }
+                    viewer_result(exit)?;
                 }
             }
         },

@@ -297,7 +297,7 @@ pub fn solve(
     let n = problem.n();
     let k = problem.led_weights.len().checked_div(n).unwrap_or(0);
     let r_max = problem.uniform_reflectance();
-    let mut timings = Timings::default();
+    let timings = Timings::default();
     let finish = |e: Evaluation,
                   reflectance: Rgb,
                   led_values: Vec<f64>,
@@ -323,6 +323,23 @@ pub fn solve(
             timings_ms: timings,
         }
     };
+    // One evaluation at uniform r_max, with the given input or reverse radiosity's.
+    let single = |input: Option<Rgb>, mut timings: Timings| {
+        let e = evaluate(problem, &r_max, input, None, &mut timings)?;
+        timings.per_iteration.push(ms(start));
+        progress.advance(1);
+        let (history, reports) = (vec![e.mse], vec![e.report.clone()]);
+        Ok(finish(
+            e,
+            r_max.clone(),
+            vec![0.0; k],
+            vec![0.0; n],
+            history,
+            reports,
+            0,
+            timings,
+        ))
+    };
     match method {
         Method::Direct => {
             progress.start(1);
@@ -337,37 +354,11 @@ pub fn solve(
                     })
                     .collect()
             });
-            let e = evaluate(problem, &r_max, Some(input), None, &mut timings)?;
-            timings.per_iteration.push(ms(start));
-            progress.advance(1);
-            let (history, reports) = (vec![e.mse], vec![e.report.clone()]);
-            Ok(finish(
-                e,
-                r_max,
-                vec![0.0; k],
-                vec![0.0; n],
-                history,
-                reports,
-                0,
-                timings,
-            ))
+            single(Some(input), timings)
         }
         Method::Projection => {
             progress.start(1);
-            let e = evaluate(problem, &r_max, None, None, &mut timings)?;
-            timings.per_iteration.push(ms(start));
-            progress.advance(1);
-            let (history, reports) = (vec![e.mse], vec![e.report.clone()]);
-            Ok(finish(
-                e,
-                r_max,
-                vec![0.0; k],
-                vec![0.0; n],
-                history,
-                reports,
-                0,
-                timings,
-            ))
+            single(None, timings)
         }
         Method::Proposed(options) => {
             proposed(problem, options, progress, start, timings, r_max, k, finish)
