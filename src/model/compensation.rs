@@ -88,11 +88,14 @@ pub enum Method {
     Projection,
     /// The paper's joint iteration.
     Proposed(ProposedOptions),
+    /// Ours: `proposed`, then projector input and LEDs optimised together by adjoint
+    /// gradients ([`crate::joint`]).
+    Joint(crate::joint::JointOptions),
 }
 
 impl Method {
     /// The names accepted by [`Method::from_name`].
-    pub const NAMES: [&'static str; 3] = ["direct", "projection", "proposed"];
+    pub const NAMES: [&'static str; 4] = ["direct", "projection", "proposed", "joint"];
 
     /// The method's name.
     pub fn name(&self) -> &'static str {
@@ -100,6 +103,7 @@ impl Method {
             Method::Direct => "direct",
             Method::Projection => "projection",
             Method::Proposed(_) => "proposed",
+            Method::Joint(_) => "joint",
         }
     }
 
@@ -109,6 +113,7 @@ impl Method {
             "direct" => Some(Method::Direct),
             "projection" => Some(Method::Projection),
             "proposed" => Some(Method::Proposed(ProposedOptions::default())),
+            "joint" => Some(Method::Joint(crate::joint::JointOptions::default())),
             _ => None,
         }
     }
@@ -190,6 +195,9 @@ pub enum MethodError {
     /// The user cancelled.
     #[error("cancelled")]
     Cancelled,
+    /// The joint optimiser's adjoint needs form factors known to be reciprocal.
+    #[error("the joint method needs reciprocal form factors (computed, not read from a file)")]
+    NotReciprocal,
 }
 
 impl Problem<'_> {
@@ -359,6 +367,14 @@ pub fn solve(
         Method::Projection => {
             progress.start(1);
             single(None, timings)
+        }
+        Method::Joint(options) => {
+            let start = solve(
+                problem,
+                &Method::Proposed(ProposedOptions::default()),
+                progress,
+            )?;
+            crate::joint::refine(problem, &start, options, progress)
         }
         Method::Proposed(options) => {
             proposed(problem, options, progress, start, timings, r_max, k, finish)

@@ -22,6 +22,7 @@ pub mod camera;
 pub mod compensation;
 pub mod form_factor;
 pub mod geometry;
+pub mod joint;
 pub mod led;
 pub mod led_fit;
 pub mod metrics;
