@@ -104,6 +104,9 @@ enum Command {
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
+        /// Also run `joint` (ours) on every screen and image.
+        #[arg(long)]
+        with_joint: bool,
     },
     /// Drive the UV LED array over serial.
     Hardware {
@@ -398,8 +401,8 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Command::Reproduce { out } => {
-            let study = reproduce::run(&out)?;
+        Command::Reproduce { out, with_joint } => {
+            let study = reproduce::run(&out, with_joint)?;
             print!("{}", reproduce::table(&study));
             println!(
                 "wrote fig6_*.png, fig8_*.png and reproduce.json to {}",

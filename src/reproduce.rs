@@ -93,6 +93,8 @@ pub struct ScreenSummary {
     pub ssim: [f64; 3],
     /// `mse[2] / mse[1]`.
     pub ratio: f64,
+    /// With `--with-joint`: averaged MSE of the `joint` method.
+    pub joint_mse: Option<f64>,
     /// The paper's averaged MSE, where it has them.
     pub paper_mse: Option<[f64; 3]>,
     /// Median milliseconds per `proposed` iteration (after the first).
@@ -138,14 +140,15 @@ fn to_rgb_image(pixels: &[[f64; 3]], width: u32, height: u32) -> RgbImage {
 }
 
 /// Runs the study, writing pictures and `reproduce.json` into `out`.
-pub fn run(out: &Path) -> Result<Study> {
+pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     let images = IMAGES
         .iter()
         .map(|(name, bytes)| decode(name, bytes))
         .collect::<Result<Vec<_>>>()?;
-    let total = (SCREENS.len() * IMAGES.len() * METHODS.len()) as u64;
+    let per_image = METHODS.len() + usize::from(with_joint);
+    let total = (SCREENS.len() * IMAGES.len() * per_image) as u64;
     let bar = ProgressBar::new(total).with_style(
         ProgressStyle::with_template("{msg:28} {bar:40} {pos}/{len} {elapsed}").expect("template"),
     );
@@ -156,6 +159,7 @@ pub fn run(out: &Path) -> Result<Study> {
         let installation = scene::parse(text, screen)?.build(screen)?;
         let stage = Stage::new(Prepared::new(installation, &Progress::new())?);
         let mut simulations: Vec<Vec<Simulation>> = Vec::new();
+        let mut joint_mse = Vec::new();
         for image in &images {
             let mut per_method = Vec::new();
             for method in METHODS {
@@ -175,6 +179,25 @@ pub fn run(out: &Path) -> Result<Study> {
                     per_iteration_ms: s.timings_ms.per_iteration.clone(),
                 });
                 per_method.push(simulation);
+                bar.inc(1);
+            }
+            if with_joint {
+                bar.set_message(format!("{screen}: {} joint", image.name));
+                let joint = Method::from_name("joint").expect("known method");
+                let simulation = stage.simulate(image, &joint, &Progress::new())?;
+                let s = &simulation.solution;
+                joint_mse.push(s.mse);
+                runs.push(RunRecord {
+                    screen: screen.to_string(),
+                    image: image.name.clone(),
+                    method: s.method.to_string(),
+                    mse: s.mse,
+                    ssim: simulation.ssim,
+                    iterations: s.iterations,
+                    mse_history: s.mse_history.clone(),
+                    total_ms: s.timings_ms.total,
+                    per_iteration_ms: s.timings_ms.per_iteration.clone(),
+                });
                 bar.inc(1);
             }
             simulations.push(per_method);
@@ -202,6 +225,8 @@ pub fn run(out: &Path) -> Result<Study> {
             mse,
             ssim,
             ratio: mse[2] / mse[1],
+            joint_mse: (!joint_mse.is_empty())
+                .then(|| joint_mse.iter().sum::<f64>() / joint_mse.len() as f64),
             paper_mse: paper,
             proposed_iteration_ms: iteration_ms
                 .get(iteration_ms.len() / 2)
@@ -272,6 +297,17 @@ pub fn table(study: &Study) -> String {
         text,
         "(averaged per-patch MSE on the 0-255 scale over six images; SSIM averaged likewise)"
     );
+    for s in &study.summary {
+        if let Some(joint) = s.joint_mse {
+            let _ = writeln!(
+                text,
+                "{}: joint (ours) {:.1}, joint / projection only {:.2}",
+                s.screen,
+                joint,
+                joint / s.mse[1]
+            );
+        }
+    }
     for s in &study.summary {
         let _ = writeln!(
             text,

@@ -10,7 +10,7 @@ use interreflect::simulate::Stage;
 #[test]
 fn the_study_orders_the_methods_on_every_screen_and_image() {
     let dir = tempfile::tempdir().unwrap();
-    let study = reproduce::run(dir.path()).unwrap();
+    let study = reproduce::run(dir.path(), false).unwrap();
     assert_eq!(
         study.runs.len(),
         reproduce::SCREENS.len() * reproduce::IMAGES.len() * 3
