@@ -37,7 +37,7 @@ enum Command {
         /// Target image (default: the embedded camera image).
         #[arg(long)]
         target: Option<PathBuf>,
-        /// direct, projection, proposed or joint.
+        /// direct, projection, projection-qp, proposed or joint.
         #[arg(long, default_value = "proposed")]
         method: String,
         /// viewer, orbit, walk or compare.
@@ -89,7 +89,7 @@ enum Command {
         /// Target image (PNG or JPEG, 8 or 16 bit, grey or colour).
         #[arg(long)]
         target: PathBuf,
-        /// direct, projection, proposed or joint.
+        /// direct, projection, projection-qp, proposed or joint.
         #[arg(long, default_value = "proposed")]
         method: String,
         /// Output directory (created if missing).

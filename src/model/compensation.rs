@@ -91,11 +91,16 @@ pub enum Method {
     /// Ours: `proposed`, then projector input and LEDs optimised together by adjoint
     /// gradients ([`crate::joint`]).
     Joint(crate::joint::JointOptions),
+    /// Sheng et al.'s baseline: the projector input as the bound-constrained least-squares
+    /// solution (no negative light, none above full) with uniform `r_max`, refined from
+    /// `projection` by the same gradient machinery with the LEDs off.
+    ProjectionQp(crate::joint::JointOptions),
 }
 
 impl Method {
     /// The names accepted by [`Method::from_name`].
-    pub const NAMES: [&'static str; 4] = ["direct", "projection", "proposed", "joint"];
+    pub const NAMES: [&'static str; 5] =
+        ["direct", "projection", "projection-qp", "proposed", "joint"];
 
     /// The method's name.
     pub fn name(&self) -> &'static str {
@@ -104,6 +109,7 @@ impl Method {
             Method::Projection => "projection",
             Method::Proposed(_) => "proposed",
             Method::Joint(_) => "joint",
+            Method::ProjectionQp(_) => "projection-qp",
         }
     }
 
@@ -114,6 +120,9 @@ impl Method {
             "projection" => Some(Method::Projection),
             "proposed" => Some(Method::Proposed(ProposedOptions::default())),
             "joint" => Some(Method::Joint(crate::joint::JointOptions::default())),
+            "projection-qp" => Some(Method::ProjectionQp(
+                crate::joint::JointOptions::projection_qp(),
+            )),
             _ => None,
         }
     }
@@ -375,6 +384,12 @@ pub fn solve(
                 progress,
             )?;
             crate::joint::refine(problem, &start, options, progress)
+        }
+        Method::ProjectionQp(options) => {
+            let start = solve(problem, &Method::Projection, progress)?;
+            let mut refined = crate::joint::refine(problem, &start, options, progress)?;
+            refined.method = "projection-qp";
+            Ok(refined)
         }
         Method::Proposed(options) => {
             proposed(problem, options, progress, start, timings, r_max, k, finish)

@@ -24,6 +24,9 @@ pub struct JointOptions {
     pub max_iterations: usize,
     /// Stop when an iteration lowers the objective by less than this fraction.
     pub relative_tolerance: f64,
+    /// Optimise the LED values too (`false`: only the projector input, with the LEDs as
+    /// they are — the bound-constrained least squares of `projection-qp`).
+    pub optimise_leds: bool,
 }
 
 impl Default for JointOptions {
@@ -31,6 +34,19 @@ impl Default for JointOptions {
         Self {
             max_iterations: 40,
             relative_tolerance: 1e-4,
+            optimise_leds: true,
+        }
+    }
+}
+
+impl JointOptions {
+    /// Settings for `projection-qp`: projector input only, more iterations (the problem is
+    /// a convex quadratic program, so more steps keep paying).
+    pub fn projection_qp() -> Self {
+        Self {
+            max_iterations: 80,
+            relative_tolerance: 1e-5,
+            optimise_leds: false,
         }
     }
 }
@@ -239,9 +255,13 @@ pub fn refine(
                         .map(|x| (point.q[c][x] - step * dq[c][x] / hq[c][x]).clamp(0.0, 1.0))
                         .collect()
                 }),
-                v: (0..point.v.len())
-                    .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
-                    .collect(),
+                v: if options.optimise_leds {
+                    (0..point.v.len())
+                        .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
+                        .collect()
+                } else {
+                    point.v.clone()
+                },
             };
             let evaluated = evaluate(problem, &trial, Some(&current.radiosity))?;
             if evaluated.objective < current.objective {
@@ -273,7 +293,11 @@ pub fn refine(
     }
     let best_iteration = history.len() - 1;
     Ok(Solution {
-        method: "joint",
+        method: if options.optimise_leds {
+            "joint"
+        } else {
+            "projection-qp"
+        },
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
@@ -440,6 +464,32 @@ mod tests {
                 dv[i]
             );
         }
+    }
+
+    #[test]
+    fn projection_qp_beats_clipped_reverse_radiosity_with_the_leds_off() {
+        let s = setup();
+        let p = problem(&s);
+        let projection = solve(
+            &p,
+            &Method::from_name("projection").unwrap(),
+            &Progress::new(),
+        )
+        .unwrap();
+        let qp = solve(
+            &p,
+            &Method::from_name("projection-qp").unwrap(),
+            &Progress::new(),
+        )
+        .unwrap();
+        assert_eq!(qp.method, "projection-qp");
+        assert!(qp.led_values.iter().all(|&v| v == 0.0), "the LEDs stay off");
+        assert!(
+            qp.mse < projection.mse,
+            "qp {} vs projection {}",
+            qp.mse,
+            projection.mse
+        );
     }
 
     #[test]

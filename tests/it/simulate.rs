@@ -189,7 +189,8 @@ fn unreadable_and_empty_images_are_refused_with_their_name() {
 fn unknown_method_names_list_the_known_ones() {
     let message = simulate::parse_method("best").unwrap_err().to_string();
     assert!(
-        message.contains("`best`") && message.contains("direct, projection, proposed"),
+        message.contains("`best`")
+            && message.contains("direct, projection, projection-qp, proposed, joint"),
         "{message}"
     );
 }
