@@ -269,26 +269,15 @@ fn main() {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    let default = Command::View {
-        scene: None,
-        target: None,
-        method: "proposed".into(),
-        camera: "orbit".into(),
-        hide_ui: false,
-        frames: 5,
-        screenshot: None,
-        projector_window: None,
-        projector_screenshot: None,
-        port: None,
-        proposed: ProposedArgs {
-            rule: "eq15".into(),
-            phi: 1.0,
-            iterations: 30,
-            epsilon: 1.0,
-            relative_tolerance: None,
-        },
+    // No command means `view` with its defaults: let clap fill them in, so they are
+    // written down once, in the argument definitions.
+    let command = match cli.command {
+        Some(command) => command,
+        None => Cli::parse_from(["interreflect", "view"])
+            .command
+            .expect("`view` parses"),
     };
-    match cli.command.unwrap_or(default) {
+    match command {
         Command::View {
             scene,
             target,

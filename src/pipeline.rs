@@ -32,11 +32,9 @@ impl Prepared {
     pub fn new(installation: Installation, progress: &Progress) -> Result<Self> {
         let start = Instant::now();
         let form_factors = Arc::new(installation.form_factors(progress)?);
-        Ok(Self::with_form_factors(
-            installation,
-            form_factors,
-            start.elapsed(),
-        ))
+        let mut prepared = Self::reusing(installation, form_factors, None);
+        prepared.form_factor_time = start.elapsed();
+        Ok(prepared)
     }
 
     /// Completes the pipeline with form factors computed before (for the same geometry),
@@ -62,23 +60,6 @@ impl Prepared {
             gains,
             led_weights,
             form_factor_time: previous.map_or(Duration::ZERO, |p| p.form_factor_time),
-        }
-    }
-
-    /// Completes the pipeline with form factors computed before (for the same geometry).
-    pub fn with_form_factors(
-        installation: Installation,
-        form_factors: Arc<FormFactors>,
-        form_factor_time: Duration,
-    ) -> Self {
-        let gains = installation.gains();
-        let led_weights = installation.led_influence();
-        Self {
-            installation,
-            form_factors,
-            gains,
-            led_weights,
-            form_factor_time,
         }
     }
 

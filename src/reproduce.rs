@@ -82,6 +82,23 @@ pub struct RunRecord {
     pub per_iteration_ms: Vec<f64>,
 }
 
+impl RunRecord {
+    fn of(screen: &str, image: &str, simulation: &Simulation) -> Self {
+        let s = &simulation.solution;
+        Self {
+            screen: screen.to_string(),
+            image: image.to_string(),
+            method: s.method.to_string(),
+            mse: s.mse,
+            ssim: simulation.ssim,
+            iterations: s.iterations,
+            mse_history: s.mse_history.clone(),
+            total_ms: s.timings_ms.total,
+            per_iteration_ms: s.timings_ms.per_iteration.clone(),
+        }
+    }
+}
+
 /// One row of the summary table.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScreenSummary {
@@ -166,18 +183,7 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
                 bar.set_message(format!("{screen}: {} {method}", image.name));
                 let method = Method::from_name(method).expect("known method");
                 let simulation = stage.simulate(image, &method, &Progress::new())?;
-                let s = &simulation.solution;
-                runs.push(RunRecord {
-                    screen: screen.to_string(),
-                    image: image.name.clone(),
-                    method: s.method.to_string(),
-                    mse: s.mse,
-                    ssim: simulation.ssim,
-                    iterations: s.iterations,
-                    mse_history: s.mse_history.clone(),
-                    total_ms: s.timings_ms.total,
-                    per_iteration_ms: s.timings_ms.per_iteration.clone(),
-                });
+                runs.push(RunRecord::of(screen, &image.name, &simulation));
                 per_method.push(simulation);
                 bar.inc(1);
             }
@@ -185,19 +191,8 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
                 bar.set_message(format!("{screen}: {} joint", image.name));
                 let joint = Method::from_name("joint").expect("known method");
                 let simulation = stage.simulate(image, &joint, &Progress::new())?;
-                let s = &simulation.solution;
-                joint_mse.push(s.mse);
-                runs.push(RunRecord {
-                    screen: screen.to_string(),
-                    image: image.name.clone(),
-                    method: s.method.to_string(),
-                    mse: s.mse,
-                    ssim: simulation.ssim,
-                    iterations: s.iterations,
-                    mse_history: s.mse_history.clone(),
-                    total_ms: s.timings_ms.total,
-                    per_iteration_ms: s.timings_ms.per_iteration.clone(),
-                });
+                joint_mse.push(simulation.solution.mse);
+                runs.push(RunRecord::of(screen, &image.name, &simulation));
                 bar.inc(1);
             }
             simulations.push(per_method);

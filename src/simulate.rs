@@ -269,7 +269,8 @@ impl Stage {
     }
 }
 
-fn scaled(field: &Rgb, factor: f64) -> Rgb {
+/// A field multiplied by `factor` (e.g. radiosity to the 0–255 display scale).
+pub fn scaled(field: &Rgb, factor: f64) -> Rgb {
     std::array::from_fn(|c| field[c].iter().map(|v| v * factor).collect())
 }
 

@@ -223,10 +223,14 @@ fn pose(def: &ProjectorDef) -> Transform {
     Transform::from_xyz(x, y, z).looking_at(target, up)
 }
 
+/// What a projector camera's projection depends on: vertical field of view, resolution.
+type Optics = (f64, (u32, u32));
+
 fn follow_projector(
     output: Option<Res<ProjectorOutput>>,
     projectors: Query<&Projector>,
     mut cameras: Query<(&mut Transform, &mut Projection)>,
+    mut projected_for: Local<Option<(Entity, Optics)>>,
 ) {
     let (Some(output), Some(projector)) = (output, projectors.iter().min_by_key(|p| p.order))
     else {
@@ -240,9 +244,10 @@ fn follow_projector(
         if *transform != wanted {
             *transform = wanted;
         }
-        let wanted = projection(&projector.def);
-        if format!("{:?}", *projection_component) != format!("{wanted:?}") {
-            *projection_component = wanted;
+        let optics = (projector.def.fov_y_deg, projector.def.resolution);
+        if *projected_for != Some((camera, optics)) {
+            *projection_component = projection(&projector.def);
+            *projected_for = Some((camera, optics));
         }
     }
 }

@@ -567,6 +567,36 @@ fn run_solve(
     tasks.solve = Some((key, task, progress, Instant::now()));
 }
 
+/// Makes `parent`'s children of type `C` hold `values`, in order: updated in place when
+/// their number is right, respawned otherwise.
+fn sync_children<C: Component<Mutability = bevy::ecs::component::Mutable> + Copy>(
+    commands: &mut Commands,
+    parent: Entity,
+    children: Option<&Children>,
+    existing: &mut Query<&mut C>,
+    values: Vec<C>,
+) {
+    let current: Vec<Entity> = children
+        .map(|c| c.iter().filter(|e| existing.contains(*e)).collect())
+        .unwrap_or_default();
+    if current.len() == values.len() {
+        for (child, value) in current.iter().zip(values) {
+            if let Ok(mut component) = existing.get_mut(*child) {
+                *component = value;
+            }
+        }
+    } else {
+        for child in current {
+            commands.entity(child).despawn();
+        }
+        commands.entity(parent).with_children(|p| {
+            for value in values {
+                p.spawn(value);
+            }
+        });
+    }
+}
+
 fn publish_solution(
     mut commands: Commands,
     results: Res<SimResults>,
@@ -595,67 +625,31 @@ fn publish_solution(
         input: std::array::from_fn(|c| solution.projector_input[c][x] as f32),
     };
     for (entity, screen, children) in &screens {
-        let range: Vec<usize> = table
+        let values: Vec<PhcPatch> = table
             .surfaces
             .iter()
             .filter(|s| s.screen == screen.order)
             .flat_map(|s| s.patch_range())
+            .map(patch_value)
             .collect();
-        let existing: Vec<Entity> = children
-            .map(|c| c.iter().filter(|e| patches.contains(*e)).collect())
-            .unwrap_or_default();
-        if existing.len() == range.len() {
-            for (child, &x) in existing.iter().zip(&range) {
-                if let Ok(mut patch) = patches.get_mut(*child) {
-                    *patch = patch_value(x);
-                }
-            }
-        } else {
-            for child in existing {
-                commands.entity(child).despawn();
-            }
-            commands.entity(entity).with_children(|parent| {
-                for &x in &range {
-                    parent.spawn(patch_value(x));
-                }
-            });
-        }
+        sync_children(&mut commands, entity, children, &mut patches, values);
     }
     let installation = &stage.prepared.installation;
     let mut first = 0;
-    let mut firsts = Vec::new();
-    for array in &installation.led_arrays {
-        firsts.push(first);
-        first += array.leds.len();
-    }
-    for (entity, array, children) in &arrays {
-        let Some(model) = installation.led_arrays.get(array.order) else {
-            continue;
-        };
-        let start = firsts[array.order];
-        let value = |k: usize| UvLed {
-            index: start + k,
-            position: model.leds[k].position.as_vec3().to_array(),
-            value: solution.led_values[start + k] as f32,
-        };
-        let existing: Vec<Entity> = children
-            .map(|c| c.iter().filter(|e| leds.contains(*e)).collect())
-            .unwrap_or_default();
-        if existing.len() == model.leds.len() {
-            for (k, child) in existing.iter().enumerate() {
-                if let Ok(mut led) = leds.get_mut(*child) {
-                    *led = value(k);
-                }
-            }
-        } else {
-            for child in existing {
-                commands.entity(child).despawn();
-            }
-            commands.entity(entity).with_children(|parent| {
-                for k in 0..model.leds.len() {
-                    parent.spawn(value(k));
-                }
-            });
+    for (order, model) in installation.led_arrays.iter().enumerate() {
+        let values: Vec<UvLed> = model
+            .leds
+            .iter()
+            .enumerate()
+            .map(|(k, led)| UvLed {
+                index: first + k,
+                position: led.position.as_vec3().to_array(),
+                value: solution.led_values[first + k] as f32,
+            })
+            .collect();
+        first += model.leds.len();
+        if let Some((entity, _, children)) = arrays.iter().find(|(_, a, _)| a.order == order) {
+            sync_children(&mut commands, entity, children, &mut leds, values);
         }
     }
     status.solutions += 1;

@@ -203,9 +203,14 @@ pub fn apply_camera_mode(
     viewers: Query<&Viewer>,
     mut main: Query<(&mut Camera, &mut Projection), (With<MainCamera>, Without<CompareCamera>)>,
     mut compare: Query<(&mut Camera, &mut Projection, &CompareCamera), Without<MainCamera>>,
+    mut projected_for: Local<Option<(CameraMode, Option<ProjectionDef>)>>,
 ) {
     let compare_mode = settings.camera == CameraMode::Compare;
     let viewer = viewers.iter().next();
+    // Projections depend only on the mode and the viewer's projection.
+    let key = (settings.camera, viewer.map(|v| v.def.projection.clone()));
+    let reproject = projected_for.as_ref() != Some(&key);
+    *projected_for = Some(key);
     if let Ok((mut camera, mut projection)) = main.single_mut() {
         camera.is_active = !compare_mode;
         let wanted = match (settings.camera, viewer) {
@@ -216,7 +221,7 @@ pub fn apply_camera_mode(
                 ..default()
             }),
         };
-        if format!("{:?}", *projection) != format!("{wanted:?}") {
+        if reproject {
             *projection = wanted;
         }
     }
@@ -251,11 +256,10 @@ pub fn apply_camera_mode(
         {
             camera.viewport = Some(viewport);
         }
-        if let Some(v) = viewer {
-            let wanted = viewer_projection(&v.def);
-            if format!("{:?}", *projection) != format!("{wanted:?}") {
-                *projection = wanted;
-            }
+        if let Some(v) = viewer
+            && reproject
+        {
+            *projection = viewer_projection(&v.def);
         }
     }
 }

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use crate::model::Rgb;
 use crate::model::render::{self, Hit};
 use crate::sim::SimResults;
-use crate::simulate::{self, Simulation, Stage};
+use crate::simulate::{self, Simulation, Stage, scaled};
 
 use super::ViewSettings;
 use super::cameras::CameraMode;
@@ -206,10 +206,6 @@ pub fn rebuild_meshes(
     built.stage = Some(stage.clone());
     built.compare = compare;
     built.projector = projector;
-}
-
-fn scaled(field: &Rgb, factor: f64) -> Rgb {
-    std::array::from_fn(|c| field[c].iter().map(|v| v * factor).collect())
 }
 
 /// The display fields (0–255) of a quantity: the main one and, for the difference, the

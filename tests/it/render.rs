@@ -2,7 +2,8 @@
 //! software renderer under Xvfb, against `perceived.png` of the same scene and target.
 //! Needs `xvfb-run` and a Vulkan driver (Mesa's lavapipe); `.ci/run` installs both.
 
-use std::process::Command;
+use std::path::PathBuf;
+use std::process::{Command, Output};
 
 use interreflect::model::metrics::ssim_rgb;
 
@@ -14,8 +15,20 @@ fn pixels(image: &image::RgbImage) -> Vec<[f64; 3]> {
     image.pixels().map(|p| p.0.map(f64::from)).collect()
 }
 
-#[test]
-fn the_viewer_pose_screenshot_matches_perceived_png() {
+/// The corner scene simulated for one target, ready to be viewed.
+struct Simulated {
+    dir: tempfile::TempDir,
+    scene: String,
+    target: String,
+    /// `simulate`'s output directory.
+    out: PathBuf,
+}
+
+const BINARY: &str = env!("CARGO_BIN_EXE_interreflect");
+
+/// Runs `simulate` (method `proposed`) on the corner for `target` (a file in
+/// assets/targets).
+fn simulate_corner(target: &str) -> Simulated {
     let have_xvfb = Command::new("sh")
         .args(["-c", "command -v xvfb-run"])
         .output()
@@ -24,14 +37,12 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
         have_xvfb,
         "this test renders under Xvfb: apt-get install xvfb xauth mesa-vulkan-drivers libvulkan1 (see README)"
     );
-    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let root = env!("CARGO_MANIFEST_DIR");
     let scene = format!("{root}/scenes/corner.ron");
-    let target = format!("{root}/assets/targets/camera.png");
-    let binary = env!("CARGO_BIN_EXE_interreflect");
+    let target = format!("{root}/assets/targets/{target}");
     let out = dir.path().join("sim");
-    let status = Command::new(binary)
+    let status = Command::new(BINARY)
         .args([
             "simulate", &scene, "--target", &target, "--method", "proposed", "--out",
         ])
@@ -39,38 +50,60 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
         .status()
         .unwrap();
     assert!(status.success());
-    let shot = dir.path().join("view.png");
-    let output = Command::new("xvfb-run")
-        .args([
-            "-a",
-            "-s",
-            "-screen 0 1280x720x24",
-            binary,
-            "view",
-            &scene,
-            "--target",
-            &target,
-        ])
-        .args([
-            "--method",
-            "proposed",
-            "--camera",
-            "viewer",
-            "--hide-ui",
-            "--frames",
-            "5",
-            "--screenshot",
-        ])
-        .arg(&shot)
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "view failed: {}\n{}",
-        String::from_utf8_lossy(&output.stdout),
-        String::from_utf8_lossy(&output.stderr)
+    Simulated {
+        dir,
+        scene,
+        target,
+        out,
+    }
+}
+
+impl Simulated {
+    /// Runs `view` of the same scene and target under Xvfb with a screen of `screen`
+    /// (`WxHxD`) and the extra `arguments`.
+    fn view(&self, screen: &str, arguments: &[&std::ffi::OsStr]) -> Output {
+        let output = Command::new("xvfb-run")
+            .args([
+                "-a",
+                "-s",
+                &format!("-screen 0 {screen}"),
+                BINARY,
+                "view",
+                &self.scene,
+                "--target",
+                &self.target,
+            ])
+            .args(["--camera", "viewer", "--hide-ui", "--frames", "5"])
+            .args(arguments)
+            .output()
+            .unwrap();
+        assert!(
+            output.status.success(),
+            "view failed: {}\n{}",
+            String::from_utf8_lossy(&output.stdout),
+            String::from_utf8_lossy(&output.stderr)
+        );
+        output
+    }
+}
+
+#[test]
+fn the_viewer_pose_screenshot_matches_perceived_png() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let simulated = simulate_corner("camera.png");
+    let shot = simulated.dir.path().join("view.png");
+    simulated.view(
+        "1280x720x24",
+        &[
+            "--method".as_ref(),
+            "proposed".as_ref(),
+            "--screenshot".as_ref(),
+            shot.as_os_str(),
+        ],
     );
-    let perceived = image::open(out.join("perceived.png")).unwrap().to_rgb8();
+    let perceived = image::open(simulated.out.join("perceived.png"))
+        .unwrap()
+        .to_rgb8();
     let screenshot = image::open(&shot).unwrap().to_rgb8();
     let screenshot = image::imageops::resize(
         &screenshot,
@@ -102,56 +135,23 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
 #[test]
 fn the_projector_window_shows_projector_png() {
     let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let root = env!("CARGO_MANIFEST_DIR");
-    let scene = format!("{root}/scenes/corner.ron");
-    let target = format!("{root}/assets/targets/coffee.png");
-    let binary = env!("CARGO_BIN_EXE_interreflect");
-    let out = dir.path().join("sim");
-    let status = Command::new(binary)
-        .args([
-            "simulate", &scene, "--target", &target, "--method", "proposed", "--out",
-        ])
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let (main, projector) = (
-        dir.path().join("main.png"),
-        dir.path().join("projector-window.png"),
+    let simulated = simulate_corner("coffee.png");
+    let main = simulated.dir.path().join("main.png");
+    let projector = simulated.dir.path().join("projector-window.png");
+    simulated.view(
+        "1920x1200x24",
+        &[
+            "--projector-window".as_ref(),
+            "windowed".as_ref(),
+            "--screenshot".as_ref(),
+            main.as_os_str(),
+            "--projector-screenshot".as_ref(),
+            projector.as_os_str(),
+        ],
     );
-    let output = Command::new("xvfb-run")
-        .args([
-            "-a",
-            "-s",
-            "-screen 0 1920x1200x24",
-            binary,
-            "view",
-            &scene,
-            "--target",
-            &target,
-        ])
-        .args([
-            "--camera",
-            "viewer",
-            "--hide-ui",
-            "--frames",
-            "5",
-            "--projector-window",
-            "windowed",
-            "--screenshot",
-        ])
-        .arg(&main)
-        .arg("--projector-screenshot")
-        .arg(&projector)
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "view failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let expected = image::open(out.join("projector.png")).unwrap().to_rgb8();
+    let expected = image::open(simulated.out.join("projector.png"))
+        .unwrap()
+        .to_rgb8();
     let shot = image::open(&projector).unwrap().to_rgb8();
     assert_eq!(
         shot.dimensions(),
