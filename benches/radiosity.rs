@@ -8,16 +8,16 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use std::time::Duration;
 
+use interreflect::model::RgbField;
 use interreflect::model::progress::Progress;
-use interreflect::model::radiosity::{self, SolverOptions};
-use interreflect::model::{Rgb, rgb_filled};
-use interreflect::pipeline::Prepared;
+use interreflect::model::transport::radiosity::{self, SolverOptions};
+use interreflect::pipeline::SceneTransport;
 use interreflect::{bench, scene};
 
-fn prepared(scale: u32) -> Prepared {
+fn prepared(scale: u32) -> SceneTransport {
     let mut file = scene::default_scene();
-    bench::scale_patches(&mut file, scale);
-    Prepared::new(file.build("bench").unwrap(), &Progress::new()).unwrap()
+    bench::scale_patches(&mut file, scale).unwrap();
+    SceneTransport::new(file.build("bench").unwrap(), &Progress::new()).unwrap()
 }
 
 fn radiosity_benches(c: &mut Criterion) {
@@ -32,26 +32,26 @@ fn radiosity_benches(c: &mut Criterion) {
         group.bench_function("form_factors", |b| {
             b.iter(|| black_box(installation.form_factors(&Progress::new()).unwrap()))
         });
-        let reflectance = rgb_filled(n, installation.file.material.r_max);
+        let reflectance = RgbField::filled(n, installation.material.r_max);
         let gain = prepared.total_gain();
-        let target: Rgb = std::array::from_fn(|ch| {
-            (0..n)
-                .map(|x| gain[x] * (0.2 + 0.6 * ((x * (ch + 1)) % 97) as f64 / 97.0))
-                .collect()
+        let target = RgbField::from_fn(n, |ch, x| {
+            gain[x] * (0.2 + 0.6 * ((x * (ch + 1)) % 97) as f64 / 97.0)
         });
         group.bench_function("reverse_rgb", |b| {
             b.iter(|| {
                 black_box(
-                    radiosity::reverse(&prepared.form_factors, &reflectance, &target).unwrap(),
+                    radiosity::reverse(prepared.form_factors.as_ref(), &reflectance, &target)
+                        .unwrap(),
                 )
             })
         });
-        let emission = radiosity::reverse(&prepared.form_factors, &reflectance, &target).unwrap();
+        let emission =
+            radiosity::reverse(prepared.form_factors.as_ref(), &reflectance, &target).unwrap();
         group.bench_function("forward_rgb", |b| {
             b.iter(|| {
                 black_box(
                     radiosity::forward(
-                        &prepared.form_factors,
+                        prepared.form_factors.as_ref(),
                         &reflectance,
                         &emission,
                         None,

@@ -2,18 +2,18 @@
 //! be compared across runs and machines (`--json`): form factors, a forward and a reverse
 //! RGB step, one iteration and a whole run of the `proposed` method.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde::Serialize;
 use std::time::Instant;
 
-use crate::model::Rgb;
-use crate::model::compensation::Method;
+use crate::model::RgbField;
+use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
-use crate::model::radiosity;
-use crate::pipeline::Prepared;
+use crate::model::transport::radiosity;
+use crate::pipeline::SceneTransport;
 use crate::reproduce;
 use crate::scene::{SceneFile, ShapeDef};
-use crate::simulate::Stage;
+use crate::simulate::Simulator;
 
 /// Medians in milliseconds.
 #[derive(Clone, Debug, Serialize)]
@@ -59,22 +59,31 @@ fn time_ms(f: impl FnOnce()) -> f64 {
     start.elapsed().as_secs_f64() * 1e3
 }
 
-/// Multiplies every patch count of a scene by `factor` (2 turns 84 x 60 into 168 x 120).
-pub fn scale_patches(scene: &mut SceneFile, factor: u32) {
-    for screen in &mut scene.screens {
+/// Multiplies every patch count of a scene by `factor` (2 turns 84 x 60 into 168 x 120);
+/// refuses a factor that makes a count overflow (the scene's own validation then refuses
+/// what does not fit in memory).
+pub fn scale_patches(scene: &mut SceneFile, factor: u32) -> Result<()> {
+    anyhow::ensure!(factor >= 1, "--scale must be at least 1");
+    for (i, screen) in scene.screens.iter_mut().enumerate() {
         match &mut screen.shape {
             ShapeDef::Corner { columns, rows, .. }
             | ShapeDef::Cylinder { columns, rows, .. }
             | ShapeDef::Dome { columns, rows, .. }
             | ShapeDef::Sphere { columns, rows, .. } => {
-                *columns *= factor;
-                *rows *= factor;
+                for (name, count) in [("columns", columns), ("rows", rows)] {
+                    *count = count.checked_mul(factor).with_context(|| {
+                        format!(
+                            "--scale {factor}: screens[{i}].shape.{name} = {count} x {factor} is more patches than can be counted"
+                        )
+                    })?;
+                }
             }
             ShapeDef::Cave {
                 patches_per_metre, ..
             } => *patches_per_metre *= f64::from(factor),
         }
     }
+    Ok(())
 }
 
 /// Times form factors, a forward RGB solve and a reverse RGB step, `repeats` times each.
@@ -87,25 +96,23 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
             let _ = installation.form_factors(&Progress::new());
         }));
     }
-    let prepared = Prepared::new(installation, &Progress::new())?;
-    ff_times.push(prepared.form_factor_time.as_secs_f64() * 1e3);
+    let transport = SceneTransport::new(installation, &Progress::new())?;
+    ff_times.push(transport.form_factor_time.as_secs_f64() * 1e3);
 
     // A realistic right-hand side: the emission that would show a smooth gradient target.
-    let n = prepared.installation.patches.len();
-    let reflectance = prepared.uncoated_reflectance();
-    let gain = prepared.total_gain();
-    let target: Rgb = std::array::from_fn(|c| {
-        (0..n)
-            .map(|x| gain[x] * reflectance[c][x] * (0.2 + 0.6 * ((x * (c + 1)) % 97) as f64 / 97.0))
-            .collect()
+    let n = transport.installation.patches.len();
+    let reflectance = transport.uncoated_reflectance();
+    let gain = transport.total_gain();
+    let target = RgbField::from_fn(n, |c, x| {
+        gain[x] * reflectance[c][x] * (0.2 + 0.6 * ((x * (c + 1)) % 97) as f64 / 97.0)
     });
-    let solver = prepared.installation.solver;
+    let solver = transport.installation.solver;
     let mut reverse_times = Vec::new();
     let mut emission = None;
     for _ in 0..repeats {
         reverse_times.push(time_ms(|| {
             emission = Some(radiosity::reverse(
-                &prepared.form_factors,
+                transport.form_factors.as_ref(),
                 &reflectance,
                 &target,
             ));
@@ -118,7 +125,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         let mut outcome = None;
         forward_times.push(time_ms(|| {
             outcome = Some(radiosity::forward(
-                &prepared.form_factors,
+                transport.form_factors.as_ref(),
                 &reflectance,
                 &emission,
                 None,
@@ -127,14 +134,14 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         }));
         iterations = outcome.expect("ran")?.1.iterations[1];
     }
-    let stage = Stage::new(prepared);
+    let simulator = Simulator::new(transport);
     let target = reproduce::embedded_target("camera")?;
-    let method = Method::from_name("proposed").expect("known method");
+    let method = Method::defaults(MethodKind::Proposed);
     let mut run_times = Vec::new();
     let mut iteration_times = Vec::new();
     let mut proposed_iterations = 0;
     for _ in 0..repeats {
-        let simulation = stage.simulate(&target, &method, &Progress::new())?;
+        let simulation = simulator.simulate(&target, &method, &Progress::new())?;
         let timings = &simulation.solution.timings_ms;
         run_times.push(timings.total);
         iteration_times.extend(timings.per_iteration.iter().skip(1).copied());

@@ -1,20 +1,40 @@
-//! `interreflect export`: the model's arrays as files anyone can check with standard tools
-//! (DESIGN.md §4): `patches.csv`, `form_factors.npy` (N x N float32, row x holds F_xx'),
+//! `interreflect export`: the model's arrays as files anyone can check with standard tools:
+//! `patches.csv`, `form_factors.npy` (N x N float32, row x holds F_xx'),
 //! `led_weights.npy` (K x N float32, w_kx).
+//!
+//! The writers take the path to write and leave naming it in errors to their caller
+//! ([`OutputDir::write`] names the final file).
 
 use anyhow::{Context, Result};
 use npyz::WriterBuilder;
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use crate::model::form_factor::FormFactors;
 use crate::model::geometry::PatchTable;
+use crate::model::transport::{FormFactors, LightTransport};
+use crate::output::OutputDir;
+use crate::pipeline::SceneTransport;
+
+/// The files `export` writes.
+pub const FILES: [&str; 3] = ["patches.csv", "form_factors.npy", "led_weights.npy"];
+
+/// Writes [`FILES`] of `transport` into `out`.
+pub fn export(transport: &SceneTransport, out: OutputDir) -> Result<Vec<PathBuf>> {
+    let patches = &transport.installation.patches;
+    out.write("patches.csv", |path| write_patches_csv(path, patches))?;
+    out.write("form_factors.npy", |path| {
+        write_form_factors(path, &transport.form_factors)
+    })?;
+    let weights = &transport.led_weights;
+    out.write("led_weights.npy", |path| {
+        write_npy_f32(path, weights.leds(), weights.patches(), weights.as_slice())
+    })?;
+    out.commit()
+}
 
 /// Writes `patches.csv`: `index,screen,i,j,cx,cy,cz,nx,ny,nz,area`.
 pub fn write_patches_csv(path: &Path, patches: &PatchTable) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut out = BufWriter::new(file);
+    let mut out = BufWriter::new(std::fs::File::create(path)?);
     writeln!(out, "index,screen,i,j,cx,cy,cz,nx,ny,nz,area")?;
     for x in 0..patches.len() {
         let (c, n) = (patches.centres[x], patches.normals[x]);
@@ -32,8 +52,7 @@ pub fn write_patches_csv(path: &Path, patches: &PatchTable) -> Result<()> {
             patches.areas[x]
         )?;
     }
-    out.flush()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    out.flush()?;
     Ok(())
 }
 
@@ -43,18 +62,13 @@ pub fn write_npy_f32(path: &Path, rows: usize, columns: usize, data: &[f32]) -> 
         data.len() == rows * columns,
         "array is not {rows} x {columns}"
     );
-    let file =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut writer = npyz::WriteOptions::new()
         .default_dtype()
         .shape(&[rows as u64, columns as u64])
-        .writer(BufWriter::new(file))
-        .begin_nd()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .writer(BufWriter::new(std::fs::File::create(path)?))
+        .begin_nd()?;
     writer.extend(data.iter().copied())?;
-    writer
-        .finish()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    writer.finish()?;
     Ok(())
 }
 

@@ -12,6 +12,7 @@ pub use interreflect_model as model;
 pub mod bench;
 pub mod export;
 pub mod hardware;
+pub mod output;
 pub mod pipeline;
 pub mod reproduce;
 pub mod scene;

@@ -1,40 +1,42 @@
-//! The computations a scene needs, in pipeline order: patches (built with the scene) ->
-//! form factors -> projector gains -> LED influence. The command line runs them directly
-//! for now; the Bevy simulation plugin runs the same functions as systems.
+//! The computations a scene needs before any target is shown, in pipeline order: patches
+//! (built with the scene) -> form factors -> projector gains -> LED influence. The
+//! simulation plugin runs them as tasks; `reproduce` and `bench` call them directly.
 
 use anyhow::Result;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::model::form_factor::FormFactors;
+use crate::model::RgbField;
+use crate::model::devices::LedWeights;
 use crate::model::progress::Progress;
-use crate::model::radiosity::{self, SolveReport};
-use crate::model::{Rgb, rgb_filled};
+use crate::model::transport::radiosity::{self, SolveReport};
+use crate::model::transport::{FormFactors, LightTransport};
 use crate::scene::Installation;
 
-/// The scene-dependent quantities every method needs.
+/// How light moves in a scene: the form factors between patches, each projector's gains,
+/// and the LED influence. Everything a method needs that does not depend on the target.
 #[derive(Debug)]
-pub struct Prepared {
+pub struct SceneTransport {
     /// The validated scene.
     pub installation: Installation,
     /// Form factors (shared: the ECS keeps them across changes that leave geometry alone).
     pub form_factors: Arc<FormFactors>,
     /// `G_x` per projector.
     pub gains: Vec<Vec<f64>>,
-    /// `w_kx`, K x N row-major.
-    pub led_weights: Vec<f32>,
+    /// `w_kx`.
+    pub led_weights: LedWeights,
     /// How long the form factors took.
     pub form_factor_time: Duration,
 }
 
-impl Prepared {
+impl SceneTransport {
     /// Runs the pipeline up to the LED influence.
     pub fn new(installation: Installation, progress: &Progress) -> Result<Self> {
         let start = Instant::now();
         let form_factors = Arc::new(installation.form_factors(progress)?);
-        let mut prepared = Self::reusing(installation, form_factors, None);
-        prepared.form_factor_time = start.elapsed();
-        Ok(prepared)
+        let mut transport = Self::reusing(installation, form_factors, None);
+        transport.form_factor_time = start.elapsed();
+        Ok(transport)
     }
 
     /// Completes the pipeline with form factors computed before (for the same geometry),
@@ -42,12 +44,12 @@ impl Prepared {
     pub fn reusing(
         installation: Installation,
         form_factors: Arc<FormFactors>,
-        previous: Option<&Prepared>,
+        previous: Option<&SceneTransport>,
     ) -> Self {
         let led_weights = match previous {
             Some(p)
-                if p.installation.file.screens == installation.file.screens
-                    && p.installation.file.leds == installation.file.leds =>
+                if p.installation.screens == installation.screens
+                    && p.installation.led_arrays == installation.led_arrays =>
             {
                 p.led_weights.clone()
             }
@@ -72,25 +74,23 @@ impl Prepared {
     }
 
     /// Reflectance `r_max` on every patch.
-    pub fn uncoated_reflectance(&self) -> Rgb {
-        rgb_filled(
+    pub fn uncoated_reflectance(&self) -> RgbField {
+        RgbField::filled(
             self.installation.patches.len(),
-            self.installation.file.material.r_max,
+            self.installation.material.r_max,
         )
     }
 
     /// The screen lit white by every projector with no UV: emission and radiosity.
-    pub fn white_field(&self) -> Result<(Rgb, Rgb, SolveReport)> {
+    pub fn white_field(&self) -> Result<(RgbField, RgbField, SolveReport)> {
         let reflectance = self.uncoated_reflectance();
         let gain = self.total_gain();
         let projector = &self.installation.projectors[0];
-        let emission: Rgb = std::array::from_fn(|c| {
-            gain.iter()
-                .map(|&g| reflectance[c][0] * projector.irradiance(g, 1.0))
-                .collect()
+        let emission = RgbField::from_fn(gain.len(), |c, x| {
+            reflectance[c][0] * projector.irradiance(gain[x], 1.0)
         });
         let (radiosity, report) = radiosity::forward(
-            &self.form_factors,
+            self.form_factors.as_ref(),
             &reflectance,
             &emission,
             None,
@@ -100,18 +100,18 @@ impl Prepared {
     }
 }
 
-/// A human-readable summary of a prepared scene and its white field: how much light the
+/// A human-readable summary of a scene's light transport and its white field: how much light the
 /// screen throws back onto itself.
-pub fn summary(prepared: &Prepared) -> Result<String> {
-    let inst = &prepared.installation;
+pub fn summary(transport: &SceneTransport) -> Result<String> {
+    let inst = &transport.installation;
     let n = inst.patches.len();
-    let row_sums = prepared.form_factors.row_sums();
+    let row_sums = transport.form_factors.row_sums();
     let (lo, hi) = row_sums
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
-    let lit = prepared.total_gain().iter().filter(|&&g| g > 0.0).count();
+    let lit = transport.total_gain().iter().filter(|&&g| g > 0.0).count();
     let start = Instant::now();
-    let (emission, radiosity, report) = prepared.white_field()?;
+    let (emission, radiosity, report) = transport.white_field()?;
     let solve_time = start.elapsed();
     let lift: Vec<f64> = (0..n)
         .filter(|&x| emission[1][x] > 0.0)
@@ -137,8 +137,8 @@ pub fn summary(prepared: &Prepared) -> Result<String> {
     writeln!(
         text,
         "form factors {:.0} ms, {:.1} MiB stored, row sums {lo:.4} .. {hi:.4}",
-        prepared.form_factor_time.as_secs_f64() * 1e3,
-        prepared.form_factors.stored_bytes() as f64 / f64::from(1u32 << 20)
+        transport.form_factor_time.as_secs_f64() * 1e3,
+        transport.form_factors.stored_bytes() as f64 / f64::from(1u32 << 20)
     )?;
     writeln!(
         text,

@@ -11,11 +11,13 @@ use plotters::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 
-use crate::model::compensation::Method;
+use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
-use crate::pipeline::Prepared;
+use crate::output::OutputDir;
+use crate::pipeline::SceneTransport;
 use crate::scene;
-use crate::simulate::{self, Simulation, Stage, TargetImage};
+use crate::simulate::images::to_rgb_image;
+use crate::simulate::{self, Simulation, Simulator, TargetImage};
 
 /// The study's screens: name, scene text, and the paper's averaged MSE (direct,
 /// projection only, proposed) where it reports one.
@@ -55,7 +57,11 @@ pub const IMAGES: [(&str, &[u8]); 6] = [
     ("ihc", include_bytes!("../assets/targets/ihc.png")),
 ];
 
-const METHODS: [&str; 3] = ["direct", "projection", "proposed"];
+const METHODS: [MethodKind; 3] = [
+    MethodKind::Direct,
+    MethodKind::Projection,
+    MethodKind::Proposed,
+];
 
 static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
@@ -88,7 +94,7 @@ impl RunRecord {
         Self {
             screen: screen.to_string(),
             image: image.to_string(),
-            method: s.method.to_string(),
+            method: s.method.name().to_string(),
             mse: s.mse,
             ssim: simulation.ssim,
             iterations: s.iterations,
@@ -144,21 +150,20 @@ fn decode(name: &str, bytes: &[u8]) -> Result<TargetImage> {
     })
 }
 
-fn to_rgb_image(pixels: &[[f64; 3]], width: u32, height: u32) -> RgbImage {
-    RgbImage::from_raw(
-        width,
-        height,
-        pixels
-            .iter()
-            .flat_map(|p| p.map(|v| v.round().clamp(0.0, 255.0) as u8))
-            .collect(),
-    )
-    .expect("size matches")
+/// The files the study writes.
+pub fn planned_files() -> Vec<String> {
+    let mut files: Vec<String> = SCREENS
+        .iter()
+        .flat_map(|(screen, ..)| [format!("fig6_{screen}.png"), format!("fig8_{screen}.png")])
+        .collect();
+    files.push("reproduce.json".into());
+    files
 }
 
-/// Runs the study, writing pictures and `reproduce.json` into `out`.
+/// Runs the study, writing pictures and `reproduce.json` into `out` (checked and locked
+/// before anything runs).
 pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let out = OutputDir::create(out, &planned_files(), &[])?;
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     let images = IMAGES
         .iter()
@@ -174,81 +179,84 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
     for (screen, text, paper) in SCREENS {
         bar.set_message(format!("{screen}: form factors"));
         let installation = scene::parse(text, screen)?.build(screen)?;
-        let stage = Stage::new(Prepared::new(installation, &Progress::new())?);
+        let simulator = Simulator::new(SceneTransport::new(installation, &Progress::new())?);
         let mut simulations: Vec<Vec<Simulation>> = Vec::new();
         let mut joint_mse = Vec::new();
         for image in &images {
             let mut per_method = Vec::new();
-            for method in METHODS {
-                bar.set_message(format!("{screen}: {} {method}", image.name));
-                let method = Method::from_name(method).expect("known method");
-                let simulation = stage.simulate(image, &method, &Progress::new())?;
+            for kind in METHODS {
+                bar.set_message(format!("{screen}: {} {kind}", image.name));
+                let simulation =
+                    simulator.simulate(image, &Method::defaults(kind), &Progress::new())?;
                 runs.push(RunRecord::of(screen, &image.name, &simulation));
                 per_method.push(simulation);
                 bar.inc(1);
             }
             if with_joint {
                 bar.set_message(format!("{screen}: {} joint", image.name));
-                let joint = Method::from_name("joint").expect("known method");
-                let simulation = stage.simulate(image, &joint, &Progress::new())?;
+                let joint = Method::defaults(MethodKind::Joint);
+                let simulation = simulator.simulate(image, &joint, &Progress::new())?;
                 joint_mse.push(simulation.solution.mse);
                 runs.push(RunRecord::of(screen, &image.name, &simulation));
                 bar.inc(1);
             }
             simulations.push(per_method);
         }
-        let average = |f: &dyn Fn(&Simulation) -> f64, m: usize| {
-            simulations.iter().map(|row| f(&row[m])).sum::<f64>() / simulations.len() as f64
-        };
-        let mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.solution.mse, m));
-        let ssim: [f64; 3] = std::array::from_fn(|m| average(&|s| s.ssim, m));
-        let mut iteration_ms: Vec<f64> = simulations
-            .iter()
-            .flat_map(|row| {
-                row[2]
-                    .solution
-                    .timings_ms
-                    .per_iteration
-                    .iter()
-                    .skip(1)
-                    .copied()
-            })
-            .collect();
-        iteration_ms.sort_by(f64::total_cmp);
-        summary.push(ScreenSummary {
-            screen: screen.to_string(),
-            mse,
-            ssim,
-            ratio: mse[2] / mse[1],
-            joint_mse: (!joint_mse.is_empty())
-                .then(|| joint_mse.iter().sum::<f64>() / joint_mse.len() as f64),
-            paper_mse: paper,
-            proposed_iteration_ms: iteration_ms
-                .get(iteration_ms.len() / 2)
-                .copied()
-                .unwrap_or(0.0),
-        });
-        write_montage(
-            &out.join(format!("fig6_{screen}.png")),
-            &stage,
-            &images,
-            &simulations,
-        )?;
-        write_history_plot(
-            &out.join(format!("fig8_{screen}.png")),
-            screen,
-            &images,
-            &simulations,
-        )?;
+        summary.push(summarise(screen, paper, &simulations, &joint_mse));
+        out.write(&format!("fig6_{screen}.png"), |path| {
+            write_montage(path, &simulator, &images, &simulations)
+        })?;
+        out.write(&format!("fig8_{screen}.png"), |path| {
+            write_history_plot(path, screen, &images, &simulations)
+        })?;
     }
     bar.finish_and_clear();
     let study = Study { runs, summary };
-    std::fs::write(
-        out.join("reproduce.json"),
-        serde_json::to_string_pretty(&study)?,
-    )
-    .with_context(|| format!("cannot write {}", out.join("reproduce.json").display()))?;
+    out.write("reproduce.json", |path| {
+        Ok(std::fs::write(path, serde_json::to_string_pretty(&study)?)?)
+    })?;
+    out.commit()?;
     Ok(study)
+}
+
+/// One screen's row of the table: averages over the images per method.
+fn summarise(
+    screen: &str,
+    paper: Option<[f64; 3]>,
+    simulations: &[Vec<Simulation>],
+    joint_mse: &[f64],
+) -> ScreenSummary {
+    let average = |f: &dyn Fn(&Simulation) -> f64, m: usize| {
+        simulations.iter().map(|row| f(&row[m])).sum::<f64>() / simulations.len() as f64
+    };
+    let mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.solution.mse, m));
+    let ssim: [f64; 3] = std::array::from_fn(|m| average(&|s| s.ssim, m));
+    let mut iteration_ms: Vec<f64> = simulations
+        .iter()
+        .flat_map(|row| {
+            row[2]
+                .solution
+                .timings_ms
+                .per_iteration
+                .iter()
+                .skip(1)
+                .copied()
+        })
+        .collect();
+    iteration_ms.sort_by(f64::total_cmp);
+    ScreenSummary {
+        screen: screen.to_string(),
+        mse,
+        ssim,
+        ratio: mse[2] / mse[1],
+        joint_mse: (!joint_mse.is_empty())
+            .then(|| joint_mse.iter().sum::<f64>() / joint_mse.len() as f64),
+        paper_mse: paper,
+        proposed_iteration_ms: iteration_ms
+            .get(iteration_ms.len() / 2)
+            .copied()
+            .unwrap_or(0.0),
+    }
 }
 
 /// The summary in the shape of the paper's Table 1, with its figures beside ours.
@@ -317,11 +325,11 @@ pub fn table(study: &Study) -> String {
 /// their difference maps.
 fn write_montage(
     path: &Path,
-    stage: &Stage,
+    simulator: &Simulator,
     images: &[TargetImage],
     simulations: &[Vec<Simulation>],
 ) -> Result<()> {
-    let (vw, vh) = stage.viewer.resolution;
+    let (vw, vh) = simulator.viewer().resolution;
     let cell_h = 180u32;
     let cell_w = (f64::from(cell_h) * f64::from(vw) / f64::from(vh)).round() as u32;
     let (header, gap) = (28u32, 4u32);
@@ -378,10 +386,9 @@ fn write_montage(
         }
         root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     }
-    RgbImage::from_raw(width, height, buffer)
+    Ok(RgbImage::from_raw(width, height, buffer)
         .expect("size")
-        .save(path)
-        .with_context(|| format!("cannot write {}", path.display()))
+        .save(path)?)
 }
 
 /// Fig. 8 style: MSE per iteration of the proposed method, one line per image.

@@ -35,21 +35,24 @@ impl LinkConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum LinkError {
     /// The port could not be opened.
-    #[error("cannot open serial port {port}: {source}")]
+    #[error("cannot open serial port {port}: {cause}")]
     Open {
         /// The port.
         port: String,
-        /// The cause.
-        source: serialport::Error,
+        /// The cause (shown in the message, so not also a `source`).
+        cause: serialport::Error,
     },
     /// Reading or writing failed: the device went away.
-    #[error("serial port {port} failed ({source}); the device was disconnected")]
+    #[error("serial port {port} failed ({cause}); the device was disconnected")]
     Io {
         /// The port.
         port: String,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (shown in the message, so not also a `source`).
+        cause: std::io::Error,
     },
+    /// The frame cannot be encoded.
+    #[error(transparent)]
+    Frame(#[from] protocol::TooManyLeds),
     /// Every try was answered with NAK.
     #[error(
         "the device rejected frame {sequence} {attempts} times (NAK: bad CRC or wrong LED count?)"
@@ -132,9 +135,9 @@ impl LedLink {
         let port = serialport::new(&self.config.port, self.config.baud)
             .timeout(Duration::from_millis(10))
             .open()
-            .map_err(|source| LinkError::Open {
+            .map_err(|cause| LinkError::Open {
                 port: self.config.port.clone(),
-                source,
+                cause,
             })?;
         let _ = port.clear(serialport::ClearBuffer::All);
         self.port = Some(port);
@@ -147,11 +150,11 @@ impl LedLink {
         self.port = None;
     }
 
-    fn io_error(&mut self, source: std::io::Error) -> LinkError {
+    fn io_error(&mut self, cause: std::io::Error) -> LinkError {
         self.port = None;
         LinkError::Io {
             port: self.config.port.clone(),
-            source,
+            cause,
         }
     }
 
@@ -175,7 +178,7 @@ impl LedLink {
         }
         self.sequence = self.sequence.wrapping_add(1);
         let sequence = self.sequence;
-        let frame = protocol::encode_frame(sequence, duties);
+        let frame = protocol::encode_frame(sequence, duties)?;
         let attempts = 1 + self.config.resends;
         let mut naks = 0;
         for attempt in 0..attempts {

@@ -63,6 +63,14 @@ pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
                 fields[5]
             )
         })?;
+        if values.len() == protocol::MAX_LEDS {
+            bail!(
+                "{}:{}: too many LEDs: a frame carries at most {} (the protocol's count is 16 bits)",
+                path.display(),
+                number + 1,
+                protocol::MAX_LEDS
+            );
+        }
         if !(0.0..=1.0).contains(&value) {
             bail!(
                 "{}:{}: value {value} is outside [0, 1]",

@@ -35,12 +35,20 @@ pub fn duty(value: f64) -> u16 {
     (value.clamp(0.0, 1.0) * 65535.0).round() as u16
 }
 
+/// The most LEDs one frame can carry (its count is a u16).
+pub const MAX_LEDS: usize = u16::MAX as usize;
+
+/// A frame that cannot be encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("a frame carries at most {MAX_LEDS} LEDs, got {leds}")]
+pub struct TooManyLeds {
+    /// The number of duty values given.
+    pub leds: usize,
+}
+
 /// Encodes one frame.
-///
-/// # Panics
-/// With more than 65535 LEDs.
-pub fn encode_frame(sequence: u8, duties: &[u16]) -> Vec<u8> {
-    let count = u16::try_from(duties.len()).expect("at most 65535 LEDs per frame");
+pub fn encode_frame(sequence: u8, duties: &[u16]) -> Result<Vec<u8>, TooManyLeds> {
+    let count = u16::try_from(duties.len()).map_err(|_| TooManyLeds { leds: duties.len() })?;
     let mut frame = Vec::with_capacity(OVERHEAD + 2 * duties.len());
     frame.extend_from_slice(&MAGIC);
     frame.push(VERSION);
@@ -51,7 +59,7 @@ pub fn encode_frame(sequence: u8, duties: &[u16]) -> Vec<u8> {
     }
     let crc = CRC16.checksum(&frame[2..]);
     frame.extend_from_slice(&crc.to_le_bytes());
-    frame
+    Ok(frame)
 }
 
 /// A reply from the device.
@@ -107,7 +115,7 @@ mod tests {
     fn frame_matches_a_hand_computed_one() {
         // Two LEDs: full and 0x1234, sequence 7. CRC-16/CCITT-FALSE of
         // 01 07 02 00 FF FF 34 12, computed bit by bit below, independently of the crate.
-        let frame = encode_frame(7, &[0xFFFF, 0x1234]);
+        let frame = encode_frame(7, &[0xFFFF, 0x1234]).unwrap();
         let body = [0x01u8, 0x07, 0x02, 0x00, 0xFF, 0xFF, 0x34, 0x12];
         let mut crc: u16 = 0xFFFF;
         for byte in body {

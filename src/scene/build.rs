@@ -1,19 +1,27 @@
 //! Validation of a parsed scene and its conversion into the model's types.
+//!
+//! Every value is checked before any heavy work starts, in file order, and the first
+//! problem is reported with the file and the field path (`screens[0].shape.wall_width`).
+//! The cheap checks come first; the memory the scene will need is estimated from the
+//! declared counts before any patch or LED is generated, so an absurd scene is refused
+//! without allocating it.
 
 use glam::DVec3;
 use std::collections::HashSet;
 
+use super::memory::MemoryEstimate;
 use super::{
-    CaveFace, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef, ProjectionDef, SceneError,
-    SceneFile, ShapeDef, ViewerDef,
+    CaveFace, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef, ProjectionDef,
+    ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
 };
-use crate::model::form_factor::{self, FormFactors};
-use crate::model::geometry::{CaveFaces, PatchTable, Pose, Screen, ScreenShape};
-use crate::model::led::{self, LedArray, LedSpread};
+use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
+use crate::model::devices::{PhcMaterial, ProjectorModel};
+use crate::model::geometry::{CaveFaces, PatchTable, PlacedScreen, Pose, ScreenShape};
+use crate::model::imaging::{Camera, Projection};
 use crate::model::progress::{Cancelled, Progress};
-use crate::model::projector::Projector;
-use crate::model::radiosity::SolverOptions;
-use crate::model::visibility::{Occluder, OcclusionScene};
+use crate::model::transport::radiosity::SolverOptions;
+use crate::model::transport::visibility::{Occluder, OcclusionScene};
+use crate::model::transport::{FormFactors, form_factor};
 
 /// A validated scene in the model's terms: everything the pipeline needs, patches built.
 #[derive(Debug)]
@@ -22,14 +30,16 @@ pub struct Installation {
     pub name: String,
     /// Where it came from (file path or the embedded default).
     pub origin: String,
-    /// The scene as written (kept for the UI and for saving).
-    pub file: SceneFile,
     /// Screens in world coordinates.
-    pub screens: Vec<Screen>,
+    pub screens: Vec<PlacedScreen>,
     /// All patches.
     pub patches: PatchTable,
     /// Projectors.
-    pub projectors: Vec<Projector>,
+    pub projectors: Vec<ProjectorModel>,
+    /// The viewer camera the target is defined for.
+    pub viewer: Camera,
+    /// The photochromic coating.
+    pub material: PhcMaterial,
     /// LED arrays, one per scene entry.
     pub led_arrays: Vec<LedArray>,
     /// Which scene entry and surface each array belongs to.
@@ -40,6 +50,8 @@ pub struct Installation {
     pub occlusion: Option<OcclusionScene>,
     /// Forward-solver settings.
     pub solver: SolverOptions,
+    /// The scene's white scale `s`, when it sets one.
+    pub white_scale: Option<f64>,
 }
 
 /// Where an LED array sits.
@@ -70,12 +82,22 @@ impl Installation {
         self.led_arrays.iter().map(|a| a.leds.len()).sum()
     }
 
-    /// The K x N influence matrix `w_kx` of all LEDs, arrays in scene order, row-major.
-    pub fn led_influence(&self) -> Vec<f32> {
+    /// The influence `w_kx` of all LEDs, arrays in scene order.
+    pub fn led_influence(&self) -> LedWeights {
+        LedWeights::stacked(
+            self.patches.len(),
+            self.led_arrays
+                .iter()
+                .map(|array| led::influence(&self.patches, array)),
+        )
+    }
+
+    /// Every LED with the surface name of its array, in index order.
+    pub fn leds(&self) -> impl Iterator<Item = (&Led, &str)> {
         self.led_arrays
             .iter()
-            .flat_map(|array| led::influence(&self.patches, array))
-            .collect()
+            .zip(&self.led_info)
+            .flat_map(|(array, info)| array.leds.iter().map(|led| (led, info.surface.as_str())))
     }
 }
 
@@ -90,16 +112,15 @@ pub fn memory_available() -> Option<u64> {
 /// Budget used when the available memory cannot be read.
 const FALLBACK_MEMORY: u64 = 8 << 30;
 
-fn gib(bytes: u128) -> String {
-    format!("{:.1} GiB", bytes as f64 / f64::from(1u32 << 30))
-}
+/// The longest name a screen or projector may have (names become file names).
+const MAX_NAME: usize = 64;
 
-struct Checker<'a> {
-    path: &'a str,
+pub(super) struct Checker<'a> {
+    pub path: &'a str,
 }
 
 impl Checker<'_> {
-    fn fail(&self, field: impl Into<String>, message: impl Into<String>) -> SceneError {
+    pub fn fail(&self, field: impl Into<String>, message: impl Into<String>) -> SceneError {
         SceneError::Invalid {
             path: self.path.to_string(),
             field: field.into(),
@@ -141,12 +162,17 @@ impl Checker<'_> {
         }
     }
 
-    fn point(&self, field: String, p: [f64; 3]) -> Result<DVec3, SceneError> {
-        if p.iter().all(|v| v.is_finite()) {
-            Ok(DVec3::from_array(p))
+    fn finite(&self, field: String, values: &[f64]) -> Result<(), SceneError> {
+        if values.iter().all(|v| v.is_finite()) {
+            Ok(())
         } else {
-            Err(self.fail(field, format!("must be finite, got {p:?}")))
+            Err(self.fail(field, format!("must be finite, got {values:?}")))
         }
+    }
+
+    fn point(&self, field: String, p: [f64; 3]) -> Result<DVec3, SceneError> {
+        self.finite(field, &p)?;
+        Ok(DVec3::from_array(p))
     }
 
     fn orientation(
@@ -171,10 +197,44 @@ impl Checker<'_> {
         }
         Ok((p, t, u))
     }
+
+    /// A name that becomes part of file names and CSV fields: short, of letters, digits,
+    /// spaces, `-`, `_` and `.`, not starting with a dot, and unique among its kind.
+    fn name(
+        &self,
+        field: String,
+        name: &str,
+        taken: &mut HashSet<String>,
+    ) -> Result<(), SceneError> {
+        let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, ' ' | '-' | '_' | '.');
+        let problem = if name.trim().is_empty() {
+            Some("must not be empty".to_string())
+        } else if name.chars().count() > MAX_NAME {
+            Some(format!("must be at most {MAX_NAME} characters long"))
+        } else if name.starts_with('.') {
+            Some("must not start with '.'".to_string())
+        } else if let Some(c) = name.chars().find(|&c| !allowed(c)) {
+            Some(format!(
+                "may hold only letters, digits, spaces, '-', '_' and '.', not {c:?} (names become file names)"
+            ))
+        } else if !taken.insert(name.to_string()) {
+            Some("is used twice (names become file names and must be unique)".to_string())
+        } else {
+            None
+        };
+        match problem {
+            Some(problem) => Err(self.fail(field, format!("`{name}` {problem}"))),
+            None => Ok(()),
+        }
+    }
 }
 
 fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, SceneError> {
     let f = |name: &str| format!("{field}.{name}");
+    let grid = |columns, rows| {
+        check.count(f("columns"), columns)?;
+        check.count(f("rows"), rows)
+    };
     Ok(match *def {
         ShapeDef::Corner {
             wall_width,
@@ -184,8 +244,7 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
         } => {
             check.positive(f("wall_width"), wall_width)?;
             check.positive(f("height"), height)?;
-            check.count(f("columns"), columns)?;
-            check.count(f("rows"), rows)?;
+            grid(columns, rows)?;
             if columns % 2 != 0 {
                 return Err(check.fail(
                     f("columns"),
@@ -215,37 +274,11 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
                     format!("must be positive, got {patches_per_metre}"),
                 ));
             }
-            if faces.is_empty() {
-                return Err(check.fail(f("faces"), "a CAVE needs at least one face"));
-            }
-            let mut set = CaveFaces {
-                front: false,
-                left: false,
-                right: false,
-                floor: false,
-                ceiling: false,
-            };
-            for (i, face) in faces.iter().enumerate() {
-                let slot = match face {
-                    CaveFace::Front => &mut set.front,
-                    CaveFace::Left => &mut set.left,
-                    CaveFace::Right => &mut set.right,
-                    CaveFace::Floor => &mut set.floor,
-                    CaveFace::Ceiling => &mut set.ceiling,
-                };
-                if *slot {
-                    return Err(check.fail(
-                        format!("{field}.faces[{i}]"),
-                        format!("{face:?} is listed twice"),
-                    ));
-                }
-                *slot = true;
-            }
             ScreenShape::Cave {
                 width,
                 height,
                 depth,
-                faces: set,
+                faces: cave_faces(check, field, faces)?,
                 patches_per_metre,
             }
         }
@@ -265,8 +298,7 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
                 360.0,
                 "an angle in (0, 360] degrees",
             )?;
-            check.count(f("columns"), columns)?;
-            check.count(f("rows"), rows)?;
+            grid(columns, rows)?;
             ScreenShape::Cylinder {
                 radius,
                 height,
@@ -289,8 +321,7 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
                 180.0,
                 "an angle in (0, 180] degrees",
             )?;
-            check.count(f("columns"), columns)?;
-            check.count(f("rows"), rows)?;
+            grid(columns, rows)?;
             ScreenShape::Dome {
                 radius,
                 cap_angle: cap_angle_deg.to_radians(),
@@ -304,8 +335,7 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
             rows,
         } => {
             check.positive(f("radius"), radius)?;
-            check.count(f("columns"), columns)?;
-            check.count(f("rows"), rows)?;
+            grid(columns, rows)?;
             ScreenShape::Sphere {
                 radius,
                 columns,
@@ -315,7 +345,38 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
     })
 }
 
-fn check_material(check: &Checker, m: &MaterialDef) -> Result<(), SceneError> {
+fn cave_faces(check: &Checker, field: &str, faces: &[CaveFace]) -> Result<CaveFaces, SceneError> {
+    if faces.is_empty() {
+        return Err(check.fail(format!("{field}.faces"), "a CAVE needs at least one face"));
+    }
+    let mut set = CaveFaces {
+        front: false,
+        left: false,
+        right: false,
+        floor: false,
+        ceiling: false,
+    };
+    for (i, face) in faces.iter().enumerate() {
+        let slot = match face {
+            CaveFace::Front => &mut set.front,
+            CaveFace::Left => &mut set.left,
+            CaveFace::Right => &mut set.right,
+            CaveFace::Floor => &mut set.floor,
+            CaveFace::Ceiling => &mut set.ceiling,
+        };
+        if *slot {
+            return Err(check.fail(
+                format!("{field}.faces[{i}]"),
+                format!("{face:?} is listed twice"),
+            ));
+        }
+        *slot = true;
+    }
+    Ok(set)
+}
+
+/// The model's photochromic material from the scene's.
+fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError> {
     for c in 0..3 {
         let (hi, lo) = (m.r_max[c], m.r_min[c]);
         if !(hi > 0.0 && hi < 1.0) {
@@ -345,289 +406,222 @@ fn check_material(check: &Checker, m: &MaterialDef) -> Result<(), SceneError> {
             format!("must be positive, got {t}"),
         ));
     }
-    Ok(())
+    Ok(PhcMaterial {
+        r_max: m.r_max,
+        r_min: m.r_min,
+        sensitivity: m.sensitivity,
+        // Switching fully takes about three time constants.
+        recovery_rate: m.switching_time_s.map_or(1.0 / 20.0, |t| 3.0 / t),
+    })
 }
 
-fn check_viewer(check: &Checker, v: &ViewerDef) -> Result<(), SceneError> {
-    check.orientation("viewer", v.position, v.look_at, v.up)?;
+fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
+    let (position, target, up) = check.orientation("viewer", v.position, v.look_at, v.up)?;
     if v.resolution.0 == 0 || v.resolution.1 == 0 {
         return Err(check.fail("viewer.resolution", "must be at least 1 x 1 pixels"));
     }
-    match v.projection {
+    let projection = match v.projection {
         ProjectionDef::Orthographic { height } => {
-            check.positive("viewer.projection.height".into(), height)
+            check.positive("viewer.projection.height".into(), height)?;
+            Projection::Orthographic { height }
         }
-        ProjectionDef::Perspective { fov_y_deg } => check.within(
-            "viewer.projection.fov_y_deg".into(),
-            fov_y_deg,
-            0.0,
-            179.0,
-            "an angle in (0, 179] degrees",
-        ),
-    }
-}
-
-impl SceneFile {
-    /// Validates the scene and builds its patches, projectors, LEDs and occluders. `origin`
-    /// names the file in errors.
-    pub fn build(&self, origin: &str) -> Result<Installation, SceneError> {
-        self.build_with_memory(origin, memory_available().unwrap_or(FALLBACK_MEMORY))
-    }
-
-    /// [`build`](Self::build) against a given memory budget in bytes.
-    pub fn build_with_memory(&self, origin: &str, memory: u64) -> Result<Installation, SceneError> {
-        let check = Checker { path: origin };
-        if self.screens.is_empty() {
-            return Err(check.fail("screens", "a scene needs at least one screen"));
-        }
-        let mut names = HashSet::new();
-        let mut screens = Vec::new();
-        for (i, def) in self.screens.iter().enumerate() {
-            let field = format!("screens[{i}]");
-            if def.name.trim().is_empty() || def.name.contains('/') {
-                return Err(check.fail(
-                    format!("{field}.name"),
-                    "must be non-empty and contain no '/'",
-                ));
-            }
-            if !names.insert(def.name.clone()) {
-                return Err(check.fail(
-                    format!("{field}.name"),
-                    format!("`{}` is used by another screen", def.name),
-                ));
-            }
-            let position = check.point(format!("{field}.position"), def.position)?;
-            let rotation = check.point(format!("{field}.rotation_deg"), def.rotation_deg)?;
-            screens.push(Screen {
-                name: def.name.clone(),
-                shape: shape(&check, &format!("{field}.shape"), &def.shape)?,
-                pose: Pose::from_position_ypr_deg(position, rotation),
-            });
-        }
-        let patch_count: u64 = screens.iter().map(|s| s.shape.patch_count()).sum();
-        let needed = FormFactors::dense_bytes(patch_count);
-        if needed > u128::from(memory) {
-            return Err(check.fail(
-                "screens",
-                format!(
-                    "{patch_count} patches need a {patch_count} x {patch_count} form-factor matrix of {}, but only {} of memory is available; use fewer patches",
-                    gib(needed),
-                    gib(u128::from(memory))
-                ),
-            ));
-        }
-
-        check_material(&check, &self.material)?;
-        check_viewer(&check, &self.viewer)?;
-        if !(self.solver.tolerance > 0.0 && self.solver.tolerance < 1.0) {
-            return Err(check.fail(
-                "solver.tolerance",
-                format!("must lie in (0, 1), got {}", self.solver.tolerance),
-            ));
-        }
-        if self.solver.max_iterations == 0 {
-            return Err(check.fail("solver.max_iterations", "must be at least 1"));
-        }
-        if let Some(s) = self.white_scale
-            && !(s.is_finite() && s > 0.0)
-        {
-            return Err(check.fail("white_scale", format!("must be positive, got {s}")));
-        }
-
-        let occluders = self
-            .occluders
-            .iter()
-            .enumerate()
-            .map(|(i, def)| occluder(&check, i, def))
-            .collect::<Result<Vec<_>, _>>()?;
-
-        let patches = PatchTable::build(&screens);
-        let occlusion = OcclusionScene::build(&occluders);
-
-        if self.projectors.is_empty() {
-            return Err(check.fail("projectors", "a scene needs at least one projector"));
-        }
-        let mut projectors = Vec::new();
-        for (i, def) in self.projectors.iter().enumerate() {
-            let field = format!("projectors[{i}]");
-            let (position, target, up) =
-                check.orientation(&field, def.position, def.look_at, def.up)?;
+        ProjectionDef::Perspective { fov_y_deg } => {
             check.within(
-                format!("{field}.fov_y_deg"),
-                def.fov_y_deg,
+                "viewer.projection.fov_y_deg".into(),
+                fov_y_deg,
                 0.0,
                 179.0,
                 "an angle in (0, 179] degrees",
             )?;
-            if def.resolution.0 == 0 || def.resolution.1 == 0 {
-                return Err(check.fail(
-                    format!("{field}.resolution"),
-                    "must be at least 1 x 1 pixels",
-                ));
+            Projection::Perspective {
+                fov_y: fov_y_deg.to_radians(),
             }
-            check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
-            if !(def.black_level >= 0.0 && def.black_level < 1.0) {
-                return Err(check.fail(
-                    format!("{field}.black_level"),
-                    format!("must lie in [0, 1), got {}", def.black_level),
-                ));
-            }
-            if !(def.power.is_finite() && def.power > 0.0) {
-                return Err(check.fail(
-                    format!("{field}.power"),
-                    format!("must be positive, got {}", def.power),
-                ));
-            }
-            let projector = Projector {
-                name: def.name.clone(),
-                position,
-                rotation: Projector::look_rotation(position, target, up),
-                fov_y: def.fov_y_deg.to_radians(),
-                resolution: def.resolution,
-                gamma: def.gamma,
-                black_level: def.black_level,
-                power: def.power,
-            };
-            if projector
-                .gains(&patches, occlusion.as_ref())
-                .iter()
-                .all(|&g| g == 0.0)
-            {
-                return Err(check.fail(
-                    field,
-                    format!(
-                        "projector `{}` sees no patch: check its position, look_at and fov_y_deg (patches must be inside its frustum, facing it and unoccluded)",
-                        def.name
-                    ),
-                ));
-            }
-            projectors.push(projector);
         }
+    };
+    Ok(Camera::looking_at(
+        position,
+        target,
+        up,
+        projection,
+        v.resolution,
+    ))
+}
 
-        let mut led_arrays = Vec::new();
-        let mut led_info = Vec::new();
-        for (i, def) in self.leds.iter().enumerate() {
-            let field = format!("leds[{i}]");
-            let Some(surface_index) = patches.surfaces.iter().position(|s| s.name == def.surface)
-            else {
-                let known: Vec<&str> = patches.surfaces.iter().map(|s| s.name.as_str()).collect();
-                return Err(check.fail(
-                    format!("{field}.surface"),
-                    format!(
-                        "no surface called `{}`; the scene has: {}",
-                        def.surface,
-                        known.join(", ")
-                    ),
-                ));
-            };
-            check.positive(format!("{field}.depth"), def.depth)?;
-            if !(def.peak.is_finite() && def.peak > 0.0) {
-                return Err(check.fail(
-                    format!("{field}.peak"),
-                    format!("must be positive, got {}", def.peak),
-                ));
-            }
-            let spread = match def.spread {
-                LedSpreadDef::Gaussian { sigma } => {
-                    check.positive(format!("{field}.spread.sigma"), sigma)?;
-                    LedSpread::Gaussian { sigma }
-                }
-                LedSpreadDef::PointSource { exponent } => {
-                    if !(exponent.is_finite() && exponent >= 0.0) {
-                        return Err(check.fail(
-                            format!("{field}.spread.exponent"),
-                            format!("must be non-negative, got {exponent}"),
-                        ));
-                    }
-                    LedSpread::PointSource { exponent }
-                }
-            };
-            let (length_u, length_v) = patches.surfaces[surface_index].surface.extent();
-            let leds = match &def.layout {
-                LedLayoutDef::Honeycomb {
-                    pitch,
-                    columns,
-                    rows,
-                    offset,
-                } => {
-                    check.positive(format!("{field}.layout.pitch"), *pitch)?;
-                    if *columns == 0 || *rows == 0 {
-                        return Err(check.fail(
-                            format!("{field}.layout"),
-                            "needs at least one column and one row",
-                        ));
-                    }
-                    let leds = led::honeycomb(
-                        &patches,
-                        surface_index,
-                        *pitch,
-                        *columns,
-                        *rows,
-                        *offset,
-                        def.depth,
-                    );
-                    let wanted = (*columns * *rows) as usize;
-                    if leds.len() < wanted {
-                        return Err(check.fail(
-                            format!("{field}.layout"),
-                            format!(
-                                "{} of the {wanted} LEDs fall outside `{}` ({length_u:.4} x {length_v:.4} m): LEDs must be behind the screen; reduce pitch, columns or rows",
-                                wanted - leds.len(),
-                                def.surface
-                            ),
-                        ));
-                    }
-                    leds
-                }
-                LedLayoutDef::Explicit { positions } => {
-                    if positions.is_empty() {
-                        return Err(check.fail(format!("{field}.layout.positions"), "lists no LED"));
-                    }
-                    positions
-                        .iter()
-                        .enumerate()
-                        .map(|(k, &(s, t))| {
-                            led::led_at(&patches, surface_index, s, t, def.depth).ok_or_else(|| {
-                                check.fail(
-                                    format!("{field}.layout.positions[{k}]"),
-                                    format!(
-                                        "({s}, {t}) is not behind `{}`, whose surface spans (0..{length_u:.4}, 0..{length_v:.4}) m",
-                                        def.surface
-                                    ),
-                                )
-                            })
-                        })
-                        .collect::<Result<Vec<_>, _>>()?
-                }
-            };
-            led_arrays.push(LedArray {
-                leds,
-                spread,
-                peak: def.peak,
-            });
-            led_info.push(LedArrayInfo {
-                surface: def.surface.clone(),
-                surface_index,
-            });
-        }
-
-        Ok(Installation {
-            name: self.name.clone(),
-            origin: origin.to_string(),
-            file: self.clone(),
-            screens,
-            patches,
-            projectors,
-            led_arrays,
-            led_info,
-            occluders,
-            occlusion,
-            solver: SolverOptions {
-                tolerance: self.solver.tolerance,
-                max_iterations: self.solver.max_iterations,
-            },
-        })
+fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorModel, SceneError> {
+    let field = format!("projectors[{i}]");
+    let (position, target, up) = check.orientation(&field, def.position, def.look_at, def.up)?;
+    check.within(
+        format!("{field}.fov_y_deg"),
+        def.fov_y_deg,
+        0.0,
+        179.0,
+        "an angle in (0, 179] degrees",
+    )?;
+    if def.resolution.0 == 0 || def.resolution.1 == 0 {
+        return Err(check.fail(
+            format!("{field}.resolution"),
+            "must be at least 1 x 1 pixels",
+        ));
     }
+    check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
+    if !(def.black_level >= 0.0 && def.black_level < 1.0) {
+        return Err(check.fail(
+            format!("{field}.black_level"),
+            format!("must lie in [0, 1), got {}", def.black_level),
+        ));
+    }
+    if !(def.power.is_finite() && def.power > 0.0) {
+        return Err(check.fail(
+            format!("{field}.power"),
+            format!("must be positive, got {}", def.power),
+        ));
+    }
+    Ok(ProjectorModel {
+        name: def.name.clone(),
+        position,
+        rotation: Pose::looking_at(position, target, up),
+        fov_y: def.fov_y_deg.to_radians(),
+        resolution: def.resolution,
+        gamma: def.gamma,
+        black_level: def.black_level,
+        power: def.power,
+    })
+}
+
+/// The spread of an LED array.
+fn led_spread(check: &Checker, field: &str, def: &LedArrayDef) -> Result<LedSpread, SceneError> {
+    check.positive(format!("{field}.depth"), def.depth)?;
+    if !(def.peak.is_finite() && def.peak > 0.0) {
+        return Err(check.fail(
+            format!("{field}.peak"),
+            format!("must be positive, got {}", def.peak),
+        ));
+    }
+    match def.spread {
+        LedSpreadDef::Gaussian { sigma } => {
+            check.positive(format!("{field}.spread.sigma"), sigma)?;
+            Ok(LedSpread::Gaussian { sigma })
+        }
+        LedSpreadDef::PointSource { exponent } => {
+            if !(exponent.is_finite() && exponent >= 0.0) {
+                return Err(check.fail(
+                    format!("{field}.spread.exponent"),
+                    format!("must be non-negative, got {exponent}"),
+                ));
+            }
+            Ok(LedSpread::PointSource { exponent })
+        }
+    }
+}
+
+/// The number of LEDs a layout declares, checked for sense but not yet placed.
+fn declared_leds(check: &Checker, field: &str, layout: &LedLayoutDef) -> Result<u64, SceneError> {
+    match layout {
+        LedLayoutDef::Honeycomb {
+            pitch,
+            columns,
+            rows,
+            offset,
+        } => {
+            check.positive(format!("{field}.layout.pitch"), *pitch)?;
+            check.finite(format!("{field}.layout.offset"), &[offset.0, offset.1])?;
+            if *columns == 0 || *rows == 0 {
+                return Err(check.fail(
+                    format!("{field}.layout"),
+                    "needs at least one column and one row",
+                ));
+            }
+            Ok(u64::from(*columns) * u64::from(*rows))
+        }
+        LedLayoutDef::Explicit { positions } => {
+            if positions.is_empty() {
+                return Err(check.fail(format!("{field}.layout.positions"), "lists no LED"));
+            }
+            for (k, &(s, t)) in positions.iter().enumerate() {
+                check.finite(format!("{field}.layout.positions[{k}]"), &[s, t])?;
+            }
+            Ok(positions.len() as u64)
+        }
+    }
+}
+
+/// Places the LEDs of one array behind surface `surface_index`.
+fn place_leds(
+    check: &Checker,
+    field: &str,
+    def: &LedArrayDef,
+    patches: &PatchTable,
+    surface_index: usize,
+) -> Result<Vec<Led>, SceneError> {
+    let (length_u, length_v) = patches.surfaces[surface_index].surface.extent();
+    match &def.layout {
+        LedLayoutDef::Honeycomb {
+            pitch,
+            columns,
+            rows,
+            offset,
+        } => {
+            let leds = led::honeycomb(
+                patches,
+                surface_index,
+                *pitch,
+                *columns,
+                *rows,
+                *offset,
+                def.depth,
+            );
+            let wanted = u64::from(*columns) * u64::from(*rows);
+            let outside = wanted - leds.len() as u64;
+            if outside > 0 {
+                return Err(check.fail(
+                    format!("{field}.layout"),
+                    format!(
+                        "{outside} of the {wanted} LEDs fall outside `{}` ({length_u:.4} x {length_v:.4} m): LEDs must be behind the screen; reduce pitch, columns or rows",
+                        def.surface
+                    ),
+                ));
+            }
+            Ok(leds)
+        }
+        LedLayoutDef::Explicit { positions } => positions
+            .iter()
+            .enumerate()
+            .map(|(k, &(s, t))| {
+                led::led_at(patches, surface_index, s, t, def.depth).ok_or_else(|| {
+                    check.fail(
+                        format!("{field}.layout.positions[{k}]"),
+                        format!(
+                            "({s}, {t}) is not behind `{}`, whose surface spans (0..{length_u:.4}, 0..{length_v:.4}) m",
+                            def.surface
+                        ),
+                    )
+                })
+            })
+            .collect(),
+    }
+}
+
+/// The index of the surface called `name`, or an error listing the surfaces there are.
+fn surface_named(
+    check: &Checker,
+    field: &str,
+    patches: &PatchTable,
+    name: &str,
+) -> Result<usize, SceneError> {
+    patches
+        .surfaces
+        .iter()
+        .position(|s| s.name == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = patches.surfaces.iter().map(|s| s.name.as_str()).collect();
+            check.fail(
+                format!("{field}.surface"),
+                format!(
+                    "no surface called `{name}`; the scene has: {}",
+                    known.join(", ")
+                ),
+            )
+        })
 }
 
 fn occluder(check: &Checker, i: usize, def: &OccluderDef) -> Result<Occluder, SceneError> {
@@ -671,5 +665,178 @@ fn occluder(check: &Checker, i: usize, def: &OccluderDef) -> Result<Occluder, Sc
                 triangles: triangles.clone(),
             })
         }
+    }
+}
+
+/// What validation produced before the patches exist.
+struct Validated {
+    screens: Vec<PlacedScreen>,
+    projectors: Vec<ProjectorModel>,
+    viewer: Camera,
+    material: PhcMaterial,
+    occluders: Vec<Occluder>,
+    spreads: Vec<LedSpread>,
+    led_counts: Vec<u64>,
+}
+
+impl SceneFile {
+    /// Validates the scene and builds its patches, projectors, LEDs and occluders. `origin`
+    /// names the file in errors.
+    pub fn build(&self, origin: &str) -> Result<Installation, SceneError> {
+        self.build_with_memory(origin, memory_available().unwrap_or(FALLBACK_MEMORY))
+    }
+
+    /// [`build`](Self::build) against a given memory budget in bytes.
+    pub fn build_with_memory(&self, origin: &str, memory: u64) -> Result<Installation, SceneError> {
+        let check = Checker { path: origin };
+        let valid = self.validate(&check, memory)?;
+        let led_arrays: Vec<(&str, u64)> = self
+            .leds
+            .iter()
+            .zip(&valid.led_counts)
+            .map(|(def, &count)| (def.surface.as_str(), count))
+            .collect();
+        MemoryEstimate::of(
+            &valid.screens,
+            &led_arrays,
+            &valid.viewer,
+            &valid.projectors,
+        )
+        .check(&check, memory)?;
+
+        let patches = PatchTable::build(&valid.screens);
+        let occlusion = OcclusionScene::build(&valid.occluders);
+        for (i, projector) in valid.projectors.iter().enumerate() {
+            if projector
+                .gains(&patches, occlusion.as_ref())
+                .iter()
+                .all(|&g| g == 0.0)
+            {
+                return Err(check.fail(
+                    format!("projectors[{i}]"),
+                    format!(
+                        "projector `{}` sees no patch: check its position, look_at and fov_y_deg (patches must be inside its frustum, facing it and unoccluded)",
+                        projector.name
+                    ),
+                ));
+            }
+        }
+        if !(0..patches.len()).any(|x| {
+            valid
+                .viewer
+                .sees_front(patches.centres[x], patches.normals[x])
+        }) {
+            return Err(check.fail(
+                "viewer",
+                "the viewer sees no patch: check its position, look_at and projection (patches must be in its image and face it)",
+            ));
+        }
+        let mut led_arrays = Vec::new();
+        let mut led_info = Vec::new();
+        for (i, (def, spread)) in self.leds.iter().zip(valid.spreads).enumerate() {
+            let field = format!("leds[{i}]");
+            let surface_index = surface_named(&check, &field, &patches, &def.surface)?;
+            led_arrays.push(LedArray {
+                leds: place_leds(&check, &field, def, &patches, surface_index)?,
+                spread,
+                peak: def.peak,
+            });
+            led_info.push(LedArrayInfo {
+                surface: def.surface.clone(),
+                surface_index,
+            });
+        }
+        Ok(Installation {
+            name: self.name.clone(),
+            origin: origin.to_string(),
+            screens: valid.screens,
+            patches,
+            projectors: valid.projectors,
+            viewer: valid.viewer,
+            material: valid.material,
+            led_arrays,
+            led_info,
+            occluders: valid.occluders,
+            occlusion,
+            solver: SolverOptions {
+                tolerance: self.solver.tolerance,
+                max_iterations: self.solver.max_iterations,
+            },
+            white_scale: self.white_scale,
+        })
+    }
+
+    /// Every check that needs no patches, in file order.
+    fn validate(&self, check: &Checker, memory: u64) -> Result<Validated, SceneError> {
+        if self.screens.is_empty() {
+            return Err(check.fail("screens", "a scene needs at least one screen"));
+        }
+        let mut names = HashSet::new();
+        let mut screens = Vec::new();
+        for (i, def) in self.screens.iter().enumerate() {
+            let field = format!("screens[{i}]");
+            check.name(format!("{field}.name"), &def.name, &mut names)?;
+            let position = check.point(format!("{field}.position"), def.position)?;
+            let rotation = check.point(format!("{field}.rotation_deg"), def.rotation_deg)?;
+            screens.push(PlacedScreen {
+                name: def.name.clone(),
+                shape: shape(check, &format!("{field}.shape"), &def.shape)?,
+                pose: Pose::from_position_ypr_deg(position, rotation),
+            });
+        }
+        let patch_count: u64 = screens.iter().map(|s| s.shape.patch_count()).sum();
+        MemoryEstimate::check_form_factors(check, patch_count, memory)?;
+        let material = material(check, &self.material)?;
+        let viewer = viewer(check, &self.viewer)?;
+        self.check_solver(check)?;
+        let occluders = self
+            .occluders
+            .iter()
+            .enumerate()
+            .map(|(i, def)| occluder(check, i, def))
+            .collect::<Result<Vec<_>, _>>()?;
+        if self.projectors.is_empty() {
+            return Err(check.fail("projectors", "a scene needs at least one projector"));
+        }
+        let mut names = HashSet::new();
+        let mut projectors = Vec::new();
+        for (i, def) in self.projectors.iter().enumerate() {
+            check.name(format!("projectors[{i}].name"), &def.name, &mut names)?;
+            projectors.push(projector(check, i, def)?);
+        }
+        let mut spreads = Vec::new();
+        let mut led_counts = Vec::new();
+        for (i, def) in self.leds.iter().enumerate() {
+            let field = format!("leds[{i}]");
+            spreads.push(led_spread(check, &field, def)?);
+            led_counts.push(declared_leds(check, &field, &def.layout)?);
+        }
+        Ok(Validated {
+            screens,
+            projectors,
+            viewer,
+            material,
+            occluders,
+            spreads,
+            led_counts,
+        })
+    }
+
+    fn check_solver(&self, check: &Checker) -> Result<(), SceneError> {
+        if !(self.solver.tolerance > 0.0 && self.solver.tolerance < 1.0) {
+            return Err(check.fail(
+                "solver.tolerance",
+                format!("must lie in (0, 1), got {}", self.solver.tolerance),
+            ));
+        }
+        if self.solver.max_iterations == 0 {
+            return Err(check.fail("solver.max_iterations", "must be at least 1"));
+        }
+        if let Some(s) = self.white_scale
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(check.fail("white_scale", format!("must be positive, got {s}")));
+        }
+        Ok(())
     }
 }

@@ -6,6 +6,7 @@
 //! [`Installation`]), refusing bad values before any work starts.
 
 mod build;
+mod memory;
 
 pub use build::{Installation, LedArrayInfo, memory_available};
 
@@ -331,12 +332,12 @@ fn default_max_iterations() -> usize {
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     /// The file could not be read.
-    #[error("{path}: cannot read the scene file: {source}")]
+    #[error("{path}: cannot read the scene file: {cause}")]
     Io {
         /// The file.
         path: String,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (shown in the message, so not also a `source`).
+        cause: std::io::Error,
     },
     /// The file is not valid RON for a scene.
     #[error("{path}:{line}:{column}: {message}")]
@@ -364,9 +365,9 @@ pub enum SceneError {
 
 /// Reads and parses a scene file.
 pub fn load(path: &Path) -> Result<SceneFile, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| SceneError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })?;
     parse(&text, &path.display().to_string())
 }
@@ -409,8 +410,8 @@ pub fn save(scene: &SceneFile, path: &Path) -> Result<(), SceneError> {
     let temporary: PathBuf = path.with_extension("ron.saving");
     std::fs::write(&temporary, text)
         .and_then(|()| std::fs::rename(&temporary, path))
-        .map_err(|source| SceneError::Io {
+        .map_err(|cause| SceneError::Io {
             path: path.display().to_string(),
-            source,
+            cause,
         })
 }

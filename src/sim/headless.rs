@@ -7,9 +7,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use super::{LoadScene, MethodChoice, SimPlugin, SimResults, SimStatus, Target};
-use crate::model::compensation::Method;
+use crate::model::optimisation::Method;
 use crate::scene::SceneFile;
-use crate::simulate::{Simulation, Stage, TargetImage};
+use crate::simulate::{Simulation, Simulator, TargetImage};
 
 /// An app with `MinimalPlugins` and the [`SimPlugin`].
 pub fn app() -> App {
@@ -43,7 +43,10 @@ pub fn load(app: &mut App, scene: SceneFile, origin: &str, target: TargetImage, 
 
 /// Updates `app` until the simulation is idle with a solution, or fails, or `timeout`
 /// passes.
-pub fn run_until_solved(app: &mut App, timeout: Duration) -> Result<(Arc<Stage>, Arc<Simulation>)> {
+pub fn run_until_solved(
+    app: &mut App,
+    timeout: Duration,
+) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
     let start = Instant::now();
     let solutions_before = app.world().resource::<SimStatus>().solutions;
     loop {
@@ -54,8 +57,8 @@ pub fn run_until_solved(app: &mut App, timeout: Duration) -> Result<(Arc<Stage>,
         }
         if status.idle() && status.solutions > solutions_before {
             let results = app.world().resource::<SimResults>();
-            if let (Some(stage), Some(simulation)) = (&results.stage, &results.simulation) {
-                return Ok((stage.clone(), simulation.clone()));
+            if let (Some(simulator), Some(simulation)) = (&results.simulator, &results.simulation) {
+                return Ok((simulator.clone(), simulation.clone()));
             }
         }
         if start.elapsed() > timeout {
@@ -74,7 +77,7 @@ pub fn simulate(
     origin: &str,
     target: TargetImage,
     method: Method,
-) -> Result<(Arc<Stage>, Arc<Simulation>)> {
+) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
     let mut app = app();
     load(&mut app, scene, origin, target, method);
     run_until_solved(&mut app, Duration::from_secs(3600))

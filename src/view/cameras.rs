@@ -17,7 +17,7 @@ use crate::sim::{SimResults, Viewer};
 use super::ViewSettings;
 
 /// Which camera shows the scene.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum CameraMode {
     /// The scene's viewer pose and projection: framed exactly as `perceived.png`.
     Viewer,
@@ -46,17 +46,6 @@ impl CameraMode {
             CameraMode::Orbit => "orbit",
             CameraMode::Walk => "walk-through",
             CameraMode::Compare => "compare methods",
-        }
-    }
-
-    /// Parses a command-line name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        match name {
-            "viewer" => Some(CameraMode::Viewer),
-            "orbit" => Some(CameraMode::Orbit),
-            "walk" => Some(CameraMode::Walk),
-            "compare" => Some(CameraMode::Compare),
-            _ => None,
         }
     }
 }
@@ -276,10 +265,10 @@ pub fn frame_viewer(
     let Some(viewer) = viewers.iter().next() else {
         return;
     };
-    if let Some(stage) = &results.stage {
-        let name = stage.prepared.installation.name.clone();
+    if let Some(simulator) = &results.simulator {
+        let name = simulator.transport.installation.name.clone();
         if rig.fitted.as_ref() != Some(&name) {
-            let patches = &stage.prepared.installation.patches;
+            let patches = &simulator.transport.installation.patches;
             let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
             for c in &patches.centres {
                 let p = Vec3::from_array(c.as_vec3().to_array());

@@ -11,10 +11,10 @@ use bevy::mesh::{Indices, PrimitiveTopology};
 use bevy::prelude::*;
 use std::sync::Arc;
 
-use crate::model::Rgb;
-use crate::model::render::{self, Hit};
+use crate::model::RgbField;
+use crate::model::imaging::render::{self, Hit};
 use crate::sim::SimResults;
-use crate::simulate::{self, Simulation, Stage, scaled};
+use crate::simulate::{self, Simulation, Simulator};
 
 use super::ViewSettings;
 use super::cameras::CameraMode;
@@ -83,7 +83,7 @@ pub struct OccluderMesh;
 
 #[derive(Default)]
 pub struct BuiltFor {
-    stage: Option<Arc<Stage>>,
+    simulator: Option<Arc<Simulator>>,
     compare: bool,
     projector: bool,
 }
@@ -98,12 +98,15 @@ pub fn rebuild_meshes(
     output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
     mut built: Local<BuiltFor>,
 ) {
-    let Some(stage) = &results.stage else {
+    let Some(simulator) = &results.simulator else {
         return;
     };
     let compare = settings.camera == CameraMode::Compare;
     let projector = output.is_some();
-    if built.stage.as_ref().is_some_and(|s| Arc::ptr_eq(s, stage))
+    if built
+        .simulator
+        .as_ref()
+        .is_some_and(|s| Arc::ptr_eq(s, simulator))
         && built.compare == compare
         && built.projector == projector
     {
@@ -126,7 +129,7 @@ pub fn rebuild_meshes(
     if projector {
         roles.push((None, true));
     }
-    let patches = &stage.prepared.installation.patches;
+    let patches = &simulator.transport.installation.patches;
     for (slot, for_projector) in roles {
         for (surface, grid) in patches.surfaces.iter().enumerate() {
             let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
@@ -183,7 +186,7 @@ pub fn rebuild_meshes(
         unlit: true,
         ..default()
     });
-    for occluder in &stage.prepared.installation.occluders {
+    for occluder in &simulator.transport.installation.occluders {
         let triangles = occluder.triangles();
         let positions: Vec<[f32; 3]> = triangles
             .iter()
@@ -203,31 +206,35 @@ pub fn rebuild_meshes(
             OccluderMesh,
         ));
     }
-    built.stage = Some(stage.clone());
+    built.simulator = Some(simulator.clone());
     built.compare = compare;
     built.projector = projector;
 }
 
 /// The display fields (0–255) of a quantity: the main one and, for the difference, the
 /// target to compare with.
-fn fields(stage: &Stage, simulation: &Simulation, quantity: Quantity) -> (Rgb, Option<Rgb>) {
+fn fields(
+    simulator: &Simulator,
+    simulation: &Simulation,
+    quantity: Quantity,
+) -> (RgbField, Option<RgbField>) {
     let solution = &simulation.solution;
-    let scale = 255.0 / stage.white;
+    let scale = 255.0 / simulator.white;
     match quantity {
-        Quantity::Perceived | Quantity::PseudoColour => (scaled(&solution.radiosity, scale), None),
-        Quantity::Target => (scaled(&simulation.target, scale), None),
-        Quantity::Reflectance => (scaled(&solution.reflectance, 255.0), None),
+        Quantity::Perceived | Quantity::PseudoColour => (solution.radiosity.scaled(scale), None),
+        Quantity::Target => (simulation.target.scaled(scale), None),
+        Quantity::Reflectance => (solution.reflectance.scaled(255.0), None),
         Quantity::Uv => {
             let peak = solution.uv.iter().cloned().fold(0.0, f64::max).max(1e-12);
             (
-                std::array::from_fn(|_| solution.uv.iter().map(|l| 255.0 * l / peak).collect()),
+                RgbField::grey(&solution.uv).map(|_, _, l| 255.0 * l / peak),
                 None,
             )
         }
-        Quantity::ProjectorInput => (scaled(&solution.projector_input, 255.0), None),
+        Quantity::ProjectorInput => (solution.projector_input.scaled(255.0), None),
         Quantity::Difference => (
-            scaled(&solution.radiosity, scale),
-            Some(scaled(&simulation.target, scale)),
+            solution.radiosity.scaled(scale),
+            Some(simulation.target.scaled(scale)),
         ),
     }
 }
@@ -242,16 +249,16 @@ pub fn recolour_meshes(
     if !(results.is_changed() || settings.is_changed() || !added.is_empty()) {
         return;
     }
-    let (Some(stage), Some(simulation)) = (&results.stage, &results.simulation) else {
+    let (Some(simulator), Some(simulation)) = (&results.simulator, &results.simulation) else {
         return;
     };
-    let patches = &stage.prepared.installation.patches;
-    let main = fields(stage, simulation, settings.quantity);
-    let projector_input = fields(stage, simulation, Quantity::ProjectorInput);
-    let compared: Vec<(Rgb, Option<Rgb>)> = results
+    let patches = &simulator.transport.installation.patches;
+    let main = fields(simulator, simulation, settings.quantity);
+    let projector_input = fields(simulator, simulation, Quantity::ProjectorInput);
+    let compared: Vec<(RgbField, Option<RgbField>)> = results
         .comparison
         .iter()
-        .map(|s| fields(stage, s, settings.quantity))
+        .map(|s| fields(simulator, s, settings.quantity))
         .collect();
     for (screen_mesh, handle) in &screen_meshes {
         let quantity = if screen_mesh.projector {

@@ -92,6 +92,31 @@ pub struct ScreenshotRequest {
     pub waited: u32,
     /// Also capture the projector window there.
     pub projector: Option<PathBuf>,
+    /// Captures saved so far.
+    pub saved: usize,
+    /// Why a capture could not be saved.
+    pub failure: Option<String>,
+}
+
+impl ScreenshotRequest {
+    /// A request to save the primary window to `path` (and the projector window to
+    /// `projector`) after `frames` frames of the solution.
+    pub fn new(path: PathBuf, frames: u32, projector: Option<PathBuf>) -> Self {
+        Self {
+            path,
+            frames: frames.max(1),
+            counted: 0,
+            requested: false,
+            waited: 0,
+            projector,
+            saved: 0,
+            failure: None,
+        }
+    }
+
+    fn expected(&self) -> usize {
+        1 + usize::from(self.projector.is_some())
+    }
 }
 
 /// Frame times while the simulation works, for the closing note and the UI.
@@ -163,7 +188,7 @@ pub struct ViewOptions {
     /// The target image.
     pub target: crate::simulate::TargetImage,
     /// The method.
-    pub method: crate::model::compensation::Method,
+    pub method: crate::model::optimisation::Method,
     /// The camera.
     pub camera: CameraMode,
     /// Hide the panels.
@@ -233,14 +258,11 @@ pub fn run(options: ViewOptions) -> AppExit {
         ));
     }
     if let Some(path) = options.screenshot {
-        app.insert_resource(ScreenshotRequest {
+        app.insert_resource(ScreenshotRequest::new(
             path,
-            frames: options.frames.max(1),
-            counted: 0,
-            requested: false,
-            waited: 0,
-            projector: options.projector_screenshot.clone(),
-        });
+            options.frames,
+            options.projector_screenshot.clone(),
+        ));
     }
     crate::sim::headless::load(
         &mut app,
@@ -284,6 +306,7 @@ fn take_screenshot(
     times: Res<FrameTimes>,
     mut exit: MessageWriter<AppExit>,
 ) {
+    use bevy::render::view::screenshot::Screenshot;
     let Some(mut request) = request else {
         return;
     };
@@ -301,24 +324,23 @@ fn take_screenshot(
         if request.counted >= request.frames {
             request.requested = true;
             commands
-                .spawn(bevy::render::view::screenshot::Screenshot::primary_window())
-                .observe(bevy::render::view::screenshot::save_to_disk(
-                    request.path.clone(),
-                ));
+                .spawn(Screenshot::primary_window())
+                .observe(save_capture(request.path.clone()));
             if let (Some(path), Some(window)) =
                 (&request.projector, output.as_ref().and_then(|o| o.window))
             {
                 commands
-                    .spawn(bevy::render::view::screenshot::Screenshot::window(window))
-                    .observe(bevy::render::view::screenshot::save_to_disk(path.clone()));
+                    .spawn(Screenshot::window(window))
+                    .observe(save_capture(path.clone()));
             }
         }
         return;
     }
     request.waited += 1;
-    // The capture arrives a few frames after the request; give it time to be written.
-    let projector_done = request.projector.as_ref().is_none_or(|p| p.exists());
-    if request.waited > 3 && request.path.exists() && projector_done {
+    if let Some(failure) = &request.failure {
+        error!("{failure}");
+        exit.write(AppExit::error());
+    } else if request.saved == request.expected() {
         report_frame_times(&times);
         exit.write(AppExit::Success);
     } else if request.waited > 600 {
@@ -327,6 +349,31 @@ fn take_screenshot(
             request.path.display()
         );
         exit.write(AppExit::error());
+    }
+}
+
+/// Saves a captured screenshot to `path` (through a temporary file, so an interrupted save
+/// leaves no partial image) and records the outcome in the [`ScreenshotRequest`].
+fn save_capture(
+    path: PathBuf,
+) -> impl FnMut(On<bevy::render::view::screenshot::ScreenshotCaptured>, ResMut<ScreenshotRequest>) {
+    move |captured, mut request| {
+        let saved = captured
+            .image
+            .clone()
+            .try_into_dynamic()
+            .map_err(|e| anyhow::anyhow!("the captured image cannot be converted: {e}"))
+            .and_then(|image| {
+                let rgb = image.to_rgb8();
+                crate::output::write_file_atomically(&path, |temporary| Ok(rgb.save(temporary)?))
+            });
+        match saved {
+            Ok(()) => {
+                info!("screenshot saved to {}", path.display());
+                request.saved += 1;
+            }
+            Err(error) => request.failure = Some(format!("{error:#}")),
+        }
     }
 }
 

@@ -134,9 +134,9 @@ pub fn draw_overlays(
         }
     }
     // Each LED's spread: a circle of one standard deviation on the surface it lights.
-    if let Some(stage) = &results.stage {
-        for array in &stage.prepared.installation.led_arrays {
-            let crate::model::led::LedSpread::Gaussian { sigma } = array.spread else {
+    if let Some(simulator) = &results.simulator {
+        for array in &simulator.transport.installation.led_arrays {
+            let crate::model::devices::LedSpread::Gaussian { sigma } = array.spread else {
                 continue;
             };
             for led in &array.leds {

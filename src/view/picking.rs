@@ -7,10 +7,10 @@ use bevy::window::PrimaryWindow;
 use bevy_egui::input::EguiWantsInput;
 use std::sync::Arc;
 
-use crate::model::render::ScreenRaycaster;
+use crate::model::imaging::render::ScreenRaycaster;
 use crate::scene::LedLayoutDef;
 use crate::sim::{SimResults, UvLedArray};
-use crate::simulate::Stage;
+use crate::simulate::Simulator;
 
 use super::ViewSettings;
 use super::cameras::{CameraMode, MainCamera};
@@ -21,7 +21,7 @@ const PICK_RADIUS: f32 = 12.0;
 /// The selected LED and the drag in progress.
 #[derive(Resource, Default)]
 pub struct LedPicker {
-    caster: Option<(Arc<Stage>, ScreenRaycaster)>,
+    caster: Option<(Arc<Simulator>, ScreenRaycaster)>,
     /// `(array order, LED index within the array)`.
     pub selected: Option<(usize, usize)>,
     /// Whether the selected LED is being dragged.
@@ -43,24 +43,24 @@ pub fn pick_leds(
     if !matches!(settings.camera, CameraMode::Orbit | CameraMode::Walk) {
         return;
     }
-    let Some(stage) = &results.stage else {
+    let Some(simulator) = &results.simulator else {
         return;
     };
     if !picker
         .caster
         .as_ref()
-        .is_some_and(|(s, _)| Arc::ptr_eq(s, stage))
+        .is_some_and(|(s, _)| Arc::ptr_eq(s, simulator))
     {
         picker.caster = Some((
-            stage.clone(),
-            ScreenRaycaster::new(&stage.prepared.installation.patches),
+            simulator.clone(),
+            ScreenRaycaster::new(&simulator.transport.installation.patches),
         ));
     }
     let (Some(cursor), Ok((camera, transform))) = (window.cursor_position(), camera.single())
     else {
         return;
     };
-    let installation = &stage.prepared.installation;
+    let installation = &simulator.transport.installation;
     if mouse.just_pressed(MouseButton::Left) && !egui.wants_any_pointer_input() {
         let mut best: Option<((usize, usize), f32)> = None;
         for (a, array) in installation.led_arrays.iter().enumerate() {
@@ -89,13 +89,13 @@ pub fn pick_leds(
             return;
         };
         let to_model = |v: Vec3| glam::DVec3::new(f64::from(v.x), f64::from(v.y), f64::from(v.z));
-        let (caster_stage, caster) = picker.caster.as_ref().expect("built above");
+        let (caster_simulator, caster) = picker.caster.as_ref().expect("built above");
         let hit = caster.cast_ray(to_model(ray.origin), to_model(*ray.direction));
         let surface = installation.led_arrays[array_order].leds[led_index].surface;
         if let Some(hit) = hit
             && hit.surface as usize == surface
         {
-            let grid = &caster_stage.prepared.installation.patches.surfaces[surface];
+            let grid = &caster_simulator.transport.installation.patches.surfaces[surface];
             let (lu, lv) = grid.surface.extent();
             let point = grid.surface.point(hit.u, hit.v).position;
             picker.drag_target = Some((

@@ -1,11 +1,11 @@
-//! `export` writes what DESIGN.md §4 promises, and the files agree with the model.
+//! `export` writes the files the README promises, and they agree with the model.
 
 use interreflect::export;
-use interreflect::model::form_factor::FormFactors;
+use interreflect::model::RgbField;
 use interreflect::model::progress::Progress;
-use interreflect::model::radiosity::{self, SolverOptions};
-use interreflect::model::{Rgb, rgb_filled};
-use interreflect::pipeline::Prepared;
+use interreflect::model::transport::FormFactors;
+use interreflect::model::transport::radiosity::{self, SolverOptions};
+use interreflect::pipeline::SceneTransport;
 use interreflect::scene;
 
 use crate::small_corner_text;
@@ -17,7 +17,7 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
         .unwrap()
         .build("small")
         .unwrap();
-    let prepared = Prepared::new(installation, &Progress::new()).unwrap();
+    let prepared = SceneTransport::new(installation, &Progress::new()).unwrap();
     let patches = &prepared.installation.patches;
     let n = patches.len();
     export::write_patches_csv(&dir.path().join("patches.csv"), patches).unwrap();
@@ -28,7 +28,7 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
         &dir.path().join("led_weights.npy"),
         k,
         n,
-        &prepared.led_weights,
+        prepared.led_weights.as_slice(),
     )
     .unwrap();
 
@@ -53,17 +53,16 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
     }
     let (r, c, w) = export::read_npy_f32(&dir.path().join("led_weights.npy")).unwrap();
     assert_eq!((r, c), (k, n));
-    assert_eq!(w, prepared.led_weights);
+    assert_eq!(w, prepared.led_weights.as_slice());
 
     // The exported matrix, taken as a plain (non-symmetric) matrix, solves to the same
     // radiosity with the other solver.
     let plain = FormFactors::from_dense(n, f, None);
-    let reflectance = rgb_filled(n, [0.8, 0.7, 0.6]);
-    let emission: Rgb =
-        std::array::from_fn(|c| (0..n).map(|x| 1.0 + ((x + c) % 4) as f64).collect());
+    let reflectance = RgbField::filled(n, [0.8, 0.7, 0.6]);
+    let emission = RgbField::from_fn(n, |c, x| 1.0 + ((x + c) % 4) as f64);
     let options = SolverOptions::default();
     let (ours, _) = radiosity::forward(
-        &prepared.form_factors,
+        prepared.form_factors.as_ref(),
         &reflectance,
         &emission,
         None,

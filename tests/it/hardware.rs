@@ -286,7 +286,7 @@ fn send_dry_run_prints_the_frame_of_a_leds_csv() {
         String::from_utf8_lossy(&output.stderr)
     );
     let hex = String::from_utf8_lossy(&output.stdout).trim().to_string();
-    let frame = protocol::encode_frame(1, &[65535, 0]);
+    let frame = protocol::encode_frame(1, &[65535, 0]).unwrap();
     assert_eq!(hex, protocol::hex(&frame));
     assert!(hex.starts_with("A5 5A 01 01 02 00 FF FF 00 00"), "{hex}");
 
@@ -307,7 +307,7 @@ fn the_plugin_reports_an_unplugged_device_and_reconnects() {
     use bevy::prelude::*;
     use interreflect::hardware::HardwarePlugin;
     use interreflect::hardware::plugin::Hardware;
-    use interreflect::model::compensation::Method;
+    use interreflect::model::optimisation::{Method, MethodKind};
     use interreflect::sim::{Rerun, headless};
 
     let dir = tempfile::tempdir().unwrap();
@@ -327,7 +327,7 @@ fn the_plugin_reports_an_unplugged_device_and_reconnects() {
         file,
         "small",
         target,
-        Method::from_name("proposed").unwrap(),
+        Method::defaults(MethodKind::Proposed),
     );
     headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
 

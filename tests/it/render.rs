@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-use interreflect::model::metrics::ssim_rgb;
+use interreflect::model::imaging::metrics::ssim_rgb;
 
 /// Xvfb servers started at the same moment by `xvfb-run -a` can pick the same display:
 /// the render tests take turns.

@@ -4,12 +4,12 @@
 use bevy::prelude::*;
 use std::time::Duration;
 
-use interreflect::model::compensation::Method;
+use interreflect::model::optimisation::{Method, MethodKind};
 use interreflect::model::progress::Progress;
-use interreflect::pipeline::Prepared;
+use interreflect::pipeline::SceneTransport;
 use interreflect::scene;
 use interreflect::sim::{PhcPatch, Projector, Screen, SimStatus, UvLed, headless};
-use interreflect::simulate::{self, Stage};
+use interreflect::simulate::{self, Simulator};
 
 use crate::small_corner_text;
 
@@ -34,7 +34,7 @@ fn changes_rerun_exactly_what_they_invalidate() {
         file,
         "small",
         camera(),
-        Method::from_name("proposed").unwrap(),
+        Method::defaults(MethodKind::Proposed),
     );
     let (stage, first) = headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
     assert_eq!(runs(&app), (1, 1));
@@ -72,10 +72,11 @@ fn changes_rerun_exactly_what_they_invalidate() {
 fn the_headless_app_and_the_direct_path_give_the_same_numbers() {
     let text = small_corner_text();
     let file = scene::parse(&text, "small").unwrap();
-    let method = Method::from_name("proposed").unwrap();
+    let method = Method::defaults(MethodKind::Proposed);
     let (stage, via_ecs) = headless::simulate(file.clone(), "small", camera(), method).unwrap();
-    let direct_stage =
-        Stage::new(Prepared::new(file.build("small").unwrap(), &Progress::new()).unwrap());
+    let direct_stage = Simulator::new(
+        SceneTransport::new(file.build("small").unwrap(), &Progress::new()).unwrap(),
+    );
     let direct = direct_stage
         .simulate(&camera(), &method, &Progress::new())
         .unwrap();
@@ -102,7 +103,7 @@ fn a_changed_scene_file_is_picked_up_without_restarting() {
         file,
         "live",
         camera(),
-        Method::from_name("projection").unwrap(),
+        Method::defaults(MethodKind::Projection),
     );
     headless::run_until_solved(&mut app, Duration::from_secs(60)).unwrap();
 

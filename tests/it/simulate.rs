@@ -2,24 +2,23 @@
 //! clearly.
 
 use interreflect::export::read_npy_f32;
-use interreflect::model::Rgb;
-use interreflect::model::form_factor::FormFactors;
-use interreflect::model::led_fit;
+use interreflect::model::RgbField;
+use interreflect::model::devices::LedWeights;
+use interreflect::model::optimisation::led_fit;
+use interreflect::model::optimisation::{Method, MethodKind};
 use interreflect::model::progress::Progress;
-use interreflect::model::radiosity::{self, SolverOptions};
-use interreflect::pipeline::Prepared;
+use interreflect::model::transport::FormFactors;
+use interreflect::model::transport::radiosity::{self, SolverOptions};
+use interreflect::pipeline::SceneTransport;
 use interreflect::scene;
-use interreflect::simulate::{self, Stage};
+use interreflect::simulate::{self, Simulator};
 
 use crate::small_corner_text;
 
-fn columns(path: &std::path::Path) -> (usize, Rgb) {
+fn columns(path: &std::path::Path) -> (usize, RgbField) {
     let (n, three, data) = read_npy_f32(path).unwrap();
     assert_eq!(three, 3, "{}", path.display());
-    (
-        n,
-        std::array::from_fn(|c| (0..n).map(|x| f64::from(data[3 * x + c])).collect()),
-    )
+    (n, RgbField::from_fn(n, |c, x| f64::from(data[3 * x + c])))
 }
 
 #[test]
@@ -29,7 +28,7 @@ fn written_arrays_are_one_consistent_forward_solve() {
         .unwrap()
         .build("small")
         .unwrap();
-    let stage = Stage::new(Prepared::new(installation, &Progress::new()).unwrap());
+    let stage = Simulator::new(SceneTransport::new(installation, &Progress::new()).unwrap());
     let target = simulate::load_target(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png"),
     )
@@ -37,23 +36,23 @@ fn written_arrays_are_one_consistent_forward_solve() {
     let simulation = stage
         .simulate(
             &target,
-            &simulate::parse_method("proposed").unwrap(),
+            &Method::defaults(MethodKind::Proposed),
             &Progress::new(),
         )
         .unwrap();
-    simulate::write_outputs(&stage, &simulation, dir.path()).unwrap();
+    simulate::save(&stage, &simulation, dir.path()).unwrap();
     interreflect::export::write_form_factors(
         &dir.path().join("form_factors.npy"),
-        &stage.prepared.form_factors,
+        &stage.transport.form_factors,
     )
     .unwrap();
-    let k = stage.prepared.installation.led_count();
-    let n = stage.prepared.installation.patches.len();
+    let k = stage.transport.installation.led_count();
+    let n = stage.transport.installation.patches.len();
     interreflect::export::write_npy_f32(
         &dir.path().join("led_weights.npy"),
         k,
         n,
-        &stage.prepared.led_weights,
+        stage.transport.led_weights.as_slice(),
     )
     .unwrap();
 
@@ -90,7 +89,7 @@ fn written_arrays_are_one_consistent_forward_solve() {
         ..SolverOptions::default()
     };
     let (solved, _) = radiosity::forward(&plain, &reflectance, &emission, None, &options).unwrap();
-    let peak = written.iter().flatten().cloned().fold(0.0, f64::max);
+    let peak = written.values().fold(0.0, f64::max);
     for c in 0..3 {
         for x in 0..n {
             assert!(
@@ -116,7 +115,8 @@ fn written_arrays_are_one_consistent_forward_solve() {
         "the proposed method switched some LED on"
     );
     let (_, _, w) = read_npy_f32(&dir.path().join("led_weights.npy")).unwrap();
-    let (_, displayed) = led_fit::display(&stage.material, &w, n, &values);
+    let w = LedWeights::new(k, n, w);
+    let (_, displayed) = led_fit::display(&stage.transport.installation.material, &w, &values);
     for c in 0..3 {
         for x in 0..n {
             assert!(
@@ -187,9 +187,15 @@ fn unreadable_and_empty_images_are_refused_with_their_name() {
 
 #[test]
 fn unknown_method_names_list_the_known_ones() {
-    let message = simulate::parse_method("best").unwrap_err().to_string();
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_interreflect"))
+        .args(["simulate", "scene.ron", "--target", "t.png", "--out", "o"])
+        .args(["--method", "best"])
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let message = String::from_utf8_lossy(&output.stderr);
     assert!(
-        message.contains("`best`")
+        message.contains("'best'")
             && message.contains("direct, projection, projection-qp, proposed, joint"),
         "{message}"
     );

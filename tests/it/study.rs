@@ -1,11 +1,11 @@
 //! The paper's simulation study, rerun: the orderings and ratios issue #3 promises.
 
-use interreflect::model::compensation::Method;
+use interreflect::model::optimisation::{Method, MethodKind};
 use interreflect::model::progress::Progress;
-use interreflect::pipeline::Prepared;
+use interreflect::pipeline::SceneTransport;
 use interreflect::reproduce;
 use interreflect::scene;
-use interreflect::simulate::Stage;
+use interreflect::simulate::Simulator;
 
 #[test]
 fn the_study_orders_the_methods_on_every_screen_and_image() {
@@ -102,37 +102,33 @@ fn a_black_wall_beside_a_white_wall_needs_reflectance_modulation() {
             .unwrap()
             .build("corner")
             .unwrap();
-        let stage = Stage::new(Prepared::new(installation, &Progress::new()).unwrap());
-        let patches = &stage.prepared.installation.patches;
+        let stage = Simulator::new(SceneTransport::new(installation, &Progress::new()).unwrap());
+        let patches = &stage.transport.installation.patches;
         let right = patches
             .surfaces
             .iter()
             .position(|s| s.name == "corner/right")
             .unwrap();
-        let target: interreflect::model::Rgb = std::array::from_fn(|_| {
-            (0..patches.len())
-                .map(|x| {
-                    if patches.surface_of[x] as usize == right {
-                        stage.white
-                    } else {
-                        0.0
-                    }
-                })
-                .collect()
+        let target = interreflect::model::RgbField::from_fn(patches.len(), |_, x| {
+            if patches.surface_of[x] as usize == right {
+                stage.white
+            } else {
+                0.0
+            }
         });
         let run = |name| {
             stage
                 .simulate_radiosity(
                     "black|white",
                     target.clone(),
-                    &Method::from_name(name).unwrap(),
+                    &Method::defaults(name),
                     &Progress::new(),
                 )
                 .unwrap()
                 .solution
                 .mse
         };
-        let (projection, proposed) = (run("projection"), run("proposed"));
+        let (projection, proposed) = (run(MethodKind::Projection), run(MethodKind::Proposed));
         assert!(
             projection > 100.0,
             "inter-reflection must lift the black wall: {projection}"

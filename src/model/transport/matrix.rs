@@ -10,7 +10,8 @@
 use rayon::prelude::*;
 use std::ops::Range;
 
-use crate::simd;
+use super::operator::LightTransport;
+use super::simd;
 
 /// Form factors `F_xy`: the fraction of light leaving patch x that reaches patch y.
 #[derive(Clone, Debug)]
@@ -184,19 +185,6 @@ impl FormFactors {
         }
     }
 
-    /// Number of patches.
-    pub fn n(&self) -> usize {
-        self.n
-    }
-
-    /// Patch areas, when the matrix is reciprocal for them.
-    pub fn areas(&self) -> Option<&[f64]> {
-        match &self.storage {
-            Storage::Symmetric(s) => Some(&s.areas),
-            Storage::Dense(_) => None,
-        }
-    }
-
     /// Entry `F_xy`.
     pub fn get(&self, x: usize, y: usize) -> f32 {
         match &self.storage {
@@ -232,26 +220,26 @@ impl FormFactors {
         }
     }
 
-    /// Bytes held by the stored matrix.
-    pub fn stored_bytes(&self) -> usize {
-        std::mem::size_of::<f32>()
-            * match &self.storage {
-                Storage::Dense(d) => d.len(),
-                Storage::Symmetric(s) => s.data.len(),
-            }
-    }
-
     /// Bytes a dense N x N `f32` matrix of `patches` patches takes (what export writes and
     /// the upper bound of what is stored).
     pub fn dense_bytes(patches: u64) -> u128 {
         u128::from(patches) * u128::from(patches) * std::mem::size_of::<f32>() as u128
     }
+}
 
-    /// `out[c] = F x[c]` for the three channels at once (one pass over the matrix).
-    ///
-    /// # Panics
-    /// If a vector's length is not N.
-    pub fn apply_rgb(&self, x: [&[f64]; 3], out: [&mut [f64]; 3]) {
+impl LightTransport for FormFactors {
+    fn n(&self) -> usize {
+        self.n
+    }
+
+    fn areas(&self) -> Option<&[f64]> {
+        match &self.storage {
+            Storage::Symmetric(s) => Some(&s.areas),
+            Storage::Dense(_) => None,
+        }
+    }
+
+    fn apply_rgb(&self, x: [&[f64]; 3], out: [&mut [f64]; 3]) {
         let n = self.n;
         assert!(x.iter().all(|v| v.len() == n) && out.iter().all(|v| v.len() == n));
         match &self.storage {
@@ -268,9 +256,7 @@ impl FormFactors {
         }
     }
 
-    /// `out[c] = diag(A) F x[c]` (the symmetric exchange applied), for reciprocal matrices;
-    /// `None` for a dense matrix without areas.
-    pub fn apply_exchange_rgb(&self, x: [&[f64]; 3], out: [&mut [f64]; 3]) -> Option<()> {
+    fn apply_exchange_rgb(&self, x: [&[f64]; 3], out: [&mut [f64]; 3]) -> Option<()> {
         match &self.storage {
             Storage::Dense(_) => None,
             Storage::Symmetric(s) => {
@@ -280,17 +266,12 @@ impl FormFactors {
         }
     }
 
-    /// Row sums (the fraction of light leaving each patch that lands on the screen).
-    pub fn row_sums(&self) -> Vec<f64> {
-        let n = self.n;
-        let ones = vec![1.0; n];
-        let mut out: [Vec<f64>; 3] = std::array::from_fn(|_| vec![0.0; n]);
-        {
-            let [a, b, c] = &mut out;
-            self.apply_rgb([&ones, &ones, &ones], [a, b, c]);
-        }
-        let [sums, _, _] = out;
-        sums
+    fn stored_bytes(&self) -> usize {
+        std::mem::size_of::<f32>()
+            * match &self.storage {
+                Storage::Dense(d) => d.len(),
+                Storage::Symmetric(s) => s.data.len(),
+            }
     }
 }
 

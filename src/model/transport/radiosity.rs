@@ -13,8 +13,8 @@
 
 use serde::Serialize;
 
-use crate::Rgb;
-use crate::form_factor::FormFactors;
+use super::operator::LightTransport;
+use crate::field::RgbField;
 
 /// Stopping rule of the forward solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -83,7 +83,7 @@ pub enum SolveError {
         /// The state reached.
         report: SolveReport,
         /// The last iterate, for callers that want to look at it anyway.
-        radiosity: Box<Rgb>,
+        radiosity: Box<RgbField>,
     },
     /// The iteration broke down (a zero or negative curvature, or a non-finite value):
     /// the matrix is not what the method needs.
@@ -100,20 +100,22 @@ pub enum SolveError {
     },
 }
 
-fn check_inputs(ff: &FormFactors, reflectance: &Rgb, emission: &Rgb) -> Result<(), SolveError> {
+fn check_inputs(
+    ff: &dyn LightTransport,
+    reflectance: &RgbField,
+    emission: &RgbField,
+) -> Result<(), SolveError> {
     let n = ff.n();
     for (what, field) in [("reflectance", reflectance), ("emission", emission)] {
-        for channel in field {
-            if channel.len() != n {
-                return Err(SolveError::Dimension {
-                    what,
-                    len: channel.len(),
-                    patches: n,
-                });
-            }
+        if field.len() != n {
+            return Err(SolveError::Dimension {
+                what,
+                len: field.len(),
+                patches: n,
+            });
         }
     }
-    for (channel, values) in reflectance.iter().enumerate() {
+    for (channel, values) in reflectance.channels().into_iter().enumerate() {
         if let Some((patch, &value)) = values
             .iter()
             .enumerate()
@@ -130,13 +132,9 @@ fn check_inputs(ff: &FormFactors, reflectance: &Rgb, emission: &Rgb) -> Result<(
 }
 
 /// `K b = b - r (F b)` for three channels: the reverse step, and the residual check.
-pub fn apply_k(ff: &FormFactors, reflectance: &Rgb, b: &Rgb) -> Rgb {
+pub fn apply_k(ff: &dyn LightTransport, reflectance: &RgbField, b: &RgbField) -> RgbField {
     let n = ff.n();
-    let mut fb: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    {
-        let [o0, o1, o2] = &mut fb;
-        ff.apply_rgb([&b[0], &b[1], &b[2]], [o0, o1, o2]);
-    }
+    let mut fb = ff.product(b);
     for c in 0..3 {
         for x in 0..n {
             fb[c][x] = b[c][x] - reflectance[c][x] * fb[c][x];
@@ -146,7 +144,11 @@ pub fn apply_k(ff: &FormFactors, reflectance: &Rgb, b: &Rgb) -> Rgb {
 }
 
 /// Reverse radiosity (paper Eq. 6): the emission that makes the screen show `target`.
-pub fn reverse(ff: &FormFactors, reflectance: &Rgb, target: &Rgb) -> Result<Rgb, SolveError> {
+pub fn reverse(
+    ff: &dyn LightTransport,
+    reflectance: &RgbField,
+    target: &RgbField,
+) -> Result<RgbField, SolveError> {
     check_inputs(ff, reflectance, target)?;
     Ok(apply_k(ff, reflectance, target))
 }
@@ -161,10 +163,10 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// True relative residuals `|E - K B| / |E|` (0 where E = 0 and B = 0).
 pub fn relative_residuals(
-    ff: &FormFactors,
-    reflectance: &Rgb,
-    emission: &Rgb,
-    b: &Rgb,
+    ff: &dyn LightTransport,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    b: &RgbField,
 ) -> [f64; 3] {
     let kb = apply_k(ff, reflectance, b);
     std::array::from_fn(|c| {
@@ -183,12 +185,12 @@ pub fn relative_residuals(
 /// `options.tolerance`, starting from `initial` when given (a previous solution makes a
 /// warm start).
 pub fn forward(
-    ff: &FormFactors,
-    reflectance: &Rgb,
-    emission: &Rgb,
-    initial: Option<&Rgb>,
+    ff: &dyn LightTransport,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    initial: Option<&RgbField>,
     options: &SolverOptions,
-) -> Result<(Rgb, SolveReport), SolveError> {
+) -> Result<(RgbField, SolveReport), SolveError> {
     check_inputs(ff, reflectance, emission)?;
     if let Some(b0) = initial {
         check_inputs(ff, reflectance, b0)?;
@@ -253,42 +255,35 @@ pub fn forward(
 /// Conjugate gradients on `(I - T S T) y = T^-1 E`, `B = T y`, three channels sharing
 /// each pass over F. Restarts from the true residual when the recurrence has drifted.
 fn conjugate_gradient(
-    ff: &FormFactors,
+    ff: &dyn LightTransport,
     areas: &[f64],
-    reflectance: &Rgb,
-    emission: &Rgb,
-    initial: Option<&Rgb>,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    initial: Option<&RgbField>,
     options: &SolverOptions,
-) -> Result<(Rgb, SolveReport), SolveError> {
+) -> Result<(RgbField, SolveReport), SolveError> {
     const METHOD: &str = "conjugate-gradient";
     let n = ff.n();
-    let t: Rgb = std::array::from_fn(|c| {
-        (0..n)
-            .map(|x| (reflectance[c][x] / areas[x]).sqrt())
-            .collect()
-    });
+    let t = RgbField::from_fn(n, |c, x| (reflectance[c][x] / areas[x]).sqrt());
     let e_norm: [f64; 3] = std::array::from_fn(|c| norm(&emission[c]));
 
     // y = T^-1 B; the right-hand side is T^-1 E; T S T y is t * (S (t * y)).
-    let mut y: Rgb = std::array::from_fn(|c| match initial {
-        Some(b0) => (0..n).map(|x| b0[c][x] / t[c][x]).collect(),
-        None => vec![0.0; n],
-    });
+    let mut y = match initial {
+        Some(b0) => b0.zip_map(&t, |_, _, b, t| b / t),
+        None => RgbField::zeros(n),
+    };
     let mut iterations = [0usize; 3];
-    let mut w: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    let mut u: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut w = RgbField::zeros(n);
+    let mut u = RgbField::zeros(n);
     // Applies I - T S T to `v` (three channels) into `out`.
-    let operator = |v: &Rgb, w: &mut Rgb, u: &mut Rgb, out: &mut Rgb| {
+    let operator = |v: &RgbField, w: &mut RgbField, u: &mut RgbField, out: &mut RgbField| {
         for c in 0..3 {
             for x in 0..n {
                 w[c][x] = t[c][x] * v[c][x];
             }
         }
-        {
-            let [u0, u1, u2] = u;
-            ff.apply_exchange_rgb([&w[0], &w[1], &w[2]], [u0, u1, u2])
-                .expect("reciprocal matrix");
-        }
+        ff.apply_exchange_rgb(w.channels(), u.channels_mut())
+            .expect("reciprocal matrix");
         for c in 0..3 {
             for x in 0..n {
                 out[c][x] = v[c][x] - t[c][x] * u[c][x];
@@ -296,9 +291,9 @@ fn conjugate_gradient(
         }
     };
 
-    let mut residual: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    let mut direction: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    let mut a_direction: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut residual = RgbField::zeros(n);
+    let mut direction = RgbField::zeros(n);
+    let mut a_direction = RgbField::zeros(n);
     let true_residual_ok = |c: usize, r: &[f64]| {
         let scaled: f64 = r
             .iter()
@@ -364,7 +359,7 @@ fn conjugate_gradient(
             }
         }
     }
-    let b: Rgb = std::array::from_fn(|c| (0..n).map(|x| t[c][x] * y[c][x]).collect());
+    let b = t.zip_map(&y, |_, _, t, y| t * y);
     Ok((
         b,
         SolveReport {
@@ -379,28 +374,28 @@ fn conjugate_gradient(
 
 /// Bi-CGSTAB (van der Vorst 1992) on `K B = E`, for matrices not known to be reciprocal.
 fn bicgstab(
-    ff: &FormFactors,
-    reflectance: &Rgb,
-    emission: &Rgb,
-    initial: Option<&Rgb>,
+    ff: &dyn LightTransport,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    initial: Option<&RgbField>,
     options: &SolverOptions,
-) -> Result<(Rgb, SolveReport), SolveError> {
+) -> Result<(RgbField, SolveReport), SolveError> {
     const METHOD: &str = "bicgstab";
     let n = ff.n();
-    let mut b: Rgb = match initial {
+    let mut b = match initial {
         Some(b0) => b0.clone(),
-        None => std::array::from_fn(|_| vec![0.0; n]),
+        None => RgbField::zeros(n),
     };
     let kb = apply_k(ff, reflectance, &b);
-    let mut r: Rgb = std::array::from_fn(|c| (0..n).map(|x| emission[c][x] - kb[c][x]).collect());
+    let mut r = emission.zip_map(&kb, |_, _, e, k| e - k);
     let r_hat = r.clone();
     let e_norm: [f64; 3] = std::array::from_fn(|c| norm(&emission[c]));
     let mut rho = [1.0f64; 3];
     let mut alpha = [1.0f64; 3];
     let mut omega = [1.0f64; 3];
-    let mut v: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    let mut p: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    let mut s: Rgb = std::array::from_fn(|_| vec![0.0; n]);
+    let mut v = RgbField::zeros(n);
+    let mut p = RgbField::zeros(n);
+    let mut s = RgbField::zeros(n);
     let mut active: [bool; 3] =
         std::array::from_fn(|c| norm(&r[c]) > options.tolerance * e_norm[c]);
     let mut iterations = [0usize; 3];
@@ -479,12 +474,13 @@ fn bicgstab(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{PatchTable, Pose, Screen, ScreenShape};
+    use crate::geometry::{PatchTable, PlacedScreen, Pose, ScreenShape};
     use crate::progress::Progress;
-    use crate::{form_factor, rgb_filled};
+    use crate::transport::FormFactors;
+    use crate::transport::form_factor;
 
     fn sphere(radius: f64) -> (PatchTable, FormFactors) {
-        let table = PatchTable::build(&[Screen {
+        let table = PatchTable::build(&[PlacedScreen {
             name: "furnace".into(),
             shape: ScreenShape::Sphere {
                 radius,
@@ -498,7 +494,7 @@ mod tests {
     }
 
     fn corner() -> (PatchTable, FormFactors) {
-        let table = PatchTable::build(&[Screen {
+        let table = PatchTable::build(&[PlacedScreen {
             name: "corner".into(),
             shape: ScreenShape::Corner {
                 wall_width: 0.07,
@@ -517,8 +513,8 @@ mod tests {
         let (table, ff) = sphere(2.0);
         let n = table.len();
         for (r, e) in [(0.5, 1.0), (0.9, 3.0), (0.99, 0.2)] {
-            let reflectance = [vec![r; n], vec![0.5 * r; n], vec![0.1; n]];
-            let emission = rgb_filled(n, [e, e, 2.0 * e]);
+            let reflectance = RgbField::filled(n, [r, 0.5 * r, 0.1]);
+            let emission = RgbField::filled(n, [e, e, 2.0 * e]);
             let (b, report) = forward(
                 &ff,
                 &reflectance,
@@ -546,16 +542,8 @@ mod tests {
     fn reverse_then_forward_returns_the_target() {
         let (table, ff) = corner();
         let n = table.len();
-        let reflectance: Rgb = std::array::from_fn(|c| {
-            (0..n)
-                .map(|x| 0.4 + 0.5 * ((x * (c + 3)) % 7) as f64 / 7.0)
-                .collect()
-        });
-        let target: Rgb = std::array::from_fn(|c| {
-            (0..n)
-                .map(|x| 50.0 + ((x * 13 + c * 5) % 200) as f64)
-                .collect()
-        });
+        let reflectance = RgbField::from_fn(n, |c, x| 0.4 + 0.5 * ((x * (c + 3)) % 7) as f64 / 7.0);
+        let target = RgbField::from_fn(n, |c, x| 50.0 + ((x * 13 + c * 5) % 200) as f64);
         let emission = reverse(&ff, &reflectance, &target).unwrap();
         // At the default tolerance the error is small against the image's range ...
         let (b, _) = forward(
@@ -566,7 +554,7 @@ mod tests {
             &SolverOptions::default(),
         )
         .unwrap();
-        let peak = target.iter().flatten().cloned().fold(0.0, f64::max);
+        let peak = target.values().fold(0.0, f64::max);
         for c in 0..3 {
             for x in 0..n {
                 assert!((b[c][x] - target[c][x]).abs() <= 1e-5 * peak);
@@ -595,8 +583,8 @@ mod tests {
         let (table, ff) = corner();
         let n = table.len();
         let plain = FormFactors::from_dense(n, ff.to_dense(), None);
-        let reflectance = rgb_filled(n, [0.9, 0.6, 0.3]);
-        let emission: Rgb = std::array::from_fn(|c| (0..n).map(|x| ((x + c) % 5) as f64).collect());
+        let reflectance = RgbField::filled(n, [0.9, 0.6, 0.3]);
+        let emission = RgbField::from_fn(n, |c, x| ((x + c) % 5) as f64);
         let options = SolverOptions::default();
         let (cg, cg_report) = forward(&ff, &reflectance, &emission, None, &options).unwrap();
         let (bi, bi_report) = forward(&plain, &reflectance, &emission, None, &options).unwrap();
@@ -613,8 +601,8 @@ mod tests {
     fn warm_start_from_the_solution_needs_no_iteration() {
         let (table, ff) = corner();
         let n = table.len();
-        let reflectance = rgb_filled(n, [0.8, 0.8, 0.8]);
-        let emission = rgb_filled(n, [1.0, 2.0, 3.0]);
+        let reflectance = RgbField::filled(n, [0.8, 0.8, 0.8]);
+        let emission = RgbField::filled(n, [1.0, 2.0, 3.0]);
         let options = SolverOptions::default();
         let (b, cold) = forward(&ff, &reflectance, &emission, None, &options).unwrap();
         let (_, warm) = forward(&ff, &reflectance, &emission, Some(&b), &options).unwrap();
@@ -627,8 +615,8 @@ mod tests {
         // (Not the sphere: its form factors have rank one, so CG is exact in two steps.)
         let (table, ff) = corner();
         let n = table.len();
-        let reflectance = rgb_filled(n, [0.99, 0.99, 0.99]);
-        let emission: Rgb = std::array::from_fn(|_| (0..n).map(|x| (x % 3) as f64).collect());
+        let reflectance = RgbField::filled(n, [0.99, 0.99, 0.99]);
+        let emission = RgbField::from_fn(n, |_, x| (x % 3) as f64);
         let options = SolverOptions {
             tolerance: 1e-12,
             max_iterations: 2,
@@ -647,9 +635,9 @@ mod tests {
     fn reflectance_outside_the_open_unit_interval_is_refused() {
         let (table, ff) = corner();
         let n = table.len();
-        let mut reflectance = rgb_filled(n, [0.5, 0.5, 0.5]);
+        let mut reflectance = RgbField::filled(n, [0.5, 0.5, 0.5]);
         reflectance[1][7] = 1.0;
-        let emission = rgb_filled(n, [1.0, 1.0, 1.0]);
+        let emission = RgbField::filled(n, [1.0, 1.0, 1.0]);
         let error = forward(
             &ff,
             &reflectance,

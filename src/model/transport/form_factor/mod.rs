@@ -22,12 +22,10 @@ use rayon::prelude::*;
 use std::f64::consts::PI;
 use std::ops::Range;
 
-mod matrix;
-pub use matrix::{FormFactors, RowSegments};
-
+use super::matrix::FormFactors;
+use super::visibility::OcclusionScene;
 use crate::geometry::{PatchTable, SamplePoint};
 use crate::progress::{Cancelled, Progress};
-use crate::visibility::OcclusionScene;
 
 /// Distance / size ratios (centre distance over the larger patch radius) at which the
 /// integration gets coarser. Chosen by convergence studies against the closed-form
@@ -263,10 +261,11 @@ mod closed_form_tests;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Pose, Screen, ScreenShape};
+    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
+    use crate::transport::LightTransport;
 
     fn corner(width: f64, height: f64, per_wall: u32, rows: u32) -> PatchTable {
-        PatchTable::build(&[Screen {
+        PatchTable::build(&[PlacedScreen {
             name: "c".into(),
             shape: ScreenShape::Corner {
                 wall_width: width,
@@ -319,10 +318,10 @@ mod tests {
     #[test]
     fn an_occluder_blocks_exactly_the_pairs_it_stands_between() {
         use crate::geometry::CaveFaces;
-        use crate::visibility::{Occluder, OcclusionScene};
+        use crate::transport::visibility::{Occluder, OcclusionScene};
         // The left and right faces of a 2 m CAVE, and a wall-high box between them up to
         // 1 m: pairs of patches both below 1 m cannot see each other, pairs above can.
-        let table = PatchTable::build(&[Screen {
+        let table = PatchTable::build(&[PlacedScreen {
             name: "cave".into(),
             shape: ScreenShape::Cave {
                 width: 2.0,

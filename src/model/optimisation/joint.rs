@@ -1,5 +1,5 @@
-//! `joint` (ours, DESIGN.md §2): the projector input and the LED drive values optimised
-//! together against the forward model, instead of the paper's alternating heuristic.
+//! `joint` (ours): the projector input and the LED drive values optimised together
+//! against the forward model, instead of the paper's alternating heuristic.
 //!
 //! Objective `J = sum_c sum_x (B_cx - B~_cx)^2` with `B_c = K_c^-1 E_c`,
 //! `E_cx = r_cx G_x (black + (1 - black) q_cx)` (`q = p^gamma`, the linear light fraction,
@@ -8,14 +8,17 @@
 //! more forward solve (see [`adjoint`]). Then
 //! `dJ/dq = lambda r G (1 - black)`, `dJ/dr = lambda (F B + I)`, `dJ/dl = sum_c dJ/dr f'`,
 //! `dJ/dv = W dJ/dl`. Steps are projected onto the box `[0, 1]`, scaled by a Gauss–Newton
-//! diagonal, with backtracking; it starts from the `proposed` solution and keeps the best.
+//! diagonal, with backtracking; it starts from a given solution (`proposed`'s, or
+//! `projection`'s for `projection-qp`) and keeps the best.
 
-use crate::Rgb;
-use crate::compensation::{MethodError, Problem, Solution};
-use crate::led_fit;
-use crate::metrics::patch_mse;
+use std::time::Instant;
+
+use super::led_fit;
+use super::problem::{InvalidOption, MethodError, MethodKind, Problem, Solution, ms};
+use crate::field::RgbField;
+use crate::imaging::metrics::patch_mse;
 use crate::progress::Progress;
-use crate::radiosity::{self, SolveError, SolveReport};
+use crate::transport::radiosity::{self, SolveError, SolveReport};
 
 /// Settings of the joint optimiser.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,13 +52,26 @@ impl JointOptions {
             optimise_leds: false,
         }
     }
+
+    /// Refuses a tolerance that is not a non-negative number.
+    pub fn validate(&self) -> Result<(), InvalidOption> {
+        if self.relative_tolerance.is_finite() && self.relative_tolerance >= 0.0 {
+            Ok(())
+        } else {
+            Err(InvalidOption {
+                option: "relative-tolerance",
+                value: self.relative_tolerance,
+                expected: "a non-negative finite number",
+            })
+        }
+    }
 }
 
 /// The state the objective is evaluated at.
 #[derive(Clone)]
 pub(crate) struct Point {
     /// Linear light fraction per patch and channel, in [0, 1].
-    pub q: Rgb,
+    pub q: RgbField,
     /// LED drive values in [0, 1].
     pub v: Vec<f64>,
 }
@@ -63,9 +79,9 @@ pub(crate) struct Point {
 /// The forward model at a point.
 pub(crate) struct Evaluated {
     pub uv: Vec<f64>,
-    pub reflectance: Rgb,
-    pub emission: Rgb,
-    pub radiosity: Rgb,
+    pub reflectance: RgbField,
+    pub emission: RgbField,
+    pub radiosity: RgbField,
     pub report: SolveReport,
     pub objective: f64,
 }
@@ -78,17 +94,15 @@ fn irradiance(problem: &Problem, x: usize, q: f64) -> f64 {
 pub(crate) fn evaluate(
     problem: &Problem,
     point: &Point,
-    warm: Option<&Rgb>,
+    warm: Option<&RgbField>,
 ) -> Result<Evaluated, SolveError> {
-    let n = problem.gain.len();
-    let (uv, reflectance) = led_fit::display(problem.material, problem.led_weights, n, &point.v);
-    let emission: Rgb = std::array::from_fn(|c| {
-        (0..n)
-            .map(|x| reflectance[c][x] * irradiance(problem, x, point.q[c][x]))
-            .collect()
+    let n = problem.n();
+    let (uv, reflectance) = led_fit::display(problem.material, problem.led_weights, &point.v);
+    let emission = RgbField::from_fn(n, |c, x| {
+        reflectance[c][x] * irradiance(problem, x, point.q[c][x])
     });
     let (radiosity, report) = radiosity::forward(
-        problem.form_factors,
+        problem.transport,
         &reflectance,
         &emission,
         warm,
@@ -116,29 +130,19 @@ pub(crate) fn evaluate(
 /// `lambda = K^-T g` for reciprocal form factors: with `D = diag(A)`, `F^T = D F D^-1`, so
 /// `K^T lambda = g` becomes `(I - R F) w = R D^-1 g` (a forward solve) and
 /// `lambda = D (D^-1 g + F w)`.
-pub(crate) fn adjoint(problem: &Problem, reflectance: &Rgb, g: &Rgb) -> Result<Rgb, MethodError> {
-    let ff = problem.form_factors;
-    let areas = ff.areas().ok_or(MethodError::NotReciprocal)?;
-    let n = ff.n();
-    let h: Rgb = std::array::from_fn(|c| (0..n).map(|x| g[c][x] / areas[x]).collect());
-    let rh: Rgb = std::array::from_fn(|c| (0..n).map(|x| reflectance[c][x] * h[c][x]).collect());
-    let (w, _) = radiosity::forward(ff, reflectance, &rh, None, &problem.solver)?;
-    let fw = product(problem, &w);
-    Ok(std::array::from_fn(|c| {
-        (0..n).map(|x| areas[x] * (h[c][x] + fw[c][x])).collect()
-    }))
-}
-
-fn product(problem: &Problem, x: &Rgb) -> Rgb {
-    let n = problem.gain.len();
-    let mut out: Rgb = std::array::from_fn(|_| vec![0.0; n]);
-    {
-        let [a, b, c] = &mut out;
-        problem
-            .form_factors
-            .apply_rgb([&x[0], &x[1], &x[2]], [a, b, c]);
-    }
-    out
+pub(crate) fn adjoint(
+    problem: &Problem,
+    reflectance: &RgbField,
+    g: &RgbField,
+) -> Result<RgbField, MethodError> {
+    let transport = problem.transport;
+    let areas = transport.areas().ok_or(MethodError::NotReciprocal)?;
+    let n = transport.n();
+    let h = RgbField::from_fn(n, |c, x| g[c][x] / areas[x]);
+    let rh = RgbField::from_fn(n, |c, x| reflectance[c][x] * h[c][x]);
+    let (w, _) = radiosity::forward(transport, reflectance, &rh, None, &problem.solver)?;
+    let fw = transport.product(&w);
+    Ok(RgbField::from_fn(n, |c, x| areas[x] * (h[c][x] + fw[c][x])))
 }
 
 /// Gradient of the objective at an evaluated point: `(dJ/dq, dJ/dv)`.
@@ -146,21 +150,14 @@ pub(crate) fn gradient(
     problem: &Problem,
     point: &Point,
     at: &Evaluated,
-) -> Result<(Rgb, Vec<f64>), MethodError> {
-    let n = problem.gain.len();
-    let k = point.v.len();
-    let g: Rgb = std::array::from_fn(|c| {
-        (0..n)
-            .map(|x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]))
-            .collect()
-    });
+) -> Result<(RgbField, Vec<f64>), MethodError> {
+    let n = problem.n();
+    let g = RgbField::from_fn(n, |c, x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]));
     let lambda = adjoint(problem, &at.reflectance, &g)?;
-    let fb = product(problem, &at.radiosity);
+    let fb = problem.transport.product(&at.radiosity);
     let black = problem.projector.black_level;
-    let dq: Rgb = std::array::from_fn(|c| {
-        (0..n)
-            .map(|x| lambda[c][x] * at.reflectance[c][x] * problem.gain[x] * (1.0 - black))
-            .collect()
+    let dq = RgbField::from_fn(n, |c, x| {
+        lambda[c][x] * at.reflectance[c][x] * problem.gain[x] * (1.0 - black)
     });
     let dl: Vec<f64> = (0..n)
         .map(|x| {
@@ -172,105 +169,99 @@ pub(crate) fn gradient(
                 .sum()
         })
         .collect();
-    let dv = (0..k)
-        .map(|i| {
-            problem.led_weights[i * n..(i + 1) * n]
-                .iter()
-                .zip(&dl)
-                .map(|(w, d)| f64::from(*w) * d)
+    Ok((dq, problem.led_weights.weighted_sums(&dl)))
+}
+
+/// The Gauss–Newton diagonal `(h_q, h_v)` at an evaluated point: B responds to q mostly
+/// through the direct term `r G (1 - b)`, to v through the reflectance of the patches each
+/// LED lights.
+fn gauss_newton_diagonal(problem: &Problem, point: &Point, at: &Evaluated) -> (RgbField, Vec<f64>) {
+    let n = problem.n();
+    let black = problem.projector.black_level;
+    let hq = RgbField::from_fn(n, |c, x| {
+        2.0 * (at.reflectance[c][x] * problem.gain[x] * (1.0 - black)).powi(2) + 1e-30
+    });
+    let fb = problem.transport.product(&at.radiosity);
+    let dl_scale: Vec<f64> = (0..n)
+        .map(|x| {
+            (0..3)
+                .map(|c| {
+                    ((fb[c][x] + irradiance(problem, x, point.q[c][x]))
+                        * problem.material.slope(c, at.uv[x]))
+                    .powi(2)
+                })
                 .sum()
         })
         .collect();
-    Ok((dq, dv))
+    let hv = problem
+        .led_weights
+        .squared_weighted_sums(&dl_scale)
+        .into_iter()
+        .map(|s| 2.0 * s + 1e-30)
+        .collect();
+    (hq, hv)
 }
 
-/// Refines `start` (a `proposed` solution) by projected, diagonally scaled gradient steps.
+/// A projected, diagonally scaled gradient step from `point`, halved until the objective
+/// falls (at most 12 times); `None` when no step lowers it.
+fn descend(
+    problem: &Problem,
+    options: &JointOptions,
+    point: &Point,
+    current: &Evaluated,
+) -> Result<Option<(Point, Evaluated)>, MethodError> {
+    let (dq, dv) = gradient(problem, point, current)?;
+    let (hq, hv) = gauss_newton_diagonal(problem, point, current);
+    let mut step = 1.0;
+    for _ in 0..12 {
+        let trial = Point {
+            q: point
+                .q
+                .map(|c, x, q| (q - step * dq[c][x] / hq[c][x]).clamp(0.0, 1.0)),
+            v: if options.optimise_leds {
+                (0..point.v.len())
+                    .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
+                    .collect()
+            } else {
+                point.v.clone()
+            },
+        };
+        let evaluated = evaluate(problem, &trial, Some(&current.radiosity))?;
+        if evaluated.objective < current.objective {
+            return Ok(Some((trial, evaluated)));
+        }
+        step *= 0.5;
+    }
+    Ok(None)
+}
+
+/// Refines `start` (a `proposed` solution, or `projection`'s with the LEDs frozen) by
+/// projected, diagonally scaled gradient steps.
 pub fn refine(
     problem: &Problem,
     start: &Solution,
     options: &JointOptions,
     progress: &Progress,
 ) -> Result<Solution, MethodError> {
-    let n = problem.gain.len();
+    options.validate()?;
     let gamma = problem.projector.gamma;
     let mut point = Point {
-        q: std::array::from_fn(|c| {
-            start.projector_input[c]
-                .iter()
-                .map(|p| p.clamp(0.0, 1.0).powf(gamma))
-                .collect()
-        }),
+        q: start
+            .projector_input
+            .map(|_, _, p| p.clamp(0.0, 1.0).powf(gamma)),
         v: start.led_values.clone(),
     };
     let mut current = evaluate(problem, &point, Some(&start.radiosity))?;
     let mut history = start.mse_history.clone();
     let mut reports = start.solver_reports.clone();
     let mut timings = start.timings_ms.clone();
-    let began = std::time::Instant::now();
-    let black = problem.projector.black_level;
+    let began = Instant::now();
     for _ in 0..options.max_iterations {
         if progress.is_cancelled() {
             return Err(MethodError::Cancelled);
         }
-        let iteration_start = std::time::Instant::now();
-        let (dq, dv) = gradient(problem, &point, &current)?;
-        // Gauss–Newton diagonal: B responds to q mostly through the direct term r G (1 - b),
-        // to v through the reflectance of the patches each LED lights.
-        let hq: Rgb = std::array::from_fn(|c| {
-            (0..n)
-                .map(|x| {
-                    2.0 * (current.reflectance[c][x] * problem.gain[x] * (1.0 - black)).powi(2)
-                        + 1e-30
-                })
-                .collect()
-        });
-        let fb = product(problem, &current.radiosity);
-        let dl_scale: Vec<f64> = (0..n)
-            .map(|x| {
-                (0..3)
-                    .map(|c| {
-                        ((fb[c][x] + irradiance(problem, x, point.q[c][x]))
-                            * problem.material.slope(c, current.uv[x]))
-                        .powi(2)
-                    })
-                    .sum()
-            })
-            .collect();
-        let hv: Vec<f64> = (0..point.v.len())
-            .map(|i| {
-                2.0 * problem.led_weights[i * n..(i + 1) * n]
-                    .iter()
-                    .zip(&dl_scale)
-                    .map(|(w, s)| f64::from(*w).powi(2) * s)
-                    .sum::<f64>()
-                    + 1e-30
-            })
-            .collect();
-        let mut step = 1.0;
-        let mut accepted = None;
-        for _ in 0..12 {
-            let trial = Point {
-                q: std::array::from_fn(|c| {
-                    (0..n)
-                        .map(|x| (point.q[c][x] - step * dq[c][x] / hq[c][x]).clamp(0.0, 1.0))
-                        .collect()
-                }),
-                v: if options.optimise_leds {
-                    (0..point.v.len())
-                        .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
-                        .collect()
-                } else {
-                    point.v.clone()
-                },
-            };
-            let evaluated = evaluate(problem, &trial, Some(&current.radiosity))?;
-            if evaluated.objective < current.objective {
-                accepted = Some((trial, evaluated));
-                break;
-            }
-            step *= 0.5;
-        }
-        let Some((trial, evaluated)) = accepted else {
+        let iteration_start = Instant::now();
+        let Some((trial, evaluated)) = descend(problem, options, &point, &current)? else {
             break;
         };
         let decrease =
@@ -279,14 +270,12 @@ pub fn refine(
         current = evaluated;
         history.push(patch_mse(&current.radiosity, problem.target, problem.white));
         reports.push(current.report.clone());
-        timings
-            .per_iteration
-            .push(iteration_start.elapsed().as_secs_f64() * 1e3);
+        timings.per_iteration.push(ms(iteration_start));
         if decrease < options.relative_tolerance {
             break;
         }
     }
-    timings.total += began.elapsed().as_secs_f64() * 1e3;
+    timings.total += ms(began);
     let mse = patch_mse(&current.radiosity, problem.target, problem.white);
     if mse > start.mse {
         return Ok(start.clone());
@@ -294,16 +283,14 @@ pub fn refine(
     let best_iteration = history.len() - 1;
     Ok(Solution {
         method: if options.optimise_leds {
-            "joint"
+            MethodKind::Joint
         } else {
-            "projection-qp"
+            MethodKind::ProjectionQp
         },
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
-        projector_input: std::array::from_fn(|c| {
-            point.q[c].iter().map(|q| q.powf(1.0 / gamma)).collect()
-        }),
+        projector_input: point.q.map(|_, _, q| q.powf(1.0 / gamma)),
         emission: current.emission,
         radiosity: current.radiosity,
         mse,
@@ -318,26 +305,25 @@ pub fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::compensation::{Method, solve};
-    use crate::form_factor;
-    use crate::geometry::{PatchTable, Pose, Screen, ScreenShape};
-    use crate::led::{self, LedArray, LedSpread};
-    use crate::phc::PhcMaterial;
-    use crate::projector::Projector;
-    use crate::radiosity::SolverOptions;
+    use crate::devices::led::{self, LedArray, LedSpread, LedWeights};
+    use crate::devices::{PhcMaterial, ProjectorModel};
+    use crate::geometry::{PatchTable, PlacedScreen, Pose, ScreenShape};
+    use crate::optimisation::{Method, median_positive, solve};
+    use crate::transport::radiosity::SolverOptions;
+    use crate::transport::{FormFactors, form_factor};
     use glam::DVec3;
 
     struct Setup {
-        ff: crate::form_factor::FormFactors,
-        projector: Projector,
+        ff: FormFactors,
+        projector: ProjectorModel,
         gain: Vec<f64>,
         material: PhcMaterial,
-        weights: Vec<f32>,
-        target: Rgb,
+        weights: LedWeights,
+        target: RgbField,
     }
 
     fn setup() -> Setup {
-        let patches = PatchTable::build(&[Screen {
+        let patches = PatchTable::build(&[PlacedScreen {
             name: "corner".into(),
             shape: ScreenShape::Corner {
                 wall_width: 0.07,
@@ -349,10 +335,10 @@ mod tests {
         }]);
         let ff = form_factor::compute(&patches, None, &Progress::new()).unwrap();
         let position = DVec3::new(0.0, 0.05, 0.45);
-        let projector = Projector {
+        let projector = ProjectorModel {
             name: "p".into(),
             position,
-            rotation: Projector::look_rotation(position, DVec3::new(0.0, 0.05, 0.0), DVec3::Y),
+            rotation: Pose::looking_at(position, DVec3::new(0.0, 0.05, 0.0), DVec3::Y),
             fov_y: 16f64.to_radians(),
             resolution: (1024, 768),
             gamma: 2.2,
@@ -376,20 +362,16 @@ mod tests {
             sensitivity: 4.0,
             recovery_rate: 0.05,
         };
-        let white = 0.8 * crate::compensation::median_positive(&gain);
+        let white = 0.8 * median_positive(&gain);
         // Black left wall, white right wall, a gradient in green.
-        let target = std::array::from_fn(|c| {
-            (0..patches.len())
-                .map(|x| {
-                    let right = patches.surface_of[x] == 1;
-                    let base = if right { white } else { 0.0 };
-                    if c == 1 {
-                        base * (0.5 + 0.5 * f64::from(patches.grid[x].1) / 10.0)
-                    } else {
-                        base
-                    }
-                })
-                .collect()
+        let target = RgbField::from_fn(patches.len(), |c, x| {
+            let right = patches.surface_of[x] == 1;
+            let base = if right { white } else { 0.0 };
+            if c == 1 {
+                base * (0.5 + 0.5 * f64::from(patches.grid[x].1) / 10.0)
+            } else {
+                base
+            }
         });
         Setup {
             ff,
@@ -403,13 +385,13 @@ mod tests {
 
     fn problem(s: &Setup) -> Problem<'_> {
         Problem {
-            form_factors: &s.ff,
+            transport: &s.ff,
             projector: &s.projector,
             gain: &s.gain,
             material: &s.material,
             led_weights: &s.weights,
             target: &s.target,
-            white: 0.8 * crate::compensation::median_positive(&s.gain),
+            white: 0.8 * median_positive(&s.gain),
             solver: SolverOptions {
                 tolerance: 1e-12,
                 max_iterations: 2000,
@@ -422,13 +404,9 @@ mod tests {
         let s = setup();
         let p = problem(&s);
         let n = s.gain.len();
-        let k = s.weights.len() / n;
+        let k = s.weights.leds();
         let point = Point {
-            q: std::array::from_fn(|c| {
-                (0..n)
-                    .map(|x| 0.2 + 0.6 * ((x * 7 + c) % 11) as f64 / 11.0)
-                    .collect()
-            }),
+            q: RgbField::from_fn(n, |c, x| 0.2 + 0.6 * ((x * 7 + c) % 11) as f64 / 11.0),
             v: (0..k)
                 .map(|i| 0.1 + 0.8 * ((i * 5) % 13) as f64 / 13.0)
                 .collect(),
@@ -472,17 +450,17 @@ mod tests {
         let p = problem(&s);
         let projection = solve(
             &p,
-            &Method::from_name("projection").unwrap(),
+            &Method::defaults(MethodKind::Projection),
             &Progress::new(),
         )
         .unwrap();
         let qp = solve(
             &p,
-            &Method::from_name("projection-qp").unwrap(),
+            &Method::defaults(MethodKind::ProjectionQp),
             &Progress::new(),
         )
         .unwrap();
-        assert_eq!(qp.method, "projection-qp");
+        assert_eq!(qp.method.name(), "projection-qp");
         assert!(qp.led_values.iter().all(|&v| v == 0.0), "the LEDs stay off");
         assert!(
             qp.mse < projection.mse,
@@ -498,12 +476,12 @@ mod tests {
         let p = problem(&s);
         let proposed = solve(
             &p,
-            &Method::from_name("proposed").unwrap(),
+            &Method::defaults(MethodKind::Proposed),
             &Progress::new(),
         )
         .unwrap();
-        let joint = solve(&p, &Method::from_name("joint").unwrap(), &Progress::new()).unwrap();
-        assert_eq!(joint.method, "joint");
+        let joint = solve(&p, &Method::defaults(MethodKind::Joint), &Progress::new()).unwrap();
+        assert_eq!(joint.method.name(), "joint");
         assert!(
             joint.mse < proposed.mse,
             "joint {} vs proposed {}",
@@ -514,9 +492,8 @@ mod tests {
         assert!(
             joint
                 .projector_input
-                .iter()
-                .flatten()
-                .all(|p| (0.0..=1.0).contains(p))
+                .values()
+                .all(|p| (0.0..=1.0).contains(&p))
         );
     }
 }

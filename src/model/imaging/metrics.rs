@@ -9,11 +9,11 @@
 //!   gaussian_weights=True, sigma=1.5, use_sample_covariance=False)`, against which the
 //!   tests check it.
 
-use crate::Rgb;
+use crate::field::RgbField;
 
 /// Per-patch MSE on the 0–255 scale of radiosity `b` against target `target`, with white at
 /// radiosity `white`.
-pub fn patch_mse(b: &Rgb, target: &Rgb, white: f64) -> f64 {
+pub fn patch_mse(b: &RgbField, target: &RgbField, white: f64) -> f64 {
     let n = b[0].len();
     if n == 0 {
         return 0.0;
@@ -210,8 +210,8 @@ mod tests {
 
     #[test]
     fn mse_is_on_the_0_255_scale() {
-        let b: Rgb = std::array::from_fn(|_| vec![1.0, 2.0]);
-        let t: Rgb = std::array::from_fn(|_| vec![1.0, 1.0]);
+        let b = RgbField::from_fn(2, |_, x| [1.0, 2.0][x]);
+        let t = RgbField::filled(2, [1.0; 3]);
         // Errors of 0 and 1 radiosity unit with white = 2: 0 and 127.5 on the 0-255 scale.
         assert!((patch_mse(&b, &t, 2.0) - 127.5 * 127.5 / 2.0).abs() < 1e-9);
     }

@@ -9,11 +9,11 @@
 use glam::{DQuat, DVec3};
 
 use crate::geometry::PatchTable;
-use crate::visibility::OcclusionScene;
+use crate::transport::visibility::OcclusionScene;
 
 /// A projector. Its local frame looks along -Z with +Y up (the renderer's convention).
 #[derive(Clone, Debug, PartialEq)]
-pub struct Projector {
+pub struct ProjectorModel {
     /// Name used in files and the UI.
     pub name: String,
     /// Position of the lens, metres.
@@ -33,15 +33,7 @@ pub struct Projector {
     pub power: f64,
 }
 
-impl Projector {
-    /// Orientation that looks from `position` toward `target` with `up` roughly up.
-    pub fn look_rotation(position: DVec3, target: DVec3, up: DVec3) -> DQuat {
-        let forward = (target - position).normalize();
-        let right = forward.cross(up).normalize();
-        let true_up = right.cross(forward);
-        DQuat::from_mat3(&glam::DMat3::from_cols(right, true_up, -forward))
-    }
-
+impl ProjectorModel {
     /// Aspect ratio width / height.
     pub fn aspect(&self) -> f64 {
         f64::from(self.resolution.0) / f64::from(self.resolution.1)
@@ -112,14 +104,14 @@ impl Projector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Pose, Screen, ScreenShape};
+    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
 
-    fn projector() -> Projector {
+    fn projector() -> ProjectorModel {
         let position = DVec3::new(0.0, 0.5, 2.0);
-        Projector {
+        ProjectorModel {
             name: "p".into(),
             position,
-            rotation: Projector::look_rotation(position, DVec3::new(0.0, 0.5, 0.0), DVec3::Y),
+            rotation: Pose::looking_at(position, DVec3::new(0.0, 0.5, 0.0), DVec3::Y),
             fov_y: 40f64.to_radians(),
             resolution: (1280, 800),
             gamma: 2.2,
@@ -130,7 +122,7 @@ mod tests {
 
     #[test]
     fn gain_is_inverse_square_times_cosine() {
-        let wall = PatchTable::build(&[Screen {
+        let wall = PatchTable::build(&[PlacedScreen {
             name: "wall".into(),
             shape: ScreenShape::Cave {
                 width: 1.0,

@@ -14,9 +14,9 @@ use obvhs::{
 use rayon::prelude::*;
 use std::time::Duration;
 
-use crate::Rgb;
-use crate::camera::Camera;
+use crate::field::RgbField;
 use crate::geometry::{PatchTable, Surface};
+use crate::imaging::camera::Camera;
 
 /// Where a pixel's ray meets the screens.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -129,7 +129,7 @@ impl ScreenRaycaster {
 }
 
 /// Smoothly interpolated value of a per-patch field at a surface point.
-pub fn sample(patches: &PatchTable, field: &Rgb, hit: &Hit) -> [f64; 3] {
+pub fn sample(patches: &PatchTable, field: &RgbField, hit: &Hit) -> [f64; 3] {
     let grid = &patches.surfaces[hit.surface as usize];
     let (cols, rows) = (grid.columns as i64, grid.rows as i64);
     let wraps = matches!(grid.surface, Surface::Sphere { .. });
@@ -160,7 +160,7 @@ pub fn sample(patches: &PatchTable, field: &Rgb, hit: &Hit) -> [f64; 3] {
 pub fn shade(
     patches: &PatchTable,
     hits: &[Option<Hit>],
-    field: &Rgb,
+    field: &RgbField,
     background: [f64; 3],
 ) -> Vec<[f64; 3]> {
     hits.par_iter()
@@ -174,12 +174,12 @@ pub fn shade(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Projection;
-    use crate::geometry::{Pose, Screen, ScreenShape};
+    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
+    use crate::imaging::camera::Projection;
 
     #[test]
     fn a_linear_field_renders_as_itself() {
-        let patches = PatchTable::build(&[Screen {
+        let patches = PatchTable::build(&[PlacedScreen {
             name: "corner".into(),
             shape: ScreenShape::Corner {
                 wall_width: 1.0,
@@ -191,7 +191,8 @@ mod tests {
         }]);
         // Field = height of the patch centre: bilinear interpolation reproduces it exactly
         // away from the top and bottom rows.
-        let field: Rgb = std::array::from_fn(|_| patches.centres.iter().map(|c| c.y).collect());
+        let ys: Vec<f64> = patches.centres.iter().map(|c| c.y).collect();
+        let field = RgbField::grey(&ys);
         let camera = Camera::looking_at(
             DVec3::new(0.0, 0.5, 3.0),
             DVec3::new(0.0, 0.5, 0.0),

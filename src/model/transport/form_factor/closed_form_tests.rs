@@ -2,7 +2,8 @@
 //! configuration factors, the sphere's uniform factor, reciprocity and enclosure.
 
 use super::*;
-use crate::geometry::{CaveFaces, Pose, Screen, ScreenShape};
+use crate::geometry::{CaveFaces, PlacedScreen, Pose, ScreenShape};
+use crate::transport::LightTransport;
 
 /// Perpendicular rectangles sharing an edge of length `l`: factor from the rectangle of
 /// width `w` to the one of height `h` (Howell's catalogue, C-14).
@@ -18,7 +19,7 @@ fn perpendicular_common_edge(w: f64, h: f64, l: f64) -> f64 {
 }
 
 fn corner(width: f64, height: f64, per_wall: u32, rows: u32) -> PatchTable {
-    PatchTable::build(&[Screen {
+    PatchTable::build(&[PlacedScreen {
         name: "c".into(),
         shape: ScreenShape::Corner {
             wall_width: width,
@@ -90,7 +91,7 @@ fn perpendicular_one_by_two_walls_match_the_closed_form() {
 #[test]
 fn inside_a_sphere_every_factor_is_the_area_fraction() {
     let radius = 1.7;
-    let table = PatchTable::build(&[Screen {
+    let table = PatchTable::build(&[PlacedScreen {
         name: "s".into(),
         shape: ScreenShape::Sphere {
             radius,
@@ -116,10 +117,10 @@ fn inside_a_sphere_every_factor_is_the_area_fraction() {
     }
 }
 
-fn screens_for_invariants() -> Vec<Vec<Screen>> {
+fn screens_for_invariants() -> Vec<Vec<PlacedScreen>> {
     let pose = Pose::IDENTITY;
     vec![
-        vec![Screen {
+        vec![PlacedScreen {
             name: "corner".into(),
             shape: ScreenShape::Corner {
                 wall_width: 0.07,
@@ -129,7 +130,7 @@ fn screens_for_invariants() -> Vec<Vec<Screen>> {
             },
             pose,
         }],
-        vec![Screen {
+        vec![PlacedScreen {
             name: "cylinder".into(),
             shape: ScreenShape::Cylinder {
                 radius: 1.0,
@@ -140,7 +141,7 @@ fn screens_for_invariants() -> Vec<Vec<Screen>> {
             },
             pose,
         }],
-        vec![Screen {
+        vec![PlacedScreen {
             name: "dome".into(),
             shape: ScreenShape::Dome {
                 radius: 1.0,
@@ -150,7 +151,7 @@ fn screens_for_invariants() -> Vec<Vec<Screen>> {
             },
             pose,
         }],
-        vec![Screen {
+        vec![PlacedScreen {
             name: "cave".into(),
             shape: ScreenShape::Cave {
                 width: 3.0,
@@ -204,7 +205,7 @@ fn reciprocity_enclosure_and_positivity_hold_on_every_shape() {
 fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
     // A CAVE is open toward the audience; a second, mirrored CAVE shuts it into a closed
     // box, whose rows must then sum to 1 (every ray leaving a face lands on a face).
-    let cave = |name: &str, pose| Screen {
+    let cave = |name: &str, pose| PlacedScreen {
         name: name.into(),
         shape: ScreenShape::Cave {
             width: 2.0,

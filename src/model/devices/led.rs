@@ -104,9 +104,142 @@ pub fn led_at(patches: &PatchTable, surface: usize, s: f64, t: f64, depth: f64) 
     })
 }
 
-/// The K x N influence matrix `w_kx` (row-major, f32): UV illuminance at patch x from LED k
-/// at full drive. An LED lights only the surface it sits behind.
-pub fn influence(patches: &PatchTable, array: &LedArray) -> Vec<f32> {
+/// The influence matrix `w_kx`: UV illuminance at patch x from LED k at full drive, K x N,
+/// stored row-major in `f32` (what `led_weights.npy` holds).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LedWeights {
+    leds: usize,
+    patches: usize,
+    data: Vec<f32>,
+}
+
+impl LedWeights {
+    /// Weights from K x N row-major data.
+    ///
+    /// # Panics
+    /// If `data.len() != leds * patches`.
+    pub fn new(leds: usize, patches: usize, data: Vec<f32>) -> Self {
+        assert_eq!(
+            data.len(),
+            leds * patches,
+            "LED weights must be {leds} x {patches}"
+        );
+        Self {
+            leds,
+            patches,
+            data,
+        }
+    }
+
+    /// No LEDs over `patches` patches.
+    pub fn none(patches: usize) -> Self {
+        Self::new(0, patches, Vec::new())
+    }
+
+    /// The arrays' weights one after the other (LEDs in array order).
+    ///
+    /// # Panics
+    /// If the arrays cover different numbers of patches.
+    pub fn stacked(patches: usize, arrays: impl IntoIterator<Item = LedWeights>) -> Self {
+        let mut all = Self::none(patches);
+        for array in arrays {
+            assert_eq!(array.patches, patches, "LED arrays over different patches");
+            all.leds += array.leds;
+            all.data.extend(array.data);
+        }
+        all
+    }
+
+    /// Number of LEDs K.
+    pub fn leds(&self) -> usize {
+        self.leds
+    }
+
+    /// Number of patches N.
+    pub fn patches(&self) -> usize {
+        self.patches
+    }
+
+    /// The weights of LED `k` over all patches.
+    pub fn row(&self, k: usize) -> &[f32] {
+        &self.data[k * self.patches..(k + 1) * self.patches]
+    }
+
+    /// `w_kx`.
+    pub fn get(&self, k: usize, x: usize) -> f32 {
+        self.data[k * self.patches + x]
+    }
+
+    /// The K x N row-major data.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// The largest weight in magnitude.
+    pub fn largest(&self) -> f32 {
+        self.data.iter().fold(0.0f32, |m, &w| m.max(w.abs()))
+    }
+
+    /// UV illuminance `l = W^T v` of drive values `values` (one per LED).
+    pub fn illuminance(&self, values: &[f64]) -> Vec<f64> {
+        let mut l = vec![0.0; self.patches];
+        for (k, &v) in values.iter().enumerate() {
+            if v != 0.0 {
+                for (lx, &w) in l.iter_mut().zip(self.row(k)) {
+                    *lx += v * f64::from(w);
+                }
+            }
+        }
+        l
+    }
+
+    /// `W g`: per LED, the sum over patches of its weight times `per_patch` (the chain rule
+    /// from a per-patch derivative to the drive values).
+    pub fn weighted_sums(&self, per_patch: &[f64]) -> Vec<f64> {
+        (0..self.leds)
+            .map(|k| {
+                self.row(k)
+                    .iter()
+                    .zip(per_patch)
+                    .map(|(w, d)| f64::from(*w) * d)
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// Per LED, the sum over patches of its squared weight times `per_patch` (the diagonal
+    /// of `W diag(s) W^T`).
+    pub fn squared_weighted_sums(&self, per_patch: &[f64]) -> Vec<f64> {
+        (0..self.leds)
+            .map(|k| {
+                self.row(k)
+                    .iter()
+                    .zip(per_patch)
+                    .map(|(w, s)| f64::from(*w).powi(2) * s)
+                    .sum::<f64>()
+            })
+            .collect()
+    }
+
+    /// Per patch, the LEDs whose weight there exceeds `cutoff` in magnitude, with that
+    /// weight: the sparse columns an LED fit assembles its model from.
+    pub fn columns_above(&self, cutoff: f32) -> Vec<Vec<(usize, f64)>> {
+        (0..self.patches)
+            .map(|x| {
+                (0..self.leds)
+                    .filter_map(|k| {
+                        let w = self.get(k, x);
+                        (w.abs() > cutoff).then_some((k, f64::from(w)))
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.
+/// An LED lights only the surface it sits behind.
+pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
     let n = patches.len();
     let mut w = vec![0.0f32; array.leds.len() * n];
     for (k, led) in array.leds.iter().enumerate() {
@@ -135,7 +268,7 @@ pub fn influence(patches: &PatchTable, array: &LedArray) -> Vec<f32> {
             row[x] = (array.peak * value) as f32;
         }
     }
-    w
+    LedWeights::new(array.leds.len(), n, w)
 }
 
 /// Total UV flux a Gaussian spot of standard deviation `sigma` and peak `peak` delivers to an
@@ -147,10 +280,10 @@ pub fn gaussian_flux(sigma: f64, peak: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Pose, Screen, ScreenShape};
+    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
 
     fn corner() -> PatchTable {
-        PatchTable::build(&[Screen {
+        PatchTable::build(&[PlacedScreen {
             name: "corner".into(),
             shape: ScreenShape::Corner {
                 wall_width: 0.07,
@@ -187,6 +320,7 @@ mod tests {
         };
         let w = influence(&table, &array);
         let flux: f64 = w
+            .row(0)
             .iter()
             .zip(&table.areas)
             .map(|(w, a)| f64::from(*w) * a)
@@ -197,7 +331,11 @@ mod tests {
             "{flux} vs {expected}"
         );
         // Only the wall the LED is behind.
-        assert!(w[..table.surfaces[1].first_patch].iter().all(|&v| v == 0.0));
+        assert!(
+            w.row(0)[..table.surfaces[1].first_patch]
+                .iter()
+                .all(|&v| v == 0.0)
+        );
     }
 
     #[test]
@@ -210,7 +348,7 @@ mod tests {
             peak: 1.0,
         };
         let w = influence(&table, &array);
-        let max = w.iter().cloned().fold(0.0f32, f32::max);
+        let max = w.largest();
         assert!(max > 0.98 && max <= 1.0);
     }
 }

@@ -4,7 +4,8 @@
 
 use glam::{DQuat, DVec3};
 
-use crate::projector::Projector;
+use crate::devices::projector::ProjectorModel;
+use crate::geometry::Pose;
 
 /// How a camera maps space to its image.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,14 +46,14 @@ impl Camera {
     ) -> Self {
         Self {
             position,
-            rotation: Projector::look_rotation(position, target, up),
+            rotation: Pose::looking_at(position, target, up),
             projection,
             resolution,
         }
     }
 
     /// The camera a projector's image is rendered with.
-    pub fn of_projector(projector: &Projector) -> Self {
+    pub fn of_projector(projector: &ProjectorModel) -> Self {
         Self {
             position: projector.position,
             rotation: projector.rotation,
@@ -93,6 +94,26 @@ impl Camera {
                 (self.position, self.rotation * local)
             }
         }
+    }
+
+    /// Whether the camera sees the front of a surface point: in front of the lens, inside
+    /// the image, and with its normal facing the camera (occluders not considered).
+    pub fn sees_front(&self, point: DVec3, normal: DVec3) -> bool {
+        let local = self.rotation.inverse() * (point - self.position);
+        if local.z >= 0.0 {
+            return false;
+        }
+        let toward_eye = match self.projection {
+            Projection::Orthographic { .. } => self.rotation * DVec3::Z,
+            Projection::Perspective { .. } => self.position - point,
+        };
+        if normal.dot(toward_eye) <= 0.0 {
+            return false;
+        }
+        let (w, h) = self.resolution;
+        self.project(point).is_some_and(|(px, py)| {
+            (0.0..=f64::from(w)).contains(&px) && (0.0..=f64::from(h)).contains(&py)
+        })
     }
 
     /// Pixel coordinates of a world point, `None` behind the camera.

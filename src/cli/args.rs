@@ -1,0 +1,255 @@
+//! The command line's arguments (clap). Every name a user types that the program knows a
+//! list of — methods, update rules, cameras — is an enum clap parses, so the help text and
+//! the code cannot disagree; every number is checked for range as it is parsed.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+use interreflect::hardware::projector_output::Placement;
+use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
+use interreflect::view::CameraMode;
+
+#[derive(Parser)]
+#[command(
+    name = "interreflect",
+    version,
+    about = "Inter-reflection compensation for immersive projection screens",
+    long_about = "Inter-reflection compensation for immersive projection screens: radiosity, \
+                  reverse radiosity and photochromic reflectance modulation.\n\n\
+                  Without a command, opens the viewer on the embedded default scene (the \
+                  paper's corner)."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Open the 3D viewer (the default command).
+    View(ViewArgs),
+    /// Compute a scene (default: the embedded corner) headless and print a summary.
+    Run {
+        /// Scene file (RON).
+        scene: Option<PathBuf>,
+    },
+    /// Validate a scene file and report what it contains.
+    Check {
+        /// Scene file (RON).
+        scene: PathBuf,
+    },
+    /// Write patches.csv, form_factors.npy and led_weights.npy.
+    Export {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Compensate a target image with a method and write images, arrays and a report.
+    Simulate {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Target image (PNG or JPEG, 8 or 16 bit, grey or colour).
+        #[arg(long)]
+        target: PathBuf,
+        /// The compensation method.
+        #[arg(long, value_enum, default_value_t = MethodKind::Proposed)]
+        method: MethodKind,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        proposed: ProposedArgs,
+    },
+    /// Rerun the paper's simulation study: corner, cylinder, dome (and the corner with a
+    /// 30:1 coating) x six images x three methods.
+    Reproduce {
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also run `joint` (ours) on every screen and image.
+        #[arg(long)]
+        with_joint: bool,
+    },
+    /// Drive the UV LED array over serial.
+    Hardware {
+        #[command(subcommand)]
+        command: HardwareCommand,
+    },
+    /// Time form factors, a forward RGB solve and a reverse RGB step (medians).
+    Bench {
+        /// Scene file (default: the embedded corner).
+        scene: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Repetitions per figure.
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        repeats: u64,
+        /// Multiply every patch count by this (2: 84 x 60 becomes 168 x 120).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        scale: u32,
+    },
+}
+
+/// `interreflect view`.
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// Scene file (default: the embedded corner).
+    pub scene: Option<PathBuf>,
+    /// Target image (default: the embedded camera image).
+    #[arg(long)]
+    pub target: Option<PathBuf>,
+    /// The compensation method.
+    #[arg(long, value_enum, default_value_t = MethodKind::Proposed)]
+    pub method: MethodKind,
+    /// The camera.
+    #[arg(long, value_enum, default_value_t = CameraMode::Orbit)]
+    pub camera: CameraMode,
+    /// Hide the panels.
+    #[arg(long)]
+    pub hide_ui: bool,
+    /// With --screenshot: frames to render once the solution is shown.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub frames: u32,
+    /// Save a screenshot (PNG, JPEG or BMP) after --frames frames and exit.
+    #[arg(long)]
+    pub screenshot: Option<PathBuf>,
+    /// Open the projector output window: `fullscreen[:MONITOR]` or `windowed`.
+    #[arg(long, value_parser = placement)]
+    pub projector_window: Option<Placement>,
+    /// With --screenshot: also save the projector window there.
+    #[arg(long)]
+    pub projector_screenshot: Option<PathBuf>,
+    /// Serial port of the LED driver: every new solution is sent to it.
+    #[arg(long)]
+    pub port: Option<String>,
+    #[command(flatten)]
+    pub proposed: ProposedArgs,
+}
+
+#[derive(Subcommand)]
+pub enum HardwareCommand {
+    /// List the serial ports.
+    Ports,
+    /// Send the drive values of a leds.csv (from `simulate`) as one frame.
+    Send {
+        /// Serial port.
+        #[arg(long)]
+        port: Option<String>,
+        /// leds.csv with `index,screen,x,y,z,value`.
+        #[arg(long)]
+        leds: PathBuf,
+        /// Print the frame in hex instead of sending it.
+        #[arg(long)]
+        dry_run: bool,
+        /// Milliseconds to wait for the reply before resending.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        timeout_ms: u64,
+    },
+    /// Optimise a scene for a target, send the LED frame, write the projector image.
+    Run {
+        /// Scene file (RON).
+        scene: PathBuf,
+        /// Target image.
+        #[arg(long)]
+        target: PathBuf,
+        /// Serial port.
+        #[arg(long)]
+        port: Option<String>,
+        /// Print the frame in hex instead of sending it.
+        #[arg(long)]
+        dry_run: bool,
+        /// Where to write the simulation's outputs (projector.png among them).
+        #[arg(long, default_value = "hardware-run")]
+        out: PathBuf,
+        /// Milliseconds to wait for the reply before resending.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
+        timeout_ms: u64,
+        /// Then open the projector window (`fullscreen`, `fullscreen:N` or `windowed`) and
+        /// keep the LEDs in step with the app.
+        #[arg(long, value_parser = placement)]
+        show: Option<Placement>,
+    },
+}
+
+/// Settings of the `proposed` method.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ProposedArgs {
+    /// Reflectance update of `proposed`: eq15 (multiplicative) or eq16 (additive).
+    #[arg(long, value_enum, default_value_t = UpdateRule::Eq15)]
+    pub rule: UpdateRule,
+    /// Step size phi of `proposed` (positive).
+    #[arg(long, default_value_t = 1.0, value_parser = positive)]
+    pub phi: f64,
+    /// Iteration limit M of `proposed`.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub iterations: u64,
+    /// Stop `proposed` when the MSE changes by less than this (0-255 scale; the paper's 1.0).
+    #[arg(long, default_value_t = 1.0, value_parser = non_negative)]
+    pub epsilon: f64,
+    /// Also stop when the MSE changes by less than this fraction of itself.
+    #[arg(long, value_parser = non_negative)]
+    pub relative_tolerance: Option<f64>,
+}
+
+impl ProposedArgs {
+    /// The method of `kind`, with these settings when it is `proposed`.
+    pub fn method(&self, kind: MethodKind) -> Method {
+        match Method::defaults(kind) {
+            Method::Proposed(mut options) => {
+                options.rule = self.rule;
+                options.phi = self.phi;
+                options.max_iterations = self.iterations as usize;
+                options.epsilon = self.epsilon;
+                options.relative_tolerance = self.relative_tolerance;
+                Method::Proposed(options)
+            }
+            other => other,
+        }
+    }
+}
+
+fn number(text: &str) -> Result<f64, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number"))?;
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(format!("`{text}` is not a finite number"))
+    }
+}
+
+fn positive(text: &str) -> Result<f64, String> {
+    let value = number(text)?;
+    if value > 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("must be positive, got {value}"))
+    }
+}
+
+fn non_negative(text: &str) -> Result<f64, String> {
+    let value = number(text)?;
+    if value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("must not be negative, got {value}"))
+    }
+}
+
+/// Parses `windowed`, `fullscreen` or `fullscreen:N`.
+fn placement(text: &str) -> Result<Placement, String> {
+    match text {
+        "windowed" => Ok(Placement::Windowed),
+        "fullscreen" => Ok(Placement::Fullscreen(0)),
+        other => other
+            .strip_prefix("fullscreen:")
+            .and_then(|m| m.parse().ok())
+            .map(Placement::Fullscreen)
+            .ok_or_else(|| format!("`{other}` is not `windowed`, `fullscreen` or `fullscreen:N`")),
+    }
+}

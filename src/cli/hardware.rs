@@ -1,0 +1,131 @@
+//! `interreflect hardware ...`: list ports, send a `leds.csv`, or optimise a scene and
+//! drive the installation with the result.
+
+use anyhow::Result;
+use std::path::Path;
+use std::time::Duration;
+
+use super::SimulationRun;
+use super::args::HardwareCommand;
+use super::view::{check_display, open_viewer};
+use interreflect::hardware::projector_output::Placement;
+use interreflect::hardware::{self, link, protocol};
+use interreflect::model::optimisation::{Method, MethodKind};
+use interreflect::view::{CameraMode, ViewOptions};
+
+/// Runs a hardware command.
+pub fn run(command: HardwareCommand) -> Result<()> {
+    match command {
+        HardwareCommand::Ports => {
+            let ports = link::ports();
+            if ports.is_empty() {
+                println!("no serial ports found");
+            }
+            for port in ports {
+                println!("{port}");
+            }
+            Ok(())
+        }
+        HardwareCommand::Send {
+            port,
+            leds,
+            dry_run,
+            timeout_ms,
+        } => {
+            let port = required_port(port.as_deref(), dry_run)?;
+            let values = hardware::read_leds_csv(&leds)?;
+            send_frame(&values, port, timeout_ms)
+        }
+        HardwareCommand::Run {
+            scene,
+            target,
+            port,
+            dry_run,
+            out,
+            timeout_ms,
+            show,
+        } => {
+            let port = required_port(port.as_deref(), dry_run)?;
+            drive(&scene, &target, port, &out, timeout_ms, show)
+        }
+    }
+}
+
+/// The port to send to: `None` for a dry run; an error, before any work, when neither
+/// was given.
+fn required_port(port: Option<&str>, dry_run: bool) -> Result<Option<&str>> {
+    match (port, dry_run) {
+        (_, true) => Ok(None),
+        (Some(port), false) => Ok(Some(port)),
+        (None, false) => anyhow::bail!(
+            "--port is required unless --dry-run is given (see `interreflect hardware ports`)"
+        ),
+    }
+}
+
+/// Optimises `scene` for `target`, writes the outputs, sends the LED frame, and with
+/// `show` opens the projector window kept in step with the app.
+fn drive(
+    scene: &Path,
+    target: &Path,
+    port: Option<&str>,
+    out: &Path,
+    timeout_ms: u64,
+    show: Option<Placement>,
+) -> Result<()> {
+    if show.is_some() {
+        check_display()?;
+    }
+    let prepared = SimulationRun::prepare(scene, target, out)?;
+    let (file, origin, image) = (
+        prepared.file.clone(),
+        prepared.origin.clone(),
+        prepared.target.clone(),
+    );
+    let method = Method::defaults(MethodKind::Proposed);
+    let (_, simulation, _) = prepared.run(method)?;
+    send_frame(&simulation.solution.led_values, port, timeout_ms)?;
+    println!(
+        "MSE {:.2}; projector image in {}",
+        simulation.solution.mse,
+        out.join("projector.png").display()
+    );
+    if let Some(placement) = show {
+        // The app solves the same scene with the same systems and keeps the LEDs and the
+        // projector in step with any edit.
+        open_viewer(ViewOptions {
+            scene: file,
+            origin,
+            path: Some(scene.to_path_buf()),
+            target: image,
+            method,
+            camera: CameraMode::Viewer,
+            hide_ui: false,
+            frames: 5,
+            screenshot: None,
+            projector_window: Some(placement),
+            projector_screenshot: None,
+            port: port.map(String::from),
+        })?;
+    }
+    Ok(())
+}
+
+/// Sends one frame to `port`, or prints it in hex when `port` is `None` (a dry run).
+fn send_frame(values: &[f64], port: Option<&str>, timeout_ms: u64) -> Result<()> {
+    let duties = hardware::duties(values);
+    let Some(port) = port else {
+        println!("{}", protocol::hex(&protocol::encode_frame(1, &duties)?));
+        return Ok(());
+    };
+    let mut config = link::LinkConfig::new(port);
+    config.timeout = Duration::from_millis(timeout_ms);
+    let mut led_link = link::LedLink::new(config);
+    let sequence = led_link.send(&duties)?;
+    println!(
+        "frame {sequence} with {} LEDs acknowledged by {port} ({} retries)",
+        duties.len(),
+        led_link.stats.retries
+    );
+    Ok(())
+}

@@ -1,0 +1,222 @@
+//! The `interreflect` command line: one function per command, each checking everything it
+//! can before any work starts (arguments, input files, the scene, the output directory),
+//! then running, then writing its files in one step.
+
+mod args;
+mod hardware;
+mod view;
+
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use interreflect::model::optimisation::Method;
+use interreflect::model::progress::Progress;
+use interreflect::output::OutputDir;
+use interreflect::pipeline::{self, SceneTransport};
+use interreflect::scene::{self, Installation, SceneFile};
+use interreflect::simulate::{self, Simulation, Simulator, TargetImage};
+use interreflect::{bench, export, reproduce};
+
+pub use args::Cli;
+use args::Command;
+
+/// Runs the command line.
+pub fn run(cli: Cli) -> Result<()> {
+    // No command means `view` with its defaults: let clap fill them in, so they are
+    // written down once, in the argument definitions.
+    let command = match cli.command {
+        Some(command) => command,
+        None => <Cli as clap::Parser>::parse_from(["interreflect", "view"])
+            .command
+            .expect("`view` parses"),
+    };
+    match command {
+        Command::View(arguments) => view::view(arguments),
+        Command::Run { scene } => summary(scene.as_deref()),
+        Command::Check { scene } => check(&scene),
+        Command::Export { scene, out } => export_scene(&scene, &out),
+        Command::Simulate {
+            scene,
+            target,
+            method,
+            out,
+            proposed,
+        } => simulate_to(&scene, &target, proposed.method(method), &out),
+        Command::Reproduce { out, with_joint } => reproduce_study(&out, with_joint),
+        Command::Hardware { command } => hardware::run(command),
+        Command::Bench {
+            scene,
+            json,
+            repeats,
+            scale,
+        } => run_bench(scene.as_deref(), json, repeats as usize, scale),
+    }
+}
+
+fn summary(scene: Option<&Path>) -> Result<()> {
+    let transport = prepare(load(scene)?)?;
+    print!("{}", pipeline::summary(&transport)?);
+    Ok(())
+}
+
+fn check(scene: &Path) -> Result<()> {
+    let installation = load(Some(scene))?;
+    println!("{}: ok", installation.origin);
+    for s in &installation.patches.surfaces {
+        println!(
+            "  surface {:<16} {} x {} patches",
+            s.name, s.columns, s.rows
+        );
+    }
+    println!(
+        "  {} patches, {} projector(s), {} UV LEDs, {} occluder(s)",
+        installation.patches.len(),
+        installation.projectors.len(),
+        installation.led_count(),
+        installation.occluders.len()
+    );
+    Ok(())
+}
+
+fn export_scene(scene: &Path, out: &Path) -> Result<()> {
+    let installation = load(Some(scene))?;
+    let output = OutputDir::create(out, &export::FILES, &[scene])?;
+    let transport = prepare(installation)?;
+    export::export(&transport, output)?;
+    println!(
+        "wrote patches.csv, form_factors.npy ({n} x {n}), led_weights.npy ({} x {n}) to {}",
+        transport.installation.led_count(),
+        out.display(),
+        n = transport.installation.patches.len()
+    );
+    Ok(())
+}
+
+/// A simulation checked and ready to run: the target read, the scene validated, the
+/// output directory locked.
+struct SimulationRun {
+    file: SceneFile,
+    origin: String,
+    target: TargetImage,
+    output: OutputDir,
+}
+
+impl SimulationRun {
+    /// Checks everything a simulation of `scene` for `target` into `out` needs.
+    fn prepare(scene: &Path, target: &Path, out: &Path) -> Result<Self> {
+        let image = simulate::load_target(target)?;
+        let (file, origin) = scene::load_or_default(Some(scene))?;
+        let installation = file.build(&origin)?;
+        let output = OutputDir::create(
+            out,
+            &simulate::planned_files(&installation),
+            &[scene, target],
+        )?;
+        Ok(Self {
+            file,
+            origin,
+            target: image,
+            output,
+        })
+    }
+
+    /// Runs `method` through the simulation plugin and writes the outputs.
+    fn run(
+        self,
+        method: Method,
+    ) -> Result<(
+        std::sync::Arc<Simulator>,
+        std::sync::Arc<Simulation>,
+        Vec<PathBuf>,
+    )> {
+        let (simulator, simulation) =
+            interreflect::sim::headless::simulate(self.file, &self.origin, self.target, method)?;
+        simulate::write_outputs(&simulator, &simulation, &self.output)?;
+        let written = self.output.commit()?;
+        Ok((simulator, simulation, written))
+    }
+}
+
+fn simulate_to(scene: &Path, target: &Path, method: Method, out: &Path) -> Result<()> {
+    method.validate()?;
+    let (simulator, simulation, _) = SimulationRun::prepare(scene, target, out)?.run(method)?;
+    let s = &simulation.solution;
+    println!(
+        "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; wrote {}",
+        simulator.transport.installation.name,
+        s.method,
+        simulation.target_name,
+        s.mse,
+        simulation.ssim,
+        s.iterations,
+        s.best_iteration,
+        s.timings_ms.total,
+        out.display()
+    );
+    Ok(())
+}
+
+fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
+    let study = reproduce::run(out, with_joint)?;
+    print!("{}", reproduce::table(&study));
+    println!(
+        "wrote fig6_*.png, fig8_*.png and reproduce.json to {}",
+        out.display()
+    );
+    Ok(())
+}
+
+fn run_bench(scene: Option<&Path>, json: bool, repeats: usize, scale: u32) -> Result<()> {
+    let (mut file, origin) = scene::load_or_default(scene)?;
+    bench::scale_patches(&mut file, scale)?;
+    let result = bench::run(&file, &origin, repeats)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&result)?);
+        return Ok(());
+    }
+    println!(
+        "scene           {} ({} patches, {} threads)",
+        result.scene, result.patches, result.threads
+    );
+    println!(
+        "form factors    {:8.1} ms (median of {})",
+        result.form_factors_ms, result.repeats
+    );
+    println!(
+        "forward RGB     {:8.1} ms ({} iterations)",
+        result.forward_rgb_ms, result.forward_iterations
+    );
+    println!("reverse RGB     {:8.1} ms", result.reverse_rgb_ms);
+    println!(
+        "proposed        {:8.1} ms per iteration, {:.1} ms per run ({} iterations, camera target)",
+        result.proposed_iteration_ms, result.proposed_run_ms, result.proposed_iterations
+    );
+    Ok(())
+}
+
+/// Loads and validates a scene (the embedded corner when `None`).
+fn load(path: Option<&Path>) -> Result<Installation> {
+    let (file, origin) = scene::load_or_default(path)?;
+    Ok(file.build(&origin)?)
+}
+
+/// Runs the pipeline with a progress bar on the terminal.
+fn prepare(installation: Installation) -> Result<SceneTransport> {
+    let progress = Progress::new();
+    let bar = ProgressBar::new(1000).with_style(
+        ProgressStyle::with_template("form factors {bar:40} {percent:>3}% {elapsed}")
+            .expect("valid template"),
+    );
+    let transport = std::thread::scope(|scope| {
+        let worker = scope.spawn(|| SceneTransport::new(installation, &progress));
+        while !worker.is_finished() {
+            bar.set_position((progress.fraction() * 1000.0) as u64);
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        worker.join().expect("pipeline thread panicked")
+    });
+    bar.finish_and_clear();
+    transport
+}

@@ -1,0 +1,128 @@
+//! `interreflect view`: the checks a window needs before it opens (a display to open it
+//! on, a screenshot path that can be written), then the viewer.
+
+use anyhow::{Result, bail};
+use std::path::Path;
+
+use super::args::ViewArgs;
+use interreflect::reproduce;
+use interreflect::scene;
+use interreflect::simulate;
+use interreflect::view::ViewOptions;
+
+/// Opens the viewer.
+pub fn view(arguments: ViewArgs) -> Result<()> {
+    let method = arguments.proposed.method(arguments.method);
+    method.validate()?;
+    let target = match &arguments.target {
+        Some(path) => simulate::load_target(path)?,
+        None => reproduce::embedded_target("camera")?,
+    };
+    let (file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
+    file.build(&origin)?;
+    for path in [&arguments.screenshot, &arguments.projector_screenshot]
+        .into_iter()
+        .flatten()
+    {
+        check_screenshot_path(path)?;
+    }
+    if arguments.projector_screenshot.is_some() && arguments.projector_window.is_none() {
+        bail!("--projector-screenshot needs --projector-window");
+    }
+    check_display()?;
+    open_viewer(ViewOptions {
+        scene: file,
+        origin,
+        path: arguments.scene,
+        target,
+        method,
+        camera: arguments.camera,
+        hide_ui: arguments.hide_ui,
+        frames: arguments.frames,
+        screenshot: arguments.screenshot,
+        projector_window: arguments.projector_window,
+        projector_screenshot: arguments.projector_screenshot,
+        port: arguments.port,
+    })
+}
+
+/// Runs the viewer until it is closed (or its screenshot is taken).
+pub fn open_viewer(options: ViewOptions) -> Result<()> {
+    match interreflect::view::run(options) {
+        bevy::app::AppExit::Error(code) => {
+            bail!("the viewer stopped with an error (code {code})")
+        }
+        bevy::app::AppExit::Success => Ok(()),
+    }
+}
+
+/// Refuses to open a window where there is no display to open it on, with the way out,
+/// instead of letting the windowing library panic.
+pub fn check_display() -> Result<()> {
+    const HELP: &str = "the viewer needs an X11 display; without one, run it under a virtual \
+        display (`xvfb-run -a interreflect view ...`) or use the headless commands \
+        (`simulate`, `export`, `reproduce`, `bench`)";
+    let display = std::env::var("DISPLAY").unwrap_or_default();
+    if display.is_empty() {
+        bail!("no display found (DISPLAY is not set): {HELP}");
+    }
+    // A local display `:N` or `:N.S` is a socket; a remote one (`host:N`) is not checked.
+    if let Some(number) = display
+        .strip_prefix(':')
+        .and_then(|rest| rest.split('.').next())
+        .filter(|n| !n.is_empty() && n.chars().all(|c| c.is_ascii_digit()))
+    {
+        let socket = Path::new("/tmp/.X11-unix").join(format!("X{number}"));
+        if !socket.exists() {
+            bail!(
+                "no display found: DISPLAY is {display}, but no X server listens at {}: {HELP}",
+                socket.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a screenshot path that cannot be written, before the window opens.
+fn check_screenshot_path(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        bail!(
+            "--screenshot {} is a directory; give a file name such as {}",
+            path.display(),
+            path.join("screenshot.png").display()
+        );
+    }
+    let extension = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if !matches!(extension.as_deref(), Some("png" | "jpg" | "jpeg" | "bmp")) {
+        bail!(
+            "--screenshot {}: the file must end in .png, .jpg, .jpeg or .bmp (the format is taken from it)",
+            path.display()
+        );
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        bail!(
+            "--screenshot {}: the folder {} does not exist",
+            path.display(),
+            parent.display()
+        );
+    }
+    // The surest test of writability is to write.
+    let probe = parent.join(format!(".interreflect-probe-{}", std::process::id()));
+    match std::fs::write(&probe, b"") {
+        Ok(()) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(error) => bail!(
+            "--screenshot {}: cannot write into {}: {error}",
+            path.display(),
+            parent.display()
+        ),
+    }
+}

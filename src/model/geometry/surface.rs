@@ -1,0 +1,248 @@
+//! The smooth surfaces screens are made of: maps from the unit square (u, v) to space
+//! with exact area elements and normals.
+
+use glam::DVec3;
+use std::f64::consts::TAU;
+
+use super::Pose;
+
+/// A smooth piece of screen parameterised over the unit square.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Surface {
+    /// Planar parallelogram `origin + u * edge_u + v * edge_v`, normal along
+    /// `edge_u x edge_v`.
+    Rectangle {
+        /// Corner at (u, v) = (0, 0).
+        origin: DVec3,
+        /// Edge along u.
+        edge_u: DVec3,
+        /// Edge along v.
+        edge_v: DVec3,
+    },
+    /// Section of a cylinder seen from inside. Point at (u, v):
+    /// `base + axis * v * height + radius * (cos phi * reference + sin phi * side)` with
+    /// `phi = phi_start + u * phi_span`; the normal points toward the axis.
+    Cylinder {
+        /// A point on the axis at v = 0.
+        base: DVec3,
+        /// Unit axis direction (v grows along it).
+        axis: DVec3,
+        /// Unit radial direction at phi = 0.
+        reference: DVec3,
+        /// Unit radial direction at phi = 90 degrees (`axis x reference` or its negative).
+        side: DVec3,
+        /// Radius, metres.
+        radius: f64,
+        /// Height along the axis, metres.
+        height: f64,
+        /// Azimuth at u = 0, radians.
+        phi_start: f64,
+        /// Azimuth swept from u = 0 to u = 1, radians.
+        phi_span: f64,
+    },
+    /// Zone of a sphere seen from inside. Point at (u, v):
+    /// `centre + radius * (sin theta * (cos phi * reference + sin phi * side) + cos theta * pole)`
+    /// with `phi = u * TAU`, `theta = theta_start + v * (theta_end - theta_start)`; the
+    /// normal points toward the centre.
+    Sphere {
+        /// Centre of the sphere.
+        centre: DVec3,
+        /// Unit direction of theta = 0.
+        pole: DVec3,
+        /// Unit direction of phi = 0 on the equator.
+        reference: DVec3,
+        /// Unit direction of phi = 90 degrees on the equator.
+        side: DVec3,
+        /// Radius, metres.
+        radius: f64,
+        /// Polar angle at v = 0, radians.
+        theta_start: f64,
+        /// Polar angle at v = 1, radians.
+        theta_end: f64,
+    },
+}
+
+/// A point on a surface with its unit normal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SurfacePoint {
+    /// Position, metres.
+    pub position: DVec3,
+    /// Unit normal toward the audience.
+    pub normal: DVec3,
+}
+
+impl Surface {
+    /// Whether the surface is flat (form factors between its own patches vanish).
+    pub fn is_planar(&self) -> bool {
+        matches!(self, Surface::Rectangle { .. })
+    }
+
+    /// Position and normal at (u, v).
+    pub fn point(&self, u: f64, v: f64) -> SurfacePoint {
+        match *self {
+            Surface::Rectangle {
+                origin,
+                edge_u,
+                edge_v,
+            } => SurfacePoint {
+                position: origin + edge_u * u + edge_v * v,
+                normal: edge_u.cross(edge_v).normalize(),
+            },
+            Surface::Cylinder {
+                base,
+                axis,
+                reference,
+                side,
+                radius,
+                height,
+                phi_start,
+                phi_span,
+            } => {
+                let phi = phi_start + u * phi_span;
+                let radial = reference * phi.cos() + side * phi.sin();
+                SurfacePoint {
+                    position: base + axis * (v * height) + radial * radius,
+                    normal: -radial,
+                }
+            }
+            Surface::Sphere {
+                centre,
+                pole,
+                reference,
+                side,
+                radius,
+                theta_start,
+                theta_end,
+            } => {
+                let phi = u * TAU;
+                let theta = theta_start + v * (theta_end - theta_start);
+                let dir =
+                    (reference * phi.cos() + side * phi.sin()) * theta.sin() + pole * theta.cos();
+                SurfacePoint {
+                    position: centre + dir * radius,
+                    normal: -dir,
+                }
+            }
+        }
+    }
+
+    /// Area element |dP/du x dP/dv| at (u, v).
+    pub fn area_density(&self, _u: f64, v: f64) -> f64 {
+        match *self {
+            Surface::Rectangle { edge_u, edge_v, .. } => edge_u.cross(edge_v).length(),
+            Surface::Cylinder {
+                radius,
+                height,
+                phi_span,
+                ..
+            } => radius * phi_span.abs() * height,
+            Surface::Sphere {
+                radius,
+                theta_start,
+                theta_end,
+                ..
+            } => {
+                let theta = theta_start + v * (theta_end - theta_start);
+                radius * radius * TAU * (theta_end - theta_start).abs() * theta.sin().abs()
+            }
+        }
+    }
+
+    /// Exact area of the parameter rectangle [u0, u1] x [v0, v1].
+    pub fn area(&self, u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
+        match *self {
+            Surface::Rectangle { .. } | Surface::Cylinder { .. } => {
+                self.area_density(0.0, 0.0) * (u1 - u0) * (v1 - v0)
+            }
+            Surface::Sphere {
+                radius,
+                theta_start,
+                theta_end,
+                ..
+            } => {
+                let t0 = theta_start + v0 * (theta_end - theta_start);
+                let t1 = theta_start + v1 * (theta_end - theta_start);
+                radius * radius * TAU * (u1 - u0) * (t0.cos() - t1.cos()).abs()
+            }
+        }
+    }
+
+    /// Lengths in metres of the surface along u and v, measured through its middle: the
+    /// coordinates LED layouts are given in.
+    pub fn extent(&self) -> (f64, f64) {
+        match *self {
+            Surface::Rectangle { edge_u, edge_v, .. } => (edge_u.length(), edge_v.length()),
+            Surface::Cylinder {
+                radius,
+                height,
+                phi_span,
+                ..
+            } => (radius * phi_span.abs(), height),
+            Surface::Sphere {
+                radius,
+                theta_start,
+                theta_end,
+                ..
+            } => {
+                let mid = 0.5 * (theta_start + theta_end);
+                (
+                    radius * TAU * mid.sin().abs(),
+                    radius * (theta_end - theta_start).abs(),
+                )
+            }
+        }
+    }
+
+    /// Applies a pose to the surface.
+    pub fn transformed(&self, pose: &Pose) -> Surface {
+        let p = |x: DVec3| pose.transform_point(x);
+        let d = |x: DVec3| pose.transform_vector(x);
+        match *self {
+            Surface::Rectangle {
+                origin,
+                edge_u,
+                edge_v,
+            } => Surface::Rectangle {
+                origin: p(origin),
+                edge_u: d(edge_u),
+                edge_v: d(edge_v),
+            },
+            Surface::Cylinder {
+                base,
+                axis,
+                reference,
+                side,
+                radius,
+                height,
+                phi_start,
+                phi_span,
+            } => Surface::Cylinder {
+                base: p(base),
+                axis: d(axis),
+                reference: d(reference),
+                side: d(side),
+                radius,
+                height,
+                phi_start,
+                phi_span,
+            },
+            Surface::Sphere {
+                centre,
+                pole,
+                reference,
+                side,
+                radius,
+                theta_start,
+                theta_end,
+            } => Surface::Sphere {
+                centre: p(centre),
+                pole: d(pole),
+                reference: d(reference),
+                side: d(side),
+                radius,
+                theta_start,
+                theta_end,
+            },
+        }
+    }
+}

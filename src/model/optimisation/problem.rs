@@ -1,0 +1,309 @@
+//! What every method works on and what it gives back: the [`Problem`] (light transport,
+//! projector, coating, LEDs, target), the [`Solution`], and the one evaluation all methods
+//! share (projector input -> emission -> forward solve -> MSE).
+
+use serde::Serialize;
+use std::time::Instant;
+
+use crate::devices::{LedWeights, PhcMaterial, ProjectorModel};
+use crate::field::RgbField;
+use crate::imaging::metrics::patch_mse;
+use crate::transport::LightTransport;
+use crate::transport::radiosity::{self, SolveError, SolveReport, SolverOptions};
+
+/// Which compensation method a solution comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodKind {
+    /// Project the target as it is, no UV.
+    Direct,
+    /// Reverse radiosity with uniform `r_max`, clipped (the paper's baseline).
+    Projection,
+    /// Sheng et al.'s bound-constrained least-squares projector input, LEDs off.
+    ProjectionQp,
+    /// The paper's iteration over reflectance and projector input.
+    Proposed,
+    /// Ours: projector input and LEDs optimised together by adjoint gradients.
+    Joint,
+}
+
+impl MethodKind {
+    /// Every method, in the order the paper and the menus list them.
+    pub const ALL: [MethodKind; 5] = [
+        MethodKind::Direct,
+        MethodKind::Projection,
+        MethodKind::ProjectionQp,
+        MethodKind::Proposed,
+        MethodKind::Joint,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            MethodKind::Direct => "direct",
+            MethodKind::Projection => "projection",
+            MethodKind::ProjectionQp => "projection-qp",
+            MethodKind::Proposed => "proposed",
+            MethodKind::Joint => "joint",
+        }
+    }
+}
+
+impl std::fmt::Display for MethodKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Everything a method needs.
+#[derive(Clone, Copy, Debug)]
+pub struct Problem<'a> {
+    /// The form factors.
+    pub transport: &'a dyn LightTransport,
+    /// The projector's response curve (gamma, black level); gains come from `gain`.
+    pub projector: &'a ProjectorModel,
+    /// `G_x` per patch.
+    pub gain: &'a [f64],
+    /// The photochromic coating.
+    pub material: &'a PhcMaterial,
+    /// `w_kx`.
+    pub led_weights: &'a LedWeights,
+    /// Target radiosity `B~` per patch.
+    pub target: &'a RgbField,
+    /// White scale `s`: the radiosity of target white (MSE is on `255 / s`).
+    pub white: f64,
+    /// Forward-solver settings.
+    pub solver: SolverOptions,
+}
+
+impl Problem<'_> {
+    /// Number of patches.
+    pub fn n(&self) -> usize {
+        self.gain.len()
+    }
+
+    /// Emission `E = r I(p)`.
+    pub fn emission(&self, reflectance: &RgbField, input: &RgbField) -> RgbField {
+        RgbField::from_fn(self.n(), |c, x| {
+            reflectance[c][x] * self.projector.irradiance(self.gain[x], input[c][x])
+        })
+    }
+
+    /// The clipped projector input that comes closest to emitting `wanted`.
+    pub fn input_for(&self, reflectance: &RgbField, wanted: &RgbField) -> RgbField {
+        RgbField::from_fn(self.n(), |c, x| {
+            self.projector
+                .input_for(self.gain[x], wanted[c][x] / reflectance[c][x])
+        })
+    }
+
+    /// Median gain of the lit patches: the patch the direct method is right for.
+    pub fn median_gain(&self) -> f64 {
+        median_positive(self.gain)
+    }
+
+    /// Reflectance `r_max` on every patch (no UV).
+    pub fn uniform_reflectance(&self) -> RgbField {
+        RgbField::filled(self.n(), self.material.r_max)
+    }
+
+    /// The LEDs all off.
+    pub(crate) fn leds_off(&self) -> (Vec<f64>, Vec<f64>) {
+        (vec![0.0; self.led_weights.leds()], vec![0.0; self.n()])
+    }
+}
+
+/// Median of the positive entries (0 if none).
+pub fn median_positive(values: &[f64]) -> f64 {
+    let mut lit: Vec<f64> = values.iter().copied().filter(|&g| g > 0.0).collect();
+    if lit.is_empty() {
+        return 0.0;
+    }
+    lit.sort_by(f64::total_cmp);
+    lit[lit.len() / 2]
+}
+
+/// Milliseconds spent, for reports.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Timings {
+    /// Whole method.
+    pub total: f64,
+    /// Each iteration of `proposed` (one for the other methods).
+    pub per_iteration: Vec<f64>,
+    /// All forward solves.
+    pub forward: f64,
+    /// All reverse steps.
+    pub reverse: f64,
+    /// All LED fits.
+    pub led_fit: f64,
+}
+
+/// What a method produced.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    /// The method.
+    pub method: MethodKind,
+    /// Reflectance per patch.
+    pub reflectance: RgbField,
+    /// LED drive values in [0, 1].
+    pub led_values: Vec<f64>,
+    /// UV illuminance per patch.
+    pub uv: Vec<f64>,
+    /// Projector input per patch in [0, 1].
+    pub projector_input: RgbField,
+    /// Emission `E = r I(p)` (the directly reflected projector light).
+    pub emission: RgbField,
+    /// Radiosity `B` (what the viewer sees).
+    pub radiosity: RgbField,
+    /// Per-patch MSE on the 0–255 scale.
+    pub mse: f64,
+    /// MSE after every iteration (entry 0: uniform `r_max`, i.e. projection only).
+    pub mse_history: Vec<f64>,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Which iteration the kept solution comes from.
+    pub best_iteration: usize,
+    /// Reports of the forward solve of every iteration.
+    pub solver_reports: Vec<SolveReport>,
+    /// Time spent.
+    pub timings_ms: Timings,
+}
+
+/// A setting of a method that cannot work: refused before any work starts.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{option} must be {expected}, got {value}")]
+pub struct InvalidOption {
+    /// The setting's name as the command line spells it (`phi`, `epsilon`, ...).
+    pub option: &'static str,
+    /// The value given.
+    pub value: f64,
+    /// What it must be.
+    pub expected: &'static str,
+}
+
+/// Why a method failed.
+#[derive(Debug, thiserror::Error)]
+pub enum MethodError {
+    /// A forward solve failed.
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+    /// A setting is out of range.
+    #[error(transparent)]
+    InvalidOption(#[from] InvalidOption),
+    /// The user cancelled.
+    #[error("cancelled")]
+    Cancelled,
+    /// The joint optimiser's adjoint needs form factors known to be reciprocal.
+    #[error("the joint method needs reciprocal form factors (computed, not read from a file)")]
+    NotReciprocal,
+}
+
+/// One evaluation of a reflectance: inputs by reverse radiosity (or given), forward solve.
+#[derive(Clone)]
+pub(crate) struct Evaluation {
+    pub input: RgbField,
+    pub emission: RgbField,
+    pub radiosity: RgbField,
+    pub report: SolveReport,
+    pub mse: f64,
+}
+
+/// A reflectance the LEDs display, with the drive values and its evaluation: what a method
+/// keeps as its answer.
+pub(crate) struct Candidate {
+    pub evaluation: Evaluation,
+    pub reflectance: RgbField,
+    pub led_values: Vec<f64>,
+    pub uv: Vec<f64>,
+}
+
+/// What a run has recorded so far.
+pub(crate) struct Record {
+    pub started: Instant,
+    pub mse_history: Vec<f64>,
+    pub reports: Vec<SolveReport>,
+    pub timings: Timings,
+}
+
+impl Record {
+    pub fn start() -> Self {
+        Self {
+            started: Instant::now(),
+            mse_history: Vec::new(),
+            reports: Vec::new(),
+            timings: Timings::default(),
+        }
+    }
+
+    /// Logs an evaluated iterate that took `since` to compute.
+    pub fn push(&mut self, evaluation: &Evaluation, since: Instant) {
+        self.timings.per_iteration.push(ms(since));
+        self.mse_history.push(evaluation.mse);
+        self.reports.push(evaluation.report.clone());
+    }
+
+    /// The solution: `kept`, from iteration `best_iteration`.
+    pub fn finish(self, method: MethodKind, kept: Candidate, best_iteration: usize) -> Solution {
+        let mut timings = self.timings;
+        timings.total = ms(self.started);
+        Solution {
+            method,
+            reflectance: kept.reflectance,
+            led_values: kept.led_values,
+            uv: kept.uv,
+            projector_input: kept.evaluation.input,
+            emission: kept.evaluation.emission,
+            radiosity: kept.evaluation.radiosity,
+            mse: kept.evaluation.mse,
+            iterations: self.mse_history.len().saturating_sub(1),
+            mse_history: self.mse_history,
+            best_iteration,
+            solver_reports: self.reports,
+            timings_ms: timings,
+        }
+    }
+}
+
+/// Evaluates `reflectance` with the projector input `input`, or reverse radiosity's when
+/// `None`; `warm` starts the forward solve.
+pub(crate) fn evaluate(
+    problem: &Problem,
+    reflectance: &RgbField,
+    input: Option<RgbField>,
+    warm: Option<&RgbField>,
+    timings: &mut Timings,
+) -> Result<Evaluation, MethodError> {
+    let input = match input {
+        Some(p) => p,
+        None => {
+            let start = Instant::now();
+            let wanted = radiosity::reverse(problem.transport, reflectance, problem.target)?;
+            timings.reverse += ms(start);
+            problem.input_for(reflectance, &wanted)
+        }
+    };
+    let emission = problem.emission(reflectance, &input);
+    let start = Instant::now();
+    let (radiosity, report) = radiosity::forward(
+        problem.transport,
+        reflectance,
+        &emission,
+        warm,
+        &problem.solver,
+    )?;
+    timings.forward += ms(start);
+    let mse = patch_mse(&radiosity, problem.target, problem.white);
+    Ok(Evaluation {
+        input,
+        emission,
+        radiosity,
+        report,
+        mse,
+    })
+}
+
+/// Milliseconds since `start`.
+pub(crate) fn ms(start: Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
+}

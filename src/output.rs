@@ -1,0 +1,357 @@
+//! Writing a run's files so that an interrupted or failed run never leaves a file that
+//! looks complete, two runs never interleave, and nothing the user made is overwritten.
+//!
+//! A run writes into a hidden staging folder inside its output directory and moves the
+//! files into place only when every one of them was written (a rename within one file
+//! system, so each file appears whole or not at all). The directory holds a manifest of
+//! the run that wrote it: the next run into the same directory replaces those files and
+//! removes the ones it does not write again (a projector renamed since), and refuses to
+//! touch a file no run wrote. A lock file (`flock`, released by the kernel when a process
+//! dies) keeps a second run out while one is writing. Everything is checked in
+//! [`OutputDir::create`], before the run does any work.
+
+use anyhow::{Context, Result, bail};
+use std::collections::BTreeSet;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+/// The manifest: the files the last complete run wrote, one name per line.
+const MANIFEST: &str = ".interreflect-run";
+/// The lock file.
+const LOCK: &str = ".interreflect-lock";
+/// Prefix of the staging folders.
+const STAGING: &str = ".interreflect-staging-";
+
+/// An output directory being written by this run.
+#[derive(Debug)]
+pub struct OutputDir {
+    dir: PathBuf,
+    staging: PathBuf,
+    planned: BTreeSet<String>,
+    previous: BTreeSet<String>,
+    created_dir: bool,
+    committed: bool,
+    // Held for the lifetime of the run; the kernel releases the lock if the process dies.
+    _lock: File,
+}
+
+impl OutputDir {
+    /// Prepares `dir` for a run that will write the files `planned` (names, no folders) and
+    /// reads `inputs`. Refuses, naming the problem, when `dir` is not a directory, when
+    /// another run is writing it, when an input is one of the files the run would replace,
+    /// or when a planned file exists that no earlier run wrote.
+    pub fn create<S: AsRef<str>>(dir: &Path, planned: &[S], inputs: &[&Path]) -> Result<Self> {
+        let planned: BTreeSet<String> = planned.iter().map(|s| s.as_ref().to_string()).collect();
+        for name in &planned {
+            if name.is_empty() || name.contains('/') || name.starts_with('.') {
+                bail!("internal error: `{name}` is not a plain file name");
+            }
+        }
+        if dir.exists() && !dir.is_dir() {
+            bail!(
+                "{} exists and is not a directory; choose a directory for the outputs",
+                dir.display()
+            );
+        }
+        let created_dir = !dir.exists();
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
+        let lock = match lock(dir) {
+            Ok(lock) => lock,
+            Err(error) => {
+                if created_dir {
+                    let _ = std::fs::remove_dir(dir);
+                }
+                return Err(error);
+            }
+        };
+        let mut output = Self {
+            dir: dir.to_path_buf(),
+            staging: PathBuf::new(),
+            planned,
+            previous: read_manifest(dir)?,
+            created_dir,
+            committed: false,
+            _lock: lock,
+        };
+        output.refuse_overwrites(inputs)?;
+        output.remove_stale_staging();
+        output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
+        std::fs::create_dir(&output.staging).with_context(|| {
+            format!(
+                "cannot write into {} (creating {})",
+                dir.display(),
+                output.staging.display()
+            )
+        })?;
+        Ok(output)
+    }
+
+    /// The output directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Where the run writes the file `name` for now (in the staging folder).
+    ///
+    /// # Panics
+    /// If `name` was not planned in [`create`](Self::create).
+    pub fn staged(&self, name: &str) -> PathBuf {
+        assert!(
+            self.planned.contains(name),
+            "`{name}` was not planned for {}",
+            self.dir.display()
+        );
+        self.staging.join(name)
+    }
+
+    /// Writes the file `name` with `write` (given the path to write to); a failure names the
+    /// file as the user will know it.
+    pub fn write(&self, name: &str, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+        write(&self.staged(name))
+            .with_context(|| format!("cannot write {}", self.dir.join(name).display()))
+    }
+
+    /// Moves every planned file into place, removes the files of the earlier run that this
+    /// one did not write again, and records this run's files. Returns the final paths.
+    pub fn commit(mut self) -> Result<Vec<PathBuf>> {
+        for name in &self.planned {
+            let staged = self.staging.join(name);
+            if !staged.is_file() {
+                bail!("internal error: {} was planned but not written", name);
+            }
+        }
+        // The old manifest goes first: an interruption from here on leaves no claim that
+        // the directory holds one complete run.
+        let manifest = self.dir.join(MANIFEST);
+        if manifest.exists() {
+            std::fs::remove_file(&manifest)
+                .with_context(|| format!("cannot replace {}", manifest.display()))?;
+        }
+        for stale in self.previous.difference(&self.planned) {
+            let path = self.dir.join(stale);
+            if path.is_file() {
+                std::fs::remove_file(&path).with_context(|| {
+                    format!("cannot remove {} of the earlier run", path.display())
+                })?;
+            }
+        }
+        let mut written = Vec::new();
+        for name in &self.planned {
+            let target = self.dir.join(name);
+            std::fs::rename(self.staging.join(name), &target)
+                .with_context(|| format!("cannot move {} into place", target.display()))?;
+            written.push(target);
+        }
+        let list: String = self.planned.iter().map(|n| format!("{n}\n")).collect();
+        write_atomically(&manifest, list.as_bytes())?;
+        self.committed = true;
+        let _ = std::fs::remove_dir(&self.staging);
+        Ok(written)
+    }
+
+    /// Refuses to replace an input or a file no earlier run wrote.
+    fn refuse_overwrites(&self, inputs: &[&Path]) -> Result<()> {
+        let replaced: Vec<PathBuf> = self
+            .planned
+            .iter()
+            .chain(&self.previous)
+            .map(|name| self.dir.join(name))
+            .collect();
+        for input in inputs {
+            let Ok(input) = input.canonicalize() else {
+                continue;
+            };
+            if let Some(path) = replaced
+                .iter()
+                .find(|p| p.canonicalize().is_ok_and(|p| p == input))
+            {
+                bail!(
+                    "{} is an input of this run and would be replaced by its output; choose another output directory",
+                    path.display()
+                );
+            }
+        }
+        for name in self.planned.difference(&self.previous) {
+            let path = self.dir.join(name);
+            if path.exists() {
+                bail!(
+                    "{} exists and was not written by an interreflect run; move it away or choose another output directory",
+                    path.display()
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes staging folders left by runs that were killed (none is running: we hold the
+    /// lock).
+    fn remove_stale_staging(&self) {
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return;
+        };
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(STAGING) {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    }
+}
+
+impl Drop for OutputDir {
+    fn drop(&mut self) {
+        if !self.committed {
+            if !self.staging.as_os_str().is_empty() {
+                let _ = std::fs::remove_dir_all(&self.staging);
+            }
+            if self.created_dir {
+                let _ = std::fs::remove_file(self.dir.join(LOCK));
+                let _ = std::fs::remove_dir(&self.dir);
+            }
+        }
+    }
+}
+
+/// Takes the directory's lock, or says which run holds it.
+fn lock(dir: &Path) -> Result<File> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("cannot write into {} (lock file)", dir.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{} is being written by another interreflect run; wait for it or choose another output directory",
+            dir.display()
+        ),
+        Err(std::fs::TryLockError::Error(error)) => {
+            Err(error).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
+fn read_manifest(dir: &Path) -> Result<BTreeSet<String>> {
+    let path = dir.join(MANIFEST);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => Ok(text
+            .lines()
+            .map(str::trim)
+            // Only plain names: a tampered manifest must not reach outside the directory.
+            .filter(|n| !n.is_empty() && !n.contains('/') && !n.starts_with('.'))
+            .map(String::from)
+            .collect()),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(BTreeSet::new()),
+        Err(error) => Err(error).with_context(|| format!("cannot read {}", path.display())),
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file beside it and a rename, so the file
+/// is either the old one or the new one, never a part.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_file_atomically(path, |temporary| {
+        std::fs::write(temporary, bytes).map_err(Into::into)
+    })
+}
+
+/// Runs `write` on a temporary path beside `path` and renames the result into place;
+/// on failure the temporary file is removed and `path` is untouched.
+pub fn write_file_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} names no file", path.display()))?;
+    let mut temporary_name = std::ffi::OsString::from(".");
+    temporary_name.push(name);
+    temporary_name.push(format!(".partial-{}", std::process::id()));
+    // Keep the extension last, so writers that pick the format from it still can.
+    if let Some(extension) = path.extension() {
+        temporary_name.push(".");
+        temporary_name.push(extension);
+    }
+    let temporary = path.with_file_name(temporary_name);
+    let outcome = write(&temporary).and_then(|()| {
+        std::fs::rename(&temporary, path)
+            .with_context(|| format!("cannot move {} into place", path.display()))
+    });
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(&temporary);
+    }
+    outcome.with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_committed_run_replaces_the_previous_one_and_removes_its_leftovers() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let first = OutputDir::create(&dir, &["a.txt", "old.txt"], &[]).unwrap();
+        for name in ["a.txt", "old.txt"] {
+            first
+                .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
+                .unwrap();
+        }
+        first.commit().unwrap();
+        std::fs::write(dir.join("mine.txt"), "user's").unwrap();
+        let second = OutputDir::create(&dir, &["a.txt", "b.txt"], &[]).unwrap();
+        for name in ["a.txt", "b.txt"] {
+            second
+                .write(name, |p| std::fs::write(p, "2").map_err(Into::into))
+                .unwrap();
+        }
+        // Nothing moves before the commit.
+        assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "1");
+        assert!(!dir.join("b.txt").exists());
+        second.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "2");
+        assert_eq!(std::fs::read_to_string(dir.join("b.txt")).unwrap(), "2");
+        assert!(!dir.join("old.txt").exists(), "the earlier run's leftover");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("mine.txt")).unwrap(),
+            "user's"
+        );
+    }
+
+    #[test]
+    fn a_failed_run_leaves_the_directory_as_it_was() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("new");
+        {
+            let run = OutputDir::create(&dir, &["a.txt"], &[]).unwrap();
+            run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))
+                .unwrap();
+        }
+        assert!(
+            !dir.exists(),
+            "a directory the failed run created is removed"
+        );
+    }
+
+    #[test]
+    fn a_second_run_is_refused_while_the_first_writes() {
+        let root = tempfile::tempdir().unwrap();
+        let _first = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap();
+        let error = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap_err();
+        assert!(
+            error.to_string().contains("another interreflect run"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn inputs_and_foreign_files_are_never_replaced() {
+        let root = tempfile::tempdir().unwrap();
+        let input = root.path().join("a.txt");
+        std::fs::write(&input, "the user's").unwrap();
+        let error = OutputDir::create(root.path(), &["a.txt"], &[&input]).unwrap_err();
+        assert!(error.to_string().contains("is an input"), "{error}");
+        let error = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap_err();
+        assert!(error.to_string().contains("not written by"), "{error}");
+        assert_eq!(std::fs::read_to_string(&input).unwrap(), "the user's");
+    }
+}

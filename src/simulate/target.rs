@@ -1,0 +1,119 @@
+//! The target image: read from any PNG or JPEG, resampled to the viewer's resolution, and
+//! mapped onto the patches through the viewer camera (`B~_x = s T(project(x)) / 255`).
+
+use anyhow::{Context, Result, bail};
+use image::{Rgb32FImage, imageops::FilterType};
+use std::path::Path;
+
+use crate::model::RgbField;
+use crate::model::geometry::PatchTable;
+use crate::model::imaging::Camera;
+
+/// The largest target accepted, in pixels: 8192 x 8192. Decoded as 32-bit float RGB and
+/// resampled, a larger image takes gigabytes for no visible gain at any viewer resolution.
+pub const MAX_TARGET_PIXELS: u64 = 8192 * 8192;
+
+/// A target image, RGB on the 0–255 scale (16-bit and grey inputs converted).
+#[derive(Clone, Debug)]
+pub struct TargetImage {
+    /// Where it came from.
+    pub name: String,
+    /// The image.
+    pub pixels: Rgb32FImage,
+}
+
+/// Reads any image the `image` crate decodes (PNG, JPEG; 8 or 16 bit; grey or colour).
+pub fn load_target(path: &Path) -> Result<TargetImage> {
+    let open = || {
+        image::ImageReader::open(path)
+            .with_context(|| format!("{}: cannot open the target image", path.display()))?
+            .with_guessed_format()
+            .with_context(|| format!("{}: cannot read the target image", path.display()))
+    };
+    let (width, height) = open()?.into_dimensions().with_context(|| {
+        format!(
+            "{}: not a readable image (PNG or JPEG expected)",
+            path.display()
+        )
+    })?;
+    check_size(path, width, height)?;
+    let mut reader = open()?;
+    // The size is checked above; the decoder's own allocation limit would refuse large
+    // images with a less useful message.
+    reader.no_limits();
+    let decoded = reader.decode().with_context(|| {
+        format!(
+            "{}: not a readable image (PNG or JPEG expected)",
+            path.display()
+        )
+    })?;
+    Ok(TargetImage {
+        name: path.display().to_string(),
+        pixels: decoded.to_rgb32f(),
+    })
+}
+
+/// Refuses an empty image or one over [`MAX_TARGET_PIXELS`], saying how large it is.
+fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 {
+        bail!(
+            "{}: the image is empty ({width} x {height})",
+            path.display()
+        );
+    }
+    let pixels = u64::from(width) * u64::from(height);
+    if pixels > MAX_TARGET_PIXELS {
+        bail!(
+            "{}: the image is too large: {width} x {height} pixels ({:.0} megapixels, {:.1} GiB decoded); at most {:.0} megapixels (8192 x 8192) are accepted, so scale it down first",
+            path.display(),
+            pixels as f64 / 1e6,
+            (pixels * 12) as f64 / f64::from(1u32 << 30),
+            MAX_TARGET_PIXELS as f64 / 1e6
+        );
+    }
+    Ok(())
+}
+
+/// The target resampled to the viewer's resolution (Lanczos), 0–255.
+pub fn resample(target: &TargetImage, width: u32, height: u32) -> Vec<[f64; 3]> {
+    let resized = image::imageops::resize(&target.pixels, width, height, FilterType::Lanczos3);
+    resized
+        .pixels()
+        .map(|p| std::array::from_fn(|c| f64::from(p[c].clamp(0.0, 1.0)) * 255.0))
+        .collect()
+}
+
+/// Bilinear sample of a row-major image at pixel coordinates (centres at +0.5), clamped.
+pub fn bilinear(image: &[[f64; 3]], width: u32, height: u32, px: f64, py: f64) -> [f64; 3] {
+    let (w, h) = (i64::from(width), i64::from(height));
+    let (gx, gy) = (px - 0.5, py - 0.5);
+    let (x0, y0) = (gx.floor() as i64, gy.floor() as i64);
+    let (fx, fy) = (gx - x0 as f64, gy - y0 as f64);
+    let at = |x: i64, y: i64| image[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+    std::array::from_fn(|c| {
+        (1.0 - fx) * (1.0 - fy) * at(x0, y0)[c]
+            + fx * (1.0 - fy) * at(x0 + 1, y0)[c]
+            + (1.0 - fx) * fy * at(x0, y0 + 1)[c]
+            + fx * fy * at(x0 + 1, y0 + 1)[c]
+    })
+}
+
+/// Target radiosity `B~_x = s T(project(x)) / 255` of a target already resampled to the
+/// camera's resolution.
+pub fn target_radiosity(
+    patches: &PatchTable,
+    camera: &Camera,
+    image: &[[f64; 3]],
+    white: f64,
+) -> RgbField {
+    let (w, h) = camera.resolution;
+    let samples: Vec<[f64; 3]> = patches
+        .centres
+        .iter()
+        .map(|&c| match camera.project(c) {
+            Some((px, py)) => bilinear(image, w, h, px, py),
+            None => [0.0; 3],
+        })
+        .collect();
+    RgbField::from_fn(samples.len(), |c, x| white * samples[x][c] / 255.0)
+}
