@@ -27,7 +27,8 @@ const STAGING: &str = ".interreflect-staging-";
 pub struct OutputDir {
     dir: PathBuf,
     staging: PathBuf,
-    planned: BTreeSet<String>,
+    /// In the order they are moved into place: the last one marks a complete run.
+    planned: Vec<String>,
     previous: BTreeSet<String>,
     created_dir: bool,
     committed: bool,
@@ -39,9 +40,15 @@ impl OutputDir {
     /// Prepares `dir` for a run that will write the files `planned` (names, no folders) and
     /// reads `inputs`. Refuses, naming the problem, when `dir` is not a directory, when
     /// another run is writing it, when an input is one of the files the run would replace,
-    /// or when a planned file exists that no earlier run wrote.
+    /// or when a planned file exists that no earlier run wrote. The files are moved into
+    /// place in the order planned, so the last (a report) appears only with all the others.
     pub fn create<S: AsRef<str>>(dir: &Path, planned: &[S], inputs: &[&Path]) -> Result<Self> {
-        let planned: BTreeSet<String> = planned.iter().map(|s| s.as_ref().to_string()).collect();
+        let mut unique = BTreeSet::new();
+        let planned: Vec<String> = planned
+            .iter()
+            .map(|s| s.as_ref().to_string())
+            .filter(|s| unique.insert(s.clone()))
+            .collect();
         for name in &planned {
             if name.is_empty() || name.contains('/') || name.starts_with('.') {
                 bail!("internal error: `{name}` is not a plain file name");
@@ -98,7 +105,7 @@ impl OutputDir {
     /// If `name` was not planned in [`create`](Self::create).
     pub fn staged(&self, name: &str) -> PathBuf {
         assert!(
-            self.planned.contains(name),
+            self.planned.iter().any(|p| p == name),
             "`{name}` was not planned for {}",
             self.dir.display()
         );
@@ -128,7 +135,7 @@ impl OutputDir {
             std::fs::remove_file(&manifest)
                 .with_context(|| format!("cannot replace {}", manifest.display()))?;
         }
-        for stale in self.previous.difference(&self.planned) {
+        for stale in self.previous.iter().filter(|p| !self.planned.contains(p)) {
             let path = self.dir.join(stale);
             if path.is_file() {
                 std::fs::remove_file(&path).with_context(|| {
@@ -172,7 +179,7 @@ impl OutputDir {
                 );
             }
         }
-        for name in self.planned.difference(&self.previous) {
+        for name in self.planned.iter().filter(|p| !self.previous.contains(*p)) {
             let path = self.dir.join(name);
             if path.exists() {
                 bail!(

@@ -98,15 +98,22 @@ impl MemoryEstimate {
             },
         ];
         if k > 0 {
+            // The array with the most LEDs is the field to change.
+            let largest = led_arrays
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, (_, count))| *count)
+                .map_or(0, |(i, _)| i);
+            let field = format!("leds[{largest}].layout");
             // The LED fit's K x K normal matrix and its damped copy; the influence is K x N.
             parts.push(Part {
                 what: format!("LED fit for {k} LEDs"),
-                field: "leds".into(),
+                field: field.clone(),
                 bytes: 2 * u128::from(k) * u128::from(k) * 8,
             });
             parts.push(Part {
                 what: format!("LED influence of {k} LEDs on {n} patches"),
-                field: "leds".into(),
+                field: field.clone(),
                 bytes: u128::from(k) * u128::from(n) * 4,
             });
             // Each patch's list of the LEDs that reach it: at most every LED behind its surface.
@@ -122,7 +129,7 @@ impl MemoryEstimate {
                 .sum();
             parts.push(Part {
                 what: "LED fit's sparse model".into(),
-                field: "leds".into(),
+                field,
                 bytes: sparse,
             });
         }

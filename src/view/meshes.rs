@@ -12,7 +12,9 @@ use bevy::prelude::*;
 use std::sync::Arc;
 
 use crate::model::RgbField;
+use crate::model::geometry::SurfaceGrid;
 use crate::model::imaging::render::{self, Hit};
+use crate::model::transport::visibility::Occluder;
 use crate::sim::SimResults;
 use crate::simulate::{self, Simulation, Simulator};
 
@@ -129,38 +131,9 @@ pub fn rebuild_meshes(
     if projector {
         roles.push((None, true));
     }
-    let patches = &simulator.transport.installation.patches;
+    let installation = &simulator.transport.installation;
     for (slot, for_projector) in roles {
-        for (surface, grid) in patches.surfaces.iter().enumerate() {
-            let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
-            let mut positions = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
-            let mut normals = Vec::with_capacity(positions.capacity());
-            for j in 0..=nv {
-                for i in 0..=nu {
-                    let p = grid
-                        .surface
-                        .point(f64::from(i) / f64::from(nu), f64::from(j) / f64::from(nv));
-                    positions.push(p.position.as_vec3().to_array());
-                    normals.push(p.normal.as_vec3().to_array());
-                }
-            }
-            let mut indices = Vec::with_capacity((6 * nu * nv) as usize);
-            for j in 0..nv {
-                for i in 0..nu {
-                    let a = j * (nu + 1) + i;
-                    let (b, c, d) = (a + 1, a + nu + 2, a + nu + 1);
-                    indices.extend_from_slice(&[a, b, c, a, c, d]);
-                }
-            }
-            let colours = vec![[0.0f32, 0.0, 0.0, 1.0]; positions.len()];
-            let mesh = Mesh::new(
-                PrimitiveTopology::TriangleList,
-                RenderAssetUsages::default(),
-            )
-            .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
-            .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
-            .with_inserted_attribute(Mesh::ATTRIBUTE_COLOR, colours)
-            .with_inserted_indices(Indices::U32(indices));
+        for (surface, grid) in installation.patches.surfaces.iter().enumerate() {
             let layer = if for_projector {
                 crate::hardware::projector_output::PROJECTOR_LAYER
             } else {
@@ -168,7 +141,7 @@ pub fn rebuild_meshes(
             };
             commands.spawn((
                 Name::new(format!("mesh of {}", grid.name)),
-                Mesh3d(meshes.add(mesh)),
+                Mesh3d(meshes.add(surface_mesh(grid))),
                 MeshMaterial3d(material.clone()),
                 Transform::IDENTITY,
                 RenderLayers::layer(layer),
@@ -186,21 +159,10 @@ pub fn rebuild_meshes(
         unlit: true,
         ..default()
     });
-    for occluder in &simulator.transport.installation.occluders {
-        let triangles = occluder.triangles();
-        let positions: Vec<[f32; 3]> = triangles
-            .iter()
-            .flat_map(|t| t.iter().map(|p| p.as_vec3().to_array()))
-            .collect();
-        let mesh = Mesh::new(
-            PrimitiveTopology::TriangleList,
-            RenderAssetUsages::default(),
-        )
-        .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
-        .with_computed_flat_normals();
+    for occluder in &installation.occluders {
         commands.spawn((
             Name::new("occluder"),
-            Mesh3d(meshes.add(mesh)),
+            Mesh3d(meshes.add(occluder_mesh(occluder))),
             MeshMaterial3d(grey.clone()),
             Transform::IDENTITY,
             OccluderMesh,
@@ -209,6 +171,55 @@ pub fn rebuild_meshes(
     built.simulator = Some(simulator.clone());
     built.compare = compare;
     built.projector = projector;
+}
+
+/// A grid mesh over one surface, [`SUBDIVISION`] vertices per patch edge, coloured black
+/// until [`recolour_meshes`] fills it.
+fn surface_mesh(grid: &SurfaceGrid) -> Mesh {
+    let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
+    let mut positions = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
+    let mut normals = Vec::with_capacity(positions.capacity());
+    for j in 0..=nv {
+        for i in 0..=nu {
+            let p = grid
+                .surface
+                .point(f64::from(i) / f64::from(nu), f64::from(j) / f64::from(nv));
+            positions.push(p.position.as_vec3().to_array());
+            normals.push(p.normal.as_vec3().to_array());
+        }
+    }
+    let mut indices = Vec::with_capacity((6 * nu * nv) as usize);
+    for j in 0..nv {
+        for i in 0..nu {
+            let a = j * (nu + 1) + i;
+            let (b, c, d) = (a + 1, a + nu + 2, a + nu + 1);
+            indices.extend_from_slice(&[a, b, c, a, c, d]);
+        }
+    }
+    let colours = vec![[0.0f32, 0.0, 0.0, 1.0]; positions.len()];
+    Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+    .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
+    .with_inserted_attribute(Mesh::ATTRIBUTE_COLOR, colours)
+    .with_inserted_indices(Indices::U32(indices))
+}
+
+/// An occluder as a flat-shaded triangle mesh.
+fn occluder_mesh(occluder: &Occluder) -> Mesh {
+    let positions: Vec<[f32; 3]> = occluder
+        .triangles()
+        .iter()
+        .flat_map(|t| t.iter().map(|p| p.as_vec3().to_array()))
+        .collect();
+    Mesh::new(
+        PrimitiveTopology::TriangleList,
+        RenderAssetUsages::default(),
+    )
+    .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
+    .with_computed_flat_normals()
 }
 
 /// The display fields (0–255) of a quantity: the main one and, for the difference, the

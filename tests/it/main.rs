@@ -1,6 +1,7 @@
 //! Integration tests: one binary (each test binary links the whole crate), one module per
 //! area.
 
+mod bad_input;
 mod cli;
 mod export;
 mod hardware;

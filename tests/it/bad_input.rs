@@ -1,0 +1,512 @@
+//! Bad input as a hostile user gives it: every case gets a clear, specific refusal before
+//! any work starts, nothing half-written, no panic, no hang, no user file lost.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use interreflect::output::OutputDir;
+
+use crate::{corner_text, scene_file, small_corner_text};
+
+const BINARY: &str = env!("CARGO_BIN_EXE_interreflect");
+
+fn target() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png")
+}
+
+/// Runs the program with `args` (and `DISPLAY` removed unless `display` is given); returns
+/// the output and the time it took.
+fn run(args: &[&str]) -> (Output, Duration) {
+    let start = Instant::now();
+    let output = Command::new(BINARY)
+        .args(args)
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .expect("run interreflect");
+    (output, start.elapsed())
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+/// Asserts a refusal: a failing exit, no panic, each of `needles` in the message.
+fn refused(output: &Output, needles: &[&str]) -> String {
+    let message = stderr(output);
+    assert!(!output.status.success(), "expected a refusal, got success");
+    assert!(!message.contains("panicked"), "a panic: {message}");
+    for needle in needles {
+        assert!(message.contains(needle), "`{needle}` not in: {message}");
+    }
+    message
+}
+
+/// `simulate` of the small corner into `out` with extra `args`.
+fn simulate(scene: &Path, out: &Path, args: &[&str]) -> (Output, Duration) {
+    let mut all = vec![
+        "simulate",
+        scene.to_str().unwrap(),
+        "--target",
+        target().to_str().unwrap(),
+    ]
+    .into_iter()
+    .map(String::from)
+    .collect::<Vec<_>>();
+    all.extend(["--out".into(), out.to_str().unwrap().into()]);
+    all.extend(args.iter().map(|s| s.to_string()));
+    let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+    run(&refs)
+}
+
+/// A corner scene's `text` with a second, small projector called `name` beside the first.
+fn with_second_projector(text: &str, name: &str) -> String {
+    let projector = format!(
+        "        Projector(\n            name: \"{name}\",\n            position: (0.0, 0.06, 0.45),\n            look_at: (0.0, 0.05, 0.0),\n            fov_y_deg: 16.0,\n            resolution: (64, 48),\n            power: 1.0,\n        ),\n    ],\n    viewer:"
+    );
+    let changed = text.replace("    ],\n    viewer:", &projector);
+    assert_ne!(changed, text, "the scene has a projector list to extend");
+    changed
+}
+
+/// The visible (not hidden) files of a directory.
+fn visible_files(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| !n.starts_with('.'))
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+#[test]
+fn non_finite_or_negative_method_settings_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    for (args, field) in [
+        (["--phi", "NaN"], "--phi"),
+        (["--phi", "inf"], "--phi"),
+        (["--phi=-1", ""], "--phi"),
+        (["--epsilon", "NaN"], "--epsilon"),
+        (["--relative-tolerance", "NaN"], "--relative-tolerance"),
+    ] {
+        let args: Vec<&str> = args.into_iter().filter(|a| !a.is_empty()).collect();
+        let (output, took) = simulate(&scene, &out, &args);
+        refused(&output, &[field]);
+        assert!(took < Duration::from_secs(10), "{args:?} took {took:?}");
+        assert!(!out.exists(), "nothing written for {args:?}");
+    }
+    // The viewer refuses them the same way, before it looks for a display.
+    let (output, _) = run(&["view", scene.to_str().unwrap(), "--phi", "NaN"]);
+    refused(&output, &["--phi"]);
+}
+
+#[test]
+fn a_nan_setting_given_to_the_app_is_an_error_not_a_hang() {
+    use interreflect::model::optimisation::{Method, MethodKind};
+    use interreflect::scene;
+    use interreflect::sim::headless;
+    let file = scene::parse(&small_corner_text(), "small").unwrap();
+    let Method::Proposed(mut options) = Method::defaults(MethodKind::Proposed) else {
+        unreachable!()
+    };
+    options.phi = f64::NAN;
+    let start = Instant::now();
+    let error = match headless::simulate(
+        file,
+        "small",
+        interreflect::simulate::load_target(&target()).unwrap(),
+        Method::Proposed(options),
+    ) {
+        Ok(_) => panic!("a NaN step was accepted"),
+        Err(error) => error.to_string(),
+    };
+    assert!(error.contains("phi") && error.contains("NaN"), "{error}");
+    assert!(start.elapsed() < Duration::from_secs(60));
+}
+
+#[test]
+fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
+    let dir = tempfile::tempdir().unwrap();
+    for (text, needles) in [
+        // 163,200 LEDs: the LED fit alone would need hundreds of GB.
+        (
+            corner_text().replacen(
+                "Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
+                "Honeycomb(pitch: 0.0002, columns: 340, rows: 480)",
+                1,
+            ),
+            vec!["leds[0].layout", "LED fit for 163260 LEDs", "GiB"],
+        ),
+        // A 10^10-pixel viewer.
+        (
+            corner_text().replace("resolution: (396, 400)", "resolution: (100000, 100000)"),
+            vec!["viewer.resolution", "100000 x 100000", "GiB"],
+        ),
+        // 65536 x 65536 LEDs: counted without overflow (not "120 UV LEDs").
+        (
+            corner_text().replacen("columns: 6, rows: 10", "columns: 65536, rows: 65536", 1),
+            vec!["leds[0].layout", "4294967356 LEDs", "GiB"],
+        ),
+    ] {
+        let path = scene_file(&dir, "huge.ron", &text);
+        let (output, took) = run(&["check", path.to_str().unwrap()]);
+        refused(&output, &needles);
+        assert!(took < Duration::from_secs(20), "{took:?}");
+    }
+}
+
+#[test]
+fn a_bench_scale_that_overflows_the_patch_count_is_refused() {
+    let (output, _) = run(&["bench", "--scale", "1073741825"]);
+    refused(&output, &["--scale 1073741825", "columns"]);
+}
+
+#[test]
+fn a_leds_csv_with_more_leds_than_a_frame_carries_is_refused_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("leds.csv");
+    let mut text = String::from("index,screen,x,y,z,value\n");
+    for i in 0..70_000 {
+        text += &format!("{i},corner/left,0,0,0,0.5\n");
+    }
+    std::fs::write(&path, text).unwrap();
+    let (output, _) = run(&[
+        "hardware",
+        "send",
+        "--dry-run",
+        "--leds",
+        path.to_str().unwrap(),
+    ]);
+    refused(&output, &["leds.csv:65537", "at most 65535"]);
+}
+
+#[test]
+fn a_viewer_that_sees_no_patch_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = corner_text().replace(
+        "position: (0.0, 0.05, 0.5),\n        look_at: (0.0, 0.05, 0.0)",
+        "position: (0.0, 0.05, 0.5),\n        look_at: (0.0, 0.05, 1.0)",
+    );
+    assert_ne!(text, corner_text());
+    let path = scene_file(&dir, "away.ron", &text);
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(&output, &["away.ron", "viewer", "sees no patch"]);
+}
+
+#[test]
+fn a_killed_run_never_leaves_a_file_that_looks_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    for delay in [100, 300, 600, 900, 1400] {
+        let out = dir.path().join(format!("out-{delay}"));
+        let mut child = Command::new(BINARY)
+            .args(["simulate", scene.to_str().unwrap(), "--target"])
+            .arg(target())
+            .arg("--out")
+            .arg(&out)
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay));
+        let _ = child.kill();
+        let finished = child.wait().unwrap().success();
+        let files = visible_files(&out);
+        // Every file is whole (moved into place complete), and the report, moved last,
+        // appears only beside all the others.
+        for file in &files {
+            let size = out.join(file).metadata().unwrap().len();
+            assert!(size > 0, "{file} is empty after a kill at {delay} ms");
+        }
+        if finished || files.contains(&"report.json".to_string()) {
+            assert!(files.len() >= 14, "{files:?}");
+            let report = std::fs::read_to_string(out.join("report.json")).unwrap();
+            serde_json::from_str::<serde_json::Value>(&report).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_failing_write_names_the_file_and_leaves_the_directory_as_it_was() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let first = OutputDir::create(&out, &["a.csv", "report.json"], &[]).unwrap();
+    for name in ["a.csv", "report.json"] {
+        first
+            .write(name, |p| Ok(std::fs::write(p, "first")?))
+            .unwrap();
+    }
+    first.commit().unwrap();
+    let second = OutputDir::create(&out, &["a.csv", "report.json"], &[]).unwrap();
+    second
+        .write("a.csv", |p| Ok(std::fs::write(p, "second")?))
+        .unwrap();
+    let error = second
+        .write("report.json", |_| {
+            Err(std::io::Error::from_raw_os_error(28).into()) // ENOSPC
+        })
+        .unwrap_err();
+    let message = format!("{error:#}");
+    assert!(
+        message.contains(&out.join("report.json").display().to_string()),
+        "{message}"
+    );
+    assert!(message.contains("No space left on device"), "{message}");
+    drop(second);
+    for name in ["a.csv", "report.json"] {
+        assert_eq!(std::fs::read_to_string(out.join(name)).unwrap(), "first");
+    }
+    assert_eq!(visible_files(&out), ["a.csv", "report.json"]);
+}
+
+#[test]
+fn a_run_that_fails_after_starting_leaves_the_earlier_results_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let (output, _) = simulate(&scene, &out, &["--method", "projection"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let report = std::fs::read_to_string(out.join("report.json")).unwrap();
+    // A solver that cannot reach its tolerance fails after the work started.
+    let failing = scene_file(
+        &dir,
+        "failing.ron",
+        &small_corner_text().replace(
+            "    leds: [",
+            "    solver: Solver(tolerance: 1e-15, max_iterations: 1),\n    leds: [",
+        ),
+    );
+    let (output, _) = simulate(&failing, &out, &["--method", "proposed"]);
+    refused(&output, &["did not converge"]);
+    assert_eq!(
+        std::fs::read_to_string(out.join("report.json")).unwrap(),
+        report
+    );
+    let hidden: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("staging"))
+        .collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
+}
+
+#[test]
+fn files_of_an_earlier_run_do_not_stay_beside_new_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let two = with_second_projector(&small_corner_text(), "front2");
+    let two = scene_file(&dir, "two.ron", &two);
+    let one = scene_file(&dir, "one.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let (output, _) = simulate(&two, &out, &["--method", "direct"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(out.join("projector-front2.png").exists());
+    let (output, _) = simulate(&one, &out, &["--method", "direct"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(!out.join("projector-front2.png").exists());
+    assert!(out.join("projector.png").exists());
+}
+
+#[test]
+fn a_second_run_into_the_same_directory_is_refused_while_the_first_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let _first = OutputDir::create(&out, &["report.json"], &[]).unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let (output, took) = simulate(&scene, &out, &["--method", "direct"]);
+    refused(&output, &["being written by another interreflect run"]);
+    assert!(took < Duration::from_secs(10));
+}
+
+#[test]
+fn inputs_are_never_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("d");
+    std::fs::create_dir(&out).unwrap();
+    let image = out.join("target.png");
+    std::fs::copy(target(), &image).unwrap();
+    let before = std::fs::read(&image).unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let (output, _) = run(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "--target",
+        image.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    refused(&output, &["target.png", "input"]);
+    assert_eq!(std::fs::read(&image).unwrap(), before);
+
+    let saved_as_report = out.join("report.json");
+    std::fs::write(&saved_as_report, small_corner_text()).unwrap();
+    let (output, _) = run(&[
+        "simulate",
+        saved_as_report.to_str().unwrap(),
+        "--target",
+        target().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    refused(&output, &["report.json", "input"]);
+    assert_eq!(
+        std::fs::read_to_string(&saved_as_report).unwrap(),
+        small_corner_text()
+    );
+}
+
+#[test]
+fn names_that_become_file_names_must_be_unique_and_safe() {
+    let dir = tempfile::tempdir().unwrap();
+    let second = |name: &str| with_second_projector(&corner_text(), name);
+    for (name, needle) in [
+        ("front", "used twice"),
+        ("../escape", "start with '.'"),
+        ("a/b", "not '/'"),
+        ("..", "start with '.'"),
+        ("", "empty"),
+    ] {
+        let path = scene_file(&dir, "names.ron", &second(name));
+        let (output, _) = run(&["check", path.to_str().unwrap()]);
+        refused(&output, &["projectors[1].name", needle]);
+    }
+}
+
+#[test]
+fn the_viewer_without_a_display_says_so_in_one_line() {
+    let (output, took) = run(&["view"]);
+    let message = refused(&output, &["no display found", "xvfb-run"]);
+    assert_eq!(message.trim().lines().count(), 1, "{message}");
+    assert!(took < Duration::from_secs(30));
+}
+
+#[test]
+fn screenshot_paths_that_cannot_be_written_are_refused_before_the_window_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = dir.path().join("shot.txt");
+    let missing = dir.path().join("no/such/folder/shot.png");
+    for (path, needle) in [
+        (dir.path().to_path_buf(), "is a directory"),
+        (text, ".png"),
+        (missing, "does not exist"),
+    ] {
+        let (output, took) = run(&["view", "--screenshot", path.to_str().unwrap()]);
+        refused(&output, &["--screenshot", needle]);
+        assert!(took < Duration::from_secs(30));
+    }
+}
+
+#[test]
+fn hardware_run_without_a_port_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("hw");
+    let (output, took) = run(&[
+        "hardware",
+        "run",
+        scene.to_str().unwrap(),
+        "--target",
+        target().to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    refused(&output, &["--port is required"]);
+    assert!(!out.exists(), "nothing written");
+    assert!(took < Duration::from_secs(10));
+}
+
+#[test]
+fn an_out_that_is_a_file_is_refused_before_the_computation() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let file = dir.path().join("taken");
+    std::fs::write(&file, "mine").unwrap();
+    let (output, took) = simulate(&scene, &file, &[]);
+    refused(&output, &["taken", "not a directory"]);
+    assert!(took < Duration::from_secs(10));
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+}
+
+/// A PNG that claims `width` x `height` pixels: signature, IHDR, a token IDAT, IEND.
+fn png_header(width: u32, height: u32) -> Vec<u8> {
+    fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+        let mut out = (data.len() as u32).to_be_bytes().to_vec();
+        out.extend_from_slice(kind);
+        out.extend_from_slice(data);
+        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        let mut digest = crc.digest();
+        digest.update(kind);
+        digest.update(data);
+        out.extend_from_slice(&digest.finalize().to_be_bytes());
+        out
+    }
+    let mut png = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    let mut ihdr = width.to_be_bytes().to_vec();
+    ihdr.extend_from_slice(&height.to_be_bytes());
+    ihdr.extend_from_slice(&[8, 0, 0, 0, 0]); // 8-bit grey
+    png.extend(chunk(b"IHDR", &ihdr));
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    png
+}
+
+#[test]
+fn a_huge_target_is_called_too_large_with_its_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.png");
+    std::fs::write(&path, png_header(20_000, 20_000)).unwrap();
+    let message = format!(
+        "{:#}",
+        interreflect::simulate::load_target(&path).unwrap_err()
+    );
+    assert!(
+        message.contains("huge.png")
+            && message.contains("too large")
+            && message.contains("20000 x 20000"),
+        "{message}"
+    );
+}
+
+#[test]
+fn a_zero_timeout_is_refused() {
+    let (output, _) = run(&[
+        "hardware",
+        "send",
+        "--port",
+        "/dev/null",
+        "--leds",
+        "leds.csv",
+        "--timeout-ms",
+        "0",
+    ]);
+    refused(&output, &["--timeout-ms"]);
+}
+
+#[test]
+fn an_os_error_is_printed_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let leds = dir.path().join("leds.csv");
+    std::fs::write(&leds, "index,screen,x,y,z,value\n0,corner/left,0,0,0,0.5\n").unwrap();
+    let (output, _) = run(&[
+        "hardware",
+        "send",
+        "--port",
+        "/dev/null",
+        "--leds",
+        leds.to_str().unwrap(),
+    ]);
+    let message = refused(&output, &["/dev/null"]);
+    // Every sentence of the cause appears once, not once per level of the error chain.
+    let cause = message.rsplit(": ").next().unwrap().trim().to_string();
+    assert!(!cause.is_empty());
+    assert_eq!(message.matches(&cause).count(), 1, "{message}");
+}
