@@ -134,7 +134,8 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         }));
         iterations = outcome.expect("ran")?.1.iterations[1];
     }
-    let simulator = Simulator::new(transport);
+    // The paper's protocol, so that the figures compare with earlier runs.
+    let simulator = Simulator::new(transport).with_sampling(crate::simulate::TargetSampling::Point);
     let target = reproduce::embedded_target("camera")?;
     let method = Method::defaults(MethodKind::Proposed);
     let mut run_times = Vec::new();

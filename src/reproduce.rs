@@ -17,7 +17,7 @@ use crate::output::OutputDir;
 use crate::pipeline::SceneTransport;
 use crate::scene;
 use crate::simulate::images::to_rgb_image;
-use crate::simulate::{self, Simulation, Simulator, TargetImage};
+use crate::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
 
 /// The study's screens: name, scene text, and the paper's averaged MSE (direct,
 /// projection only, proposed) where it reports one.
@@ -76,8 +76,14 @@ pub struct RunRecord {
     pub method: String,
     /// Per-patch MSE (0–255).
     pub mse: f64,
-    /// SSIM of the perceived image.
+    /// SSIM of the patch solution's image against the patch-level target's.
     pub ssim: f64,
+    /// MSE of the delivered perceived image against the original target (viewer pixels).
+    pub image_mse: f64,
+    /// SSIM of the same two images.
+    pub image_ssim: f64,
+    /// Per-patch MSE of the light the projector image delivers.
+    pub delivered_mse: f64,
     /// Iterations.
     pub iterations: usize,
     /// MSE per iteration.
@@ -97,6 +103,9 @@ impl RunRecord {
             method: s.method.name().to_string(),
             mse: s.mse,
             ssim: simulation.ssim,
+            image_mse: simulation.image_mse,
+            image_ssim: simulation.image_ssim,
+            delivered_mse: simulation.delivered_mse,
             iterations: s.iterations,
             mse_history: s.mse_history.clone(),
             total_ms: s.timings_ms.total,
@@ -114,6 +123,12 @@ pub struct ScreenSummary {
     pub mse: [f64; 3],
     /// Averaged SSIM per method.
     pub ssim: [f64; 3],
+    /// Averaged image-level MSE per method (delivered light against the original target).
+    pub image_mse: [f64; 3],
+    /// Averaged image-level SSIM per method.
+    pub image_ssim: [f64; 3],
+    /// Averaged per-patch MSE of the delivered light per method.
+    pub delivered_mse: [f64; 3],
     /// `mse[2] / mse[1]`.
     pub ratio: f64,
     /// With `--with-joint`: averaged MSE of the `joint` method.
@@ -179,7 +194,9 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
     for (screen, text, paper) in SCREENS {
         bar.set_message(format!("{screen}: form factors"));
         let installation = scene::parse(text, screen)?.build(screen)?;
-        let simulator = Simulator::new(SceneTransport::new(installation, &Progress::new())?);
+        // The paper's protocol: the target sampled at the patch centres.
+        let simulator = Simulator::new(SceneTransport::new(installation, &Progress::new())?)
+            .with_sampling(TargetSampling::Point);
         let mut simulations: Vec<Vec<Simulation>> = Vec::new();
         let mut joint_mse = Vec::new();
         for image in &images {
@@ -231,6 +248,9 @@ fn summarise(
     };
     let mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.solution.mse, m));
     let ssim: [f64; 3] = std::array::from_fn(|m| average(&|s| s.ssim, m));
+    let image_mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.image_mse, m));
+    let image_ssim: [f64; 3] = std::array::from_fn(|m| average(&|s| s.image_ssim, m));
+    let delivered_mse: [f64; 3] = std::array::from_fn(|m| average(&|s| s.delivered_mse, m));
     let mut iteration_ms: Vec<f64> = simulations
         .iter()
         .flat_map(|row| {
@@ -248,6 +268,9 @@ fn summarise(
         screen: screen.to_string(),
         mse,
         ssim,
+        image_mse,
+        image_ssim,
+        delivered_mse,
         ratio: mse[2] / mse[1],
         joint_mse: (!joint_mse.is_empty())
             .then(|| joint_mse.iter().sum::<f64>() / joint_mse.len() as f64),
@@ -300,6 +323,27 @@ pub fn table(study: &Study) -> String {
         text,
         "(averaged per-patch MSE on the 0-255 scale over six images; SSIM averaged likewise)"
     );
+    let _ = writeln!(
+        text,
+        "\nWhat the projector images deliver, at the viewer's resolution:\n{:<14} {:>27} | {:>20} | {:>27}",
+        "screen", "image MSE d / p / x", "image SSIM d/p/x", "delivered patch MSE d/p/x"
+    );
+    for s in &study.summary {
+        let _ = writeln!(
+            text,
+            "{:<14} {:>8.1} {:>8.1} {:>8.1} | {:>6.3} {:>6.3} {:>6.3} | {:>8.1} {:>8.1} {:>8.1}",
+            s.screen,
+            s.image_mse[0],
+            s.image_mse[1],
+            s.image_mse[2],
+            s.image_ssim[0],
+            s.image_ssim[1],
+            s.image_ssim[2],
+            s.delivered_mse[0],
+            s.delivered_mse[1],
+            s.delivered_mse[2]
+        );
+    }
     for s in &study.summary {
         if let Some(joint) = s.joint_mse {
             let _ = writeln!(

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use interreflect::hardware::projector_output::Placement;
 use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
+use interreflect::simulate::TargetSampling;
 use interreflect::view::CameraMode;
 
 #[derive(Parser)]
@@ -59,6 +60,10 @@ pub enum Command {
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
+        /// How the target is mapped onto the patches: the mean over each patch (area) or
+        /// the patch centre's pixel (point, the paper's protocol).
+        #[arg(long, value_enum, default_value_t = TargetSampling::Area)]
+        target_sampling: TargetSampling,
         #[command(flatten)]
         proposed: ProposedArgs,
     },

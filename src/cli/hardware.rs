@@ -11,6 +11,7 @@ use super::view::{check_display, open_viewer};
 use interreflect::hardware::projector_output::Placement;
 use interreflect::hardware::{self, link, protocol};
 use interreflect::model::optimisation::{Method, MethodKind};
+use interreflect::simulate::TargetSampling;
 use interreflect::view::{CameraMode, ViewOptions};
 
 /// Runs a hardware command.
@@ -83,7 +84,7 @@ fn drive(
         prepared.target.clone(),
     );
     let method = Method::defaults(MethodKind::Proposed);
-    let (_, simulation, _) = prepared.run(method)?;
+    let (_, simulation, _) = prepared.run(method, TargetSampling::default())?;
     send_frame(&simulation.solution.led_values, port, timeout_ms)?;
     println!(
         "MSE {:.2}; projector image in {}",

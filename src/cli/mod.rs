@@ -9,6 +9,7 @@ mod view;
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use interreflect::model::optimisation::Method;
@@ -16,7 +17,7 @@ use interreflect::model::progress::Progress;
 use interreflect::output::OutputDir;
 use interreflect::pipeline::{self, SceneTransport};
 use interreflect::scene::{self, Installation, SceneFile};
-use interreflect::simulate::{self, Simulation, Simulator, TargetImage};
+use interreflect::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
 use interreflect::{bench, export, reproduce};
 
 pub use args::Cli;
@@ -42,8 +43,15 @@ pub fn run(cli: Cli) -> Result<()> {
             target,
             method,
             out,
+            target_sampling,
             proposed,
-        } => simulate_to(&scene, &target, proposed.method(method), &out),
+        } => simulate_to(
+            &scene,
+            &target,
+            proposed.method(method),
+            target_sampling,
+            &out,
+        ),
         Command::Reproduce { out, with_joint } => reproduce_study(&out, with_joint),
         Command::Hardware { command } => hardware::run(command),
         Command::Bench {
@@ -94,6 +102,9 @@ fn export_scene(scene: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A finished simulation: the lit scene, the solution, and the files written.
+type Finished = (Arc<Simulator>, Arc<Simulation>, Vec<PathBuf>);
+
 /// A simulation checked and ready to run: the target read, the scene validated, the
 /// output directory locked.
 struct SimulationRun {
@@ -122,29 +133,35 @@ impl SimulationRun {
         })
     }
 
-    /// Runs `method` through the simulation plugin and writes the outputs.
-    fn run(
-        self,
-        method: Method,
-    ) -> Result<(
-        std::sync::Arc<Simulator>,
-        std::sync::Arc<Simulation>,
-        Vec<PathBuf>,
-    )> {
-        let (simulator, simulation) =
-            interreflect::sim::headless::simulate(self.file, &self.origin, self.target, method)?;
+    /// Runs `method` through the simulation plugin, targets mapped as `sampling` says, and
+    /// writes the outputs.
+    fn run(self, method: Method, sampling: TargetSampling) -> Result<Finished> {
+        let (simulator, simulation) = interreflect::sim::headless::simulate_sampled(
+            self.file,
+            &self.origin,
+            self.target,
+            method,
+            sampling,
+        )?;
         simulate::write_outputs(&simulator, &simulation, &self.output)?;
         let written = self.output.commit()?;
         Ok((simulator, simulation, written))
     }
 }
 
-fn simulate_to(scene: &Path, target: &Path, method: Method, out: &Path) -> Result<()> {
+fn simulate_to(
+    scene: &Path,
+    target: &Path,
+    method: Method,
+    sampling: TargetSampling,
+    out: &Path,
+) -> Result<()> {
     method.validate()?;
-    let (simulator, simulation, _) = SimulationRun::prepare(scene, target, out)?.run(method)?;
+    let (simulator, simulation, _) =
+        SimulationRun::prepare(scene, target, out)?.run(method, sampling)?;
     let s = &simulation.solution;
     println!(
-        "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; wrote {}",
+        "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; image MSE {:.1}, image SSIM {:.3}, delivered MSE {:.2}; wrote {}",
         simulator.transport.installation.name,
         s.method,
         simulation.target_name,
@@ -153,6 +170,9 @@ fn simulate_to(scene: &Path, target: &Path, method: Method, out: &Path) -> Resul
         s.iterations,
         s.best_iteration,
         s.timings_ms.total,
+        simulation.image_mse,
+        simulation.image_ssim,
+        simulation.delivered_mse,
         out.display()
     );
     Ok(())

@@ -1,8 +1,8 @@
 //! The projector output: a second window (borderless, full screen on a chosen monitor, or
-//! windowed at the projector's resolution) showing the image to send to the projector —
-//! the screens coloured by the projector input, rendered from the projector's pose with its
-//! field of view, so that it lands on the physical screen. Test patterns (white, black, a
-//! grid) replace it for alignment.
+//! windowed at the projector's resolution) showing exactly the image composed for the
+//! projector (`projector.png`, pixel for pixel: a quad filling the frustum with the image
+//! as its nearest-sampled texture). Test patterns (white, black, a grid) replace it for
+//! alignment.
 
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::RenderTarget;
@@ -12,8 +12,12 @@ use bevy::prelude::*;
 use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat};
 use bevy::window::{MonitorSelection, WindowMode, WindowRef, WindowResolution};
 
+use bevy::image::ImageSampler;
+use std::sync::Arc;
+
 use crate::scene::ProjectorDef;
-use crate::sim::Projector;
+use crate::sim::{Projector, SimResults};
+use crate::simulate::Simulation;
 
 /// Render layer of the meshes and the pattern the projector window shows.
 pub const PROJECTOR_LAYER: usize = 4;
@@ -73,6 +77,8 @@ pub struct ProjectorOutput {
     camera: Option<Entity>,
     quad: Option<Entity>,
     images: Option<[Handle<StandardMaterial>; 3]>,
+    /// The projector image's material, and the solution it shows.
+    image: Option<(Handle<StandardMaterial>, Arc<Simulation>)>,
 }
 
 impl ProjectorOutput {
@@ -85,6 +91,7 @@ impl ProjectorOutput {
             camera: None,
             quad: None,
             images: None,
+            image: None,
         }
     }
 }
@@ -96,7 +103,7 @@ impl Plugin for ProjectorOutputPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(
             Update,
-            (open_window, follow_projector, show_pattern).chain(),
+            (open_window, follow_projector, update_image, show_pattern).chain(),
         );
     }
 }
@@ -252,6 +259,55 @@ fn follow_projector(
     }
 }
 
+/// Puts the newest solution's image for the first projector on the quad's material.
+fn update_image(
+    output: Option<ResMut<ProjectorOutput>>,
+    results: Res<SimResults>,
+    mut images: ResMut<Assets<Image>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+) {
+    let (Some(mut output), Some(simulation)) = (output, &results.simulation) else {
+        return;
+    };
+    if output
+        .image
+        .as_ref()
+        .is_some_and(|(_, shown)| Arc::ptr_eq(shown, simulation))
+    {
+        return;
+    }
+    let Some(composed) = simulation.delivery.images.first() else {
+        return;
+    };
+    let (w, h) = composed.resolution;
+    let data: Vec<u8> = composed
+        .pixels
+        .iter()
+        .flat_map(|&[r, g, b]| [r, g, b, 255])
+        .collect();
+    let mut image = Image::new(
+        Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        TextureDimension::D2,
+        data,
+        TextureFormat::Rgba8UnormSrgb,
+        RenderAssetUsages::default(),
+    );
+    // Pixel for pixel: no filtering between the projector's pixels.
+    image.sampler = ImageSampler::nearest();
+    let material = materials.add(StandardMaterial {
+        base_color: Color::WHITE,
+        base_color_texture: Some(images.add(image)),
+        unlit: true,
+        cull_mode: None,
+        ..default()
+    });
+    output.image = Some((material, simulation.clone()));
+}
+
 fn show_pattern(
     output: Option<Res<ProjectorOutput>>,
     projectors: Query<&Projector>,
@@ -271,7 +327,7 @@ fn show_pattern(
     let Ok((mut visibility, mut transform, mut material)) = quads.get_mut(quad) else {
         return;
     };
-    let wanted = if output.pattern == Pattern::Image {
+    let wanted = if output.pattern == Pattern::Image && output.image.is_none() {
         Visibility::Hidden
     } else {
         Visibility::Visible
@@ -287,10 +343,11 @@ fn show_pattern(
     if *transform != placed {
         *transform = placed;
     }
-    let handle = match output.pattern {
-        Pattern::White | Pattern::Image => &materials[0],
-        Pattern::Black => &materials[1],
-        Pattern::Grid => &materials[2],
+    let handle = match (output.pattern, &output.image) {
+        (Pattern::Image, Some((image, _))) => image,
+        (Pattern::White | Pattern::Image, _) => &materials[0],
+        (Pattern::Black, _) => &materials[1],
+        (Pattern::Grid, _) => &materials[2],
     };
     if material.0 != *handle {
         material.0 = handle.clone();

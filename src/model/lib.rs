@@ -12,7 +12,9 @@
 //!    photochromic coating;
 //! 4. [`optimisation`]: the compensation methods (`direct`, `projection`,
 //!    `projection-qp`, `proposed`, `joint`) and the LED fit;
-//! 5. [`imaging`]: cameras, rendering per-patch fields into images, MSE and SSIM.
+//! 5. [`imaging`]: cameras, rendering per-patch fields into images, MSE and SSIM;
+//! 6. [`delivery`]: the projector images at their own resolution, the light they deliver,
+//!    and that light at any point of the screens.
 //!
 //! Each layer uses only those above it. Units: metres, square metres; radiosity and
 //! emission share the projector's unit of irradiance times reflectance. Per-patch colour
@@ -23,6 +25,7 @@
 // an index reads better there than zipped iterators.
 #![allow(clippy::needless_range_loop)]
 
+pub mod delivery;
 pub mod devices;
 pub mod field;
 pub mod geometry;

@@ -11,11 +11,11 @@ use std::collections::HashSet;
 
 use super::memory::MemoryEstimate;
 use super::{
-    CaveFace, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef, ProjectionDef,
-    ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
+    CaveFace, IntensityDef, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef,
+    ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
 };
 use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
-use crate::model::devices::{PhcMaterial, ProjectorModel};
+use crate::model::devices::{Intensity, PhcMaterial, ProjectorModel};
 use crate::model::geometry::{CaveFaces, PatchTable, PlacedScreen, Pose, ScreenShape};
 use crate::model::imaging::{Camera, Projection};
 use crate::model::progress::{Cancelled, Progress};
@@ -476,6 +476,13 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
             format!("must be positive, got {}", def.power),
         ));
     }
+    check.within(
+        format!("{field}.uniformity"),
+        def.uniformity,
+        0.0,
+        1.0,
+        "a corner-to-centre brightness ratio in (0, 1]",
+    )?;
     Ok(ProjectorModel {
         name: def.name.clone(),
         position,
@@ -485,6 +492,11 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
         gamma: def.gamma,
         black_level: def.black_level,
         power: def.power,
+        intensity: match def.intensity {
+            IntensityDef::FlatField => Intensity::FlatField,
+            IntensityDef::Constant => Intensity::Constant,
+        },
+        uniformity: def.uniformity,
     })
 }
 

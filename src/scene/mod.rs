@@ -162,8 +162,27 @@ pub struct ProjectorDef {
     /// Fraction of full light at input 0.
     #[serde(default)]
     pub black_level: f64,
-    /// Radiant intensity at full white, W/sr.
+    /// Radiant intensity along the optical axis at full white, W/sr.
     pub power: f64,
+    /// How the intensity varies over the image: `FlatField` (flux even over the image, as
+    /// real projectors; the default) or `Constant` (the same in every direction, the
+    /// paper's model).
+    #[serde(default)]
+    pub intensity: IntensityDef,
+    /// Brightness at the image corners relative to the centre, in (0, 1], as data sheets
+    /// give it (1: no falloff).
+    #[serde(default = "default_uniformity")]
+    pub uniformity: f64,
+}
+
+/// How a projector's intensity varies over its image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum IntensityDef {
+    /// Flux spread evenly over the image plane (intensity grows as 1 / cos^3 off axis).
+    #[default]
+    FlatField,
+    /// The same intensity in every direction of the frustum.
+    Constant,
 }
 
 /// The viewer (audience) camera.
@@ -317,6 +336,9 @@ fn default_up() -> [f64; 3] {
 }
 fn default_gamma() -> f64 {
     2.2
+}
+fn default_uniformity() -> f64 {
+    1.0
 }
 fn default_peak() -> f64 {
     1.0

@@ -11,7 +11,7 @@ use crate::model::transport::FormFactors;
 use crate::scene::{
     LedArrayDef, MaterialDef, OccluderDef, ProjectorDef, SceneFile, ScreenDef, SolverDef, ViewerDef,
 };
-use crate::simulate::{Simulation, Simulator, TargetImage};
+use crate::simulate::{Simulation, Simulator, TargetImage, TargetSampling};
 
 /// Replace the scene with this file.
 #[derive(Message, Clone, Debug)]
@@ -127,6 +127,10 @@ impl Default for MethodChoice {
         Self(Method::defaults(MethodKind::Proposed))
     }
 }
+
+/// How targets are mapped onto the patches.
+#[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SamplingChoice(pub TargetSampling);
 
 /// Bumped to run the method again with nothing changed.
 #[derive(Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]

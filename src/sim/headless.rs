@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use super::{LoadScene, MethodChoice, SimPlugin, SimResults, SimStatus, Target};
 use crate::model::optimisation::Method;
 use crate::scene::SceneFile;
-use crate::simulate::{Simulation, Simulator, TargetImage};
+use crate::simulate::{Simulation, Simulator, TargetImage, TargetSampling};
 
 /// An app with `MinimalPlugins` and the [`SimPlugin`].
 pub fn app() -> App {
@@ -78,7 +78,19 @@ pub fn simulate(
     target: TargetImage,
     method: Method,
 ) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
+    simulate_sampled(scene, origin, target, method, TargetSampling::default())
+}
+
+/// [`simulate`] with targets mapped onto the patches as `sampling` says.
+pub fn simulate_sampled(
+    scene: SceneFile,
+    origin: &str,
+    target: TargetImage,
+    method: Method,
+    sampling: TargetSampling,
+) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
     let mut app = app();
+    app.insert_resource(super::SamplingChoice(sampling));
     load(&mut app, scene, origin, target, method);
     run_until_solved(&mut app, Duration::from_secs(3600))
 }

@@ -66,6 +66,7 @@ impl Plugin for SimPlugin {
             .init_resource::<SimResults>()
             .init_resource::<SimTasks>()
             .init_resource::<MethodChoice>()
+            .init_resource::<SamplingChoice>()
             .init_resource::<SceneFileWatch>()
             .init_resource::<Rerun>()
             .init_resource::<CompareMethods>()

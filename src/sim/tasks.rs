@@ -7,7 +7,7 @@ use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use super::{CompareMethods, MethodChoice, Rerun, SimResults, SimStatus, Target};
+use super::{CompareMethods, MethodChoice, Rerun, SamplingChoice, SimResults, SimStatus, Target};
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
 use crate::model::transport::FormFactors;
@@ -38,6 +38,7 @@ struct SolveKey {
     target: String,
     target_pixels: usize,
     method: Method,
+    sampling: crate::simulate::TargetSampling,
     rerun: u64,
     compare: bool,
 }
@@ -159,6 +160,7 @@ pub(super) fn run_solve(
     mut status: ResMut<SimStatus>,
     mut results: ResMut<SimResults>,
     method: Res<MethodChoice>,
+    sampling: Res<SamplingChoice>,
     rerun: Res<Rerun>,
     compare: Res<CompareMethods>,
     targets: Query<&Target>,
@@ -180,6 +182,7 @@ pub(super) fn run_solve(
         target: target.image.name.clone(),
         target_pixels: target.image.pixels.len(),
         method: method.0,
+        sampling: sampling.0,
         rerun: rerun.0,
         compare: compare.0,
     };
@@ -215,13 +218,13 @@ pub(super) fn run_solve(
     let image = target.image.clone();
     let previous = results.simulator.clone();
     let scene = key.scene.clone();
-    let (chosen, with_comparison) = (key.method, key.compare);
+    let (chosen, with_comparison, sampling) = (key.method, key.compare, key.sampling);
     let (task, progress) = KeyedTask::spawn(key, move |progress| {
         let installation = scene.build(&scene.name)?;
         let previous = previous.as_deref();
         let transport =
             SceneTransport::reusing(installation, form_factors, previous.map(|s| &s.transport));
-        let simulator = Simulator::reusing(transport, previous);
+        let simulator = Simulator::reusing(transport, previous).with_sampling(sampling);
         let simulation = simulator.simulate(&image, &chosen, &progress)?;
         let mut comparison = Vec::new();
         if with_comparison {

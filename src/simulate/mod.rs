@@ -14,9 +14,15 @@ pub mod target;
 
 use anyhow::Result;
 
+use std::time::Instant;
+
 use crate::model::RgbField;
+use crate::model::delivery::{
+    self, DeliveredLight, Delivery, DeliveryInputs, LightScene, ProjectorFootprints,
+};
+use crate::model::devices::UvField;
 use crate::model::imaging::Camera;
-use crate::model::imaging::metrics::ssim_rgb;
+use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
 use crate::model::optimisation::{self, Method, Problem, Solution, median_positive};
 use crate::model::progress::Progress;
@@ -24,7 +30,7 @@ use crate::pipeline::SceneTransport;
 
 pub use images::{difference_image, pseudo_colour};
 pub use outputs::{planned_files, save, write_outputs};
-pub use target::{TargetImage, load_target, resample, target_radiosity};
+pub use target::{TargetImage, TargetSampling, load_target, resample, target_radiosity};
 
 /// The white scale: the scene's, or `r_max * median G` over lit patches.
 pub fn white_scale(transport: &SceneTransport, gain: &[f64]) -> f64 {
@@ -48,6 +54,10 @@ pub struct Simulator {
     pub viewer_hits: Vec<Option<Hit>>,
     /// What each pixel of each projector lights.
     pub projector_hits: Vec<Vec<Option<Hit>>>,
+    /// Where each projector pixel's light lands and how it divides among the patches.
+    pub footprints: Vec<ProjectorFootprints>,
+    /// How targets are mapped onto the patches.
+    pub sampling: TargetSampling,
 }
 
 impl Simulator {
@@ -63,33 +73,46 @@ impl Simulator {
         let installation = &transport.installation;
         let same_geometry =
             previous.filter(|p| p.transport.installation.screens == installation.screens);
-        let mut caster: Option<ScreenRaycaster> = None;
-        let mut cast = |camera: &Camera| {
-            caster
-                .get_or_insert_with(|| ScreenRaycaster::new(&installation.patches))
-                .hits(camera)
-        };
+        let caster = std::sync::OnceLock::new();
+        let caster = || caster.get_or_init(|| ScreenRaycaster::new(&installation.patches));
         let viewer_hits = match same_geometry {
             Some(p) if p.transport.installation.viewer == installation.viewer => {
                 p.viewer_hits.clone()
             }
-            _ => cast(&installation.viewer),
+            _ => caster().hits(&installation.viewer),
         };
-        let projector_hits = installation
-            .projectors
-            .iter()
-            .enumerate()
-            .map(|(i, projector)| {
-                let camera = Camera::of_projector(projector);
-                match same_geometry.and_then(|p| {
-                    let old = p.transport.installation.projectors.get(i)?;
-                    (Camera::of_projector(old) == camera).then(|| p.projector_hits[i].clone())
-                }) {
-                    Some(hits) => hits,
-                    None => cast(&camera),
-                }
-            })
-            .collect();
+        let mut projector_hits = Vec::new();
+        let mut footprints = Vec::new();
+        for (i, projector) in installation.projectors.iter().enumerate() {
+            let camera = Camera::of_projector(projector);
+            let same_camera = same_geometry.filter(|p| {
+                p.transport
+                    .installation
+                    .projectors
+                    .get(i)
+                    .is_some_and(|old| Camera::of_projector(old) == camera)
+            });
+            let hits = match same_camera {
+                Some(p) => p.projector_hits[i].clone(),
+                None => caster().hits(&camera),
+            };
+            // The footprints also carry the pixels' flux and the occluders' shadows.
+            let same_light = same_camera.filter(|p| {
+                p.transport.installation.projectors[i] == *projector
+                    && p.transport.installation.occluders == installation.occluders
+            });
+            footprints.push(match same_light {
+                Some(p) => p.footprints[i].clone(),
+                None => ProjectorFootprints::new(
+                    &installation.patches,
+                    caster(),
+                    projector,
+                    installation.occlusion.as_ref(),
+                    &hits,
+                ),
+            });
+            projector_hits.push(hits);
+        }
         let gain = transport.total_gain();
         let white = white_scale(&transport, &gain);
         Self {
@@ -98,7 +121,15 @@ impl Simulator {
             white,
             viewer_hits,
             projector_hits,
+            footprints,
+            sampling: TargetSampling::default(),
         }
+    }
+
+    /// The same simulator with targets mapped onto the patches as `sampling` says.
+    pub fn with_sampling(mut self, sampling: TargetSampling) -> Self {
+        self.sampling = sampling;
+        self
     }
 
     /// The viewer camera.
@@ -129,17 +160,35 @@ impl Simulator {
         let target_radiosity = target_radiosity(
             &self.transport.installation.patches,
             viewer,
+            &self.viewer_hits,
             &image,
             self.white,
+            self.sampling,
         );
-        self.simulate_radiosity(&target.name, target_radiosity, method, progress)
+        self.simulate_image(&target.name, target_radiosity, image, method, progress)
     }
 
-    /// Runs `method` for a given target radiosity `B~`.
+    /// Runs `method` for a given target radiosity `B~` (the viewer's image of it is the
+    /// sharp target: there is no detail finer than the patches).
     pub fn simulate_radiosity(
         &self,
         target_name: &str,
         target: RgbField,
+        method: &Method,
+        progress: &Progress,
+    ) -> Result<Simulation> {
+        let image = self.render_viewer(&target.scaled(255.0 / self.white));
+        self.simulate_image(target_name, target, image, method, progress)
+    }
+
+    /// Runs `method` for the patch-level target `target` and its sharp image `image`
+    /// (0–255, viewer resolution), then composes the projector images and measures what
+    /// they deliver.
+    fn simulate_image(
+        &self,
+        target_name: &str,
+        target: RgbField,
+        image: Vec<[f64; 3]>,
         method: &Method,
         progress: &Progress,
     ) -> Result<Simulation> {
@@ -156,18 +205,120 @@ impl Simulator {
         };
         let solution = optimisation::solve(&problem, method, progress)?;
         let scale = 255.0 / self.white;
-        let perceived = self.render_viewer(&solution.radiosity.scaled(scale));
-        let seen_target = self.render_viewer(&target.scaled(scale));
         let (w, h) = self.viewer().resolution;
-        let ssim = ssim_rgb(&perceived, &seen_target, w as usize, h as usize);
+        // The paper's SSIM: the patch solution and the target, both through the patches.
+        let ssim = ssim_rgb(
+            &self.render_viewer(&solution.radiosity.scaled(scale)),
+            &self.render_viewer(&target.scaled(scale)),
+            w as usize,
+            h as usize,
+        );
+        let started = Instant::now();
+        let uv = self.uv_field(&solution.led_values);
+        let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
+        let inputs = DeliveryInputs {
+            scene: self.light_scene(&uv),
+            solver: installation.solver,
+            gains: &self.transport.gains,
+            target: &target,
+            viewer: self.viewer(),
+            image: &sharp,
+        };
+        let delivery = delivery::deliver(
+            &inputs,
+            &solution.reflectance,
+            &solution.emission,
+            &solution.radiosity,
+        )?;
+        let light = DeliveredLight::new(inputs.scene, &delivery);
+        let seen: Vec<bool> = self.viewer_hits.iter().map(Option::is_some).collect();
+        let perceived: Vec<[f64; 3]> = light
+            .render(&self.viewer_hits)
+            .into_iter()
+            .map(|p| p.map_or([0.0; 3], |l| l.radiosity.map(|v| v * scale)))
+            .collect();
+        // The original target where the viewer sees a screen; black where it does not, as
+        // the perceived image is there.
+        let seen_target: Vec<[f64; 3]> = image
+            .iter()
+            .zip(&seen)
+            .map(|(t, &s)| if s { *t } else { [0.0; 3] })
+            .collect();
+        let image_mse = image_mse(&perceived, &seen_target, &seen);
+        let image_ssim = ssim_rgb(&perceived, &seen_target, w as usize, h as usize);
+        let delivered_mse = patch_mse(&delivery.radiosity, &target, self.white);
         Ok(Simulation {
             target_name: target_name.to_string(),
             target,
             solution,
+            uv,
+            delivery,
             perceived,
             seen_target,
             ssim,
+            image_mse,
+            image_ssim,
+            delivered_mse,
+            delivery_ms: started.elapsed().as_secs_f64() * 1e3,
         })
+    }
+
+    /// The LEDs' illuminance for drive values `values`, sampled finer than the patches
+    /// (up to 4 nodes per patch edge, fewer on large scenes).
+    pub fn uv_field(&self, values: &[f64]) -> UvField {
+        let installation = &self.transport.installation;
+        let n = installation.patches.len().max(1) as f64;
+        let oversampling = (200_000.0 / n).sqrt().clamp(1.0, 4.0) as u32;
+        UvField::new(
+            &installation.patches,
+            &installation.led_arrays,
+            values,
+            oversampling,
+        )
+    }
+
+    /// The scene's light for the LED illuminance `uv`.
+    pub fn light_scene<'a>(&'a self, uv: &'a UvField) -> LightScene<'a> {
+        let installation = &self.transport.installation;
+        LightScene {
+            patches: &installation.patches,
+            transport: self.transport.form_factors.as_ref(),
+            projectors: &installation.projectors,
+            footprints: &self.footprints,
+            material: &installation.material,
+            uv,
+            occlusion: installation.occlusion.as_ref(),
+        }
+    }
+
+    /// The light `simulation`'s projector images deliver, at any point.
+    pub fn delivered_light<'a>(&'a self, simulation: &'a Simulation) -> DeliveredLight<'a> {
+        DeliveredLight::new(self.light_scene(&simulation.uv), &simulation.delivery)
+    }
+}
+
+/// MSE on the 0–255 scale over the pixels that see a screen.
+fn image_mse(perceived: &[[f64; 3]], target: &[[f64; 3]], seen: &[bool]) -> f64 {
+    let (sum, count) = perceived
+        .iter()
+        .zip(target)
+        .zip(seen)
+        .filter(|(_, s)| **s)
+        .fold((0.0, 0usize), |(sum, count), ((p, t), _)| {
+            let e: f64 = (0..3).map(|c| (p[c] - t[c]).powi(2)).sum();
+            (sum + e, count + 3)
+        });
+    if count == 0 { 0.0 } else { sum / count as f64 }
+}
+
+impl std::fmt::Debug for Simulation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("target", &self.target_name)
+            .field("method", &self.solution.method)
+            .field("mse", &self.solution.mse)
+            .field("image_mse", &self.image_mse)
+            .finish_non_exhaustive()
     }
 }
 
@@ -178,12 +329,25 @@ pub struct Simulation {
     pub target_name: String,
     /// `B~` per patch.
     pub target: RgbField,
-    /// What the method produced.
+    /// What the method produced (the patch-level solution).
     pub solution: Solution,
-    /// The perceived image (0–255, viewer resolution).
+    /// The LEDs' illuminance of the solution, between patch centres.
+    pub uv: UvField,
+    /// The projector images and the light they deliver.
+    pub delivery: Delivery,
+    /// The perceived image of the delivered light (0–255, viewer resolution).
     pub perceived: Vec<[f64; 3]>,
-    /// The target as the viewer sees it (0–255, same size).
+    /// The original target at the viewer's resolution (0–255), black where the viewer
+    /// sees no screen.
     pub seen_target: Vec<[f64; 3]>,
-    /// SSIM of the two.
+    /// The paper's SSIM: patch solution against target, both interpolated over the patches.
     pub ssim: f64,
+    /// MSE of `perceived` against `seen_target` (0–255 scale, pixels that see a screen).
+    pub image_mse: f64,
+    /// SSIM of `perceived` against `seen_target`.
+    pub image_ssim: f64,
+    /// Per-patch MSE of the radiosity the projector images deliver.
+    pub delivered_mse: f64,
+    /// Milliseconds to compose the images and measure what they deliver.
+    pub delivery_ms: f64,
 }

@@ -14,7 +14,7 @@ use super::images::{difference_image, pseudo_colour, save_rgb};
 use super::{Simulation, Simulator};
 use crate::export::write_npy_f32;
 use crate::model::RgbField;
-use crate::model::imaging::render;
+use crate::model::delivery::ProjectorImage;
 use crate::model::optimisation::{MethodKind, Timings};
 use crate::model::transport::SolveReport;
 use crate::output::OutputDir;
@@ -31,12 +31,14 @@ const VIEWER_IMAGES: [&str; 6] = [
 ];
 
 /// The per-patch arrays, N x 3 float32.
-const ARRAYS: [&str; 5] = [
+const ARRAYS: [&str; 7] = [
     "radiosity.npy",
     "emission.npy",
     "target_radiosity.npy",
     "reflectance.npy",
     "projector_input.npy",
+    "delivered_emission.npy",
+    "delivered_radiosity.npy",
 ];
 
 /// The image file of projector `index` (the first is `projector.png`).
@@ -72,6 +74,10 @@ struct Report<'a> {
     method: MethodKind,
     mse: f64,
     ssim: f64,
+    image_mse: f64,
+    image_ssim: f64,
+    delivered_mse: f64,
+    delivery: DeliverySummary,
     iterations: usize,
     best_iteration: usize,
     mse_history: &'a [f64],
@@ -81,6 +87,15 @@ struct Report<'a> {
     patches: usize,
     leds: usize,
     projector_clipped_fraction: f64,
+}
+
+/// How the projector images were brought into agreement with the patch solution.
+#[derive(Serialize)]
+struct DeliverySummary {
+    passes: usize,
+    disagreement: f64,
+    converged: bool,
+    milliseconds: f64,
 }
 
 #[derive(Serialize)]
@@ -113,26 +128,29 @@ pub fn write_outputs(
     write_viewer_images(simulator, simulation, out)?;
     let installation = &simulator.transport.installation;
     let solution = &simulation.solution;
-    let input = solution.projector_input.scaled(255.0);
     for (i, projector) in installation.projectors.iter().enumerate() {
-        let (pw, ph) = projector.resolution;
-        let image = render::shade(
-            &installation.patches,
-            &simulator.projector_hits[i],
-            &input,
-            [0.0; 3],
-        );
+        let image = &simulation.delivery.images[i];
         out.write(&projector_file(i, &projector.name), |path| {
-            save_rgb(path, &image, pw, ph)
+            save_projector_image(path, image)
         })?;
     }
     let scale = 255.0 / simulator.white;
-    let arrays: [(&str, &RgbField, f64); 5] = [
+    let arrays: [(&str, &RgbField, f64); 7] = [
         ("radiosity.npy", &solution.radiosity, scale),
         ("emission.npy", &solution.emission, scale),
         ("target_radiosity.npy", &simulation.target, scale),
         ("reflectance.npy", &solution.reflectance, 1.0),
         ("projector_input.npy", &solution.projector_input, 1.0),
+        (
+            "delivered_emission.npy",
+            &simulation.delivery.emission,
+            scale,
+        ),
+        (
+            "delivered_radiosity.npy",
+            &simulation.delivery.radiosity,
+            scale,
+        ),
     ];
     for (name, field, scale) in arrays {
         out.write(name, |path| write_npy_rgb(path, field, scale))?;
@@ -149,6 +167,15 @@ pub fn write_outputs(
     })
 }
 
+/// Saves a projector image exactly as composed (8 bits, gamma-encoded once).
+fn save_projector_image(path: &Path, image: &ProjectorImage) -> Result<()> {
+    let (w, h) = image.resolution;
+    let data: Vec<u8> = image.pixels.iter().flatten().copied().collect();
+    Ok(image::RgbImage::from_raw(w, h, data)
+        .expect("buffer matches size")
+        .save(path)?)
+}
+
 fn write_viewer_images(
     simulator: &Simulator,
     simulation: &Simulation,
@@ -156,8 +183,18 @@ fn write_viewer_images(
 ) -> Result<()> {
     let (w, h) = simulator.transport.installation.viewer.resolution;
     let solution = &simulation.solution;
+    let points = simulator
+        .delivered_light(simulation)
+        .render(&simulator.viewer_hits);
     let uv_peak = solution.uv.iter().cloned().fold(0.0, f64::max).max(1e-12);
-    let uv = RgbField::grey(&solution.uv).map(|_, _, l| 255.0 * l / uv_peak);
+    let reflectance: Vec<[f64; 3]> = points
+        .iter()
+        .map(|p| p.map_or([0.0; 3], |l| l.reflectance.map(|r| 255.0 * r)))
+        .collect();
+    let uv: Vec<[f64; 3]> = points
+        .iter()
+        .map(|p| p.map_or([0.0; 3], |l| [255.0 * l.uv / uv_peak; 3]))
+        .collect();
     let images: [(&str, Vec<[f64; 3]>); 6] = [
         ("perceived.png", simulation.perceived.clone()),
         ("target.png", simulation.seen_target.clone()),
@@ -166,11 +203,8 @@ fn write_viewer_images(
             difference_image(&simulation.perceived, &simulation.seen_target),
         ),
         ("intensity.png", pseudo_colour(&simulation.perceived)),
-        (
-            "reflectance.png",
-            simulator.render_viewer(&solution.reflectance.scaled(255.0)),
-        ),
-        ("uv.png", simulator.render_viewer(&uv)),
+        ("reflectance.png", reflectance),
+        ("uv.png", uv),
     ];
     for (name, pixels) in &images {
         out.write(name, |path| save_rgb(path, pixels, w, h))?;
@@ -211,6 +245,15 @@ fn report<'a>(simulator: &'a Simulator, simulation: &'a Simulation) -> Report<'a
         method: solution.method,
         mse: solution.mse,
         ssim: simulation.ssim,
+        image_mse: simulation.image_mse,
+        image_ssim: simulation.image_ssim,
+        delivered_mse: simulation.delivered_mse,
+        delivery: DeliverySummary {
+            passes: simulation.delivery.passes,
+            disagreement: simulation.delivery.disagreement,
+            converged: simulation.delivery.report.converged,
+            milliseconds: simulation.delivery_ms,
+        },
         iterations: solution.iterations,
         best_iteration: solution.best_iteration,
         mse_history: &solution.mse_history,

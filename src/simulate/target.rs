@@ -8,6 +8,7 @@ use std::path::Path;
 use crate::model::RgbField;
 use crate::model::geometry::PatchTable;
 use crate::model::imaging::Camera;
+use crate::model::imaging::render::{Hit, bilinear};
 
 /// The largest target accepted, in pixels: 8192 x 8192. Decoded as 32-bit float RGB and
 /// resampled, a larger image takes gigabytes for no visible gain at any viewer resolution.
@@ -83,37 +84,60 @@ pub fn resample(target: &TargetImage, width: u32, height: u32) -> Vec<[f64; 3]> 
         .collect()
 }
 
-/// Bilinear sample of a row-major image at pixel coordinates (centres at +0.5), clamped.
-pub fn bilinear(image: &[[f64; 3]], width: u32, height: u32, px: f64, py: f64) -> [f64; 3] {
-    let (w, h) = (i64::from(width), i64::from(height));
-    let (gx, gy) = (px - 0.5, py - 0.5);
-    let (x0, y0) = (gx.floor() as i64, gy.floor() as i64);
-    let (fx, fy) = (gx - x0 as f64, gy - y0 as f64);
-    let at = |x: i64, y: i64| image[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
-    std::array::from_fn(|c| {
-        (1.0 - fx) * (1.0 - fy) * at(x0, y0)[c]
-            + fx * (1.0 - fy) * at(x0 + 1, y0)[c]
-            + (1.0 - fx) * fy * at(x0, y0 + 1)[c]
-            + fx * fy * at(x0 + 1, y0 + 1)[c]
-    })
+/// How a patch's target radiosity is taken from the target image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetSampling {
+    /// The mean of the image over the viewer pixels that see the patch (the patch's
+    /// radiosity is a mean over its area, and a projector image that shows the target
+    /// sharply delivers exactly that); patches no pixel sees are sampled at their centre.
+    #[default]
+    Area,
+    /// The image at the patch centre (the paper's protocol, `B~_x = s T(project(x)) / 255`;
+    /// it aliases detail finer than the patches).
+    Point,
 }
 
-/// Target radiosity `B~_x = s T(project(x)) / 255` of a target already resampled to the
-/// camera's resolution.
+/// Target radiosity per patch of a target already resampled to the camera's resolution:
+/// `s T / 255`, sampled as `sampling` says (`hits` are the camera's pixels' hits).
 pub fn target_radiosity(
     patches: &PatchTable,
     camera: &Camera,
+    hits: &[Option<Hit>],
     image: &[[f64; 3]],
     white: f64,
+    sampling: TargetSampling,
 ) -> RgbField {
+    let mut point = point_samples(patches, camera, image);
+    if sampling == TargetSampling::Area {
+        let mut sums = vec![([0.0f64; 3], 0usize); patches.len()];
+        for (hit, pixel) in hits.iter().zip(image) {
+            if let Some(hit) = hit {
+                let x = patches.patch_at(hit.surface as usize, hit.u, hit.v);
+                for (sum, value) in sums[x].0.iter_mut().zip(pixel) {
+                    *sum += value;
+                }
+                sums[x].1 += 1;
+            }
+        }
+        for (sample, (sum, count)) in point.iter_mut().zip(sums) {
+            if count > 0 {
+                *sample = sum.map(|s| s / count as f64);
+            }
+        }
+    }
+    RgbField::from_fn(point.len(), |c, x| white * point[x][c] / 255.0)
+}
+
+/// The image at every patch centre, bilinear (0 where the centre is behind the camera).
+fn point_samples(patches: &PatchTable, camera: &Camera, image: &[[f64; 3]]) -> Vec<[f64; 3]> {
     let (w, h) = camera.resolution;
-    let samples: Vec<[f64; 3]> = patches
+    patches
         .centres
         .iter()
         .map(|&c| match camera.project(c) {
             Some((px, py)) => bilinear(image, w, h, px, py),
             None => [0.0; 3],
         })
-        .collect();
-    RgbField::from_fn(samples.len(), |c, x| white * samples[x][c] / 255.0)
+        .collect()
 }

@@ -1,17 +1,23 @@
-//! Screen meshes coloured by a per-patch quantity.
+//! Screen meshes showing the light the projector images deliver.
 //!
-//! Each surface becomes a grid mesh with two vertices per patch along each direction; a
-//! vertex's colour is the per-patch field interpolated at its surface point exactly as
-//! `simulate`'s renderer does (bilinear between patch centres), and the GPU interpolates
-//! between vertices, so shading is smooth across patches.
+//! Each surface becomes a grid mesh (two vertices per patch edge) with a texture of its
+//! own. The textures are the delivered light sampled on a grid of texels over the surface
+//! ([`DeliveredLight`](crate::model::delivery::DeliveredLight): the projector pixel that
+//! covers each texel, the inter-reflected light and the coating's reflectance there), so
+//! the 3D view is as sharp as the projector image, not the patches. The sampling runs on
+//! the async pool whenever a new solution arrives ([`SurfaceLight`]); choosing another
+//! quantity only recolours the texels.
 
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::visibility::RenderLayers;
+use bevy::image::ImageSampler;
 use bevy::mesh::{Indices, PrimitiveTopology};
 use bevy::prelude::*;
+use bevy::render::render_resource::{Extent3d, TextureDimension, TextureFormat};
+use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
 use std::sync::Arc;
 
-use crate::model::RgbField;
+use crate::model::delivery::PointLight;
 use crate::model::geometry::SurfaceGrid;
 use crate::model::imaging::render::{self, Hit};
 use crate::model::transport::visibility::Occluder;
@@ -23,6 +29,10 @@ use super::cameras::CameraMode;
 
 /// Vertices per patch edge, minus one.
 const SUBDIVISION: u32 = 2;
+/// Texels per patch edge of the surface textures.
+const TEXELS_PER_PATCH: u32 = 8;
+/// The largest texture side.
+const MAX_TEXELS: u32 = 1024;
 
 /// What the screens are coloured by.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -30,7 +40,7 @@ pub enum Quantity {
     /// The radiosity the viewer perceives (0–255 as in `perceived.png`).
     #[default]
     Perceived,
-    /// The target radiosity.
+    /// The target, as the viewer should see it.
     Target,
     /// Photochromic reflectance.
     Reflectance,
@@ -71,23 +81,56 @@ impl Quantity {
 }
 
 /// A mesh showing one surface; `slot` is the comparison column (`None`: the main view).
-#[derive(Component, Clone, Copy, Debug)]
+#[derive(Component, Clone, Debug)]
 pub struct ScreenMesh {
     surface: usize,
     slot: Option<usize>,
-    /// Shown in the projector window (coloured by the projector input).
-    projector: bool,
+    texture: Handle<Image>,
 }
 
 /// An occluder drawn in the main view.
 #[derive(Component)]
 pub struct OccluderMesh;
 
+/// The delivered light and the target on one surface's texels, row 0 at the top (v = 1).
+#[derive(Clone, Debug)]
+pub struct TexelGrid {
+    width: u32,
+    height: u32,
+    light: Vec<PointLight>,
+    /// The target (0–255) as the viewer should see each texel.
+    target: Vec<[f64; 3]>,
+    /// Radiosity to the 0–255 scale.
+    scale: f64,
+    /// The largest UV illuminance of the solution.
+    uv_peak: f64,
+}
+
+/// The texel grids of every surface for the simulations the view shows.
+#[derive(Resource, Default)]
+pub struct SurfaceLight {
+    /// The simulations sampled: the main one, then the comparison's columns.
+    sampled: Vec<Arc<Simulation>>,
+    /// Per simulation, per surface.
+    grids: Vec<Vec<TexelGrid>>,
+    task: Option<(Vec<Arc<Simulation>>, Task<Vec<Vec<TexelGrid>>>)>,
+    /// Counts the grids that arrived (meshes recolour when it changes).
+    generation: u64,
+}
+
+impl SurfaceLight {
+    /// Whether the textures show `simulation`.
+    pub fn shows(&self, simulation: &Arc<Simulation>) -> bool {
+        self.sampled
+            .first()
+            .is_some_and(|s| Arc::ptr_eq(s, simulation))
+    }
+}
+
 #[derive(Default)]
 pub struct BuiltFor {
     simulator: Option<Arc<Simulator>>,
     compare: bool,
-    projector: bool,
 }
 
 pub fn rebuild_meshes(
@@ -97,58 +140,51 @@ pub fn rebuild_meshes(
     existing: Query<Entity, Or<(With<ScreenMesh>, With<OccluderMesh>)>>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
-    output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
+    mut images: ResMut<Assets<Image>>,
     mut built: Local<BuiltFor>,
 ) {
     let Some(simulator) = &results.simulator else {
         return;
     };
     let compare = settings.camera == CameraMode::Compare;
-    let projector = output.is_some();
     if built
         .simulator
         .as_ref()
         .is_some_and(|s| Arc::ptr_eq(s, simulator))
         && built.compare == compare
-        && built.projector == projector
     {
         return;
     }
     for entity in &existing {
         commands.entity(entity).despawn();
     }
-    let material = materials.add(StandardMaterial {
-        base_color: Color::WHITE,
-        unlit: true,
-        cull_mode: None,
-        ..default()
-    });
-    let mut roles: Vec<(Option<usize>, bool)> = if compare {
-        vec![(Some(0), false), (Some(1), false), (Some(2), false)]
+    let slots: Vec<Option<usize>> = if compare {
+        vec![Some(0), Some(1), Some(2)]
     } else {
-        vec![(None, false)]
+        vec![None]
     };
-    if projector {
-        roles.push((None, true));
-    }
     let installation = &simulator.transport.installation;
-    for (slot, for_projector) in roles {
+    for slot in slots {
         for (surface, grid) in installation.patches.surfaces.iter().enumerate() {
-            let layer = if for_projector {
-                crate::hardware::projector_output::PROJECTOR_LAYER
-            } else {
-                slot.map_or(0, |s| s + 1)
-            };
+            let (w, h) = texture_size(grid);
+            let texture = images.add(blank_texture(w, h));
+            let material = materials.add(StandardMaterial {
+                base_color: Color::WHITE,
+                base_color_texture: Some(texture.clone()),
+                unlit: true,
+                cull_mode: None,
+                ..default()
+            });
             commands.spawn((
                 Name::new(format!("mesh of {}", grid.name)),
                 Mesh3d(meshes.add(surface_mesh(grid))),
-                MeshMaterial3d(material.clone()),
+                MeshMaterial3d(material),
                 Transform::IDENTITY,
-                RenderLayers::layer(layer),
+                RenderLayers::layer(slot.map_or(0, |s| s + 1)),
                 ScreenMesh {
                     surface,
                     slot,
-                    projector: for_projector,
+                    texture,
                 },
             ));
         }
@@ -170,22 +206,47 @@ pub fn rebuild_meshes(
     }
     built.simulator = Some(simulator.clone());
     built.compare = compare;
-    built.projector = projector;
 }
 
-/// A grid mesh over one surface, [`SUBDIVISION`] vertices per patch edge, coloured black
-/// until [`recolour_meshes`] fills it.
+/// Texels of a surface's texture: [`TEXELS_PER_PATCH`] per patch edge, at most
+/// [`MAX_TEXELS`] a side.
+fn texture_size(grid: &SurfaceGrid) -> (u32, u32) {
+    (
+        (grid.columns * TEXELS_PER_PATCH).clamp(1, MAX_TEXELS),
+        (grid.rows * TEXELS_PER_PATCH).clamp(1, MAX_TEXELS),
+    )
+}
+
+fn blank_texture(width: u32, height: u32) -> Image {
+    let mut image = Image::new(
+        Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+        TextureDimension::D2,
+        vec![0; (width * height * 4) as usize],
+        TextureFormat::Rgba8UnormSrgb,
+        RenderAssetUsages::default(),
+    );
+    image.sampler = ImageSampler::linear();
+    image
+}
+
+/// A grid mesh over one surface, [`SUBDIVISION`] vertices per patch edge, with the texture
+/// coordinates of its texel grid (row 0 at v = 1).
 fn surface_mesh(grid: &SurfaceGrid) -> Mesh {
     let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
     let mut positions = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
     let mut normals = Vec::with_capacity(positions.capacity());
+    let mut uvs = Vec::with_capacity(positions.capacity());
     for j in 0..=nv {
         for i in 0..=nu {
-            let p = grid
-                .surface
-                .point(f64::from(i) / f64::from(nu), f64::from(j) / f64::from(nv));
+            let (u, v) = (f64::from(i) / f64::from(nu), f64::from(j) / f64::from(nv));
+            let p = grid.surface.point(u, v);
             positions.push(p.position.as_vec3().to_array());
             normals.push(p.normal.as_vec3().to_array());
+            uvs.push([u as f32, 1.0 - v as f32]);
         }
     }
     let mut indices = Vec::with_capacity((6 * nu * nv) as usize);
@@ -196,14 +257,13 @@ fn surface_mesh(grid: &SurfaceGrid) -> Mesh {
             indices.extend_from_slice(&[a, b, c, a, c, d]);
         }
     }
-    let colours = vec![[0.0f32, 0.0, 0.0, 1.0]; positions.len()];
     Mesh::new(
         PrimitiveTopology::TriangleList,
         RenderAssetUsages::default(),
     )
     .with_inserted_attribute(Mesh::ATTRIBUTE_POSITION, positions)
     .with_inserted_attribute(Mesh::ATTRIBUTE_NORMAL, normals)
-    .with_inserted_attribute(Mesh::ATTRIBUTE_COLOR, colours)
+    .with_inserted_attribute(Mesh::ATTRIBUTE_UV_0, uvs)
     .with_inserted_indices(Indices::U32(indices))
 }
 
@@ -222,99 +282,166 @@ fn occluder_mesh(occluder: &Occluder) -> Mesh {
     .with_computed_flat_normals()
 }
 
-/// The display fields (0–255) of a quantity: the main one and, for the difference, the
-/// target to compare with.
-fn fields(
-    simulator: &Simulator,
-    simulation: &Simulation,
-    quantity: Quantity,
-) -> (RgbField, Option<RgbField>) {
-    let solution = &simulation.solution;
-    let scale = 255.0 / simulator.white;
-    match quantity {
-        Quantity::Perceived | Quantity::PseudoColour => (solution.radiosity.scaled(scale), None),
-        Quantity::Target => (simulation.target.scaled(scale), None),
-        Quantity::Reflectance => (solution.reflectance.scaled(255.0), None),
-        Quantity::Uv => {
-            let peak = solution.uv.iter().cloned().fold(0.0, f64::max).max(1e-12);
-            (
-                RgbField::grey(&solution.uv).map(|_, _, l| 255.0 * l / peak),
-                None,
-            )
-        }
-        Quantity::ProjectorInput => (solution.projector_input.scaled(255.0), None),
-        Quantity::Difference => (
-            solution.radiosity.scaled(scale),
-            Some(simulation.target.scaled(scale)),
-        ),
-    }
-}
-
-pub fn recolour_meshes(
-    results: Res<SimResults>,
-    settings: Res<ViewSettings>,
-    screen_meshes: Query<(&ScreenMesh, &Mesh3d)>,
-    added: Query<(), Added<ScreenMesh>>,
-    mut meshes: ResMut<Assets<Mesh>>,
-) {
-    if !(results.is_changed() || settings.is_changed() || !added.is_empty()) {
-        return;
-    }
+/// Starts sampling the delivered light of the shown simulations when they change, and
+/// collects the result.
+pub fn sample_surface_light(results: Res<SimResults>, mut light: ResMut<SurfaceLight>) {
     let (Some(simulator), Some(simulation)) = (&results.simulator, &results.simulation) else {
         return;
     };
-    let patches = &simulator.transport.installation.patches;
-    let main = fields(simulator, simulation, settings.quantity);
-    let projector_input = fields(simulator, simulation, Quantity::ProjectorInput);
-    let compared: Vec<(RgbField, Option<RgbField>)> = results
-        .comparison
-        .iter()
-        .map(|s| fields(simulator, s, settings.quantity))
-        .collect();
-    for (screen_mesh, handle) in &screen_meshes {
-        let quantity = if screen_mesh.projector {
-            Quantity::ProjectorInput
-        } else {
-            settings.quantity
-        };
-        let (field, reference) = match screen_mesh.slot {
-            None if screen_mesh.projector => &projector_input,
-            None => &main,
-            Some(slot) => match compared.get(slot) {
-                Some(f) => f,
-                None => &main,
-            },
-        };
-        let grid = &patches.surfaces[screen_mesh.surface];
-        let (nu, nv) = (grid.columns * SUBDIVISION, grid.rows * SUBDIVISION);
-        let mut colours = Vec::with_capacity(((nu + 1) * (nv + 1)) as usize);
-        for j in 0..=nv {
-            for i in 0..=nu {
-                let hit = Hit {
-                    surface: screen_mesh.surface as u32,
-                    u: f64::from(i) / f64::from(nu),
-                    v: f64::from(j) / f64::from(nv),
-                };
-                let value = render::sample(patches, field, &hit);
-                let shown = match (quantity, reference) {
-                    (Quantity::Difference, Some(target)) => simulate::difference_image(
-                        &[value],
-                        &[render::sample(patches, target, &hit)],
-                    )[0],
-                    (Quantity::PseudoColour, _) => simulate::pseudo_colour(&[value])[0],
-                    _ => value,
-                };
-                let c = Color::srgb(
-                    (shown[0] / 255.0).clamp(0.0, 1.0) as f32,
-                    (shown[1] / 255.0).clamp(0.0, 1.0) as f32,
-                    (shown[2] / 255.0).clamp(0.0, 1.0) as f32,
-                )
-                .to_linear();
-                colours.push([c.red, c.green, c.blue, 1.0]);
-            }
+    let mut wanted = vec![simulation.clone()];
+    wanted.extend(results.comparison.iter().cloned());
+    let same = |a: &[Arc<Simulation>], b: &[Arc<Simulation>]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| Arc::ptr_eq(x, y))
+    };
+    if same(&light.sampled, &wanted) {
+        return;
+    }
+    if let Some((for_simulations, task)) = &mut light.task
+        && same(for_simulations, &wanted)
+    {
+        if let Some(grids) = check_ready(task) {
+            light.task = None;
+            light.sampled = wanted;
+            light.grids = grids;
+            light.generation += 1;
         }
-        if let Some(mut mesh) = meshes.get_mut(&handle.0) {
-            mesh.insert_attribute(Mesh::ATTRIBUTE_COLOR, colours);
+        return;
+    }
+    let (simulator, simulations) = (simulator.clone(), wanted.clone());
+    let task = AsyncComputeTaskPool::get().spawn(async move {
+        simulations
+            .iter()
+            .map(|simulation| texel_grids(&simulator, simulation))
+            .collect()
+    });
+    light.task = Some((wanted, task));
+}
+
+/// The delivered light and the target on the texels of every surface.
+fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid> {
+    use rayon::prelude::*;
+    let light = simulator.delivered_light(simulation);
+    let installation = &simulator.transport.installation;
+    let viewer = simulator.viewer();
+    let (vw, vh) = viewer.resolution;
+    let scale = 255.0 / simulator.white;
+    let smooth_target = simulation.target.scaled(scale);
+    let uv_peak = simulation
+        .solution
+        .uv
+        .iter()
+        .cloned()
+        .fold(0.0, f64::max)
+        .max(1e-12);
+    installation
+        .patches
+        .surfaces
+        .iter()
+        .enumerate()
+        .map(|(surface, grid)| {
+            let (width, height) = texture_size(grid);
+            let (light, target): (Vec<PointLight>, Vec<[f64; 3]>) = (0..width * height)
+                .into_par_iter()
+                .map(|k| {
+                    let (ti, tj) = (k % width, k / width);
+                    let hit = Hit {
+                        surface: surface as u32,
+                        u: (f64::from(ti) + 0.5) / f64::from(width),
+                        v: 1.0 - (f64::from(tj) + 0.5) / f64::from(height),
+                    };
+                    let point = grid.surface.point(hit.u, hit.v);
+                    // The original target where the viewer sees the point, the patch-level
+                    // target elsewhere.
+                    let target = viewer
+                        .sees_front(point.position, point.normal)
+                        .then(|| viewer.project(point.position))
+                        .flatten()
+                        .map(|(px, py)| render::bilinear(&simulation.seen_target, vw, vh, px, py))
+                        .unwrap_or_else(|| {
+                            render::sample(&installation.patches, &smooth_target, &hit)
+                        });
+                    (light.at(&hit), target)
+                })
+                .unzip();
+            TexelGrid {
+                width,
+                height,
+                light,
+                target,
+                scale,
+                uv_peak,
+            }
+        })
+        .collect()
+}
+
+impl TexelGrid {
+    /// The texels of `quantity` as sRGB bytes, RGBA.
+    fn colours(&self, quantity: Quantity) -> Vec<u8> {
+        let perceived = |l: &PointLight| l.radiosity.map(|v| v * self.scale);
+        let shown: Vec<[f64; 3]> = match quantity {
+            Quantity::Perceived => self.light.iter().map(perceived).collect(),
+            Quantity::Target => self.target.clone(),
+            Quantity::Reflectance => self
+                .light
+                .iter()
+                .map(|l| l.reflectance.map(|r| 255.0 * r))
+                .collect(),
+            Quantity::Uv => self
+                .light
+                .iter()
+                .map(|l| [255.0 * l.uv / self.uv_peak; 3])
+                .collect(),
+            Quantity::ProjectorInput => self
+                .light
+                .iter()
+                .map(|l| l.input.map(|p| 255.0 * p))
+                .collect(),
+            Quantity::Difference => simulate::difference_image(
+                &self.light.iter().map(perceived).collect::<Vec<_>>(),
+                &self.target,
+            ),
+            Quantity::PseudoColour => {
+                simulate::pseudo_colour(&self.light.iter().map(perceived).collect::<Vec<_>>())
+            }
+        };
+        shown
+            .iter()
+            .flat_map(|p| {
+                let [r, g, b] = p.map(|v| v.round().clamp(0.0, 255.0) as u8);
+                [r, g, b, 255]
+            })
+            .collect()
+    }
+}
+
+/// Refills the textures when new grids arrive or another quantity is chosen.
+pub fn recolour_meshes(
+    light: Res<SurfaceLight>,
+    settings: Res<ViewSettings>,
+    screen_meshes: Query<&ScreenMesh>,
+    added: Query<(), Added<ScreenMesh>>,
+    mut images: ResMut<Assets<Image>>,
+    mut shown: Local<Option<(u64, Quantity)>>,
+) {
+    let now = (light.generation, settings.quantity);
+    if *shown == Some(now) && added.is_empty() {
+        return;
+    }
+    if light.grids.is_empty() {
+        return;
+    }
+    for mesh in &screen_meshes {
+        let slot = mesh.slot.map_or(0, |s| s + 1);
+        let Some(grid) = light.grids.get(slot).and_then(|g| g.get(mesh.surface)) else {
+            continue;
+        };
+        if let Some(mut image) = images.get_mut(&mesh.texture)
+            && image.width() == grid.width
+            && image.height() == grid.height
+        {
+            image.data = Some(grid.colours(settings.quantity));
         }
     }
+    *shown = Some(now);
 }

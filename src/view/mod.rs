@@ -6,8 +6,10 @@
 //!
 //! 1. [`ViewSet::Input`] — camera controls (walk, orbit) and LED picking read the input.
 //! 2. [`ViewSet::Meshes`] — when the lit scene changes, one mesh per surface (and per
-//!    method in the comparison view) is built; when the solution or the shown quantity
-//!    changes, their vertex colours are refilled from the per-patch fields.
+//!    method in the comparison view) is built; when a solution arrives, the light its
+//!    projector images deliver is sampled on a texel grid over every surface on the async
+//!    pool, and the textures are filled from it (and refilled when another quantity is
+//!    chosen).
 //! 3. [`ViewSet::Overlay`] — gizmos for the projectors' frusta, the LEDs and the viewer.
 //! 4. [`ViewSet::Automation`] — for `--screenshot`, the frame counting, the capture and
 //!    the exit. (Hot reload of the scene file is the simulation's, see
@@ -137,6 +139,7 @@ impl Plugin for ViewPlugin {
             .init_resource::<FrameTimes>()
             .init_resource::<cameras::CameraRig>()
             .init_resource::<picking::LedPicker>()
+            .init_resource::<meshes::SurfaceLight>()
             .insert_resource(ClearColor(Color::srgb(0.05, 0.05, 0.06)))
             .configure_sets(
                 Update,
@@ -164,7 +167,11 @@ impl Plugin for ViewPlugin {
             )
             .add_systems(
                 Update,
-                (meshes::rebuild_meshes, meshes::recolour_meshes)
+                (
+                    meshes::rebuild_meshes,
+                    meshes::sample_surface_light,
+                    meshes::recolour_meshes,
+                )
                     .chain()
                     .in_set(ViewSet::Meshes),
             )
@@ -303,6 +310,8 @@ fn take_screenshot(
     request: Option<ResMut<ScreenshotRequest>>,
     output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
     status: Res<SimStatus>,
+    results: Res<crate::sim::SimResults>,
+    light: Res<meshes::SurfaceLight>,
     times: Res<FrameTimes>,
     mut exit: MessageWriter<AppExit>,
 ) {
@@ -317,6 +326,14 @@ fn take_screenshot(
             error!("{error}");
             exit.write(AppExit::error());
         }
+        return;
+    }
+    // The textures of the delivered light arrive a little after the solution.
+    if !results
+        .simulation
+        .as_ref()
+        .is_some_and(|simulation| light.shows(simulation))
+    {
         return;
     }
     if !request.requested {

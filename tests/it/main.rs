@@ -3,6 +3,7 @@
 
 mod bad_input;
 mod cli;
+mod delivery;
 mod export;
 mod hardware;
 mod render;

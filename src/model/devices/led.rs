@@ -2,6 +2,7 @@
 //! (paper Eq. 1): `l_x = sum_k v_k w_kx`.
 
 use glam::DVec3;
+use rayon::prelude::*;
 use std::f64::consts::PI;
 
 use crate::geometry::PatchTable;
@@ -237,6 +238,131 @@ impl LedWeights {
     }
 }
 
+impl LedArray {
+    /// UV illuminance at full drive of LED `k` at a point of its surface with unit
+    /// `normal` (the same for every point of a flat surface).
+    pub fn weight_at(&self, k: usize, point: DVec3, normal: DVec3) -> f64 {
+        let led = &self.leds[k];
+        let value = match self.spread {
+            LedSpread::Gaussian { sigma } => {
+                (-point.distance_squared(led.foot) / (2.0 * sigma * sigma)).exp()
+            }
+            LedSpread::PointSource { exponent } => {
+                let depth2 = led.foot.distance_squared(led.position);
+                let d = point - led.position;
+                let d2 = d.length_squared();
+                let length = d2.sqrt();
+                let emission = led.axis.dot(d) / length;
+                let incidence = normal.dot(d) / length;
+                if emission <= 0.0 || incidence <= 0.0 {
+                    0.0
+                } else {
+                    emission.powf(exponent) * incidence * depth2 / d2
+                }
+            }
+        };
+        self.peak * value
+    }
+
+    /// UV illuminance `sum_k v_k w_k` at a point of surface `surface` with drive values
+    /// `values` (one per LED of this array); LEDs behind other surfaces give none.
+    pub fn illuminance_at(
+        &self,
+        values: &[f64],
+        surface: usize,
+        point: DVec3,
+        normal: DVec3,
+    ) -> f64 {
+        // A Gaussian spot is below 1e-13 of its peak beyond 8 sigma.
+        let reach2 = match self.spread {
+            LedSpread::Gaussian { sigma } => 64.0 * sigma * sigma,
+            LedSpread::PointSource { .. } => f64::INFINITY,
+        };
+        self.leds
+            .iter()
+            .zip(values)
+            .enumerate()
+            .filter(|(_, (led, v))| {
+                led.surface == surface && **v != 0.0 && led.foot.distance_squared(point) <= reach2
+            })
+            .map(|(k, (_, v))| v * self.weight_at(k, point, normal))
+            .sum()
+    }
+}
+
+/// The LEDs' UV illuminance on a grid over every surface finer than the patches, for the
+/// coating's reflectance at points between patch centres (the illuminance is smooth: an
+/// LED's spread is several patches wide).
+#[derive(Clone, Debug, PartialEq)]
+pub struct UvField {
+    /// Per surface: nodes along u and v (one more than the cells) and the values, row-major.
+    grids: Vec<(usize, usize, Vec<f64>)>,
+}
+
+impl UvField {
+    /// Samples the illuminance of `arrays` driven at `values` (all arrays' LEDs in order)
+    /// at `oversampling` nodes per patch edge.
+    pub fn new(
+        patches: &PatchTable,
+        arrays: &[LedArray],
+        values: &[f64],
+        oversampling: u32,
+    ) -> Self {
+        let mut offsets = Vec::with_capacity(arrays.len());
+        let mut first = 0;
+        for array in arrays {
+            offsets.push(first);
+            first += array.leds.len();
+        }
+        let grids = patches
+            .surfaces
+            .iter()
+            .enumerate()
+            .map(|(surface, grid)| {
+                let (nu, nv) = (
+                    (grid.columns * oversampling) as usize + 1,
+                    (grid.rows * oversampling) as usize + 1,
+                );
+                let values: Vec<f64> = (0..nu * nv)
+                    .into_par_iter()
+                    .map(|node| {
+                        let (i, j) = (node % nu, node / nu);
+                        let point = grid
+                            .surface
+                            .point(i as f64 / (nu - 1) as f64, j as f64 / (nv - 1) as f64);
+                        arrays
+                            .iter()
+                            .zip(&offsets)
+                            .map(|(array, &offset)| {
+                                let drive = &values[offset..offset + array.leds.len()];
+                                array.illuminance_at(drive, surface, point.position, point.normal)
+                            })
+                            .sum()
+                    })
+                    .collect();
+                (nu, nv, values)
+            })
+            .collect();
+        Self { grids }
+    }
+
+    /// The illuminance at parameter point `(u, v)` of surface `surface` (bilinear).
+    pub fn at(&self, surface: usize, u: f64, v: f64) -> f64 {
+        let (nu, nv, values) = &self.grids[surface];
+        let (gu, gv) = (
+            u.clamp(0.0, 1.0) * (nu - 1) as f64,
+            v.clamp(0.0, 1.0) * (nv - 1) as f64,
+        );
+        let (i, j) = ((gu as usize).min(nu - 2), (gv as usize).min(nv - 2));
+        let (fu, fv) = (gu - i as f64, gv - j as f64);
+        let at = |i: usize, j: usize| values[j * nu + i];
+        (1.0 - fu) * (1.0 - fv) * at(i, j)
+            + fu * (1.0 - fv) * at(i + 1, j)
+            + (1.0 - fu) * fv * at(i, j + 1)
+            + fu * fv * at(i + 1, j + 1)
+    }
+}
+
 /// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.
 /// An LED lights only the surface it sits behind.
 pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
@@ -244,28 +370,8 @@ pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
     let mut w = vec![0.0f32; array.leds.len() * n];
     for (k, led) in array.leds.iter().enumerate() {
         let row = &mut w[k * n..(k + 1) * n];
-        let grid = &patches.surfaces[led.surface];
-        let depth2 = led.foot.distance_squared(led.position);
-        for x in grid.patch_range() {
-            let c = patches.centres[x];
-            let value = match array.spread {
-                LedSpread::Gaussian { sigma } => {
-                    (-c.distance_squared(led.foot) / (2.0 * sigma * sigma)).exp()
-                }
-                LedSpread::PointSource { exponent } => {
-                    let d = c - led.position;
-                    let d2 = d.length_squared();
-                    let length = d2.sqrt();
-                    let emission = led.axis.dot(d) / length;
-                    let incidence = patches.normals[x].dot(d) / length;
-                    if emission <= 0.0 || incidence <= 0.0 {
-                        0.0
-                    } else {
-                        emission.powf(exponent) * incidence * depth2 / d2
-                    }
-                }
-            };
-            row[x] = (array.peak * value) as f32;
+        for x in patches.surfaces[led.surface].patch_range() {
+            row[x] = array.weight_at(k, patches.centres[x], patches.normals[x]) as f32;
         }
     }
     LedWeights::new(array.leds.len(), n, w)

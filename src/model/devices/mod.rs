@@ -9,6 +9,6 @@ pub mod led;
 pub mod phc;
 pub mod projector;
 
-pub use led::{Led, LedArray, LedSpread, LedWeights};
+pub use led::{Led, LedArray, LedSpread, LedWeights, UvField};
 pub use phc::PhcMaterial;
-pub use projector::ProjectorModel;
+pub use projector::{Intensity, ProjectorModel};

@@ -2,9 +2,17 @@
 //!
 //! Irradiance on patch x for input `p` in [0, 1] is
 //! `I_x(p) = G_x * (black + (1 - black) * p^gamma)`, with the gain `G_x` carrying the
-//! projector's intensity, the inverse square of the distance and the cosine of incidence,
-//! and zero where the patch is outside the frustum, faces away or is shadowed. The inverse
-//! clips to [0, 1]: a projector cannot emit negative light nor more than its maximum.
+//! projector's intensity in the direction of the patch, the inverse square of the distance
+//! and the cosine of incidence, and zero where the patch is outside the frustum, faces away
+//! or is shadowed. The inverse clips to [0, 1]: a projector cannot emit negative light nor
+//! more than its maximum.
+//!
+//! How the intensity varies over the frustum is the projector's [`Intensity`]: a real
+//! projector spreads its flux evenly over its image plane ([`Intensity::FlatField`]: every
+//! pixel carries the same flux, the intensity grows as `1 / cos^3` off axis, and a
+//! perpendicular wall is lit evenly), the paper's model has the same intensity in every
+//! direction ([`Intensity::Constant`]). Either can fall off toward the image corners
+//! (`uniformity`, the corner-to-centre ratio data sheets give).
 
 use glam::{DQuat, DVec3};
 
@@ -31,12 +39,101 @@ pub struct ProjectorModel {
     /// Radiant intensity along the axis at full white, W/sr: irradiance at 1 m, normal
     /// incidence.
     pub power: f64,
+    /// How the intensity varies over the frustum.
+    pub intensity: Intensity,
+    /// Brightness at the image corners relative to the centre, in (0, 1] (1: none).
+    pub uniformity: f64,
+}
+
+/// How a projector's intensity varies with the direction within its frustum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Intensity {
+    /// Flux spread evenly over the image plane: intensity `power / cos^3` at the angle
+    /// from the optical axis, so every pixel carries the same flux (real projectors).
+    #[default]
+    FlatField,
+    /// The same intensity `power` in every direction (the paper's model).
+    Constant,
 }
 
 impl ProjectorModel {
     /// Aspect ratio width / height.
     pub fn aspect(&self) -> f64 {
         f64::from(self.resolution.0) / f64::from(self.resolution.1)
+    }
+
+    /// Image-plane coordinates `(x, y)` at unit distance of a direction in the local frame
+    /// (the tangents of the angles off axis), `None` for directions not in front.
+    fn plane_coordinates(&self, local: DVec3) -> Option<(f64, f64)> {
+        (local.z < 0.0).then(|| (local.x / -local.z, local.y / -local.z))
+    }
+
+    /// The intensity at full white toward the image-plane point `(x, y)` (at unit distance),
+    /// W/sr.
+    fn intensity_at_plane(&self, x: f64, y: f64) -> f64 {
+        let mut intensity = self.power;
+        if self.intensity == Intensity::FlatField {
+            let cos2 = 1.0 / (1.0 + x * x + y * y);
+            intensity /= cos2 * cos2.sqrt();
+        }
+        if self.uniformity < 1.0 {
+            let tan_y = (0.5 * self.fov_y).tan();
+            let (corner_x, corner_y) = (tan_y * self.aspect(), tan_y);
+            let rho2 = (x * x + y * y) / (corner_x * corner_x + corner_y * corner_y);
+            intensity *= 1.0 - (1.0 - self.uniformity) * rho2.min(1.0);
+        }
+        intensity
+    }
+
+    /// The intensity at full white toward a world point, W/sr (0 behind the lens).
+    pub fn intensity_towards(&self, point: DVec3) -> f64 {
+        let local = self.rotation.inverse() * (point - self.position);
+        self.plane_coordinates(local)
+            .map_or(0.0, |(x, y)| self.intensity_at_plane(x, y))
+    }
+
+    /// Full-white irradiance at a surface point with unit `normal` (facing the audience),
+    /// ignoring occluders: intensity times the cosine of incidence over the squared
+    /// distance; 0 outside the frustum or facing away.
+    pub fn irradiance_at(&self, point: DVec3, normal: DVec3) -> f64 {
+        if self.project(point).is_none() {
+            return 0.0;
+        }
+        let d = point - self.position;
+        let distance2 = d.length_squared();
+        let cosine = -normal.dot(d) / distance2.sqrt();
+        if cosine <= 0.0 {
+            return 0.0;
+        }
+        self.intensity_towards(point) * cosine / distance2
+    }
+
+    /// The centre of pixel `(column, row)` (row 0 at the top) on the image plane at unit
+    /// distance, and the pixel's size there.
+    fn pixel_on_plane(&self, column: u32, row: u32) -> ((f64, f64), (f64, f64)) {
+        let (w, h) = self.resolution;
+        let tan_y = (0.5 * self.fov_y).tan();
+        let tan_x = tan_y * self.aspect();
+        let size = (2.0 * tan_x / f64::from(w), 2.0 * tan_y / f64::from(h));
+        let centre = (
+            -tan_x + (f64::from(column) + 0.5) * size.0,
+            tan_y - (f64::from(row) + 0.5) * size.1,
+        );
+        (centre, size)
+    }
+
+    /// The solid angle of pixel `(column, row)` (row 0 at the top), steradians.
+    pub fn pixel_solid_angle(&self, column: u32, row: u32) -> f64 {
+        let ((x, y), (size_x, size_y)) = self.pixel_on_plane(column, row);
+        let cos2 = 1.0 / (1.0 + x * x + y * y);
+        size_x * size_y * cos2 * cos2.sqrt()
+    }
+
+    /// The flux pixel `(column, row)` emits at full white, W: its intensity times its solid
+    /// angle.
+    pub fn pixel_flux(&self, column: u32, row: u32) -> f64 {
+        let ((x, y), _) = self.pixel_on_plane(column, row);
+        self.intensity_at_plane(x, y) * self.pixel_solid_angle(column, row)
     }
 
     /// Where a world point lands in the image: normalised device coordinates in [-1, 1]^2
@@ -57,19 +154,12 @@ impl ProjectorModel {
         (0..patches.len())
             .map(|x| {
                 let centre = patches.centres[x];
-                if self.project(centre).is_none() {
+                let gain = self.irradiance_at(centre, patches.normals[x]);
+                if gain > 0.0 && occlusion.is_some_and(|scene| scene.blocked(self.position, centre))
+                {
                     return 0.0;
                 }
-                let d = centre - self.position;
-                let distance2 = d.length_squared();
-                let cosine = -patches.normals[x].dot(d) / distance2.sqrt();
-                if cosine <= 0.0 {
-                    return 0.0;
-                }
-                if occlusion.is_some_and(|scene| scene.blocked(self.position, centre)) {
-                    return 0.0;
-                }
-                self.power * cosine / distance2
+                gain
             })
             .collect()
     }
@@ -90,13 +180,19 @@ impl ProjectorModel {
         if gain <= 0.0 {
             return 0.0;
         }
-        let fraction = (wanted / gain - self.black_level) / (1.0 - self.black_level);
-        if fraction <= 0.0 {
+        self.input_for_response(wanted / gain)
+    }
+
+    /// The clipped inverse of [`response`](Self::response): the input in [0, 1] whose
+    /// light comes closest to the fraction `fraction` of full white.
+    pub fn input_for_response(&self, fraction: f64) -> f64 {
+        let linear = (fraction - self.black_level) / (1.0 - self.black_level);
+        if linear <= 0.0 {
             0.0
-        } else if fraction >= 1.0 {
+        } else if linear >= 1.0 {
             1.0
         } else {
-            fraction.powf(1.0 / self.gamma)
+            linear.powf(1.0 / self.gamma)
         }
     }
 }
@@ -117,7 +213,92 @@ mod tests {
             gamma: 2.2,
             black_level: 0.01,
             power: 3.0,
+            intensity: Intensity::Constant,
+            uniformity: 1.0,
         }
+    }
+
+    /// A 4 x 3 m wall at z = 0 facing +Z, 20 patches per metre, and a projector 2 m in front
+    /// of its centre, square to it, whose image the wall more than fills.
+    fn perpendicular_wall(intensity: Intensity) -> (PatchTable, ProjectorModel) {
+        let wall = PatchTable::build(&[PlacedScreen {
+            name: "wall".into(),
+            shape: ScreenShape::Cave {
+                width: 4.0,
+                height: 3.0,
+                depth: 1.0,
+                faces: crate::geometry::CaveFaces {
+                    front: true,
+                    left: false,
+                    right: false,
+                    floor: false,
+                    ceiling: false,
+                },
+                patches_per_metre: 20.0,
+            },
+            pose: Pose::from_position_ypr_deg(DVec3::new(0.0, -1.5, 1.0), DVec3::ZERO),
+        }]);
+        let position = DVec3::new(0.0, 0.0, 2.0);
+        let projector = ProjectorModel {
+            position,
+            rotation: Pose::looking_at(position, DVec3::ZERO, DVec3::Y),
+            intensity,
+            ..projector()
+        };
+        (wall, projector)
+    }
+
+    #[test]
+    fn a_flat_field_projector_lights_a_perpendicular_wall_evenly() {
+        let (wall, p) = perpendicular_wall(Intensity::FlatField);
+        let gains = p.gains(&wall, None);
+        let lit: Vec<f64> = gains.iter().copied().filter(|&g| g > 0.0).collect();
+        assert!(lit.len() > 1000, "{} patches lit", lit.len());
+        let (lo, hi) = lit
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &g| (a.min(g), b.max(g)));
+        assert!(hi / lo - 1.0 < 0.01, "uneven: {lo} .. {hi}");
+        // Every pixel carries the same flux.
+        let (w, h) = p.resolution;
+        let centre = p.pixel_flux(w / 2, h / 2);
+        assert!((p.pixel_flux(0, 0) / centre - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_constant_intensity_projector_falls_off_as_cos_cubed() {
+        let (wall, p) = perpendicular_wall(Intensity::Constant);
+        let gains = p.gains(&wall, None);
+        let axis_gain = 3.0 / (2.0 * 2.0);
+        let mut checked = 0;
+        for x in 0..wall.len() {
+            if gains[x] > 0.0 {
+                let d = wall.centres[x] - p.position;
+                let cos = 2.0 / d.length();
+                assert!((gains[x] / axis_gain - cos.powi(3)).abs() < 1e-9);
+                checked += 1;
+            }
+        }
+        assert!(checked > 1000);
+        let (lo, hi) = gains
+            .iter()
+            .filter(|&&g| g > 0.0)
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &g| (a.min(g), b.max(g)));
+        assert!(
+            hi / lo > 1.2,
+            "the corners of the image are darker: {lo} .. {hi}"
+        );
+    }
+
+    #[test]
+    fn uniformity_darkens_the_corners_to_the_given_fraction() {
+        let p = ProjectorModel {
+            intensity: Intensity::FlatField,
+            uniformity: 0.8,
+            ..projector()
+        };
+        let (w, h) = p.resolution;
+        let (corner, centre) = (p.pixel_flux(0, 0), p.pixel_flux(w / 2, h / 2));
+        assert!((corner / centre - 0.8).abs() < 0.01, "{}", corner / centre);
     }
 
     #[test]

@@ -123,6 +123,16 @@ impl PatchTable {
         &self.surfaces[self.surface_of[patch] as usize]
     }
 
+    /// The patch of surface `surface` that contains the parameter point `(u, v)` (clamped to
+    /// the surface).
+    pub fn patch_at(&self, surface: usize, u: f64, v: f64) -> usize {
+        let grid = &self.surfaces[surface];
+        let cell = |t: f64, count: u32| {
+            ((t * f64::from(count)) as i64).clamp(0, i64::from(count) - 1) as usize
+        };
+        grid.first_patch + cell(v, grid.rows) * grid.columns as usize + cell(u, grid.columns)
+    }
+
     /// Whether the patch is flat.
     pub fn is_planar(&self, patch: usize) -> bool {
         self.surface(patch).surface.is_planar()

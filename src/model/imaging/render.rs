@@ -128,8 +128,10 @@ impl ScreenRaycaster {
     }
 }
 
-/// Smoothly interpolated value of a per-patch field at a surface point.
-pub fn sample(patches: &PatchTable, field: &RgbField, hit: &Hit) -> [f64; 3] {
+/// The four patches whose values a surface point interpolates between, with their
+/// bilinear weights (summing to 1): the patch centres around it on its surface's grid,
+/// clamped at the surface's borders and wrapped around spheres.
+pub fn taps(patches: &PatchTable, hit: &Hit) -> [(usize, f64); 4] {
     let grid = &patches.surfaces[hit.surface as usize];
     let (cols, rows) = (grid.columns as i64, grid.rows as i64);
     let wraps = matches!(grid.surface, Surface::Sphere { .. });
@@ -146,13 +148,34 @@ pub fn sample(patches: &PatchTable, field: &RgbField, hit: &Hit) -> [f64; 3] {
     };
     let row = |j: i64| j.clamp(0, rows - 1);
     let index = |i: i64, j: i64| grid.first_patch + (row(j) * cols + column(i)) as usize;
-    let corners = [
+    [
         (index(i0, j0), (1.0 - fu) * (1.0 - fv)),
         (index(i0 + 1, j0), fu * (1.0 - fv)),
         (index(i0, j0 + 1), (1.0 - fu) * fv),
         (index(i0 + 1, j0 + 1), fu * fv),
-    ];
+    ]
+}
+
+/// Smoothly interpolated value of a per-patch field at a surface point.
+pub fn sample(patches: &PatchTable, field: &RgbField, hit: &Hit) -> [f64; 3] {
+    let corners = taps(patches, hit);
     std::array::from_fn(|c| corners.iter().map(|&(x, w)| w * field[c][x]).sum())
+}
+
+/// Bilinear sample of a row-major image at pixel coordinates (centres at +0.5), clamped at
+/// the borders.
+pub fn bilinear(image: &[[f64; 3]], width: u32, height: u32, px: f64, py: f64) -> [f64; 3] {
+    let (w, h) = (i64::from(width), i64::from(height));
+    let (gx, gy) = (px - 0.5, py - 0.5);
+    let (x0, y0) = (gx.floor() as i64, gy.floor() as i64);
+    let (fx, fy) = (gx - x0 as f64, gy - y0 as f64);
+    let at = |x: i64, y: i64| image[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
+    std::array::from_fn(|c| {
+        (1.0 - fx) * (1.0 - fy) * at(x0, y0)[c]
+            + fx * (1.0 - fy) * at(x0 + 1, y0)[c]
+            + (1.0 - fx) * fy * at(x0, y0 + 1)[c]
+            + fx * fy * at(x0 + 1, y0 + 1)[c]
+    })
 }
 
 /// Renders a per-patch field through precomputed hits; pixels that see no screen get

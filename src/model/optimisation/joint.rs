@@ -344,6 +344,8 @@ mod tests {
             gamma: 2.2,
             black_level: 0.002,
             power: 1.0,
+            intensity: crate::devices::projector::Intensity::Constant,
+            uniformity: 1.0,
         };
         let gain = projector.gains(&patches, None);
         let mut leds = led::honeycomb(&patches, 0, 0.0115, 6, 10, (0.0, 0.0), 0.01);

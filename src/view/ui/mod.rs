@@ -214,8 +214,15 @@ fn status_line(status: &SimStatus, results: &SimResults, method: &MethodChoice) 
     if let Some(simulation) = &results.simulation {
         let s = &simulation.solution;
         line += &format!(
-            "{}: MSE {:.2}   SSIM {:.4}   {} iteration(s)   {:.0} ms",
-            s.method, s.mse, simulation.ssim, s.iterations, s.timings_ms.total
+            "{}: MSE {:.2}   SSIM {:.4}   image MSE {:.1}   image SSIM {:.3}   delivered MSE {:.2}   {} iteration(s)   {:.0} ms",
+            s.method,
+            s.mse,
+            simulation.ssim,
+            simulation.image_mse,
+            simulation.image_ssim,
+            simulation.delivered_mse,
+            s.iterations,
+            s.timings_ms.total
         );
     } else if line.is_empty() {
         line = "waiting for the scene".into();

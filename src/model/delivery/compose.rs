@@ -1,0 +1,633 @@
+//! Native-resolution compensation: the input of every projector pixel, chosen so that the
+//! light the image delivers is the light the patch-level solution promises, with the
+//! target's detail finer than the patches on top.
+//!
+//! The patch-level optimisation decides the coating and each patch's light (its emission
+//! `E_x = r_x D_x`, `D_x` the direct irradiance). A pixel at a point `y` of patch `x` then
+//! aims at the radiosity `B(y) + T(y) - T~(y)`: the patch solution interpolated to the
+//! point plus the target's detail there (the sharp target `T` at the viewer's resolution
+//! less its patch-level interpolation `T~`). With the reflectance `r(y)` from the LEDs and
+//! the inter-reflected light `H = F B` interpolated, the direct irradiance it needs is
+//! `(B(y) + T(y) - T~(y)) / r(y) - H(y)`. The detail does not change how much light a
+//! patch gets: every patch's pixels are shifted together (the same irradiance added to
+//! each, clipped to what the projector can do) until their flux, shared among the patches
+//! their footprints cover, is the patch's `A_x D_x` (a monotone equation per patch, solved
+//! by bisection, with a few sweeps for the pixels two patches share).
+//!
+//! The images are quantised to 8 bits, and the light they deliver is integrated back onto
+//! the patches. Where it differs from what the patches were composed for (clipping that no
+//! shift could absorb, quantisation), the patch solution takes the delivered light, the
+//! radiosity is solved again, and the images are composed again for it, until the two
+//! agree: the delivered radiosity is what the report's `delivered_mse` measures.
+
+use rayon::prelude::*;
+
+use super::footprint::ProjectorFootprints;
+use crate::devices::{PhcMaterial, ProjectorModel, UvField};
+use crate::field::RgbField;
+use crate::geometry::PatchTable;
+use crate::imaging::Camera;
+use crate::imaging::render::{bilinear, sample, taps};
+use crate::transport::LightTransport;
+use crate::transport::radiosity::{self, SolveError, SolveReport, SolverOptions};
+use crate::transport::visibility::OcclusionScene;
+
+/// Passes of composition and agreement at most.
+const MAX_PASSES: usize = 4;
+/// Agreement: the largest change of any patch's emission, relative to the largest emission.
+/// 8-bit images cannot do better than about a tenth of a percent (a step of the input is up
+/// to a few percent of a dark pixel's light), so that is the floor.
+const AGREEMENT: f64 = 2.5e-3;
+/// Gauss–Seidel sweeps of the patch balance at most.
+const SWEEPS: usize = 200;
+/// The balance is reached when a sweep changes no coefficient by more than this fraction
+/// of the largest.
+const BALANCE: f64 = 1e-6;
+/// Gauss–Seidel sweeps of the exact (clipped) balance at most.
+const EXACT_SWEEPS: usize = 20;
+/// The exact balance is reached when every patch's flux is within this fraction of its own
+/// (a patch that cannot reach it, all its pixels at a bound, keeps what it can get).
+const BALANCE_FLUX: f64 = 1e-4;
+/// Bisection steps per patch and sweep of the exact balance.
+const BISECTIONS: usize = 60;
+
+/// The screens, the devices and the LED state the light depends on.
+#[derive(Clone, Copy)]
+pub struct LightScene<'a> {
+    /// The patches.
+    pub patches: &'a PatchTable,
+    /// The form factors.
+    pub transport: &'a dyn LightTransport,
+    /// The projectors.
+    pub projectors: &'a [ProjectorModel],
+    /// Their pixels' footprints, in the same order.
+    pub footprints: &'a [ProjectorFootprints],
+    /// The coating.
+    pub material: &'a PhcMaterial,
+    /// The LEDs' UV illuminance of the solution, between patch centres.
+    pub uv: &'a UvField,
+    /// Occluders, which cast the projectors' shadows.
+    pub occlusion: Option<&'a OcclusionScene>,
+}
+
+/// Everything the composition reads.
+#[derive(Clone, Copy)]
+pub struct DeliveryInputs<'a> {
+    /// The scene's light.
+    pub scene: LightScene<'a>,
+    /// Forward-solver settings.
+    pub solver: SolverOptions,
+    /// `G_px`: each projector's gain on each patch.
+    pub gains: &'a [Vec<f64>],
+    /// The patch-level target `B~`.
+    pub target: &'a RgbField,
+    /// The viewer camera the target is defined for.
+    pub viewer: &'a Camera,
+    /// The target at the viewer's resolution, in radiosity units, row-major.
+    pub image: &'a [[f64; 3]],
+}
+
+/// An 8-bit image for one projector, row-major from the top-left, gamma-encoded once.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProjectorImage {
+    /// Width and height.
+    pub resolution: (u32, u32),
+    /// RGB per pixel.
+    pub pixels: Vec<[u8; 3]>,
+}
+
+impl ProjectorImage {
+    /// The fraction of full white each channel of pixel `i` emits through `projector`'s
+    /// response.
+    pub fn light(&self, projector: &ProjectorModel, i: usize) -> [f64; 3] {
+        self.pixels[i].map(|v| projector.response(f64::from(v) / 255.0))
+    }
+}
+
+/// What the projectors' images deliver.
+#[derive(Clone, Debug)]
+pub struct Delivery {
+    /// One image per projector, in scene order.
+    pub images: Vec<ProjectorImage>,
+    /// The emission the images deliver, integrated over every patch.
+    pub emission: RgbField,
+    /// The radiosity of that emission (what the screen shows, at patch level).
+    pub radiosity: RgbField,
+    /// The solve that gave it.
+    pub report: SolveReport,
+    /// Passes of composition run.
+    pub passes: usize,
+    /// The last pass's largest change of a patch's emission, relative to the largest.
+    pub disagreement: f64,
+}
+
+/// Composes the projector images for a patch-level solution (`reflectance`, `emission`,
+/// `radiosity`) and brings the two into agreement.
+pub fn deliver(
+    inputs: &DeliveryInputs,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    radiosity: &RgbField,
+) -> Result<Delivery, SolveError> {
+    let n = inputs.scene.patches.len();
+    let total_gain: Vec<f64> = (0..n)
+        .map(|x| inputs.gains.iter().map(|g| g[x]).sum())
+        .collect();
+    let pixels_of_patches: Vec<Vec<Vec<(u32, f32)>>> = inputs
+        .scene
+        .footprints
+        .iter()
+        .map(|f| f.pixels_of_patches(n))
+        .collect();
+    let mut emission = emission.clone();
+    let mut radiosity = radiosity.clone();
+    let mut passes = 0;
+    loop {
+        passes += 1;
+        let indirect = inputs.scene.transport.product(&radiosity);
+        let state = PatchState {
+            reflectance,
+            emission: &emission,
+            radiosity: &radiosity,
+            indirect: &indirect,
+            total_gain: &total_gain,
+        };
+        let images: Vec<ProjectorImage> = (0..inputs.scene.projectors.len())
+            .map(|p| compose(inputs, p, &state, &pixels_of_patches[p]))
+            .collect();
+        let delivered = delivered_emission(inputs, &images, reflectance);
+        let peak = emission.values().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        let disagreement = delivered
+            .values()
+            .zip(emission.values())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / peak;
+        let (solved, report) = radiosity::forward(
+            inputs.scene.transport,
+            reflectance,
+            &delivered,
+            Some(&radiosity),
+            &inputs.solver,
+        )?;
+        emission = delivered;
+        radiosity = solved;
+        if disagreement < AGREEMENT || passes == MAX_PASSES {
+            return Ok(Delivery {
+                images,
+                emission,
+                radiosity,
+                report,
+                passes,
+                disagreement,
+            });
+        }
+    }
+}
+
+/// The patch solution a pass composes for.
+struct PatchState<'a> {
+    reflectance: &'a RgbField,
+    emission: &'a RgbField,
+    radiosity: &'a RgbField,
+    indirect: &'a RgbField,
+    total_gain: &'a [f64],
+}
+
+/// One pixel in the composition: its wanted fraction of full white per channel, its
+/// full-white flux and irradiance.
+#[derive(Clone, Copy)]
+struct Wanted {
+    fraction: [f64; 3],
+    flux: f64,
+    gain: f64,
+}
+
+impl Wanted {
+    /// The fraction of full white of channel `c` with `offset` irradiance added, clipped
+    /// to what the projector can do.
+    fn fraction_with(&self, c: usize, offset: f64, black: f64) -> f64 {
+        (self.fraction[c] + offset / self.gain).clamp(black, 1.0)
+    }
+}
+
+/// The image of projector `p`.
+fn compose(
+    inputs: &DeliveryInputs,
+    p: usize,
+    state: &PatchState,
+    pixels_of_patches: &[Vec<(u32, f32)>],
+) -> ProjectorImage {
+    let projector = &inputs.scene.projectors[p];
+    let footprints = &inputs.scene.footprints[p];
+    let patches = inputs.scene.patches;
+    let wanted = wanted_fractions(inputs, p, state);
+    let n = patches.len();
+    // The flux each patch must get from this projector: its share of the patch's light.
+    let patch_flux: Vec<[f64; 3]> = (0..n)
+        .map(|x| {
+            let share = if state.total_gain[x] > 0.0 {
+                inputs.gains[p][x] / state.total_gain[x]
+            } else {
+                0.0
+            };
+            std::array::from_fn(|c| {
+                patches.areas[x] * state.emission[c][x] / state.reflectance[c][x] * share
+            })
+        })
+        .collect();
+    let correction = balance(patches, footprints, pixels_of_patches, &wanted, &patch_flux);
+    // The smooth correction leaves what clipping adds or takes; a shift per patch (the same
+    // irradiance added to each of its pixels, bisected against the clipped flux) restores
+    // every patch's flux exactly.
+    let mut wanted = wanted;
+    for (w, offset) in wanted.iter_mut().zip(&correction.offsets) {
+        if let Some(w) = w {
+            for c in 0..3 {
+                w.fraction[c] += offset[c] / w.gain;
+            }
+        }
+    }
+    let shifts = exact_balance(
+        footprints,
+        pixels_of_patches,
+        &wanted,
+        &patch_flux,
+        projector.black_level,
+    );
+    let pixels = wanted
+        .par_iter()
+        .zip(&shifts)
+        .map(|(w, offset)| {
+            let Some(w) = w else {
+                return [0; 3];
+            };
+            std::array::from_fn(|c| {
+                let fraction = w.fraction_with(c, offset[c], projector.black_level);
+                (projector.input_for_response(fraction) * 255.0).round() as u8
+            })
+        })
+        .collect();
+    ProjectorImage {
+        resolution: footprints.resolution,
+        pixels,
+    }
+}
+
+/// One row of a sparse matrix: `(column, value)` pairs.
+type SparseRow = Vec<(usize, f64)>;
+
+/// The smooth correction of a projector's pixels: per pixel, the irradiance added to its
+/// wanted light (a field interpolated between patch centres like every other per-patch
+/// field, so that it adds no edges of its own).
+struct Correction {
+    offsets: Vec<[f64; 3]>,
+}
+
+/// Finds the smooth correction `delta(y) = sum_x c_x phi_x(y)` (`phi_x` the bilinear hat of
+/// patch x) that gives every patch `patch_flux` from the pixels whose footprints cover it,
+/// before clipping: the linear system `M c = e`, `M_xy` the flux patch x receives per unit
+/// of `c_y`, `e_x` the patch's missing flux. `M` is diagonally dominant (a hat puts 9/16 of
+/// itself on its own patch), so Gauss–Seidel converges. Clipping is not balanced here: the
+/// light it adds or removes is measured afterwards, and the patch solution takes it.
+fn balance(
+    patches: &PatchTable,
+    footprints: &ProjectorFootprints,
+    pixels_of_patches: &[Vec<(u32, f32)>],
+    wanted: &[Option<Wanted>],
+    patch_flux: &[[f64; 3]],
+) -> Correction {
+    let n = patches.len();
+    let taps: Vec<[(usize, f64); 4]> = footprints
+        .pixels
+        .par_iter()
+        .map(|f| f.as_ref().map_or([(0, 0.0); 4], |f| taps(patches, &f.hit)))
+        .collect();
+    // Row x of M as (y, M_xy), and e_x.
+    let (rows, missing): (Vec<SparseRow>, Vec<[f64; 3]>) = (0..n)
+        .into_par_iter()
+        .map(|x| {
+            let mut row: Vec<(usize, f64)> = Vec::with_capacity(9);
+            let mut flux = [0.0; 3];
+            for &(i, s) in &pixels_of_patches[x] {
+                let Some(w) = &wanted[i as usize] else {
+                    continue;
+                };
+                let share = f64::from(s) * w.flux;
+                for c in 0..3 {
+                    flux[c] += share * w.fraction[c];
+                }
+                for &(y, weight) in &taps[i as usize] {
+                    let value = share * weight / w.gain;
+                    match row.iter_mut().find(|(z, _)| *z == y) {
+                        Some((_, m)) => *m += value,
+                        None => row.push((y, value)),
+                    }
+                }
+            }
+            let missing = std::array::from_fn(|c| patch_flux[x][c] - flux[c]);
+            (row, missing)
+        })
+        .unzip();
+    let mut coefficients = vec![[0.0f64; 3]; n];
+    for _ in 0..SWEEPS {
+        let mut change = 0.0f64;
+        let mut size = 0.0f64;
+        for x in 0..n {
+            let diagonal = rows[x]
+                .iter()
+                .find(|(y, _)| *y == x)
+                .map_or(0.0, |(_, m)| *m);
+            let off_diagonal: f64 = rows[x]
+                .iter()
+                .filter(|(y, _)| *y != x)
+                .map(|(_, m)| m.abs())
+                .sum();
+            // Where pixels are larger than patches (near a dome's pole) the row is not
+            // dominant and the iteration could swing; the exact balance handles those.
+            if diagonal <= 0.0 || diagonal < off_diagonal {
+                continue;
+            }
+            for c in 0..3 {
+                let off: f64 = rows[x]
+                    .iter()
+                    .filter(|(y, _)| *y != x)
+                    .map(|&(y, m)| m * coefficients[y][c])
+                    .sum();
+                let next = (missing[x][c] - off) / diagonal;
+                change = change.max((next - coefficients[x][c]).abs());
+                size = size.max(next.abs());
+                coefficients[x][c] = next;
+            }
+        }
+        if change <= BALANCE * size.max(f64::MIN_POSITIVE) {
+            break;
+        }
+    }
+    let offsets = taps
+        .par_iter()
+        .map(|t| std::array::from_fn(|c| t.iter().map(|&(x, w)| w * coefficients[x][c]).sum()))
+        .collect();
+    Correction { offsets }
+}
+
+/// Per pixel, the shifts (share-weighted over its patches) under which every patch gets
+/// `patch_flux` after clipping: per patch a monotone equation in its own shift, solved with
+/// the others held; Gauss–Seidel over the patches (in order: where pixels are larger than
+/// patches, as near a dome's pole, no colouring keeps neighbours apart), the three
+/// channels at once.
+fn exact_balance(
+    footprints: &ProjectorFootprints,
+    pixels_of_patches: &[Vec<(u32, f32)>],
+    wanted: &[Option<Wanted>],
+    patch_flux: &[[f64; 3]],
+    black: f64,
+) -> Vec<[f64; 3]> {
+    let n = patch_flux.len();
+    let totals: Vec<f64> = (0..wanted.len())
+        .map(|i| {
+            footprints
+                .shares(i)
+                .iter()
+                .map(|&(_, s)| f64::from(s))
+                .sum()
+        })
+        .collect();
+    // The patches that share a pixel with each patch: those to look at again when its
+    // shift changes.
+    let neighbours: Vec<Vec<u32>> = (0..n)
+        .into_par_iter()
+        .map(|x| {
+            let mut near: Vec<u32> = pixels_of_patches[x]
+                .iter()
+                .flat_map(|&(i, _)| footprints.shares(i as usize).iter().map(|&(y, _)| y))
+                .filter(|&y| y as usize != x)
+                .collect();
+            near.sort_unstable();
+            near.dedup();
+            near
+        })
+        .collect();
+    let per_channel: Vec<Vec<f64>> = (0..3)
+        .into_par_iter()
+        .map(|c| {
+            let mut shift = vec![0.0f64; n];
+            let mut pixel_shift = vec![0.0f64; wanted.len()];
+            let mut dirty = vec![true; n];
+            for _ in 0..EXACT_SWEEPS {
+                let mut worst = 0.0f64;
+                for x in 0..n {
+                    if !std::mem::take(&mut dirty[x]) {
+                        continue;
+                    }
+                    let (next, miss) = bisect_patch(
+                        &pixels_of_patches[x],
+                        wanted,
+                        &pixel_shift,
+                        &totals,
+                        shift[x],
+                        c,
+                        black,
+                        patch_flux[x][c],
+                    );
+                    worst = worst.max(miss);
+                    if next != shift[x] {
+                        for &(i, s) in &pixels_of_patches[x] {
+                            let i = i as usize;
+                            pixel_shift[i] += f64::from(s) / totals[i] * (next - shift[x]);
+                        }
+                        shift[x] = next;
+                        for &y in &neighbours[x] {
+                            dirty[y as usize] = true;
+                        }
+                    }
+                }
+                if worst < BALANCE_FLUX || !dirty.contains(&true) {
+                    break;
+                }
+            }
+            pixel_shift
+        })
+        .collect();
+    (0..wanted.len())
+        .map(|i| std::array::from_fn(|c| per_channel[c][i]))
+        .collect()
+}
+
+/// The shift of patch x (irradiance added to each of its pixels) that gives it `target`
+/// flux in channel `c` after clipping, with `current` every pixel's present shift and `own`
+/// the patch's present one; and how far from `target` the flux was before, relative to it
+/// (0 when the target is out of reach, every pixel that matters at its bound).
+#[allow(clippy::too_many_arguments)]
+fn bisect_patch(
+    pixels: &[(u32, f32)],
+    wanted: &[Option<Wanted>],
+    current: &[f64],
+    totals: &[f64],
+    own: f64,
+    c: usize,
+    black: f64,
+    target: f64,
+) -> (f64, f64) {
+    // Per pixel: flux weight, wanted fraction, gain, and its shift as a function of ours:
+    // `rest + ours * shift`.
+    let members: Vec<(f64, f64, f64, f64, f64)> = pixels
+        .iter()
+        .filter_map(|&(i, s)| {
+            let w = wanted[i as usize].as_ref()?;
+            let ours = f64::from(s) / totals[i as usize];
+            let rest = current[i as usize] - ours * own;
+            Some((f64::from(s) * w.flux, w.fraction[c], w.gain, rest, ours))
+        })
+        .collect();
+    if members.is_empty() {
+        return (own, 0.0);
+    }
+    let flux = |shift: f64| -> f64 {
+        members
+            .iter()
+            .map(|&(weight, fraction, gain, rest, ours)| {
+                weight * (fraction + (rest + ours * shift) / gain).clamp(black, 1.0)
+            })
+            .sum()
+    };
+    let scale = target.abs().max(f64::MIN_POSITIVE);
+    let close = |value: f64| (value - target).abs() <= 0.1 * BALANCE_FLUX * scale;
+    let here = flux(own);
+    if close(here) {
+        return (own, 0.0);
+    }
+    let before = (here - target).abs() / scale;
+    // A bracket where every pixel that matters is at one bound or the other (a pixel with
+    // a sliver of its footprint here hardly moves the flux, and would widen the bracket
+    // beyond what the search can resolve).
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(_, fraction, gain, rest, ours) in members.iter().filter(|m| m.4 > 1e-3) {
+        let to = |bound: f64| ((bound - fraction) * gain - rest) / ours;
+        lo = lo.min(to(black));
+        hi = hi.max(to(1.0));
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (own, 0.0);
+    }
+    let (mut f_lo, mut f_hi) = (flux(lo), flux(hi));
+    let settled = |value: f64| {
+        if close(here - value + target) {
+            0.0
+        } else {
+            before
+        }
+    };
+    if f_hi <= target {
+        return (hi, settled(f_hi));
+    }
+    if f_lo >= target {
+        return (lo, settled(f_lo));
+    }
+    // The flux is piecewise linear and increasing: regula falsi (Illinois) converges in a
+    // few steps where bisection would take dozens.
+    let mut side = 0i8;
+    for _ in 0..BISECTIONS {
+        let shift = hi - (f_hi - target) * (hi - lo) / (f_hi - f_lo);
+        let value = flux(shift);
+        if close(value) {
+            return (shift, before);
+        }
+        if value < target {
+            lo = shift;
+            f_lo = value;
+            if side == -1 {
+                f_hi = target + 0.5 * (f_hi - target);
+            }
+            side = -1;
+        } else {
+            hi = shift;
+            f_hi = value;
+            if side == 1 {
+                f_lo = target + 0.5 * (f_lo - target);
+            }
+            side = 1;
+        }
+    }
+    (0.5 * (lo + hi), before)
+}
+
+/// Each pixel's wanted fraction of full white before the patch balance: the direct light
+/// that makes its point show the patch solution plus the target's detail.
+fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Vec<Option<Wanted>> {
+    let footprints = &inputs.scene.footprints[p];
+    let (vw, vh) = inputs.viewer.resolution;
+    let patches = inputs.scene.patches;
+    footprints
+        .pixels
+        .par_iter()
+        .enumerate()
+        .map(|(i, footprint)| {
+            let f = footprint.as_ref()?;
+            let shares: f64 = footprints
+                .shares(i)
+                .iter()
+                .map(|&(_, s)| f64::from(s))
+                .sum();
+            if shares <= 0.0 {
+                return None;
+            }
+            let x = f.patch as usize;
+            let share = if state.total_gain[x] > 0.0 {
+                inputs.gains[p][x] / state.total_gain[x]
+            } else {
+                0.0
+            };
+            let l = inputs.scene.uv.at(f.hit.surface as usize, f.hit.u, f.hit.v);
+            let indirect = sample(patches, state.indirect, &f.hit);
+            let solved = sample(patches, state.radiosity, &f.hit);
+            let smooth_target = sample(patches, inputs.target, &f.hit);
+            let sharp_target = inputs
+                .viewer
+                .sees_front(f.position, f.normal)
+                .then(|| inputs.viewer.project(f.position))
+                .flatten()
+                .map(|(px, py)| bilinear(inputs.image, vw, vh, px, py));
+            let fraction = std::array::from_fn(|c| {
+                let detail = sharp_target.map_or(0.0, |t| t[c] - smooth_target[c]);
+                let r = inputs.scene.material.reflectance(c, l);
+                ((solved[c] + detail) / r - indirect[c]) * share / f.gain
+            });
+            Some(Wanted {
+                fraction,
+                flux: f.flux,
+                gain: f.gain,
+            })
+        })
+        .collect()
+}
+
+/// The emission the images deliver on every patch: each pixel's flux through its
+/// projector's response, shared among the patches its footprint covers, over the patch's
+/// area, times its reflectance.
+pub fn delivered_emission(
+    inputs: &DeliveryInputs,
+    images: &[ProjectorImage],
+    reflectance: &RgbField,
+) -> RgbField {
+    let n = inputs.scene.patches.len();
+    let mut flux = vec![[0.0f64; 3]; n];
+    for (p, image) in images.iter().enumerate() {
+        let projector = &inputs.scene.projectors[p];
+        let footprints = &inputs.scene.footprints[p];
+        for (i, footprint) in footprints.pixels.iter().enumerate() {
+            let Some(f) = footprint else {
+                continue;
+            };
+            let light = image.light(projector, i);
+            for &(x, s) in footprints.shares(i) {
+                for c in 0..3 {
+                    flux[x as usize][c] += f64::from(s) * f.flux * light[c];
+                }
+            }
+        }
+    }
+    RgbField::from_fn(n, |c, x| {
+        reflectance[c][x] * flux[x][c] / inputs.scene.patches.areas[x]
+    })
+}

@@ -1,0 +1,356 @@
+//! What each projector pixel lights: the surface point its centre ray meets, the light it
+//! puts there at full white, and how its footprint divides among the patches.
+//!
+//! A pixel's flux at full white is its intensity times its solid angle
+//! ([`ProjectorModel::pixel_flux`]); spread over its footprint it gives the irradiance
+//! `gain` at the point. The footprint is the quadrilateral the rays through the pixel's
+//! corners meet: where all four land on the surface of the centre ray, its shares of the
+//! patches are the areas of its intersections with the patch cells, in the surface's
+//! parameters (exact on flat surfaces, where the parameters are affine). A pixel whose
+//! corners land on different surfaces (a fold, the screen's border) or in an occluder's
+//! shadow is sampled with 8 x 8 rays instead, and each patch gets the share of the rays
+//! that land on it (a ray that misses the screens or meets an occluder first carries its
+//! share away).
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::devices::ProjectorModel;
+use crate::geometry::{PatchTable, Surface};
+use crate::imaging::Camera;
+use crate::imaging::render::{Hit, ScreenRaycaster};
+use crate::transport::visibility::OcclusionScene;
+
+/// Sub-pixel rays per side of a pixel whose corners do not all land on one surface.
+const SUPERSAMPLING: u32 = 8;
+
+/// Where one projector pixel's light lands.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelFootprint {
+    /// The surface point the pixel's centre ray meets.
+    pub hit: Hit,
+    /// That point in the world, metres.
+    pub position: DVec3,
+    /// The surface's unit normal there.
+    pub normal: DVec3,
+    /// Full-white irradiance at the point.
+    pub gain: f64,
+    /// Full-white flux of the pixel, W.
+    pub flux: f64,
+    /// The patch the centre ray meets.
+    pub patch: u32,
+}
+
+impl PixelFootprint {
+    /// The area of the screen the pixel lights, m² (flux over irradiance).
+    pub fn area(&self) -> f64 {
+        self.flux / self.gain
+    }
+}
+
+/// The footprints of every pixel of one projector, and the shares of their flux each
+/// patch receives.
+#[derive(Clone, Debug)]
+pub struct ProjectorFootprints {
+    /// The projector's resolution (width, height).
+    pub resolution: (u32, u32),
+    /// Row-major from the top-left; `None` where the pixel's light reaches no patch.
+    pub pixels: Vec<Option<PixelFootprint>>,
+    /// `(patch, share)` of each pixel's flux: pixel `i`'s are
+    /// `shares[share_start[i]..share_start[i + 1]]`.
+    shares: Vec<(u32, f32)>,
+    share_start: Vec<u32>,
+}
+
+/// The shares of a quadrilateral (corners in order, in grid units: cell `(i, j)` spans
+/// `[i, i + 1] x [j, j + 1]`) that fall in each cell of a `columns` x `rows` grid, relative
+/// to the quadrilateral's own area. Parts outside the grid are lost, except across the
+/// columns of a grid that `wraps` (around a sphere).
+fn cell_shares(
+    quad: &[[f64; 2]; 4],
+    columns: u32,
+    rows: u32,
+    wraps: bool,
+) -> Vec<((u32, u32), f32)> {
+    let total = polygon_area(quad);
+    if total <= 0.0 {
+        return Vec::new();
+    }
+    let (lo, hi) = quad.iter().fold(
+        ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+        |(lo, hi), p| {
+            (
+                [lo[0].min(p[0]), lo[1].min(p[1])],
+                [hi[0].max(p[0]), hi[1].max(p[1])],
+            )
+        },
+    );
+    let range = |lo: f64, hi: f64, count: u32, wraps: bool| {
+        let (first, last) = (lo.floor() as i64, hi.ceil() as i64 - 1);
+        if wraps {
+            first..=last
+        } else {
+            let top = i64::from(count) - 1;
+            first.clamp(0, top)..=last.clamp(0, top)
+        }
+    };
+    let mut shares = Vec::new();
+    for j in range(lo[1], hi[1], rows, false) {
+        for i in range(lo[0], hi[0], columns, wraps) {
+            let mut polygon = quad.to_vec();
+            for (axis, bound, keep_above) in [
+                (0, i as f64, true),
+                (0, (i + 1) as f64, false),
+                (1, j as f64, true),
+                (1, (j + 1) as f64, false),
+            ] {
+                polygon = clip(&polygon, axis, bound, keep_above);
+            }
+            let area = polygon_area(&polygon);
+            // Slivers below a millionth of the footprint are rounding, not light.
+            if area > 1e-6 * total {
+                let column = i.rem_euclid(i64::from(columns)) as u32;
+                shares.push(((column, j as u32), (area / total) as f32));
+            }
+        }
+    }
+    shares
+}
+
+/// Sutherland–Hodgman: the part of `polygon` with coordinate `axis` above (or below)
+/// `bound`.
+fn clip(polygon: &[[f64; 2]], axis: usize, bound: f64, keep_above: bool) -> Vec<[f64; 2]> {
+    let inside = |p: &[f64; 2]| {
+        if keep_above {
+            p[axis] >= bound
+        } else {
+            p[axis] <= bound
+        }
+    };
+    let mut out = Vec::with_capacity(polygon.len() + 2);
+    for k in 0..polygon.len() {
+        let (a, b) = (polygon[k], polygon[(k + 1) % polygon.len()]);
+        if inside(&a) {
+            out.push(a);
+        }
+        if inside(&a) != inside(&b) {
+            let t = (bound - a[axis]) / (b[axis] - a[axis]);
+            out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+        }
+    }
+    out
+}
+
+/// The area of a simple polygon (shoelace), whatever its orientation.
+fn polygon_area(polygon: &[[f64; 2]]) -> f64 {
+    let n = polygon.len();
+    (0..n)
+        .map(|k| {
+            let (a, b) = (polygon[k], polygon[(k + 1) % n]);
+            a[0] * b[1] - b[0] * a[1]
+        })
+        .sum::<f64>()
+        .abs()
+        * 0.5
+}
+
+impl ProjectorFootprints {
+    /// Finds every pixel's footprint. `centre_hits` are the screens' hits of the pixel
+    /// centres (as [`ScreenRaycaster::hits`] gives them for the projector's camera).
+    pub fn new(
+        patches: &PatchTable,
+        caster: &ScreenRaycaster,
+        projector: &ProjectorModel,
+        occlusion: Option<&OcclusionScene>,
+        centre_hits: &[Option<Hit>],
+    ) -> Self {
+        let (w, h) = projector.resolution;
+        let camera = Camera::of_projector(projector);
+        let lands = |hit: Option<Hit>| -> Option<(Hit, DVec3, DVec3)> {
+            let hit = hit?;
+            let point = patches.surfaces[hit.surface as usize]
+                .surface
+                .point(hit.u, hit.v);
+            let blocked =
+                occlusion.is_some_and(|scene| scene.blocked(projector.position, point.position));
+            (!blocked).then_some((hit, point.position, point.normal))
+        };
+        let patch_of = |hit: &Hit| patches.patch_at(hit.surface as usize, hit.u, hit.v) as u32;
+        let pixels: Vec<Option<PixelFootprint>> = centre_hits
+            .par_iter()
+            .enumerate()
+            .map(|(i, hit)| {
+                let (hit, position, normal) = lands(*hit)?;
+                let gain = projector.irradiance_at(position, normal);
+                let (column, row) = ((i % w as usize) as u32, (i / w as usize) as u32);
+                (gain > 0.0).then(|| PixelFootprint {
+                    hit,
+                    position,
+                    normal,
+                    gain,
+                    flux: projector.pixel_flux(column, row),
+                    patch: patch_of(&hit),
+                })
+            })
+            .collect();
+        // The rays through the pixels' corners, (w + 1) x (h + 1), row-major.
+        let corner_hits: Vec<Option<Hit>> = (0..(w as usize + 1) * (h as usize + 1))
+            .into_par_iter()
+            .map(|k| {
+                let (cx, cy) = (k % (w as usize + 1), k / (w as usize + 1));
+                let (origin, direction) = camera.ray(cx as f64, cy as f64);
+                caster.cast_ray(origin, direction)
+            })
+            .collect();
+        let per_pixel: Vec<Vec<(u32, f32)>> = (0..pixels.len())
+            .into_par_iter()
+            .map(|i| {
+                let Some(centre) = &pixels[i] else {
+                    return Vec::new();
+                };
+                let (column, row) = (i % w as usize, i / w as usize);
+                let corner =
+                    |dc: usize, dr: usize| corner_hits[(row + dr) * (w as usize + 1) + column + dc];
+                let corners = [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)];
+                let on_surface = corners
+                    .iter()
+                    .all(|c| c.is_some_and(|c| c.surface == centre.hit.surface));
+                let grid = &patches.surfaces[centre.hit.surface as usize];
+                let wraps = matches!(grid.surface, Surface::Sphere { .. });
+                let (columns, rows) = (f64::from(grid.columns), f64::from(grid.rows));
+                let quad = on_surface.then(|| {
+                    corners.map(|c| {
+                        let c = c.expect("checked above");
+                        let mut u = c.u * columns;
+                        // Around a sphere, the corners lie on the centre's side of the seam.
+                        let centre_u = centre.hit.u * columns;
+                        if wraps && u - centre_u > 0.5 * columns {
+                            u -= columns;
+                        } else if wraps && centre_u - u > 0.5 * columns {
+                            u += columns;
+                        }
+                        [u, c.v * rows]
+                    })
+                });
+                // A footprint over two cells wide in the parameters (at a pole, where the
+                // parameters are far from the surface's geometry) is sampled instead.
+                let span = |q: &[[f64; 2]; 4], axis: usize| {
+                    let (lo, hi) = q
+                        .iter()
+                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                            (a.min(p[axis]), b.max(p[axis]))
+                        });
+                    hi - lo
+                };
+                if let Some(quad) = quad
+                    && occlusion.is_none()
+                    && span(&quad, 0) <= 2.0
+                    && span(&quad, 1) <= 2.0
+                {
+                    return cell_shares(&quad, grid.columns, grid.rows, wraps)
+                        .into_iter()
+                        .map(|((ci, cj), share)| {
+                            let patch = grid.first_patch
+                                + cj as usize * grid.columns as usize
+                                + ci as usize;
+                            (patch as u32, share)
+                        })
+                        .collect();
+                }
+                let mut counts: Vec<(u32, u32)> = Vec::new();
+                for sy in 0..SUPERSAMPLING {
+                    for sx in 0..SUPERSAMPLING {
+                        let px = column as f64 + (f64::from(sx) + 0.5) / f64::from(SUPERSAMPLING);
+                        let py = row as f64 + (f64::from(sy) + 0.5) / f64::from(SUPERSAMPLING);
+                        let (origin, direction) = camera.ray(px, py);
+                        let Some((hit, ..)) = lands(caster.cast_ray(origin, direction)) else {
+                            continue;
+                        };
+                        let patch = patch_of(&hit);
+                        match counts.iter_mut().find(|(p, _)| *p == patch) {
+                            Some((_, n)) => *n += 1,
+                            None => counts.push((patch, 1)),
+                        }
+                    }
+                }
+                let samples = (SUPERSAMPLING * SUPERSAMPLING) as f32;
+                counts
+                    .into_iter()
+                    .map(|(patch, n)| (patch, n as f32 / samples))
+                    .collect()
+            })
+            .collect();
+        let mut shares = Vec::new();
+        let mut share_start = Vec::with_capacity(pixels.len() + 1);
+        for list in per_pixel {
+            share_start.push(shares.len() as u32);
+            shares.extend(list);
+        }
+        share_start.push(shares.len() as u32);
+        Self {
+            resolution: (w, h),
+            pixels,
+            shares,
+            share_start,
+        }
+    }
+
+    /// The `(patch, share)` pairs of pixel `i`'s flux.
+    pub fn shares(&self, i: usize) -> &[(u32, f32)] {
+        &self.shares[self.share_start[i] as usize..self.share_start[i + 1] as usize]
+    }
+
+    /// For every patch, the pixels that give it light, with their shares: the inverse of
+    /// [`shares`](Self::shares).
+    pub fn pixels_of_patches(&self, patches: usize) -> Vec<Vec<(u32, f32)>> {
+        let mut lists = vec![Vec::new(); patches];
+        for i in 0..self.pixels.len() {
+            for &(patch, share) in self.shares(i) {
+                lists[patch as usize].push((i as u32, share));
+            }
+        }
+        lists
+    }
+
+    /// The pixel whose light covers `point` (found by projecting it into the image), if
+    /// that pixel's light does land there and not on some other part of the screens.
+    pub fn pixel_at(&self, camera: &Camera, point: DVec3) -> Option<usize> {
+        let (w, h) = self.resolution;
+        let (px, py) = camera.project(point)?;
+        if !(0.0..f64::from(w)).contains(&px) || !(0.0..f64::from(h)).contains(&py) {
+            return None;
+        }
+        let i = py as usize * w as usize + px as usize;
+        let footprint = self.pixels[i].as_ref()?;
+        // Within a few footprints of the pixel's own point: not hidden behind other screen.
+        (footprint.position.distance_squared(point) <= 16.0 * footprint.area()).then_some(i)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_square_footprint_shares_the_cells_it_covers_by_area() {
+        // Centred on the corner of four cells, a quarter in each.
+        let quad = [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]];
+        let shares = cell_shares(&quad, 4, 4, false);
+        assert_eq!(shares.len(), 4);
+        for (_, share) in &shares {
+            assert!((share - 0.25).abs() < 1e-6);
+        }
+        // Half of it off the grid: only the half inside counts.
+        let quad = [[-0.5, 0.0], [0.5, 0.0], [0.5, 1.0], [-0.5, 1.0]];
+        let shares = cell_shares(&quad, 4, 4, false);
+        assert_eq!(shares, vec![((0, 0), 0.5)]);
+        // Around a sphere the half beyond column 0 lands in the last column.
+        let mut shares = cell_shares(&quad, 4, 4, true);
+        shares.sort_by_key(|s| s.0);
+        assert_eq!(shares, vec![((0, 0), 0.5), ((3, 0), 0.5)]);
+        // A slanted quadrilateral: the shares sum to 1.
+        let quad = [[1.2, 1.1], [2.9, 1.4], [2.7, 2.8], [1.1, 2.3]];
+        let sum: f32 = cell_shares(&quad, 4, 4, false).iter().map(|(_, s)| s).sum();
+        assert!((sum - 1.0).abs() < 1e-5);
+    }
+}
