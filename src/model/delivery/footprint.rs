@@ -154,6 +154,132 @@ fn polygon_area(polygon: &[[f64; 2]]) -> f64 {
         * 0.5
 }
 
+/// What finding the footprints of one projector's pixels reads.
+struct Tracer<'a> {
+    patches: &'a PatchTable,
+    caster: &'a ScreenRaycaster,
+    projector: &'a ProjectorModel,
+    camera: Camera,
+    occlusion: Option<&'a OcclusionScene>,
+}
+
+impl Tracer<'_> {
+    /// Where a ray's hit lands (its point and normal), `None` when it meets no screen or an
+    /// occluder stands between the lens and the point.
+    fn lands(&self, hit: Option<Hit>) -> Option<(Hit, DVec3, DVec3)> {
+        let hit = hit?;
+        let point = self.patches.surfaces[hit.surface as usize]
+            .surface
+            .point(hit.u, hit.v);
+        let blocked = self
+            .occlusion
+            .is_some_and(|scene| scene.blocked(self.projector.position, point.position));
+        (!blocked).then_some((hit, point.position, point.normal))
+    }
+
+    fn patch_of(&self, hit: &Hit) -> u32 {
+        self.patches.patch_at(hit.surface as usize, hit.u, hit.v) as u32
+    }
+
+    /// The footprint of pixel `i` from its centre ray's hit.
+    fn footprint(&self, i: usize, hit: Option<Hit>) -> Option<PixelFootprint> {
+        let (hit, position, normal) = self.lands(hit)?;
+        let gain = self.projector.irradiance_at(position, normal);
+        let w = self.projector.resolution.0 as usize;
+        let (column, row) = ((i % w) as u32, (i / w) as u32);
+        (gain > 0.0).then(|| PixelFootprint {
+            hit,
+            position,
+            normal,
+            gain,
+            flux: self.projector.pixel_flux(column, row),
+            patch: self.patch_of(&hit),
+        })
+    }
+
+    /// The shares of pixel `i` (centre footprint `centre`, corner rays `corners` in order):
+    /// by area where its corners land on the centre's surface, by sub-pixel rays otherwise.
+    fn shares(
+        &self,
+        i: usize,
+        centre: &PixelFootprint,
+        corners: [Option<Hit>; 4],
+    ) -> Vec<(u32, f32)> {
+        let grid = &self.patches.surfaces[centre.hit.surface as usize];
+        let wraps = matches!(grid.surface, Surface::Sphere { .. });
+        let (columns, rows) = (f64::from(grid.columns), f64::from(grid.rows));
+        let on_surface = corners
+            .iter()
+            .all(|c| c.is_some_and(|c| c.surface == centre.hit.surface));
+        let quad = on_surface.then(|| {
+            corners.map(|c| {
+                let c = c.expect("checked above");
+                let mut u = c.u * columns;
+                // Around a sphere, the corners lie on the centre's side of the seam.
+                let centre_u = centre.hit.u * columns;
+                if wraps && u - centre_u > 0.5 * columns {
+                    u -= columns;
+                } else if wraps && centre_u - u > 0.5 * columns {
+                    u += columns;
+                }
+                [u, c.v * rows]
+            })
+        });
+        // A footprint over two cells wide in the parameters (at a pole, where the parameters
+        // are far from the surface's geometry) is sampled instead, as is any near occluders.
+        let span = |q: &[[f64; 2]; 4], axis: usize| {
+            let (lo, hi) = q
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                    (a.min(p[axis]), b.max(p[axis]))
+                });
+            hi - lo
+        };
+        match quad {
+            Some(quad)
+                if self.occlusion.is_none() && span(&quad, 0) <= 2.0 && span(&quad, 1) <= 2.0 =>
+            {
+                cell_shares(&quad, grid.columns, grid.rows, wraps)
+                    .into_iter()
+                    .map(|((ci, cj), share)| {
+                        let patch =
+                            grid.first_patch + cj as usize * grid.columns as usize + ci as usize;
+                        (patch as u32, share)
+                    })
+                    .collect()
+            }
+            _ => self.sampled_shares(i),
+        }
+    }
+
+    /// The shares of pixel `i` by [`SUPERSAMPLING`]² sub-pixel rays.
+    fn sampled_shares(&self, i: usize) -> Vec<(u32, f32)> {
+        let w = self.projector.resolution.0 as usize;
+        let (column, row) = ((i % w) as f64, (i / w) as f64);
+        let mut counts: Vec<(u32, u32)> = Vec::new();
+        for sy in 0..SUPERSAMPLING {
+            for sx in 0..SUPERSAMPLING {
+                let px = column + (f64::from(sx) + 0.5) / f64::from(SUPERSAMPLING);
+                let py = row + (f64::from(sy) + 0.5) / f64::from(SUPERSAMPLING);
+                let (origin, direction) = self.camera.ray(px, py);
+                let Some((hit, ..)) = self.lands(self.caster.cast_ray(origin, direction)) else {
+                    continue;
+                };
+                let patch = self.patch_of(&hit);
+                match counts.iter_mut().find(|(p, _)| *p == patch) {
+                    Some((_, n)) => *n += 1,
+                    None => counts.push((patch, 1)),
+                }
+            }
+        }
+        let samples = (SUPERSAMPLING * SUPERSAMPLING) as f32;
+        counts
+            .into_iter()
+            .map(|(patch, n)| (patch, n as f32 / samples))
+            .collect()
+    }
+}
+
 impl ProjectorFootprints {
     /// Finds every pixel's footprint. `centre_hits` are the screens' hits of the pixel
     /// centres (as [`ScreenRaycaster::hits`] gives them for the projector's camera).
@@ -165,40 +291,25 @@ impl ProjectorFootprints {
         centre_hits: &[Option<Hit>],
     ) -> Self {
         let (w, h) = projector.resolution;
-        let camera = Camera::of_projector(projector);
-        let lands = |hit: Option<Hit>| -> Option<(Hit, DVec3, DVec3)> {
-            let hit = hit?;
-            let point = patches.surfaces[hit.surface as usize]
-                .surface
-                .point(hit.u, hit.v);
-            let blocked =
-                occlusion.is_some_and(|scene| scene.blocked(projector.position, point.position));
-            (!blocked).then_some((hit, point.position, point.normal))
+        let tracer = Tracer {
+            patches,
+            caster,
+            projector,
+            camera: Camera::of_projector(projector),
+            occlusion,
         };
-        let patch_of = |hit: &Hit| patches.patch_at(hit.surface as usize, hit.u, hit.v) as u32;
         let pixels: Vec<Option<PixelFootprint>> = centre_hits
             .par_iter()
             .enumerate()
-            .map(|(i, hit)| {
-                let (hit, position, normal) = lands(*hit)?;
-                let gain = projector.irradiance_at(position, normal);
-                let (column, row) = ((i % w as usize) as u32, (i / w as usize) as u32);
-                (gain > 0.0).then(|| PixelFootprint {
-                    hit,
-                    position,
-                    normal,
-                    gain,
-                    flux: projector.pixel_flux(column, row),
-                    patch: patch_of(&hit),
-                })
-            })
+            .map(|(i, hit)| tracer.footprint(i, *hit))
             .collect();
         // The rays through the pixels' corners, (w + 1) x (h + 1), row-major.
-        let corner_hits: Vec<Option<Hit>> = (0..(w as usize + 1) * (h as usize + 1))
+        let stride = w as usize + 1;
+        let corner_hits: Vec<Option<Hit>> = (0..stride * (h as usize + 1))
             .into_par_iter()
             .map(|k| {
-                let (cx, cy) = (k % (w as usize + 1), k / (w as usize + 1));
-                let (origin, direction) = camera.ray(cx as f64, cy as f64);
+                let (origin, direction) =
+                    tracer.camera.ray((k % stride) as f64, (k / stride) as f64);
                 caster.cast_ray(origin, direction)
             })
             .collect();
@@ -209,75 +320,12 @@ impl ProjectorFootprints {
                     return Vec::new();
                 };
                 let (column, row) = (i % w as usize, i / w as usize);
-                let corner =
-                    |dc: usize, dr: usize| corner_hits[(row + dr) * (w as usize + 1) + column + dc];
-                let corners = [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)];
-                let on_surface = corners
-                    .iter()
-                    .all(|c| c.is_some_and(|c| c.surface == centre.hit.surface));
-                let grid = &patches.surfaces[centre.hit.surface as usize];
-                let wraps = matches!(grid.surface, Surface::Sphere { .. });
-                let (columns, rows) = (f64::from(grid.columns), f64::from(grid.rows));
-                let quad = on_surface.then(|| {
-                    corners.map(|c| {
-                        let c = c.expect("checked above");
-                        let mut u = c.u * columns;
-                        // Around a sphere, the corners lie on the centre's side of the seam.
-                        let centre_u = centre.hit.u * columns;
-                        if wraps && u - centre_u > 0.5 * columns {
-                            u -= columns;
-                        } else if wraps && centre_u - u > 0.5 * columns {
-                            u += columns;
-                        }
-                        [u, c.v * rows]
-                    })
-                });
-                // A footprint over two cells wide in the parameters (at a pole, where the
-                // parameters are far from the surface's geometry) is sampled instead.
-                let span = |q: &[[f64; 2]; 4], axis: usize| {
-                    let (lo, hi) = q
-                        .iter()
-                        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-                            (a.min(p[axis]), b.max(p[axis]))
-                        });
-                    hi - lo
-                };
-                if let Some(quad) = quad
-                    && occlusion.is_none()
-                    && span(&quad, 0) <= 2.0
-                    && span(&quad, 1) <= 2.0
-                {
-                    return cell_shares(&quad, grid.columns, grid.rows, wraps)
-                        .into_iter()
-                        .map(|((ci, cj), share)| {
-                            let patch = grid.first_patch
-                                + cj as usize * grid.columns as usize
-                                + ci as usize;
-                            (patch as u32, share)
-                        })
-                        .collect();
-                }
-                let mut counts: Vec<(u32, u32)> = Vec::new();
-                for sy in 0..SUPERSAMPLING {
-                    for sx in 0..SUPERSAMPLING {
-                        let px = column as f64 + (f64::from(sx) + 0.5) / f64::from(SUPERSAMPLING);
-                        let py = row as f64 + (f64::from(sy) + 0.5) / f64::from(SUPERSAMPLING);
-                        let (origin, direction) = camera.ray(px, py);
-                        let Some((hit, ..)) = lands(caster.cast_ray(origin, direction)) else {
-                            continue;
-                        };
-                        let patch = patch_of(&hit);
-                        match counts.iter_mut().find(|(p, _)| *p == patch) {
-                            Some((_, n)) => *n += 1,
-                            None => counts.push((patch, 1)),
-                        }
-                    }
-                }
-                let samples = (SUPERSAMPLING * SUPERSAMPLING) as f32;
-                counts
-                    .into_iter()
-                    .map(|(patch, n)| (patch, n as f32 / samples))
-                    .collect()
+                let corner = |dc: usize, dr: usize| corner_hits[(row + dr) * stride + column + dc];
+                tracer.shares(
+                    i,
+                    centre,
+                    [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)],
+                )
             })
             .collect();
         let mut shares = Vec::new();
