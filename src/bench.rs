@@ -39,6 +39,9 @@ pub struct BenchResult {
     pub proposed_run_ms: f64,
     /// Iterations of that run.
     pub proposed_iterations: usize,
+    /// Composing the projector images for that run's solution and measuring what they
+    /// deliver (footprints excluded: they are computed once per geometry).
+    pub delivery_ms: f64,
     /// Worker threads used.
     pub threads: usize,
 }
@@ -139,12 +142,14 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     let target = reproduce::embedded_target("camera")?;
     let method = Method::defaults(MethodKind::Proposed);
     let mut run_times = Vec::new();
+    let mut delivery_times = Vec::new();
     let mut iteration_times = Vec::new();
     let mut proposed_iterations = 0;
     for _ in 0..repeats {
         let simulation = simulator.simulate(&target, &method, &Progress::new())?;
         let timings = &simulation.solution.timings_ms;
         run_times.push(timings.total);
+        delivery_times.push(simulation.delivery_ms);
         iteration_times.extend(timings.per_iteration.iter().skip(1).copied());
         proposed_iterations = simulation.solution.iterations;
     }
@@ -155,6 +160,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
             median(iteration_times)
         },
         proposed_run_ms: median(run_times),
+        delivery_ms: median(delivery_times),
         proposed_iterations,
         scene: scene.name.clone(),
         patches: n,

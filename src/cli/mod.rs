@@ -213,6 +213,10 @@ fn run_bench(scene: Option<&Path>, json: bool, repeats: usize, scale: u32) -> Re
         "proposed        {:8.1} ms per iteration, {:.1} ms per run ({} iterations, camera target)",
         result.proposed_iteration_ms, result.proposed_run_ms, result.proposed_iterations
     );
+    println!(
+        "delivery        {:8.1} ms (projector images composed and integrated back)",
+        result.delivery_ms
+    );
     Ok(())
 }
 

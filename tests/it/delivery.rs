@@ -407,7 +407,7 @@ fn the_perceived_image_is_the_light_the_image_delivers_and_is_sharp() {
     let (export, n, f) = exported();
     let (walls, _) = walls(&export.path().join("export/patches.csv"));
     let lens = Lens::corner();
-    for method in ["projection", "proposed"] {
+    for method in ["direct", "projection", "proposed"] {
         let out = simulate(
             &root().join("assets/targets/camera.png"),
             method,
@@ -476,8 +476,9 @@ fn the_perceived_image_is_the_light_the_image_delivers_and_is_sharp() {
                 };
                 let r = interpolate(&reflectance);
                 let hx = interpolate(&indirect);
+                // An 8-bit image holds at most white.
                 expected.push(std::array::from_fn(|c| {
-                    r[c] * (gain * lens.response(pixel[c]) + hx[c])
+                    (r[c] * (gain * lens.response(pixel[c]) + hx[c])).clamp(0.0, 255.0)
                 }));
             }
         }
@@ -498,6 +499,9 @@ fn the_perceived_image_is_the_light_the_image_delivers_and_is_sharp() {
             mse <= 8.0,
             "{method}: the perceived image differs by MSE {mse:.2}"
         );
-        assert!(ssim >= 0.90, "{method}: SSIM {ssim:.3} against the target");
+        // Direct lifts every black with inter-reflected light: it is not held to be sharp.
+        if method != "direct" {
+            assert!(ssim >= 0.90, "{method}: SSIM {ssim:.3} against the target");
+        }
     }
 }

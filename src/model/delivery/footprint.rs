@@ -226,7 +226,8 @@ impl Tracer<'_> {
             })
         });
         // A footprint over two cells wide in the parameters (at a pole, where the parameters
-        // are far from the surface's geometry) is sampled instead, as is any near occluders.
+        // are far from the surface's geometry), or with a corner in an occluder's shadow, is
+        // sampled instead.
         let span = |q: &[[f64; 2]; 4], axis: usize| {
             let (lo, hi) = q
                 .iter()
@@ -237,7 +238,9 @@ impl Tracer<'_> {
         };
         match quad {
             Some(quad)
-                if self.occlusion.is_none() && span(&quad, 0) <= 2.0 && span(&quad, 1) <= 2.0 =>
+                if span(&quad, 0) <= 2.0
+                    && span(&quad, 1) <= 2.0
+                    && corners.iter().all(|&c| self.lands(c).is_some()) =>
             {
                 cell_shares(&quad, grid.columns, grid.rows, wraps)
                     .into_iter()
