@@ -386,19 +386,10 @@ pub fn gaussian_flux(sigma: f64, peak: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
+    use crate::geometry::PlacedScreen;
 
     fn corner() -> PatchTable {
-        PatchTable::build(&[PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 0.07,
-                height: 0.1,
-                columns: 84,
-                rows: 60,
-            },
-            pose: Pose::IDENTITY,
-        }])
+        PatchTable::build(&[PlacedScreen::paper_corner(84, 60)])
     }
 
     #[test]

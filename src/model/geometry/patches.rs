@@ -218,16 +218,7 @@ mod tests {
     use std::f64::consts::PI;
 
     fn corner() -> PlacedScreen {
-        PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 0.07,
-                height: 0.1,
-                columns: 84,
-                rows: 60,
-            },
-            pose: Pose::IDENTITY,
-        }
+        PlacedScreen::paper_corner(84, 60)
     }
 
     #[test]

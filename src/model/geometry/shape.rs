@@ -108,6 +108,23 @@ pub struct PlacedScreen {
     pub pose: Pose,
 }
 
+impl PlacedScreen {
+    /// The paper's tabletop corner (two 7 cm x 10 cm walls at a right angle, at the origin)
+    /// with `columns` across both walls and `rows` up them: the fixture of many tests.
+    pub fn paper_corner(columns: u32, rows: u32) -> Self {
+        Self {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 0.07,
+                height: 0.1,
+                columns,
+                rows,
+            },
+            pose: Pose::IDENTITY,
+        }
+    }
+}
+
 /// One surface of a shape in the shape's local frame, with its patch grid.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LocalSurface {

@@ -307,7 +307,7 @@ mod tests {
     use super::*;
     use crate::devices::led::{self, LedArray, LedSpread, LedWeights};
     use crate::devices::{PhcMaterial, ProjectorModel};
-    use crate::geometry::{PatchTable, PlacedScreen, Pose, ScreenShape};
+    use crate::geometry::{PatchTable, PlacedScreen, Pose};
     use crate::optimisation::{Method, median_positive, solve};
     use crate::transport::radiosity::SolverOptions;
     use crate::transport::{FormFactors, form_factor};
@@ -323,16 +323,7 @@ mod tests {
     }
 
     fn setup() -> Setup {
-        let patches = PatchTable::build(&[PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 0.07,
-                height: 0.1,
-                columns: 16,
-                rows: 10,
-            },
-            pose: Pose::IDENTITY,
-        }]);
+        let patches = PatchTable::build(&[PlacedScreen::paper_corner(16, 10)]);
         let ff = form_factor::compute(&patches, None, &Progress::new()).unwrap();
         let position = DVec3::new(0.0, 0.05, 0.45);
         let projector = ProjectorModel {

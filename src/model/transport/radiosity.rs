@@ -49,6 +49,19 @@ pub struct SolveReport {
     pub converged: bool,
 }
 
+impl SolveReport {
+    /// A solver's report before the residual is recomputed from scratch by the caller.
+    fn pending(method: &'static str, iterations: [usize; 3], tolerance: f64) -> Self {
+        Self {
+            method,
+            iterations,
+            relative_residual: [f64::NAN; 3],
+            tolerance,
+            converged: false,
+        }
+    }
+}
+
 /// Why a forward solve failed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SolveError {
@@ -362,13 +375,7 @@ fn conjugate_gradient(
     let b = t.zip_map(&y, |_, _, t, y| t * y);
     Ok((
         b,
-        SolveReport {
-            method: METHOD,
-            iterations,
-            relative_residual: [f64::NAN; 3],
-            tolerance: options.tolerance,
-            converged: false,
-        },
+        SolveReport::pending(METHOD, iterations, options.tolerance),
     ))
 }
 
@@ -461,13 +468,7 @@ fn bicgstab(
     }
     Ok((
         b,
-        SolveReport {
-            method: METHOD,
-            iterations,
-            relative_residual: [f64::NAN; 3],
-            tolerance: options.tolerance,
-            converged: false,
-        },
+        SolveReport::pending(METHOD, iterations, options.tolerance),
     ))
 }
 
@@ -494,16 +495,7 @@ mod tests {
     }
 
     fn corner() -> (PatchTable, FormFactors) {
-        let table = PatchTable::build(&[PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 0.07,
-                height: 0.1,
-                columns: 24,
-                rows: 16,
-            },
-            pose: Pose::IDENTITY,
-        }]);
+        let table = PatchTable::build(&[PlacedScreen::paper_corner(24, 16)]);
         let ff = form_factor::compute(&table, None, &Progress::new()).unwrap();
         (table, ff)
     }

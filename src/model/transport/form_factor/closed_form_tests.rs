@@ -120,16 +120,7 @@ fn inside_a_sphere_every_factor_is_the_area_fraction() {
 fn screens_for_invariants() -> Vec<Vec<PlacedScreen>> {
     let pose = Pose::IDENTITY;
     vec![
-        vec![PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 0.07,
-                height: 0.1,
-                columns: 28,
-                rows: 20,
-            },
-            pose,
-        }],
+        vec![PlacedScreen::paper_corner(28, 20)],
         vec![PlacedScreen {
             name: "cylinder".into(),
             shape: ScreenShape::Cylinder {
