@@ -9,7 +9,7 @@ use std::time::Instant;
 use crate::model::RgbField;
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
-use crate::model::transport::radiosity;
+use crate::model::transport::{OperatorInfo, radiosity};
 use crate::pipeline::SceneTransport;
 use crate::reproduce;
 use crate::scene::{SceneFile, ShapeDef};
@@ -44,6 +44,8 @@ pub struct BenchResult {
     pub delivery_ms: f64,
     /// Worker threads used.
     pub threads: usize,
+    /// The light-transport operator the figures are for.
+    pub operator: OperatorInfo,
 }
 
 fn median(mut samples: Vec<f64>) -> f64 {
@@ -101,6 +103,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     }
     let transport = SceneTransport::new(installation, &Progress::new())?;
     ff_times.push(transport.form_factor_time.as_secs_f64() * 1e3);
+    let operator_info = transport.form_factors.info();
 
     // A realistic right-hand side: the emission that would show a smooth gradient target.
     let n = transport.installation.patches.len();
@@ -170,5 +173,6 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         forward_iterations: iterations,
         reverse_rgb_ms: median(reverse_times),
         threads: rayon::current_num_threads(),
+        operator: operator_info,
     })
 }

@@ -1,6 +1,10 @@
 //! `interreflect export`: the model's arrays as files anyone can check with standard tools:
-//! `patches.csv`, `form_factors.npy` (N x N float32, row x holds F_xx'),
-//! `led_weights.npy` (K x N float32, w_kx).
+//! `patches.csv`, `form_factors.npy` (N x N float32, row x holds F_xx'; only when it fits
+//! in memory), `led_weights.npy` (K x N float32, w_kx), `row_sums.npy` (N x S float32:
+//! column s holds the fraction of each patch's light that lands on surface s, whatever the
+//! size), `operator.json` (which operator, its tolerance, bytes and blocks) and, with
+//! `--apply VEC.npy`, `applied.npy` (`F @ VEC`, N x C float32), so that a compressed
+//! operator can be checked against an independent computation at any size.
 //!
 //! The writers take the path to write and leave naming it in errors to their caller
 //! ([`OutputDir::write`] names the final file).
@@ -11,25 +15,192 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::model::geometry::PatchTable;
-use crate::model::transport::{FormFactors, LightTransport};
+use crate::model::transport::{FormFactors, LightTransport, Operator};
 use crate::output::OutputDir;
 use crate::pipeline::SceneTransport;
 
-/// The files `export` writes.
-pub const FILES: [&str; 3] = ["patches.csv", "form_factors.npy", "led_weights.npy"];
+/// What `export` is asked to write.
+#[derive(Clone, Debug)]
+pub struct ExportPlan {
+    /// Whether the dense `form_factors.npy` is written (it fits in memory).
+    pub dense: bool,
+    /// The vectors to apply F to, read and checked before any work.
+    pub apply: Option<Applied>,
+}
 
-/// Writes [`FILES`] of `transport` into `out`.
-pub fn export(transport: &SceneTransport, out: OutputDir) -> Result<Vec<PathBuf>> {
+/// Vectors read from `--apply`: `columns` values per patch, row-major.
+#[derive(Clone, Debug)]
+pub struct Applied {
+    /// Values per patch.
+    pub columns: usize,
+    /// N x columns, row-major.
+    pub data: Vec<f64>,
+}
+
+impl ExportPlan {
+    /// Plans an export of `patches` patches with `memory` bytes free: the dense matrix
+    /// only when twice its size fits (the operator's copy and the file's buffer); without
+    /// `--apply` a matrix that does not fit is refused, with the way out.
+    pub fn new(patches: usize, memory: u64, apply: Option<&Path>) -> Result<Self> {
+        let dense_bytes = FormFactors::dense_bytes(patches as u64);
+        let dense = 2 * dense_bytes <= u128::from(memory);
+        let apply = apply.map(|path| read_vectors(path, patches)).transpose()?;
+        anyhow::ensure!(
+            dense || apply.is_some(),
+            "form_factors.npy of {patches} x {patches} would take {:.1} GiB, more than this machine has free ({:.1} GiB); use `export --apply VEC.npy` to write F @ VEC instead",
+            dense_bytes as f64 / f64::from(1u32 << 30),
+            memory as f64 / f64::from(1u32 << 30)
+        );
+        Ok(Self { dense, apply })
+    }
+
+    /// The files this plan writes.
+    pub fn files(&self) -> Vec<&'static str> {
+        let mut files = vec![
+            "patches.csv",
+            "led_weights.npy",
+            "row_sums.npy",
+            "operator.json",
+        ];
+        if self.dense {
+            files.push("form_factors.npy");
+        }
+        if self.apply.is_some() {
+            files.push("applied.npy");
+        }
+        files
+    }
+}
+
+/// Writes the files of `plan` for `transport` into `out`.
+pub fn export(
+    transport: &SceneTransport,
+    plan: &ExportPlan,
+    out: OutputDir,
+) -> Result<Vec<PathBuf>> {
     let patches = &transport.installation.patches;
+    let operator = transport.form_factors.as_ref();
     out.write("patches.csv", |path| write_patches_csv(path, patches))?;
-    out.write("form_factors.npy", |path| {
-        write_form_factors(path, &transport.form_factors)
-    })?;
+    if plan.dense {
+        out.write("form_factors.npy", |path| {
+            write_form_factors(path, operator)
+        })?;
+    }
     let weights = &transport.led_weights;
     out.write("led_weights.npy", |path| {
         write_npy_f32(path, weights.leds(), weights.patches(), weights.as_slice())
     })?;
+    let surfaces = patches.surfaces.len();
+    let sums = surface_row_sums(operator, patches);
+    out.write("row_sums.npy", |path| {
+        write_npy_f32(path, patches.len(), surfaces, &sums)
+    })?;
+    let info = serde_json::json!({
+        "operator": operator.info(),
+        "patches": patches.len(),
+        "surfaces": patches.surfaces.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
+        "build_ms": transport.form_factor_time.as_secs_f64() * 1e3,
+    });
+    out.write("operator.json", |path| {
+        Ok(std::fs::write(
+            path,
+            serde_json::to_string_pretty(&info)? + "\n",
+        )?)
+    })?;
+    if let Some(applied) = &plan.apply {
+        let product = apply(operator, applied);
+        out.write("applied.npy", |path| {
+            write_npy_f32(path, patches.len(), applied.columns, &product)
+        })?;
+    }
     out.commit()
+}
+
+/// `F @ 1_s` for every surface s: N x S, row-major.
+fn surface_row_sums(operator: &dyn LightTransport, patches: &PatchTable) -> Vec<f32> {
+    let columns = patches.surfaces.len();
+    let mut data = vec![0.0; patches.len() * columns];
+    for (x, &surface) in patches.surface_of.iter().enumerate() {
+        data[x * columns + surface as usize] = 1.0;
+    }
+    apply(operator, &Applied { columns, data })
+}
+
+/// `F @ V` for a row-major N x C `V`, three columns per product.
+fn apply(operator: &dyn LightTransport, vectors: &Applied) -> Vec<f32> {
+    let n = operator.n();
+    let columns = vectors.columns;
+    let mut out = vec![0.0f32; n * columns];
+    for first in (0..columns).step_by(3) {
+        let x: [Vec<f64>; 3] = std::array::from_fn(|k| {
+            let c = first + k;
+            if c < columns {
+                (0..n).map(|p| vectors.data[p * columns + c]).collect()
+            } else {
+                vec![0.0; n]
+            }
+        });
+        let mut y = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let [y0, y1, y2] = &mut y;
+        operator.apply_rgb([&x[0], &x[1], &x[2]], [y0, y1, y2]);
+        for (k, channel) in y.iter().enumerate() {
+            let c = first + k;
+            if c < columns {
+                for p in 0..n {
+                    out[p * columns + c] = channel[p] as f32;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Reads `--apply`'s `.npy`: a vector of N or an N x C array, float32 or float64, finite.
+fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .with_context(|| format!("{}: not a .npy file", path.display()))?;
+    let shape = npy.shape().to_vec();
+    let columns = match shape[..] {
+        [rows] if rows as usize == patches => 1,
+        [rows, columns] if rows as usize == patches && columns > 0 => columns as usize,
+        _ => anyhow::bail!(
+            "{}: expected {patches} values or a {patches} x C array (one row per patch), found shape {shape:?}",
+            path.display()
+        ),
+    };
+    anyhow::ensure!(
+        columns <= 1024,
+        "{}: {columns} columns; at most 1024 vectors are applied at once",
+        path.display()
+    );
+    let data: Vec<f64> = match npy.dtype() {
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4 => {
+            npy.into_vec::<f32>()
+                .with_context(|| format!("{}: unreadable float32 data", path.display()))?
+                .into_iter()
+                .map(f64::from)
+                .collect()
+        }
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 8 => {
+            npy.into_vec::<f64>()
+                .with_context(|| format!("{}: unreadable float64 data", path.display()))?
+        }
+        other => anyhow::bail!(
+            "{}: expected float32 or float64 values, found {}",
+            path.display(),
+            other.descr()
+        ),
+    };
+    if let Some(bad) = data.iter().position(|v| !v.is_finite()) {
+        anyhow::bail!(
+            "{}: row {}, column {} is not a finite number",
+            path.display(),
+            bad / columns,
+            bad % columns
+        );
+    }
+    Ok(Applied { columns, data })
 }
 
 /// Writes `patches.csv`: `index,screen,i,j,cx,cy,cz,nx,ny,nz,area`.
@@ -90,7 +261,7 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
 }
 
 /// Writes `form_factors.npy`.
-pub fn write_form_factors(path: &Path, form_factors: &FormFactors) -> Result<()> {
+pub fn write_form_factors(path: &Path, form_factors: &Operator) -> Result<()> {
     let n = form_factors.n();
     write_npy_f32(path, n, n, &form_factors.to_dense())
 }

@@ -10,7 +10,7 @@ use crate::model::RgbField;
 use crate::model::devices::LedWeights;
 use crate::model::progress::Progress;
 use crate::model::transport::radiosity::{self, SolveReport};
-use crate::model::transport::{FormFactors, LightTransport};
+use crate::model::transport::{LightTransport, Operator};
 use crate::scene::Installation;
 
 /// How light moves in a scene: the form factors between patches, each projector's gains,
@@ -19,8 +19,9 @@ use crate::scene::Installation;
 pub struct SceneTransport {
     /// The validated scene.
     pub installation: Installation,
-    /// Form factors (shared: the ECS keeps them across changes that leave geometry alone).
-    pub form_factors: Arc<FormFactors>,
+    /// Form factors, dense or compressed (shared: the ECS keeps them across changes that
+    /// leave geometry alone).
+    pub form_factors: Arc<Operator>,
     /// `G_x` per projector.
     pub gains: Vec<Vec<f64>>,
     /// `w_kx`.
@@ -43,7 +44,7 @@ impl SceneTransport {
     /// reusing `previous`'s LED influence when the screens and LED arrays are unchanged.
     pub fn reusing(
         installation: Installation,
-        form_factors: Arc<FormFactors>,
+        form_factors: Arc<Operator>,
         previous: Option<&SceneTransport>,
     ) -> Self {
         let led_weights = match previous {

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use interreflect::hardware::projector_output::Placement;
 use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
+use interreflect::scene::OperatorKind;
 use interreflect::simulate::TargetSampling;
 use interreflect::view::CameraMode;
 
@@ -39,13 +40,21 @@ pub enum Command {
         /// Scene file (RON).
         scene: PathBuf,
     },
-    /// Write patches.csv, form_factors.npy and led_weights.npy.
+    /// Write patches.csv, form_factors.npy (when it fits in memory), led_weights.npy,
+    /// row_sums.npy, operator.json and, with --apply, F @ VEC as applied.npy.
     Export {
         /// Scene file (RON).
         scene: PathBuf,
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
+        /// Vectors to apply F to: a `.npy` of N values or N x C (float32 or float64), one
+        /// row per patch in patches.csv order.
+        #[arg(long)]
+        apply: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        /// How the form factors are stored (default: the scene's choice).
+        operator: Option<OperatorKind>,
     },
     /// Compensate a target image with a method and write images, arrays and a report.
     Simulate {
@@ -64,6 +73,9 @@ pub enum Command {
         /// the patch centre's pixel (point, the paper's protocol).
         #[arg(long, value_enum, default_value_t = TargetSampling::Area)]
         target_sampling: TargetSampling,
+        /// How the form factors are stored (default: the scene's choice).
+        #[arg(long, value_enum)]
+        operator: Option<OperatorKind>,
         #[command(flatten)]
         proposed: ProposedArgs,
     },
@@ -95,6 +107,9 @@ pub enum Command {
         /// Multiply every patch count by this (2: 84 x 60 becomes 168 x 120).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         scale: u32,
+        /// How the form factors are stored (default: the scene's choice at its scaled size).
+        #[arg(long, value_enum)]
+        operator: Option<OperatorKind>,
     },
 }
 
@@ -130,6 +145,9 @@ pub struct ViewArgs {
     /// Serial port of the LED driver: every new solution is sent to it.
     #[arg(long)]
     pub port: Option<String>,
+    /// How the form factors are stored (default: the scene's choice).
+    #[arg(long, value_enum)]
+    pub operator: Option<OperatorKind>,
     #[command(flatten)]
     pub proposed: ProposedArgs,
 }

@@ -77,7 +77,7 @@ fn drive(
     if show.is_some() {
         check_display()?;
     }
-    let prepared = SimulationRun::prepare(scene, target, out)?;
+    let prepared = SimulationRun::prepare(scene, target, out, None)?;
     let (file, origin, image) = (
         prepared.file.clone(),
         prepared.origin.clone(),
@@ -107,6 +107,7 @@ fn drive(
             projector_window: Some(placement),
             projector_screenshot: None,
             port: port.map(String::from),
+            operator: None,
         })?;
     }
     Ok(())

@@ -16,7 +16,7 @@ use interreflect::model::optimisation::Method;
 use interreflect::model::progress::Progress;
 use interreflect::output::OutputDir;
 use interreflect::pipeline::{self, SceneTransport};
-use interreflect::scene::{self, Installation, SceneFile};
+use interreflect::scene::{self, Installation, OperatorKind, SceneFile};
 use interreflect::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
 use interreflect::{bench, export, reproduce};
 
@@ -37,19 +37,25 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::View(arguments) => view::view(arguments),
         Command::Run { scene } => summary(scene.as_deref()),
         Command::Check { scene } => check(&scene),
-        Command::Export { scene, out } => export_scene(&scene, &out),
+        Command::Export {
+            scene,
+            out,
+            apply,
+            operator,
+        } => export_scene(&scene, &out, apply.as_deref(), operator),
         Command::Simulate {
             scene,
             target,
             method,
             out,
             target_sampling,
+            operator,
             proposed,
         } => simulate_to(
             &scene,
             &target,
             proposed.method(method),
-            target_sampling,
+            (target_sampling, operator),
             &out,
         ),
         Command::Reproduce { out, with_joint } => reproduce_study(&out, with_joint),
@@ -59,7 +65,8 @@ pub fn run(cli: Cli) -> Result<()> {
             json,
             repeats,
             scale,
-        } => run_bench(scene.as_deref(), json, repeats as usize, scale),
+            operator,
+        } => run_bench(scene.as_deref(), json, repeats as usize, (scale, operator)),
     }
 }
 
@@ -88,17 +95,23 @@ fn check(scene: &Path) -> Result<()> {
     Ok(())
 }
 
-fn export_scene(scene: &Path, out: &Path) -> Result<()> {
-    let installation = load(Some(scene))?;
-    let output = OutputDir::create(out, &export::FILES, &[scene])?;
+fn export_scene(
+    scene: &Path,
+    out: &Path,
+    apply: Option<&Path>,
+    operator: Option<OperatorKind>,
+) -> Result<()> {
+    let (mut file, origin) = scene::load_or_default(Some(scene))?;
+    file.override_operator(operator);
+    let installation = file.build(&origin)?;
+    let memory = scene::memory_available().unwrap_or(u64::MAX);
+    let plan = export::ExportPlan::new(installation.patches.len(), memory, apply)?;
+    let files = plan.files();
+    let inputs: Vec<&Path> = std::iter::once(scene).chain(apply).collect();
+    let output = OutputDir::create(out, &files, &inputs)?;
     let transport = prepare(installation)?;
-    export::export(&transport, output)?;
-    println!(
-        "wrote patches.csv, form_factors.npy ({n} x {n}), led_weights.npy ({} x {n}) to {}",
-        transport.installation.led_count(),
-        out.display(),
-        n = transport.installation.patches.len()
-    );
+    export::export(&transport, &plan, output)?;
+    println!("wrote {} to {}", files.join(", "), out.display());
     Ok(())
 }
 
@@ -115,10 +128,17 @@ struct SimulationRun {
 }
 
 impl SimulationRun {
-    /// Checks everything a simulation of `scene` for `target` into `out` needs.
-    fn prepare(scene: &Path, target: &Path, out: &Path) -> Result<Self> {
+    /// Checks everything a simulation of `scene` for `target` into `out` needs, with the
+    /// operator `--operator` names (the scene's when `None`).
+    fn prepare(
+        scene: &Path,
+        target: &Path,
+        out: &Path,
+        operator: Option<OperatorKind>,
+    ) -> Result<Self> {
         let image = simulate::load_target(target)?;
-        let (file, origin) = scene::load_or_default(Some(scene))?;
+        let (mut file, origin) = scene::load_or_default(Some(scene))?;
+        file.override_operator(operator);
         let installation = file.build(&origin)?;
         let output = OutputDir::create(
             out,
@@ -153,12 +173,12 @@ fn simulate_to(
     scene: &Path,
     target: &Path,
     method: Method,
-    sampling: TargetSampling,
+    (sampling, operator): (TargetSampling, Option<OperatorKind>),
     out: &Path,
 ) -> Result<()> {
     method.validate()?;
     let (simulator, simulation, _) =
-        SimulationRun::prepare(scene, target, out)?.run(method, sampling)?;
+        SimulationRun::prepare(scene, target, out, operator)?.run(method, sampling)?;
     let s = &simulation.solution;
     println!(
         "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; image MSE {:.1}, image SSIM {:.3}, delivered MSE {:.2}; wrote {}",
@@ -188,9 +208,15 @@ fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
     Ok(())
 }
 
-fn run_bench(scene: Option<&Path>, json: bool, repeats: usize, scale: u32) -> Result<()> {
+fn run_bench(
+    scene: Option<&Path>,
+    json: bool,
+    repeats: usize,
+    (scale, operator): (u32, Option<OperatorKind>),
+) -> Result<()> {
     let (mut file, origin) = scene::load_or_default(scene)?;
     bench::scale_patches(&mut file, scale)?;
+    file.override_operator(operator);
     let result = bench::run(&file, &origin, repeats)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&result)?);
@@ -200,9 +226,20 @@ fn run_bench(scene: Option<&Path>, json: bool, repeats: usize, scale: u32) -> Re
         "scene           {} ({} patches, {} threads)",
         result.scene, result.patches, result.threads
     );
+    let operator = &result.operator;
     println!(
-        "form factors    {:8.1} ms (median of {})",
-        result.form_factors_ms, result.repeats
+        "form factors    {:8.1} ms (median of {}): {} operator, {:.1} MiB{}",
+        result.form_factors_ms,
+        result.repeats,
+        operator.kind,
+        operator.bytes as f64 / f64::from(1u32 << 20),
+        match operator.tolerance {
+            Some(tolerance) => format!(
+                ", tolerance {tolerance:.0e}, {} exact and {} low-rank blocks (mean rank {:.1})",
+                operator.near_blocks, operator.far_blocks, operator.mean_rank
+            ),
+            None => String::new(),
+        }
     );
     println!(
         "forward RGB     {:8.1} ms ({} iterations)",

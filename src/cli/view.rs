@@ -18,7 +18,8 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         Some(path) => simulate::load_target(path)?,
         None => reproduce::embedded_target("camera")?,
     };
-    let (file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
+    let (mut file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
+    file.override_operator(arguments.operator);
     file.build(&origin)?;
     for path in [&arguments.screenshot, &arguments.projector_screenshot]
         .into_iter()
@@ -43,6 +44,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         projector_window: arguments.projector_window,
         projector_screenshot: arguments.projector_screenshot,
         port: arguments.port,
+        operator: arguments.operator,
     })
 }
 

@@ -12,7 +12,7 @@ use std::collections::HashSet;
 use super::memory::MemoryEstimate;
 use super::{
     CaveFace, IntensityDef, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef,
-    ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
+    OperatorDef, ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
 };
 use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
 use crate::model::devices::{Intensity, PhcMaterial, ProjectorModel};
@@ -21,7 +21,7 @@ use crate::model::imaging::{Camera, Projection};
 use crate::model::progress::{Cancelled, Progress};
 use crate::model::transport::radiosity::SolverOptions;
 use crate::model::transport::visibility::{Occluder, OcclusionScene};
-use crate::model::transport::{FormFactors, form_factor};
+use crate::model::transport::{Operator, OperatorChoice};
 
 /// A validated scene in the model's terms: everything the pipeline needs, patches built.
 #[derive(Debug)]
@@ -50,6 +50,8 @@ pub struct Installation {
     pub occlusion: Option<OcclusionScene>,
     /// Forward-solver settings.
     pub solver: SolverOptions,
+    /// How the form factors are stored (the scene's choice, or the default for its size).
+    pub operator: OperatorChoice,
     /// The scene's white scale `s`, when it sets one.
     pub white_scale: Option<f64>,
 }
@@ -64,9 +66,14 @@ pub struct LedArrayInfo {
 }
 
 impl Installation {
-    /// Form factors of all patches, with occluders.
-    pub fn form_factors(&self, progress: &Progress) -> Result<FormFactors, Cancelled> {
-        form_factor::compute(&self.patches, self.occlusion.as_ref(), progress)
+    /// Form factors of all patches, with occluders, stored as the scene chooses.
+    pub fn form_factors(&self, progress: &Progress) -> Result<Operator, Cancelled> {
+        Operator::build(
+            &self.patches,
+            self.occlusion.as_ref(),
+            self.operator,
+            progress,
+        )
     }
 
     /// `G_x` of every patch for each projector.
@@ -689,6 +696,7 @@ struct Validated {
     occluders: Vec<Occluder>,
     spreads: Vec<LedSpread>,
     led_counts: Vec<u64>,
+    operator: OperatorChoice,
 }
 
 impl SceneFile {
@@ -709,6 +717,7 @@ impl SceneFile {
             .map(|(def, &count)| (def.surface.as_str(), count))
             .collect();
         MemoryEstimate::of(
+            (valid.operator, !valid.occluders.is_empty()),
             &valid.screens,
             &led_arrays,
             &valid.viewer,
@@ -774,6 +783,7 @@ impl SceneFile {
                 tolerance: self.solver.tolerance,
                 max_iterations: self.solver.max_iterations,
             },
+            operator: valid.operator,
             white_scale: self.white_scale,
         })
     }
@@ -797,7 +807,9 @@ impl SceneFile {
             });
         }
         let patch_count: u64 = screens.iter().map(|s| s.shape.patch_count()).sum();
-        MemoryEstimate::check_form_factors(check, patch_count, memory)?;
+        let operator = self.operator_choice(check, patch_count)?;
+        let occluded = !self.occluders.is_empty();
+        MemoryEstimate::check_form_factors(check, operator, (patch_count, occluded), memory)?;
         let material = material(check, &self.material)?;
         let viewer = viewer(check, &self.viewer)?;
         self.check_solver(check)?;
@@ -824,6 +836,7 @@ impl SceneFile {
             led_counts.push(declared_leds(check, &field, &def.layout)?);
         }
         Ok(Validated {
+            operator,
             screens,
             projectors,
             viewer,
@@ -831,6 +844,25 @@ impl SceneFile {
             occluders,
             spreads,
             led_counts,
+        })
+    }
+
+    /// The operator the scene asks for, `Auto` resolved by its patch count.
+    fn operator_choice(&self, check: &Checker, patches: u64) -> Result<OperatorChoice, SceneError> {
+        Ok(match self.solver.operator {
+            OperatorDef::Auto => {
+                OperatorChoice::automatic(usize::try_from(patches).unwrap_or(usize::MAX))
+            }
+            OperatorDef::Dense => OperatorChoice::Dense,
+            OperatorDef::Compressed { tolerance } => {
+                if !(tolerance > 0.0 && tolerance <= 0.01) {
+                    return Err(check.fail(
+                        "solver.operator.tolerance",
+                        format!("must lie in (0, 0.01], got {tolerance}"),
+                    ));
+                }
+                OperatorChoice::Compressed { tolerance }
+            }
         })
     }
 

@@ -9,7 +9,7 @@ use crate::model::devices::ProjectorModel;
 use crate::model::geometry::PlacedScreen;
 use crate::model::imaging::Camera;
 use crate::model::imaging::render::Hit;
-use crate::model::transport::FormFactors;
+use crate::model::transport::OperatorChoice;
 
 /// Bytes per patch of everything kept per patch: the patch table (centre, normal, area,
 /// cell, grid: about 150 bytes) and the few dozen per-patch fields a method holds at once
@@ -36,23 +36,41 @@ pub(super) struct MemoryEstimate {
 }
 
 fn gib(bytes: u128) -> String {
-    format!("{:.1} GiB", bytes as f64 / f64::from(1u32 << 30))
+    let gib = bytes as f64 / f64::from(1u32 << 30);
+    if gib >= 1.0 {
+        format!("{gib:.1} GiB")
+    } else {
+        format!("{:.0} MiB", bytes as f64 / f64::from(1u32 << 20))
+    }
 }
 
 impl MemoryEstimate {
-    /// Refuses a patch count whose dense form-factor matrix cannot fit: the first and
-    /// largest of the costs, checked as soon as the patch count is known.
+    /// Refuses a patch count whose form-factor operator cannot fit: the first and largest
+    /// of the costs, checked as soon as the patch count is known.
     pub fn check_form_factors(
         check: &Checker,
-        patches: u64,
+        operator: OperatorChoice,
+        (patches, occluded): (u64, bool),
         memory: u64,
     ) -> Result<(), SceneError> {
-        let needed = FormFactors::dense_bytes(patches);
+        let needed = operator.estimated_bytes(patches, occluded);
         if needed > u128::from(memory) {
+            let what = match operator {
+                OperatorChoice::Dense => {
+                    format!("a {patches} x {patches} dense form-factor matrix")
+                }
+                OperatorChoice::Compressed { .. } => "a compressed form-factor operator".into(),
+            };
+            let advice = match operator {
+                OperatorChoice::Dense => {
+                    "use fewer patches or `solver: Solver(operator: Compressed())`"
+                }
+                OperatorChoice::Compressed { .. } => "use fewer patches",
+            };
             return Err(check.fail(
                 "screens",
                 format!(
-                    "{patches} patches need a {patches} x {patches} form-factor matrix of {}, but only {} of memory is available; use fewer patches",
+                    "{patches} patches need {what} of about {}, but only {} of memory is available; {advice}",
                     gib(needed),
                     gib(u128::from(memory))
                 ),
@@ -64,6 +82,7 @@ impl MemoryEstimate {
     /// The estimate for `screens`, LED arrays given as `(surface name, LED count)`, the
     /// viewer and the projectors.
     pub fn of(
+        (operator, occluded): (OperatorChoice, bool),
         screens: &[PlacedScreen],
         led_arrays: &[(&str, u64)],
         viewer: &Camera,
@@ -87,9 +106,9 @@ impl MemoryEstimate {
         let k: u64 = led_arrays.iter().map(|(_, count)| count).sum();
         let mut parts = vec![
             Part {
-                what: format!("form factors of {n} patches"),
+                what: format!("{} form factors of {n} patches", operator.kind()),
                 field: "screens".into(),
-                bytes: FormFactors::dense_bytes(n),
+                bytes: operator.estimated_bytes(n, occluded),
             },
             Part {
                 what: format!("per-patch fields of {n} patches"),

@@ -320,6 +320,9 @@ pub struct SolverDef {
     /// Iteration limit.
     #[serde(default = "default_max_iterations")]
     pub max_iterations: usize,
+    /// How the form factors are stored.
+    #[serde(default)]
+    pub operator: OperatorDef,
 }
 
 impl Default for SolverDef {
@@ -327,8 +330,63 @@ impl Default for SolverDef {
         Self {
             tolerance: default_tolerance(),
             max_iterations: default_max_iterations(),
+            operator: OperatorDef::default(),
         }
     }
+}
+
+/// How the form factors are stored: `Auto` (dense below 4,000 patches, compressed from
+/// there), `Dense`, or `Compressed(tolerance: 1e-5)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum OperatorDef {
+    /// By patch count.
+    #[default]
+    Auto,
+    /// The packed dense matrix (memory grows with the square of the patch count).
+    Dense,
+    /// The hierarchical matrix: near field exact, far field low-rank.
+    Compressed {
+        /// Relative error of each far-field block, in (0, 0.01].
+        #[serde(default = "default_operator_tolerance")]
+        tolerance: f64,
+    },
+}
+
+/// The operator named on the command line (`--operator`), overriding the scene's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OperatorKind {
+    /// The packed dense matrix.
+    Dense,
+    /// The hierarchical matrix (at the scene's tolerance, or the default).
+    Compressed,
+}
+
+impl OperatorKind {
+    /// `current` with this kind: a compressed scene keeps its tolerance.
+    pub fn applied_to(self, current: OperatorDef) -> OperatorDef {
+        match (self, current) {
+            (Self::Dense, _) => OperatorDef::Dense,
+            (Self::Compressed, OperatorDef::Compressed { tolerance }) => {
+                OperatorDef::Compressed { tolerance }
+            }
+            (Self::Compressed, _) => OperatorDef::Compressed {
+                tolerance: default_operator_tolerance(),
+            },
+        }
+    }
+}
+
+impl SceneFile {
+    /// Applies `--operator`, when given.
+    pub fn override_operator(&mut self, kind: Option<OperatorKind>) {
+        if let Some(kind) = kind {
+            self.solver.operator = kind.applied_to(self.solver.operator);
+        }
+    }
+}
+
+fn default_operator_tolerance() -> f64 {
+    crate::model::transport::compressed::DEFAULT_TOLERANCE
 }
 
 fn default_up() -> [f64; 3] {

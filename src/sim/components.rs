@@ -7,7 +7,7 @@ use std::time::Duration;
 use super::tasks::GeometryKey;
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
-use crate::model::transport::FormFactors;
+use crate::model::transport::Operator;
 use crate::scene::{
     LedArrayDef, MaterialDef, OccluderDef, ProjectorDef, SceneFile, ScreenDef, SolverDef, ViewerDef,
 };
@@ -174,7 +174,7 @@ impl SimStatus {
 #[derive(Resource, Clone, Default)]
 pub struct SimResults {
     /// Form factors and the geometry they are for.
-    pub form_factors: Option<(GeometryKey, Arc<FormFactors>)>,
+    pub form_factors: Option<(GeometryKey, Arc<Operator>)>,
     /// The lit scene of the last solve.
     pub simulator: Option<Arc<Simulator>>,
     /// The last solution.

@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 use super::{CompareMethods, MethodChoice, Rerun, SamplingChoice, SimResults, SimStatus, Target};
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
-use crate::model::transport::FormFactors;
+use crate::model::transport::Operator;
 use crate::pipeline::SceneTransport;
-use crate::scene::{OccluderDef, SceneFile, ScreenDef};
+use crate::scene::{OccluderDef, OperatorDef, SceneFile, ScreenDef};
 use crate::simulate::{Simulation, Simulator};
 
 /// What the form factors depend on.
@@ -20,6 +20,7 @@ use crate::simulate::{Simulation, Simulator};
 pub struct GeometryKey {
     screens: Vec<ScreenDef>,
     occluders: Vec<OccluderDef>,
+    operator: OperatorDef,
 }
 
 impl GeometryKey {
@@ -27,6 +28,7 @@ impl GeometryKey {
         Self {
             screens: scene.screens.clone(),
             occluders: scene.occluders.clone(),
+            operator: scene.solver.operator,
         }
     }
 }
@@ -109,7 +111,7 @@ impl<K: PartialEq, T: Send + 'static> KeyedTask<K, T> {
 
 #[derive(Resource, Default)]
 pub(super) struct SimTasks {
-    form_factors: Option<KeyedTask<GeometryKey, anyhow::Result<FormFactors>>>,
+    form_factors: Option<KeyedTask<GeometryKey, anyhow::Result<Operator>>>,
     solve: Option<KeyedTask<SolveKey, SolveOutput>>,
     /// Key of the last finished solve (successful or not), so it is not repeated.
     solved: Option<SolveKey>,

@@ -17,6 +17,8 @@ pub struct SceneFileWatch {
     pub modified: Option<SystemTime>,
     /// Seconds since the last check.
     pub since_check: f32,
+    /// `--operator`: applied to every version of the file.
+    pub operator: Option<crate::scene::OperatorKind>,
 }
 
 impl SceneFileWatch {
@@ -26,6 +28,7 @@ impl SceneFileWatch {
             modified: std::fs::metadata(&path).and_then(|m| m.modified()).ok(),
             path: Some(path),
             since_check: 0.0,
+            operator: None,
         }
     }
 }
@@ -52,7 +55,8 @@ pub(super) fn watch_scene_file(
     }
     watch.modified = Some(modified);
     match crate::scene::load(&path) {
-        Ok(scene) => {
+        Ok(mut scene) => {
+            scene.override_operator(watch.operator);
             loads.write(LoadScene {
                 scene,
                 origin: path.display().to_string(),

@@ -5,6 +5,7 @@
 //! output directory is checked and locked before any work ([`OutputDir::create`]), and
 //! every file is moved into place only when all of them are written.
 
+use crate::model::transport::OperatorInfo;
 use anyhow::Result;
 use serde::Serialize;
 use std::io::Write;
@@ -83,6 +84,7 @@ struct Report<'a> {
     mse_history: &'a [f64],
     timings_ms: &'a Timings,
     solver: SolverSummary<'a>,
+    operator: OperatorSummary,
     white_scale: f64,
     patches: usize,
     leds: usize,
@@ -96,6 +98,14 @@ struct DeliverySummary {
     disagreement: f64,
     converged: bool,
     milliseconds: f64,
+}
+
+/// Which light-transport operator ran, what it holds, and how long it took to build.
+#[derive(Serialize)]
+struct OperatorSummary {
+    #[serde(flatten)]
+    info: OperatorInfo,
+    build_ms: f64,
 }
 
 #[derive(Serialize)]
@@ -264,6 +274,10 @@ fn report<'a>(simulator: &'a Simulator, simulation: &'a Simulation) -> Report<'a
             converged: solution.solver_reports.iter().all(|r| r.converged),
             last,
             per_iteration: &solution.solver_reports,
+        },
+        operator: OperatorSummary {
+            info: simulator.transport.form_factors.info(),
+            build_ms: simulator.transport.form_factor_time.as_secs_f64() * 1e3,
         },
         white_scale: simulator.white,
         patches: n,

@@ -210,6 +210,9 @@ pub struct ViewOptions {
     pub projector_screenshot: Option<PathBuf>,
     /// Serial port of the LED driver to connect to.
     pub port: Option<String>,
+    /// `--operator`, applied to the scene on every reload (the scene given is already
+    /// overridden).
+    pub operator: Option<crate::scene::OperatorKind>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -252,13 +255,14 @@ pub fn run(options: ViewOptions) -> AppExit {
         hide_ui: options.hide_ui,
         ..default()
     })
-    .insert_resource(
-        options
+    .insert_resource(SceneFileWatch {
+        operator: options.operator,
+        ..options
             .path
             .clone()
             .map(SceneFileWatch::new)
-            .unwrap_or_default(),
-    );
+            .unwrap_or_default()
+    });
     if let Some(placement) = options.projector_window {
         app.insert_resource(crate::hardware::projector_output::ProjectorOutput::new(
             placement,

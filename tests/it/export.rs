@@ -46,11 +46,7 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
 
     let (r, c, f) = export::read_npy_f32(&dir.path().join("form_factors.npy")).unwrap();
     assert_eq!((r, c), (n, n));
-    for x in 0..n {
-        for y in 0..n {
-            assert_eq!(f[x * n + y], prepared.form_factors.get(x, y));
-        }
-    }
+    assert_eq!(f, prepared.form_factors.to_dense());
     let (r, c, w) = export::read_npy_f32(&dir.path().join("led_weights.npy")).unwrap();
     assert_eq!((r, c), (k, n));
     assert_eq!(w, prepared.led_weights.as_slice());

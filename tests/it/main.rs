@@ -6,6 +6,7 @@ mod cli;
 mod delivery;
 mod export;
 mod hardware;
+mod operator;
 mod render;
 mod scene_errors;
 mod sim;

@@ -87,16 +87,32 @@ fn reflectance_outside_the_unit_interval_is_refused() {
 
 #[test]
 fn a_matrix_too_large_for_memory_says_how_much_it_needs() {
-    // 2 million patches: a 16 TB matrix, too big for any machine.
-    let message =
-        refusal(&corner_text().replace("columns: 84, rows: 60", "columns: 2000, rows: 1000"));
+    let dense = |text: String| {
+        text.replace(
+            "    viewer: Viewer(",
+            "    solver: Solver(operator: Dense),\n    viewer: Viewer(",
+        )
+    };
+    // 2 million patches, dense: a 16 TB matrix, too big for any machine.
+    let message = refusal(&dense(
+        corner_text().replace("columns: 84, rows: 60", "columns: 2000, rows: 1000"),
+    ));
     assert!(message.contains("2000000 patches"), "{message}");
+    assert!(message.contains("dense form-factor matrix"), "{message}");
     assert!(message.contains("14901.2 GiB"), "{message}");
+    // 100 million patches by default: even compressed, more than the machine has.
+    let message =
+        refusal(&corner_text().replace("columns: 84, rows: 60", "columns: 10000, rows: 10000"));
+    assert!(message.contains("100000000 patches"), "{message}");
+    assert!(
+        message.contains("compressed form-factor operator"),
+        "{message}"
+    );
     // And against a given budget, deterministically.
-    let scene = scene::parse(&corner_text(), "budget.ron").unwrap();
+    let scene = scene::parse(&dense(corner_text()), "budget.ron").unwrap();
     let error = scene.build_with_memory("budget.ron", 50 << 20).unwrap_err();
     assert!(matches!(error, SceneError::Invalid { .. }));
-    assert!(error.to_string().contains("0.1 GiB"), "{error}");
+    assert!(error.to_string().contains("97 MiB"), "{error}");
 }
 
 #[test]

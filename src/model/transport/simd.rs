@@ -15,6 +15,11 @@ const LANES: usize = 16;
     "aarch64+neon"
 ))]
 pub fn dot3(row: &[f32], x: [&[f64]; 3]) -> [f64; 3] {
+    dot3_body(row, x)
+}
+
+#[inline(always)]
+fn dot3_body(row: &[f32], x: [&[f64]; 3]) -> [f64; 3] {
     let n = row.len();
     let (x0, x1, x2) = (&x[0][..n], &x[1][..n], &x[2][..n]);
     let mut a0 = [0.0f64; LANES];
@@ -52,6 +57,11 @@ pub fn dot3(row: &[f32], x: [&[f64]; 3]) -> [f64; 3] {
     "aarch64+neon"
 ))]
 pub fn dot_axpy3(s: &[f32], x: [&[f64]; 3], xi: [f64; 3], y: [&mut [f64]; 3]) -> [f64; 3] {
+    dot_axpy3_body(s, x, xi, y)
+}
+
+#[inline(always)]
+fn dot_axpy3_body(s: &[f32], x: [&[f64]; 3], xi: [f64; 3], y: [&mut [f64]; 3]) -> [f64; 3] {
     let n = s.len();
     let [y0, y1, y2] = y;
     let (y0, y1, y2) = (&mut y0[..n], &mut y1[..n], &mut y2[..n]);
@@ -90,6 +100,92 @@ pub fn dot_axpy3(s: &[f32], x: [&[f64]; 3], xi: [f64; 3], y: [&mut [f64]; 3]) ->
         y2[j] += f * xi[2];
     }
     out
+}
+
+#[inline(always)]
+fn axpy3_body(row: &[f32], a: [f64; 3], y: [&mut [f64]; 3]) {
+    let [y0, y1, y2] = y;
+    let n = row.len();
+    let (y0, y1, y2) = (&mut y0[..n], &mut y1[..n], &mut y2[..n]);
+    for j in 0..n {
+        let f = f64::from(row[j]);
+        y0[j] += f * a[0];
+        y1[j] += f * a[1];
+        y2[j] += f * a[2];
+    }
+}
+
+/// A block of a symmetric matrix on its diagonal, stored whole (row-major, `x.len()`
+/// square): `y += S x`, three channels.
+#[multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma",
+    "x86_64+sse4.1",
+    "aarch64+neon"
+))]
+pub fn diagonal_block(data: &[f32], x: [&[f64]; 3], y: [&mut [f64]; 3]) {
+    let m = x[0].len();
+    let [y0, y1, y2] = y;
+    for (r, row) in data.chunks_exact(m).enumerate() {
+        let sum = dot3_body(row, x);
+        y0[r] += sum[0];
+        y1[r] += sum[1];
+        y2[r] += sum[2];
+    }
+}
+
+/// A block of a symmetric matrix off its diagonal (rows s, columns t, row-major): `y_s += S
+/// x_t` and `y_t += S^T x_s` in one pass, three channels.
+#[multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma",
+    "x86_64+sse4.1",
+    "aarch64+neon"
+))]
+pub fn off_diagonal_block(
+    data: &[f32],
+    xs: [&[f64]; 3],
+    xt: [&[f64]; 3],
+    ys: [&mut [f64]; 3],
+    yt: [&mut [f64]; 3],
+) {
+    let n = xt[0].len();
+    let [ys0, ys1, ys2] = ys;
+    let [yt0, yt1, yt2] = yt;
+    for (r, row) in data.chunks_exact(n).enumerate() {
+        let xi = [xs[0][r], xs[1][r], xs[2][r]];
+        let sum = dot_axpy3_body(row, xt, xi, [&mut *yt0, &mut *yt1, &mut *yt2]);
+        ys0[r] += sum[0];
+        ys1[r] += sum[1];
+        ys2[r] += sum[2];
+    }
+}
+
+/// A low-rank block `U V^T` off the diagonal of a symmetric matrix (`u`: the rows of `U^T`,
+/// `v`: the rows of `V^T`): `y_s += U V^T x_t` and `y_t += V U^T x_s`, three channels.
+#[multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx2+fma",
+    "x86_64+avx2+fma",
+    "x86_64+sse4.1",
+    "aarch64+neon"
+))]
+pub fn low_rank_block(
+    u: &[f32],
+    v: &[f32],
+    xs: [&[f64]; 3],
+    xt: [&[f64]; 3],
+    ys: [&mut [f64]; 3],
+    yt: [&mut [f64]; 3],
+) {
+    let (m, n) = (xs[0].len(), xt[0].len());
+    let [ys0, ys1, ys2] = ys;
+    let [yt0, yt1, yt2] = yt;
+    for (ul, vl) in u.chunks_exact(m).zip(v.chunks_exact(n)) {
+        let through_v = dot3_body(vl, xt);
+        let through_u = dot3_body(ul, xs);
+        axpy3_body(ul, through_v, [&mut *ys0, &mut *ys1, &mut *ys2]);
+        axpy3_body(vl, through_u, [&mut *yt0, &mut *yt1, &mut *yt2]);
+    }
 }
 
 #[cfg(test)]

@@ -8,6 +8,114 @@ use obvhs::{
 };
 use std::time::Duration;
 
+/// An axis-aligned box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    /// Smallest corner.
+    pub min: DVec3,
+    /// Largest corner.
+    pub max: DVec3,
+}
+
+impl Aabb {
+    /// The box of `points`.
+    pub fn of(points: impl IntoIterator<Item = DVec3>) -> Self {
+        let mut b = Self {
+            min: DVec3::splat(f64::INFINITY),
+            max: DVec3::splat(f64::NEG_INFINITY),
+        };
+        for p in points {
+            b.min = b.min.min(p);
+            b.max = b.max.max(p);
+        }
+        b
+    }
+
+    /// Length of the diagonal.
+    pub fn diameter(&self) -> f64 {
+        (self.max - self.min).length()
+    }
+
+    /// Shortest distance between two boxes (zero when they touch or overlap).
+    pub fn distance(&self, other: &Aabb) -> f64 {
+        let gap = (other.min - self.max)
+            .max(self.min - other.max)
+            .max(DVec3::ZERO);
+        gap.length()
+    }
+
+    /// The eight corners.
+    pub fn corners(&self) -> [DVec3; 8] {
+        std::array::from_fn(|i| {
+            DVec3::new(
+                if i & 1 == 0 { self.min.x } else { self.max.x },
+                if i & 2 == 0 { self.min.y } else { self.max.y },
+                if i & 4 == 0 { self.min.z } else { self.max.z },
+            )
+        })
+    }
+}
+
+/// The half-spaces whose intersection contains the convex hull of two boxes (a shaft, as
+/// in Haines and Wallace's shaft culling): the union box's six faces and the planes through
+/// matching edges of the two boxes that have all sixteen corners on one side.
+struct Shaft {
+    planes: Vec<(DVec3, f64)>,
+}
+
+impl Shaft {
+    fn between(a: &Aabb, b: &Aabb) -> Self {
+        let union = Aabb {
+            min: a.min.min(b.min),
+            max: a.max.max(b.max),
+        };
+        let scale = union.diameter().max(f64::MIN_POSITIVE);
+        let mut planes = Vec::with_capacity(18);
+        for axis in 0..3 {
+            let mut n = DVec3::ZERO;
+            n[axis] = 1.0;
+            planes.push((n, union.max[axis] + 1e-5 * scale));
+            planes.push((-n, -union.min[axis] + 1e-5 * scale));
+        }
+        let corners: Vec<DVec3> = a.corners().into_iter().chain(b.corners()).collect();
+        for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+            for (side_i, side_j) in [(false, false), (false, true), (true, false), (true, true)] {
+                let pick = |bx: &Aabb, axis: usize, high: bool| {
+                    if high { bx.max[axis] } else { bx.min[axis] }
+                };
+                let (ai, aj) = (pick(a, i, side_i), pick(a, j, side_j));
+                let (bi, bj) = (pick(b, i, side_i), pick(b, j, side_j));
+                let (di, dj) = (bi - ai, bj - aj);
+                if di.hypot(dj) <= 1e-12 * scale {
+                    continue;
+                }
+                let mut n = DVec3::ZERO;
+                n[i] = dj;
+                n[j] = -di;
+                let n = n.normalize();
+                let offset = n[i] * ai + n[j] * aj;
+                let heights = corners.iter().map(|c| n.dot(*c) - offset);
+                let (low, high) =
+                    heights.fold((0.0f64, 0.0f64), |(lo, hi), h| (lo.min(h), hi.max(h)));
+                let tolerance = 1e-5 * scale;
+                if high <= tolerance {
+                    planes.push((n, offset + tolerance));
+                } else if low >= -tolerance {
+                    planes.push((-n, -offset + tolerance));
+                }
+            }
+        }
+        Self { planes }
+    }
+
+    /// Whether the triangle lies wholly outside one of the half-spaces.
+    fn excludes(&self, triangle: &[DVec3; 3]) -> bool {
+        self.planes
+            .iter()
+            .any(|&(n, offset)| triangle.iter().all(|v| n.dot(*v) > offset))
+    }
+}
+
 /// An occluder: something in the room that blocks light between patches.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Occluder {
@@ -71,10 +179,17 @@ fn box_triangles(min: DVec3, max: DVec3) -> Vec<[DVec3; 3]> {
         .collect()
 }
 
-/// A BVH over all occluders' triangles.
+/// The occluders, ready for visibility queries: boxes tested directly, mesh triangles in a
+/// BVH.
 pub struct OcclusionScene {
-    bvh: CwBvh,
+    /// BVH over the mesh occluders' triangles (`None` without meshes).
+    bvh: Option<CwBvh>,
+    /// The mesh occluders' triangles.
     triangles: Vec<Triangle>,
+    /// Every occluder's triangles (boxes too) in double precision, for the shaft test.
+    exact: Vec<[DVec3; 3]>,
+    /// The box occluders, for the test that a box hides one region from another.
+    boxes: Vec<Aabb>,
 }
 
 impl std::fmt::Debug for OcclusionScene {
@@ -88,8 +203,24 @@ impl std::fmt::Debug for OcclusionScene {
 impl OcclusionScene {
     /// Builds the BVH; `None` when there is nothing to occlude.
     pub fn build(occluders: &[Occluder]) -> Option<Self> {
+        let exact: Vec<[DVec3; 3]> = occluders.iter().flat_map(Occluder::triangles).collect();
+        if exact.is_empty() {
+            return None;
+        }
+        let boxes: Vec<Aabb> = occluders
+            .iter()
+            .filter_map(|o| match o {
+                Occluder::Box { min, max } => Some(Aabb {
+                    min: *min,
+                    max: *max,
+                }),
+                Occluder::Mesh { .. } => None,
+            })
+            .collect();
+        // Boxes are tested exactly (the slab method); only meshes go into the BVH.
         let triangles: Vec<Triangle> = occluders
             .iter()
+            .filter(|o| matches!(o, Occluder::Mesh { .. }))
             .flat_map(Occluder::triangles)
             .map(|[a, b, c]| Triangle {
                 v0: to_vec3a(a),
@@ -97,15 +228,69 @@ impl OcclusionScene {
                 v2: to_vec3a(c),
             })
             .collect();
-        if triangles.is_empty() {
-            return None;
-        }
-        let bvh = build_cwbvh_from_tris(
-            &triangles,
-            BvhBuildParams::medium_build(),
-            &mut Duration::default(),
-        );
-        Some(Self { bvh, triangles })
+        let bvh = (!triangles.is_empty()).then(|| {
+            build_cwbvh_from_tris(
+                &triangles,
+                BvhBuildParams::medium_build(),
+                &mut Duration::default(),
+            )
+        });
+        Some(Self {
+            bvh,
+            triangles,
+            exact,
+            boxes,
+        })
+    }
+
+    /// Whether some occluder may block a segment from a point of box `a` to a point of box
+    /// `b`: `false` guarantees that none does (the test is conservative, and widened so
+    /// that the single-precision rays of [`blocked`](Self::blocked) agree).
+    pub fn may_block_between(&self, a: &Aabb, b: &Aabb) -> bool {
+        let shaft = Shaft::between(a, b);
+        self.exact.iter().any(|t| !shaft.excludes(t))
+    }
+
+    /// Whether every segment from a point of box `a` to a point of box `b` passes through
+    /// one occluder box; `true` guarantees it (a sufficient test, not a necessary one).
+    ///
+    /// The segments cross a plane between the two boxes inside the convex hull of the 64
+    /// points where the corner-to-corner segments cross it (the hull of the two boxes cut
+    /// by the plane). When that plane cuts through an occluder box and all 64 points lie
+    /// inside the box's cross-section, so does every segment's crossing.
+    pub fn hides_between(&self, a: &Aabb, b: &Aabb) -> bool {
+        const PLANES: usize = 5;
+        let scale = a.max.max(b.max).distance(a.min.min(b.min));
+        let margin = 1e-5 * scale;
+        self.boxes.iter().any(|o| {
+            (0..3).any(|k| {
+                let (near, far) = if a.max[k] < b.min[k] {
+                    (a, b)
+                } else if b.max[k] < a.min[k] {
+                    (b, a)
+                } else {
+                    return false;
+                };
+                let low = near.max[k].max(o.min[k] + margin);
+                let high = far.min[k].min(o.max[k] - margin);
+                if low >= high {
+                    return false;
+                }
+                // The cross-section moves with the plane; any of a few planes will do.
+                (0..PLANES).any(|step| {
+                    let plane = low + (high - low) * (step as f64 + 0.5) / PLANES as f64;
+                    near.corners().iter().all(|p| {
+                        far.corners().iter().all(|q| {
+                            let t = (plane - p[k]) / (q[k] - p[k]);
+                            let crossing = *p + (*q - *p) * t;
+                            (0..3).filter(|&j| j != k).all(|j| {
+                                crossing[j] > o.min[j] + margin && crossing[j] < o.max[j] - margin
+                            })
+                        })
+                    })
+                })
+            })
+        })
     }
 
     /// Whether the open segment from `a` to `b` is blocked. The ends are trimmed by a
@@ -116,20 +301,50 @@ impl OcclusionScene {
         if length <= 0.0 {
             return false;
         }
+        let (near, far) = (1e-4, 1.0 - 1e-4);
+        if self
+            .boxes
+            .iter()
+            .any(|o| segment_meets_box(a, d, near, far, o))
+        {
+            return true;
+        }
+        let Some(bvh) = &self.bvh else {
+            return false;
+        };
         let direction = d / length;
         let ray = Ray::new(
             to_vec3a(a),
             to_vec3a(direction),
-            (1e-4 * length) as f32,
-            ((1.0 - 1e-4) * length) as f32,
+            (near * length) as f32,
+            (far * length) as f32,
         );
         // A ray through the shared edge of two triangles can slip between them (the
-        // intersection test is not watertight); boxes are closed, so such a ray still hits
-        // another face of the same box.
-        !self.bvh.ray_traverse_miss(ray, |ray, id| {
-            self.triangles[self.bvh.primitive_indices[id] as usize].intersect(ray)
+        // intersection test is not watertight); a closed mesh still stops it at another face.
+        !bvh.ray_traverse_miss(ray, |ray, id| {
+            self.triangles[bvh.primitive_indices[id] as usize].intersect(ray)
         })
     }
+}
+
+/// Whether `a + t d` for some `t` in `[near, far]` lies in the closed box (the slab method).
+fn segment_meets_box(a: DVec3, d: DVec3, near: f64, far: f64, o: &Aabb) -> bool {
+    let (mut low, mut high) = (near, far);
+    for k in 0..3 {
+        if d[k] == 0.0 {
+            if a[k] < o.min[k] || a[k] > o.max[k] {
+                return false;
+            }
+            continue;
+        }
+        let (t1, t2) = ((o.min[k] - a[k]) / d[k], (o.max[k] - a[k]) / d[k]);
+        low = low.max(t1.min(t2));
+        high = high.min(t1.max(t2));
+        if low > high {
+            return false;
+        }
+    }
+    true
 }
 
 fn to_vec3a(v: DVec3) -> glam::Vec3A {
@@ -151,6 +366,52 @@ mod tests {
         assert!(!scene.blocked(DVec3::new(-2.0, 0.7, 0.0), DVec3::new(2.0, 0.7, 0.0)));
         // Stops short of the box.
         assert!(!scene.blocked(DVec3::new(-2.0, 0.0, 0.0), DVec3::new(-0.6, 0.0, 0.0)));
+    }
+
+    #[test]
+    fn the_shaft_and_slab_tests_never_contradict_the_rays() {
+        // A box between random pairs of boxes: where `may_block_between` says no, no ray
+        // between the boxes is blocked; where `hides_between` says yes, every ray is.
+        let scene = OcclusionScene::build(&[Occluder::Box {
+            min: DVec3::new(-0.3, -1.0, -0.2),
+            max: DVec3::new(0.3, 1.0, 0.2),
+        }])
+        .unwrap();
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut clear, mut hidden) = (0, 0);
+        for _ in 0..400 {
+            let mut region = |x: f64| {
+                let centre = DVec3::new(x, 2.4 * uniform() - 1.2, 1.6 * uniform() - 0.8);
+                let half = DVec3::new(0.05, 0.6 * uniform(), 0.4 * uniform());
+                Aabb {
+                    min: centre - half,
+                    max: centre + half,
+                }
+            };
+            let (a, b) = (region(-1.5), region(1.5));
+            let may_block = scene.may_block_between(&a, &b);
+            let hides = scene.hides_between(&a, &b);
+            assert!(!hides || may_block);
+            clear += usize::from(!may_block);
+            hidden += usize::from(hides);
+            for _ in 0..64 {
+                let point = |r: &Aabb, u: f64, v: f64, w: f64| {
+                    r.min + (r.max - r.min) * DVec3::new(u, v, w)
+                };
+                let p = point(&a, uniform(), uniform(), uniform());
+                let q = point(&b, uniform(), uniform(), uniform());
+                let blocked = scene.blocked(p, q);
+                assert!(may_block || !blocked, "{a:?} {b:?}: {p} -> {q} blocked");
+                assert!(!hides || blocked, "{a:?} {b:?}: {p} -> {q} open");
+            }
+        }
+        assert!(clear > 20 && hidden > 20, "{clear} clear, {hidden} hidden");
     }
 
     #[test]

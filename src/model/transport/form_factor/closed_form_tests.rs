@@ -3,7 +3,7 @@
 
 use super::*;
 use crate::geometry::{CaveFaces, PlacedScreen, Pose, ScreenShape};
-use crate::transport::LightTransport;
+use crate::transport::{LightTransport, Operator, OperatorChoice};
 
 /// Perpendicular rectangles sharing an edge of length `l`: factor from the rectangle of
 /// width `w` to the one of height `h` (Howell's catalogue, C-14).
@@ -31,19 +31,25 @@ fn corner(width: f64, height: f64, per_wall: u32, rows: u32) -> PatchTable {
     }])
 }
 
-/// `sum_{x in from} A_x sum_{y in to} F_xy / sum_{x in from} A_x`.
-fn aggregate(table: &PatchTable, ff: &FormFactors, from: &[usize], to: &[usize]) -> f64 {
-    let exchange: f64 = from
-        .iter()
-        .map(|&x| table.areas[x] * to.iter().map(|&y| f64::from(ff.get(x, y))).sum::<f64>())
-        .sum();
+/// `sum_{x in from} A_x sum_{y in to} F_xy / sum_{x in from} A_x`, through the operator's
+/// product (so that it holds for any storage).
+fn aggregate(table: &PatchTable, ff: &dyn LightTransport, from: &[usize], to: &[usize]) -> f64 {
+    let mut indicator = vec![0.0; table.len()];
+    to.iter().for_each(|&y| indicator[y] = 1.0);
+    let into_to = ff.product(&crate::field::RgbField::from_fn(table.len(), |_, y| {
+        indicator[y]
+    }));
+    let exchange: f64 = from.iter().map(|&x| table.areas[x] * into_to[0][x]).sum();
     exchange / from.iter().map(|&x| table.areas[x]).sum::<f64>()
 }
 
 fn check_corner(width: f64, height: f64) {
-    let n = 20;
+    check_corner_with(width, height, 20, OperatorChoice::Dense);
+}
+
+fn check_corner_with(width: f64, height: f64, n: u32, choice: OperatorChoice) {
     let table = corner(width, height, n, n);
-    let ff = compute(&table, None, &Progress::new()).unwrap();
+    let ff = Operator::build(&table, None, choice, &Progress::new()).unwrap();
     let left: Vec<usize> = table.surfaces[0].patch_range().collect();
     let right: Vec<usize> = table.surfaces[1].patch_range().collect();
 
@@ -86,6 +92,16 @@ fn perpendicular_unit_walls_match_the_closed_form() {
 fn perpendicular_one_by_two_walls_match_the_closed_form() {
     check_corner(1.0, 2.0);
     check_corner(2.0, 1.0);
+}
+
+#[test]
+fn compressed_walls_match_the_closed_form_as_the_dense_matrix_does() {
+    // 40 x 40 patches per wall: large enough that most of the exchange is low-rank.
+    let choice = OperatorChoice::Compressed {
+        tolerance: crate::transport::compressed::DEFAULT_TOLERANCE,
+    };
+    check_corner_with(1.0, 1.0, 40, choice);
+    check_corner_with(1.0, 2.0, 40, choice);
 }
 
 #[test]
@@ -158,37 +174,47 @@ fn screens_for_invariants() -> Vec<Vec<PlacedScreen>> {
 
 #[test]
 fn reciprocity_enclosure_and_positivity_hold_on_every_shape() {
+    let compressed = OperatorChoice::Compressed {
+        tolerance: crate::transport::compressed::DEFAULT_TOLERANCE,
+    };
     for screens in screens_for_invariants() {
         let table = PatchTable::build(&screens);
-        let ff = compute(&table, None, &Progress::new()).unwrap();
-        let n = table.len();
-        let mut largest = 0.0f64;
-        for x in 0..n {
-            for y in 0..n {
-                largest = largest.max(table.areas[x] * f64::from(ff.get(x, y)));
-            }
+        // Dense entries are never negative; a low-rank block may dip below zero by its
+        // tolerance.
+        for (choice, negative) in [(OperatorChoice::Dense, 0.0), (compressed, 1e-4)] {
+            let ff = Operator::build(&table, None, choice, &Progress::new()).unwrap();
+            check_invariants(&screens[0].name, &table, &ff, negative);
         }
-        for x in 0..n {
-            for y in 0..n {
-                let f = ff.get(x, y);
-                assert!(f >= 0.0, "{}: F[{x}][{y}] = {f}", screens[0].name);
-                let asymmetry = (table.areas[x] * f64::from(f)
-                    - table.areas[y] * f64::from(ff.get(y, x)))
-                .abs();
-                assert!(
-                    asymmetry <= 1e-3 * largest,
-                    "{}: reciprocity off by {asymmetry} at ({x}, {y})",
-                    screens[0].name
-                );
-            }
+    }
+}
+
+fn check_invariants(name: &str, table: &PatchTable, ff: &Operator, negative: f64) {
+    let n = table.len();
+    let f = ff.to_dense();
+    let mut largest = 0.0f64;
+    for x in 0..n {
+        for y in 0..n {
+            largest = largest.max(table.areas[x] * f64::from(f[x * n + y]));
         }
-        for (x, sum) in ff.row_sums().iter().enumerate() {
+    }
+    for x in 0..n {
+        for y in 0..n {
+            let exchange = table.areas[x] * f64::from(f[x * n + y]);
             assert!(
-                *sum <= 1.0 + 1e-4,
-                "{}: row {x} sums to {sum}",
-                screens[0].name
+                exchange >= -negative * largest,
+                "{name} ({}): F[{x}][{y}] = {}",
+                ff.info().kind,
+                f[x * n + y]
+            );
+            let asymmetry = (exchange - table.areas[y] * f64::from(f[y * n + x])).abs();
+            assert!(
+                asymmetry <= 1e-3 * largest,
+                "{name}: reciprocity off by {asymmetry} at ({x}, {y})"
             );
         }
+    }
+    for (x, sum) in ff.row_sums().iter().enumerate() {
+        assert!(*sum <= 1.0 + 1e-4, "{name}: row {x} sums to {sum}");
     }
 }
 

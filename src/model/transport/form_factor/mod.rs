@@ -34,8 +34,9 @@ const TOUCHING: f64 = 2.5;
 const NEAR: f64 = 6.0;
 const MEDIUM: f64 = 14.0;
 
-/// Per-patch data the pair integrator reads over and over.
-struct PatchCache<'a> {
+/// The pair integrator: per-patch data it reads over and over, and the exchange of any
+/// pair. The dense matrix and the compressed operator both take their entries from it.
+pub(crate) struct PairIntegrator<'a> {
     patches: &'a PatchTable,
     radius: Vec<f64>,
     corners: Vec<[DVec3; 4]>,
@@ -43,8 +44,9 @@ struct PatchCache<'a> {
     gauss2: Vec<[SamplePoint; 4]>,
 }
 
-impl<'a> PatchCache<'a> {
-    fn new(patches: &'a PatchTable) -> Self {
+impl<'a> PairIntegrator<'a> {
+    /// Precomputes the per-patch data.
+    pub(crate) fn new(patches: &'a PatchTable) -> Self {
         let n = patches.len();
         let (radius, (corners, (planar, gauss2))): (Vec<_>, (Vec<_>, (Vec<_>, Vec<_>))) = (0..n)
             .into_par_iter()
@@ -77,8 +79,8 @@ impl<'a> PatchCache<'a> {
         }
     }
 
-    /// The symmetric exchange `A_x F_xy` for `x != y`.
-    fn exchange(&self, x: usize, y: usize) -> f64 {
+    /// The symmetric exchange `A_x F_xy` for `x != y`, without visibility.
+    pub(crate) fn exchange(&self, x: usize, y: usize) -> f64 {
         let p = self.patches;
         if self.planar[x] && p.surface_of[x] == p.surface_of[y] {
             return 0.0;
@@ -122,13 +124,27 @@ impl<'a> PatchCache<'a> {
     }
 
     /// The self-exchange `A_x F_xx` of a curved patch.
-    fn self_exchange(&self, x: usize) -> f64 {
+    pub(crate) fn self_exchange(&self, x: usize) -> f64 {
         if self.planar[x] {
             return 0.0;
         }
         let a = self.patches.quadrature(x, 7, 7);
         let b = self.patches.quadrature(x, 8, 8);
         gauss_gauss(&a, &b)
+    }
+
+    /// The exchange `S_xy` as stored: the self-exchange on the diagonal, and off it the pair's
+    /// exchange unless an occluder blocks the ray between the two centres.
+    pub(crate) fn entry(&self, x: usize, y: usize, occlusion: Option<&OcclusionScene>) -> f64 {
+        if x == y {
+            return self.self_exchange(x);
+        }
+        let s = self.exchange(x, y);
+        let centres = &self.patches.centres;
+        match occlusion {
+            Some(scene) if s > 0.0 && scene.blocked(centres[x], centres[y]) => 0.0,
+            _ => s,
+        }
     }
 
     /// Whether some part of planar patch `y` lies in front of planar patch `x` and vice
@@ -225,7 +241,7 @@ pub fn compute(
     occlusion: Option<&OcclusionScene>,
     progress: &Progress,
 ) -> Result<FormFactors, Cancelled> {
-    let cache = PatchCache::new(patches);
+    let integrator = PairIntegrator::new(patches);
     progress.start(patches.len());
     let groups: Vec<Range<usize>> = patches.surfaces.iter().map(|s| s.patch_range()).collect();
     // A plane does not see itself; everything else is integrated (and may still be zero).
@@ -235,19 +251,7 @@ pub fn compute(
         let x = row.row;
         for (columns, values) in row.parts {
             for (y, value) in columns.zip(values.iter_mut()) {
-                let mut s = if y == x {
-                    cache.self_exchange(x)
-                } else {
-                    cache.exchange(x, y)
-                };
-                if s > 0.0
-                    && y != x
-                    && let Some(scene) = occlusion
-                    && scene.blocked(patches.centres[x], patches.centres[y])
-                {
-                    s = 0.0;
-                }
-                *value = s as f32;
+                *value = integrator.entry(x, y, occlusion) as f32;
             }
         }
         progress.advance(1);
