@@ -336,7 +336,7 @@ impl Default for SolverDef {
 }
 
 /// How the form factors are stored: `Auto` (dense below 4,000 patches, compressed from
-/// there), `Dense`, or `Compressed(tolerance: 1e-5)`.
+/// there), `Dense`, or `Compressed(tolerance: 1e-4)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub enum OperatorDef {
     /// By patch count.

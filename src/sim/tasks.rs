@@ -221,11 +221,14 @@ pub(super) fn run_solve(
     let previous = results.simulator.clone();
     let scene = key.scene.clone();
     let (chosen, with_comparison, sampling) = (key.method, key.compare, key.sampling);
+    // How long the operator in use took to build (it may be older than this solve).
+    let form_factor_time = status.last_form_factor_time.unwrap_or_default();
     let (task, progress) = KeyedTask::spawn(key, move |progress| {
         let installation = scene.build(&scene.name)?;
         let previous = previous.as_deref();
-        let transport =
+        let mut transport =
             SceneTransport::reusing(installation, form_factors, previous.map(|s| &s.transport));
+        transport.form_factor_time = form_factor_time;
         let simulator = Simulator::reusing(transport, previous).with_sampling(sampling);
         let simulation = simulator.simulate(&image, &chosen, &progress)?;
         let mut comparison = Vec::new();

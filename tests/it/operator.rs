@@ -152,7 +152,10 @@ fn simulate_with_either_operator_gives_the_same_result() {
             report["operator"]
         );
         assert!(report["operator"]["bytes"].as_u64().unwrap() > 0);
-        assert!(report["operator"]["build_ms"].as_f64().unwrap() >= 0.0);
+        assert!(
+            report["operator"]["build_ms"].as_f64().unwrap() > 0.0,
+            "the build was timed"
+        );
         mse.push(report["mse"].as_f64().unwrap());
     }
     assert!(

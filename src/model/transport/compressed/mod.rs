@@ -19,14 +19,18 @@
 //! 3. Every block in parallel: near blocks entry by entry, far blocks by adaptive cross
 //!    approximation ([`aca`]) from entries of the same exact pair integrator. A far block
 //!    that the approximation cannot hold below its rank limit is split, or stored exactly.
+//!    An admissible leaf pair that reached the leaves because of a possible shadow is
+//!    compressed from its computed entries when that meets the tolerance over every entry.
 //!
 //! Why the error is bounded: in an unoccluded admissible block the kernel
 //! `cos cos / (pi r^2)` is smooth (analytic) over both clusters, with its nearest
 //! singularity at least `ETA^-1` cluster diameters away, so the block's singular values
 //! decay geometrically and a rank-k cross approximation converges; each block stops at a
 //! relative Frobenius error `tolerance` (estimated by the approximation, then checked on
-//! random entries). Hence `|S - S~|_F <= tolerance |S|_F` up to the check's sampling.
-//! Every entry the operator holds exactly is the dense matrix's entry.
+//! random entries). Hence `|S - S~|_F <= tolerance |S|_F` up to the check's sampling. (On
+//! curved screens the kernel's `max(0, cos)` has a kink where a patch turns away; the
+//! check is what catches a block that the kink makes richer than the pivots saw.) Every
+//! entry the operator holds exactly is the dense matrix's entry.
 //!
 //! Products go through the same [`LightTransport`] as the dense matrix: each block is read
 //! once and used twice (`S_st x_t` and `S_st^T x_s`), for all three channels.
@@ -321,10 +325,23 @@ impl Builder<'_> {
         }
     }
 
-    fn entry(&self, i: usize, j: usize, shadowed: bool) -> f64 {
+    /// `S` between the patches at tree positions `i` and `j`, integrated as the dense
+    /// matrix integrates it: from the lower patch index to the higher.
+    fn entry(&self, i: usize, j: usize, shadowed: bool, facing: bool) -> f64 {
         let occlusion = if shadowed { self.occlusion } else { None };
-        self.integrator
-            .entry(self.patch(i), self.patch(j), occlusion)
+        let (x, y) = (self.patch(i), self.patch(j));
+        self.integrator.entry(x.min(y), x.max(y), occlusion, facing)
+    }
+
+    /// Whether two planar clusters lie wholly in front of each other, so that every pair of
+    /// their patches faces (the per-pair test is then skipped).
+    fn facing(&self, s: &Cluster, t: &Cluster) -> bool {
+        let in_front = |a: &Cluster, b: &Cluster| {
+            let x = self.patch(a.range.start);
+            let (p, n) = (self.patches.centres[x], self.patches.normals[x]);
+            b.extent.corners().iter().all(|c| n.dot(*c - p) > 0.0)
+        };
+        s.plane.is_some() && t.plane.is_some() && in_front(s, t) && in_front(t, s)
     }
 
     fn compute(&self, task: Task, out: &mut Vec<Computed>) {
@@ -336,8 +353,10 @@ impl Builder<'_> {
                 let (m, n) = (rows.len(), columns.len());
                 // Beyond this rank the factors hold more than half the exact block.
                 let max_rank = (m * n / (2 * (m + n))).max(1);
-                let entry =
-                    |i: usize, j: usize| self.entry(rows.start + i, columns.start + j, false);
+                let facing = self.facing(cs, ct);
+                let entry = |i: usize, j: usize| {
+                    self.entry(rows.start + i, columns.start + j, false, facing)
+                };
                 let seed = (s as u64) << 32 | t as u64;
                 match aca::approximate(m, n, entry, self.tolerance, max_rank, seed) {
                     Some(factors) if factors.rank == 0 => out.push(Computed::Empty),
@@ -360,10 +379,19 @@ impl Builder<'_> {
 
     fn exact(&self, s: usize, t: usize, shadowed: bool) -> Computed {
         let (rows, columns) = (self.cluster(s).range.clone(), self.cluster(t).range.clone());
-        let mut data = Vec::with_capacity(rows.len() * columns.len());
-        for i in rows.clone() {
-            for j in columns.clone() {
-                data.push(self.entry(i, j, shadowed) as f32);
+        let facing = s != t && self.facing(self.cluster(s), self.cluster(t));
+        let (m, n) = (rows.len(), columns.len());
+        let mut data = vec![0.0f32; m * n];
+        for (r, i) in rows.clone().enumerate() {
+            // A diagonal block is symmetric: each pair once (the touching pairs are the
+            // most expensive of all).
+            let first = if s == t { r } else { 0 };
+            for (k, j) in columns.clone().enumerate().skip(first) {
+                let value = self.entry(i, j, shadowed, facing) as f32;
+                data[r * n + k] = value;
+                if s == t {
+                    data[k * n + r] = value;
+                }
             }
         }
         if data.iter().all(|&v| v == 0.0) {
@@ -372,7 +400,6 @@ impl Builder<'_> {
         // A far pair reaches here only because an occluder may cut it; where the shadow
         // misses it, or its edge is simple, the exact block still has low rank (measured
         // over every entry, so the tolerance holds exactly).
-        let (m, n) = (rows.len(), columns.len());
         if shadowed
             && self.admissible(self.cluster(s), self.cluster(t))
             && let Some(factors) =

@@ -79,13 +79,14 @@ impl<'a> PairIntegrator<'a> {
         }
     }
 
-    /// The symmetric exchange `A_x F_xy` for `x != y`, without visibility.
-    pub(crate) fn exchange(&self, x: usize, y: usize) -> f64 {
+    /// The symmetric exchange `A_x F_xy` for `x != y`, without visibility; `known_facing`
+    /// skips the test whether two planar patches face each other, for a caller that knows.
+    fn exchange(&self, x: usize, y: usize, known_facing: bool) -> f64 {
         let p = self.patches;
         if self.planar[x] && p.surface_of[x] == p.surface_of[y] {
             return 0.0;
         }
-        if self.planar[x] && self.planar[y] && !self.facing(x, y) {
+        if !known_facing && self.planar[x] && self.planar[y] && !self.facing(x, y) {
             return 0.0;
         }
         let distance = p.centres[x].distance(p.centres[y]);
@@ -135,11 +136,18 @@ impl<'a> PairIntegrator<'a> {
 
     /// The exchange `S_xy` as stored: the self-exchange on the diagonal, and off it the pair's
     /// exchange unless an occluder blocks the ray between the two centres.
-    pub(crate) fn entry(&self, x: usize, y: usize, occlusion: Option<&OcclusionScene>) -> f64 {
+    /// `known_facing`: the two are known to face each other.
+    pub(crate) fn entry(
+        &self,
+        x: usize,
+        y: usize,
+        occlusion: Option<&OcclusionScene>,
+        known_facing: bool,
+    ) -> f64 {
         if x == y {
             return self.self_exchange(x);
         }
-        let s = self.exchange(x, y);
+        let s = self.exchange(x, y, known_facing);
         let centres = &self.patches.centres;
         match occlusion {
             Some(scene) if s > 0.0 && scene.blocked(centres[x], centres[y]) => 0.0,
@@ -251,7 +259,7 @@ pub fn compute(
         let x = row.row;
         for (columns, values) in row.parts {
             for (y, value) in columns.zip(values.iter_mut()) {
-                *value = integrator.entry(x, y, occlusion) as f32;
+                *value = integrator.entry(x, y, occlusion, false) as f32;
             }
         }
         progress.advance(1);
