@@ -185,6 +185,21 @@ enum Computed {
     Empty,
 }
 
+/// What one task computed: one block (the usual case) or the blocks of its split.
+enum Outcome {
+    One(Computed),
+    Many(Vec<Computed>),
+}
+
+impl Outcome {
+    fn len(&self) -> usize {
+        match self {
+            Outcome::One(_) => 1,
+            Outcome::Many(many) => many.len(),
+        }
+    }
+}
+
 impl Builder<'_> {
     fn cluster(&self, s: usize) -> &Cluster {
         &self.tree.clusters[s]
@@ -441,24 +456,33 @@ impl CompressedTransport {
             builder.partition(0, 0, &mut tasks);
         }
         progress.start(tasks.len());
-        let computed: Vec<Vec<Computed>> = tasks
+        // Most tasks give one block; a separate allocation for each of millions of tasks
+        // would outlive the build as heap fragments.
+        let computed: Vec<Outcome> = tasks
             .par_iter()
             .map(|&task| {
                 progress.check()?;
                 let mut out = Vec::new();
                 builder.compute(task, &mut out);
-                // Millions of tasks each hold one or a few blocks: no spare capacity.
-                out.shrink_to_fit();
                 progress.advance(1);
-                Ok(out)
+                Ok(match out.len() {
+                    1 => Outcome::One(out.pop().expect("one block")),
+                    _ => Outcome::Many(out),
+                })
             })
             .collect::<Result<_, Cancelled>>()?;
-        let mut blocks = Vec::with_capacity(computed.iter().map(Vec::len).sum());
+        drop(tasks);
+        let count = computed.iter().map(Outcome::len).sum();
+        let mut blocks = Vec::with_capacity(count);
         let mut empty_blocks = 0;
-        for computed in computed.into_iter().flatten() {
-            match computed {
-                Computed::Block(block) => blocks.push(block),
-                Computed::Empty => empty_blocks += 1,
+        let mut take = |computed: Computed| match computed {
+            Computed::Block(block) => blocks.push(block),
+            Computed::Empty => empty_blocks += 1,
+        };
+        for outcome in computed {
+            match outcome {
+                Outcome::One(one) => take(one),
+                Outcome::Many(many) => many.into_iter().for_each(&mut take),
             }
         }
         let stats = statistics(&blocks, empty_blocks, tolerance);
