@@ -96,6 +96,9 @@ struct Report<'a> {
 struct DeliverySummary {
     passes: usize,
     disagreement: f64,
+    /// The images and the patch solution agreed to 8-bit precision.
+    agreed: bool,
+    /// The last radiosity solve of the delivered light converged.
     converged: bool,
     milliseconds: f64,
 }
@@ -261,6 +264,7 @@ fn report<'a>(simulator: &'a Simulator, simulation: &'a Simulation) -> Report<'a
         delivery: DeliverySummary {
             passes: simulation.delivery.passes,
             disagreement: simulation.delivery.disagreement,
+            agreed: simulation.delivery.agreed(),
             converged: simulation.delivery.report.converged,
             milliseconds: simulation.delivery_ms,
         },

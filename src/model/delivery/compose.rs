@@ -12,7 +12,7 @@
 //! patch gets: every patch's pixels are shifted together (the same irradiance added to
 //! each, clipped to what the projector can do) until their flux, shared among the patches
 //! their footprints cover, is the patch's `A_x D_x` (a monotone equation per patch, solved
-//! by bisection, with a few sweeps for the pixels two patches share).
+//! by regula falsi, with a few sweeps for the pixels two patches share).
 //!
 //! The images are quantised to 8 bits, and the light they deliver is integrated back onto
 //! the patches. Where it differs from what the patches were composed for (clipping that no
@@ -35,7 +35,7 @@ use crate::transport::visibility::OcclusionScene;
 /// Passes of composition and agreement at most.
 const MAX_PASSES: usize = 4;
 /// Agreement: the largest change of any patch's emission, relative to the largest emission.
-/// 8-bit images cannot do better than about a tenth of a percent (a step of the input is up
+/// 8-bit images cannot do much better than a quarter of a percent (a step of the input is up
 /// to a few percent of a dark pixel's light), so that is the floor.
 const AGREEMENT: f64 = 2.5e-3;
 /// Gauss–Seidel sweeps of the patch balance at most.
@@ -48,8 +48,8 @@ const EXACT_SWEEPS: usize = 20;
 /// The exact balance is reached when every patch's flux is within this fraction of its own
 /// (a patch that cannot reach it, all its pixels at a bound, keeps what it can get).
 const BALANCE_FLUX: f64 = 1e-4;
-/// Bisection steps per patch and sweep of the exact balance.
-const BISECTIONS: usize = 60;
+/// Regula falsi steps per patch and sweep of the exact balance.
+const FALSE_POSITION_STEPS: usize = 60;
 
 /// The screens, the devices and the LED state the light depends on.
 #[derive(Clone, Copy)]
@@ -119,6 +119,14 @@ pub struct Delivery {
     pub passes: usize,
     /// The last pass's largest change of a patch's emission, relative to the largest.
     pub disagreement: f64,
+}
+
+impl Delivery {
+    /// Whether the images and the patch solution agreed (to 8-bit precision) within the
+    /// passes allowed.
+    pub fn agreed(&self) -> bool {
+        self.disagreement < AGREEMENT
+    }
 }
 
 /// Composes the projector images for a patch-level solution (`reflectance`, `emission`,
@@ -238,7 +246,7 @@ fn compose(
         .collect();
     let correction = balance(patches, footprints, pixels_of_patches, &wanted, &patch_flux);
     // The smooth correction leaves what clipping adds or takes; a shift per patch (the same
-    // irradiance added to each of its pixels, bisected against the clipped flux) restores
+    // irradiance added to each of its pixels, solved against the clipped flux) restores
     // every patch's flux exactly.
     let mut wanted = wanted;
     for (w, offset) in wanted.iter_mut().zip(&correction.offsets) {
@@ -420,7 +428,7 @@ fn exact_balance(
                     if !std::mem::take(&mut dirty[x]) {
                         continue;
                     }
-                    let (next, miss) = bisect_patch(
+                    let (next, miss) = shift_patch(
                         &pixels_of_patches[x],
                         wanted,
                         &pixel_shift,
@@ -459,7 +467,7 @@ fn exact_balance(
 /// the patch's present one; and how far from `target` the flux was before, relative to it
 /// (0 when the target is out of reach, every pixel that matters at its bound).
 #[allow(clippy::too_many_arguments)]
-fn bisect_patch(
+fn shift_patch(
     pixels: &[(u32, f32)],
     wanted: &[Option<Wanted>],
     current: &[f64],
@@ -527,7 +535,7 @@ fn bisect_patch(
     // The flux is piecewise linear and increasing: regula falsi (Illinois) converges in a
     // few steps where bisection would take dozens.
     let mut side = 0i8;
-    for _ in 0..BISECTIONS {
+    for _ in 0..FALSE_POSITION_STEPS {
         let shift = hi - (f_hi - target) * (hi - lo) / (f_hi - f_lo);
         let value = flux(shift);
         if close(value) {

@@ -21,7 +21,9 @@ use crate::imaging::Camera;
 use crate::imaging::render::{Hit, ScreenRaycaster};
 use crate::transport::visibility::OcclusionScene;
 
-/// Sub-pixel rays per side of a pixel whose corners do not all land on one surface.
+/// Sub-pixel rays per side of a pixel whose footprint is not shared out by area: one over
+/// two cells wide in the parameters, with a corner shadowed or off the screens, or one too
+/// thin to cover any cell.
 const SUPERSAMPLING: u32 = 8;
 
 /// Where one projector pixel's light lands.
@@ -242,14 +244,20 @@ impl Tracer<'_> {
                     && span(&quad, 1) <= 2.0
                     && corners.iter().all(|&c| self.lands(c).is_some()) =>
             {
-                cell_shares(&quad, grid.columns, grid.rows, wraps)
+                let shares: Vec<(u32, f32)> = cell_shares(&quad, grid.columns, grid.rows, wraps)
                     .into_iter()
                     .map(|((ci, cj), share)| {
                         let patch =
                             grid.first_patch + cj as usize * grid.columns as usize + ci as usize;
                         (patch as u32, share)
                     })
-                    .collect()
+                    .collect();
+                // A degenerate (grazing) quadrilateral covers no cell: its light still lands.
+                if shares.is_empty() {
+                    self.sampled_shares(i)
+                } else {
+                    shares
+                }
             }
             _ => self.sampled_shares(i),
         }
