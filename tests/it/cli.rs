@@ -1,20 +1,6 @@
 //! The command line, as a user runs it.
 
-use std::process::Command;
-
-use crate::{corner_text, scene_file, small_corner_text};
-
-fn interreflect(args: &[&str]) -> (bool, String, String) {
-    let output = Command::new(env!("CARGO_BIN_EXE_interreflect"))
-        .args(args)
-        .output()
-        .expect("run interreflect");
-    (
-        output.status.success(),
-        String::from_utf8_lossy(&output.stdout).into_owned(),
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    )
-}
+use crate::{corner_text, interreflect, scene_file, small_corner_text};
 
 #[test]
 fn check_accepts_the_shipped_scenes_and_refuses_a_broken_one() {

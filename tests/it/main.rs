@@ -32,3 +32,16 @@ pub fn scene_file(dir: &tempfile::TempDir, name: &str, text: &str) -> PathBuf {
     std::fs::write(&path, text).expect("write scene");
     path
 }
+
+/// Runs the binary with `args`: (success, stdout, stderr).
+pub fn interreflect(args: &[&str]) -> (bool, String, String) {
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_interreflect"))
+        .args(args)
+        .output()
+        .expect("run interreflect");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}

@@ -2,28 +2,22 @@
 //! `report.json` and `bench --json` give, against the dense reference.
 
 use std::path::Path;
-use std::process::Command;
 
 use interreflect::export::read_npy_f32;
 use npyz::WriterBuilder;
 
-use crate::{corner_text, scene_file};
-
-const BINARY: &str = env!("CARGO_BIN_EXE_interreflect");
+use crate::{corner_text, interreflect, scene_file};
 
 /// The corner at 48 x 32 patches: big enough for low-rank blocks, quick to run.
 fn medium_corner_text() -> String {
     corner_text().replace("columns: 84, rows: 60", "columns: 48, rows: 32")
 }
 
+/// Runs the binary and returns its output, which must be a success.
 fn run(args: &[&str]) -> String {
-    let output = Command::new(BINARY).args(args).output().expect("run");
-    assert!(
-        output.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
+    let (ok, out, err) = interreflect(args);
+    assert!(ok, "{args:?}: {err}");
+    out
 }
 
 fn json(path: &Path) -> serde_json::Value {
@@ -191,12 +185,8 @@ fn bench_reports_the_operator_and_a_bad_tolerance_is_refused() {
             "    solver: Solver(operator: Compressed(tolerance: 0.5)),\n    viewer: Viewer(",
         ),
     );
-    let output = Command::new(BINARY)
-        .args(["check", bad.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(!output.status.success());
-    let message = String::from_utf8_lossy(&output.stderr);
+    let (ok, _, message) = interreflect(&["check", bad.to_str().unwrap()]);
+    assert!(!ok);
     assert!(
         message.contains("bad.ron") && message.contains("solver.operator.tolerance"),
         "{message}"

@@ -12,8 +12,9 @@ use std::ops::Range;
 use crate::geometry::PatchTable;
 use crate::transport::visibility::Aabb;
 
-/// Patches per leaf: small, so that the exact blocks along a shadow's edge are small (the
-/// near field of unshadowed pairs stops at larger clusters).
+/// Patches per leaf: small enough that a leaf pair is cheap to store exactly, large enough
+/// that the per-block bookkeeping is small against the entries (smaller leaves along a
+/// shadow's edge were tried: fewer bytes there, but more blocks and a slower build).
 pub(super) const LEAF_SIZE: usize = 32;
 
 /// One node of the tree.

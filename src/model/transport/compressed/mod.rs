@@ -50,10 +50,6 @@ use super::visibility::OcclusionScene;
 use crate::geometry::PatchTable;
 use crate::progress::{Cancelled, Progress};
 
-/// Patches per cluster below which an unshadowed near pair is stored exactly as one block
-/// (a multiple of the tree's leaf size: big enough that the per-block bookkeeping is small).
-const NEAR_LEAF_SIZE: usize = LEAF_SIZE;
-
 /// Cluster pairs with more patches than this are partitioned on two threads (the partition
 /// of a room with an occluder visits millions of pairs, each with a shaft test).
 const PARALLEL_PARTITION: usize = 4096;
@@ -121,6 +117,19 @@ impl Block {
                 simd::low_rank_block(&factors.u, &factors.v, xs, xt, ys, yt);
             }
         }
+    }
+}
+
+/// Runs both, on two threads when `parallel` (the top of the tree), in order otherwise.
+fn in_parallel_if<A: Send, B: Send>(
+    parallel: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if parallel {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
     }
 }
 
@@ -220,15 +229,18 @@ impl Builder<'_> {
         match (s.plane, t.plane) {
             (Some(a), Some(b)) if a == b => true,
             (Some(_), Some(_)) => {
-                let behind = |a: &Cluster, b: &Cluster| {
-                    let x = self.patch(a.range.start);
-                    let (p, n) = (self.patches.centres[x], self.patches.normals[x]);
-                    b.extent.corners().iter().all(|c| n.dot(*c - p) <= 0.0)
-                };
-                behind(s, t) || behind(t, s)
+                self.extent_heights(s, t).all(|h| h <= 0.0)
+                    || self.extent_heights(t, s).all(|h| h <= 0.0)
             }
             _ => false,
         }
+    }
+
+    /// Heights of `b`'s extent corners above planar cluster `a`'s plane.
+    fn extent_heights<'b>(&self, a: &Cluster, b: &'b Cluster) -> impl Iterator<Item = f64> + 'b {
+        let x = self.patch(a.range.start);
+        let (p, n) = (self.patches.centres[x], self.patches.normals[x]);
+        b.extent.corners().into_iter().map(move |c| n.dot(c - p))
     }
 
     fn admissible(&self, s: &Cluster, t: &Cluster) -> bool {
@@ -244,13 +256,13 @@ impl Builder<'_> {
                 return;
             }
             let shadowed = self.shadowed(cs, cs);
-            match self.halves(cs, shadowed) {
+            match cs.children {
                 None => tasks.push(Task::Near { s, t, shadowed }),
                 Some([a, b]) => {
-                    let ((aa, ab), bb) = self.in_parallel_if(
+                    let ((aa, ab), bb) = in_parallel_if(
                         cs.len() > PARALLEL_PARTITION,
                         || {
-                            self.in_parallel_if(
+                            in_parallel_if(
                                 true,
                                 || self.partition_into(a, a),
                                 || self.partition_into(a, b),
@@ -281,22 +293,11 @@ impl Builder<'_> {
         self.split(s, t, shadowed, tasks);
     }
 
-    /// The two halves a cluster splits into on the way to a near block: none once it is
-    /// small enough to be stored exactly, except that a shadowed pair goes on to the tree's
-    /// smallest clusters, so that the exact blocks hug the shadow's edge.
-    fn halves(&self, c: &Cluster, shadowed: bool) -> Option<[usize; 2]> {
-        if c.len() <= NEAR_LEAF_SIZE && !shadowed {
-            None
-        } else {
-            c.children
-        }
-    }
-
     /// Splits the pair into its children's pairs (the larger cluster first), or makes a
     /// near block of two leaves.
     fn split(&self, s: usize, t: usize, shadowed: bool, tasks: &mut Vec<Task>) {
         let (cs, ct) = (self.cluster(s), self.cluster(t));
-        let halves = match (self.halves(cs, shadowed), self.halves(ct, shadowed)) {
+        let halves = match (cs.children, ct.children) {
             (None, None) => {
                 tasks.push(Task::Near { s, t, shadowed });
                 return;
@@ -312,7 +313,7 @@ impl Builder<'_> {
             }
         };
         let [(p, q), (r, u)] = halves;
-        let (first, second) = self.in_parallel_if(
+        let (first, second) = in_parallel_if(
             cs.len() + ct.len() > PARALLEL_PARTITION,
             || self.partition_into(p, q),
             || self.partition_into(r, u),
@@ -326,20 +327,6 @@ impl Builder<'_> {
         tasks
     }
 
-    /// Runs both, on two threads when `parallel` (the top of the tree), in order otherwise.
-    fn in_parallel_if<A: Send, B: Send>(
-        &self,
-        parallel: bool,
-        a: impl FnOnce() -> A + Send,
-        b: impl FnOnce() -> B + Send,
-    ) -> (A, B) {
-        if parallel {
-            rayon::join(a, b)
-        } else {
-            (a(), b())
-        }
-    }
-
     /// `S` between the patches at tree positions `i` and `j`, integrated as the dense
     /// matrix integrates it: from the lower patch index to the higher.
     fn entry(&self, i: usize, j: usize, shadowed: bool, facing: bool) -> f64 {
@@ -351,12 +338,10 @@ impl Builder<'_> {
     /// Whether two planar clusters lie wholly in front of each other, so that every pair of
     /// their patches faces (the per-pair test is then skipped).
     fn facing(&self, s: &Cluster, t: &Cluster) -> bool {
-        let in_front = |a: &Cluster, b: &Cluster| {
-            let x = self.patch(a.range.start);
-            let (p, n) = (self.patches.centres[x], self.patches.normals[x]);
-            b.extent.corners().iter().all(|c| n.dot(*c - p) > 0.0)
-        };
-        s.plane.is_some() && t.plane.is_some() && in_front(s, t) && in_front(t, s)
+        s.plane.is_some()
+            && t.plane.is_some()
+            && self.extent_heights(s, t).all(|h| h > 0.0)
+            && self.extent_heights(t, s).all(|h| h > 0.0)
     }
 
     fn compute(&self, task: Task, out: &mut Vec<Computed>) {
@@ -678,7 +663,7 @@ impl LightTransport for CompressedTransport {
 /// grow faster (about N^1.5 at a fixed room size).
 pub fn estimated_bytes(patches: u64, occluded: bool) -> u128 {
     let n = u128::from(patches);
-    let levels = u128::from(64 - (patches / NEAR_LEAF_SIZE as u64).max(1).leading_zeros());
+    let levels = u128::from(64 - (patches / LEAF_SIZE as u64).max(1).leading_zeros());
     // Measured on the shipped corner and CAVE at 5,000 to 330,000 patches: at most about
     // 1.2 kB per patch without occluders, and 5 to 9 kB with the CAVE's visitor at 36,000
     // and 146,000 patches.
