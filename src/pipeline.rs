@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::model::RgbField;
-use crate::model::devices::LedWeights;
+use crate::model::devices::{Blend, LedWeights};
 use crate::model::progress::Progress;
 use crate::model::transport::radiosity::{self, SolveReport};
 use crate::model::transport::{LightTransport, Operator};
@@ -22,8 +22,8 @@ pub struct SceneTransport {
     /// Form factors, dense or compressed (shared: the ECS keeps them across changes that
     /// leave geometry alone).
     pub form_factors: Arc<Operator>,
-    /// `G_x` per projector.
-    pub gains: Vec<Vec<f64>>,
+    /// The projectors: `G_px` per projector, and how a patch's light is split among them.
+    pub blend: Blend,
     /// `w_kx`.
     pub led_weights: LedWeights,
     /// How long the form factors took.
@@ -56,11 +56,15 @@ impl SceneTransport {
             }
             _ => installation.led_influence(),
         };
-        let gains = installation.gains();
+        let blend = Blend::new(
+            &installation.projectors,
+            installation.gains(),
+            &installation.patches,
+        );
         Self {
             installation,
             form_factors,
-            gains,
+            blend,
             led_weights,
             form_factor_time: previous.map_or(Duration::ZERO, |p| p.form_factor_time),
         }
@@ -68,10 +72,12 @@ impl SceneTransport {
 
     /// Sum of all projectors' gains per patch.
     pub fn total_gain(&self) -> Vec<f64> {
-        let n = self.installation.patches.len();
-        (0..n)
-            .map(|x| self.gains.iter().map(|g| g[x]).sum())
-            .collect()
+        self.blend.total_gain()
+    }
+
+    /// `G_px` per projector, in scene order.
+    pub fn gains(&self) -> &[Vec<f64>] {
+        self.blend.gains()
     }
 
     /// Reflectance `r_max` on every patch.
@@ -85,10 +91,8 @@ impl SceneTransport {
     /// The screen lit white by every projector with no UV: emission and radiosity.
     pub fn white_field(&self) -> Result<(RgbField, RgbField, SolveReport)> {
         let reflectance = self.uncoated_reflectance();
-        let gain = self.total_gain();
-        let projector = &self.installation.projectors[0];
-        let emission = RgbField::from_fn(gain.len(), |c, x| {
-            reflectance[c][0] * projector.irradiance(gain[x], 1.0)
+        let emission = RgbField::from_fn(self.blend.n(), |c, x| {
+            reflectance[c][x] * self.blend.irradiance(x, 1.0)
         });
         let (radiosity, report) = radiosity::forward(
             self.form_factors.as_ref(),
@@ -146,6 +150,20 @@ pub fn summary(transport: &SceneTransport) -> Result<String> {
         "projectors   {} lighting {lit} of {n} patches",
         inst.projectors.len()
     )?;
+    if inst.projectors.len() > 1 {
+        for (p, projector) in inst.projectors.iter().enumerate() {
+            let gains = &transport.gains()[p];
+            let reached = (0..n).filter(|&x| gains[x] > 0.0).count();
+            let shared = (0..n)
+                .filter(|&x| gains[x] > 0.0 && transport.blend.reaching(x) > 1)
+                .count();
+            writeln!(
+                text,
+                "  {:<16} {reached} patches, {shared} of them blended with another projector",
+                projector.name
+            )?;
+        }
+    }
     writeln!(
         text,
         "UV LEDs      {} in {} arrays",

@@ -5,7 +5,7 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
-use interreflect::hardware::projector_output::Placement;
+use interreflect::hardware::projector_output::{Placement, WindowRequest};
 use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
 use interreflect::scene::OperatorKind;
 use interreflect::simulate::TargetSampling;
@@ -55,6 +55,10 @@ pub enum Command {
         #[arg(long, value_enum)]
         /// How the form factors are stored (default: the scene's choice).
         operator: Option<OperatorKind>,
+        /// Also write the installation as VESA MPCDI (profile 3d: one region per projector
+        /// with its frustum, a geometry warp and alpha/beta blend maps) to this file.
+        #[arg(long)]
+        mpcdi: Option<PathBuf>,
     },
     /// Compensate a target image with a method and write images, arrays and a report.
     Simulate {
@@ -136,10 +140,12 @@ pub struct ViewArgs {
     /// Save a screenshot (PNG, JPEG or BMP) after --frames frames and exit.
     #[arg(long)]
     pub screenshot: Option<PathBuf>,
-    /// Open the projector output window: `fullscreen[:MONITOR]` or `windowed`.
-    #[arg(long, value_parser = placement)]
-    pub projector_window: Option<Placement>,
-    /// With --screenshot: also save the projector window there.
+    /// Open a projector output window: `[NAME=]fullscreen[:MONITOR]` or `[NAME=]windowed`
+    /// (without NAME: the first projector); repeat it for several projectors.
+    #[arg(long, value_parser = window_request)]
+    pub projector_window: Vec<WindowRequest>,
+    /// With --screenshot: also save the projector window there (with several windows,
+    /// `_NAME` is added before the extension for each).
     #[arg(long)]
     pub projector_screenshot: Option<PathBuf>,
     /// Serial port of the LED driver: every new solution is sent to it.
@@ -261,6 +267,23 @@ fn non_negative(text: &str) -> Result<f64, String> {
         Ok(value)
     } else {
         Err(format!("must not be negative, got {value}"))
+    }
+}
+
+/// Parses `[NAME=]PLACEMENT`.
+fn window_request(text: &str) -> Result<WindowRequest, String> {
+    match text.rsplit_once('=') {
+        Some((name, placement_text)) if !name.trim().is_empty() => Ok(WindowRequest {
+            projector: Some(name.to_string()),
+            placement: placement(placement_text)?,
+        }),
+        Some(_) => Err(format!(
+            "`{text}`: the projector's name before `=` is empty"
+        )),
+        None => Ok(WindowRequest {
+            projector: None,
+            placement: placement(text)?,
+        }),
     }
 }
 

@@ -8,9 +8,10 @@ use std::time::Duration;
 use super::SimulationRun;
 use super::args::HardwareCommand;
 use super::view::{check_display, open_viewer};
-use interreflect::hardware::projector_output::Placement;
+use interreflect::hardware::projector_output::{Placement, WindowRequest};
 use interreflect::hardware::{self, link, protocol};
 use interreflect::model::optimisation::{Method, MethodKind};
+use interreflect::scene;
 use interreflect::simulate::TargetSampling;
 use interreflect::view::{CameraMode, ViewOptions};
 
@@ -64,8 +65,25 @@ fn required_port(port: Option<&str>, dry_run: bool) -> Result<Option<&str>> {
     }
 }
 
-/// Optimises `scene` for `target`, writes the outputs, sends the LED frame, and with
-/// `show` opens the projector window kept in step with the app.
+/// One window per projector of `file`: windowed, or full screen on consecutive monitors
+/// from the one `placement` names.
+fn every_projector(file: &scene::SceneFile, placement: Placement) -> Vec<WindowRequest> {
+    file.projectors
+        .iter()
+        .enumerate()
+        .map(|(i, p)| WindowRequest {
+            projector: Some(p.name.clone()),
+            placement: match placement {
+                Placement::Fullscreen(monitor) => Placement::Fullscreen(monitor + i),
+                Placement::Windowed => Placement::Windowed,
+            },
+        })
+        .collect()
+}
+
+/// Optimises `scene` for `target`, writes the outputs (every projector's image), sends
+/// the LED frame, and with `show` opens one projector window per projector, kept in step
+/// with the app.
 fn drive(
     scene: &Path,
     target: &Path,
@@ -86,12 +104,22 @@ fn drive(
     let method = Method::defaults(MethodKind::Proposed);
     let (_, simulation, _) = prepared.run(method, TargetSampling::default())?;
     send_frame(&simulation.solution.led_values, port, timeout_ms)?;
+    let images: Vec<String> = file
+        .projectors
+        .iter()
+        .map(|p| {
+            out.join(format!("projector_{}.png", p.name))
+                .display()
+                .to_string()
+        })
+        .collect();
     println!(
-        "MSE {:.2}; projector image in {}",
+        "MSE {:.2}; projector images: {}",
         simulation.solution.mse,
-        out.join("projector.png").display()
+        images.join(", ")
     );
     if let Some(placement) = show {
+        let windows = every_projector(&file, placement);
         // The app solves the same scene with the same systems and keeps the LEDs and the
         // projector in step with any edit.
         open_viewer(ViewOptions {
@@ -104,7 +132,7 @@ fn drive(
             hide_ui: false,
             frames: 5,
             screenshot: None,
-            projector_window: Some(placement),
+            projector_window: windows,
             projector_screenshot: None,
             port: port.map(String::from),
             operator: None,

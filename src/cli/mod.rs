@@ -42,7 +42,8 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             apply,
             operator,
-        } => export_scene(&scene, &out, apply.as_deref(), operator),
+            mpcdi,
+        } => export_scene(&scene, &out, apply.as_deref(), operator, mpcdi.as_deref()),
         Command::Simulate {
             scene,
             target,
@@ -100,7 +101,11 @@ fn export_scene(
     out: &Path,
     apply: Option<&Path>,
     operator: Option<OperatorKind>,
+    mpcdi: Option<&Path>,
 ) -> Result<()> {
+    if let Some(path) = mpcdi {
+        export::mpcdi::check_replaceable(path)?;
+    }
     let (mut file, origin) = scene::load_or_default(Some(scene))?;
     file.override_operator(operator);
     let installation = file.build(&origin)?;
@@ -112,6 +117,14 @@ fn export_scene(
     let transport = prepare(installation)?;
     export::export(&transport, &plan, output)?;
     println!("wrote {} to {}", files.join(", "), out.display());
+    if let Some(path) = mpcdi {
+        export::mpcdi::write_mpcdi(&transport, path)?;
+        println!(
+            "wrote {} ({} projector regions, VESA MPCDI profile 3d)",
+            path.display(),
+            transport.installation.projectors.len()
+        );
+    }
     Ok(())
 }
 

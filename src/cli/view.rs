@@ -5,6 +5,7 @@ use anyhow::{Result, bail};
 use std::path::Path;
 
 use super::args::ViewArgs;
+use interreflect::hardware::projector_output::WindowRequest;
 use interreflect::reproduce;
 use interreflect::scene;
 use interreflect::simulate;
@@ -27,9 +28,10 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     {
         check_screenshot_path(path)?;
     }
-    if arguments.projector_screenshot.is_some() && arguments.projector_window.is_none() {
+    if arguments.projector_screenshot.is_some() && arguments.projector_window.is_empty() {
         bail!("--projector-screenshot needs --projector-window");
     }
+    let windows = projector_windows(&file, &arguments.projector_window)?;
     check_display()?;
     open_viewer(ViewOptions {
         scene: file,
@@ -41,7 +43,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         hide_ui: arguments.hide_ui,
         frames: arguments.frames,
         screenshot: arguments.screenshot,
-        projector_window: arguments.projector_window,
+        projector_window: windows,
         projector_screenshot: arguments.projector_screenshot,
         port: arguments.port,
         operator: arguments.operator,
@@ -127,4 +129,39 @@ fn check_screenshot_path(path: &Path) -> Result<()> {
             parent.display()
         ),
     }
+}
+
+/// The projector windows asked for, each naming its projector: an unnamed one is the
+/// scene's first; a name the scene does not have, or a projector asked for twice, is
+/// refused with the names there are.
+pub fn projector_windows(
+    file: &interreflect::scene::SceneFile,
+    requests: &[WindowRequest],
+) -> Result<Vec<WindowRequest>> {
+    let names: Vec<&str> = file.projectors.iter().map(|p| p.name.as_str()).collect();
+    let mut windows: Vec<WindowRequest> = Vec::new();
+    for request in requests {
+        let name = match &request.projector {
+            Some(name) if names.contains(&name.as_str()) => name.clone(),
+            Some(name) => bail!(
+                "--projector-window {name}=...: the scene has no projector `{name}`; it has {}",
+                names.join(", ")
+            ),
+            None => match names.first() {
+                Some(first) => first.to_string(),
+                None => bail!("--projector-window: the scene has no projector"),
+            },
+        };
+        if windows
+            .iter()
+            .any(|w| w.projector.as_deref() == Some(name.as_str()))
+        {
+            bail!("--projector-window: projector `{name}` is asked for twice");
+        }
+        windows.push(WindowRequest {
+            projector: Some(name),
+            placement: request.placement,
+        });
+    }
+    Ok(windows)
 }

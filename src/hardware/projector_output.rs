@@ -1,8 +1,8 @@
-//! The projector output: a second window (borderless, full screen on a chosen monitor, or
-//! windowed at the projector's resolution) showing exactly the image composed for the
-//! projector (`projector.png`, pixel for pixel: a quad filling the frustum with the image
-//! as its nearest-sampled texture). Test patterns (white, black, a grid) replace it for
-//! alignment.
+//! The projector outputs: one window per projector asked for (borderless, full screen on a
+//! chosen monitor, or windowed at the projector's resolution), each showing exactly the
+//! image composed for its projector (`projector_NAME.png`, pixel for pixel: a quad filling
+//! the window's camera frustum with the image as its nearest-sampled texture, on a render
+//! layer of its own). Test patterns (white, black, a grid) replace it for alignment.
 
 use bevy::asset::RenderAssetUsages;
 use bevy::camera::RenderTarget;
@@ -19,7 +19,8 @@ use crate::scene::ProjectorDef;
 use crate::sim::{Projector, SimResults};
 use crate::simulate::Simulation;
 
-/// Render layer of the meshes and the pattern the projector window shows.
+/// Render layer of the first projector window's quad (the next windows use the layers
+/// after it).
 pub const PROJECTOR_LAYER: usize = 4;
 
 /// What the projector window shows.
@@ -65,9 +66,21 @@ pub enum Placement {
     Windowed,
 }
 
-/// The projector window's settings and entities.
-#[derive(Resource, Clone, Debug)]
-pub struct ProjectorOutput {
+/// Which projector a window shows, and where: `NAME=PLACEMENT`, or `PLACEMENT` alone for
+/// the scene's first projector.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WindowRequest {
+    /// The projector's name (`None`: the first one).
+    pub projector: Option<String>,
+    /// Placement of its window.
+    pub placement: Placement,
+}
+
+/// One projector window's settings and entities.
+#[derive(Clone, Debug)]
+pub struct ProjectorWindow {
+    /// The projector it shows (`None`: the first one).
+    pub projector: Option<String>,
     /// Placement of the window.
     pub placement: Placement,
     /// What it shows.
@@ -81,11 +94,12 @@ pub struct ProjectorOutput {
     image: Option<(Handle<StandardMaterial>, Arc<Simulation>)>,
 }
 
-impl ProjectorOutput {
+impl ProjectorWindow {
     /// Settings for a window to be opened.
-    pub fn new(placement: Placement) -> Self {
+    pub fn new(request: WindowRequest) -> Self {
         Self {
-            placement,
+            projector: request.projector,
+            placement: request.placement,
             pattern: Pattern::Image,
             window: None,
             camera: None,
@@ -94,16 +108,46 @@ impl ProjectorOutput {
             image: None,
         }
     }
+
+    /// The projector this window shows, among the scene's.
+    fn shows<'a>(&self, projectors: &'a Query<&Projector>) -> Option<&'a Projector> {
+        match &self.projector {
+            Some(name) => projectors.iter().find(|p| &p.def.name == name),
+            None => projectors.iter().min_by_key(|p| p.order),
+        }
+    }
 }
 
-/// Adds the projector window when a [`ProjectorOutput`] resource is present.
+/// The projector windows.
+#[derive(Resource, Clone, Debug, Default)]
+pub struct ProjectorOutputs {
+    /// One per projector asked for, in the order asked.
+    pub windows: Vec<ProjectorWindow>,
+}
+
+impl ProjectorOutputs {
+    /// Windows to be opened.
+    pub fn new(requests: impl IntoIterator<Item = WindowRequest>) -> Self {
+        Self {
+            windows: requests.into_iter().map(ProjectorWindow::new).collect(),
+        }
+    }
+}
+
+/// Adds the projector windows when a [`ProjectorOutputs`] resource is present.
 pub struct ProjectorOutputPlugin;
 
 impl Plugin for ProjectorOutputPlugin {
     fn build(&self, app: &mut App) {
         app.add_systems(
             Update,
-            (open_window, follow_projector, update_image, show_pattern).chain(),
+            (
+                open_windows,
+                follow_projectors,
+                update_images,
+                show_patterns,
+            )
+                .chain(),
         );
     }
 }
@@ -133,90 +177,93 @@ fn grid_image(width: u32, height: u32) -> Image {
     )
 }
 
-fn open_window(
+fn open_windows(
     mut commands: Commands,
-    output: Option<ResMut<ProjectorOutput>>,
+    outputs: Option<ResMut<ProjectorOutputs>>,
     projectors: Query<&Projector>,
     mut meshes: ResMut<Assets<Mesh>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
     mut images: ResMut<Assets<Image>>,
 ) {
-    let Some(mut output) = output else {
+    let Some(mut outputs) = outputs else {
         return;
     };
-    if output.window.is_some() {
-        return;
-    }
-    let Some(projector) = projectors.iter().min_by_key(|p| p.order) else {
-        return;
-    };
-    let (w, h) = projector.def.resolution;
-    let mode = match output.placement {
-        Placement::Fullscreen(monitor) => {
-            WindowMode::BorderlessFullscreen(MonitorSelection::Index(monitor))
+    for (index, output) in outputs.windows.iter_mut().enumerate() {
+        if output.window.is_some() {
+            continue;
         }
-        Placement::Windowed => WindowMode::Windowed,
-    };
-    let window = commands
-        .spawn(Window {
-            title: format!("interreflect projector {}", projector.def.name),
-            resolution: WindowResolution::new(w, h).with_scale_factor_override(1.0),
-            mode,
-            decorations: false,
-            resizable: false,
-            ..default()
-        })
-        .id();
-    let camera = commands
-        .spawn((
-            Name::new("projector camera"),
-            Camera3d::default(),
-            Camera {
-                order: 20,
-                clear_color: ClearColorConfig::Custom(Color::BLACK),
+        let Some(projector) = output.shows(&projectors) else {
+            continue;
+        };
+        let (w, h) = projector.def.resolution;
+        let mode = match output.placement {
+            Placement::Fullscreen(monitor) => {
+                WindowMode::BorderlessFullscreen(MonitorSelection::Index(monitor))
+            }
+            Placement::Windowed => WindowMode::Windowed,
+        };
+        let layer = RenderLayers::layer(PROJECTOR_LAYER + index);
+        let window = commands
+            .spawn(Window {
+                title: format!("interreflect projector {}", projector.def.name),
+                resolution: WindowResolution::new(w, h).with_scale_factor_override(1.0),
+                mode,
+                decorations: false,
+                resizable: false,
                 ..default()
-            },
-            RenderTarget::Window(WindowRef::Entity(window)),
-            Tonemapping::None,
-            DebandDither::Disabled,
-            Msaa::Off,
-            RenderLayers::layer(PROJECTOR_LAYER),
-            projection(&projector.def),
-            pose(&projector.def),
-        ))
-        .id();
-    let unlit = |base_color: Color, texture: Option<Handle<Image>>| StandardMaterial {
-        base_color,
-        base_color_texture: texture,
-        unlit: true,
-        cull_mode: None,
-        ..default()
-    };
-    let handles = [
-        materials.add(unlit(Color::WHITE, None)),
-        materials.add(unlit(Color::BLACK, None)),
-        materials.add(unlit(Color::WHITE, Some(images.add(grid_image(w, h))))),
-    ];
-    let quad = commands
-        .spawn((
-            Name::new("projector test pattern"),
-            Mesh3d(meshes.add(Rectangle::new(1.0, 1.0))),
-            MeshMaterial3d(handles[0].clone()),
-            RenderLayers::layer(PROJECTOR_LAYER),
-            Visibility::Hidden,
-            Transform::IDENTITY,
-        ))
-        .id();
-    commands.entity(camera).add_child(quad);
-    output.window = Some(window);
-    output.camera = Some(camera);
-    output.quad = Some(quad);
-    output.images = Some(handles);
+            })
+            .id();
+        let camera = commands
+            .spawn((
+                Name::new(format!("projector camera {}", projector.def.name)),
+                Camera3d::default(),
+                Camera {
+                    order: 20 + index as isize,
+                    clear_color: ClearColorConfig::Custom(Color::BLACK),
+                    ..default()
+                },
+                RenderTarget::Window(WindowRef::Entity(window)),
+                Tonemapping::None,
+                DebandDither::Disabled,
+                Msaa::Off,
+                layer.clone(),
+                projection(&projector.def),
+                pose(&projector.def),
+            ))
+            .id();
+        let unlit = |base_color: Color, texture: Option<Handle<Image>>| StandardMaterial {
+            base_color,
+            base_color_texture: texture,
+            unlit: true,
+            cull_mode: None,
+            ..default()
+        };
+        let handles = [
+            materials.add(unlit(Color::WHITE, None)),
+            materials.add(unlit(Color::BLACK, None)),
+            materials.add(unlit(Color::WHITE, Some(images.add(grid_image(w, h))))),
+        ];
+        let quad = commands
+            .spawn((
+                Name::new(format!("projector test pattern {}", projector.def.name)),
+                Mesh3d(meshes.add(Rectangle::new(1.0, 1.0))),
+                MeshMaterial3d(handles[0].clone()),
+                layer,
+                Visibility::Hidden,
+                Transform::IDENTITY,
+            ))
+            .id();
+        commands.entity(camera).add_child(quad);
+        output.window = Some(window);
+        output.camera = Some(camera);
+        output.quad = Some(quad);
+        output.images = Some(handles);
+    }
 }
 
 fn projection(def: &ProjectorDef) -> Projection {
     Projection::from(PerspectiveProjection {
-        fov: (def.fov_y_deg as f32).to_radians(),
+        fov: (def.vertical_fov_deg().unwrap_or(30.0) as f32).to_radians(),
         aspect_ratio: def.resolution.0 as f32 / def.resolution.1 as f32,
         near: 0.001,
         ..default()
@@ -231,85 +278,95 @@ fn pose(def: &ProjectorDef) -> Transform {
 }
 
 /// What a projector camera's projection depends on: vertical field of view, resolution.
-type Optics = (f64, (u32, u32));
+type Optics = (Option<f64>, (u32, u32));
 
-fn follow_projector(
-    output: Option<Res<ProjectorOutput>>,
+fn follow_projectors(
+    outputs: Option<Res<ProjectorOutputs>>,
     projectors: Query<&Projector>,
     mut cameras: Query<(&mut Transform, &mut Projection)>,
-    mut projected_for: Local<Option<(Entity, Optics)>>,
+    mut projected_for: Local<Vec<(Entity, Optics)>>,
 ) {
-    let (Some(output), Some(projector)) = (output, projectors.iter().min_by_key(|p| p.order))
-    else {
+    let Some(outputs) = outputs else {
         return;
     };
-    let Some(camera) = output.camera else {
-        return;
-    };
-    if let Ok((mut transform, mut projection_component)) = cameras.get_mut(camera) {
+    for output in &outputs.windows {
+        let (Some(projector), Some(camera)) = (output.shows(&projectors), output.camera) else {
+            continue;
+        };
+        let Ok((mut transform, mut projection_component)) = cameras.get_mut(camera) else {
+            continue;
+        };
         let wanted = pose(&projector.def);
         if *transform != wanted {
             *transform = wanted;
         }
-        let optics = (projector.def.fov_y_deg, projector.def.resolution);
-        if *projected_for != Some((camera, optics)) {
+        let optics = (projector.def.vertical_fov_deg(), projector.def.resolution);
+        if !projected_for.contains(&(camera, optics)) {
             *projection_component = projection(&projector.def);
-            *projected_for = Some((camera, optics));
+            projected_for.retain(|(c, _)| *c != camera);
+            projected_for.push((camera, optics));
         }
     }
 }
 
-/// Puts the newest solution's image for the first projector on the quad's material.
-fn update_image(
-    output: Option<ResMut<ProjectorOutput>>,
+/// Puts the newest solution's image of each window's projector on its quad's material.
+fn update_images(
+    outputs: Option<ResMut<ProjectorOutputs>>,
+    projectors: Query<&Projector>,
     results: Res<SimResults>,
     mut images: ResMut<Assets<Image>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
 ) {
-    let (Some(mut output), Some(simulation)) = (output, &results.simulation) else {
+    let (Some(mut outputs), Some(simulation)) = (outputs, &results.simulation) else {
         return;
     };
-    if output
-        .image
-        .as_ref()
-        .is_some_and(|(_, shown)| Arc::ptr_eq(shown, simulation))
-    {
-        return;
+    for output in &mut outputs.windows {
+        if output
+            .image
+            .as_ref()
+            .is_some_and(|(_, shown)| Arc::ptr_eq(shown, simulation))
+        {
+            continue;
+        }
+        // Images are in scene order, the order the projectors' entities carry.
+        let Some(composed) = output
+            .shows(&projectors)
+            .and_then(|p| simulation.delivery.images.get(p.order))
+        else {
+            continue;
+        };
+        let (w, h) = composed.resolution;
+        let data: Vec<u8> = composed
+            .pixels
+            .iter()
+            .flat_map(|&[r, g, b]| [r, g, b, 255])
+            .collect();
+        let mut image = Image::new(
+            Extent3d {
+                width: w,
+                height: h,
+                depth_or_array_layers: 1,
+            },
+            TextureDimension::D2,
+            data,
+            TextureFormat::Rgba8UnormSrgb,
+            RenderAssetUsages::default(),
+        );
+        // Pixel for pixel: no filtering between the projector's pixels.
+        image.sampler = ImageSampler::nearest();
+        let material = materials.add(StandardMaterial {
+            base_color: Color::WHITE,
+            base_color_texture: Some(images.add(image)),
+            unlit: true,
+            cull_mode: None,
+            ..default()
+        });
+        output.image = Some((material, simulation.clone()));
     }
-    let Some(composed) = simulation.delivery.images.first() else {
-        return;
-    };
-    let (w, h) = composed.resolution;
-    let data: Vec<u8> = composed
-        .pixels
-        .iter()
-        .flat_map(|&[r, g, b]| [r, g, b, 255])
-        .collect();
-    let mut image = Image::new(
-        Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        },
-        TextureDimension::D2,
-        data,
-        TextureFormat::Rgba8UnormSrgb,
-        RenderAssetUsages::default(),
-    );
-    // Pixel for pixel: no filtering between the projector's pixels.
-    image.sampler = ImageSampler::nearest();
-    let material = materials.add(StandardMaterial {
-        base_color: Color::WHITE,
-        base_color_texture: Some(images.add(image)),
-        unlit: true,
-        cull_mode: None,
-        ..default()
-    });
-    output.image = Some((material, simulation.clone()));
 }
 
-fn show_pattern(
-    output: Option<Res<ProjectorOutput>>,
+fn show_patterns(
+    outputs: Option<Res<ProjectorOutputs>>,
     projectors: Query<&Projector>,
     mut quads: Query<(
         &mut Visibility,
@@ -317,39 +374,46 @@ fn show_pattern(
         &mut MeshMaterial3d<StandardMaterial>,
     )>,
 ) {
-    let (Some(output), Some(projector)) = (output, projectors.iter().min_by_key(|p| p.order))
-    else {
+    let Some(outputs) = outputs else {
         return;
     };
-    let (Some(quad), Some(materials)) = (output.quad, &output.images) else {
-        return;
-    };
-    let Ok((mut visibility, mut transform, mut material)) = quads.get_mut(quad) else {
-        return;
-    };
-    let wanted = if output.pattern == Pattern::Image && output.image.is_none() {
-        Visibility::Hidden
-    } else {
-        Visibility::Visible
-    };
-    if *visibility != wanted {
-        *visibility = wanted;
-    }
-    // A quad just in front of the lens that fills the frustum exactly.
-    let distance = 0.01f32;
-    let height = 2.0 * distance * ((projector.def.fov_y_deg as f32).to_radians() * 0.5).tan();
-    let width = height * projector.def.resolution.0 as f32 / projector.def.resolution.1 as f32;
-    let placed = Transform::from_xyz(0.0, 0.0, -distance).with_scale(Vec3::new(width, height, 1.0));
-    if *transform != placed {
-        *transform = placed;
-    }
-    let handle = match (output.pattern, &output.image) {
-        (Pattern::Image, Some((image, _))) => image,
-        (Pattern::White | Pattern::Image, _) => &materials[0],
-        (Pattern::Black, _) => &materials[1],
-        (Pattern::Grid, _) => &materials[2],
-    };
-    if material.0 != *handle {
-        material.0 = handle.clone();
+    for output in &outputs.windows {
+        let Some(projector) = output.shows(&projectors) else {
+            continue;
+        };
+        let (Some(quad), Some(materials)) = (output.quad, &output.images) else {
+            continue;
+        };
+        let Ok((mut visibility, mut transform, mut material)) = quads.get_mut(quad) else {
+            continue;
+        };
+        let wanted = if output.pattern == Pattern::Image && output.image.is_none() {
+            Visibility::Hidden
+        } else {
+            Visibility::Visible
+        };
+        if *visibility != wanted {
+            *visibility = wanted;
+        }
+        // A quad just in front of the lens that fills the camera's frustum exactly (the
+        // camera's own, symmetric: the lens shift does not change what the window shows).
+        let distance = 0.01f32;
+        let fov_y = projector.def.vertical_fov_deg().unwrap_or(30.0) as f32;
+        let height = 2.0 * distance * (fov_y.to_radians() * 0.5).tan();
+        let width = height * projector.def.resolution.0 as f32 / projector.def.resolution.1 as f32;
+        let placed =
+            Transform::from_xyz(0.0, 0.0, -distance).with_scale(Vec3::new(width, height, 1.0));
+        if *transform != placed {
+            *transform = placed;
+        }
+        let handle = match (output.pattern, &output.image) {
+            (Pattern::Image, Some((image, _))) => image,
+            (Pattern::White | Pattern::Image, _) => &materials[0],
+            (Pattern::Black, _) => &materials[1],
+            (Pattern::Grid, _) => &materials[2],
+        };
+        if material.0 != *handle {
+            material.0 = handle.clone();
+        }
     }
 }

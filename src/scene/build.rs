@@ -442,6 +442,7 @@ fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
             )?;
             Projection::Perspective {
                 fov_y: fov_y_deg.to_radians(),
+                shift: (0.0, 0.0),
             }
         }
     };
@@ -457,17 +458,63 @@ fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
 fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorModel, SceneError> {
     let field = format!("projectors[{i}]");
     let (position, target, up) = check.orientation(&field, def.position, def.look_at, def.up)?;
-    check.within(
-        format!("{field}.fov_y_deg"),
-        def.fov_y_deg,
-        0.0,
-        179.0,
-        "an angle in (0, 179] degrees",
-    )?;
     if def.resolution.0 == 0 || def.resolution.1 == 0 {
         return Err(check.fail(
             format!("{field}.resolution"),
             "must be at least 1 x 1 pixels",
+        ));
+    }
+    let aspect = f64::from(def.resolution.0) / f64::from(def.resolution.1);
+    let fov_y = match (def.fov_y_deg, def.throw_ratio) {
+        (Some(fov_y_deg), None) => {
+            check.within(
+                format!("{field}.fov_y_deg"),
+                fov_y_deg,
+                0.0,
+                179.0,
+                "an angle in (0, 179] degrees",
+            )?;
+            fov_y_deg.to_radians()
+        }
+        (None, Some(throw_ratio)) => {
+            check.within(
+                format!("{field}.throw_ratio"),
+                throw_ratio,
+                0.01,
+                100.0,
+                "a distance-to-width ratio in (0.01, 100]",
+            )?;
+            ProjectorModel::fov_y_for_throw_ratio(throw_ratio, aspect)
+        }
+        (Some(_), Some(_)) => {
+            return Err(check.fail(
+                format!("{field}.throw_ratio"),
+                "give either fov_y_deg or throw_ratio, not both",
+            ));
+        }
+        (None, None) => {
+            return Err(check.fail(
+                format!("{field}.fov_y_deg"),
+                "is missing: give the lens as fov_y_deg (degrees) or throw_ratio (distance over image width)",
+            ));
+        }
+    };
+    for (axis, shift) in ["right", "up"].iter().zip(def.lens_shift) {
+        if !(shift.is_finite() && shift.abs() <= 2.0) {
+            return Err(check.fail(
+                format!("{field}.lens_shift"),
+                format!("the {axis} shift must be in [-2, 2] image sizes, got {shift}"),
+            ));
+        }
+    }
+    // The shifted image must stay in front of the lens.
+    let half_tan = (0.5 * fov_y).tan();
+    let widest = (def.lens_shift[0].abs() * 2.0 + 1.0) * half_tan * aspect;
+    let tallest = (def.lens_shift[1].abs() * 2.0 + 1.0) * half_tan;
+    if widest.atan().to_degrees() >= 89.5 || tallest.atan().to_degrees() >= 89.5 {
+        return Err(check.fail(
+            format!("{field}.lens_shift"),
+            "moves the image's edge to 90 degrees off the axis or beyond: reduce the shift or the field of view",
         ));
     }
     check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
@@ -477,12 +524,6 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
             format!("must lie in [0, 1), got {}", def.black_level),
         ));
     }
-    if !(def.power.is_finite() && def.power > 0.0) {
-        return Err(check.fail(
-            format!("{field}.power"),
-            format!("must be positive, got {}", def.power),
-        ));
-    }
     check.within(
         format!("{field}.uniformity"),
         def.uniformity,
@@ -490,21 +531,54 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
         1.0,
         "a corner-to-centre brightness ratio in (0, 1]",
     )?;
-    Ok(ProjectorModel {
+    let mut model = ProjectorModel {
         name: def.name.clone(),
         position,
         rotation: Pose::looking_at(position, target, up),
-        fov_y: def.fov_y_deg.to_radians(),
+        fov_y,
         resolution: def.resolution,
         gamma: def.gamma,
         black_level: def.black_level,
-        power: def.power,
+        power: 1.0,
         intensity: match def.intensity {
             IntensityDef::FlatField => Intensity::FlatField,
             IntensityDef::Constant => Intensity::Constant,
         },
         uniformity: def.uniformity,
-    })
+        lens_shift: (def.lens_shift[0], def.lens_shift[1]),
+    };
+    model.power = match (def.power, def.lumens) {
+        (Some(power), None) => {
+            brightness(check, format!("{field}.power"), power)?;
+            power
+        }
+        (None, Some(lumens)) => {
+            brightness(check, format!("{field}.lumens"), lumens)?;
+            lumens / model.flux_per_unit_power()
+        }
+        (Some(_), Some(_)) => {
+            return Err(check.fail(
+                format!("{field}.lumens"),
+                "give either power (W/sr on the axis) or lumens, not both",
+            ));
+        }
+        (None, None) => {
+            return Err(check.fail(
+                format!("{field}.power"),
+                "is missing: give the brightness as power (W/sr on the axis) or lumens",
+            ));
+        }
+    };
+    Ok(model)
+}
+
+/// A projector's brightness must be a positive, finite number.
+fn brightness(check: &Checker, field: String, value: f64) -> Result<(), SceneError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(check.fail(field, format!("must be positive, got {value}")))
+    }
 }
 
 /// The spread of an LED array.

@@ -152,8 +152,26 @@ pub struct ProjectorDef {
     /// Roughly up in the image.
     #[serde(default = "default_up")]
     pub up: [f64; 3],
-    /// Vertical field of view, degrees.
-    pub fov_y_deg: f64,
+    /// Vertical field of view, degrees (or give `throw_ratio`).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "plain_option"
+    )]
+    pub fov_y_deg: Option<f64>,
+    /// Throw ratio, distance over image width, as data sheets give it (or give
+    /// `fov_y_deg`).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "plain_option"
+    )]
+    pub throw_ratio: Option<f64>,
+    /// Lens shift: the image centre's offset from the optical axis in image widths (right)
+    /// and heights (up); data sheets give it in percent (`[0, 0.5]`: 50 % up, the image's
+    /// bottom edge on the axis).
+    #[serde(default, skip_serializing_if = "is_zero_shift")]
+    pub lens_shift: [f64; 2],
     /// Image size in pixels.
     pub resolution: (u32, u32),
     /// Display gamma.
@@ -162,8 +180,22 @@ pub struct ProjectorDef {
     /// Fraction of full light at input 0.
     #[serde(default)]
     pub black_level: f64,
-    /// Radiant intensity along the optical axis at full white, W/sr.
-    pub power: f64,
+    /// Radiant intensity along the optical axis at full white, W/sr (or give `lumens`).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "plain_option"
+    )]
+    pub power: Option<f64>,
+    /// Light output at full white in ANSI lumens (or give `power`): the on-axis intensity
+    /// follows from the lens and the intensity profile, in candela, and the radiosity is
+    /// then in lm/m^2.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        with = "plain_option"
+    )]
+    pub lumens: Option<f64>,
     /// How the intensity varies over the image: `FlatField` (flux even over the image, as
     /// real projectors; the default) or `Constant` (the same in every direction, the
     /// paper's model).
@@ -387,6 +419,41 @@ impl SceneFile {
 
 fn default_operator_tolerance() -> f64 {
     crate::model::transport::compressed::DEFAULT_TOLERANCE
+}
+
+impl ProjectorDef {
+    /// The vertical field of view in degrees, from `fov_y_deg` or `throw_ratio` (`None`
+    /// when neither is a usable number).
+    pub fn vertical_fov_deg(&self) -> Option<f64> {
+        let aspect = f64::from(self.resolution.0) / f64::from(self.resolution.1.max(1));
+        self.fov_y_deg.or_else(|| {
+            self.throw_ratio
+                .filter(|t| t.is_finite() && *t > 0.0)
+                .map(|t| (2.0 * (0.5 / (t * aspect)).atan()).to_degrees())
+        })
+    }
+}
+
+/// An optional number written as a plain number (`fov_y_deg: 30.0`), absent when `None`.
+mod plain_option {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(value: &Option<f64>, serializer: S) -> Result<S::Ok, S::Error> {
+        match value {
+            Some(v) => serializer.serialize_f64(*v),
+            None => serializer.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        deserializer: D,
+    ) -> Result<Option<f64>, D::Error> {
+        f64::deserialize(deserializer).map(Some)
+    }
+}
+
+fn is_zero_shift(shift: &[f64; 2]) -> bool {
+    *shift == [0.0, 0.0]
 }
 
 fn default_up() -> [f64; 3] {

@@ -52,7 +52,7 @@ pub struct PhcPatch {
     pub radiosity: [f32; 3],
     /// Target radiosity, 0–255 scale.
     pub target: [f32; 3],
-    /// Projector input in [0, 1].
+    /// Input in [0, 1] of the projector that gives the patch most of its light.
     pub input: [f32; 3],
 }
 

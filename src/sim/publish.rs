@@ -54,13 +54,20 @@ pub(super) fn publish_solution(
     let table = &simulator.transport.installation.patches;
     let solution = &simulation.solution;
     let scale = 255.0 / simulator.white;
+    let weights = simulator.transport.blend.weights();
+    // The projector that gives a patch most of its light: its input is the one shown.
+    let main_projector = |x: usize| {
+        (0..weights.len())
+            .max_by(|&a, &b| weights[a][x].total_cmp(&weights[b][x]))
+            .unwrap_or(0)
+    };
     let patch_value = |x: usize| PhcPatch {
         index: x,
         reflectance: std::array::from_fn(|c| solution.reflectance[c][x] as f32),
         uv: solution.uv[x] as f32,
         radiosity: std::array::from_fn(|c| (solution.radiosity[c][x] * scale) as f32),
         target: std::array::from_fn(|c| (simulation.target[c][x] * scale) as f32),
-        input: std::array::from_fn(|c| solution.projector_input[c][x] as f32),
+        input: std::array::from_fn(|c| solution.projector_inputs[main_projector(x)][c][x] as f32),
     };
     for (entity, screen, children) in &screens {
         let values: Vec<PhcPatch> = table

@@ -6,8 +6,11 @@
 //! * [`Simulator`]: a scene's light transport plus its cameras' ray hits, ready to run any
 //!   method on any target;
 //! * [`images`]: 8-bit encodings, difference and pseudo-colour maps;
+//! * [`design`]: the maps a designer reads an installation by (luminance at white and the
+//!   contrast reachable, bounced light included; pixel density);
 //! * [`outputs`]: the files of a run.
 
+pub mod design;
 pub mod images;
 pub mod outputs;
 pub mod target;
@@ -195,8 +198,7 @@ impl Simulator {
         let installation = &self.transport.installation;
         let problem = Problem {
             transport: self.transport.form_factors.as_ref(),
-            projector: &installation.projectors[0],
-            gain: &self.gain,
+            blend: &self.transport.blend,
             material: &installation.material,
             led_weights: &self.transport.led_weights,
             target: &target,
@@ -216,10 +218,11 @@ impl Simulator {
         let started = Instant::now();
         let uv = self.uv_field(&solution.led_values);
         let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
+        let shares = self.transport.blend.shares(&solution.light);
         let inputs = DeliveryInputs {
             scene: self.light_scene(&uv),
             solver: installation.solver,
-            gains: &self.transport.gains,
+            shares: &shares,
             target: &target,
             viewer: self.viewer(),
             image: &sharp,

@@ -11,27 +11,33 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use super::design::{DesignMaps, DesignSummary};
 use super::images::{difference_image, pseudo_colour, save_rgb};
 use super::{Simulation, Simulator};
-use crate::export::write_npy_f32;
+use crate::export::{write_npy_f32, write_npy_f32_shaped};
 use crate::model::RgbField;
 use crate::model::delivery::ProjectorImage;
-use crate::model::optimisation::{MethodKind, Timings};
+use crate::model::optimisation::{MethodKind, Solution, Timings};
 use crate::model::transport::SolveReport;
 use crate::output::OutputDir;
 use crate::scene::Installation;
 
 /// The viewer-pose images, in the order they are written.
-const VIEWER_IMAGES: [&str; 6] = [
+const VIEWER_IMAGES: [&str; 10] = [
     "perceived.png",
     "target.png",
     "difference.png",
     "intensity.png",
     "reflectance.png",
     "uv.png",
+    "luminance.png",
+    "contrast.png",
+    "contrast_uncoated.png",
+    "pixel_density.png",
 ];
 
-/// The per-patch arrays, N x 3 float32.
+/// The per-patch arrays, N x 3 float32 (`projector_input.npy`: P x N x 3, one N x 3 slab
+/// per projector in scene order).
 const ARRAYS: [&str; 7] = [
     "radiosity.npy",
     "emission.npy",
@@ -42,26 +48,26 @@ const ARRAYS: [&str; 7] = [
     "delivered_radiosity.npy",
 ];
 
-/// The image file of projector `index` (the first is `projector.png`).
-pub fn projector_file(index: usize, name: &str) -> String {
-    if index == 0 {
-        "projector.png".to_string()
-    } else {
-        format!("projector-{name}.png")
-    }
+/// The image file of the projector called `name`.
+pub fn projector_file(name: &str) -> String {
+    format!("projector_{name}.png")
 }
+
+/// The first projector's image under the name single-projector tools expect.
+pub const FIRST_PROJECTOR_FILE: &str = "projector.png";
 
 /// Every file a simulation of `installation` writes.
 pub fn planned_files(installation: &Installation) -> Vec<String> {
     let mut files: Vec<String> = VIEWER_IMAGES.iter().map(|s| s.to_string()).collect();
+    files.push(FIRST_PROJECTOR_FILE.into());
     files.extend(
         installation
             .projectors
             .iter()
-            .enumerate()
-            .map(|(i, p)| projector_file(i, &p.name)),
+            .map(|p| projector_file(&p.name)),
     );
     files.extend(ARRAYS.iter().map(|s| s.to_string()));
+    files.push("design_maps.npy".into());
     files.push("leds.csv".into());
     files.push("report.json".into());
     files
@@ -89,6 +95,25 @@ struct Report<'a> {
     patches: usize,
     leds: usize,
     projector_clipped_fraction: f64,
+    projectors: Vec<ProjectorSummary>,
+    /// The ranges of the design maps (`luminance.png` and the others span them).
+    design: DesignSummary,
+}
+
+/// What one projector does in a solution.
+#[derive(Serialize)]
+struct ProjectorSummary {
+    name: String,
+    /// Its image file.
+    image: String,
+    /// Patches it reaches.
+    patches_reached: usize,
+    /// Of those, the patches another projector reaches too.
+    overlap_patches: usize,
+    /// Its share of the direct light on the screens (flux, all channels).
+    share_of_light: f64,
+    /// The fraction of its reached patches and channels whose input is at 0 or 1.
+    clipped_fraction: f64,
 }
 
 /// How the projector images were brought into agreement with the patch solution.
@@ -138,22 +163,40 @@ pub fn write_outputs(
     simulation: &Simulation,
     out: &OutputDir,
 ) -> Result<()> {
+    let design = DesignMaps::new(simulator)?;
     write_viewer_images(simulator, simulation, out)?;
+    write_design_maps(simulator, &design, out)?;
     let installation = &simulator.transport.installation;
     let solution = &simulation.solution;
     for (i, projector) in installation.projectors.iter().enumerate() {
         let image = &simulation.delivery.images[i];
-        out.write(&projector_file(i, &projector.name), |path| {
+        out.write(&projector_file(&projector.name), |path| {
             save_projector_image(path, image)
         })?;
+        if i == 0 {
+            out.write(FIRST_PROJECTOR_FILE, |path| {
+                save_projector_image(path, image)
+            })?;
+        }
     }
     let scale = 255.0 / simulator.white;
-    let arrays: [(&str, &RgbField, f64); 7] = [
+    out.write("projector_input.npy", |path| {
+        let data: Vec<f32> = solution
+            .projector_inputs
+            .iter()
+            .flat_map(|field| field.interleaved_f32(1.0))
+            .collect();
+        write_npy_f32_shaped(
+            path,
+            &[solution.projector_inputs.len(), solution.light.len(), 3],
+            &data,
+        )
+    })?;
+    let arrays: [(&str, &RgbField, f64); 6] = [
         ("radiosity.npy", &solution.radiosity, scale),
         ("emission.npy", &solution.emission, scale),
         ("target_radiosity.npy", &simulation.target, scale),
         ("reflectance.npy", &solution.reflectance, 1.0),
-        ("projector_input.npy", &solution.projector_input, 1.0),
         (
             "delivered_emission.npy",
             &simulation.delivery.emission,
@@ -172,7 +215,7 @@ pub fn write_outputs(
         write_leds_csv(path, installation, &solution.led_values)
     })?;
     out.write("report.json", |path| {
-        let report = report(simulator, simulation);
+        let report = report(simulator, simulation, design.summary());
         Ok(std::fs::write(
             path,
             serde_json::to_string_pretty(&report)?,
@@ -241,14 +284,18 @@ fn write_leds_csv(path: &Path, installation: &Installation, values: &[f64]) -> R
     Ok(())
 }
 
-fn report<'a>(simulator: &'a Simulator, simulation: &'a Simulation) -> Report<'a> {
+fn report<'a>(
+    simulator: &'a Simulator,
+    simulation: &'a Simulation,
+    design: DesignSummary,
+) -> Report<'a> {
     let installation = &simulator.transport.installation;
     let solution = &simulation.solution;
     let n = installation.patches.len();
     let clipped = solution
-        .projector_input
+        .light
         .values()
-        .filter(|&p| p <= 0.0 || p >= 1.0)
+        .filter(|&q| q <= 0.0 || q >= 1.0)
         .count() as f64
         / (3 * n).max(1) as f64;
     let last = solution.solver_reports.last().expect("at least one solve");
@@ -287,5 +334,87 @@ fn report<'a>(simulator: &'a Simulator, simulation: &'a Simulation) -> Report<'a
         patches: n,
         leds: installation.led_count(),
         projector_clipped_fraction: clipped,
+        projectors: projector_summaries(simulator, solution),
+        design,
     }
+}
+
+/// The design maps as the viewer sees them (pseudo-colour: luminance and pixel density
+/// from 0 to their largest value, contrast on a log scale from 1 to its largest value with
+/// the coating, so the two contrast images compare) and as `design_maps.npy` (N x 5
+/// float32, the columns of [`DesignMaps::columns`]).
+fn write_design_maps(simulator: &Simulator, design: &DesignMaps, out: &OutputDir) -> Result<()> {
+    let (w, h) = simulator.transport.installation.viewer.resolution;
+    let n = design.white_luminance.len();
+    let names = [
+        "luminance.png",
+        "contrast.png",
+        "contrast_uncoated.png",
+        "pixel_density.png",
+    ];
+    for (name, field) in names.iter().zip(design.display_fields()) {
+        let pixels = pseudo_colour(&simulator.render_viewer(&field));
+        let seen: Vec<[f64; 3]> = pixels
+            .iter()
+            .zip(&simulator.viewer_hits)
+            .map(|(p, hit)| if hit.is_some() { *p } else { [0.0; 3] })
+            .collect();
+        out.write(name, |path| save_rgb(path, &seen, w, h))?;
+    }
+    let columns = design.columns();
+    let data: Vec<f32> = (0..n)
+        .flat_map(|x| columns.iter().map(move |(_, c)| c[x] as f32))
+        .collect();
+    out.write("design_maps.npy", |path| {
+        write_npy_f32(path, n, columns.len(), &data)
+    })
+}
+
+/// Per projector: what it reaches, its share of the light, how much of it clips.
+fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<ProjectorSummary> {
+    let installation = &simulator.transport.installation;
+    let blend = &simulator.transport.blend;
+    let areas = &installation.patches.areas;
+    let n = installation.patches.len();
+    let fractions = blend.fractions(&solution.light);
+    let black: Vec<f64> = installation
+        .projectors
+        .iter()
+        .map(|p| p.black_level)
+        .collect();
+    let flux = |p: usize| -> f64 {
+        (0..n)
+            .map(|x| {
+                let g = blend.gains()[p][x];
+                areas[x]
+                    * (0..3)
+                        .map(|c| g * (black[p] + (1.0 - black[p]) * fractions[p][c][x]))
+                        .sum::<f64>()
+            })
+            .sum()
+    };
+    let fluxes: Vec<f64> = (0..installation.projectors.len()).map(flux).collect();
+    let total: f64 = fluxes.iter().sum();
+    installation
+        .projectors
+        .iter()
+        .enumerate()
+        .map(|(p, projector)| {
+            let reached: Vec<usize> = (0..n).filter(|&x| blend.gains()[p][x] > 0.0).collect();
+            let input = &solution.projector_inputs[p];
+            let clipped = reached
+                .iter()
+                .flat_map(|&x| (0..3).map(move |c| input[c][x]))
+                .filter(|&v| v <= 0.0 || v >= 1.0)
+                .count();
+            ProjectorSummary {
+                name: projector.name.clone(),
+                image: projector_file(&projector.name),
+                patches_reached: reached.len(),
+                overlap_patches: reached.iter().filter(|&&x| blend.reaching(x) > 1).count(),
+                share_of_light: if total > 0.0 { fluxes[p] / total } else { 0.0 },
+                clipped_fraction: clipped as f64 / (3 * reached.len()).max(1) as f64,
+            }
+        })
+        .collect()
 }

@@ -52,11 +52,20 @@ pub enum Quantity {
     Difference,
     /// Pseudo-colour (viridis) of the perceived luminance.
     PseudoColour,
+    /// Luminance with every projector at white, bounced light included (viridis, 0 to the
+    /// largest).
+    WhiteLuminance,
+    /// The contrast reachable with a fully darkened coating (viridis, log scale).
+    Contrast,
+    /// The contrast reachable without the coating (the same scale).
+    ContrastUncoated,
+    /// The finest projector's pixels per centimetre (viridis, 0 to the largest).
+    PixelDensity,
 }
 
 impl Quantity {
     /// Every quantity, in menu order.
-    pub const ALL: [Quantity; 7] = [
+    pub const ALL: [Quantity; 11] = [
         Quantity::Perceived,
         Quantity::Target,
         Quantity::Reflectance,
@@ -64,6 +73,10 @@ impl Quantity {
         Quantity::ProjectorInput,
         Quantity::Difference,
         Quantity::PseudoColour,
+        Quantity::WhiteLuminance,
+        Quantity::Contrast,
+        Quantity::ContrastUncoated,
+        Quantity::PixelDensity,
     ];
 
     /// Menu label.
@@ -76,6 +89,10 @@ impl Quantity {
             Quantity::ProjectorInput => "projector input",
             Quantity::Difference => "difference to target",
             Quantity::PseudoColour => "pseudo-colour",
+            Quantity::WhiteLuminance => "luminance at white (bounced light included)",
+            Quantity::Contrast => "contrast reachable, coated",
+            Quantity::ContrastUncoated => "contrast reachable, uncoated",
+            Quantity::PixelDensity => "projector pixels per cm",
         }
     }
 }
@@ -104,6 +121,9 @@ pub struct TexelGrid {
     scale: f64,
     /// The largest UV illuminance of the solution.
     uv_peak: f64,
+    /// The design maps on the 0–255 scale of their images: white luminance, contrast
+    /// coated and uncoated, pixel density.
+    design: Vec<[f64; 4]>,
 }
 
 /// The texel grids of every surface for the simulations the view shows.
@@ -333,6 +353,9 @@ fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid>
         .cloned()
         .fold(0.0, f64::max)
         .max(1e-12);
+    let design = simulate::design::DesignMaps::new(simulator)
+        .map(|maps| maps.display_fields())
+        .ok();
     installation
         .patches
         .surfaces
@@ -363,6 +386,22 @@ fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid>
                     (light.at(&hit), target)
                 })
                 .unzip();
+            let design_texels = (0..width * height)
+                .map(|k| {
+                    let (ti, tj) = (k % width, k / width);
+                    let hit = Hit {
+                        surface: surface as u32,
+                        u: (f64::from(ti) + 0.5) / f64::from(width),
+                        v: 1.0 - (f64::from(tj) + 0.5) / f64::from(height),
+                    };
+                    design.as_ref().map_or([0.0; 4], |fields| {
+                        let sampled: [[f64; 3]; 4] = std::array::from_fn(|m| {
+                            render::sample(&installation.patches, &fields[m], &hit)
+                        });
+                        sampled.map(|v| v[0])
+                    })
+                })
+                .collect();
             TexelGrid {
                 width,
                 height,
@@ -370,6 +409,7 @@ fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid>
                 target,
                 scale,
                 uv_peak,
+                design: design_texels,
             }
         })
         .collect()
@@ -403,6 +443,19 @@ impl TexelGrid {
             ),
             Quantity::PseudoColour => {
                 simulate::pseudo_colour(&self.light.iter().map(perceived).collect::<Vec<_>>())
+            }
+            Quantity::WhiteLuminance
+            | Quantity::Contrast
+            | Quantity::ContrastUncoated
+            | Quantity::PixelDensity => {
+                let m = match quantity {
+                    Quantity::WhiteLuminance => 0,
+                    Quantity::Contrast => 1,
+                    Quantity::ContrastUncoated => 2,
+                    _ => 3,
+                };
+                let grey: Vec<[f64; 3]> = self.design.iter().map(|d| [d[m]; 3]).collect();
+                simulate::pseudo_colour(&grey)
             }
         };
         shown

@@ -92,8 +92,11 @@ pub struct ScreenshotRequest {
     pub requested: bool,
     /// Frames waited after the request.
     pub waited: u32,
-    /// Also capture the projector window there.
+    /// Also capture the projector windows: the path for one window (with `_NAME` added
+    /// before the extension when there are several).
     pub projector: Option<PathBuf>,
+    /// Projector windows captured.
+    pub projector_captures: usize,
     /// Captures saved so far.
     pub saved: usize,
     /// Why a capture could not be saved.
@@ -111,13 +114,14 @@ impl ScreenshotRequest {
             requested: false,
             waited: 0,
             projector,
+            projector_captures: 0,
             saved: 0,
             failure: None,
         }
     }
 
     fn expected(&self) -> usize {
-        1 + usize::from(self.projector.is_some())
+        1 + self.projector_captures
     }
 }
 
@@ -204,8 +208,8 @@ pub struct ViewOptions {
     pub frames: u32,
     /// Save a screenshot there and exit.
     pub screenshot: Option<PathBuf>,
-    /// Open the projector output window.
-    pub projector_window: Option<crate::hardware::projector_output::Placement>,
+    /// Open these projector output windows.
+    pub projector_window: Vec<crate::hardware::projector_output::WindowRequest>,
     /// With `screenshot`: also capture the projector window there.
     pub projector_screenshot: Option<PathBuf>,
     /// Serial port of the LED driver to connect to.
@@ -263,9 +267,9 @@ pub fn run(options: ViewOptions) -> AppExit {
             .map(SceneFileWatch::new)
             .unwrap_or_default()
     });
-    if let Some(placement) = options.projector_window {
-        app.insert_resource(crate::hardware::projector_output::ProjectorOutput::new(
-            placement,
+    if !options.projector_window.is_empty() {
+        app.insert_resource(crate::hardware::projector_output::ProjectorOutputs::new(
+            options.projector_window.clone(),
         ));
     }
     if let Some(path) = options.screenshot {
@@ -312,7 +316,7 @@ fn record_frame_times(
 fn take_screenshot(
     mut commands: Commands,
     request: Option<ResMut<ScreenshotRequest>>,
-    output: Option<Res<crate::hardware::projector_output::ProjectorOutput>>,
+    outputs: Option<Res<crate::hardware::projector_output::ProjectorOutputs>>,
     status: Res<SimStatus>,
     results: Res<crate::sim::SimResults>,
     light: Res<meshes::SurfaceLight>,
@@ -347,12 +351,21 @@ fn take_screenshot(
             commands
                 .spawn(Screenshot::primary_window())
                 .observe(save_capture(request.path.clone()));
-            if let (Some(path), Some(window)) =
-                (&request.projector, output.as_ref().and_then(|o| o.window))
-            {
-                commands
-                    .spawn(Screenshot::window(window))
-                    .observe(save_capture(path.clone()));
+            if let (Some(path), Some(outputs)) = (request.projector.clone(), &outputs) {
+                let several = outputs.windows.len() > 1;
+                for output in &outputs.windows {
+                    let Some(window) = output.window else {
+                        continue;
+                    };
+                    let path = match (&output.projector, several) {
+                        (Some(name), true) => with_suffix(&path, name),
+                        _ => path.clone(),
+                    };
+                    commands
+                        .spawn(Screenshot::window(window))
+                        .observe(save_capture(path));
+                    request.projector_captures += 1;
+                }
             }
         }
         return;
@@ -371,6 +384,19 @@ fn take_screenshot(
         );
         exit.write(AppExit::error());
     }
+}
+
+/// `dir/name.ext` as `dir/name_SUFFIX.ext`.
+pub fn with_suffix(path: &std::path::Path, suffix: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}_{suffix}.{}", ext.to_string_lossy()),
+        None => format!("{stem}_{suffix}"),
+    };
+    path.with_file_name(name)
 }
 
 /// Saves a captured screenshot to `path` (through a temporary file, so an interrupted save

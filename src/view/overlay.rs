@@ -1,4 +1,4 @@
-//! Gizmos: each projector's frustum, the UV LEDs behind the screens (brighter the harder
+//! Gizmos: each projector's frustum (in its own colour, lens shift included), the UV LEDs behind the screens (brighter the harder
 //! they are driven), and the viewer's pose.
 
 use bevy::prelude::*;
@@ -13,13 +13,14 @@ fn v3(a: [f64; 3]) -> Vec3 {
     Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32)
 }
 
-/// The four corners of a pinhole's image at `distance` along its axis.
+/// The four corners of a pinhole's image at `distance` along its axis, the image centre
+/// moved off the axis by `shift` (image widths right, heights up: a lens shift).
 fn frustum_corners(
     position: Vec3,
     look_at: Vec3,
     up: Vec3,
-    fov_y: f32,
-    aspect: f32,
+    (fov_y, aspect): (f32, f32),
+    shift: Vec2,
     distance: f32,
 ) -> [Vec3; 4] {
     let forward = (look_at - position).normalize_or_zero();
@@ -27,7 +28,10 @@ fn frustum_corners(
     let true_up = right.cross(forward);
     let half_h = distance * (0.5 * fov_y).tan();
     let half_w = half_h * aspect;
-    let centre = position + forward * distance;
+    let centre = position
+        + forward * distance
+        + right * (2.0 * half_w * shift.x)
+        + true_up * (2.0 * half_h * shift.y);
     [
         centre - right * half_w - true_up * half_h,
         centre + right * half_w - true_up * half_h,
@@ -36,19 +40,36 @@ fn frustum_corners(
     ]
 }
 
-fn draw_projector(gizmos: &mut Gizmos, def: &ProjectorDef) {
+/// The colour projector `order` is drawn in: its frustum, its panel, its window title.
+pub fn projector_colour(order: usize) -> Color {
+    const PALETTE: [(f32, f32, f32); 8] = [
+        (1.0, 0.85, 0.2),
+        (0.2, 0.9, 0.4),
+        (1.0, 0.4, 0.3),
+        (0.4, 0.6, 1.0),
+        (0.95, 0.45, 0.95),
+        (0.3, 0.95, 0.95),
+        (1.0, 0.6, 0.1),
+        (0.75, 0.75, 0.75),
+    ];
+    let (r, g, b) = PALETTE[order % PALETTE.len()];
+    Color::srgb(r, g, b)
+}
+
+fn draw_projector(gizmos: &mut Gizmos, def: &ProjectorDef, colour: Color) {
     let (position, look_at) = (v3(def.position), v3(def.look_at));
     let distance = (look_at - position).length();
-    let aspect = def.resolution.0 as f32 / def.resolution.1 as f32;
+    let aspect = def.resolution.0 as f32 / def.resolution.1.max(1) as f32;
+    let fov_y = (def.vertical_fov_deg().unwrap_or(30.0) as f32).to_radians();
+    let shift = Vec2::new(def.lens_shift[0] as f32, def.lens_shift[1] as f32);
     let corners = frustum_corners(
         position,
         look_at,
         v3(def.up),
-        (def.fov_y_deg as f32).to_radians(),
-        aspect,
+        (fov_y, aspect),
+        shift,
         distance,
     );
-    let colour = Color::srgb(1.0, 0.85, 0.2);
     for k in 0..4 {
         gizmos.line(position, corners[k], colour);
         gizmos.line(corners[k], corners[(k + 1) % 4], colour);
@@ -67,8 +88,8 @@ fn draw_viewer(gizmos: &mut Gizmos, def: &ViewerDef) {
                 position,
                 look_at,
                 v3(def.up),
-                (fov_y_deg as f32).to_radians(),
-                aspect,
+                ((fov_y_deg as f32).to_radians(), aspect),
+                Vec2::ZERO,
                 0.3 * distance,
             );
             for k in 0..4 {
@@ -111,7 +132,11 @@ pub fn draw_overlays(
         return;
     }
     for projector in &projectors {
-        draw_projector(&mut gizmos, &projector.def);
+        draw_projector(
+            &mut gizmos,
+            &projector.def,
+            projector_colour(projector.order),
+        );
     }
     for viewer in &viewers {
         draw_viewer(&mut gizmos, &viewer.def);

@@ -306,10 +306,10 @@ fn files_of_an_earlier_run_do_not_stay_beside_new_results() {
     let out = dir.path().join("out");
     let (output, _) = simulate(&two, &out, &["--method", "direct"]);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(out.join("projector-front2.png").exists());
+    assert!(out.join("projector_front2.png").exists());
     let (output, _) = simulate(&one, &out, &["--method", "direct"]);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(!out.join("projector-front2.png").exists());
+    assert!(!out.join("projector_front2.png").exists());
     assert!(out.join("projector.png").exists());
 }
 

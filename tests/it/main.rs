@@ -7,6 +7,7 @@ mod delivery;
 mod export;
 mod hardware;
 mod operator;
+mod projectors;
 mod render;
 mod scene_errors;
 mod sim;

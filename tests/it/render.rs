@@ -29,6 +29,11 @@ const BINARY: &str = env!("CARGO_BIN_EXE_interreflect");
 /// Runs `simulate` (method `proposed`) on the corner for `target` (a file in
 /// assets/targets).
 fn simulate_corner(target: &str) -> Simulated {
+    simulate_scene("corner", target)
+}
+
+/// Runs `simulate` (method `proposed`) on `scenes/SCENE.ron` for `target`.
+fn simulate_scene(scene: &str, target: &str) -> Simulated {
     let have_xvfb = Command::new("sh")
         .args(["-c", "command -v xvfb-run"])
         .output()
@@ -39,7 +44,7 @@ fn simulate_corner(target: &str) -> Simulated {
     );
     let dir = tempfile::tempdir().unwrap();
     let root = env!("CARGO_MANIFEST_DIR");
-    let scene = format!("{root}/scenes/corner.ron");
+    let scene = format!("{root}/scenes/{scene}.ron");
     let target = format!("{root}/assets/targets/{target}");
     let out = dir.path().join("sim");
     let status = Command::new(BINARY)
@@ -131,28 +136,11 @@ fn the_viewer_pose_screenshot_matches_perceived_png() {
     eprintln!("viewer screenshot vs perceived.png: SSIM {ssim:.4}");
 }
 
-/// The projector output window shows what `simulate` writes as `projector.png`.
-#[test]
-fn the_projector_window_shows_projector_png() {
-    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
-    let simulated = simulate_corner("coffee.png");
-    let main = simulated.dir.path().join("main.png");
-    let projector = simulated.dir.path().join("projector-window.png");
-    simulated.view(
-        "1920x1200x24",
-        &[
-            "--projector-window".as_ref(),
-            "windowed".as_ref(),
-            "--screenshot".as_ref(),
-            main.as_os_str(),
-            "--projector-screenshot".as_ref(),
-            projector.as_os_str(),
-        ],
-    );
-    let expected = image::open(simulated.out.join("projector.png"))
-        .unwrap()
-        .to_rgb8();
-    let shot = image::open(&projector).unwrap().to_rgb8();
+/// How far a window's screenshot is from the image `simulate` wrote: (SSIM, mean
+/// absolute difference in levels).
+fn compare_window(expected: &std::path::Path, shot: &std::path::Path) -> (f64, f64) {
+    let expected = image::open(expected).unwrap().to_rgb8();
+    let shot = image::open(shot).unwrap().to_rgb8();
     assert_eq!(
         shot.dimensions(),
         expected.dimensions(),
@@ -171,6 +159,74 @@ fn the_projector_window_shows_projector_png() {
         expected.width() as usize,
         expected.height() as usize,
     );
+    (ssim, mean_difference)
+}
+
+/// Every projector of the blended dome gets a window, and each shows what `simulate`
+/// writes as that projector's `projector_NAME.png`.
+#[test]
+fn every_projector_window_shows_its_own_image() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let simulated = simulate_scene("dome-blended", "chelsea.png");
+    let file = interreflect::scene::load(std::path::Path::new(&simulated.scene)).unwrap();
+    let main = simulated.dir.path().join("main.png");
+    let shots = simulated.dir.path().join("window.png");
+    let mut arguments: Vec<std::ffi::OsString> = Vec::new();
+    for projector in &file.projectors {
+        arguments.push("--projector-window".into());
+        arguments.push(format!("{}=windowed", projector.name).into());
+    }
+    for extra in [
+        "--screenshot".as_ref(),
+        main.as_os_str(),
+        "--projector-screenshot".as_ref(),
+        shots.as_os_str(),
+    ] {
+        arguments.push(extra.to_os_string());
+    }
+    let refs: Vec<&std::ffi::OsStr> = arguments.iter().map(|a| a.as_os_str()).collect();
+    simulated.view("1920x1200x24", &refs);
+    for projector in &file.projectors {
+        let expected = simulated
+            .out
+            .join(format!("projector_{}.png", projector.name));
+        let shot = simulated
+            .dir
+            .path()
+            .join(format!("window_{}.png", projector.name));
+        let (ssim, mean_difference) = compare_window(&expected, &shot);
+        eprintln!(
+            "window {} vs projector_{}.png: SSIM {ssim:.4}, mean difference {mean_difference:.2} levels",
+            projector.name, projector.name
+        );
+        assert!(ssim >= 0.95, "{}: SSIM {ssim:.3}", projector.name);
+        assert!(
+            mean_difference < 3.0,
+            "{}: mean difference {mean_difference:.2} levels",
+            projector.name
+        );
+    }
+}
+
+/// The projector output window shows what `simulate` writes as `projector.png`.
+#[test]
+fn the_projector_window_shows_projector_png() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let simulated = simulate_corner("coffee.png");
+    let main = simulated.dir.path().join("main.png");
+    let projector = simulated.dir.path().join("projector-window.png");
+    simulated.view(
+        "1920x1200x24",
+        &[
+            "--projector-window".as_ref(),
+            "windowed".as_ref(),
+            "--screenshot".as_ref(),
+            main.as_os_str(),
+            "--projector-screenshot".as_ref(),
+            projector.as_os_str(),
+        ],
+    );
+    let (ssim, mean_difference) = compare_window(&simulated.out.join("projector.png"), &projector);
     eprintln!(
         "projector window vs projector.png: SSIM {ssim:.4}, mean difference {mean_difference:.2} levels"
     );

@@ -52,10 +52,10 @@ fn changes_rerun_exactly_what_they_invalidate() {
     let leds = world.query::<&UvLed>().iter(world).count();
     assert_eq!(leds, 120);
 
-    // A projector's gamma: the optimisation runs again, the form factors do not.
+    // A projector's black level: the optimisation runs again, the form factors do not.
     let world = app.world_mut();
     let mut projector = world.query::<&mut Projector>().single_mut(world).unwrap();
-    projector.def.gamma = 2.4;
+    projector.def.black_level = 0.02;
     let (_, second) = headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
     assert_eq!(runs(&app), (1, 2));
     assert_ne!(first.solution.mse, second.solution.mse);

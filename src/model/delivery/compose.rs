@@ -77,8 +77,9 @@ pub struct DeliveryInputs<'a> {
     pub scene: LightScene<'a>,
     /// Forward-solver settings.
     pub solver: SolverOptions,
-    /// `G_px`: each projector's gain on each patch.
-    pub gains: &'a [Vec<f64>],
+    /// Each projector's share of every patch's direct light, per channel (the blend's
+    /// split of the patch solution; they sum to 1 on every patch a projector reaches).
+    pub shares: &'a [RgbField],
     /// The patch-level target `B~`.
     pub target: &'a RgbField,
     /// The viewer camera the target is defined for.
@@ -138,8 +139,8 @@ pub fn deliver(
     radiosity: &RgbField,
 ) -> Result<Delivery, SolveError> {
     let n = inputs.scene.patches.len();
-    let total_gain: Vec<f64> = (0..n)
-        .map(|x| inputs.gains.iter().map(|g| g[x]).sum())
+    let reached: Vec<bool> = (0..n)
+        .map(|x| inputs.shares.iter().any(|s| (0..3).any(|c| s[c][x] > 0.0)))
         .collect();
     let pixels_of_patches: Vec<Vec<Vec<(u32, f32)>>> = inputs
         .scene
@@ -158,7 +159,7 @@ pub fn deliver(
             emission: &emission,
             radiosity: &radiosity,
             indirect: &indirect,
-            total_gain: &total_gain,
+            reached: &reached,
         };
         let images: Vec<ProjectorImage> = (0..inputs.scene.projectors.len())
             .map(|p| compose(inputs, p, &state, &pixels_of_patches[p]))
@@ -199,7 +200,8 @@ struct PatchState<'a> {
     emission: &'a RgbField,
     radiosity: &'a RgbField,
     indirect: &'a RgbField,
-    total_gain: &'a [f64],
+    /// Whether any projector reaches each patch.
+    reached: &'a [bool],
 }
 
 /// One pixel in the composition: its wanted fraction of full white per channel, its
@@ -232,15 +234,11 @@ fn compose(
     let wanted = wanted_fractions(inputs, p, state);
     let n = patches.len();
     // The flux each patch must get from this projector: its share of the patch's light.
+    let share = &inputs.shares[p];
     let patch_flux: Vec<[f64; 3]> = (0..n)
         .map(|x| {
-            let share = if state.total_gain[x] > 0.0 {
-                inputs.gains[p][x] / state.total_gain[x]
-            } else {
-                0.0
-            };
             std::array::from_fn(|c| {
-                patches.areas[x] * state.emission[c][x] / state.reflectance[c][x] * share
+                patches.areas[x] * state.emission[c][x] / state.reflectance[c][x] * share[c][x]
             })
         })
         .collect();
@@ -580,12 +578,7 @@ fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Ve
             if shares <= 0.0 {
                 return None;
             }
-            let x = f.patch as usize;
-            let share = if state.total_gain[x] > 0.0 {
-                inputs.gains[p][x] / state.total_gain[x]
-            } else {
-                0.0
-            };
+            let share = share_at(patches, &inputs.shares[p], state.reached, f);
             let l = inputs.scene.uv.at(f.hit.surface as usize, f.hit.u, f.hit.v);
             let indirect = sample(patches, state.indirect, &f.hit);
             let solved = sample(patches, state.radiosity, &f.hit);
@@ -599,7 +592,7 @@ fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Ve
             let fraction = std::array::from_fn(|c| {
                 let detail = sharp_target.map_or(0.0, |t| t[c] - smooth_target[c]);
                 let r = inputs.scene.material.reflectance(c, l);
-                ((solved[c] + detail) / r - indirect[c]) * share / f.gain
+                ((solved[c] + detail) / r - indirect[c]) * share[c] / f.gain
             });
             Some(Wanted {
                 fraction,
@@ -608,6 +601,44 @@ fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Ve
             })
         })
         .collect()
+}
+
+/// A projector's share of the direct light at a pixel's point (see [`reached_taps`]).
+fn share_at(
+    patches: &PatchTable,
+    share: &RgbField,
+    reached: &[bool],
+    footprint: &super::footprint::PixelFootprint,
+) -> [f64; 3] {
+    let taps = reached_taps(patches, reached, footprint.patch as usize, &footprint.hit);
+    std::array::from_fn(|c| taps.iter().map(|&(x, w)| w * share[c][x]).sum())
+}
+
+/// The interpolation weights at a surface point (`hit`, in patch `own`) of a per-patch
+/// field defined only where some projector reaches: none on a patch no projector reaches,
+/// else the bilinear taps between the centres of the reached patches, renormalised (so
+/// that a blend fades smoothly across an overlap and stays whole where one projector
+/// alone lights the screen).
+pub fn reached_taps(
+    patches: &PatchTable,
+    reached: &[bool],
+    own: usize,
+    hit: &crate::imaging::render::Hit,
+) -> [(usize, f64); 4] {
+    if !reached[own] {
+        return [(own, 0.0); 4];
+    }
+    let mut taps = taps(patches, hit);
+    for tap in &mut taps {
+        if !reached[tap.0] {
+            tap.1 = 0.0;
+        }
+    }
+    let total: f64 = taps.iter().map(|&(_, w)| w).sum();
+    if total <= 0.0 {
+        return [(own, 1.0), (own, 0.0), (own, 0.0), (own, 0.0)];
+    }
+    taps.map(|(x, w)| (x, w / total))
 }
 
 /// The emission the images deliver on every patch: each pixel's flux through its

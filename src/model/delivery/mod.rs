@@ -12,7 +12,7 @@ pub mod footprint;
 pub mod light;
 
 pub use compose::{
-    Delivery, DeliveryInputs, LightScene, ProjectorImage, deliver, delivered_emission,
+    Delivery, DeliveryInputs, LightScene, ProjectorImage, deliver, delivered_emission, reached_taps,
 };
 pub use footprint::{PixelFootprint, ProjectorFootprints};
 pub use light::{DeliveredLight, PointLight};

@@ -43,6 +43,10 @@ pub struct ProjectorModel {
     pub intensity: Intensity,
     /// Brightness at the image corners relative to the centre, in (0, 1] (1: none).
     pub uniformity: f64,
+    /// Lens shift: how far the image centre lies off the optical axis, in image widths
+    /// (right) and heights (up), as data sheets give it (0.5 up: the image's bottom edge
+    /// on the axis).
+    pub lens_shift: (f64, f64),
 }
 
 /// How a projector's intensity varies with the direction within its frustum.
@@ -68,6 +72,60 @@ impl ProjectorModel {
         (local.z < 0.0).then(|| (local.x / -local.z, local.y / -local.z))
     }
 
+    /// Half the image's width and height on the image plane at unit distance.
+    fn half_extent(&self) -> (f64, f64) {
+        let tan_y = (0.5 * self.fov_y).tan();
+        (tan_y * self.aspect(), tan_y)
+    }
+
+    /// The image centre on the image plane at unit distance (off the axis by the lens
+    /// shift).
+    fn image_centre(&self) -> (f64, f64) {
+        let (half_x, half_y) = self.half_extent();
+        (
+            2.0 * half_x * self.lens_shift.0,
+            2.0 * half_y * self.lens_shift.1,
+        )
+    }
+
+    /// The vertical field of view, radians, of a lens with throw ratio `throw_ratio`
+    /// (distance over image width) and an image of aspect `aspect` (width over height).
+    pub fn fov_y_for_throw_ratio(throw_ratio: f64, aspect: f64) -> f64 {
+        2.0 * (0.5 / (throw_ratio * aspect)).atan()
+    }
+
+    /// The throw ratio (distance over image width) of the lens.
+    pub fn throw_ratio(&self) -> f64 {
+        0.5 / self.half_extent().0
+    }
+
+    /// The flux at full white of a projector with `power` 1, integrated over the image
+    /// plane: the factor between `power` (on-axis intensity) and the light output in the
+    /// same units times steradians (lumens when `power` is in candela).
+    pub fn flux_per_unit_power(&self) -> f64 {
+        const CELLS: u32 = 256;
+        let unit = Self {
+            power: 1.0,
+            ..self.clone()
+        };
+        let (half_x, half_y) = self.half_extent();
+        let (centre_x, centre_y) = self.image_centre();
+        let (dx, dy) = (
+            2.0 * half_x / f64::from(CELLS),
+            2.0 * half_y / f64::from(CELLS),
+        );
+        let mut flux = 0.0;
+        for j in 0..CELLS {
+            let y = centre_y - half_y + (f64::from(j) + 0.5) * dy;
+            for i in 0..CELLS {
+                let x = centre_x - half_x + (f64::from(i) + 0.5) * dx;
+                let cos2 = 1.0 / (1.0 + x * x + y * y);
+                flux += unit.intensity_at_plane(x, y) * dx * dy * cos2 * cos2.sqrt();
+            }
+        }
+        flux
+    }
+
     /// The intensity at full white toward the image-plane point `(x, y)` (at unit distance),
     /// W/sr.
     fn intensity_at_plane(&self, x: f64, y: f64) -> f64 {
@@ -77,8 +135,9 @@ impl ProjectorModel {
             intensity /= cos2 * cos2.sqrt();
         }
         if self.uniformity < 1.0 {
-            let tan_y = (0.5 * self.fov_y).tan();
-            let (corner_x, corner_y) = (tan_y * self.aspect(), tan_y);
+            let (corner_x, corner_y) = self.half_extent();
+            let (centre_x, centre_y) = self.image_centre();
+            let (x, y) = (x - centre_x, y - centre_y);
             let rho2 = (x * x + y * y) / (corner_x * corner_x + corner_y * corner_y);
             intensity *= 1.0 - (1.0 - self.uniformity) * rho2.min(1.0);
         }
@@ -112,12 +171,12 @@ impl ProjectorModel {
     /// distance, and the pixel's size there.
     fn pixel_on_plane(&self, column: u32, row: u32) -> ((f64, f64), (f64, f64)) {
         let (w, h) = self.resolution;
-        let tan_y = (0.5 * self.fov_y).tan();
-        let tan_x = tan_y * self.aspect();
+        let (tan_x, tan_y) = self.half_extent();
+        let (centre_x, centre_y) = self.image_centre();
         let size = (2.0 * tan_x / f64::from(w), 2.0 * tan_y / f64::from(h));
         let centre = (
-            -tan_x + (f64::from(column) + 0.5) * size.0,
-            tan_y - (f64::from(row) + 0.5) * size.1,
+            centre_x - tan_x + (f64::from(column) + 0.5) * size.0,
+            centre_y + tan_y - (f64::from(row) + 0.5) * size.1,
         );
         (centre, size)
     }
@@ -143,9 +202,10 @@ impl ProjectorModel {
         if local.z >= 0.0 {
             return None;
         }
-        let tan_y = (0.5 * self.fov_y).tan();
-        let x = local.x / (-local.z * tan_y * self.aspect());
-        let y = local.y / (-local.z * tan_y);
+        let (tan_x, tan_y) = self.half_extent();
+        let (centre_x, centre_y) = self.image_centre();
+        let x = (local.x / -local.z - centre_x) / tan_x;
+        let y = (local.y / -local.z - centre_y) / tan_y;
         (x.abs() <= 1.0 && y.abs() <= 1.0).then_some((x, y))
     }
 
@@ -215,6 +275,7 @@ mod tests {
             power: 3.0,
             intensity: Intensity::Constant,
             uniformity: 1.0,
+            lens_shift: (0.0, 0.0),
         }
     }
 
@@ -340,6 +401,64 @@ mod tests {
         assert_eq!(p.input_for(2.0, -1.0), 0.0);
         assert_eq!(p.input_for(2.0, 0.001), 0.0);
         assert_eq!(p.input_for(2.0, 5.0), 1.0);
+    }
+
+    #[test]
+    fn throw_ratio_round_trips_and_sets_the_image_width() {
+        let p = ProjectorModel {
+            fov_y: ProjectorModel::fov_y_for_throw_ratio(0.8, 1.6),
+            ..projector()
+        };
+        assert!((p.throw_ratio() - 0.8).abs() < 1e-12);
+        // At 2 m the image is 2 / 0.8 = 2.5 m wide: its side edges are just inside.
+        let axis = p.rotation * DVec3::NEG_Z;
+        let right = p.rotation * DVec3::X;
+        let edge = |f: f64| p.position + axis * 2.0 + right * (1.25 * f);
+        assert!(p.project(edge(0.999)).is_some());
+        assert!(p.project(edge(1.001)).is_none());
+    }
+
+    #[test]
+    fn lens_shift_moves_the_image_off_the_axis() {
+        // Shifted up by half the image height: the bottom edge lies on the axis.
+        let p = ProjectorModel {
+            lens_shift: (0.0, 0.5),
+            ..projector()
+        };
+        let axis = p.rotation * DVec3::NEG_Z;
+        let up = p.rotation * DVec3::Y;
+        let (_, y) = p.project(p.position + axis + up * 1e-6).unwrap();
+        assert!((y + 1.0).abs() < 1e-5, "{y}");
+        assert!(p.project(p.position + axis - up * 1e-3).is_none());
+        // The pixels still tile the shifted image, and the camera's rays agree.
+        let camera = crate::imaging::Camera::of_projector(&p);
+        let (w, h) = p.resolution;
+        for (column, row) in [(0, 0), (w / 2, h - 1), (w - 1, 3)] {
+            let (origin, direction) = camera.ray(f64::from(column) + 0.5, f64::from(row) + 0.5);
+            let (px, py) = camera.project(origin + direction).unwrap();
+            assert!((px - f64::from(column) - 0.5).abs() < 1e-6);
+            assert!((py - f64::from(row) - 0.5).abs() < 1e-6);
+            let (x, y) = p.project(origin + direction).unwrap();
+            assert!((0.5 * (x + 1.0) * f64::from(w) - px).abs() < 1e-6);
+            assert!((0.5 * (1.0 - y) * f64::from(h) - py).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn flux_per_unit_power_is_the_image_plane_area_for_a_flat_field() {
+        let p = ProjectorModel {
+            intensity: Intensity::FlatField,
+            lens_shift: (0.1, 0.3),
+            ..projector()
+        };
+        let tan_y = (0.5 * p.fov_y).tan();
+        let area = 4.0 * tan_y * tan_y * p.aspect();
+        assert!((p.flux_per_unit_power() / area - 1.0).abs() < 1e-9);
+        // Constant intensity: the frustum's solid angle (exact for a rectangle).
+        let c = projector();
+        let (a, b) = (tan_y * c.aspect(), tan_y);
+        let solid = 4.0 * (a * b / ((1.0 + a * a) * (1.0 + b * b)).sqrt()).asin();
+        assert!((c.flux_per_unit_power() / solid - 1.0).abs() < 1e-4);
     }
 
     #[test]

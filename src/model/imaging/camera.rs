@@ -19,6 +19,9 @@ pub enum Projection {
     Perspective {
         /// Vertical field of view, radians.
         fov_y: f64,
+        /// How far the image centre lies off the optical axis, in image widths (right)
+        /// and heights (up): a projector's lens shift (0 for the viewer).
+        shift: (f64, f64),
     },
 }
 
@@ -59,6 +62,7 @@ impl Camera {
             rotation: projector.rotation,
             projection: Projection::Perspective {
                 fov_y: projector.fov_y,
+                shift: projector.lens_shift,
             },
             resolution: projector.resolution,
         }
@@ -88,9 +92,11 @@ impl Camera {
                     self.rotation * DVec3::NEG_Z,
                 )
             }
-            Projection::Perspective { fov_y } => {
+            Projection::Perspective { fov_y, shift } => {
                 let t = (0.5 * fov_y).tan();
-                let local = DVec3::new(x * t * self.aspect(), y * t, -1.0).normalize();
+                let (tx, ty) = (t * self.aspect(), t);
+                let local = DVec3::new((x + 2.0 * shift.0) * tx, (y + 2.0 * shift.1) * ty, -1.0)
+                    .normalize();
                 (self.position, self.rotation * local)
             }
         }
@@ -124,14 +130,14 @@ impl Camera {
                 let half_h = 0.5 * height;
                 (local.x / (half_h * self.aspect()), local.y / half_h)
             }
-            Projection::Perspective { fov_y } => {
+            Projection::Perspective { fov_y, shift } => {
                 if local.z >= 0.0 {
                     return None;
                 }
                 let t = (0.5 * fov_y).tan();
                 (
-                    local.x / (-local.z * t * self.aspect()),
-                    local.y / (-local.z * t),
+                    local.x / (-local.z * t * self.aspect()) - 2.0 * shift.0,
+                    local.y / (-local.z * t) - 2.0 * shift.1,
                 )
             }
         };
@@ -150,7 +156,10 @@ mod tests {
     fn rays_and_projection_are_inverse() {
         for projection in [
             Projection::Orthographic { height: 0.3 },
-            Projection::Perspective { fov_y: 0.8 },
+            Projection::Perspective {
+                fov_y: 0.8,
+                shift: (0.1, -0.25),
+            },
         ] {
             let camera = Camera::looking_at(
                 DVec3::new(0.1, 0.2, 1.0),

@@ -12,12 +12,12 @@ use crate::progress::Progress;
 /// The `direct` method.
 pub fn direct(problem: &Problem, progress: &Progress) -> Result<Solution, MethodError> {
     let reference = problem.median_gain();
-    let input = problem.target.map(|c, _, t| {
+    let light = problem.target.map(|c, x, t| {
         problem
-            .projector
-            .input_for(reference, t / problem.material.r_max[c])
+            .blend
+            .fraction_for_reference(x, reference, t / problem.material.r_max[c])
     });
-    single(problem, MethodKind::Direct, Some(input), progress)
+    single(problem, MethodKind::Direct, Some(light), progress)
 }
 
 /// The `projection` method.
@@ -25,17 +25,17 @@ pub fn projection(problem: &Problem, progress: &Progress) -> Result<Solution, Me
     single(problem, MethodKind::Projection, None, progress)
 }
 
-/// One evaluation at uniform `r_max`, with the given input or reverse radiosity's.
+/// One evaluation at uniform `r_max`, with the given light or reverse radiosity's.
 fn single(
     problem: &Problem,
     method: MethodKind,
-    input: Option<RgbField>,
+    light: Option<RgbField>,
     progress: &Progress,
 ) -> Result<Solution, MethodError> {
     progress.start(1);
     let mut record = Record::start();
     let reflectance = problem.uniform_reflectance();
-    let evaluation = evaluate(problem, &reflectance, input, None, &mut record.timings)?;
+    let evaluation = evaluate(problem, &reflectance, light, None, &mut record.timings)?;
     record.push(&evaluation, record.started);
     progress.advance(1);
     let (led_values, uv) = problem.leds_off();
@@ -45,5 +45,5 @@ fn single(
         led_values,
         uv,
     };
-    Ok(record.finish(method, kept, 0))
+    Ok(record.finish(problem, method, kept, 0))
 }

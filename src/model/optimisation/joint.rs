@@ -87,8 +87,7 @@ pub(crate) struct Evaluated {
 }
 
 fn irradiance(problem: &Problem, x: usize, q: f64) -> f64 {
-    let black = problem.projector.black_level;
-    problem.gain[x] * (black + (1.0 - black) * q)
+    problem.blend.irradiance(x, q)
 }
 
 pub(crate) fn evaluate(
@@ -155,9 +154,8 @@ pub(crate) fn gradient(
     let g = RgbField::from_fn(n, |c, x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]));
     let lambda = adjoint(problem, &at.reflectance, &g)?;
     let fb = problem.transport.product(&at.radiosity);
-    let black = problem.projector.black_level;
     let dq = RgbField::from_fn(n, |c, x| {
-        lambda[c][x] * at.reflectance[c][x] * problem.gain[x] * (1.0 - black)
+        lambda[c][x] * at.reflectance[c][x] * problem.blend.span(x)
     });
     let dl: Vec<f64> = (0..n)
         .map(|x| {
@@ -173,13 +171,12 @@ pub(crate) fn gradient(
 }
 
 /// The Gauss–Newton diagonal `(h_q, h_v)` at an evaluated point: B responds to q mostly
-/// through the direct term `r G (1 - b)`, to v through the reflectance of the patches each
-/// LED lights.
+/// through the direct term `r span` (`span = sum_p G_p (1 - b_p)`), to v through the
+/// reflectance of the patches each LED lights.
 fn gauss_newton_diagonal(problem: &Problem, point: &Point, at: &Evaluated) -> (RgbField, Vec<f64>) {
     let n = problem.n();
-    let black = problem.projector.black_level;
     let hq = RgbField::from_fn(n, |c, x| {
-        2.0 * (at.reflectance[c][x] * problem.gain[x] * (1.0 - black)).powi(2) + 1e-30
+        2.0 * (at.reflectance[c][x] * problem.blend.span(x)).powi(2) + 1e-30
     });
     let fb = problem.transport.product(&at.radiosity);
     let dl_scale: Vec<f64> = (0..n)
@@ -244,11 +241,8 @@ pub fn refine(
     progress: &Progress,
 ) -> Result<Solution, MethodError> {
     options.validate()?;
-    let gamma = problem.projector.gamma;
     let mut point = Point {
-        q: start
-            .projector_input
-            .map(|_, _, p| p.clamp(0.0, 1.0).powf(gamma)),
+        q: start.light.clone(),
         v: start.led_values.clone(),
     };
     let mut current = evaluate(problem, &point, Some(&start.radiosity))?;
@@ -290,7 +284,8 @@ pub fn refine(
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
-        projector_input: point.q.map(|_, _, q| q.powf(1.0 / gamma)),
+        projector_inputs: problem.blend.inputs(&point.q),
+        light: point.q,
         emission: current.emission,
         radiosity: current.radiosity,
         mse,
@@ -306,7 +301,7 @@ pub fn refine(
 mod tests {
     use super::*;
     use crate::devices::led::{self, LedArray, LedSpread, LedWeights};
-    use crate::devices::{PhcMaterial, ProjectorModel};
+    use crate::devices::{Blend, PhcMaterial, ProjectorModel};
     use crate::geometry::{PatchTable, PlacedScreen, Pose};
     use crate::optimisation::{Method, median_positive, solve};
     use crate::transport::radiosity::SolverOptions;
@@ -315,7 +310,7 @@ mod tests {
 
     struct Setup {
         ff: FormFactors,
-        projector: ProjectorModel,
+        blend: Blend,
         gain: Vec<f64>,
         material: PhcMaterial,
         weights: LedWeights,
@@ -337,8 +332,14 @@ mod tests {
             power: 1.0,
             intensity: crate::devices::projector::Intensity::Constant,
             uniformity: 1.0,
+            lens_shift: (0.0, 0.0),
         };
         let gain = projector.gains(&patches, None);
+        let blend = Blend::new(
+            std::slice::from_ref(&projector),
+            vec![gain.clone()],
+            &patches,
+        );
         let mut leds = led::honeycomb(&patches, 0, 0.0115, 6, 10, (0.0, 0.0), 0.01);
         leds.extend(led::honeycomb(&patches, 1, 0.0115, 6, 10, (0.0, 0.0), 0.01));
         let weights = led::influence(
@@ -368,7 +369,7 @@ mod tests {
         });
         Setup {
             ff,
-            projector,
+            blend,
             gain,
             material,
             weights,
@@ -379,8 +380,7 @@ mod tests {
     fn problem(s: &Setup) -> Problem<'_> {
         Problem {
             transport: &s.ff,
-            projector: &s.projector,
-            gain: &s.gain,
+            blend: &s.blend,
             material: &s.material,
             led_weights: &s.weights,
             target: &s.target,
@@ -483,8 +483,7 @@ mod tests {
         );
         assert!(joint.led_values.iter().all(|v| (0.0..=1.0).contains(v)));
         assert!(
-            joint
-                .projector_input
+            joint.projector_inputs[0]
                 .values()
                 .all(|p| (0.0..=1.0).contains(&p))
         );

@@ -5,7 +5,7 @@
 use serde::Serialize;
 use std::time::Instant;
 
-use crate::devices::{LedWeights, PhcMaterial, ProjectorModel};
+use crate::devices::{Blend, LedWeights, PhcMaterial};
 use crate::field::RgbField;
 use crate::imaging::metrics::patch_mse;
 use crate::transport::LightTransport;
@@ -61,10 +61,9 @@ impl std::fmt::Display for MethodKind {
 pub struct Problem<'a> {
     /// The form factors.
     pub transport: &'a dyn LightTransport,
-    /// The projector's response curve (gamma, black level); gains come from `gain`.
-    pub projector: &'a ProjectorModel,
-    /// `G_x` per patch.
-    pub gain: &'a [f64],
+    /// The projectors: each one's gains and response, and how a patch's light is split
+    /// among them.
+    pub blend: &'a Blend,
     /// The photochromic coating.
     pub material: &'a PhcMaterial,
     /// `w_kx`.
@@ -80,27 +79,28 @@ pub struct Problem<'a> {
 impl Problem<'_> {
     /// Number of patches.
     pub fn n(&self) -> usize {
-        self.gain.len()
+        self.blend.n()
     }
 
-    /// Emission `E = r I(p)`.
-    pub fn emission(&self, reflectance: &RgbField, input: &RgbField) -> RgbField {
+    /// Emission `E = r D(q)` for the projectors' linear light fraction `q` (of the light
+    /// above black, all projectors together).
+    pub fn emission(&self, reflectance: &RgbField, light: &RgbField) -> RgbField {
         RgbField::from_fn(self.n(), |c, x| {
-            reflectance[c][x] * self.projector.irradiance(self.gain[x], input[c][x])
+            reflectance[c][x] * self.blend.irradiance(x, light[c][x])
         })
     }
 
-    /// The clipped projector input that comes closest to emitting `wanted`.
-    pub fn input_for(&self, reflectance: &RgbField, wanted: &RgbField) -> RgbField {
+    /// The clipped linear light fraction that comes closest to emitting `wanted`.
+    pub fn light_for(&self, reflectance: &RgbField, wanted: &RgbField) -> RgbField {
         RgbField::from_fn(self.n(), |c, x| {
-            self.projector
-                .input_for(self.gain[x], wanted[c][x] / reflectance[c][x])
+            self.blend.fraction_for(x, wanted[c][x] / reflectance[c][x])
         })
     }
 
-    /// Median gain of the lit patches: the patch the direct method is right for.
+    /// Median full-white irradiance of the lit patches (all projectors): the patch the
+    /// direct method is right for.
     pub fn median_gain(&self) -> f64 {
-        median_positive(self.gain)
+        median_positive(&self.blend.total_gain())
     }
 
     /// Reflectance `r_max` on every patch (no UV).
@@ -150,8 +150,12 @@ pub struct Solution {
     pub led_values: Vec<f64>,
     /// UV illuminance per patch.
     pub uv: Vec<f64>,
-    /// Projector input per patch in [0, 1].
-    pub projector_input: RgbField,
+    /// The projectors' linear light fraction per patch, all of them together, in [0, 1]:
+    /// what the methods decide (`D = floor + span q`, see [`Blend`]).
+    pub light: RgbField,
+    /// Each projector's input per patch in [0, 1] (gamma-encoded), in scene order: the
+    /// blend's split of `light`.
+    pub projector_inputs: Vec<RgbField>,
     /// Emission `E = r I(p)` (the directly reflected projector light).
     pub emission: RgbField,
     /// Radiosity `B` (what the viewer sees).
@@ -199,10 +203,12 @@ pub enum MethodError {
     NotReciprocal,
 }
 
-/// One evaluation of a reflectance: inputs by reverse radiosity (or given), forward solve.
+/// One evaluation of a reflectance: the light by reverse radiosity (or given), forward
+/// solve.
 #[derive(Clone)]
 pub(crate) struct Evaluation {
-    pub input: RgbField,
+    /// The projectors' linear light fraction.
+    pub light: RgbField,
     pub emission: RgbField,
     pub radiosity: RgbField,
     pub report: SolveReport,
@@ -244,7 +250,13 @@ impl Record {
     }
 
     /// The solution: `kept`, from iteration `best_iteration`.
-    pub fn finish(self, method: MethodKind, kept: Candidate, best_iteration: usize) -> Solution {
+    pub fn finish(
+        self,
+        problem: &Problem,
+        method: MethodKind,
+        kept: Candidate,
+        best_iteration: usize,
+    ) -> Solution {
         let mut timings = self.timings;
         timings.total = ms(self.started);
         Solution {
@@ -252,7 +264,8 @@ impl Record {
             reflectance: kept.reflectance,
             led_values: kept.led_values,
             uv: kept.uv,
-            projector_input: kept.evaluation.input,
+            projector_inputs: problem.blend.inputs(&kept.evaluation.light),
+            light: kept.evaluation.light,
             emission: kept.evaluation.emission,
             radiosity: kept.evaluation.radiosity,
             mse: kept.evaluation.mse,
@@ -265,25 +278,25 @@ impl Record {
     }
 }
 
-/// Evaluates `reflectance` with the projector input `input`, or reverse radiosity's when
-/// `None`; `warm` starts the forward solve.
+/// Evaluates `reflectance` with the linear light fraction `light`, or reverse radiosity's
+/// when `None`; `warm` starts the forward solve.
 pub(crate) fn evaluate(
     problem: &Problem,
     reflectance: &RgbField,
-    input: Option<RgbField>,
+    light: Option<RgbField>,
     warm: Option<&RgbField>,
     timings: &mut Timings,
 ) -> Result<Evaluation, MethodError> {
-    let input = match input {
-        Some(p) => p,
+    let light = match light {
+        Some(q) => q,
         None => {
             let start = Instant::now();
             let wanted = radiosity::reverse(problem.transport, reflectance, problem.target)?;
             timings.reverse += ms(start);
-            problem.input_for(reflectance, &wanted)
+            problem.light_for(reflectance, &wanted)
         }
     };
-    let emission = problem.emission(reflectance, &input);
+    let emission = problem.emission(reflectance, &light);
     let start = Instant::now();
     let (radiosity, report) = radiosity::forward(
         problem.transport,
@@ -295,7 +308,7 @@ pub(crate) fn evaluate(
     timings.forward += ms(start);
     let mse = patch_mse(&radiosity, problem.target, problem.white);
     Ok(Evaluation {
-        input,
+        light,
         emission,
         radiosity,
         report,

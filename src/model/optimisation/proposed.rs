@@ -192,7 +192,7 @@ pub fn proposed(
             }
         }
     };
-    Ok(record.finish(MethodKind::Proposed, kept, best.0))
+    Ok(record.finish(problem, MethodKind::Proposed, kept, best.0))
 }
 
 /// The reflectance the update rule asks for, clamped to what the coating can show.

@@ -15,10 +15,32 @@ pub fn projector_section(ui: &mut egui::Ui, projectors: &mut Query<&mut Projecto
         ui.label(format!("projector {}", def.name));
         drag3(ui, "position", &mut def.position, 0.001);
         drag3(ui, "look at", &mut def.look_at, 0.001);
-        drag(ui, "vertical FOV deg", &mut def.fov_y_deg, 0.1, 1.0..=170.0);
+        if let Some(fov) = def.fov_y_deg.as_mut() {
+            drag(ui, "vertical FOV deg", fov, 0.1, 1.0..=170.0);
+        } else if let Some(throw_ratio) = def.throw_ratio.as_mut() {
+            drag(ui, "throw ratio", throw_ratio, 0.005, 0.05..=20.0);
+        }
+        drag(
+            ui,
+            "lens shift right",
+            &mut def.lens_shift[0],
+            0.005,
+            -1.0..=1.0,
+        );
+        drag(
+            ui,
+            "lens shift up",
+            &mut def.lens_shift[1],
+            0.005,
+            -1.0..=1.0,
+        );
         drag(ui, "gamma", &mut def.gamma, 0.01, 0.1..=5.0);
         drag(ui, "black level", &mut def.black_level, 0.0005, 0.0..=0.5);
-        drag(ui, "power W/sr", &mut def.power, 0.01, 0.0001..=1e6);
+        if let Some(power) = def.power.as_mut() {
+            drag(ui, "power W/sr", power, 0.01, 0.0001..=1e6);
+        } else if let Some(lumens) = def.lumens.as_mut() {
+            drag(ui, "ANSI lumens", lumens, 10.0, 1.0..=1e6);
+        }
         projector.set_if_neq(edited);
     }
 }

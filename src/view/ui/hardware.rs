@@ -6,14 +6,14 @@ use bevy_egui::egui;
 use super::UiState;
 use crate::hardware::link::{LinkConfig, ports};
 use crate::hardware::plugin::Hardware;
-use crate::hardware::projector_output::{Pattern, ProjectorOutput};
+use crate::hardware::projector_output::{Pattern, ProjectorOutputs};
 
 /// Port selection, connect and disconnect, the link's counters, and what the projector
 /// window shows.
 pub fn hardware_section(
     ui: &mut egui::Ui,
     mut hardware: ResMut<Hardware>,
-    output: Option<ResMut<ProjectorOutput>>,
+    outputs: Option<ResMut<ProjectorOutputs>>,
     state: &mut UiState,
 ) {
     let link = hardware.snapshot();
@@ -70,15 +70,25 @@ pub fn hardware_section(
     if let Some(error) = &stats.last_error {
         ui.colored_label(egui::Color32::from_rgb(255, 150, 90), error);
     }
-    if let Some(output) = output {
-        let mut pattern = output.pattern;
-        egui::ComboBox::from_label("projector shows")
-            .selected_text(pattern.label())
-            .show_ui(ui, |ui| {
-                for p in Pattern::ALL {
-                    ui.selectable_value(&mut pattern, p, p.label());
-                }
-            });
-        output.map_unchanged(|o| &mut o.pattern).set_if_neq(pattern);
+    if let Some(mut outputs) = outputs {
+        for index in 0..outputs.windows.len() {
+            let window = &outputs.windows[index];
+            let mut pattern = window.pattern;
+            let label = match &window.projector {
+                Some(name) => format!("{name} shows"),
+                None => "projector shows".to_string(),
+            };
+            egui::ComboBox::from_label(label)
+                .selected_text(pattern.label())
+                .show_ui(ui, |ui| {
+                    for p in Pattern::ALL {
+                        ui.selectable_value(&mut pattern, p, p.label());
+                    }
+                });
+            outputs
+                .reborrow()
+                .map_unchanged(|o| &mut o.windows[index].pattern)
+                .set_if_neq(pattern);
+        }
     }
 }

@@ -18,7 +18,7 @@ use std::sync::Arc;
 
 use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
-use crate::hardware::projector_output::ProjectorOutput;
+use crate::hardware::projector_output::ProjectorOutputs;
 use crate::model::optimisation::{Method, MethodKind, UpdateRule};
 use crate::sim::{
     LoadScene, MethodChoice, Projector, Rerun, SceneFileWatch, SceneSettings, Screen, SimResults,
@@ -63,7 +63,7 @@ pub struct SceneEdits<'w, 's> {
 #[derive(SystemParam)]
 pub struct Devices<'w> {
     hardware: Option<ResMut<'w, Hardware>>,
-    output: Option<ResMut<'w, ProjectorOutput>>,
+    output: Option<ResMut<'w, ProjectorOutputs>>,
 }
 
 /// Draws every panel.

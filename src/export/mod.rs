@@ -4,10 +4,15 @@
 //! column s holds the fraction of each patch's light that lands on surface s, whatever the
 //! size), `operator.json` (which operator, its tolerance, bytes and blocks) and, with
 //! `--apply VEC.npy`, `applied.npy` (`F @ VEC`, N x C float32), so that a compressed
-//! operator can be checked against an independent computation at any size.
+//! operator can be checked against an independent computation at any size;
+//! `projector_gains.npy` (P x N float32: `G_px`, in the units of `simulate`'s
+//! `emission.npy`, i.e. times `255 / s`) and `blend_weights.npy` (P x N float32: the
+//! default blend's weight of each projector on each patch), projectors in scene order.
 //!
 //! The writers take the path to write and leave naming it in errors to their caller
 //! ([`OutputDir::write`] names the final file).
+
+pub mod mpcdi;
 
 use anyhow::{Context, Result};
 use npyz::WriterBuilder;
@@ -61,6 +66,8 @@ impl ExportPlan {
             "led_weights.npy",
             "row_sums.npy",
             "operator.json",
+            "projector_gains.npy",
+            "blend_weights.npy",
         ];
         if self.dense {
             files.push("form_factors.npy");
@@ -95,11 +102,45 @@ pub fn export(
     out.write("row_sums.npy", |path| {
         write_npy_f32(path, patches.len(), surfaces, &sums)
     })?;
+    let white = crate::simulate::white_scale(transport, &transport.total_gain());
+    let blend = &transport.blend;
+    let per_projector = |rows: &[Vec<f64>], scale: f64| -> Vec<f32> {
+        rows.iter()
+            .flat_map(|row| row.iter().map(move |&v| (v * scale) as f32))
+            .collect()
+    };
+    let gains = per_projector(blend.gains(), 255.0 / white);
+    out.write("projector_gains.npy", |path| {
+        write_npy_f32(path, blend.projectors(), patches.len(), &gains)
+    })?;
+    let weights = per_projector(blend.weights(), 1.0);
+    out.write("blend_weights.npy", |path| {
+        write_npy_f32(path, blend.projectors(), patches.len(), &weights)
+    })?;
+    let projectors: Vec<_> = transport
+        .installation
+        .projectors
+        .iter()
+        .map(|p| {
+            serde_json::json!({
+                "name": p.name,
+                "gamma": p.gamma,
+                "black_level": p.black_level,
+                "power": p.power,
+                "fov_y_deg": p.fov_y.to_degrees(),
+                "throw_ratio": p.throw_ratio(),
+                "lens_shift": [p.lens_shift.0, p.lens_shift.1],
+                "resolution": [p.resolution.0, p.resolution.1],
+            })
+        })
+        .collect();
     let info = serde_json::json!({
         "operator": operator.info(),
         "patches": patches.len(),
         "surfaces": patches.surfaces.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(),
         "build_ms": transport.form_factor_time.as_secs_f64() * 1e3,
+        "white_scale": white,
+        "projectors": projectors,
     });
     out.write("operator.json", |path| {
         Ok(std::fs::write(
@@ -229,13 +270,19 @@ pub fn write_patches_csv(path: &Path, patches: &PatchTable) -> Result<()> {
 
 /// Writes a row-major `rows x columns` float32 array as `.npy`.
 pub fn write_npy_f32(path: &Path, rows: usize, columns: usize, data: &[f32]) -> Result<()> {
+    write_npy_f32_shaped(path, &[rows, columns], data)
+}
+
+/// Writes a row-major float32 array of any `shape` as `.npy`.
+pub fn write_npy_f32_shaped(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
     anyhow::ensure!(
-        data.len() == rows * columns,
-        "array is not {rows} x {columns}"
+        data.len() == shape.iter().product::<usize>(),
+        "array is not of shape {shape:?}"
     );
+    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
     let mut writer = npyz::WriteOptions::new()
         .default_dtype()
-        .shape(&[rows as u64, columns as u64])
+        .shape(&shape)
         .writer(BufWriter::new(std::fs::File::create(path)?))
         .begin_nd()?;
     writer.extend(data.iter().copied())?;
