@@ -92,6 +92,10 @@ pub enum Command {
         /// Also run `joint` (ours) on every screen and image.
         #[arg(long)]
         with_joint: bool,
+        /// Instead of the paper's screens, the installations users design: the immersive
+        /// room and the blended dome, with direct, projection, proposed and joint.
+        #[arg(long, conflicts_with = "with_joint")]
+        rooms: bool,
     },
     /// Drive the UV LED array over serial.
     Hardware {

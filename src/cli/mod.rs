@@ -59,7 +59,17 @@ pub fn run(cli: Cli) -> Result<()> {
             (target_sampling, operator),
             &out,
         ),
-        Command::Reproduce { out, with_joint } => reproduce_study(&out, with_joint),
+        Command::Reproduce {
+            out,
+            with_joint,
+            rooms,
+        } => {
+            if rooms {
+                rooms_study(&out)
+            } else {
+                reproduce_study(&out, with_joint)
+            }
+        }
         Command::Hardware { command } => hardware::run(command),
         Command::Bench {
             scene,
@@ -218,6 +228,13 @@ fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
         "wrote fig6_*.png, fig8_*.png and reproduce.json to {}",
         out.display()
     );
+    Ok(())
+}
+
+fn rooms_study(out: &Path) -> Result<()> {
+    let study = reproduce::rooms::run(out)?;
+    print!("{}", reproduce::rooms::table(&study));
+    println!("wrote rooms_*.png and rooms.json to {}", out.display());
     Ok(())
 }
 

@@ -162,8 +162,7 @@ fn region(
     let blend = &transport.blend;
     let camera = Camera::of_projector(projector);
     let lights = |px: f64, py: f64| {
-        let (origin, direction) = camera.ray(px, py);
-        let hit = caster.cast_ray(origin, direction)?;
+        let hit = caster.hit_at(&camera, px, py)?;
         let point = patches.surfaces[hit.surface as usize]
             .surface
             .point(hit.u, hit.v);

@@ -272,8 +272,7 @@ impl Tracer<'_> {
             for sx in 0..SUPERSAMPLING {
                 let px = column + (f64::from(sx) + 0.5) / f64::from(SUPERSAMPLING);
                 let py = row + (f64::from(sy) + 0.5) / f64::from(SUPERSAMPLING);
-                let (origin, direction) = self.camera.ray(px, py);
-                let Some((hit, ..)) = self.lands(self.caster.cast_ray(origin, direction)) else {
+                let Some((hit, ..)) = self.lands(self.caster.hit_at(&self.camera, px, py)) else {
                     continue;
                 };
                 let patch = self.patch_of(&hit);
@@ -318,11 +317,7 @@ impl ProjectorFootprints {
         let stride = w as usize + 1;
         let corner_hits: Vec<Option<Hit>> = (0..stride * (h as usize + 1))
             .into_par_iter()
-            .map(|k| {
-                let (origin, direction) =
-                    tracer.camera.ray((k % stride) as f64, (k / stride) as f64);
-                caster.cast_ray(origin, direction)
-            })
+            .map(|k| caster.hit_at(&tracer.camera, (k % stride) as f64, (k / stride) as f64))
             .collect();
         let per_pixel: Vec<Vec<(u32, f32)>> = (0..pixels.len())
             .into_par_iter()

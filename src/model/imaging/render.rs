@@ -110,6 +110,18 @@ impl ScreenRaycaster {
         })
     }
 
+    /// The screen point `camera` sees at pixel coordinates `(px, py)`. A ray along the
+    /// shared edge of two triangles can slip between them; it is cast again a thousandth
+    /// of a pixel aside, in two directions that no edge through the pixel can both lie
+    /// along (a single diagonal nudge stays on a 45-degree edge).
+    pub fn hit_at(&self, camera: &Camera, px: f64, py: f64) -> Option<Hit> {
+        const NUDGES: [(f64, f64); 3] = [(0.0, 0.0), (1e-3, -0.37e-3), (-0.29e-3, 1e-3)];
+        NUDGES.iter().find_map(|&(dx, dy)| {
+            let (origin, direction) = camera.ray(px + dx, py + dy);
+            self.cast_ray(origin, direction)
+        })
+    }
+
     /// The hit of every pixel of `camera`, row-major from the top-left.
     pub fn hits(&self, camera: &Camera) -> Vec<Option<Hit>> {
         let (w, h) = camera.resolution;
@@ -117,12 +129,7 @@ impl ScreenRaycaster {
             .into_par_iter()
             .map(|i| {
                 let (px, py) = ((i % w as usize) as f64 + 0.5, (i / w as usize) as f64 + 0.5);
-                let (origin, direction) = camera.ray(px, py);
-                // A ray along the shared edge of two triangles can slip between them.
-                self.cast_ray(origin, direction).or_else(|| {
-                    let (o, d) = camera.ray(px + 1e-3, py + 1e-3);
-                    self.cast_ray(o, d)
-                })
+                self.hit_at(camera, px, py)
             })
             .collect()
     }

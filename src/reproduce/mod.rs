@@ -4,6 +4,8 @@
 //! beside its figures, writes a montage per screen in the manner of its Fig. 6, a plot of
 //! MSE per iteration per screen (its Fig. 8) and a JSON with every number.
 
+pub mod rooms;
+
 use anyhow::{Context, Result};
 use image::{RgbImage, imageops};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -24,22 +26,22 @@ use crate::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
 pub const SCREENS: [(&str, &str, Option<[f64; 3]>); 4] = [
     (
         "corner",
-        include_str!("../scenes/corner.ron"),
+        include_str!("../../scenes/corner.ron"),
         Some([1272.6, 105.9, 53.2]),
     ),
     (
         "cylinder",
-        include_str!("../scenes/cylinder.ron"),
+        include_str!("../../scenes/cylinder.ron"),
         Some([209.6, 21.0, 13.4]),
     ),
     (
         "dome",
-        include_str!("../scenes/dome.ron"),
+        include_str!("../../scenes/dome.ron"),
         Some([270.5, 38.8, 18.8]),
     ),
     (
         "corner-30to1",
-        include_str!("../scenes/corner-30to1.ron"),
+        include_str!("../../scenes/corner-30to1.ron"),
         None,
     ),
 ];
@@ -48,13 +50,16 @@ pub const SCREENS: [(&str, &str, Option<[f64; 3]>); 4] = [
 pub const IMAGES: [(&str, &[u8]); 6] = [
     (
         "astronaut",
-        include_bytes!("../assets/targets/astronaut.png"),
+        include_bytes!("../../assets/targets/astronaut.png"),
     ),
-    ("camera", include_bytes!("../assets/targets/camera.png")),
-    ("chelsea", include_bytes!("../assets/targets/chelsea.png")),
-    ("coffee", include_bytes!("../assets/targets/coffee.png")),
-    ("rocket", include_bytes!("../assets/targets/rocket.jpg")),
-    ("ihc", include_bytes!("../assets/targets/ihc.png")),
+    ("camera", include_bytes!("../../assets/targets/camera.png")),
+    (
+        "chelsea",
+        include_bytes!("../../assets/targets/chelsea.png"),
+    ),
+    ("coffee", include_bytes!("../../assets/targets/coffee.png")),
+    ("rocket", include_bytes!("../../assets/targets/rocket.jpg")),
+    ("ihc", include_bytes!("../../assets/targets/ihc.png")),
 ];
 
 const METHODS: [MethodKind; 3] = [
@@ -63,7 +68,7 @@ const METHODS: [MethodKind; 3] = [
     MethodKind::Proposed,
 ];
 
-static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// One run's numbers.
 #[derive(Clone, Debug, Serialize)]
@@ -221,7 +226,7 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
         }
         summary.push(summarise(screen, paper, &simulations, &joint_mse));
         out.write(&format!("fig6_{screen}.png"), |path| {
-            write_montage(path, &simulator, &images, &simulations)
+            write_montage(path, &simulator, &images, &simulations, &METHODS)
         })?;
         out.write(&format!("fig8_{screen}.png"), |path| {
             write_history_plot(path, screen, &images, &simulations)
@@ -365,27 +370,22 @@ pub fn table(study: &Study) -> String {
     text
 }
 
-/// Fig. 6 style: a row per image; columns target, the three methods' perceived images, and
+/// Fig. 6 style: a row per image; columns target, each method's perceived image, and
 /// their difference maps.
 fn write_montage(
     path: &Path,
     simulator: &Simulator,
     images: &[TargetImage],
     simulations: &[Vec<Simulation>],
+    methods: &[MethodKind],
 ) -> Result<()> {
     let (vw, vh) = simulator.viewer().resolution;
     let cell_h = 180u32;
     let cell_w = (f64::from(cell_h) * f64::from(vw) / f64::from(vh)).round() as u32;
     let (header, gap) = (28u32, 4u32);
-    let columns = [
-        "target",
-        "direct",
-        "projection",
-        "proposed",
-        "diff direct",
-        "diff projection",
-        "diff proposed",
-    ];
+    let mut columns: Vec<String> = vec!["target".into()];
+    columns.extend(methods.iter().map(|m| m.name().to_string()));
+    columns.extend(methods.iter().map(|m| format!("diff {}", m.name())));
     let width = columns.len() as u32 * (cell_w + gap) + gap;
     let height = header + images.len() as u32 * (cell_h + gap) + gap;
     let mut canvas = RgbImage::from_pixel(width, height, image::Rgb([255, 255, 255]));
