@@ -363,7 +363,8 @@ fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid>
         .enumerate()
         .map(|(surface, grid)| {
             let (width, height) = texture_size(grid);
-            let (light, target): (Vec<PointLight>, Vec<[f64; 3]>) = (0..width * height)
+            type Texel = ((PointLight, [f64; 3]), [f64; 4]);
+            let texels: Vec<Texel> = (0..width * height)
                 .into_par_iter()
                 .map(|k| {
                     let (ti, tj) = (k % width, k / width);
@@ -383,25 +384,17 @@ fn texel_grids(simulator: &Simulator, simulation: &Simulation) -> Vec<TexelGrid>
                         .unwrap_or_else(|| {
                             render::sample(&installation.patches, &smooth_target, &hit)
                         });
-                    (light.at(&hit), target)
-                })
-                .unzip();
-            let design_texels = (0..width * height)
-                .map(|k| {
-                    let (ti, tj) = (k % width, k / width);
-                    let hit = Hit {
-                        surface: surface as u32,
-                        u: (f64::from(ti) + 0.5) / f64::from(width),
-                        v: 1.0 - (f64::from(tj) + 0.5) / f64::from(height),
-                    };
-                    design.as_ref().map_or([0.0; 4], |fields| {
-                        let sampled: [[f64; 3]; 4] = std::array::from_fn(|m| {
-                            render::sample(&installation.patches, &fields[m], &hit)
-                        });
-                        sampled.map(|v| v[0])
-                    })
+                    let maps = design.as_ref().map_or([0.0; 4], |fields| {
+                        std::array::from_fn(|m| {
+                            render::sample(&installation.patches, &fields[m], &hit)[0]
+                        })
+                    });
+                    ((light.at(&hit), target), maps)
                 })
                 .collect();
+            let (pairs, design_texels): (Vec<(PointLight, [f64; 3])>, Vec<[f64; 4]>) =
+                texels.into_iter().unzip();
+            let (light, target): (Vec<PointLight>, Vec<[f64; 3]>) = pairs.into_iter().unzip();
             TexelGrid {
                 width,
                 height,
