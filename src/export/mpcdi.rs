@@ -66,20 +66,15 @@ struct Frustum {
 impl Frustum {
     fn of(projector: &ProjectorModel) -> Self {
         let (yaw, pitch, roll) = projector.rotation.to_euler(EulerRot::YXZ);
-        let tan_y = (0.5 * projector.fov_y).tan();
-        let tan_x = tan_y * projector.aspect();
-        let (centre_x, centre_y) = (
-            2.0 * tan_x * projector.lens_shift.0,
-            2.0 * tan_y * projector.lens_shift.1,
-        );
+        let [left, right, up, down] = projector.edge_tangents().map(|t| t.atan().to_degrees());
         Self {
             yaw: yaw.to_degrees(),
             pitch: pitch.to_degrees(),
             roll: roll.to_degrees(),
-            left: (centre_x - tan_x).atan().to_degrees(),
-            right: (centre_x + tan_x).atan().to_degrees(),
-            up: (centre_y + tan_y).atan().to_degrees(),
-            down: (centre_y - tan_y).atan().to_degrees(),
+            left,
+            right,
+            up,
+            down,
         }
     }
 }
@@ -170,8 +165,8 @@ fn region(
             .occlusion
             .as_ref()
             .is_some_and(|scene| scene.blocked(projector.position, point.position));
-        (!blocked && projector.irradiance_at(point.position, point.normal) > 0.0)
-            .then_some((hit, point.position))
+        let gain = projector.irradiance_at(point.position, point.normal);
+        (!blocked && gain > 0.0).then_some((hit, point.position, gain))
     };
     let (w, h) = projector.resolution;
     let (grid_w, grid_h) = (w.div_ceil(WARP_STEP) + 1, h.div_ceil(WARP_STEP) + 1);
@@ -184,38 +179,25 @@ fn region(
                 f64::from((i * WARP_STEP).min(w)),
                 f64::from((j * WARP_STEP).min(h)),
             );
-            lights(px, py).map_or([f32::NAN; 3], |(_, q)| q.as_vec3().to_array())
+            lights(px, py).map_or([f32::NAN; 3], |(_, q, _)| q.as_vec3().to_array())
         })
         .collect();
     let n = patches.len();
     let reached: Vec<bool> = (0..n).map(|x| blend.reaching(x) > 0).collect();
-    let floor: Vec<f64> = (0..n)
-        .map(|x| {
-            blend
-                .gains()
-                .iter()
-                .zip(&installation.projectors)
-                .map(|(g, q)| g[x] * q.black_level)
-                .sum()
-        })
-        .collect();
+    let floor: Vec<f64> = (0..n).map(|x| blend.irradiance(x, 0.0)).collect();
     let even_black = even_black_level(&floor, &reached);
     let maps: Vec<(u8, u8)> = (0..w * h)
         .into_par_iter()
         .map(|i| {
             let (px, py) = (f64::from(i % w) + 0.5, f64::from(i / w) + 0.5);
-            let Some((hit, point)) = lights(px, py) else {
+            let Some((hit, _, gain)) = lights(px, py) else {
                 return (0, 0);
             };
             let own = patches.patch_at(hit.surface as usize, hit.u, hit.v);
             let taps = reached_taps(patches, &reached, own, &hit);
             let weight: f64 = taps.iter().map(|&(x, t)| t * blend.weights()[p][x]).sum();
             let black: f64 = taps.iter().map(|&(x, t)| t * floor[x]).sum();
-            let normal = patches.surfaces[hit.surface as usize]
-                .surface
-                .point(hit.u, hit.v)
-                .normal;
-            let range = projector.irradiance_at(point, normal) * (1.0 - projector.black_level);
+            let range = gain * (1.0 - projector.black_level);
             let lift = if range > 0.0 {
                 (weight * (even_black - black).max(0.0) / range).clamp(0.0, 1.0)
             } else {

@@ -377,18 +377,12 @@ fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<Projec
     let areas = &installation.patches.areas;
     let n = installation.patches.len();
     let fractions = blend.fractions(&solution.light);
-    let black: Vec<f64> = installation
-        .projectors
-        .iter()
-        .map(|p| p.black_level)
-        .collect();
     let flux = |p: usize| -> f64 {
         (0..n)
             .map(|x| {
-                let g = blend.gains()[p][x];
                 areas[x]
                     * (0..3)
-                        .map(|c| g * (black[p] + (1.0 - black[p]) * fractions[p][c][x]))
+                        .map(|c| blend.projector_light(p, x, fractions[p][c][x]))
                         .sum::<f64>()
             })
             .sum()

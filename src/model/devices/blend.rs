@@ -70,7 +70,8 @@ impl Blend {
             "one gain vector per projector"
         );
         let n = patches.len();
-        let raw: Vec<Vec<f64>> = projectors
+        // `with_weights` normalises them over the projectors reaching each patch.
+        let weights: Vec<Vec<f64>> = projectors
             .iter()
             .zip(&gains)
             .map(|(projector, gain)| {
@@ -81,17 +82,6 @@ impl Blend {
                         }
                         let edge = projector.project(patches.centres[x]).map_or(0.0, feather);
                         gain[x] * (edge + EDGE_WEIGHT)
-                    })
-                    .collect()
-            })
-            .collect();
-        let weights = raw
-            .iter()
-            .map(|w| {
-                (0..n)
-                    .map(|x| {
-                        let total: f64 = raw.iter().map(|r| r[x]).sum();
-                        if total > 0.0 { w[x] / total } else { 0.0 }
                     })
                     .collect()
             })
@@ -178,6 +168,11 @@ impl Blend {
     /// The light above black the projectors can add on patch `x` (`span_x`).
     pub fn span(&self, x: usize) -> f64 {
         self.span[x]
+    }
+
+    /// Projector `p`'s irradiance on patch `x` at its linear light fraction `fraction`.
+    pub fn projector_light(&self, p: usize, x: usize, fraction: f64) -> f64 {
+        self.gains[p][x] * (self.black[p] + (1.0 - self.black[p]) * fraction)
     }
 
     /// The irradiance on patch `x` for the linear fraction `q` of the light above black.
@@ -284,9 +279,7 @@ impl Blend {
             for x in 0..n {
                 let fractions = self.split(x, q[c][x]);
                 let light: Vec<f64> = (0..self.projectors())
-                    .map(|i| {
-                        self.gains[i][x] * (self.black[i] + (1.0 - self.black[i]) * fractions[i])
-                    })
+                    .map(|i| self.projector_light(i, x, fractions[i]))
                     .collect();
                 let total: f64 = light.iter().sum();
                 for (i, l) in light.iter().enumerate() {

@@ -88,6 +88,20 @@ impl ProjectorModel {
         )
     }
 
+    /// The tangents of the angles from the optical axis to the image's left, right, top
+    /// and bottom edges (left and bottom negative unless the lens shift moves them past
+    /// the axis).
+    pub fn edge_tangents(&self) -> [f64; 4] {
+        let (half_x, half_y) = self.half_extent();
+        let (centre_x, centre_y) = self.image_centre();
+        [
+            centre_x - half_x,
+            centre_x + half_x,
+            centre_y + half_y,
+            centre_y - half_y,
+        ]
+    }
+
     /// The vertical field of view, radians, of a lens with throw ratio `throw_ratio`
     /// (distance over image width) and an image of aspect `aspect` (width over height).
     pub fn fov_y_for_throw_ratio(throw_ratio: f64, aspect: f64) -> f64 {
