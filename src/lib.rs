@@ -4,14 +4,15 @@
 //! crate of its own, so nothing in it can reach for Bevy); [`scene`] reads, validates and
 //! builds scene files into the model's types; [`pipeline`] runs the computations a scene
 //! needs and [`simulate`] the compensation methods on it; [`sim`] runs all of that as a Bevy
-//! plugin (with or without a window); [`export`], [`reproduce`] and [`bench`] back the
-//! command line.
+//! plugin (with or without a window); [`movie`] plays moving content on a coating that lags
+//! behind it; [`export`], [`reproduce`] and [`bench`] back the command line.
 
 pub use interreflect_model as model;
 
 pub mod bench;
 pub mod export;
 pub mod hardware;
+pub mod movie;
 pub mod output;
 pub mod pipeline;
 pub mod reproduce;

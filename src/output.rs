@@ -50,7 +50,7 @@ impl OutputDir {
             .filter(|s| unique.insert(s.clone()))
             .collect();
         for name in &planned {
-            if name.is_empty() || name.contains('/') || name.starts_with('.') {
+            if !is_plain_name(name) {
                 bail!("internal error: `{name}` is not a plain file name");
             }
         }
@@ -115,8 +115,12 @@ impl OutputDir {
     /// Writes the file `name` with `write` (given the path to write to); a failure names the
     /// file as the user will know it.
     pub fn write(&self, name: &str, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-        write(&self.staged(name))
-            .with_context(|| format!("cannot write {}", self.dir.join(name).display()))
+        let staged = self.staged(name);
+        if let Some(folder) = staged.parent() {
+            std::fs::create_dir_all(folder)
+                .with_context(|| format!("cannot create {}", folder.display()))?;
+        }
+        write(&staged).with_context(|| format!("cannot write {}", self.dir.join(name).display()))
     }
 
     /// Moves every planned file into place, removes the files of the earlier run that this
@@ -141,11 +145,21 @@ impl OutputDir {
                 std::fs::remove_file(&path).with_context(|| {
                     format!("cannot remove {} of the earlier run", path.display())
                 })?;
+                // A folder of frames the earlier run wrote goes when it is empty.
+                if stale.contains('/')
+                    && let Some(folder) = path.parent()
+                {
+                    let _ = std::fs::remove_dir(folder);
+                }
             }
         }
         let mut written = Vec::new();
         for name in &self.planned {
             let target = self.dir.join(name);
+            if let Some(folder) = target.parent() {
+                std::fs::create_dir_all(folder)
+                    .with_context(|| format!("cannot create {}", folder.display()))?;
+            }
             std::fs::rename(self.staging.join(name), &target)
                 .with_context(|| format!("cannot move {} into place", target.display()))?;
             written.push(target);
@@ -248,12 +262,22 @@ fn read_manifest(dir: &Path) -> Result<BTreeSet<String>> {
             .lines()
             .map(str::trim)
             // Only plain names: a tampered manifest must not reach outside the directory.
-            .filter(|n| !n.is_empty() && !n.contains('/') && !n.starts_with('.'))
+            .filter(|n| is_plain_name(n))
             .map(String::from)
             .collect()),
         Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(BTreeSet::new()),
         Err(error) => Err(error).with_context(|| format!("cannot read {}", path.display())),
     }
+}
+
+/// A file name, or one folder and a file name (`perceived/00000.png`): no empty, hidden,
+/// `..` or absolute parts, so nothing reaches outside the output directory.
+fn is_plain_name(name: &str) -> bool {
+    let parts: Vec<&str> = name.split('/').collect();
+    parts.len() <= 2
+        && parts
+            .iter()
+            .all(|p| !p.is_empty() && !p.starts_with('.') && !p.contains('\\'))
 }
 
 /// Writes `bytes` to `path` through a temporary file beside it and a rename, so the file
@@ -322,6 +346,29 @@ mod tests {
             std::fs::read_to_string(dir.join("mine.txt")).unwrap(),
             "user's"
         );
+    }
+
+    #[test]
+    fn files_in_one_folder_level_are_written_and_replaced() {
+        let root = tempfile::tempdir().unwrap();
+        let first = OutputDir::create(root.path(), &["frames/0.png", "frames/1.png"], &[]).unwrap();
+        for name in ["frames/0.png", "frames/1.png"] {
+            first
+                .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
+                .unwrap();
+        }
+        first.commit().unwrap();
+        assert!(root.path().join("frames/1.png").is_file());
+        let second = OutputDir::create(root.path(), &["frames/0.png"], &[]).unwrap();
+        second
+            .write("frames/0.png", |p| {
+                std::fs::write(p, "2").map_err(Into::into)
+            })
+            .unwrap();
+        second.commit().unwrap();
+        assert!(!root.path().join("frames/1.png").exists());
+        assert!(OutputDir::create(root.path(), &["../x.png"], &[]).is_err());
+        assert!(OutputDir::create(root.path(), &["a/b/c.png"], &[]).is_err());
     }
 
     #[test]

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use interreflect::hardware::projector_output::{Placement, WindowRequest};
 use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
+use interreflect::movie::{MovieMethod, Start};
 use interreflect::scene::OperatorKind;
 use interreflect::simulate::TargetSampling;
 use interreflect::view::CameraMode;
@@ -83,6 +84,10 @@ pub enum Command {
         #[command(flatten)]
         proposed: ProposedArgs,
     },
+    /// Play a movie (a folder of frames, an animated GIF or APNG, or one still held for
+    /// --duration) on the screen: the coating evolves by its kinetics under a planned LED
+    /// schedule and every frame is compensated for the reflectance it has.
+    Movie(MovieArgs),
     /// Rerun the paper's simulation study: corner, cylinder, dome (and the corner with a
     /// 30:1 coating) x six images x three methods.
     Reproduce {
@@ -119,6 +124,83 @@ pub enum Command {
         #[arg(long, value_enum)]
         operator: Option<OperatorKind>,
     },
+}
+
+/// `interreflect movie`.
+#[derive(clap::Args)]
+pub struct MovieArgs {
+    /// Scene file (RON).
+    pub scene: PathBuf,
+    /// The frames: a folder of PNG/JPEG files (sorted by name), an animated GIF or APNG,
+    /// or a single image (with --duration).
+    #[arg(long)]
+    pub frames: PathBuf,
+    /// Frames per second of the output.
+    #[arg(long, default_value_t = 30.0, value_parser = positive)]
+    pub fps: f64,
+    /// Seconds a single image is shown (or an animation looped).
+    #[arg(long, value_parser = positive)]
+    pub duration: Option<f64>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The screen before the first frame.
+    #[arg(long, value_enum, default_value_t = Start::Fresh)]
+    pub start: Start,
+    /// How the LED drive is chosen.
+    #[arg(long, value_enum, default_value_t = PlannerKind::Greedy)]
+    pub planner: PlannerKind,
+    /// How far the lookahead plans, seconds (default: two switching times).
+    #[arg(long, value_parser = positive)]
+    pub horizon: Option<f64>,
+    /// How each frame is compensated for the reflectance on the screen.
+    #[arg(long, value_enum, default_value_t = MovieMethod::Projection)]
+    pub method: MovieMethod,
+    /// Render only frames A..B (A included, B not) of the movie.
+    #[arg(long, value_parser = parse_range)]
+    pub frames_range: Option<std::ops::Range<usize>>,
+    /// Seconds simulated before --frames-range without writing them (the screen forgets
+    /// its history within a few switching times).
+    #[arg(long, default_value_t = 0.0, value_parser = non_negative)]
+    pub warmup: f64,
+    /// Load the screen's exact state from this file when it exists (a piece that follows
+    /// another), and save it there at the end.
+    #[arg(long)]
+    pub state: Option<PathBuf>,
+    /// Write only the schedule, the reflectance, the plot and the report (no frames).
+    #[arg(long)]
+    pub no_images: bool,
+}
+
+/// Which planner chooses the LED drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerKind {
+    /// Each frame's own ideal drive.
+    Greedy,
+    /// A receding horizon over the coming frames.
+    Lookahead,
+}
+
+/// `A..B` (or `A..`, to the end) as a range of frames.
+fn parse_range(text: &str) -> Result<std::ops::Range<usize>, String> {
+    let (a, b) = text
+        .split_once("..")
+        .ok_or_else(|| format!("`{text}`: expected A..B, e.g. 0..300"))?;
+    let a: usize = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}`: the first frame `{a}` is not a frame number"))?;
+    let b: usize = if b.trim().is_empty() {
+        usize::MAX
+    } else {
+        b.trim()
+            .parse()
+            .map_err(|_| format!("`{text}`: the end `{b}` is not a frame number"))?
+    };
+    if b <= a {
+        return Err(format!("`{text}`: the range is empty (B must exceed A)"));
+    }
+    Ok(a..b)
 }
 
 /// `interreflect view`.

@@ -6,22 +6,23 @@ mod args;
 mod hardware;
 mod view;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use interreflect::model::optimisation::Method;
 use interreflect::model::progress::Progress;
+use interreflect::model::temporal::{LookaheadOptions, Planner};
 use interreflect::output::OutputDir;
 use interreflect::pipeline::{self, SceneTransport};
 use interreflect::scene::{self, Installation, OperatorKind, SceneFile};
 use interreflect::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
-use interreflect::{bench, export, reproduce};
+use interreflect::{bench, export, movie, reproduce};
 
 pub use args::Cli;
-use args::Command;
+use args::{Command, MovieArgs, PlannerKind};
 
 /// Runs the command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -70,6 +71,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 reproduce_study(&out, with_joint)
             }
         }
+        Command::Movie(args) => movie(args),
         Command::Hardware { command } => hardware::run(command),
         Command::Bench {
             scene,
@@ -217,6 +219,108 @@ fn simulate_to(
         simulation.image_ssim,
         simulation.delivered_mse,
         out.display()
+    );
+    Ok(())
+}
+
+fn movie(args: MovieArgs) -> Result<()> {
+    if args.warmup > 0.0 && args.state.as_deref().is_some_and(Path::exists) {
+        bail!(
+            "--warmup and a saved --state both say where the screen starts; the state is exact, so leave --warmup out"
+        );
+    }
+    let resume = match &args.state {
+        Some(path) if path.exists() => Some(movie::ScreenState::load(path)?),
+        _ => None,
+    };
+    let installation = load(Some(&args.scene))?;
+    let resolution = installation.viewer.resolution;
+    let frames = movie::read_frames(&args.frames, args.fps, args.duration, resolution)?;
+    let total = frames.content.len();
+    let range = args
+        .frames_range
+        .clone()
+        .map(|r| r.start..if r.end == usize::MAX { total } else { r.end });
+    let planner = match args.planner {
+        PlannerKind::Greedy => Planner::Greedy,
+        PlannerKind::Lookahead => Planner::Lookahead(LookaheadOptions::for_material(
+            &installation.material,
+            args.horizon,
+        )),
+    };
+    let options = movie::MovieOptions {
+        fps: args.fps,
+        start: args.start,
+        planner,
+        method: args.method,
+        range,
+        warmup_s: args.warmup,
+        images: !args.no_images,
+    };
+    let shown = options.range.clone().unwrap_or(0..total);
+    if shown.start >= shown.end || shown.end > total {
+        bail!(
+            "--frames-range {}..{}: the movie has {total} frames (0..{total})",
+            shown.start,
+            shown.end
+        );
+    }
+    let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
+    inputs.extend(args.state.as_deref());
+    let output = OutputDir::create(
+        &args.out,
+        &movie::outputs::planned_files(&installation, &shown, options.images),
+        &inputs,
+    )?;
+    let started = Instant::now();
+    let simulator = Simulator::new(prepare(installation)?);
+    let bar = ProgressBar::new(shown.len() as u64).with_style(
+        ProgressStyle::with_template("frames {bar:40} {pos}/{len} {elapsed} (eta {eta})")
+            .expect("valid template"),
+    );
+    let mut writer =
+        movie::outputs::FrameWriter::new(&output, &simulator.transport.installation, shown.len());
+    let resumed = resume.is_some();
+    let result = movie::run(
+        &simulator,
+        &frames,
+        &options,
+        resume,
+        &|done, _| bar.set_position(done as u64),
+        &mut |frame| writer.write(frame),
+    )?;
+    bar.finish_and_clear();
+    if options.images {
+        writer.finish(options.fps)?;
+    }
+    let total_ms = started.elapsed().as_secs_f64() * 1e3;
+    movie::outputs::write_movie(
+        &simulator,
+        &result,
+        &options,
+        (&frames.source, resumed, total_ms),
+        &output,
+    )?;
+    output.commit()?;
+    if let Some(path) = &args.state {
+        result.state.save(path)?;
+    }
+    let n = result.records.len().max(1) as f64;
+    let mean =
+        |f: &dyn Fn(&movie::FrameRecord) -> f64| result.records.iter().map(f).sum::<f64>() / n;
+    println!(
+        "{}: {} frames at {} fps ({} planner, {}): mean MSE {:.2} (projection only {:.2}, instant-switching screen {:.2}), mean SSIM {:.4}; {:.1} s; wrote {}",
+        simulator.transport.installation.name,
+        result.records.len(),
+        options.fps,
+        options.planner.name(),
+        options.method.name(),
+        mean(&|r| r.mse),
+        mean(&|r| r.projection_mse),
+        mean(&|r| r.instant_mse),
+        mean(&|r| r.ssim),
+        total_ms / 1e3,
+        args.out.display()
     );
     Ok(())
 }

@@ -14,7 +14,9 @@
 //!    `projection-qp`, `proposed`, `joint`) and the LED fit;
 //! 5. [`imaging`]: cameras, rendering per-patch fields into images, MSE and SSIM;
 //! 6. [`delivery`]: the projector images at their own resolution, the light they deliver,
-//!    and that light at any point of the screens.
+//!    and that light at any point of the screens;
+//! 7. [`temporal`]: a movie on a coating that lags behind the content: the kinetics over
+//!    frames and the planners that choose each frame's LED drive.
 //!
 //! Each layer uses only those above it. Units: metres, square metres; radiosity and
 //! emission share the projector's unit of irradiance times reflectance. Per-patch colour
@@ -32,6 +34,7 @@ pub mod geometry;
 pub mod imaging;
 pub mod optimisation;
 pub mod progress;
+pub mod temporal;
 pub mod transport;
 
 pub use field::RgbField;

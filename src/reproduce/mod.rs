@@ -68,7 +68,7 @@ const METHODS: [MethodKind; 3] = [
     MethodKind::Proposed,
 ];
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+pub(crate) static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
 /// One run's numbers.
 #[derive(Clone, Debug, Serialize)]

@@ -23,7 +23,7 @@ use crate::model::RgbField;
 use crate::model::delivery::{
     self, DeliveredLight, Delivery, DeliveryInputs, LightScene, ProjectorFootprints,
 };
-use crate::model::devices::UvField;
+use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::Camera;
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
@@ -217,10 +217,11 @@ impl Simulator {
         );
         let started = Instant::now();
         let uv = self.uv_field(&solution.led_values);
+        let coating = CoatingField::steady(&installation.material, &uv);
         let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
         let shares = self.transport.blend.shares(&solution.light);
         let inputs = DeliveryInputs {
-            scene: self.light_scene(&uv),
+            scene: self.light_scene(&uv, &coating),
             solver: installation.solver,
             shares: &shares,
             target: &target,
@@ -255,6 +256,7 @@ impl Simulator {
             target,
             solution,
             uv,
+            coating,
             delivery,
             perceived,
             seen_target,
@@ -280,23 +282,27 @@ impl Simulator {
         )
     }
 
-    /// The scene's light for the LED illuminance `uv`.
-    pub fn light_scene<'a>(&'a self, uv: &'a UvField) -> LightScene<'a> {
+    /// The scene's light for the LED illuminance `uv` and the coating's reflectance
+    /// `coating`.
+    pub fn light_scene<'a>(&'a self, uv: &'a UvField, coating: &'a CoatingField) -> LightScene<'a> {
         let installation = &self.transport.installation;
         LightScene {
             patches: &installation.patches,
             transport: self.transport.form_factors.as_ref(),
             projectors: &installation.projectors,
             footprints: &self.footprints,
-            material: &installation.material,
             uv,
+            coating,
             occlusion: installation.occlusion.as_ref(),
         }
     }
 
     /// The light `simulation`'s projector images deliver, at any point.
     pub fn delivered_light<'a>(&'a self, simulation: &'a Simulation) -> DeliveredLight<'a> {
-        DeliveredLight::new(self.light_scene(&simulation.uv), &simulation.delivery)
+        DeliveredLight::new(
+            self.light_scene(&simulation.uv, &simulation.coating),
+            &simulation.delivery,
+        )
     }
 }
 
@@ -336,6 +342,8 @@ pub struct Simulation {
     pub solution: Solution,
     /// The LEDs' illuminance of the solution, between patch centres.
     pub uv: UvField,
+    /// The coating's reflectance between patch centres (the steady state under `uv`).
+    pub coating: CoatingField,
     /// The projector images and the light they deliver.
     pub delivery: Delivery,
     /// The perceived image of the delivered light (0–255, viewer resolution).

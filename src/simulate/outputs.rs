@@ -224,7 +224,7 @@ pub fn write_outputs(
 }
 
 /// Saves a projector image exactly as composed (8 bits, gamma-encoded once).
-fn save_projector_image(path: &Path, image: &ProjectorImage) -> Result<()> {
+pub(crate) fn save_projector_image(path: &Path, image: &ProjectorImage) -> Result<()> {
     let (w, h) = image.resolution;
     let data: Vec<u8> = image.pixels.iter().flatten().copied().collect();
     Ok(image::RgbImage::from_raw(w, h, data)

@@ -23,7 +23,7 @@
 use rayon::prelude::*;
 
 use super::footprint::ProjectorFootprints;
-use crate::devices::{PhcMaterial, ProjectorModel, UvField};
+use crate::devices::{CoatingField, ProjectorModel, UvField};
 use crate::field::RgbField;
 use crate::geometry::PatchTable;
 use crate::imaging::Camera;
@@ -62,10 +62,11 @@ pub struct LightScene<'a> {
     pub projectors: &'a [ProjectorModel],
     /// Their pixels' footprints, in the same order.
     pub footprints: &'a [ProjectorFootprints],
-    /// The coating.
-    pub material: &'a PhcMaterial,
     /// The LEDs' UV illuminance of the solution, between patch centres.
     pub uv: &'a UvField,
+    /// The coating's reflectance between patch centres (its steady state under `uv` for a
+    /// still; what the UV history left for a movie's frame).
+    pub coating: &'a CoatingField,
     /// Occluders, which cast the projectors' shadows.
     pub occlusion: Option<&'a OcclusionScene>,
 }
@@ -579,7 +580,10 @@ fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Ve
                 return None;
             }
             let share = share_at(patches, &inputs.shares[p], state.reached, f);
-            let l = inputs.scene.uv.at(f.hit.surface as usize, f.hit.u, f.hit.v);
+            let reflectance = inputs
+                .scene
+                .coating
+                .at(f.hit.surface as usize, f.hit.u, f.hit.v);
             let indirect = sample(patches, state.indirect, &f.hit);
             let solved = sample(patches, state.radiosity, &f.hit);
             let smooth_target = sample(patches, inputs.target, &f.hit);
@@ -591,8 +595,7 @@ fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Ve
                 .map(|(px, py)| bilinear(inputs.image, vw, vh, px, py));
             let fraction = std::array::from_fn(|c| {
                 let detail = sharp_target.map_or(0.0, |t| t[c] - smooth_target[c]);
-                let r = inputs.scene.material.reflectance(c, l);
-                ((solved[c] + detail) / r - indirect[c]) * share[c] / f.gain
+                ((solved[c] + detail) / reflectance[c] - indirect[c]) * share[c] / f.gain
             });
             Some(Wanted {
                 fraction,

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 
 use super::compose::{Delivery, LightScene};
 use super::footprint::ProjectorFootprints;
-use crate::devices::{PhcMaterial, ProjectorModel, UvField};
+use crate::devices::{CoatingField, ProjectorModel, UvField};
 use crate::field::RgbField;
 use crate::geometry::PatchTable;
 use crate::imaging::Camera;
@@ -43,7 +43,7 @@ pub struct DeliveredLight<'a> {
     light: Vec<Vec<([f64; 3], [f64; 3])>>,
     occlusion: Option<&'a OcclusionScene>,
     uv: &'a UvField,
-    material: &'a PhcMaterial,
+    coating: &'a CoatingField,
     indirect: RgbField,
 }
 
@@ -73,7 +73,7 @@ impl<'a> DeliveredLight<'a> {
             light,
             occlusion: scene.occlusion,
             uv: scene.uv,
-            material: scene.material,
+            coating: scene.coating,
             indirect: scene.transport.product(&delivery.radiosity),
         }
     }
@@ -106,7 +106,7 @@ impl<'a> DeliveredLight<'a> {
         }
         let uv = self.uv.at(hit.surface as usize, hit.u, hit.v);
         let indirect = sample(self.patches, &self.indirect, hit);
-        let reflectance = std::array::from_fn(|c| self.material.reflectance(c, uv));
+        let reflectance = self.coating.at(hit.surface as usize, hit.u, hit.v);
         PointLight {
             radiosity: std::array::from_fn(|c| reflectance[c] * (direct[c] + indirect[c])),
             reflectance,

@@ -349,18 +349,34 @@ impl UvField {
     /// The illuminance at parameter point `(u, v)` of surface `surface` (bilinear).
     pub fn at(&self, surface: usize, u: f64, v: f64) -> f64 {
         let (nu, nv, values) = &self.grids[surface];
-        let (gu, gv) = (
-            u.clamp(0.0, 1.0) * (nu - 1) as f64,
-            v.clamp(0.0, 1.0) * (nv - 1) as f64,
-        );
-        let (i, j) = ((gu as usize).min(nu - 2), (gv as usize).min(nv - 2));
-        let (fu, fv) = (gu - i as f64, gv - j as f64);
-        let at = |i: usize, j: usize| values[j * nu + i];
-        (1.0 - fu) * (1.0 - fv) * at(i, j)
-            + fu * (1.0 - fv) * at(i + 1, j)
-            + (1.0 - fu) * fv * at(i, j + 1)
-            + fu * fv * at(i + 1, j + 1)
+        node_taps(*nu, *nv, u, v)
+            .iter()
+            .map(|&(node, w)| w * values[node])
+            .sum()
     }
+
+    /// Per surface: nodes along u and v, and the illuminance at each node (row-major).
+    pub fn grids(&self) -> &[(usize, usize, Vec<f64>)] {
+        &self.grids
+    }
+}
+
+/// The four nodes around parameter point `(u, v)` of an `nu x nv` node grid (row-major)
+/// and their bilinear weights.
+pub fn node_taps(nu: usize, nv: usize, u: f64, v: f64) -> [(usize, f64); 4] {
+    let (gu, gv) = (
+        u.clamp(0.0, 1.0) * (nu - 1) as f64,
+        v.clamp(0.0, 1.0) * (nv - 1) as f64,
+    );
+    let (i, j) = ((gu as usize).min(nu - 2), (gv as usize).min(nv - 2));
+    let (fu, fv) = (gu - i as f64, gv - j as f64);
+    let node = |i: usize, j: usize| j * nu + i;
+    [
+        (node(i, j), (1.0 - fu) * (1.0 - fv)),
+        (node(i + 1, j), fu * (1.0 - fv)),
+        (node(i, j + 1), (1.0 - fu) * fv),
+        (node(i + 1, j + 1), fu * fv),
+    ]
 }
 
 /// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.

@@ -9,6 +9,8 @@
 //!   gaussian_weights=True, sigma=1.5, use_sample_covariance=False)`, against which the
 //!   tests check it.
 
+use rayon::prelude::*;
+
 use crate::field::RgbField;
 
 /// Per-patch MSE on the 0–255 scale of radiosity `b` against target `target`, with white at
@@ -62,28 +64,41 @@ fn reflect(i: i64, n: i64) -> usize {
 }
 
 fn filter(plane: &Plane, kernel: &[f64]) -> Vec<f64> {
-    let (w, h) = (plane.width as i64, plane.height as i64);
-    let r = (kernel.len() / 2) as i64;
+    let (w, h) = (plane.width, plane.height);
+    let r = kernel.len() / 2;
+    // Per output position, the source index of every tap (mirrored at the borders), so the
+    // inner loops only multiply and add.
+    let taps = |n: usize| -> Vec<usize> {
+        (0..n)
+            .flat_map(|i| {
+                (0..kernel.len()).map(move |k| reflect(i as i64 + k as i64 - r as i64, n as i64))
+            })
+            .collect()
+    };
+    let (across, down) = (taps(w), taps(h));
     let mut rows = vec![0.0; plane.data.len()];
-    for y in 0..h {
-        for x in 0..w {
-            rows[(y * w + x) as usize] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, kv)| kv * plane.data[(y * w) as usize + reflect(x + k as i64 - r, w)])
-                .sum();
-        }
-    }
+    rows.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let source = &plane.data[y * w..(y + 1) * w];
+            for (x, out) in row.iter_mut().enumerate() {
+                let at = &across[x * kernel.len()..(x + 1) * kernel.len()];
+                *out = kernel.iter().zip(at).map(|(kv, &i)| kv * source[i]).sum();
+            }
+        });
     let mut out = vec![0.0; plane.data.len()];
-    for y in 0..h {
-        for x in 0..w {
-            out[(y * w + x) as usize] = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, kv)| kv * rows[reflect(y + k as i64 - r, h) * w as usize + x as usize])
-                .sum();
-        }
-    }
+    out.par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let at = &down[y * kernel.len()..(y + 1) * kernel.len()];
+            for (x, value) in row.iter_mut().enumerate() {
+                *value = kernel
+                    .iter()
+                    .zip(at)
+                    .map(|(kv, &j)| kv * rows[j * w + x])
+                    .sum();
+            }
+        });
     out
 }
 

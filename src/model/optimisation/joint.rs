@@ -95,8 +95,22 @@ pub(crate) fn evaluate(
     point: &Point,
     warm: Option<&RgbField>,
 ) -> Result<Evaluated, SolveError> {
+    evaluate_on(problem, None, point, warm)
+}
+
+/// The forward model at `point`, with the reflectance the LEDs display, or `fixed` (a
+/// screen whose coating has not reached the LEDs' steady state).
+fn evaluate_on(
+    problem: &Problem,
+    fixed: Option<&RgbField>,
+    point: &Point,
+    warm: Option<&RgbField>,
+) -> Result<Evaluated, SolveError> {
     let n = problem.n();
-    let (uv, reflectance) = led_fit::display(problem.material, problem.led_weights, &point.v);
+    let (uv, reflectance) = match fixed {
+        Some(r) => (problem.led_weights.illuminance(&point.v), r.clone()),
+        None => led_fit::display(problem.material, problem.led_weights, &point.v),
+    };
     let emission = RgbField::from_fn(n, |c, x| {
         reflectance[c][x] * irradiance(problem, x, point.q[c][x])
     });
@@ -204,6 +218,7 @@ fn gauss_newton_diagonal(problem: &Problem, point: &Point, at: &Evaluated) -> (R
 fn descend(
     problem: &Problem,
     options: &JointOptions,
+    fixed: Option<&RgbField>,
     point: &Point,
     current: &Evaluated,
 ) -> Result<Option<(Point, Evaluated)>, MethodError> {
@@ -215,7 +230,7 @@ fn descend(
             q: point
                 .q
                 .map(|c, x, q| (q - step * dq[c][x] / hq[c][x]).clamp(0.0, 1.0)),
-            v: if options.optimise_leds {
+            v: if options.optimise_leds && fixed.is_none() {
                 (0..point.v.len())
                     .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
                     .collect()
@@ -223,7 +238,7 @@ fn descend(
                 point.v.clone()
             },
         };
-        let evaluated = evaluate(problem, &trial, Some(&current.radiosity))?;
+        let evaluated = evaluate_on(problem, fixed, &trial, Some(&current.radiosity))?;
         if evaluated.objective < current.objective {
             return Ok(Some((trial, evaluated)));
         }
@@ -255,7 +270,7 @@ pub fn refine(
             return Err(MethodError::Cancelled);
         }
         let iteration_start = Instant::now();
-        let Some((trial, evaluated)) = descend(problem, options, &point, &current)? else {
+        let Some((trial, evaluated)) = descend(problem, options, None, &point, &current)? else {
             break;
         };
         let decrease =
@@ -295,6 +310,59 @@ pub fn refine(
         solver_reports: reports,
         timings_ms: timings,
     })
+}
+
+/// The projector's linear light fraction for a screen whose reflectance is `reflectance`
+/// (whatever the LEDs' drive `leds` would give at steady state): the bound-constrained
+/// least squares of `projection-qp`, by the same projected, scaled steps from `start`.
+pub fn refine_light(
+    problem: &Problem,
+    reflectance: &RgbField,
+    leds: &[f64],
+    start: &RgbField,
+    warm: Option<&RgbField>,
+    options: &JointOptions,
+) -> Result<RefinedLight, MethodError> {
+    options.validate()?;
+    let fixed = Some(reflectance);
+    let mut point = Point {
+        q: start.clone(),
+        v: leds.to_vec(),
+    };
+    let mut current = evaluate_on(problem, fixed, &point, warm)?;
+    for _ in 0..options.max_iterations {
+        let Some((trial, evaluated)) = descend(problem, options, fixed, &point, &current)? else {
+            break;
+        };
+        let decrease =
+            (current.objective - evaluated.objective) / current.objective.max(f64::MIN_POSITIVE);
+        point = trial;
+        current = evaluated;
+        if decrease < options.relative_tolerance {
+            break;
+        }
+    }
+    Ok(RefinedLight {
+        light: point.q,
+        uv: current.uv,
+        emission: current.emission,
+        radiosity: current.radiosity,
+        report: current.report,
+    })
+}
+
+/// What [`refine_light`] found.
+pub struct RefinedLight {
+    /// The linear light fraction per patch and channel.
+    pub light: RgbField,
+    /// The LEDs' UV illuminance per patch.
+    pub uv: Vec<f64>,
+    /// Emission `E = r D(q)`.
+    pub emission: RgbField,
+    /// Radiosity.
+    pub radiosity: RgbField,
+    /// The last forward solve.
+    pub report: SolveReport,
 }
 
 #[cfg(test)]
@@ -433,6 +501,56 @@ mod tests {
                 (numeric - dv[i]).abs() <= 1e-4 * numeric.abs().max(1e-12 * at.objective),
                 "dv[{i}]: {} vs {numeric}",
                 dv[i]
+            );
+        }
+    }
+
+    #[test]
+    fn a_frames_reflectance_gradient_matches_finite_differences() {
+        use crate::optimisation::frame::{
+            FrameCompensation, compensate_frame, reflectance_sensitivity,
+        };
+        let s = setup();
+        let p = problem(&s);
+        let n = s.gain.len();
+        let (leds, uv) = p.leds_off();
+        // A screen part way between r_max and r_min, different on every patch.
+        let r = RgbField::from_fn(n, |c, x| 0.45 + 0.3 * ((x * 13 + c * 5) % 17) as f64 / 17.0);
+        for compensation in [
+            FrameCompensation::Projection,
+            FrameCompensation::LeastSquares(JointOptions {
+                max_iterations: 400,
+                relative_tolerance: 1e-12,
+                optimise_leds: false,
+            }),
+        ] {
+            let mse = |r: &RgbField| {
+                compensate_frame(&p, r, &leds, &uv, &compensation, None)
+                    .unwrap()
+                    .mse
+            };
+            let at = compensate_frame(&p, &r, &leds, &uv, &compensation, None).unwrap();
+            let (gradient, _) = reflectance_sensitivity(&p, &at, &compensation).unwrap();
+            // A block of patches moved together: the sum of their gradients.
+            let block: Vec<usize> = (0..n).filter(|x| x % 7 == 3).collect();
+            let h = 1e-4;
+            let moved = |sign: f64| {
+                let mut r2 = r.clone();
+                for &x in &block {
+                    for c in 0..3 {
+                        r2[c][x] += sign * h;
+                    }
+                }
+                mse(&r2)
+            };
+            let numeric = (moved(1.0) - moved(-1.0)) / (2.0 * h);
+            let analytic: f64 = block
+                .iter()
+                .map(|&x| (0..3).map(|c| gradient[c][x]).sum::<f64>())
+                .sum();
+            assert!(
+                (numeric - analytic).abs() <= 0.05 * numeric.abs().max(1e-3),
+                "{compensation:?}: {analytic} vs {numeric}"
             );
         }
     }

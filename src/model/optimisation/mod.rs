@@ -5,16 +5,19 @@
 //! * [`proposed`]: the paper's iteration over reflectance and projector input;
 //! * [`joint`]: ours, adjoint gradients over projector input and LED values (and, with the
 //!   LEDs frozen, Sheng et al.'s `projection-qp`);
+//! * [`frame`]: a movie frame's projector light for the reflectance the screen has;
 //! * [`led_fit`]: the LED drive values that display a wanted reflectance best;
 //! * [`method`]: a method with its settings, and [`solve`], which runs any of them.
 
 pub mod baseline;
+pub mod frame;
 pub mod joint;
 pub mod led_fit;
 pub mod method;
 pub mod problem;
 pub mod proposed;
 
+pub use frame::{FrameCompensation, compensate_frame, reflectance_sensitivity};
 pub use joint::JointOptions;
 pub use led_fit::LedFitOptions;
 pub use method::{Method, solve};

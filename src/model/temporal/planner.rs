@@ -1,0 +1,562 @@
+//! Which LED drive each frame of a movie gets.
+//!
+//! Every distinct content of the movie has an [`Ideal`]: the steady-state solution a
+//! method finds for it (its reflectance, the LED drive that displays it, and how much a
+//! reflectance error costs on each patch). The screen cannot jump to it: its reflectance
+//! relaxes at the rate `b (1 + s l)`.
+//!
+//! * `greedy` drives the LEDs at the current frame's ideal drive;
+//! * `lookahead` plans the drive over a receding horizon: piecewise constant over control
+//!   intervals, it minimises the summed MSE of the coming frames by projected, diagonally
+//!   scaled gradient steps, the gradient by back-propagation through the closed-form
+//!   kinetics. Then it applies the first interval and plans again. It starts switching
+//!   before a cut, and it may over-drive (full UV darkens faster than the drive that holds
+//!   the target).
+//!
+//! A frame's MSE as a function of the reflectance `r` on the screen is modelled to second
+//! order around its content's ideal `rho`:
+//! `MSE(r) ~ MSE(rho) + g . (r - rho) + 1/2 (r - rho)' diag(h) (r - rho)`, with the exact
+//! gradient `g` of the compensated frame's MSE (by the adjoint,
+//! [`reflectance_sensitivity`](crate::optimisation::reflectance_sensitivity)) and a
+//! Gauss–Newton curvature `h`. The gradient matters: a heuristic's ideal is not the best
+//! reflectance for its content, and the planner may keep the screen where the frames come
+//! out better.
+
+use rayon::prelude::*;
+use std::ops::Range;
+use std::time::Instant;
+
+use crate::devices::{LedWeights, PhcMaterial};
+use crate::field::RgbField;
+
+/// The steady-state solution for one content of the movie.
+#[derive(Clone, Debug)]
+pub struct Ideal {
+    /// The reflectance it wants.
+    pub reflectance: RgbField,
+    /// The LED drive that displays that reflectance at steady state, in [0, 1].
+    pub led_values: Vec<f64>,
+    /// `dMSE/dr` per patch and channel at `reflectance`.
+    pub gradient: RgbField,
+    /// The curvature `d2 MSE / dr2` per patch and channel (Gauss–Newton, non-negative).
+    pub curvature: RgbField,
+}
+
+impl Ideal {
+    /// The change of a frame's MSE when the screen has `r` instead of the ideal's
+    /// reflectance on patch `x`, channel `c`, and its derivative in `r`.
+    fn excess(&self, c: usize, x: usize, r: f64) -> (f64, f64) {
+        let e = r - self.reflectance[c][x];
+        let (g, h) = (self.gradient[c][x], self.curvature[c][x]);
+        (g * e + 0.5 * h * e * e, g + h * e)
+    }
+}
+
+/// A movie's planning problem.
+#[derive(Clone, Copy)]
+pub struct Schedule<'a> {
+    /// The coating.
+    pub material: &'a PhcMaterial,
+    /// The LEDs' influence `w_kx`.
+    pub led_weights: &'a LedWeights,
+    /// Frames per second.
+    pub fps: f64,
+    /// The ideal of every distinct content.
+    pub ideals: &'a [Ideal],
+    /// For every frame of the movie, its content's index into `ideals`.
+    pub content: &'a [usize],
+}
+
+impl Schedule<'_> {
+    fn ideal(&self, frame: usize) -> &Ideal {
+        &self.ideals[self.content[frame]]
+    }
+}
+
+/// Settings of the `lookahead` planner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LookaheadOptions {
+    /// How far ahead it plans, seconds.
+    pub horizon_s: f64,
+    /// How long each planned drive is held (and how often it plans again), seconds; at
+    /// least one frame.
+    pub control_interval_s: f64,
+    /// Gradient steps per plan.
+    pub max_iterations: usize,
+}
+
+impl LookaheadOptions {
+    /// The defaults for `material`: a horizon of two switching times (or `horizon_s`), a
+    /// control interval of an eighth of a switching time.
+    pub fn for_material(material: &PhcMaterial, horizon_s: Option<f64>) -> Self {
+        let switching = switching_time(material);
+        Self {
+            horizon_s: horizon_s.unwrap_or(2.0 * switching),
+            control_interval_s: switching / 8.0,
+            max_iterations: 30,
+        }
+    }
+}
+
+/// The time the coating takes to switch most of the way without UV: three recovery time
+/// constants (95 %), `3 / b` (how a scene's `switching_time_s` sets `b`).
+pub fn switching_time(material: &PhcMaterial) -> f64 {
+    3.0 / material.recovery_rate
+}
+
+/// How the LED drive of each frame is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Planner {
+    /// Each frame's own ideal drive.
+    Greedy,
+    /// A receding horizon over the coming frames.
+    Lookahead(LookaheadOptions),
+}
+
+impl Planner {
+    /// The name used on the command line and in reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Planner::Greedy => "greedy",
+            Planner::Lookahead(_) => "lookahead",
+        }
+    }
+}
+
+/// A planner at work: the drive of each frame in turn, and the plan it keeps between
+/// frames.
+#[derive(Clone, Debug)]
+pub struct PlannerState {
+    planner: Planner,
+    /// The planned drive per control interval, the first beginning at `plan_start`.
+    plan: Vec<Vec<f64>>,
+    plan_start: usize,
+    /// Milliseconds spent planning so far.
+    pub planning_ms: f64,
+    /// Plans made so far.
+    pub plans: usize,
+}
+
+impl PlannerState {
+    /// A planner with no plan yet.
+    pub fn new(planner: Planner) -> Self {
+        Self {
+            planner,
+            plan: Vec::new(),
+            plan_start: 0,
+            planning_ms: 0.0,
+            plans: 0,
+        }
+    }
+
+    /// The plan kept between frames (drive per interval) and the frame it starts at: what
+    /// a saved state must carry for a resumed run to repeat the same frames.
+    pub fn plan(&self) -> (&[Vec<f64>], usize) {
+        (&self.plan, self.plan_start)
+    }
+
+    /// Restores a plan saved by [`plan`](Self::plan).
+    pub fn restore(&mut self, plan: Vec<Vec<f64>>, plan_start: usize) {
+        self.plan = plan;
+        self.plan_start = plan_start;
+    }
+
+    /// The LED drive for `frame`, given the reflectance on the screen before it.
+    pub fn drive(&mut self, schedule: &Schedule, frame: usize, reflectance: &RgbField) -> Vec<f64> {
+        let Planner::Lookahead(options) = self.planner else {
+            return schedule.ideal(frame).led_values.clone();
+        };
+        let interval = interval_frames(&options, schedule.fps);
+        let current =
+            !self.plan.is_empty() && (self.plan_start..self.plan_start + interval).contains(&frame);
+        if !current {
+            let started = Instant::now();
+            let initial = self.initial_plan(schedule, &options, frame, interval);
+            self.plan = optimise(schedule, &options, frame, interval, reflectance, initial);
+            self.plan_start = frame;
+            self.planning_ms += started.elapsed().as_secs_f64() * 1e3;
+            self.plans += 1;
+        }
+        self.plan[0].clone()
+    }
+
+    /// The starting guess of a plan from `frame`: the previous plan moved on where it
+    /// reaches, each interval's ideal drive beyond it.
+    fn initial_plan(
+        &self,
+        schedule: &Schedule,
+        options: &LookaheadOptions,
+        frame: usize,
+        interval: usize,
+    ) -> Vec<Vec<f64>> {
+        let intervals = horizon_intervals(options, schedule, frame, interval);
+        let elapsed = (frame.saturating_sub(self.plan_start) / interval.max(1)).max(1);
+        intervals
+            .iter()
+            .enumerate()
+            .map(|(j, frames)| {
+                let previous = (!self.plan.is_empty() && frame > self.plan_start)
+                    .then(|| self.plan.get(j + elapsed))
+                    .flatten();
+                previous.cloned().unwrap_or_else(|| {
+                    let middle = (frames.start + frames.end) / 2;
+                    schedule.ideal(middle).led_values.clone()
+                })
+            })
+            .collect()
+    }
+}
+
+/// Frames per control interval (at least one).
+fn interval_frames(options: &LookaheadOptions, fps: f64) -> usize {
+    ((options.control_interval_s * fps).round() as usize).max(1)
+}
+
+/// The control intervals of a plan from `frame`: consecutive frame ranges of `interval`
+/// frames covering the horizon (at least one interval), cut at the movie's end.
+fn horizon_intervals(
+    options: &LookaheadOptions,
+    schedule: &Schedule,
+    frame: usize,
+    interval: usize,
+) -> Vec<Range<usize>> {
+    let frames = schedule.content.len();
+    let horizon = ((options.horizon_s * schedule.fps).ceil() as usize).max(1);
+    let end = (frame + horizon.max(interval)).min(frames);
+    (frame..end)
+        .step_by(interval)
+        .map(|start| start..(start + interval).min(end))
+        .collect()
+}
+
+/// The frames of an interval at which the cost is evaluated, with the number of frames
+/// each stands for: every frame of a short interval, eight block middles of a long one.
+fn samples(frames: &Range<usize>) -> Vec<(usize, f64)> {
+    const MOST: usize = 8;
+    let n = frames.len();
+    if n <= MOST {
+        return frames.clone().map(|k| (k, 1.0)).collect();
+    }
+    (0..MOST)
+        .map(|i| {
+            let (a, b) = (i * n / MOST, (i + 1) * n / MOST);
+            (frames.start + (a + b) / 2, (b - a) as f64)
+        })
+        .collect()
+}
+
+/// The planned cost with its gradient and Gauss–Newton diagonal per interval.
+struct Evaluated {
+    cost: f64,
+    gradient: Vec<Vec<f64>>,
+    diagonal: Vec<Vec<f64>>,
+}
+
+/// One patch's share of the cost, and per interval its derivative with respect to the
+/// patch's UV and the Gauss–Newton term.
+type PatchTerms = (f64, Vec<f64>, Vec<f64>);
+
+/// The cost of holding `plan[j]` over `intervals[j]` from reflectance `start`; with
+/// `derivatives`, also its gradient. Patches evolve independently given their UV, so the
+/// forward pass and the back-propagation run patch by patch, in parallel.
+fn evaluate(
+    schedule: &Schedule,
+    intervals: &[Range<usize>],
+    start: &RgbField,
+    plan: &[Vec<f64>],
+    derivatives: bool,
+) -> Evaluated {
+    let material = schedule.material;
+    let (b, s) = (material.recovery_rate, material.sensitivity);
+    let dt = 1.0 / schedule.fps;
+    let uvs: Vec<Vec<f64>> = plan
+        .par_iter()
+        .map(|drive| schedule.led_weights.illuminance(drive))
+        .collect();
+    let sampled: Vec<Vec<(usize, f64, f64)>> = intervals
+        .iter()
+        .map(|frames| {
+            samples(frames)
+                .into_iter()
+                .map(|(k, weight)| (k, weight, (k - frames.start + 1) as f64 * dt))
+                .collect()
+        })
+        .collect();
+    let m = intervals.len();
+    let per_patch: Vec<PatchTerms> = (0..start.len())
+        .into_par_iter()
+        .map(|x| {
+            let mut cost = 0.0;
+            let mut dl = vec![0.0; if derivatives { m } else { 0 }];
+            let mut gauss_newton = dl.clone();
+            for c in 0..3 {
+                let mut starts = Vec::with_capacity(m);
+                let mut r = start[c][x];
+                for (j, frames) in intervals.iter().enumerate() {
+                    let l = uvs[j][x];
+                    for &(k, weight, t) in &sampled[j] {
+                        let rt = material.evolve(c, r, l, t);
+                        cost += weight * schedule.ideal(k).excess(c, x, rt).0;
+                    }
+                    starts.push(r);
+                    r = material.evolve(c, r, l, frames.len() as f64 * dt);
+                }
+                if !derivatives {
+                    continue;
+                }
+                // d r(t) / d r0 = e, d r(t) / d l = f'(l) (1 - e) - (r0 - f) t b s e,
+                // e = exp(-b (1 + s l) t); `adjoint` is dcost / d r at an interval's end.
+                let mut adjoint = 0.0;
+                for j in (0..m).rev() {
+                    let (l, r0) = (uvs[j][x], starts[j]);
+                    let f = material.reflectance(c, l);
+                    let slope = material.slope(c, l);
+                    let step = |t: f64| {
+                        let e = (-b * (1.0 + s * l) * t).exp();
+                        (
+                            f + (r0 - f) * e,
+                            e,
+                            slope * (1.0 - e) - (r0 - f) * t * b * s * e,
+                        )
+                    };
+                    let (_, e, by_l) = step(intervals[j].len() as f64 * dt);
+                    dl[j] += adjoint * by_l;
+                    let mut before = adjoint * e;
+                    for &(k, weight, t) in &sampled[j] {
+                        let (rt, e, by_l) = step(t);
+                        let ideal = schedule.ideal(k);
+                        let g = weight * ideal.excess(c, x, rt).1;
+                        before += g * e;
+                        dl[j] += g * by_l;
+                        gauss_newton[j] += weight * ideal.curvature[c][x] * by_l * by_l;
+                    }
+                    adjoint = before;
+                }
+            }
+            (cost, dl, gauss_newton)
+        })
+        .collect();
+    let cost = per_patch.iter().map(|p| p.0).sum();
+    if !derivatives {
+        return Evaluated {
+            cost,
+            gradient: Vec::new(),
+            diagonal: Vec::new(),
+        };
+    }
+    let column = |j: usize, which: fn(&PatchTerms) -> &Vec<f64>| -> Vec<f64> {
+        per_patch.iter().map(|p| which(p)[j]).collect()
+    };
+    let gradient = (0..m)
+        .map(|j| schedule.led_weights.weighted_sums(&column(j, |p| &p.1)))
+        .collect();
+    let diagonal = (0..m)
+        .map(|j| {
+            schedule
+                .led_weights
+                .squared_weighted_sums(&column(j, |p| &p.2))
+                .into_iter()
+                .map(|h| h + 1e-30)
+                .collect()
+        })
+        .collect();
+    Evaluated {
+        cost,
+        gradient,
+        diagonal,
+    }
+}
+
+/// The plan from `frame` that lowers the cost most, by projected, diagonally scaled
+/// gradient steps with backtracking from `initial`.
+fn optimise(
+    schedule: &Schedule,
+    options: &LookaheadOptions,
+    frame: usize,
+    interval: usize,
+    reflectance: &RgbField,
+    initial: Vec<Vec<f64>>,
+) -> Vec<Vec<f64>> {
+    let intervals = horizon_intervals(options, schedule, frame, interval);
+    let mut plan = initial;
+    if schedule.led_weights.leds() == 0 {
+        return plan;
+    }
+    let mut current = evaluate(schedule, &intervals, reflectance, &plan, true);
+    for _ in 0..options.max_iterations {
+        let mut step = 1.0;
+        let mut accepted = None;
+        for _ in 0..12 {
+            let trial: Vec<Vec<f64>> = plan
+                .iter()
+                .zip(current.gradient.iter().zip(&current.diagonal))
+                .map(|(drive, (g, h))| {
+                    drive
+                        .iter()
+                        .zip(g.iter().zip(h))
+                        .map(|(v, (g, h))| (v - step * g / h).clamp(0.0, 1.0))
+                        .collect()
+                })
+                .collect();
+            let cost = evaluate(schedule, &intervals, reflectance, &trial, false).cost;
+            if cost < current.cost {
+                accepted = Some((trial, cost));
+                break;
+            }
+            step *= 0.5;
+        }
+        let Some((trial, cost)) = accepted else {
+            break;
+        };
+        let decrease = (current.cost - cost) / current.cost.abs().max(1e-12);
+        plan = trial;
+        current = evaluate(schedule, &intervals, reflectance, &plan, true);
+        if decrease < 1e-4 {
+            break;
+        }
+    }
+    plan
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::temporal::evolve_patches;
+
+    /// Two patches, one LED each; content A wants patch 0 dark, content B patch 1.
+    fn setup() -> (PhcMaterial, LedWeights, Vec<Ideal>) {
+        let material = PhcMaterial {
+            r_max: [0.8; 3],
+            r_min: [0.4; 3],
+            sensitivity: 4.0,
+            recovery_rate: 3.0 / 4.0,
+        };
+        let weights = LedWeights::new(2, 2, vec![1.0, 0.0, 0.0, 1.0]);
+        let ideal = |dark: usize| {
+            let drive: Vec<f64> = (0..2).map(|k| if k == dark { 0.5 } else { 0.0 }).collect();
+            let l = weights.illuminance(&drive);
+            let reflectance = RgbField::from_fn(2, |c, x| material.reflectance(c, l[x]));
+            Ideal {
+                reflectance,
+                led_values: drive,
+                gradient: RgbField::zeros(2),
+                curvature: RgbField::filled(2, [2.0; 3]),
+            }
+        };
+        let ideals = vec![ideal(0), ideal(1)];
+        (material, weights, ideals)
+    }
+
+    /// The summed weighted reflectance error of a run under `planner`.
+    fn run(planner: Planner, schedule: &Schedule) -> f64 {
+        let mut state = PlannerState::new(planner);
+        let mut r = RgbField::filled(2, schedule.material.r_max);
+        let mut cost = 0.0;
+        for k in 0..schedule.content.len() {
+            let drive = state.drive(schedule, k, &r);
+            let l = schedule.led_weights.illuminance(&drive);
+            evolve_patches(schedule.material, &mut r, &l, 1.0 / schedule.fps);
+            let ideal = schedule.ideal(k);
+            for c in 0..3 {
+                for x in 0..2 {
+                    cost += (r[c][x] - ideal.reflectance[c][x]).powi(2);
+                }
+            }
+        }
+        cost
+    }
+
+    #[test]
+    fn lookahead_switches_before_the_cut_and_costs_less_than_greedy() {
+        let (material, weights, ideals) = setup();
+        // A for two switching times (8 s), then B for two, at 10 fps.
+        let content: Vec<usize> = (0..160).map(|k| usize::from(k >= 80)).collect();
+        let schedule = Schedule {
+            material: &material,
+            led_weights: &weights,
+            fps: 10.0,
+            ideals: &ideals,
+            content: &content,
+        };
+        let greedy = run(Planner::Greedy, &schedule);
+        let lookahead = run(
+            Planner::Lookahead(LookaheadOptions::for_material(&material, None)),
+            &schedule,
+        );
+        assert!(
+            lookahead < 0.9 * greedy,
+            "lookahead {lookahead} greedy {greedy}"
+        );
+        // Before the cut it already drives patch 1's LED (greedy leaves it off till then).
+        let mut state = PlannerState::new(Planner::Lookahead(LookaheadOptions::for_material(
+            &material, None,
+        )));
+        let mut r = RgbField::filled(2, material.r_max);
+        let mut early = 0.0f64;
+        for k in 0..80 {
+            let drive = state.drive(&schedule, k, &r);
+            if k >= 70 {
+                early = early.max(drive[1]);
+            }
+            let l = weights.illuminance(&drive);
+            evolve_patches(&material, &mut r, &l, 0.1);
+        }
+        assert!(early > 0.05, "drive of LED 1 before the cut: {early}");
+    }
+
+    #[test]
+    fn the_gradient_matches_finite_differences() {
+        let (material, weights, ideals) = setup();
+        let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
+        let schedule = Schedule {
+            material: &material,
+            led_weights: &weights,
+            fps: 10.0,
+            ideals: &ideals,
+            content: &content,
+        };
+        let options = LookaheadOptions::for_material(&material, Some(4.0));
+        let intervals = horizon_intervals(&options, &schedule, 0, 5);
+        assert_eq!(intervals.len(), 8);
+        let start = RgbField::from_fn(2, |c, x| 0.5 + 0.05 * (c + x) as f64);
+        let plan: Vec<Vec<f64>> = (0..intervals.len())
+            .map(|j| vec![0.1 + 0.1 * j as f64, 0.7 - 0.05 * j as f64])
+            .collect();
+        let at = evaluate(&schedule, &intervals, &start, &plan, true);
+        let h = 1e-6;
+        for j in [0, 3, 7] {
+            for k in 0..2 {
+                let mut plus = plan.clone();
+                plus[j][k] += h;
+                let mut minus = plan.clone();
+                minus[j][k] -= h;
+                let numeric = (evaluate(&schedule, &intervals, &start, &plus, false).cost
+                    - evaluate(&schedule, &intervals, &start, &minus, false).cost)
+                    / (2.0 * h);
+                let analytic = at.gradient[j][k];
+                assert!(
+                    (numeric - analytic).abs() <= 1e-6 * numeric.abs().max(1e-3),
+                    "interval {j} LED {k}: {analytic} vs {numeric}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn greedy_is_the_ideal_drive_of_each_frame() {
+        let (material, weights, ideals) = setup();
+        let content = vec![0, 0, 1, 0];
+        let schedule = Schedule {
+            material: &material,
+            led_weights: &weights,
+            fps: 30.0,
+            ideals: &ideals,
+            content: &content,
+        };
+        let mut state = PlannerState::new(Planner::Greedy);
+        let r = RgbField::filled(2, material.r_max);
+        for (k, &c) in content.iter().enumerate() {
+            assert_eq!(state.drive(&schedule, k, &r), ideals[c].led_values);
+        }
+    }
+}

@@ -1,0 +1,442 @@
+//! `interreflect movie`: moving content on a coating that needs seconds to minutes to
+//! switch.
+//!
+//! The pipeline, frame by frame:
+//!
+//! 1. [`frames`]: the frames are read and resampled to the viewer; identical frames share
+//!    one content;
+//! 2. every content's target is mapped onto the patches and solved once at steady state
+//!    (`proposed`, or `joint` with `--method joint`): its [`Ideal`] reflectance and LED
+//!    drive, and the two references of `mse_over_time.png` (projection only at `r_max`; an
+//!    instant-switching screen that has the ideal reflectance at every frame);
+//! 3. the planner chooses the frame's LED drive ([`PlannerState::drive`]); the reflectance
+//!    of every patch, and of the coating between patch centres, evolves by the exact
+//!    kinetics over the frame;
+//! 4. the projector is compensated for that reflectance ([`compensate_frame`]), the
+//!    projector images are composed at their resolution and what they deliver is rendered
+//!    ([`crate::model::delivery`]);
+//! 5. [`outputs`] writes the frames, the LED schedule, the reflectance per frame, the plot,
+//!    a preview and the report; [`ScreenState`] saves where a piece of a long movie ended.
+
+pub mod frames;
+pub mod outputs;
+pub mod state;
+
+use anyhow::{Result, bail};
+use std::ops::Range;
+use std::time::Instant;
+
+use crate::model::RgbField;
+use crate::model::delivery::{self, DeliveredLight, DeliveryInputs, ProjectorImage};
+use crate::model::devices::CoatingField;
+use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
+use crate::model::optimisation::{
+    self, FrameCompensation, JointOptions, Method, MethodKind, Problem, compensate_frame,
+    reflectance_sensitivity,
+};
+use crate::model::progress::Progress;
+use crate::model::temporal::{self, Ideal, Planner, PlannerState, Schedule};
+use crate::simulate::Simulator;
+use crate::simulate::target::{TargetSampling, target_radiosity};
+
+pub use frames::{Frames, read_frames};
+pub use state::ScreenState;
+
+/// How each frame is compensated, and which steady-state method gives the ideals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MovieMethod {
+    /// Reverse radiosity for the screen's reflectance, clipped; ideals from `proposed`.
+    Projection,
+    /// Bound-constrained least squares for the screen's reflectance; ideals from
+    /// `proposed`.
+    ProjectionQp,
+    /// Bound-constrained least squares for the screen's reflectance; ideals from `joint`.
+    Joint,
+}
+
+impl MovieMethod {
+    /// The steady-state method each content's ideal comes from.
+    pub fn ideal_method(self) -> Method {
+        Method::defaults(match self {
+            MovieMethod::Joint => MethodKind::Joint,
+            _ => MethodKind::Proposed,
+        })
+    }
+
+    /// How a frame's projector light is found.
+    pub fn compensation(self) -> FrameCompensation {
+        match self {
+            MovieMethod::Projection => FrameCompensation::Projection,
+            _ => FrameCompensation::LeastSquares(JointOptions::projection_qp()),
+        }
+    }
+
+    /// The name on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            MovieMethod::Projection => "projection",
+            MovieMethod::ProjectionQp => "projection-qp",
+            MovieMethod::Joint => "joint",
+        }
+    }
+}
+
+/// The screen before the first frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Start {
+    /// Unexposed: `r_max` everywhere.
+    Fresh,
+    /// Already at the steady state of the first frame's drive.
+    Steady,
+}
+
+/// Everything a movie run is told.
+#[derive(Clone, Debug)]
+pub struct MovieOptions {
+    /// Frames per second.
+    pub fps: f64,
+    /// The screen before the first frame (of the warm-up, when there is one).
+    pub start: Start,
+    /// How the LED drive is chosen.
+    pub planner: Planner,
+    /// How each frame is compensated.
+    pub method: MovieMethod,
+    /// The frames rendered (all when `None`).
+    pub range: Option<Range<usize>>,
+    /// Seconds simulated before the range without writing them.
+    pub warmup_s: f64,
+    /// Write the perceived and projector frames and the preview.
+    pub images: bool,
+}
+
+/// One rendered frame's figures.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FrameRecord {
+    /// Frame index in the whole movie.
+    pub frame: usize,
+    /// When it starts, seconds.
+    pub time_s: f64,
+    /// Per-patch MSE (0–255) of the frame on the screen as it is.
+    pub mse: f64,
+    /// SSIM of that radiosity against the target, through the patches (the paper's).
+    pub ssim: f64,
+    /// The same frame with projection only (`r_max`, no UV).
+    pub projection_mse: f64,
+    /// The same frame on an instant-switching screen at the frame's ideal reflectance.
+    pub instant_mse: f64,
+    /// Per-patch MSE of what the projector images deliver (when images are written).
+    pub delivered_mse: Option<f64>,
+    /// The mean coating reflectance over patches and channels.
+    pub mean_reflectance: f64,
+    /// Milliseconds: the kinetics and the compensation for the reflectance (including the
+    /// forward solve that measures it).
+    pub compensation_ms: f64,
+    /// Milliseconds composing the projector images and rendering what they deliver.
+    pub delivery_ms: Option<f64>,
+}
+
+/// A row of the LED schedule: LED `index` set to `value` at `time_s`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LedChange {
+    /// Seconds.
+    pub time_s: f64,
+    /// The LED, in the scene's order over all arrays.
+    pub index: usize,
+    /// Drive value in [0, 1].
+    pub value: f64,
+}
+
+/// What a frame shows, handed to the writer as it is made.
+pub struct RenderedFrame<'a> {
+    /// Frame index.
+    pub frame: usize,
+    /// The perceived image (0–255, viewer resolution).
+    pub perceived: &'a [[f64; 3]],
+    /// The projector images, in scene order.
+    pub projectors: &'a [ProjectorImage],
+}
+
+/// A finished movie (or piece of one).
+pub struct Movie {
+    /// The rendered frames' figures.
+    pub records: Vec<FrameRecord>,
+    /// The reflectance after every rendered frame's evolution, per patch and channel.
+    pub reflectance: Vec<RgbField>,
+    /// The LED schedule over the rendered frames (every LED at the first, then changes).
+    pub schedule: Vec<LedChange>,
+    /// The frames rendered.
+    pub range: Range<usize>,
+    /// Frames simulated before the range (the warm-up).
+    pub warmup_frames: usize,
+    /// Milliseconds solving every content's ideal and references.
+    pub ideals_ms: f64,
+    /// Milliseconds the planner took, and the plans it made.
+    pub planning_ms: f64,
+    /// Plans the lookahead made.
+    pub plans: usize,
+    /// The screen after the last frame.
+    pub state: ScreenState,
+}
+
+/// What each distinct content needs: its target on the patches, its ideal, and the
+/// per-frame references.
+struct Content {
+    target: RgbField,
+    ideal: Ideal,
+    projection_mse: f64,
+    instant_mse: f64,
+}
+
+/// Runs a movie on `simulator`'s scene. `resume` continues from a saved state; `emit`
+/// receives every rendered frame's images (when `options.images`).
+pub fn run(
+    simulator: &Simulator,
+    frames: &Frames,
+    options: &MovieOptions,
+    resume: Option<ScreenState>,
+    progress: &dyn Fn(usize, usize),
+    emit: &mut dyn FnMut(RenderedFrame) -> Result<()>,
+) -> Result<Movie> {
+    let installation = &simulator.transport.installation;
+    let material = &installation.material;
+    let led_weights = &simulator.transport.led_weights;
+    let total = frames.content.len();
+    let range = options.range.clone().unwrap_or(0..total);
+    if range.start >= range.end || range.end > total {
+        bail!(
+            "--frames-range {}..{} is outside the movie's {total} frames (0..{total})",
+            range.start,
+            range.end
+        );
+    }
+    let started = Instant::now();
+    let contents = solve_contents(simulator, frames, options.method)?;
+    let ideals_ms = started.elapsed().as_secs_f64() * 1e3;
+    let ideals: Vec<Ideal> = contents.iter().map(|c| c.ideal.clone()).collect();
+    let schedule = Schedule {
+        material,
+        led_weights,
+        fps: options.fps,
+        ideals: &ideals,
+        content: &frames.content,
+    };
+    let dt = 1.0 / options.fps;
+    let mut planner = PlannerState::new(options.planner);
+    let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
+    let first = match &resume {
+        Some(state) => state.next_frame,
+        None => range.start - warmup_frames,
+    };
+    let first_drive = &ideals[frames.content[first]].led_values;
+    let mut drive = first_drive.clone();
+    let mut uv_field = simulator.uv_field(&drive);
+    let (mut reflectance, mut coating, mut warm) = match resume {
+        Some(state) => {
+            state.check(simulator, options.fps, range.start)?;
+            planner.restore(state.plan.clone(), state.plan_start);
+            drive = state.drive.clone();
+            uv_field = simulator.uv_field(&drive);
+            let coating = state.coating(material, &uv_field)?;
+            (state.reflectance(), coating, state.warm_radiosity())
+        }
+        None => match options.start {
+            Start::Fresh => (
+                RgbField::filled(installation.patches.len(), material.r_max),
+                CoatingField::unexposed(material, &uv_field),
+                None,
+            ),
+            Start::Steady => (
+                ideals[frames.content[first]].reflectance.clone(),
+                CoatingField::steady(material, &uv_field),
+                None,
+            ),
+        },
+    };
+    let mut movie = Movie {
+        records: Vec::new(),
+        reflectance: Vec::new(),
+        schedule: Vec::new(),
+        range: range.clone(),
+        warmup_frames: range.start - first,
+        ideals_ms,
+        planning_ms: 0.0,
+        plans: 0,
+        state: ScreenState::default(),
+    };
+    let scale = 255.0 / simulator.white;
+    let (w, h) = simulator.viewer().resolution;
+    let mut previous: Option<Vec<f64>> = None;
+    for k in first..range.end {
+        let frame_started = Instant::now();
+        let next = planner.drive(&schedule, k, &reflectance);
+        if next != drive {
+            drive = next;
+            uv_field = simulator.uv_field(&drive);
+        }
+        let uv = led_weights.illuminance(&drive);
+        temporal::evolve_patches(material, &mut reflectance, &uv, dt);
+        coating.evolve(material, &uv_field, dt);
+        if k < range.start {
+            continue;
+        }
+        let time_s = k as f64 * dt;
+        for (index, &value) in drive.iter().enumerate() {
+            if previous.as_ref().is_none_or(|p| p[index] != value) {
+                movie.schedule.push(LedChange {
+                    time_s,
+                    index,
+                    value,
+                });
+            }
+        }
+        previous = Some(drive.clone());
+        let content = &contents[frames.content[k]];
+        let problem = problem(simulator, &content.target);
+        let solution = compensate_frame(
+            &problem,
+            &reflectance,
+            &drive,
+            &uv,
+            &options.method.compensation(),
+            warm.as_ref(),
+        )?;
+        let compensation_ms = frame_started.elapsed().as_secs_f64() * 1e3;
+        let ssim = ssim_rgb(
+            &simulator.render_viewer(&solution.radiosity.scaled(scale)),
+            &simulator.render_viewer(&content.target.scaled(scale)),
+            w as usize,
+            h as usize,
+        );
+        let mut record = FrameRecord {
+            frame: k,
+            time_s,
+            mse: solution.mse,
+            ssim,
+            projection_mse: content.projection_mse,
+            instant_mse: content.instant_mse,
+            delivered_mse: None,
+            mean_reflectance: reflectance.values().sum::<f64>() / (3 * reflectance.len()) as f64,
+            compensation_ms,
+            delivery_ms: None,
+        };
+        if options.images {
+            let delivery_started = Instant::now();
+            let image = &frames.contents[frames.content[k]];
+            let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
+            let shares = simulator.transport.blend.shares(&solution.light);
+            let inputs = DeliveryInputs {
+                scene: simulator.light_scene(&uv_field, &coating),
+                solver: installation.solver,
+                shares: &shares,
+                target: &content.target,
+                viewer: simulator.viewer(),
+                image: &sharp,
+            };
+            let delivered = delivery::deliver(
+                &inputs,
+                &solution.reflectance,
+                &solution.emission,
+                &solution.radiosity,
+            )?;
+            let light = DeliveredLight::new(inputs.scene, &delivered);
+            let perceived: Vec<[f64; 3]> = light
+                .render(&simulator.viewer_hits)
+                .into_iter()
+                .map(|p| p.map_or([0.0; 3], |l| l.radiosity.map(|v| v * scale)))
+                .collect();
+            record.delivered_mse = Some(patch_mse(
+                &delivered.radiosity,
+                &content.target,
+                simulator.white,
+            ));
+            record.delivery_ms = Some(delivery_started.elapsed().as_secs_f64() * 1e3);
+            emit(RenderedFrame {
+                frame: k,
+                perceived: &perceived,
+                projectors: &delivered.images,
+            })?;
+        }
+        movie.reflectance.push(reflectance.clone());
+        movie.records.push(record);
+        warm = Some(solution.radiosity);
+        progress(k + 1 - range.start, range.len());
+    }
+    movie.planning_ms = planner.planning_ms;
+    movie.plans = planner.plans;
+    movie.state = ScreenState::new(
+        simulator,
+        options.fps,
+        range.end,
+        &reflectance,
+        &coating,
+        &drive,
+        planner.plan(),
+        warm.as_ref(),
+    );
+    Ok(movie)
+}
+
+/// The problem of one frame's target.
+fn problem<'a>(simulator: &'a Simulator, target: &'a RgbField) -> Problem<'a> {
+    let installation = &simulator.transport.installation;
+    Problem {
+        transport: simulator.transport.form_factors.as_ref(),
+        blend: &simulator.transport.blend,
+        material: &installation.material,
+        led_weights: &simulator.transport.led_weights,
+        target,
+        white: simulator.white,
+        solver: installation.solver,
+    }
+}
+
+/// Every content's target, ideal and references.
+fn solve_contents(
+    simulator: &Simulator,
+    frames: &Frames,
+    method: MovieMethod,
+) -> Result<Vec<Content>> {
+    let installation = &simulator.transport.installation;
+    frames
+        .contents
+        .iter()
+        .map(|image| {
+            let target = target_radiosity(
+                &installation.patches,
+                simulator.viewer(),
+                &simulator.viewer_hits,
+                image,
+                simulator.white,
+                TargetSampling::Area,
+            );
+            let problem = problem(simulator, &target);
+            let none = Progress::new();
+            let ideal = optimisation::solve(&problem, &method.ideal_method(), &none)?;
+            let projection =
+                optimisation::solve(&problem, &Method::defaults(MethodKind::Projection), &none)?;
+            let instant = compensate_frame(
+                &problem,
+                &ideal.reflectance,
+                &ideal.led_values,
+                &ideal.uv,
+                &method.compensation(),
+                None,
+            )?;
+            let (gradient, curvature) =
+                reflectance_sensitivity(&problem, &instant, &method.compensation())?;
+            Ok(Content {
+                ideal: Ideal {
+                    reflectance: ideal.reflectance,
+                    led_values: ideal.led_values,
+                    gradient,
+                    curvature,
+                },
+                projection_mse: projection.mse,
+                instant_mse: instant.mse,
+                target,
+            })
+        })
+        .collect()
+}

@@ -1,0 +1,350 @@
+//! A movie's files: `perceived/NNNNN.png` and `projector[_NAME]/NNNNN.png` per frame (the
+//! images to play), `leds.csv` (the LED schedule), `reflectance.npy` (F x N x 3),
+//! `mse_over_time.png`, `preview.gif` and `report.json`.
+
+use anyhow::{Result, anyhow};
+use image::imageops::FilterType;
+use plotters::prelude::*;
+use serde::Serialize;
+use std::io::Write;
+use std::ops::Range;
+use std::path::Path;
+
+use super::{FrameRecord, Movie, MovieOptions, RenderedFrame};
+use crate::export::write_npy_f32_shaped;
+use crate::output::OutputDir;
+use crate::scene::Installation;
+use crate::simulate::Simulator;
+use crate::simulate::images::to_rgb_image;
+use crate::simulate::outputs::save_projector_image;
+
+/// The preview's largest width in pixels and frame count.
+const PREVIEW_WIDTH: u32 = 240;
+const PREVIEW_FRAMES: usize = 120;
+
+/// The folder of a projector's frames: `projector` with one projector, else
+/// `projector_NAME`.
+fn projector_folder(installation: &Installation, p: usize) -> String {
+    if installation.projectors.len() == 1 {
+        "projector".into()
+    } else {
+        format!("projector_{}", installation.projectors[p].name)
+    }
+}
+
+fn frame_file(folder: &str, frame: usize) -> String {
+    format!("{folder}/{frame:05}.png")
+}
+
+/// Every file a movie over `range` writes (the report last: it marks a complete run).
+pub fn planned_files(
+    installation: &Installation,
+    range: &Range<usize>,
+    images: bool,
+) -> Vec<String> {
+    let mut files = Vec::new();
+    if images {
+        for k in range.clone() {
+            files.push(frame_file("perceived", k));
+            for p in 0..installation.projectors.len() {
+                files.push(frame_file(&projector_folder(installation, p), k));
+            }
+        }
+        files.push("preview.gif".into());
+    }
+    for name in [
+        "leds.csv",
+        "reflectance.npy",
+        "mse_over_time.png",
+        "report.json",
+    ] {
+        files.push(name.into());
+    }
+    files
+}
+
+/// Writes frames as the run makes them, keeping a small copy of each for the preview.
+pub struct FrameWriter<'a> {
+    out: &'a OutputDir,
+    installation: &'a Installation,
+    every: usize,
+    written: usize,
+    preview: Vec<image::RgbImage>,
+}
+
+impl<'a> FrameWriter<'a> {
+    /// A writer into `out` for a movie of `frames` frames.
+    pub fn new(out: &'a OutputDir, installation: &'a Installation, frames: usize) -> Self {
+        Self {
+            out,
+            installation,
+            every: frames.div_ceil(PREVIEW_FRAMES).max(1),
+            written: 0,
+            preview: Vec::new(),
+        }
+    }
+
+    /// Writes one frame's perceived and projector images.
+    pub fn write(&mut self, frame: RenderedFrame) -> Result<()> {
+        let (w, h) = self.installation.viewer.resolution;
+        let perceived = to_rgb_image(frame.perceived, w, h);
+        self.out
+            .write(&frame_file("perceived", frame.frame), |path| {
+                Ok(perceived.save(path)?)
+            })?;
+        for (p, image) in frame.projectors.iter().enumerate() {
+            let name = frame_file(&projector_folder(self.installation, p), frame.frame);
+            self.out
+                .write(&name, |path| save_projector_image(path, image))?;
+        }
+        let keep = self.written.is_multiple_of(self.every);
+        self.written += 1;
+        if keep {
+            let width = PREVIEW_WIDTH.min(w);
+            let height = (u64::from(h) * u64::from(width) / u64::from(w).max(1)).max(1) as u32;
+            self.preview.push(image::imageops::resize(
+                &perceived,
+                width,
+                height,
+                FilterType::Triangle,
+            ));
+        }
+        Ok(())
+    }
+
+    /// Writes `preview.gif` from the frames kept (looping, at the movie's pace).
+    pub fn finish(self, fps: f64) -> Result<()> {
+        let delay_ms = (1e3 * self.every as f64 / fps)
+            .round()
+            .clamp(20.0, 65_535.0) as u32;
+        let preview = self.preview;
+        self.out.write("preview.gif", |path| {
+            let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+            let mut encoder = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
+            encoder.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+            for frame in preview {
+                let rgba = image::DynamicImage::ImageRgb8(frame).to_rgba8();
+                encoder.encode_frame(image::Frame::from_parts(
+                    rgba,
+                    0,
+                    0,
+                    image::Delay::from_numer_denom_ms(delay_ms, 1),
+                ))?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// The report.
+#[derive(Serialize)]
+struct Report<'a> {
+    scene: &'a str,
+    frames_source: &'a str,
+    fps: f64,
+    planner: &'static str,
+    horizon_s: Option<f64>,
+    control_interval_s: Option<f64>,
+    method: &'static str,
+    ideal_method: &'static str,
+    start: &'static str,
+    frames_range: [usize; 2],
+    warmup_frames: usize,
+    resumed: bool,
+    /// The coating's kinetics per channel: `dr/dt = -a l (r - r_min) + b (r_max - r)`,
+    /// `a = sensitivity b`, `b = recovery_rate`.
+    material: Material,
+    mean_mse: f64,
+    mean_ssim: f64,
+    mean_projection_mse: f64,
+    mean_instant_mse: f64,
+    mean_delivered_mse: Option<f64>,
+    frames: &'a [FrameRecord],
+    timings_ms: Timings,
+}
+
+#[derive(Serialize)]
+struct Material {
+    r_max: [f64; 3],
+    r_min: [f64; 3],
+    sensitivity: [f64; 3],
+    recovery_rate: [f64; 3],
+    switching_time_s: f64,
+}
+
+#[derive(Serialize)]
+struct Timings {
+    total: f64,
+    ideals: f64,
+    planning: f64,
+    plans: usize,
+    compensation_median_per_frame: f64,
+    delivery_median_per_frame: Option<f64>,
+}
+
+/// Writes the schedule, the reflectance, the plot and the report of `movie`.
+pub fn write_movie(
+    simulator: &Simulator,
+    movie: &Movie,
+    options: &MovieOptions,
+    (source, resumed, total_ms): (&str, bool, f64),
+    out: &OutputDir,
+) -> Result<()> {
+    let installation = &simulator.transport.installation;
+    out.write("leds.csv", |path| {
+        let leds: Vec<_> = installation.leds().collect();
+        let mut csv = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(csv, "time_s,index,screen,x,y,z,value")?;
+        for change in &movie.schedule {
+            let (led, screen) = leds[change.index];
+            let p = led.position;
+            writeln!(
+                csv,
+                "{},{},{screen},{},{},{},{}",
+                change.time_s, change.index, p.x, p.y, p.z, change.value
+            )?;
+        }
+        csv.flush()?;
+        Ok(())
+    })?;
+    out.write("reflectance.npy", |path| {
+        let n = installation.patches.len();
+        let data: Vec<f32> = movie
+            .reflectance
+            .iter()
+            .flat_map(|r| r.interleaved_f32(1.0))
+            .collect();
+        write_npy_f32_shaped(path, &[movie.reflectance.len(), n, 3], &data)
+    })?;
+    out.write("mse_over_time.png", |path| {
+        plot(path, &movie.records, options)
+    })?;
+    let mean = |f: &dyn Fn(&FrameRecord) -> f64| {
+        movie.records.iter().map(f).sum::<f64>() / movie.records.len().max(1) as f64
+    };
+    let median = |f: &dyn Fn(&FrameRecord) -> Option<f64>| {
+        let mut v: Vec<f64> = movie.records.iter().filter_map(f).collect();
+        v.sort_by(f64::total_cmp);
+        (!v.is_empty()).then(|| v[v.len() / 2])
+    };
+    let material = &installation.material;
+    let (horizon_s, control_interval_s) = match options.planner {
+        crate::model::temporal::Planner::Lookahead(o) => {
+            (Some(o.horizon_s), Some(o.control_interval_s))
+        }
+        crate::model::temporal::Planner::Greedy => (None, None),
+    };
+    let report = Report {
+        scene: &installation.name,
+        frames_source: source,
+        fps: options.fps,
+        planner: options.planner.name(),
+        horizon_s,
+        control_interval_s,
+        method: options.method.name(),
+        ideal_method: options.method.ideal_method().name(),
+        start: match options.start {
+            super::Start::Fresh => "fresh",
+            super::Start::Steady => "steady",
+        },
+        frames_range: [movie.range.start, movie.range.end],
+        warmup_frames: movie.warmup_frames,
+        resumed,
+        material: Material {
+            r_max: material.r_max,
+            r_min: material.r_min,
+            sensitivity: [material.sensitivity; 3],
+            recovery_rate: [material.recovery_rate; 3],
+            switching_time_s: crate::model::temporal::switching_time(material),
+        },
+        mean_mse: mean(&|r| r.mse),
+        mean_ssim: mean(&|r| r.ssim),
+        mean_projection_mse: mean(&|r| r.projection_mse),
+        mean_instant_mse: mean(&|r| r.instant_mse),
+        mean_delivered_mse: options
+            .images
+            .then(|| mean(&|r| r.delivered_mse.unwrap_or(0.0))),
+        frames: &movie.records,
+        timings_ms: Timings {
+            total: total_ms,
+            ideals: movie.ideals_ms,
+            planning: movie.planning_ms,
+            plans: movie.plans,
+            compensation_median_per_frame: median(&|r| Some(r.compensation_ms)).unwrap_or(0.0),
+            delivery_median_per_frame: median(&|r| r.delivery_ms),
+        },
+    };
+    out.write("report.json", |path| {
+        Ok(std::fs::write(
+            path,
+            serde_json::to_string_pretty(&report)?,
+        )?)
+    })
+}
+
+/// `mse_over_time.png`: the movie's MSE per frame against projection only and an
+/// instant-switching screen.
+fn plot(path: &Path, records: &[FrameRecord], options: &MovieOptions) -> Result<()> {
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, crate::reproduce::FONT);
+    let first = records.first().map_or(0.0, |r| r.time_s);
+    let last = records.last().map_or(1.0, |r| r.time_s).max(first + 1e-6);
+    let peak = records
+        .iter()
+        .flat_map(|r| [r.mse, r.projection_mse, r.instant_mse])
+        .fold(1.0, f64::max);
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "MSE per frame: {} ({} planner) at {} fps",
+                options.method.name(),
+                options.planner.name(),
+                options.fps
+            ),
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(first..last, 0.0..peak * 1.05)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("MSE (0-255 scale)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    type Value = fn(&FrameRecord) -> f64;
+    let series: [(&str, RGBColor, Value); 3] = [
+        ("this movie", RGBColor(200, 40, 40), |r| r.mse),
+        ("projection only", RGBColor(60, 60, 60), |r| {
+            r.projection_mse
+        }),
+        ("instant-switching screen", RGBColor(40, 90, 200), |r| {
+            r.instant_mse
+        }),
+    ];
+    for (label, colour, value) in series {
+        chart
+            .draw_series(LineSeries::new(
+                records.iter().map(|r| (r.time_s, value(r))),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}

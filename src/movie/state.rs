@@ -1,0 +1,145 @@
+//! The exact state of the screen between two pieces of a movie (`--state FILE`): every
+//! patch's and every coating node's reflectance, the LED drive, the planner's plan and the
+//! last radiosity (which starts the next forward solve), so that a piece resumed from it
+//! renders the same frames as one run straight through.
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+use crate::model::RgbField;
+use crate::model::devices::{CoatingField, PhcMaterial, UvField};
+use crate::simulate::Simulator;
+
+/// What the file starts with, so that another JSON file is not taken for a state.
+const FORMAT: &str = "interreflect movie state 1";
+
+/// The screen after a frame.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct ScreenState {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The scene's name.
+    pub scene: String,
+    /// Its patch count.
+    pub patches: usize,
+    /// The movie's frame rate.
+    pub fps: f64,
+    /// The frame that comes next.
+    pub next_frame: usize,
+    /// Per channel, every patch's reflectance.
+    pub patch_reflectance: [Vec<f64>; 3],
+    /// Every coating node's reflectance (the viewer's and the projectors' points).
+    pub coating: Vec<[f64; 3]>,
+    /// The LED drive of the last frame.
+    pub drive: Vec<f64>,
+    /// The lookahead's plan (empty for greedy) and the frame it starts at.
+    pub plan: Vec<Vec<f64>>,
+    /// The frame the plan starts at.
+    pub plan_start: usize,
+    /// Per channel, the last frame's radiosity.
+    pub radiosity: Option<[Vec<f64>; 3]>,
+}
+
+impl ScreenState {
+    /// The state after the frame before `next_frame`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        simulator: &Simulator,
+        fps: f64,
+        next_frame: usize,
+        reflectance: &RgbField,
+        coating: &CoatingField,
+        drive: &[f64],
+        (plan, plan_start): (&[Vec<f64>], usize),
+        radiosity: Option<&RgbField>,
+    ) -> Self {
+        let channels = |f: &RgbField| std::array::from_fn(|c| f[c].to_vec());
+        Self {
+            format: FORMAT.into(),
+            scene: simulator.transport.installation.name.clone(),
+            patches: reflectance.len(),
+            fps,
+            next_frame,
+            patch_reflectance: channels(reflectance),
+            coating: coating.nodes().copied().collect(),
+            drive: drive.to_vec(),
+            plan: plan.to_vec(),
+            plan_start,
+            radiosity: radiosity.map(channels),
+        }
+    }
+
+    /// Reads a state file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read the movie state", path.display()))?;
+        let state: Self = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a movie state written by --state", path.display()))?;
+        if state.format != FORMAT {
+            bail!(
+                "{}: field `format`: expected \"{FORMAT}\", got \"{}\"",
+                path.display(),
+                state.format
+            );
+        }
+        Ok(state)
+    }
+
+    /// Writes the state to `path` (atomically).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        crate::output::write_atomically(path, serde_json::to_string(self)?.as_bytes())
+    }
+
+    /// Refuses a state of another scene, frame rate or place in the movie.
+    pub fn check(&self, simulator: &Simulator, fps: f64, first_frame: usize) -> Result<()> {
+        let installation = &simulator.transport.installation;
+        let n = installation.patches.len();
+        let leds = simulator.transport.led_weights.leds();
+        if self.patches != n || self.patch_reflectance.iter().any(|c| c.len() != n) {
+            bail!(
+                "the movie state is for {} patches, the scene has {n}",
+                self.patches
+            );
+        }
+        if self.drive.len() != leds || self.plan.iter().any(|p| p.len() != leds) {
+            bail!(
+                "the movie state drives {} LEDs, the scene has {leds}",
+                self.drive.len()
+            );
+        }
+        if self.fps != fps {
+            bail!("the movie state is at {} fps, this run at {fps}", self.fps);
+        }
+        if self.next_frame != first_frame {
+            bail!(
+                "the movie state ends before frame {}, but --frames-range starts at {first_frame}",
+                self.next_frame
+            );
+        }
+        Ok(())
+    }
+
+    /// The patches' reflectance.
+    pub fn reflectance(&self) -> RgbField {
+        RgbField::from_channels(self.patch_reflectance.clone())
+    }
+
+    /// The last radiosity, when there was a frame.
+    pub fn warm_radiosity(&self) -> Option<RgbField> {
+        self.radiosity.clone().map(RgbField::from_channels)
+    }
+
+    /// The coating's nodes on `uv`'s grid.
+    pub fn coating(&self, material: &PhcMaterial, uv: &UvField) -> Result<CoatingField> {
+        let mut coating = CoatingField::unexposed(material, uv);
+        if !coating.set_nodes(&self.coating) {
+            bail!(
+                "the movie state has {} coating nodes, the scene {}",
+                self.coating.len(),
+                coating.nodes().count()
+            );
+        }
+        Ok(coating)
+    }
+}
