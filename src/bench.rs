@@ -7,8 +7,13 @@ use serde::Serialize;
 use std::time::Instant;
 
 use crate::model::RgbField;
-use crate::model::optimisation::{Method, MethodKind};
+use crate::model::optimisation::{
+    self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, reflectance_sensitivity,
+};
 use crate::model::progress::Progress;
+use crate::model::temporal::{
+    Ideal, LookaheadOptions, Planner, PlannerState, Schedule, evolve_patches,
+};
 use crate::model::transport::{OperatorInfo, radiosity};
 use crate::pipeline::SceneTransport;
 use crate::reproduce;
@@ -42,6 +47,15 @@ pub struct BenchResult {
     /// Composing the projector images for that run's solution and measuring what they
     /// deliver (footprints excluded: they are computed once per geometry).
     pub delivery_ms: f64,
+    /// One movie frame's compensation for the reflectance on the screen (the kinetics step,
+    /// the reverse step, the clip and the per-projector inputs: what a live show computes
+    /// per frame), alternating between two targets.
+    pub movie_frame_ms: f64,
+    /// The same with the forward solve that measures the frame (what `movie` adds per frame
+    /// before its images).
+    pub movie_frame_evaluated_ms: f64,
+    /// One `lookahead` plan (two switching times ahead at 30 fps, a cut in the middle).
+    pub movie_plan_ms: f64,
     /// Worker threads used.
     pub threads: usize,
     /// The light-transport operator the figures are for.
@@ -156,7 +170,11 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         iteration_times.extend(timings.per_iteration.iter().skip(1).copied());
         proposed_iterations = simulation.solution.iterations;
     }
+    let movie = movie_figures(&simulator, &target, repeats)?;
     Ok(BenchResult {
+        movie_frame_ms: movie.0,
+        movie_frame_evaluated_ms: movie.1,
+        movie_plan_ms: movie.2,
         proposed_iteration_ms: if iteration_times.is_empty() {
             0.0
         } else {
@@ -175,4 +193,111 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         threads: rayon::current_num_threads(),
         operator: operator_info,
     })
+}
+
+/// Medians of a movie frame's compensation (alone and with its forward solve) and of one
+/// lookahead plan, on a screen half way between `r_max` and `proposed`'s reflectance.
+fn movie_figures(
+    simulator: &Simulator,
+    target: &crate::simulate::TargetImage,
+    repeats: usize,
+) -> Result<(f64, f64, f64)> {
+    let proposed = simulator.simulate(
+        target,
+        &Method::defaults(MethodKind::Proposed),
+        &Progress::new(),
+    )?;
+    let installation = &simulator.transport.installation;
+    let material = &installation.material;
+    let weights = &simulator.transport.led_weights;
+    let targets = [proposed.target.clone(), proposed.target.scaled(0.6)];
+    let problems: Vec<Problem> = targets
+        .iter()
+        .map(|target| Problem {
+            transport: simulator.transport.form_factors.as_ref(),
+            blend: &simulator.transport.blend,
+            material,
+            led_weights: weights,
+            target,
+            white: simulator.white,
+            solver: installation.solver,
+        })
+        .collect();
+    let drive = &proposed.solution.led_values;
+    let uv = weights.illuminance(drive);
+    let start = proposed
+        .solution
+        .reflectance
+        .map(|c, _, r| 0.5 * (r + material.r_max[c]));
+    let dt = 1.0 / 30.0;
+    let (mut live, mut evaluated) = (Vec::new(), Vec::new());
+    let mut warm: Option<RgbField> = None;
+    for k in 0..2 * repeats.max(3) {
+        let problem = &problems[k % 2];
+        let mut reflectance = start.clone();
+        live.push(time_ms(|| {
+            evolve_patches(material, &mut reflectance, &uv, dt);
+            if let Ok(wanted) = radiosity::reverse(problem.transport, &reflectance, problem.target)
+            {
+                let light = problem.light_for(&reflectance, &wanted);
+                std::hint::black_box(problem.blend.inputs(&light));
+            }
+        }));
+        let began = Instant::now();
+        evolve_patches(material, &mut reflectance, &uv, dt);
+        let frame = compensate_frame(
+            problem,
+            &reflectance,
+            drive,
+            &uv,
+            &FrameCompensation::Projection,
+            warm.as_ref(),
+        )?;
+        evaluated.push(began.elapsed().as_secs_f64() * 1e3);
+        warm = Some(frame.radiosity);
+    }
+    let ideals = problems
+        .iter()
+        .map(|problem| -> Result<Ideal> {
+            let solution = optimisation::solve(
+                problem,
+                &Method::defaults(MethodKind::Proposed),
+                &Progress::new(),
+            )?;
+            let instant = compensate_frame(
+                problem,
+                &solution.reflectance,
+                &solution.led_values,
+                &solution.uv,
+                &FrameCompensation::Projection,
+                None,
+            )?;
+            let (gradient, curvature) =
+                reflectance_sensitivity(problem, &instant, &FrameCompensation::Projection)?;
+            Ok(Ideal {
+                reflectance: solution.reflectance,
+                led_values: solution.led_values,
+                gradient,
+                curvature,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let options = LookaheadOptions::for_material(material, None);
+    let frames = (2.0 * options.horizon_s * 30.0) as usize;
+    let content: Vec<usize> = (0..frames).map(|k| usize::from(2 * k >= frames)).collect();
+    let schedule = Schedule {
+        material,
+        led_weights: weights,
+        fps: 30.0,
+        ideals: &ideals,
+        content: &content,
+    };
+    let mut plans = Vec::new();
+    for _ in 0..repeats {
+        let mut planner = PlannerState::new(Planner::Lookahead(options));
+        plans.push(time_ms(|| {
+            std::hint::black_box(planner.drive(&schedule, frames / 4, &start));
+        }));
+    }
+    Ok((median(live), median(evaluated), median(plans)))
 }

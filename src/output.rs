@@ -167,7 +167,8 @@ impl OutputDir {
         let list: String = self.planned.iter().map(|n| format!("{n}\n")).collect();
         write_atomically(&manifest, list.as_bytes())?;
         self.committed = true;
-        let _ = std::fs::remove_dir(&self.staging);
+        // Only the empty folders of frames are left in it.
+        let _ = std::fs::remove_dir_all(&self.staging);
         Ok(written)
     }
 
@@ -367,6 +368,12 @@ mod tests {
             .unwrap();
         second.commit().unwrap();
         assert!(!root.path().join("frames/1.png").exists());
+        let left: Vec<_> = std::fs::read_dir(root.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(STAGING))
+            .collect();
+        assert!(left.is_empty(), "staging left behind: {left:?}");
         assert!(OutputDir::create(root.path(), &["../x.png"], &[]).is_err());
         assert!(OutputDir::create(root.path(), &["a/b/c.png"], &[]).is_err());
     }

@@ -263,13 +263,19 @@ pub enum HardwareCommand {
         #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=60_000))]
         timeout_ms: u64,
     },
-    /// Optimise a scene for a target, send the LED frame, write the projector image.
+    /// Optimise a scene for a target, send the LED frame, write the projector image; or,
+    /// with --movie, play a movie's LED schedule in step with its frames.
     Run {
         /// Scene file (RON).
-        scene: PathBuf,
+        #[arg(required_unless_present = "movie")]
+        scene: Option<PathBuf>,
         /// Target image.
-        #[arg(long)]
-        target: PathBuf,
+        #[arg(long, required_unless_present = "movie")]
+        target: Option<PathBuf>,
+        /// An `interreflect movie` output directory: its `leds.csv` is played at its frames'
+        /// times, each change sent when its frame is shown.
+        #[arg(long, conflicts_with_all = ["scene", "target", "show"])]
+        movie: Option<PathBuf>,
         /// Serial port.
         #[arg(long)]
         port: Option<String>,

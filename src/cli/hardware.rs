@@ -9,7 +9,7 @@ use super::SimulationRun;
 use super::args::HardwareCommand;
 use super::view::{check_display, open_viewer};
 use interreflect::hardware::projector_output::{Placement, WindowRequest};
-use interreflect::hardware::{self, link, protocol};
+use interreflect::hardware::{self, link, movie, protocol};
 use interreflect::model::optimisation::{Method, MethodKind};
 use interreflect::scene;
 use interreflect::simulate::TargetSampling;
@@ -41,6 +41,7 @@ pub fn run(command: HardwareCommand) -> Result<()> {
         HardwareCommand::Run {
             scene,
             target,
+            movie,
             port,
             dry_run,
             out,
@@ -48,7 +49,13 @@ pub fn run(command: HardwareCommand) -> Result<()> {
             show,
         } => {
             let port = required_port(port.as_deref(), dry_run)?;
-            drive(&scene, &target, port, &out, timeout_ms, show)
+            match (movie, scene, target) {
+                (Some(movie), _, _) => play_movie(&movie, port, timeout_ms),
+                (None, Some(scene), Some(target)) => {
+                    drive(&scene, &target, port, &out, timeout_ms, show)
+                }
+                _ => anyhow::bail!("hardware run needs SCENE and --target, or --movie DIR"),
+            }
         }
     }
 }
@@ -137,6 +144,60 @@ fn drive(
             port: port.map(String::from),
             operator: None,
         })?;
+    }
+    Ok(())
+}
+
+/// Plays the LED schedule of the movie in `dir` on `port` (or prints each frame in hex
+/// with its time, a dry run), paced by the movie's frame rate.
+fn play_movie(dir: &Path, port: Option<&str>, timeout_ms: u64) -> Result<()> {
+    let track = movie::MovieTrack::read(dir)?;
+    println!(
+        "playing {} frames at {} fps, {} LED changes; the projector frames are in {}/projector*/ (play them from the same clock)",
+        track.frames.len(),
+        track.fps,
+        track.changes.len(),
+        dir.display()
+    );
+    let mut link = port.map(|port| {
+        let mut config = link::LinkConfig::new(port);
+        config.timeout = Duration::from_millis(timeout_ms);
+        link::LedLink::new(config)
+    });
+    let frame = std::cell::Cell::new(track.frames.start);
+    let playback = movie::play(
+        &track,
+        std::time::Instant::now(),
+        &mut |k| {
+            frame.set(k);
+            Ok(())
+        },
+        &mut |drive| {
+            let duties = hardware::duties(drive);
+            match link.as_mut() {
+                Some(link) => {
+                    link.send(&duties)?;
+                }
+                None => println!(
+                    "{:.3} s: {}",
+                    frame.get() as f64 / track.fps,
+                    protocol::hex(&protocol::encode_frame(1, &duties)?)
+                ),
+            }
+            Ok(())
+        },
+    )?;
+    println!(
+        "{} changes on time, {} late, {} dropped",
+        playback.on_time,
+        playback.late.len(),
+        playback.dropped.len()
+    );
+    for (frame, ms) in &playback.late {
+        println!("  frame {frame}: applied {ms:.1} ms after its frame ended");
+    }
+    for (frame, why) in &playback.dropped {
+        println!("  frame {frame}: dropped ({why})");
     }
     Ok(())
 }

@@ -279,7 +279,7 @@ fn movie(args: MovieArgs) -> Result<()> {
             .expect("valid template"),
     );
     let mut writer =
-        movie::outputs::FrameWriter::new(&output, &simulator.transport.installation, shown.len());
+        movie::outputs::FrameWriter::new(&output, &simulator.transport.installation, shown.len())?;
     let resumed = resume.is_some();
     let result = movie::run(
         &simulator,
@@ -290,9 +290,7 @@ fn movie(args: MovieArgs) -> Result<()> {
         &mut |frame| writer.write(frame),
     )?;
     bar.finish_and_clear();
-    if options.images {
-        writer.finish(options.fps)?;
-    }
+    writer.finish(options.fps, options.images)?;
     let total_ms = started.elapsed().as_secs_f64() * 1e3;
     movie::outputs::write_movie(
         &simulator,
@@ -387,6 +385,10 @@ fn run_bench(
     println!(
         "delivery        {:8.1} ms (projector images composed and integrated back)",
         result.delivery_ms
+    );
+    println!(
+        "movie frame     {:8.1} ms compensation, {:.1} ms with its forward solve; a lookahead plan {:.1} ms",
+        result.movie_frame_ms, result.movie_frame_evaluated_ms, result.movie_plan_ms
     );
     Ok(())
 }

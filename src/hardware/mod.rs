@@ -1,8 +1,10 @@
 //! Driving the real installation: the UV LED array over a serial link (the protocol in
 //! [`protocol`], the resending, reconnecting host end in [`link`]), reading `leds.csv`, and
-//! the [`HardwarePlugin`] that sends every new solution from the app.
+//! the [`HardwarePlugin`] that sends every new solution from the app, and [`movie`], which
+//! plays a movie's LED schedule in step with its frames.
 
 pub mod link;
+pub mod movie;
 pub mod plugin;
 pub mod projector_output;
 pub mod protocol;

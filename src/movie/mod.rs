@@ -148,22 +148,22 @@ pub struct LedChange {
     pub value: f64,
 }
 
-/// What a frame shows, handed to the writer as it is made.
+/// What a frame shows, handed to the writer as it is made (so that a long movie is never
+/// held in memory).
 pub struct RenderedFrame<'a> {
     /// Frame index.
     pub frame: usize,
-    /// The perceived image (0–255, viewer resolution).
-    pub perceived: &'a [[f64; 3]],
-    /// The projector images, in scene order.
-    pub projectors: &'a [ProjectorImage],
+    /// The reflectance after the frame's evolution.
+    pub reflectance: &'a RgbField,
+    /// With images: the perceived image (0–255, viewer resolution) and the projector
+    /// images, in scene order.
+    pub images: Option<(&'a [[f64; 3]], &'a [ProjectorImage])>,
 }
 
 /// A finished movie (or piece of one).
 pub struct Movie {
     /// The rendered frames' figures.
     pub records: Vec<FrameRecord>,
-    /// The reflectance after every rendered frame's evolution, per patch and channel.
-    pub reflectance: Vec<RgbField>,
     /// The LED schedule over the rendered frames (every LED at the first, then changes).
     pub schedule: Vec<LedChange>,
     /// The frames rendered.
@@ -190,7 +190,7 @@ struct Content {
 }
 
 /// Runs a movie on `simulator`'s scene. `resume` continues from a saved state; `emit`
-/// receives every rendered frame's images (when `options.images`).
+/// receives every rendered frame (with its images when `options.images`).
 pub fn run(
     simulator: &Simulator,
     frames: &Frames,
@@ -210,6 +210,9 @@ pub fn run(
             range.start,
             range.end
         );
+    }
+    if let Some(state) = &resume {
+        state.check(simulator, options.fps, range.start)?;
     }
     let started = Instant::now();
     let contents = solve_contents(simulator, frames, options.method)?;
@@ -234,7 +237,6 @@ pub fn run(
     let mut uv_field = simulator.uv_field(&drive);
     let (mut reflectance, mut coating, mut warm) = match resume {
         Some(state) => {
-            state.check(simulator, options.fps, range.start)?;
             planner.restore(state.plan.clone(), state.plan_start);
             drive = state.drive.clone();
             uv_field = simulator.uv_field(&drive);
@@ -256,7 +258,6 @@ pub fn run(
     };
     let mut movie = Movie {
         records: Vec::new(),
-        reflectance: Vec::new(),
         schedule: Vec::new(),
         range: range.clone(),
         warmup_frames: range.start - first,
@@ -354,11 +355,16 @@ pub fn run(
             record.delivery_ms = Some(delivery_started.elapsed().as_secs_f64() * 1e3);
             emit(RenderedFrame {
                 frame: k,
-                perceived: &perceived,
-                projectors: &delivered.images,
+                reflectance: &reflectance,
+                images: Some((&perceived, &delivered.images)),
+            })?;
+        } else {
+            emit(RenderedFrame {
+                frame: k,
+                reflectance: &reflectance,
+                images: None,
             })?;
         }
-        movie.reflectance.push(reflectance.clone());
         movie.records.push(record);
         warm = Some(solution.radiosity);
         progress(k + 1 - range.start, range.len());

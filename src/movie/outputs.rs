@@ -1,9 +1,11 @@
 //! A movie's files: `perceived/NNNNN.png` and `projector[_NAME]/NNNNN.png` per frame (the
 //! images to play), `leds.csv` (the LED schedule), `reflectance.npy` (F x N x 3),
-//! `mse_over_time.png`, `preview.gif` and `report.json`.
+//! `mse_over_time.png`, `preview.gif` and `report.json`. Frames and the reflectance are
+//! written as they are made.
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use image::imageops::FilterType;
+use npyz::WriterBuilder;
 use plotters::prelude::*;
 use serde::Serialize;
 use std::io::Write;
@@ -11,7 +13,6 @@ use std::ops::Range;
 use std::path::Path;
 
 use super::{FrameRecord, Movie, MovieOptions, RenderedFrame};
-use crate::export::write_npy_f32_shaped;
 use crate::output::OutputDir;
 use crate::scene::Installation;
 use crate::simulate::Simulator;
@@ -19,8 +20,8 @@ use crate::simulate::images::to_rgb_image;
 use crate::simulate::outputs::save_projector_image;
 
 /// The preview's largest width in pixels and frame count.
-const PREVIEW_WIDTH: u32 = 240;
-const PREVIEW_FRAMES: usize = 120;
+const PREVIEW_WIDTH: u32 = 160;
+const PREVIEW_FRAMES: usize = 40;
 
 /// The folder of a projector's frames: `projector` with one projector, else
 /// `projector_NAME`.
@@ -63,10 +64,12 @@ pub fn planned_files(
     files
 }
 
-/// Writes frames as the run makes them, keeping a small copy of each for the preview.
+/// Writes frames as the run makes them: their images, their row of `reflectance.npy`,
+/// and a small copy of every few for the preview.
 pub struct FrameWriter<'a> {
     out: &'a OutputDir,
     installation: &'a Installation,
+    reflectance: npyz::NpyWriter<f32, std::io::BufWriter<std::fs::File>>,
     every: usize,
     written: usize,
     preview: Vec<image::RgbImage>,
@@ -74,25 +77,46 @@ pub struct FrameWriter<'a> {
 
 impl<'a> FrameWriter<'a> {
     /// A writer into `out` for a movie of `frames` frames.
-    pub fn new(out: &'a OutputDir, installation: &'a Installation, frames: usize) -> Self {
-        Self {
+    pub fn new(out: &'a OutputDir, installation: &'a Installation, frames: usize) -> Result<Self> {
+        let path = out.staged("reflectance.npy");
+        let shape = [frames as u64, installation.patches.len() as u64, 3];
+        let reflectance = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&shape)
+            .writer(std::io::BufWriter::new(std::fs::File::create(&path)?))
+            .begin_nd()
+            .with_context(|| {
+                format!(
+                    "cannot write {}",
+                    out.dir().join("reflectance.npy").display()
+                )
+            })?;
+        Ok(Self {
             out,
             installation,
+            reflectance,
             every: frames.div_ceil(PREVIEW_FRAMES).max(1),
             written: 0,
             preview: Vec::new(),
-        }
+        })
     }
 
-    /// Writes one frame's perceived and projector images.
+    /// Writes one frame's reflectance and, when it has them, its perceived and projector
+    /// images.
     pub fn write(&mut self, frame: RenderedFrame) -> Result<()> {
+        self.reflectance
+            .extend(frame.reflectance.interleaved_f32(1.0))
+            .context("cannot write reflectance.npy")?;
+        let Some((perceived, projectors)) = frame.images else {
+            return Ok(());
+        };
         let (w, h) = self.installation.viewer.resolution;
-        let perceived = to_rgb_image(frame.perceived, w, h);
+        let perceived = to_rgb_image(perceived, w, h);
         self.out
             .write(&frame_file("perceived", frame.frame), |path| {
                 Ok(perceived.save(path)?)
             })?;
-        for (p, image) in frame.projectors.iter().enumerate() {
+        for (p, image) in projectors.iter().enumerate() {
             let name = frame_file(&projector_folder(self.installation, p), frame.frame);
             self.out
                 .write(&name, |path| save_projector_image(path, image))?;
@@ -112,8 +136,15 @@ impl<'a> FrameWriter<'a> {
         Ok(())
     }
 
-    /// Writes `preview.gif` from the frames kept (looping, at the movie's pace).
-    pub fn finish(self, fps: f64) -> Result<()> {
+    /// Completes `reflectance.npy` and, with images, writes `preview.gif` from the frames
+    /// kept (looping, at the movie's pace).
+    pub fn finish(self, fps: f64, images: bool) -> Result<()> {
+        self.reflectance
+            .finish()
+            .context("cannot write reflectance.npy")?;
+        if !images {
+            return Ok(());
+        }
         let delay_ms = (1e3 * self.every as f64 / fps)
             .round()
             .clamp(20.0, 65_535.0) as u32;
@@ -206,15 +237,6 @@ pub fn write_movie(
         }
         csv.flush()?;
         Ok(())
-    })?;
-    out.write("reflectance.npy", |path| {
-        let n = installation.patches.len();
-        let data: Vec<f32> = movie
-            .reflectance
-            .iter()
-            .flat_map(|r| r.interleaved_f32(1.0))
-            .collect();
-        write_npy_f32_shaped(path, &[movie.reflectance.len(), n, 3], &data)
     })?;
     out.write("mse_over_time.png", |path| {
         plot(path, &movie.records, options)

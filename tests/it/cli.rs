@@ -64,6 +64,9 @@ fn bench_json_has_the_comparable_keys() {
         "reverse_rgb_ms",
         "proposed_iteration_ms",
         "proposed_run_ms",
+        "movie_frame_ms",
+        "movie_frame_evaluated_ms",
+        "movie_plan_ms",
     ] {
         assert!(json[key].as_f64().unwrap() >= 0.0, "{key}");
     }

@@ -373,3 +373,62 @@ fn the_plugin_reports_an_unplugged_device_and_reconnects() {
         "the pending frame arrived after reconnection"
     );
 }
+
+/// `hardware run --movie`: a movie's LED schedule played on the fake device at its frames'
+/// times; the first change meets a silent device (every resend unanswered), so it goes out
+/// again at the next frame and is reported late; the next change arrives on time.
+#[test]
+fn a_movie_schedule_is_played_in_step_and_a_lost_change_reported_late() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = crate::scene_file(&dir, "small.ron", &crate::small_corner_text());
+    let frames = crate::movie::gif(
+        dir.path(),
+        "ab.gif",
+        &[("camera.png", 500), ("chelsea.png", 500)],
+    );
+    let out = dir.path().join("movie");
+    let (ok, _, err) = crate::interreflect(&[
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--fps",
+        "10",
+        "--no-images",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let track = interreflect::hardware::movie::MovieTrack::read(&out).unwrap();
+    assert_eq!(track.frames, 0..10);
+    assert_eq!(track.changes.len(), 2, "the first frame and the cut");
+    let leds = track.changes[0].1.len();
+    let device = start(&dir.path().join("ttyLED"), leds, vec![Answer::Silence; 4]);
+    let (ok, stdout, stderr) = crate::interreflect(&[
+        "hardware",
+        "run",
+        "--movie",
+        out.to_str().unwrap(),
+        "--port",
+        device.path.to_str().unwrap(),
+        "--timeout-ms",
+        "15",
+    ]);
+    assert!(ok, "{stderr}");
+    println!("{stdout}{stderr}");
+    assert!(
+        stdout.contains("1 changes on time, 1 late, 0 dropped"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("frame 0: applied"), "{stdout}");
+    assert!(stderr.contains("not delivered"), "{stderr}");
+    let received = device.unplug();
+    assert_eq!(
+        received.len(),
+        4 + 1 + 1,
+        "four unanswered tries, the resend, the cut"
+    );
+    let duties = |drive: &[f64]| interreflect::hardware::duties(drive);
+    assert_eq!(received[4].duties, duties(&track.changes[0].1));
+    assert_eq!(received[5].duties, duties(&track.changes[1].1));
+}

@@ -6,6 +6,7 @@ mod cli;
 mod delivery;
 mod export;
 mod hardware;
+mod movie;
 mod operator;
 mod projectors;
 mod render;

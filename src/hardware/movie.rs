@@ -1,0 +1,265 @@
+//! Playing a movie's LED schedule (`interreflect movie`'s `leds.csv`) on the installation,
+//! in step with its frames: each change is sent when its frame is shown, never before; a
+//! change the link could not deliver is sent again at the next frame, reported as late,
+//! and one a newer change overtakes is reported as dropped.
+
+use anyhow::{Context, Result, bail};
+use std::ops::Range;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// A movie's schedule: the frames it covers and the full LED drive at every frame where
+/// the drive changes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MovieTrack {
+    /// Frames per second.
+    pub fps: f64,
+    /// The frames of the movie (of this piece).
+    pub frames: Range<usize>,
+    /// `(frame, drive)`: from that frame on, the LEDs hold `drive` (every LED).
+    pub changes: Vec<(usize, Vec<f64>)>,
+}
+
+impl MovieTrack {
+    /// Reads `DIR/report.json` (`fps`, `frames_range`) and `DIR/leds.csv`
+    /// (`time_s,index,screen,x,y,z,value`, every LED at the first frame, then changes).
+    pub fn read(dir: &Path) -> Result<Self> {
+        let report_path = dir.join("report.json");
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report_path).with_context(|| {
+                format!(
+                    "{}: cannot read the movie's report (is {} an `interreflect movie` output?)",
+                    report_path.display(),
+                    dir.display()
+                )
+            })?)
+            .with_context(|| format!("{}: not JSON", report_path.display()))?;
+        let fps = report["fps"]
+            .as_f64()
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .with_context(|| {
+                format!(
+                    "{}: field `fps` is missing or not positive",
+                    report_path.display()
+                )
+            })?;
+        let range = report["frames_range"]
+            .as_array()
+            .and_then(|r| Some(r.first()?.as_u64()? as usize..r.get(1)?.as_u64()? as usize))
+            .filter(|r| r.start < r.end)
+            .with_context(|| {
+                format!(
+                    "{}: field `frames_range` must be [first, end] with first < end",
+                    report_path.display()
+                )
+            })?;
+        let csv_path = dir.join("leds.csv");
+        let text = std::fs::read_to_string(&csv_path)
+            .with_context(|| format!("cannot read {}", csv_path.display()))?;
+        let mut lines = text.lines().enumerate();
+        match lines.next() {
+            Some((_, "time_s,index,screen,x,y,z,value")) => {}
+            Some((_, header)) => bail!(
+                "{}:1: expected the header `time_s,index,screen,x,y,z,value`, found `{header}`",
+                csv_path.display()
+            ),
+            None => bail!("{}: the file is empty", csv_path.display()),
+        }
+        let mut rows: Vec<(usize, usize, f64)> = Vec::new();
+        for (number, line) in lines {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let at = |what: &str| format!("{}:{}: {what}", csv_path.display(), number + 1);
+            let fields: Vec<&str> = line.split(',').collect();
+            if fields.len() != 7 {
+                bail!(at(&format!("expected 7 fields, found {}", fields.len())));
+            }
+            let time: f64 = fields[0]
+                .trim()
+                .parse()
+                .ok()
+                .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+                .with_context(|| at(&format!("time_s `{}` is not a time", fields[0])))?;
+            let index: usize = fields[1]
+                .trim()
+                .parse()
+                .with_context(|| at(&format!("index `{}` is not an LED index", fields[1])))?;
+            let value: f64 = fields[6]
+                .trim()
+                .parse()
+                .ok()
+                .filter(|v: &f64| (0.0..=1.0).contains(v))
+                .with_context(|| at(&format!("value `{}` is not in [0, 1]", fields[6])))?;
+            let frame = (time * fps).round() as usize;
+            if !range.contains(&frame) {
+                bail!(at(&format!(
+                    "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
+                    range.start, range.end
+                )));
+            }
+            rows.push((frame, index, value));
+        }
+        rows.sort_by_key(|r| r.0);
+        let leds = rows.iter().map(|r| r.1 + 1).max().unwrap_or(0);
+        let first: Vec<&(usize, usize, f64)> = rows.iter().filter(|r| r.0 == range.start).collect();
+        if leds == 0 || first.len() != leds {
+            bail!(
+                "{}: the first frame ({}) must set every LED (found {} of {leds})",
+                csv_path.display(),
+                range.start,
+                first.len()
+            );
+        }
+        let mut drive = vec![0.0; leds];
+        let mut changes: Vec<(usize, Vec<f64>)> = Vec::new();
+        for (frame, index, value) in rows {
+            drive[index] = value;
+            match changes.last_mut() {
+                Some((f, d)) if *f == frame => *d = drive.clone(),
+                _ => changes.push((frame, drive.clone())),
+            }
+        }
+        Ok(Self {
+            fps,
+            frames: range,
+            changes,
+        })
+    }
+}
+
+/// What playing a track did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Playback {
+    /// Changes acknowledged within their frame.
+    pub on_time: usize,
+    /// `(frame, milliseconds late)`: changes acknowledged after their frame had ended
+    /// (resent at a later frame, or a slow link).
+    pub late: Vec<(usize, f64)>,
+    /// `(frame, why)`: changes never delivered (a newer one overtook them, or the movie
+    /// ended).
+    pub dropped: Vec<(usize, String)>,
+}
+
+/// Plays `track` from `start`: at each frame's time (`start + (k - first) / fps`) it calls
+/// `show(k)` (the projector image goes up first), then sends the drive that frame changes
+/// to, or a change still owed, with `send`. Never sends a change before its frame.
+pub fn play(
+    track: &MovieTrack,
+    start: Instant,
+    show: &mut dyn FnMut(usize) -> Result<()>,
+    send: &mut dyn FnMut(&[f64]) -> Result<()>,
+) -> Result<Playback> {
+    let mut playback = Playback::default();
+    let period = 1.0 / track.fps;
+    let mut changes = track.changes.iter().peekable();
+    // A change not yet delivered: its frame and drive.
+    let mut owed: Option<(usize, &Vec<f64>)> = None;
+    for k in track.frames.clone() {
+        let due = start + Duration::from_secs_f64((k - track.frames.start) as f64 * period);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        show(k)?;
+        if let Some(&(frame, drive)) = changes.peek().filter(|(f, _)| *f == k) {
+            changes.next();
+            if let Some((old, _)) = owed.replace((*frame, drive)) {
+                playback
+                    .dropped
+                    .push((old, format!("overtaken by frame {k}'s change")));
+            }
+        }
+        let Some((frame, drive)) = owed else {
+            continue;
+        };
+        match send(drive) {
+            Ok(()) => {
+                let frame_end = start
+                    + Duration::from_secs_f64((frame + 1 - track.frames.start) as f64 * period);
+                let now = Instant::now();
+                match now.checked_duration_since(frame_end) {
+                    Some(late) => playback.late.push((frame, late.as_secs_f64() * 1e3)),
+                    None => playback.on_time += 1,
+                }
+                owed = None;
+            }
+            Err(error) => {
+                eprintln!(
+                    "frame {k}: the LED change of frame {frame} was not delivered ({error:#}); it is sent again at the next frame"
+                );
+            }
+        }
+    }
+    if let Some((frame, _)) = owed {
+        playback
+            .dropped
+            .push((frame, "the movie ended before the link delivered it".into()));
+    }
+    Ok(playback)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn track() -> MovieTrack {
+        MovieTrack {
+            fps: 100.0,
+            frames: 10..20,
+            changes: vec![
+                (10, vec![0.0, 0.5]),
+                (13, vec![1.0, 0.5]),
+                (14, vec![1.0, 0.0]),
+            ],
+        }
+    }
+
+    #[test]
+    fn changes_go_out_at_their_frame_after_the_image() {
+        let mut log = Vec::new();
+        let started = Instant::now();
+        let log_cell = std::cell::RefCell::new(&mut log);
+        let playback = play(
+            &track(),
+            started,
+            &mut |k| {
+                log_cell.borrow_mut().push(format!("show {k}"));
+                Ok(())
+            },
+            &mut |d| {
+                log_cell.borrow_mut().push(format!("send {d:?}"));
+                Ok(())
+            },
+        )
+        .unwrap();
+        assert!(
+            started.elapsed() >= Duration::from_millis(90),
+            "paced at 100 fps"
+        );
+        assert_eq!(log[0], "show 10");
+        assert_eq!(log[1], "send [0.0, 0.5]");
+        let at = |s: &str| log.iter().position(|l| l == s).unwrap();
+        assert_eq!(at("send [1.0, 0.5]"), at("show 13") + 1);
+        assert_eq!(at("send [1.0, 0.0]"), at("show 14") + 1);
+        assert_eq!(playback.on_time + playback.late.len(), 3);
+        assert!(playback.dropped.is_empty());
+    }
+
+    #[test]
+    fn a_failed_change_is_resent_late_and_an_overtaken_one_dropped() {
+        let mut attempts = 0;
+        let playback = play(&track(), Instant::now(), &mut |_| Ok(()), &mut |d| {
+            attempts += 1;
+            // The first change fails once; frame 13's fails until 14 overtakes it.
+            if (attempts == 1) || d == [1.0, 0.5] {
+                bail!("no reply")
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(playback.late.len(), 1, "{playback:?}");
+        assert_eq!(playback.late[0].0, 10);
+        assert_eq!(playback.dropped.len(), 1, "{playback:?}");
+        assert_eq!(playback.dropped[0].0, 13);
+    }
+}

@@ -1,0 +1,365 @@
+//! `interreflect movie`: the kinetics re-integrated from the files alone, the still and
+//! instant limits against `simulate`, planning ahead against greedy, and pieces of a movie
+//! against one whole run.
+
+use std::path::{Path, PathBuf};
+
+use crate::{corner_text, interreflect, scene_file};
+
+/// The corner with a coating that switches in `seconds`, at `columns x rows` patches.
+fn corner_switching(seconds: f64, (columns, rows): (u32, u32)) -> String {
+    corner_text()
+        .replace(
+            "switching_time_s: Some(60.0)",
+            &format!("switching_time_s: Some({seconds})"),
+        )
+        .replace(
+            "columns: 84, rows: 60",
+            &format!("columns: {columns}, rows: {rows}"),
+        )
+}
+
+fn target(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets/targets")
+        .join(name)
+}
+
+/// A GIF of shipped targets (256 x 256), each shown for its milliseconds.
+pub fn gif(dir: &Path, name: &str, frames: &[(&str, u32)]) -> PathBuf {
+    let path = dir.join(name);
+    let file = std::fs::File::create(&path).unwrap();
+    let mut encoder = image::codecs::gif::GifEncoder::new_with_speed(file, 30);
+    for (image, ms) in frames {
+        let rgba = image::open(target(image))
+            .unwrap()
+            .resize_exact(256, 256, image::imageops::FilterType::Triangle)
+            .to_rgba8();
+        encoder
+            .encode_frame(image::Frame::from_parts(
+                rgba,
+                0,
+                0,
+                image::Delay::from_numer_denom_ms(*ms, 1),
+            ))
+            .unwrap();
+    }
+    drop(encoder);
+    path
+}
+
+/// Runs `movie` and returns its report.
+fn movie(scene: &Path, frames: &Path, out: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (ok, stdout, stderr) = interreflect(&args);
+    assert!(ok, "movie {extra:?}: {stderr}");
+    println!("{stdout}");
+    serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+fn frame_mse(report: &serde_json::Value) -> Vec<f64> {
+    report["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["mse"].as_f64().unwrap())
+        .collect()
+}
+
+fn simulate_mse(scene: &Path, image: &Path, out: &Path) -> f64 {
+    let (ok, _, err) = interreflect(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "--target",
+        image.to_str().unwrap(),
+        "--method",
+        "proposed",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    report["mse"].as_f64().unwrap()
+}
+
+fn read_npy(path: &Path) -> (Vec<u64>, Vec<f32>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec::<f32>().unwrap())
+}
+
+/// Criterion 1: the LED schedule, `led_weights.npy` and the report's kinetics constants,
+/// with the closed form of `dr/dt = -a l (r - r_min) + b (r_max - r)` written out here,
+/// reproduce `reflectance.npy`. The frames and the preview are written too.
+#[test]
+fn the_schedule_reintegrated_reproduces_the_reflectance() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(2.0, (28, 20)));
+    let frames = gif(
+        dir.path(),
+        "ab.gif",
+        &[("camera.png", 2000), ("chelsea.png", 2000)],
+    );
+    let out = dir.path().join("movie");
+    let report = movie(
+        &scene,
+        &frames,
+        &out,
+        &["--fps", "10", "--planner", "lookahead"],
+    );
+    assert_eq!(report["frames"].as_array().unwrap().len(), 40);
+    for file in [
+        "perceived/00000.png",
+        "perceived/00039.png",
+        "projector/00039.png",
+        "preview.gif",
+        "mse_over_time.png",
+    ] {
+        assert!(out.join(file).metadata().unwrap().len() > 0, "{file}");
+    }
+    let exported = dir.path().join("export");
+    let (ok, _, err) = interreflect(&[
+        "export",
+        scene.to_str().unwrap(),
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let (w_shape, w) = read_npy(&exported.join("led_weights.npy"));
+    let (leds, n) = (w_shape[0] as usize, w_shape[1] as usize);
+    let (r_shape, stored) = read_npy(&out.join("reflectance.npy"));
+    assert_eq!(r_shape, vec![40, n as u64, 3]);
+
+    let m = &report["material"];
+    let channel = |key: &str, c: usize| m[key][c].as_f64().unwrap();
+    let fps = report["fps"].as_f64().unwrap();
+    let csv = std::fs::read_to_string(out.join("leds.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("time_s,index,screen,x,y,z,value"));
+    let mut changes: Vec<(usize, usize, f64)> = lines
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let time: f64 = cells[0].parse().unwrap();
+            (
+                (time * fps).round() as usize,
+                cells[1].parse().unwrap(),
+                cells[6].parse().unwrap(),
+            )
+        })
+        .collect();
+    changes.sort_by_key(|c| c.0);
+    assert!(
+        changes.iter().filter(|c| c.0 == 0).count() == leds,
+        "every LED at the first frame"
+    );
+    assert!(changes.iter().any(|c| c.0 > 0), "the drive changes");
+
+    let mut drive = vec![0.0f64; leds];
+    let mut r: Vec<[f64; 3]> = (0..n)
+        .map(|_| std::array::from_fn(|c| channel("r_max", c)))
+        .collect();
+    let mut worst = 0.0f64;
+    let mut next = 0;
+    for frame in 0..40 {
+        while next < changes.len() && changes[next].0 == frame {
+            drive[changes[next].1] = changes[next].2;
+            next += 1;
+        }
+        for x in 0..n {
+            let l: f64 = (0..leds).map(|k| drive[k] * f64::from(w[k * n + x])).sum();
+            for c in 0..3 {
+                let b = channel("recovery_rate", c);
+                let a = channel("sensitivity", c) * b;
+                let (hi, lo) = (channel("r_max", c), channel("r_min", c));
+                let steady = (b * hi + a * l * lo) / (b + a * l);
+                r[x][c] = steady + (r[x][c] - steady) * (-(a * l + b) / fps).exp();
+                let file = f64::from(stored[(frame * n + x) * 3 + c]);
+                worst = worst.max((file - r[x][c]).abs());
+            }
+        }
+    }
+    println!("largest difference from the re-integrated reflectance: {worst:.2e}");
+    assert!(worst < 1e-4, "{worst}");
+}
+
+/// Criteria 2 and 3: a still held for ten switching times ends at `proposed`'s MSE; with
+/// a 1 ms coating at 30 fps every frame is `proposed`'s.
+#[test]
+fn a_held_still_and_a_fast_coating_reach_the_steady_state_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let slow = scene_file(&dir, "slow.ron", &corner_switching(4.0, (84, 60)));
+    let camera = target("camera.png");
+    let proposed = simulate_mse(&slow, &camera, &dir.path().join("sim"));
+    for planner in ["greedy", "lookahead"] {
+        let report = movie(
+            &slow,
+            &camera,
+            &dir.path().join(format!("still_{planner}")),
+            &[
+                "--duration",
+                "40",
+                "--fps",
+                "2",
+                "--planner",
+                planner,
+                "--horizon",
+                "4",
+                "--no-images",
+            ],
+        );
+        let mse = frame_mse(&report);
+        let last = *mse.last().unwrap();
+        println!("{planner}: still after ten switching times {last:.3}, proposed {proposed:.3}");
+        assert!(mse[0] > last, "a fresh screen starts worse: {}", mse[0]);
+        if planner == "greedy" {
+            assert!(
+                (last - proposed).abs() <= 0.05 * proposed,
+                "{last} vs {proposed}"
+            );
+        } else {
+            assert!(last <= 1.05 * proposed, "{last} vs {proposed}");
+        }
+    }
+
+    let fast = scene_file(&dir, "fast.ron", &corner_switching(0.001, (84, 60)));
+    let folder = dir.path().join("frames");
+    std::fs::create_dir(&folder).unwrap();
+    let images = ["camera.png", "chelsea.png", "coffee.png"];
+    let mut expected = Vec::new();
+    for (i, image) in images.iter().enumerate() {
+        let mse = simulate_mse(&fast, &target(image), &dir.path().join(format!("sim{i}")));
+        for k in 0..4 {
+            std::fs::copy(target(image), folder.join(format!("{i}{k}.png"))).unwrap();
+            expected.push(mse);
+        }
+    }
+    let report = movie(
+        &fast,
+        &folder,
+        &dir.path().join("fast"),
+        &["--fps", "30", "--no-images"],
+    );
+    for (k, (mse, proposed)) in frame_mse(&report).iter().zip(&expected).enumerate() {
+        println!("fast coating, frame {k}: {mse:.3} vs proposed {proposed:.3}");
+        assert!((mse - proposed).abs() <= 0.05 * proposed, "frame {k}");
+    }
+}
+
+/// Criterion 4: image A for two switching times, then B for two: `lookahead` beats
+/// `greedy`, and both beat projection only.
+#[test]
+fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(4.0, (84, 60)));
+    let frames = gif(
+        dir.path(),
+        "ab.gif",
+        &[("camera.png", 8000), ("chelsea.png", 8000)],
+    );
+    let mean = |planner: &str| {
+        let report = movie(
+            &scene,
+            &frames,
+            &dir.path().join(planner),
+            &["--fps", "5", "--planner", planner, "--no-images"],
+        );
+        (
+            report["mean_mse"].as_f64().unwrap(),
+            report["mean_projection_mse"].as_f64().unwrap(),
+        )
+    };
+    let (greedy, projection) = mean("greedy");
+    let (lookahead, _) = mean("lookahead");
+    println!(
+        "mean MSE: lookahead {lookahead:.3}, greedy {greedy:.3}, projection only {projection:.3}"
+    );
+    assert!(lookahead < greedy, "{lookahead} vs {greedy}");
+    assert!(greedy < projection, "{greedy} vs {projection}");
+}
+
+/// Criterion 6: a piece rendered on its own after a warm-up of five switching times is
+/// within 1 % of the same frames of one whole run; a piece resumed from `--state` is
+/// identical.
+#[test]
+fn pieces_of_a_movie_match_one_whole_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(0.5, (28, 20)));
+    let frames = gif(
+        dir.path(),
+        "abc.gif",
+        &[
+            ("camera.png", 700),
+            ("chelsea.png", 700),
+            ("coffee.png", 700),
+        ],
+    );
+    let common = [
+        "--fps",
+        "10",
+        "--duration",
+        "6",
+        "--planner",
+        "lookahead",
+        "--no-images",
+    ];
+    let with = |extra: &[&str]| -> Vec<String> {
+        common.iter().chain(extra).map(|s| s.to_string()).collect()
+    };
+    let run = |name: &str, extra: &[&str]| {
+        let args = with(extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let out = dir.path().join(name);
+        let report = movie(&scene, &frames, &out, &args);
+        (frame_mse(&report), read_npy(&out.join("reflectance.npy")).1)
+    };
+    let (whole, whole_r) = run("whole", &[]);
+    assert_eq!(whole.len(), 60);
+    let (piece, _) = run("piece", &["--frames-range", "30..60", "--warmup", "2.5"]);
+    for (k, (a, b)) in piece.iter().zip(&whole[30..]).enumerate() {
+        assert!((a - b).abs() <= 0.01 * b, "frame {}: {a} vs {b}", 30 + k);
+    }
+    let state = dir.path().join("screen.json");
+    let state_arg = state.to_str().unwrap();
+    let (first, _) = run("first", &["--frames-range", "0..30", "--state", state_arg]);
+    let (second, second_r) = run("second", &["--frames-range", "30..", "--state", state_arg]);
+    assert_eq!(first, whole[..30].to_vec());
+    assert_eq!(
+        second,
+        whole[30..].to_vec(),
+        "a resumed piece repeats the frames"
+    );
+    let n3 = whole_r.len() / 60;
+    assert_eq!(second_r, whole_r[30 * n3..].to_vec());
+    // A state that does not follow on is refused, naming the frames.
+    let (ok, _, err) = interreflect(&[
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--out",
+        dir.path().join("wrong").to_str().unwrap(),
+        "--fps",
+        "10",
+        "--duration",
+        "6",
+        "--frames-range",
+        "10..20",
+        "--state",
+        state_arg,
+    ]);
+    assert!(!ok);
+    assert!(
+        err.contains("frame 60") && err.contains("starts at 10"),
+        "{err}"
+    );
+}
