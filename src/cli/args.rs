@@ -240,6 +240,13 @@ pub struct ViewArgs {
     /// How the form factors are stored (default: the scene's choice).
     #[arg(long, value_enum)]
     pub operator: Option<OperatorKind>,
+    /// Play a movie written by `interreflect movie` for this scene on a timeline (its
+    /// frames' light, reflectance and UV on the screens).
+    #[arg(long)]
+    pub movie: Option<PathBuf>,
+    /// With --movie: start paused at this frame.
+    #[arg(long, requires = "movie")]
+    pub movie_frame: Option<usize>,
     #[command(flatten)]
     pub proposed: ProposedArgs,
 }

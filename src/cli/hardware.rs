@@ -143,6 +143,7 @@ fn drive(
             projector_screenshot: None,
             port: port.map(String::from),
             operator: None,
+            movie: None,
         })?;
     }
     Ok(())

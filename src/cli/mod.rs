@@ -257,6 +257,18 @@ fn movie(args: MovieArgs) -> Result<()> {
         warmup_s: args.warmup,
         images: !args.no_images,
     };
+    let mut options = options;
+    if let Some(range) = &mut options.range
+        && range.start < total
+        && range.end > total
+    {
+        // The last piece of a job array may reach past the end.
+        eprintln!(
+            "--frames-range {}..{}: the movie ends at frame {total}; rendering {}..{total}",
+            range.start, range.end, range.start
+        );
+        range.end = total;
+    }
     let shown = options.range.clone().unwrap_or(0..total);
     if shown.start >= shown.end || shown.end > total {
         bail!(

@@ -10,6 +10,7 @@ use interreflect::reproduce;
 use interreflect::scene;
 use interreflect::simulate;
 use interreflect::view::ViewOptions;
+use interreflect::view::timeline::MovieTimeline;
 
 /// Opens the viewer.
 pub fn view(arguments: ViewArgs) -> Result<()> {
@@ -32,6 +33,30 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         bail!("--projector-screenshot needs --projector-window");
     }
     let windows = projector_windows(&file, &arguments.projector_window)?;
+    let movie = match &arguments.movie {
+        Some(dir) => {
+            let timeline = MovieTimeline::load(dir)?;
+            let patches = file.build(&origin)?.patches.len();
+            if timeline.patches != patches {
+                bail!(
+                    "{}: the movie has {} patches per frame, the scene {patches}: it was made for another scene",
+                    dir.display(),
+                    timeline.patches
+                );
+            }
+            if let Some(frame) = arguments.movie_frame
+                && !timeline.frames().contains(&frame)
+            {
+                bail!(
+                    "--movie-frame {frame}: the movie has frames {}..{}",
+                    timeline.frames().start,
+                    timeline.frames().end
+                );
+            }
+            Some((timeline, arguments.movie_frame))
+        }
+        None => None,
+    };
     check_display()?;
     open_viewer(ViewOptions {
         scene: file,
@@ -47,6 +72,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         projector_screenshot: arguments.projector_screenshot,
         port: arguments.port,
         operator: arguments.operator,
+        movie,
     })
 }
 

@@ -155,6 +155,8 @@ pub struct RenderedFrame<'a> {
     pub frame: usize,
     /// The reflectance after the frame's evolution.
     pub reflectance: &'a RgbField,
+    /// The frame's radiosity at patch level, on the 0–255 scale.
+    pub radiosity: &'a RgbField,
     /// With images: the perceived image (0–255, viewer resolution) and the projector
     /// images, in scene order.
     pub images: Option<(&'a [[f64; 3]], &'a [ProjectorImage])>,
@@ -322,6 +324,7 @@ pub fn run(
             compensation_ms,
             delivery_ms: None,
         };
+        let radiosity = solution.radiosity.scaled(scale);
         if options.images {
             let delivery_started = Instant::now();
             let image = &frames.contents[frames.content[k]];
@@ -356,12 +359,14 @@ pub fn run(
             emit(RenderedFrame {
                 frame: k,
                 reflectance: &reflectance,
+                radiosity: &radiosity,
                 images: Some((&perceived, &delivered.images)),
             })?;
         } else {
             emit(RenderedFrame {
                 frame: k,
                 reflectance: &reflectance,
+                radiosity: &radiosity,
                 images: None,
             })?;
         }

@@ -1,5 +1,6 @@
 //! A movie's files: `perceived/NNNNN.png` and `projector[_NAME]/NNNNN.png` per frame (the
-//! images to play), `leds.csv` (the LED schedule), `reflectance.npy` (F x N x 3),
+//! images to play), `leds.csv` (the LED schedule), `reflectance.npy` and `radiosity.npy`
+//! (F x N x 3),
 //! `mse_over_time.png`, `preview.gif` and `report.json`. Frames and the reflectance are
 //! written as they are made.
 
@@ -56,6 +57,7 @@ pub fn planned_files(
     for name in [
         "leds.csv",
         "reflectance.npy",
+        "radiosity.npy",
         "mse_over_time.png",
         "report.json",
     ] {
@@ -64,12 +66,16 @@ pub fn planned_files(
     files
 }
 
+/// A `.npy` file written frame by frame.
+type NpyStream = npyz::NpyWriter<f32, std::io::BufWriter<std::fs::File>>;
+
 /// Writes frames as the run makes them: their images, their row of `reflectance.npy`,
 /// and a small copy of every few for the preview.
 pub struct FrameWriter<'a> {
     out: &'a OutputDir,
     installation: &'a Installation,
-    reflectance: npyz::NpyWriter<f32, std::io::BufWriter<std::fs::File>>,
+    reflectance: NpyStream,
+    radiosity: NpyStream,
     every: usize,
     written: usize,
     preview: Vec<image::RgbImage>,
@@ -78,23 +84,22 @@ pub struct FrameWriter<'a> {
 impl<'a> FrameWriter<'a> {
     /// A writer into `out` for a movie of `frames` frames.
     pub fn new(out: &'a OutputDir, installation: &'a Installation, frames: usize) -> Result<Self> {
-        let path = out.staged("reflectance.npy");
-        let shape = [frames as u64, installation.patches.len() as u64, 3];
-        let reflectance = npyz::WriteOptions::new()
-            .default_dtype()
-            .shape(&shape)
-            .writer(std::io::BufWriter::new(std::fs::File::create(&path)?))
-            .begin_nd()
-            .with_context(|| {
-                format!(
-                    "cannot write {}",
-                    out.dir().join("reflectance.npy").display()
-                )
-            })?;
+        let stream = |name: &str| -> Result<NpyStream> {
+            let shape = [frames as u64, installation.patches.len() as u64, 3];
+            npyz::WriteOptions::new()
+                .default_dtype()
+                .shape(&shape)
+                .writer(std::io::BufWriter::new(std::fs::File::create(
+                    out.staged(name),
+                )?))
+                .begin_nd()
+                .with_context(|| format!("cannot write {}", out.dir().join(name).display()))
+        };
         Ok(Self {
             out,
             installation,
-            reflectance,
+            reflectance: stream("reflectance.npy")?,
+            radiosity: stream("radiosity.npy")?,
             every: frames.div_ceil(PREVIEW_FRAMES).max(1),
             written: 0,
             preview: Vec::new(),
@@ -107,6 +112,9 @@ impl<'a> FrameWriter<'a> {
         self.reflectance
             .extend(frame.reflectance.interleaved_f32(1.0))
             .context("cannot write reflectance.npy")?;
+        self.radiosity
+            .extend(frame.radiosity.interleaved_f32(1.0))
+            .context("cannot write radiosity.npy")?;
         let Some((perceived, projectors)) = frame.images else {
             return Ok(());
         };
@@ -142,6 +150,9 @@ impl<'a> FrameWriter<'a> {
         self.reflectance
             .finish()
             .context("cannot write reflectance.npy")?;
+        self.radiosity
+            .finish()
+            .context("cannot write radiosity.npy")?;
         if !images {
             return Ok(());
         }

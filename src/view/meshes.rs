@@ -491,3 +491,73 @@ pub fn recolour_meshes(
     }
     *shown = Some(now);
 }
+
+/// Paints the movie timeline's frame onto the main view's screens at patch level (its
+/// perceived light, reflectance or UV; the other quantities stay the solution's), after
+/// the solution's colours: whenever the frame, the quantity or those colours change.
+pub fn show_timeline_frame(
+    timeline: Option<Res<super::timeline::MovieTimeline>>,
+    results: Res<SimResults>,
+    light: Res<SurfaceLight>,
+    settings: Res<ViewSettings>,
+    screen_meshes: Query<&ScreenMesh>,
+    mut images: ResMut<Assets<Image>>,
+    mut shown: Local<Option<(usize, Quantity, u64)>>,
+) {
+    use rayon::prelude::*;
+    let (Some(timeline), Some(simulator)) = (timeline, &results.simulator) else {
+        return;
+    };
+    let patches = &simulator.transport.installation.patches;
+    if timeline.patches != patches.len() || light.grids.is_empty() {
+        return;
+    }
+    let frame = timeline.frame();
+    let key = (frame, settings.quantity, light.generation);
+    if *shown == Some(key) {
+        return;
+    }
+    *shown = Some(key);
+    let (radiosity, reflectance, uv) = timeline.fields(frame, &simulator.transport.led_weights);
+    let field = match settings.quantity {
+        Quantity::Perceived => radiosity,
+        Quantity::PseudoColour => radiosity,
+        Quantity::Reflectance => reflectance.scaled(255.0),
+        Quantity::Uv => {
+            let peak = uv.iter().copied().fold(0.0, f64::max).max(1e-12);
+            crate::model::RgbField::from_fn(uv.len(), |_, x| 255.0 * uv[x] / peak)
+        }
+        _ => return,
+    };
+    for mesh in screen_meshes.iter().filter(|m| m.slot.is_none()) {
+        let Some(mut image) = images.get_mut(&mesh.texture) else {
+            continue;
+        };
+        let (width, height) = (image.width(), image.height());
+        let texels: Vec<[f64; 3]> = (0..width * height)
+            .into_par_iter()
+            .map(|k| {
+                let hit = Hit {
+                    surface: mesh.surface as u32,
+                    u: (f64::from(k % width) + 0.5) / f64::from(width),
+                    v: 1.0 - (f64::from(k / width) + 0.5) / f64::from(height),
+                };
+                render::sample(patches, &field, &hit)
+            })
+            .collect();
+        let shown = if settings.quantity == Quantity::PseudoColour {
+            simulate::pseudo_colour(&texels)
+        } else {
+            texels
+        };
+        image.data = Some(
+            shown
+                .iter()
+                .flat_map(|p| {
+                    let [r, g, b] = p.map(|v| v.round().clamp(0.0, 255.0) as u8);
+                    [r, g, b, 255]
+                })
+                .collect(),
+        );
+    }
+}

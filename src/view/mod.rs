@@ -9,7 +9,8 @@
 //!    method in the comparison view) is built; when a solution arrives, the light its
 //!    projector images deliver is sampled on a texel grid over every surface on the async
 //!    pool, and the textures are filled from it (and refilled when another quantity is
-//!    chosen).
+//!    chosen). With a movie ([`timeline`]), the timeline moves on and its frame is painted
+//!    over the main view.
 //! 3. [`ViewSet::Overlay`] — gizmos for the projectors' frusta, the LEDs and the viewer.
 //! 4. [`ViewSet::Automation`] — for `--screenshot`, the frame counting, the capture and
 //!    the exit. (Hot reload of the scene file is the simulation's, see
@@ -26,6 +27,7 @@ mod cameras;
 mod meshes;
 mod overlay;
 mod picking;
+pub mod timeline;
 pub mod ui;
 
 use bevy::prelude::*;
@@ -175,6 +177,8 @@ impl Plugin for ViewPlugin {
                     meshes::rebuild_meshes,
                     meshes::sample_surface_light,
                     meshes::recolour_meshes,
+                    timeline::advance_timeline,
+                    meshes::show_timeline_frame,
                 )
                     .chain()
                     .in_set(ViewSet::Meshes),
@@ -217,6 +221,8 @@ pub struct ViewOptions {
     /// `--operator`, applied to the scene on every reload (the scene given is already
     /// overridden).
     pub operator: Option<crate::scene::OperatorKind>,
+    /// A movie to play on the timeline (loaded), and the frame to start paused at.
+    pub movie: Option<(timeline::MovieTimeline, Option<usize>)>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -271,6 +277,13 @@ pub fn run(options: ViewOptions) -> AppExit {
         app.insert_resource(crate::hardware::projector_output::ProjectorOutputs::new(
             options.projector_window.clone(),
         ));
+    }
+    if let Some((mut movie, frame)) = options.movie {
+        if let Some(frame) = frame {
+            movie.playing = false;
+            movie.seek(frame);
+        }
+        app.insert_resource(movie);
     }
     if let Some(path) = options.screenshot {
         app.insert_resource(ScreenshotRequest::new(

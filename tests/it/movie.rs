@@ -328,6 +328,39 @@ fn pieces_of_a_movie_match_one_whole_run() {
     for (k, (a, b)) in piece.iter().zip(&whole[30..]).enumerate() {
         assert!((a - b).abs() <= 0.01 * b, "frame {}: {a} vs {b}", 30 + k);
     }
+    // The Slurm array script, run as task 1 of pieces of 20 frames (its last piece would
+    // reach past the end: it is cut there).
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("contrib/slurm/movie.sbatch");
+    let pieces = dir.path().join("pieces");
+    for task in ["1", "2"] {
+        let status = std::process::Command::new("bash")
+            .arg(&script)
+            .args([scene.to_str().unwrap(), frames.to_str().unwrap()])
+            .arg(&pieces)
+            .args(["25", "2.5", "10"])
+            .env("SLURM_ARRAY_TASK_ID", task)
+            .env("INTERREFLECT", env!("CARGO_BIN_EXE_interreflect"))
+            .env("MOVIE_ARGS", "--duration 6 --planner lookahead --no-images")
+            .status()
+            .unwrap();
+        assert!(status.success(), "task {task}");
+    }
+    let report = |piece: &str| -> serde_json::Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(pieces.join(piece).join("report.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    let task1 = frame_mse(&report("piece_1"));
+    let task2 = frame_mse(&report("piece_2"));
+    assert_eq!((task1.len(), task2.len()), (25, 10));
+    for (k, (a, b)) in task1.iter().chain(&task2).zip(&whole[25..]).enumerate() {
+        assert!(
+            (a - b).abs() <= 0.01 * b,
+            "slurm piece, frame {}: {a} vs {b}",
+            25 + k
+        );
+    }
     let state = dir.path().join("screen.json");
     let state_arg = state.to_str().unwrap();
     let (first, _) = run("first", &["--frames-range", "0..30", "--state", state_arg]);

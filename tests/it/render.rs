@@ -236,3 +236,86 @@ fn the_projector_window_shows_projector_png() {
         "mean difference {mean_difference:.2} levels"
     );
 }
+
+/// `view --movie DIR --movie-frame K`: the screens show frame K of the movie (here a cut
+/// from `camera` to `chelsea`), not the still the viewer solved: the screenshot is close to
+/// the movie's `perceived/0000K.png` and far from frame 0's.
+#[test]
+fn the_movie_timeline_shows_the_chosen_frame() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let scene = format!("{root}/scenes/corner.ron");
+    let frames = crate::movie::gif(
+        dir.path(),
+        "cut.gif",
+        &[("camera.png", 1000), ("chelsea.png", 1000)],
+    );
+    let movie = dir.path().join("movie");
+    let status = Command::new(BINARY)
+        .args(["movie", &scene, "--frames"])
+        .arg(&frames)
+        .args(["--fps", "2", "--out"])
+        .arg(&movie)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let shot = dir.path().join("frame3.png");
+    let output = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x720x24", BINARY, "view", &scene])
+        .args([
+            "--camera",
+            "viewer",
+            "--hide-ui",
+            "--frames",
+            "5",
+            "--movie",
+        ])
+        .arg(&movie)
+        .args(["--movie-frame", "3", "--screenshot"])
+        .arg(&shot)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "view failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let screenshot = image::open(&shot).unwrap().to_rgb8();
+    // Compared at a quarter of the viewer's resolution: the timeline shows the patch-level
+    // light, the frames the delivered light with the detail finer than a patch.
+    let small = |image: &image::RgbImage| {
+        let (w, h) = (image.width() / 4, image.height() / 4);
+        (
+            pixels(&image::imageops::resize(
+                image,
+                w,
+                h,
+                image::imageops::FilterType::Triangle,
+            )),
+            w as usize,
+            h as usize,
+        )
+    };
+    let frame = |k: usize| {
+        image::open(movie.join(format!("perceived/{k:05}.png")))
+            .unwrap()
+            .to_rgb8()
+    };
+    let (third, w, h) = small(&frame(3));
+    let (first, _, _) = small(&frame(0));
+    let shot = image::imageops::resize(
+        &screenshot,
+        frame(3).width(),
+        frame(3).height(),
+        image::imageops::FilterType::Triangle,
+    );
+    let (shown, _, _) = small(&shot);
+    let near = ssim_rgb(&shown, &third, w, h);
+    let far = ssim_rgb(&shown, &first, w, h);
+    eprintln!(
+        "timeline screenshot of frame 3: SSIM {near:.4} against frame 3, {far:.4} against frame 0"
+    );
+    assert!(near >= 0.8, "{near}");
+    assert!(near > far + 0.1, "{near} vs {far}");
+}

@@ -16,6 +16,7 @@ use bevy::prelude::*;
 use bevy_egui::{EguiContexts, egui};
 use std::sync::Arc;
 
+use super::timeline::MovieTimeline;
 use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
 use crate::hardware::projector_output::ProjectorOutputs;
@@ -74,6 +75,7 @@ pub fn panels(
     mut scene: SceneEdits,
     devices: Devices,
     times: Res<FrameTimes>,
+    timeline: Option<ResMut<MovieTimeline>>,
     mut state: Local<UiState>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?;
@@ -113,6 +115,11 @@ pub fn panels(
         .resizable(false)
         .show(&mut root, |ui| {
             egui::ScrollArea::vertical().show(ui, |ui| {
+                if let Some(mut timeline) = timeline {
+                    egui::CollapsingHeader::new("Movie")
+                        .default_open(true)
+                        .show(ui, |ui| movie_section(ui, &mut timeline));
+                }
                 side_panel(
                     ui,
                     &mut settings,
@@ -166,6 +173,35 @@ fn side_panel(
     }
     egui::CollapsingHeader::new("UV LEDs")
         .show(ui, |ui| devices::led_section(ui, &mut scene.arrays));
+}
+
+/// The movie's timeline: play or pause, the frame (a slider to scrub), its time and MSE.
+fn movie_section(ui: &mut egui::Ui, timeline: &mut ResMut<MovieTimeline>) {
+    let frames = timeline.frames();
+    let frame = timeline.frame();
+    ui.horizontal(|ui| {
+        let label = if timeline.playing { "Pause" } else { "Play" };
+        if ui.button(label).clicked() {
+            timeline.playing = !timeline.playing;
+        }
+        let mut scrubbed = frame;
+        let slider = egui::Slider::new(&mut scrubbed, frames.start..=frames.end - 1).text("frame");
+        if ui.add(slider).changed() && scrubbed != frame {
+            timeline.playing = false;
+            timeline.seek(scrubbed);
+        }
+    });
+    let mse = timeline
+        .mse
+        .get(frame - frames.start)
+        .map_or(String::new(), |m| format!(", MSE {m:.2}"));
+    ui.label(format!(
+        "{:.2} s of {:.2} s at {} fps{mse}",
+        frame as f64 / timeline.track.fps,
+        frames.end as f64 / timeline.track.fps,
+        timeline.track.fps
+    ));
+    ui.label("The screens show the frame's perceived light, reflectance or UV (View: colour by), at patch level.");
 }
 
 /// Scene name, what is running, the last result's figures, the frame time, and errors.
