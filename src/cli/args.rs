@@ -247,6 +247,13 @@ pub struct ViewArgs {
     /// With --movie: start paused at this frame.
     #[arg(long, requires = "movie")]
     pub movie_frame: Option<usize>,
+    /// Play these frames live (a folder, a GIF or APNG, or one image), each compensated as
+    /// it comes, and show whether the compensation keeps up.
+    #[arg(long, conflicts_with = "movie")]
+    pub live: Option<PathBuf>,
+    /// With --live: frames per second.
+    #[arg(long, default_value_t = 30.0, value_parser = positive)]
+    pub live_fps: f64,
     #[command(flatten)]
     pub proposed: ProposedArgs,
 }
@@ -281,7 +288,9 @@ pub enum HardwareCommand {
         target: Option<PathBuf>,
         /// An `interreflect movie` output directory: its `leds.csv` is played at its frames'
         /// times, each change sent when its frame is shown.
-        #[arg(long, conflicts_with_all = ["scene", "target", "show"])]
+        /// With --show, the movie's images play in the projector windows and the LEDs
+        /// follow them (SCENE is the movie's scene).
+        #[arg(long, conflicts_with = "target")]
         movie: Option<PathBuf>,
         /// Serial port.
         #[arg(long)]

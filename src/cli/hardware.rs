@@ -50,6 +50,12 @@ pub fn run(command: HardwareCommand) -> Result<()> {
         } => {
             let port = required_port(port.as_deref(), dry_run)?;
             match (movie, scene, target) {
+                (Some(movie), Some(scene), _) if show.is_some() => {
+                    show_movie(&scene, &movie, port, show.expect("checked"))
+                }
+                (Some(_), None, _) if show.is_some() => {
+                    anyhow::bail!("hardware run --movie DIR --show needs the movie's SCENE")
+                }
                 (Some(movie), _, _) => play_movie(&movie, port, timeout_ms),
                 (None, Some(scene), Some(target)) => {
                     drive(&scene, &target, port, &out, timeout_ms, show)
@@ -144,9 +150,45 @@ fn drive(
             port: port.map(String::from),
             operator: None,
             movie: None,
+            live: None,
         })?;
     }
     Ok(())
+}
+
+/// Opens the projector windows (from the one `placement` names) playing the movie in
+/// `dir` on a timeline, with the LEDs on `port` following its schedule frame by frame.
+fn show_movie(scene: &Path, dir: &Path, port: Option<&str>, placement: Placement) -> Result<()> {
+    check_display()?;
+    let (file, origin) = scene::load_or_default(Some(scene))?;
+    let timeline = interreflect::sim::timeline::MovieTimeline::load(dir)?;
+    let patches = file.build(&origin)?.patches.len();
+    if timeline.patches != patches {
+        anyhow::bail!(
+            "{}: the movie has {} patches per frame, {} has {patches}: it was made for another scene",
+            dir.display(),
+            timeline.patches,
+            scene.display()
+        );
+    }
+    let windows = every_projector(&file, placement);
+    open_viewer(ViewOptions {
+        scene: file,
+        origin,
+        path: Some(scene.to_path_buf()),
+        target: interreflect::reproduce::embedded_target("camera")?,
+        method: Method::defaults(MethodKind::Proposed),
+        camera: CameraMode::Viewer,
+        hide_ui: false,
+        frames: 5,
+        screenshot: None,
+        projector_window: windows,
+        projector_screenshot: None,
+        port: port.map(String::from),
+        operator: None,
+        movie: Some((timeline, None)),
+        live: None,
+    })
 }
 
 /// Plays the LED schedule of the movie in `dir` on `port` (or prints each frame in hex

@@ -8,9 +8,9 @@ use super::args::ViewArgs;
 use interreflect::hardware::projector_output::WindowRequest;
 use interreflect::reproduce;
 use interreflect::scene;
+use interreflect::sim::timeline::MovieTimeline;
 use interreflect::simulate;
 use interreflect::view::ViewOptions;
-use interreflect::view::timeline::MovieTimeline;
 
 /// Opens the viewer.
 pub fn view(arguments: ViewArgs) -> Result<()> {
@@ -57,6 +57,20 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         }
         None => None,
     };
+    let live = match &arguments.live {
+        Some(source) => {
+            // A still is shown for ten seconds, then again.
+            let duration = interreflect::movie::is_still(source)?.then_some(10.0);
+            let frames = interreflect::movie::read_frames(
+                source,
+                arguments.live_fps,
+                duration,
+                file.viewer.resolution,
+            )?;
+            Some((frames, arguments.live_fps))
+        }
+        None => None,
+    };
     check_display()?;
     open_viewer(ViewOptions {
         scene: file,
@@ -73,6 +87,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         port: arguments.port,
         operator: arguments.operator,
         movie,
+        live,
     })
 }
 

@@ -85,8 +85,10 @@ impl Plugin for HardwarePlugin {
         if let Some(port) = &self.port {
             hardware.connect(LinkConfig::new(port.clone()));
         }
-        app.insert_resource(hardware)
-            .add_systems(Update, send_solutions.after(SimSet::Publish));
+        app.insert_resource(hardware).add_systems(
+            Update,
+            (send_solutions, send_timeline_leds).after(SimSet::Publish),
+        );
     }
 }
 
@@ -100,6 +102,33 @@ fn send_solutions(
     }
     if let Some(simulation) = &results.simulation {
         hardware.send(super::duties(&simulation.solution.led_values));
+    }
+}
+
+/// Sends the timeline's LED drive to the hardware whenever the frame shown starts another
+/// change of the schedule (the frame's projector image goes up in the same update, see
+/// [`super::projector_output`]; the LEDs are never ahead of it). While a movie
+/// plays, the still's solution is not sent.
+fn send_timeline_leds(
+    timeline: Option<Res<crate::sim::timeline::MovieTimeline>>,
+    hardware: Option<ResMut<Hardware>>,
+    mut sent: Local<Option<usize>>,
+) {
+    let (Some(timeline), Some(mut hardware)) = (timeline, hardware) else {
+        return;
+    };
+    if hardware.auto_send {
+        hardware.auto_send = false;
+    }
+    let frame = timeline.frame();
+    let change = timeline
+        .track
+        .changes
+        .partition_point(|(f, _)| *f <= frame)
+        .saturating_sub(1);
+    if *sent != Some(change) {
+        hardware.send(super::duties(timeline.drive(frame)));
+        *sent = Some(change);
     }
 }
 

@@ -92,6 +92,8 @@ pub struct ProjectorWindow {
     images: Option<[Handle<StandardMaterial>; 3]>,
     /// The projector image's material, and the solution it shows.
     image: Option<(Handle<StandardMaterial>, Arc<Simulation>)>,
+    /// With a movie on the timeline: the frame whose image the window shows.
+    movie_frame: Option<usize>,
 }
 
 impl ProjectorWindow {
@@ -106,6 +108,7 @@ impl ProjectorWindow {
             quad: None,
             images: None,
             image: None,
+            movie_frame: None,
         }
     }
 
@@ -309,17 +312,50 @@ fn follow_projectors(
     }
 }
 
-/// Puts the newest solution's image of each window's projector on its quad's material.
+/// Puts the newest solution's image of each window's projector on its quad's material,
+/// or, with a movie on the timeline, the image of the frame shown (read from the movie's
+/// `projector[_NAME]/` folder).
 fn update_images(
     outputs: Option<ResMut<ProjectorOutputs>>,
     projectors: Query<&Projector>,
     results: Res<SimResults>,
+    timeline: Option<Res<crate::sim::timeline::MovieTimeline>>,
     mut images: ResMut<Assets<Image>>,
     mut materials: ResMut<Assets<StandardMaterial>>,
 ) {
     let (Some(mut outputs), Some(simulation)) = (outputs, &results.simulation) else {
         return;
     };
+    if let Some(timeline) = timeline {
+        let frame = timeline.frame();
+        let count = projectors.iter().count();
+        for output in &mut outputs.windows {
+            if output.movie_frame == Some(frame) {
+                continue;
+            }
+            let Some(projector) = output.shows(&projectors) else {
+                continue;
+            };
+            let path = crate::sim::timeline::projector_frame_file(
+                &timeline,
+                &projector.def.name,
+                count,
+                frame,
+            );
+            match image::open(&path) {
+                Ok(decoded) => {
+                    let rgb = decoded.to_rgb8();
+                    let (w, h) = rgb.dimensions();
+                    let pixels: Vec<[u8; 3]> = rgb.pixels().map(|p| p.0).collect();
+                    let material = projector_material(&mut images, &mut materials, (w, h), &pixels);
+                    output.image = Some((material, simulation.clone()));
+                }
+                Err(error) => warn!("{}: {error}", path.display()),
+            }
+            output.movie_frame = Some(frame);
+        }
+        return;
+    }
     for output in &mut outputs.windows {
         if output
             .image
@@ -335,9 +371,25 @@ fn update_images(
         else {
             continue;
         };
-        let (w, h) = composed.resolution;
-        let data: Vec<u8> = composed
-            .pixels
+        let material = projector_material(
+            &mut images,
+            &mut materials,
+            composed.resolution,
+            &composed.pixels,
+        );
+        output.image = Some((material, simulation.clone()));
+    }
+}
+
+/// An unlit, nearest-sampled material showing an 8-bit projector image.
+fn projector_material(
+    images: &mut Assets<Image>,
+    materials: &mut Assets<StandardMaterial>,
+    (w, h): (u32, u32),
+    pixels: &[[u8; 3]],
+) -> Handle<StandardMaterial> {
+    {
+        let data: Vec<u8> = pixels
             .iter()
             .flat_map(|&[r, g, b]| [r, g, b, 255])
             .collect();
@@ -354,14 +406,13 @@ fn update_images(
         );
         // Pixel for pixel: no filtering between the projector's pixels.
         image.sampler = ImageSampler::nearest();
-        let material = materials.add(StandardMaterial {
+        materials.add(StandardMaterial {
             base_color: Color::WHITE,
             base_color_texture: Some(images.add(image)),
             unlit: true,
             cull_mode: None,
             ..default()
-        });
-        output.image = Some((material, simulation.clone()));
+        })
     }
 }
 

@@ -111,6 +111,11 @@ pub fn read_frames(
     Ok(frames)
 }
 
+/// Whether `source` is a single still image (not a folder, GIF or APNG animation).
+pub fn is_still(source: &Path) -> Result<bool> {
+    Ok(!source.is_dir() && animation(source)?.is_none())
+}
+
 /// The PNG and JPEG files of a folder, sorted by name.
 fn frame_files(folder: &Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(folder)

@@ -17,8 +17,11 @@
 //!    ([`crate::model::delivery`]);
 //! 5. [`outputs`] writes the frames, the LED schedule, the reflectance per frame, the plot,
 //!    a preview and the report; [`ScreenState`] saves where a piece of a long movie ended.
+//!
+//! [`live`] plays a frame source in real time instead, for the viewer's live mode.
 
 pub mod frames;
+pub mod live;
 pub mod outputs;
 pub mod state;
 
@@ -39,7 +42,7 @@ use crate::model::temporal::{self, Ideal, Planner, PlannerState, Schedule};
 use crate::simulate::Simulator;
 use crate::simulate::target::{TargetSampling, target_radiosity};
 
-pub use frames::{Frames, read_frames};
+pub use frames::{Frames, is_still, read_frames};
 pub use state::ScreenState;
 
 /// How each frame is compensated, and which steady-state method gives the ideals.
@@ -390,7 +393,7 @@ pub fn run(
 }
 
 /// The problem of one frame's target.
-fn problem<'a>(simulator: &'a Simulator, target: &'a RgbField) -> Problem<'a> {
+pub(crate) fn problem<'a>(simulator: &'a Simulator, target: &'a RgbField) -> Problem<'a> {
     let installation = &simulator.transport.installation;
     Problem {
         transport: simulator.transport.form_factors.as_ref(),

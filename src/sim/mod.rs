@@ -19,6 +19,9 @@
 //!    of each screen and the [`UvLed`] children of each array, and announced with
 //!    [`SolutionReady`].
 //!
+//! Beside the pipeline, [`timeline`] holds a movie on a timeline (recorded frames, or a
+//! live playback on the lit scene) that the view paints and the hardware follows.
+//!
 //! Nothing here renders or opens windows: the plugin runs with `MinimalPlugins` (that is
 //! how the command line uses it, see [`headless`]) as well as inside the viewer.
 
@@ -30,6 +33,7 @@ pub mod headless;
 mod load;
 mod publish;
 mod tasks;
+pub mod timeline;
 mod watch;
 
 pub use components::*;

@@ -496,7 +496,8 @@ pub fn recolour_meshes(
 /// perceived light, reflectance or UV; the other quantities stay the solution's), after
 /// the solution's colours: whenever the frame, the quantity or those colours change.
 pub fn show_timeline_frame(
-    timeline: Option<Res<super::timeline::MovieTimeline>>,
+    timeline: Option<Res<crate::sim::timeline::MovieTimeline>>,
+    live: Option<Res<crate::sim::timeline::LiveMovie>>,
     results: Res<SimResults>,
     light: Res<SurfaceLight>,
     settings: Res<ViewSettings>,
@@ -504,22 +505,62 @@ pub fn show_timeline_frame(
     mut images: ResMut<Assets<Image>>,
     mut shown: Local<Option<(usize, Quantity, u64)>>,
 ) {
-    use rayon::prelude::*;
-    let (Some(timeline), Some(simulator)) = (timeline, &results.simulator) else {
+    let Some(simulator) = &results.simulator else {
         return;
     };
     let patches = &simulator.transport.installation.patches;
-    if timeline.patches != patches.len() || light.grids.is_empty() {
+    if light.grids.is_empty() {
         return;
     }
-    let frame = timeline.frame();
+    // What changes when a new frame comes: the timeline's frame index, or the count of
+    // live frames computed.
+    let timeline = timeline.filter(|t| t.patches == patches.len());
+    let live_status = live
+        .as_ref()
+        .and_then(|l| l.player.as_ref())
+        .map(|(_, player)| player.status());
+    let frame = match (&timeline, &live_status) {
+        (Some(timeline), _) => timeline.frame(),
+        (None, Some(status)) => status.computed,
+        (None, None) => return,
+    };
     let key = (frame, settings.quantity, light.generation);
     if *shown == Some(key) {
         return;
     }
+    let fields = match (&timeline, live_status) {
+        (Some(timeline), _) => timeline.fields(frame, &simulator.transport.led_weights),
+        (None, Some(status)) => match status.shown.filter(|f| f.radiosity.len() == patches.len()) {
+            Some(latest) => (
+                latest.radiosity.clone(),
+                latest.reflectance.clone(),
+                latest.uv.clone(),
+            ),
+            None => return,
+        },
+        (None, None) => return,
+    };
     *shown = Some(key);
-    let (radiosity, reflectance, uv) = timeline.fields(frame, &simulator.transport.led_weights);
-    let field = match settings.quantity {
+    paint(
+        patches,
+        settings.quantity,
+        fields,
+        &screen_meshes,
+        &mut images,
+    );
+}
+
+/// Fills the main view's textures with a movie frame's `(radiosity, reflectance, uv)` per
+/// patch, as `quantity` shows them (the other quantities keep the solution's colours).
+fn paint(
+    patches: &crate::model::geometry::PatchTable,
+    quantity: Quantity,
+    (radiosity, reflectance, uv): (crate::model::RgbField, crate::model::RgbField, Vec<f64>),
+    screen_meshes: &Query<&ScreenMesh>,
+    images: &mut Assets<Image>,
+) {
+    use rayon::prelude::*;
+    let field = match quantity {
         Quantity::Perceived => radiosity,
         Quantity::PseudoColour => radiosity,
         Quantity::Reflectance => reflectance.scaled(255.0),
@@ -545,7 +586,7 @@ pub fn show_timeline_frame(
                 render::sample(patches, &field, &hit)
             })
             .collect();
-        let shown = if settings.quantity == Quantity::PseudoColour {
+        let shown = if quantity == Quantity::PseudoColour {
             simulate::pseudo_colour(&texels)
         } else {
             texels

@@ -9,7 +9,7 @@
 //!    method in the comparison view) is built; when a solution arrives, the light its
 //!    projector images deliver is sampled on a texel grid over every surface on the async
 //!    pool, and the textures are filled from it (and refilled when another quantity is
-//!    chosen). With a movie ([`timeline`]), the timeline moves on and its frame is painted
+//!    chosen). With a movie ([`crate::sim::timeline`]), the timeline moves on and its frame is painted
 //!    over the main view.
 //! 3. [`ViewSet::Overlay`] — gizmos for the projectors' frusta, the LEDs and the viewer.
 //! 4. [`ViewSet::Automation`] — for `--screenshot`, the frame counting, the capture and
@@ -27,7 +27,6 @@ mod cameras;
 mod meshes;
 mod overlay;
 mod picking;
-pub mod timeline;
 pub mod ui;
 
 use bevy::prelude::*;
@@ -177,7 +176,8 @@ impl Plugin for ViewPlugin {
                     meshes::rebuild_meshes,
                     meshes::sample_surface_light,
                     meshes::recolour_meshes,
-                    timeline::advance_timeline,
+                    crate::sim::timeline::advance_timeline,
+                    crate::sim::timeline::run_live,
                     meshes::show_timeline_frame,
                 )
                     .chain()
@@ -222,7 +222,9 @@ pub struct ViewOptions {
     /// overridden).
     pub operator: Option<crate::scene::OperatorKind>,
     /// A movie to play on the timeline (loaded), and the frame to start paused at.
-    pub movie: Option<(timeline::MovieTimeline, Option<usize>)>,
+    pub movie: Option<(crate::sim::timeline::MovieTimeline, Option<usize>)>,
+    /// A frame source to play live, and its frame rate.
+    pub live: Option<(crate::movie::Frames, f64)>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -284,6 +286,13 @@ pub fn run(options: ViewOptions) -> AppExit {
             movie.seek(frame);
         }
         app.insert_resource(movie);
+    }
+    if let Some((frames, fps)) = options.live {
+        app.insert_resource(crate::sim::timeline::LiveMovie {
+            frames: std::sync::Arc::new(frames),
+            fps,
+            player: None,
+        });
     }
     if let Some(path) = options.screenshot {
         app.insert_resource(ScreenshotRequest::new(

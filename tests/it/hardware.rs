@@ -12,7 +12,7 @@ use interreflect::hardware::protocol;
 
 /// How the fake answers each frame it receives.
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum Answer {
+pub enum Answer {
     Ack,
     Nak,
     Silence,
@@ -35,10 +35,10 @@ fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
 
 /// A frame as the fake device saw it.
 #[derive(Clone, Debug, PartialEq)]
-struct Received {
-    sequence: u8,
-    duties: Vec<u16>,
-    valid: bool,
+pub struct Received {
+    pub sequence: u8,
+    pub duties: Vec<u16>,
+    pub valid: bool,
 }
 
 /// Runs the fake device on `master` until it is told to stop (dropping the master closes
@@ -105,15 +105,15 @@ fn fake_device(
     }
 }
 
-struct Device {
-    path: std::path::PathBuf,
+pub struct Device {
+    pub path: std::path::PathBuf,
     seen: mpsc::Receiver<Received>,
     stop: mpsc::Sender<()>,
     thread: std::thread::JoinHandle<()>,
 }
 
 /// Starts a fake device behind a stable path (a symlink to the pty, as udev's by-id links).
-fn start(link: &std::path::Path, expected: usize, answers: Vec<Answer>) -> Device {
+pub fn start(link: &std::path::Path, expected: usize, answers: Vec<Answer>) -> Device {
     let (master, slave) = TTYPort::pair().expect("a pseudo-terminal pair");
     let name = slave.name().expect("pty name");
     drop(slave);
@@ -133,7 +133,7 @@ fn start(link: &std::path::Path, expected: usize, answers: Vec<Answer>) -> Devic
 
 impl Device {
     /// Unplugs it: the pty closes, the path disappears.
-    fn unplug(self) -> Vec<Received> {
+    pub fn unplug(self) -> Vec<Received> {
         let _ = self.stop.send(());
         self.thread.join().unwrap();
         let _ = std::fs::remove_file(&self.path);

@@ -396,3 +396,73 @@ fn pieces_of_a_movie_match_one_whole_run() {
         "{err}"
     );
 }
+
+/// The live mode's playback: at 10 fps on a small corner it keeps up (frames computed at
+/// the rate, none or few dropped); asked for 5000 fps it cannot, and says so by dropping
+/// the frames it overran while the screen's time goes on.
+#[test]
+fn live_playback_keeps_up_or_counts_what_it_drops() {
+    use interreflect::model::progress::Progress;
+    use interreflect::movie::live::LivePlayer;
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    let dir = tempfile::tempdir().unwrap();
+    let installation = interreflect::scene::parse(&crate::small_corner_text(), "small")
+        .unwrap()
+        .build("small")
+        .unwrap();
+    let resolution = installation.viewer.resolution;
+    let transport =
+        interreflect::pipeline::SceneTransport::new(installation, &Progress::new()).unwrap();
+    let simulator = Arc::new(interreflect::simulate::Simulator::new(transport));
+    let source = gif(
+        dir.path(),
+        "ab.gif",
+        &[("camera.png", 300), ("chelsea.png", 300)],
+    );
+    let frames =
+        Arc::new(interreflect::movie::read_frames(&source, 10.0, None, resolution).unwrap());
+
+    let player = LivePlayer::start(simulator.clone(), frames.clone(), 10.0);
+    std::thread::sleep(Duration::from_millis(2500));
+    let status = player.status();
+    drop(player);
+    println!(
+        "10 fps: {} computed, {} dropped, median {:?} ms",
+        status.computed,
+        status.dropped,
+        status.median_ms()
+    );
+    assert!(status.error.is_none(), "{:?}", status.error);
+    assert!(status.computed >= 15, "{}", status.computed);
+    assert!(status.dropped <= 5, "{}", status.dropped);
+    assert!(status.median_ms().unwrap() < 100.0);
+    let shown = status.shown.unwrap();
+    assert!(shown.mse.is_finite() && shown.frame < frames.content.len());
+
+    // The whole corner (5040 patches) at 1000 fps: a frame takes longer than 1 ms.
+    let installation = interreflect::scene::parse(&crate::corner_text(), "corner")
+        .unwrap()
+        .build("corner")
+        .unwrap();
+    let transport =
+        interreflect::pipeline::SceneTransport::new(installation, &Progress::new()).unwrap();
+    let simulator = Arc::new(interreflect::simulate::Simulator::new(transport));
+    let player = LivePlayer::start(simulator, frames, 1000.0);
+    std::thread::sleep(Duration::from_millis(3000));
+    let status = player.status();
+    drop(player);
+    let median = status.median_ms().unwrap();
+    println!(
+        "1000 fps: {} computed, {} dropped, median {median:.2} ms",
+        status.computed, status.dropped
+    );
+    assert!(status.error.is_none(), "{:?}", status.error);
+    assert!(
+        status.dropped > status.computed && median > 1.0,
+        "{} computed, {} dropped, {median} ms",
+        status.computed,
+        status.dropped
+    );
+}

@@ -239,7 +239,8 @@ fn the_projector_window_shows_projector_png() {
 
 /// `view --movie DIR --movie-frame K`: the screens show frame K of the movie (here a cut
 /// from `camera` to `chelsea`), not the still the viewer solved: the screenshot is close to
-/// the movie's `perceived/0000K.png` and far from frame 0's.
+/// the movie's `perceived/0000K.png` and far from frame 0's; the projector window shows
+/// the movie's `projector/0000K.png`.
 #[test]
 fn the_movie_timeline_shows_the_chosen_frame() {
     let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
@@ -261,8 +262,9 @@ fn the_movie_timeline_shows_the_chosen_frame() {
         .unwrap();
     assert!(status.success());
     let shot = dir.path().join("frame3.png");
+    let window = dir.path().join("frame3-projector.png");
     let output = Command::new("xvfb-run")
-        .args(["-a", "-s", "-screen 0 1280x720x24", BINARY, "view", &scene])
+        .args(["-a", "-s", "-screen 0 1920x1200x24", BINARY, "view", &scene])
         .args([
             "--camera",
             "viewer",
@@ -274,6 +276,8 @@ fn the_movie_timeline_shows_the_chosen_frame() {
         .arg(&movie)
         .args(["--movie-frame", "3", "--screenshot"])
         .arg(&shot)
+        .args(["--projector-window", "windowed", "--projector-screenshot"])
+        .arg(&window)
         .output()
         .unwrap();
     assert!(
@@ -318,4 +322,80 @@ fn the_movie_timeline_shows_the_chosen_frame() {
     );
     assert!(near >= 0.8, "{near}");
     assert!(near > far + 0.1, "{near} vs {far}");
+    // The projector window plays the movie's projector image of the same frame.
+    let (ssim, mean_difference) = compare_window(&movie.join("projector/00003.png"), &window);
+    let (other, _) = compare_window(&movie.join("projector/00000.png"), &window);
+    eprintln!(
+        "projector window of frame 3: SSIM {ssim:.4} (mean difference {mean_difference:.2} levels), {other:.4} against frame 0"
+    );
+    assert!(
+        ssim >= 0.95 && mean_difference < 3.0,
+        "{ssim} {mean_difference}"
+    );
+    assert!(other < ssim - 0.1, "{other} vs {ssim}");
+}
+
+/// With a movie on the timeline and an LED driver connected, the LEDs follow the movie's
+/// schedule at the frame shown (not the still the viewer solved).
+#[test]
+fn the_leds_follow_the_movie_timeline() {
+    let _display = DISPLAY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scene = crate::scene_file(&dir, "small.ron", &crate::small_corner_text());
+    let frames = crate::movie::gif(
+        dir.path(),
+        "cut.gif",
+        &[("camera.png", 1000), ("chelsea.png", 1000)],
+    );
+    let movie = dir.path().join("movie");
+    let status = Command::new(BINARY)
+        .arg("movie")
+        .arg(&scene)
+        .arg("--frames")
+        .arg(&frames)
+        .args(["--fps", "2", "--no-images", "--out"])
+        .arg(&movie)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let track = interreflect::hardware::movie::MovieTrack::read(&movie).unwrap();
+    let leds = track.changes[0].1.len();
+    let device = crate::hardware::start(&dir.path().join("ttyLED"), leds, Vec::new());
+    let shot = dir.path().join("shot.png");
+    let output = Command::new("xvfb-run")
+        .args(["-a", "-s", "-screen 0 1280x720x24", BINARY, "view"])
+        .arg(&scene)
+        .args([
+            "--camera",
+            "viewer",
+            "--hide-ui",
+            "--frames",
+            "20",
+            "--movie",
+        ])
+        .arg(&movie)
+        .args(["--movie-frame", "3", "--port"])
+        .arg(&device.path)
+        .arg("--screenshot")
+        .arg(&shot)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "view failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let received = device.unplug();
+    let expected = interreflect::hardware::duties(&track.changes.last().unwrap().1);
+    assert_ne!(
+        expected,
+        interreflect::hardware::duties(&track.changes[0].1),
+        "the two contents drive the LEDs differently"
+    );
+    assert!(!received.is_empty(), "nothing was sent");
+    assert!(
+        received.iter().all(|r| r.duties == expected),
+        "only frame 3's drive is sent: {} frames",
+        received.len()
+    );
 }

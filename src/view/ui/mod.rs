@@ -16,11 +16,11 @@ use bevy::prelude::*;
 use bevy_egui::{EguiContexts, egui};
 use std::sync::Arc;
 
-use super::timeline::MovieTimeline;
 use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
 use crate::hardware::projector_output::ProjectorOutputs;
 use crate::model::optimisation::{Method, MethodKind, UpdateRule};
+use crate::sim::timeline::{LiveMovie, MovieTimeline};
 use crate::sim::{
     LoadScene, MethodChoice, Projector, Rerun, SceneFileWatch, SceneSettings, Screen, SimResults,
     SimStatus, Target, UvLedArray,
@@ -76,6 +76,7 @@ pub fn panels(
     devices: Devices,
     times: Res<FrameTimes>,
     timeline: Option<ResMut<MovieTimeline>>,
+    live: Option<Res<LiveMovie>>,
     mut state: Local<UiState>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?;
@@ -119,6 +120,10 @@ pub fn panels(
                     egui::CollapsingHeader::new("Movie")
                         .default_open(true)
                         .show(ui, |ui| movie_section(ui, &mut timeline));
+                } else if let Some(live) = live {
+                    egui::CollapsingHeader::new("Live movie")
+                        .default_open(true)
+                        .show(ui, |ui| live_section(ui, &live));
                 }
                 side_panel(
                     ui,
@@ -202,6 +207,47 @@ fn movie_section(ui: &mut egui::Ui, timeline: &mut ResMut<MovieTimeline>) {
         timeline.track.fps
     ));
     ui.label("The screens show the frame's perceived light, reflectance or UV (View: colour by), at patch level.");
+}
+
+/// The live playback: play or pause, the frame, and whether the compensation keeps up.
+fn live_section(ui: &mut egui::Ui, live: &LiveMovie) {
+    let Some((_, player)) = &live.player else {
+        ui.label("waiting for the scene to be lit");
+        return;
+    };
+    let status = player.status();
+    let label = if player.is_paused() { "Play" } else { "Pause" };
+    if ui.button(label).clicked() {
+        player.set_paused(!player.is_paused());
+    }
+    if let Some(error) = &status.error {
+        ui.colored_label(egui::Color32::LIGHT_RED, error);
+        return;
+    }
+    let budget = 1e3 / live.fps;
+    match (status.shown.as_ref(), status.median_ms()) {
+        (Some(frame), Some(median)) => {
+            ui.label(format!(
+                "frame {} of {} at {} fps, MSE {:.2}",
+                frame.frame,
+                live.frames.content.len(),
+                live.fps,
+                frame.mse
+            ));
+            let text = format!(
+                "{median:.1} ms per frame (budget {budget:.1} ms); {} computed, {} dropped",
+                status.computed, status.dropped
+            );
+            if median <= budget {
+                ui.label(format!("keeping up: {text}"));
+            } else {
+                ui.colored_label(egui::Color32::LIGHT_RED, format!("not keeping up: {text}"));
+            }
+        }
+        _ => {
+            ui.label("solving the first frame's ideal");
+        }
+    }
 }
 
 /// Scene name, what is running, the last result's figures, the frame time, and errors.

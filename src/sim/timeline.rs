@@ -1,16 +1,54 @@
-//! A movie's timeline in the viewer (`view SCENE --movie DIR`, DIR written by
+//! A movie's timeline (`view SCENE --movie DIR`, DIR written by
 //! `interreflect movie`): play, pause and scrub through its frames at their rate; the
 //! screens show each frame's perceived light, the coating's reflectance or the LEDs' UV at
 //! patch level, from the movie's `radiosity.npy`, `reflectance.npy` and LED schedule.
+//!
+//! The live mode (`view SCENE --live FRAMES`, [`LiveMovie`]) plays a frame source in real
+//! time instead, compensating each frame as it comes ([`crate::movie::live`]), and shows
+//! whether the compensation keeps up.
 
 use anyhow::{Context, Result, bail};
 use bevy::prelude::*;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use super::SimResults;
 use crate::hardware::movie::MovieTrack;
 use crate::model::RgbField;
 use crate::model::devices::LedWeights;
+use crate::movie::Frames;
+use crate::movie::live::LivePlayer;
+use crate::simulate::Simulator;
+use std::sync::Arc;
+
+/// A frame source played live on the current scene.
+#[derive(Resource)]
+pub struct LiveMovie {
+    /// The frames (at the viewer's resolution).
+    pub frames: Arc<Frames>,
+    /// Frames per second.
+    pub fps: f64,
+    /// The playback, for the lit scene it was started on.
+    pub player: Option<(Arc<Simulator>, LivePlayer)>,
+}
+
+/// Starts the live playback once the scene is lit, and again when it is lit anew (an
+/// edit): the playback belongs to one scene.
+pub fn run_live(results: Res<SimResults>, live: Option<ResMut<LiveMovie>>) {
+    let (Some(mut live), Some(simulator)) = (live, &results.simulator) else {
+        return;
+    };
+    let current = live
+        .player
+        .as_ref()
+        .is_some_and(|(for_simulator, _)| Arc::ptr_eq(for_simulator, simulator));
+    if !current {
+        let paused = live.player.as_ref().is_some_and(|(_, p)| p.is_paused());
+        let player = LivePlayer::start(simulator.clone(), live.frames.clone(), live.fps);
+        player.set_paused(paused);
+        live.player = Some((simulator.clone(), player));
+    }
+}
 
 /// A recorded movie and where the timeline stands in it.
 #[derive(Resource, Clone, Debug)]
@@ -136,6 +174,22 @@ fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
         .into_vec::<f32>()
         .with_context(|| format!("{}: not float32", path.display()))?;
     Ok((data, shape[1] as usize))
+}
+
+/// The file of `frame`'s image for the projector called `name` (of `projectors` in the
+/// scene), as `interreflect movie` wrote it.
+pub fn projector_frame_file(
+    timeline: &MovieTimeline,
+    name: &str,
+    projectors: usize,
+    frame: usize,
+) -> PathBuf {
+    let folder = if projectors == 1 {
+        "projector".to_string()
+    } else {
+        format!("projector_{name}")
+    };
+    timeline.dir.join(folder).join(format!("{frame:05}.png"))
 }
 
 /// Moves the timeline on by the real time since the last frame.
