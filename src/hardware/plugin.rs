@@ -87,7 +87,11 @@ impl Plugin for HardwarePlugin {
         }
         app.insert_resource(hardware).add_systems(
             Update,
-            (send_solutions, send_timeline_leds).after(SimSet::Publish),
+            (
+                send_solutions,
+                send_timeline_leds.after(super::projector_output::update_images),
+            )
+                .after(SimSet::Publish),
         );
     }
 }
@@ -106,19 +110,31 @@ fn send_solutions(
 }
 
 /// Sends the timeline's LED drive to the hardware whenever the frame shown starts another
-/// change of the schedule (the frame's projector image goes up in the same update, see
-/// [`super::projector_output`]; the LEDs are never ahead of it). While a movie
-/// plays, the still's solution is not sent.
+/// change of the schedule, after the frame's projector image was put up in the same update
+/// ([`super::projector_output`]): the LEDs are never ahead of it. While a movie plays, the
+/// still's solution is not sent. A change the driver does not acknowledge is said so: the
+/// link keeps it and delivers it late when the driver answers, unless a newer one replaces
+/// it.
 fn send_timeline_leds(
     timeline: Option<Res<crate::sim::timeline::MovieTimeline>>,
     hardware: Option<ResMut<Hardware>>,
     mut sent: Local<Option<usize>>,
+    mut failures: Local<u64>,
 ) {
     let (Some(timeline), Some(mut hardware)) = (timeline, hardware) else {
         return;
     };
     if hardware.auto_send {
         hardware.auto_send = false;
+    }
+    let link = hardware.snapshot();
+    if link.stats.failures > *failures {
+        warn!(
+            "movie frame {}: the LED driver did not acknowledge the last change ({}); it is applied late when the driver answers, or replaced by the next change",
+            timeline.frame(),
+            link.stats.last_error.as_deref().unwrap_or("no reply")
+        );
+        *failures = link.stats.failures;
     }
     let frame = timeline.frame();
     let change = timeline

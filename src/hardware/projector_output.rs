@@ -315,7 +315,7 @@ fn follow_projectors(
 /// Puts the newest solution's image of each window's projector on its quad's material,
 /// or, with a movie on the timeline, the image of the frame shown (read from the movie's
 /// `projector[_NAME]/` folder).
-fn update_images(
+pub(crate) fn update_images(
     outputs: Option<ResMut<ProjectorOutputs>>,
     projectors: Query<&Projector>,
     results: Res<SimResults>,
