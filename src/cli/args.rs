@@ -181,6 +181,19 @@ pub enum PlannerKind {
     Lookahead,
 }
 
+/// `X,Y,Z` as a point (finite numbers).
+fn point(text: &str) -> Result<[f32; 3], String> {
+    let parts: Vec<&str> = text.split(',').collect();
+    let values: Vec<f32> = parts
+        .iter()
+        .filter_map(|p| p.trim().parse::<f32>().ok().filter(|v| v.is_finite()))
+        .collect();
+    match values.as_slice() {
+        [x, y, z] if parts.len() == 3 => Ok([*x, *y, *z]),
+        _ => Err(format!("`{text}`: expected X,Y,Z (three numbers, metres)")),
+    }
+}
+
 /// `A..B` (or `A..`, to the end) as a range of frames.
 fn parse_range(text: &str) -> Result<std::ops::Range<usize>, String> {
     let (a, b) = text
@@ -254,6 +267,13 @@ pub struct ViewArgs {
     /// With --live: frames per second.
     #[arg(long, default_value_t = 30.0, value_parser = positive)]
     pub live_fps: f64,
+    /// Start the walk-through camera at this point (`X,Y,Z`, metres) instead of the
+    /// viewer's pose.
+    #[arg(long, value_parser = point, requires = "walk_to", allow_hyphen_values = true)]
+    pub walk_from: Option<[f32; 3]>,
+    /// With --walk-from: the point the walk-through camera looks at.
+    #[arg(long, value_parser = point, requires = "walk_from", allow_hyphen_values = true)]
+    pub walk_to: Option<[f32; 3]>,
     #[command(flatten)]
     pub proposed: ProposedArgs,
 }

@@ -151,6 +151,7 @@ fn drive(
             operator: None,
             movie: None,
             live: None,
+            walk_start: None,
         })?;
     }
     Ok(())
@@ -188,6 +189,7 @@ fn show_movie(scene: &Path, dir: &Path, port: Option<&str>, placement: Placement
         operator: None,
         movie: Some((timeline, None)),
         live: None,
+        walk_start: None,
     })
 }
 

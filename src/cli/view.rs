@@ -10,7 +10,7 @@ use interreflect::reproduce;
 use interreflect::scene;
 use interreflect::sim::timeline::MovieTimeline;
 use interreflect::simulate;
-use interreflect::view::ViewOptions;
+use interreflect::view::{ViewOptions, WalkStart};
 
 /// Opens the viewer.
 pub fn view(arguments: ViewArgs) -> Result<()> {
@@ -88,6 +88,13 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         operator: arguments.operator,
         movie,
         live,
+        walk_start: arguments
+            .walk_from
+            .zip(arguments.walk_to)
+            .map(|(from, to)| WalkStart {
+                from: from.into(),
+                to: to.into(),
+            }),
     })
 }
 

@@ -253,12 +253,23 @@ pub fn apply_camera_mode(
     }
 }
 
+/// Where the walk-through starts instead of the viewer's pose (`view --walk-from
+/// X,Y,Z --walk-to X,Y,Z`, metres in scene coordinates).
+#[derive(Resource, Clone, Copy, Debug, PartialEq)]
+pub struct WalkStart {
+    /// The eye.
+    pub from: Vec3,
+    /// A point it looks at.
+    pub to: Vec3,
+}
+
 /// Puts the viewer-pose cameras where the scene's viewer is, and fits the orbit and walk
-/// rigs to a newly loaded installation.
+/// rigs to a newly loaded installation (the walk at [`WalkStart`] when given).
 pub fn frame_viewer(
     settings: Res<ViewSettings>,
     viewers: Query<&Viewer>,
     results: Res<SimResults>,
+    walk_start: Option<Res<WalkStart>>,
     mut rig: ResMut<CameraRig>,
     mut cameras: Query<&mut Transform, Or<(With<MainCamera>, With<CompareCamera>)>>,
 ) {
@@ -277,7 +288,12 @@ pub fn frame_viewer(
             }
             rig.focus = 0.5 * (lo + hi);
             rig.distance = 2.0 * (hi - lo).length().max(1e-3);
-            let eye = viewer_transform(&viewer.def);
+            let eye = match walk_start.as_deref() {
+                Some(start) => {
+                    Transform::from_translation(start.from).looking_at(start.to, Vec3::Y)
+                }
+                None => viewer_transform(&viewer.def),
+            };
             rig.position = eye.translation;
             let forward = eye.forward();
             rig.walk_yaw = (-forward.x).atan2(-forward.z);

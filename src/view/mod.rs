@@ -36,7 +36,7 @@ use crate::sim::{SceneFileWatch, SimSet, SimStatus};
 
 pub use ui::UiState;
 
-pub use cameras::CameraMode;
+pub use cameras::{CameraMode, WalkStart};
 pub use meshes::Quantity;
 pub use picking::LedPicker;
 
@@ -225,6 +225,8 @@ pub struct ViewOptions {
     pub movie: Option<(crate::sim::timeline::MovieTimeline, Option<usize>)>,
     /// A frame source to play live, and its frame rate.
     pub live: Option<(crate::movie::Frames, f64)>,
+    /// Where the walk-through starts (the viewer's pose when `None`).
+    pub walk_start: Option<WalkStart>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -286,6 +288,9 @@ pub fn run(options: ViewOptions) -> AppExit {
             movie.seek(frame);
         }
         app.insert_resource(movie);
+    }
+    if let Some(start) = options.walk_start {
+        app.insert_resource(start);
     }
     if let Some((frames, fps)) = options.live {
         app.insert_resource(crate::sim::timeline::LiveMovie {

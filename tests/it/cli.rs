@@ -71,3 +71,16 @@ fn bench_json_has_the_comparable_keys() {
         assert!(json[key].as_f64().unwrap() >= 0.0, "{key}");
     }
 }
+
+#[test]
+fn a_walk_start_must_be_three_numbers() {
+    let (ok, _, err) = interreflect(&["view", "--walk-from", "1,2", "--walk-to", "0,0,0"]);
+    assert!(!ok);
+    assert!(err.contains("expected X,Y,Z"), "{err}");
+    let (ok, _, err) = interreflect(&["view", "--walk-from", "-1,2,3"]);
+    assert!(!ok);
+    assert!(
+        err.contains("--walk-to"),
+        "the look-at point is required too: {err}"
+    );
+}
