@@ -31,7 +31,7 @@ use std::time::Instant;
 
 use crate::model::RgbField;
 use crate::model::delivery::{self, DeliveredLight, DeliveryInputs, ProjectorImage};
-use crate::model::devices::CoatingField;
+use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::optimisation::{
     self, FrameCompensation, JointOptions, Method, MethodKind, Problem, compensate_frame,
@@ -232,35 +232,27 @@ pub fn run(
     };
     let dt = 1.0 / options.fps;
     let mut planner = PlannerState::new(options.planner);
+    let resumed_plan = resume.as_ref().map(|s| (s.plan.clone(), s.plan_start));
     let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
     let first = match &resume {
         Some(state) => state.next_frame,
         None => range.start - warmup_frames,
     };
-    let first_drive = &ideals[frames.content[first]].led_values;
-    let mut drive = first_drive.clone();
-    let mut uv_field = simulator.uv_field(&drive);
-    let (mut reflectance, mut coating, mut warm) = match resume {
-        Some(state) => {
-            planner.restore(state.plan.clone(), state.plan_start);
-            drive = state.drive.clone();
-            uv_field = simulator.uv_field(&drive);
-            let coating = state.coating(material, &uv_field)?;
-            (state.reflectance(), coating, state.warm_radiosity())
-        }
-        None => match options.start {
-            Start::Fresh => (
-                RgbField::filled(installation.patches.len(), material.r_max),
-                CoatingField::unexposed(material, &uv_field),
-                None,
-            ),
-            Start::Steady => (
-                ideals[frames.content[first]].reflectance.clone(),
-                CoatingField::steady(material, &uv_field),
-                None,
-            ),
-        },
-    };
+    let Screen {
+        mut drive,
+        mut uv_field,
+        mut reflectance,
+        mut coating,
+        mut warm,
+    } = initial_screen(
+        simulator,
+        options.start,
+        &ideals[frames.content[first]],
+        resume,
+    )?;
+    if let Some((plan, plan_start)) = resumed_plan {
+        planner.restore(plan, plan_start);
+    }
     let mut movie = Movie {
         records: Vec::new(),
         schedule: Vec::new(),
@@ -328,51 +320,35 @@ pub fn run(
             delivery_ms: None,
         };
         let radiosity = solution.radiosity.scaled(scale);
-        if options.images {
+        let delivered = if options.images {
             let delivery_started = Instant::now();
             let image = &frames.contents[frames.content[k]];
-            let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
-            let shares = simulator.transport.blend.shares(&solution.light);
-            let inputs = DeliveryInputs {
-                scene: simulator.light_scene(&uv_field, &coating),
-                solver: installation.solver,
-                shares: &shares,
-                target: &content.target,
-                viewer: simulator.viewer(),
-                image: &sharp,
-            };
-            let delivered = delivery::deliver(
-                &inputs,
-                &solution.reflectance,
-                &solution.emission,
-                &solution.radiosity,
+            let (perceived, delivered) = deliver_frame(
+                simulator,
+                image,
+                &content.target,
+                &solution,
+                &uv_field,
+                &coating,
             )?;
-            let light = DeliveredLight::new(inputs.scene, &delivered);
-            let perceived: Vec<[f64; 3]> = light
-                .render(&simulator.viewer_hits)
-                .into_iter()
-                .map(|p| p.map_or([0.0; 3], |l| l.radiosity.map(|v| v * scale)))
-                .collect();
             record.delivered_mse = Some(patch_mse(
                 &delivered.radiosity,
                 &content.target,
                 simulator.white,
             ));
             record.delivery_ms = Some(delivery_started.elapsed().as_secs_f64() * 1e3);
-            emit(RenderedFrame {
-                frame: k,
-                reflectance: &reflectance,
-                radiosity: &radiosity,
-                images: Some((&perceived, &delivered.images)),
-            })?;
+            Some((perceived, delivered))
         } else {
-            emit(RenderedFrame {
-                frame: k,
-                reflectance: &reflectance,
-                radiosity: &radiosity,
-                images: None,
-            })?;
-        }
+            None
+        };
+        emit(RenderedFrame {
+            frame: k,
+            reflectance: &reflectance,
+            radiosity: &radiosity,
+            images: delivered
+                .as_ref()
+                .map(|(perceived, delivered)| (perceived.as_slice(), delivered.images.as_slice())),
+        })?;
         movie.records.push(record);
         warm = Some(solution.radiosity);
         progress(k + 1 - range.start, range.len());
@@ -390,6 +366,96 @@ pub fn run(
         warm.as_ref(),
     );
     Ok(movie)
+}
+
+/// The screen before the first frame: the LED drive, its UV between patch centres, the
+/// patches' and the coating's reflectance, and the radiosity that starts the next solve —
+/// from a saved state, or fresh, or at the steady state of the first frame's `ideal`.
+fn initial_screen(
+    simulator: &Simulator,
+    start: Start,
+    ideal: &Ideal,
+    resume: Option<ScreenState>,
+) -> Result<Screen> {
+    let material = &simulator.transport.installation.material;
+    if let Some(state) = resume {
+        let uv_field = simulator.uv_field(&state.drive);
+        let coating = state.coating(material, &uv_field)?;
+        return Ok(Screen {
+            drive: state.drive.clone(),
+            uv_field,
+            reflectance: state.reflectance(),
+            coating,
+            warm: state.warm_radiosity(),
+        });
+    }
+    let drive = ideal.led_values.clone();
+    let uv_field = simulator.uv_field(&drive);
+    let (reflectance, coating) = match start {
+        Start::Fresh => (
+            RgbField::filled(
+                simulator.transport.installation.patches.len(),
+                material.r_max,
+            ),
+            CoatingField::unexposed(material, &uv_field),
+        ),
+        Start::Steady => (
+            ideal.reflectance.clone(),
+            CoatingField::steady(material, &uv_field),
+        ),
+    };
+    Ok(Screen {
+        drive,
+        uv_field,
+        reflectance,
+        coating,
+        warm: None,
+    })
+}
+
+/// The screen as a movie goes: the LED drive held, its UV between patch centres, the
+/// reflectance of the patches and of the coating between them, and the last radiosity.
+struct Screen {
+    drive: Vec<f64>,
+    uv_field: UvField,
+    reflectance: RgbField,
+    coating: CoatingField,
+    warm: Option<RgbField>,
+}
+
+/// Composes a frame's projector images at their resolution for the coating as it is, and
+/// renders the light they deliver as the viewer sees it (0–255).
+fn deliver_frame(
+    simulator: &Simulator,
+    image: &[[f64; 3]],
+    target: &RgbField,
+    solution: &crate::model::optimisation::Solution,
+    uv_field: &UvField,
+    coating: &CoatingField,
+) -> Result<(Vec<[f64; 3]>, delivery::Delivery)> {
+    let scale = 255.0 / simulator.white;
+    let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
+    let shares = simulator.transport.blend.shares(&solution.light);
+    let inputs = DeliveryInputs {
+        scene: simulator.light_scene(uv_field, coating),
+        solver: simulator.transport.installation.solver,
+        shares: &shares,
+        target,
+        viewer: simulator.viewer(),
+        image: &sharp,
+    };
+    let delivered = delivery::deliver(
+        &inputs,
+        &solution.reflectance,
+        &solution.emission,
+        &solution.radiosity,
+    )?;
+    let perceived = DeliveredLight::new(inputs.scene, &delivered)
+        .render(&simulator.viewer_hits)
+        .into_iter()
+        .map(|p| p.map_or([0.0; 3], |l| l.radiosity.map(|v| v * scale)))
+        .collect();
+    Ok((perceived, delivered))
 }
 
 /// The problem of one frame's target.
