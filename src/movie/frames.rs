@@ -41,22 +41,29 @@ pub fn read_frames(
         names: Vec::new(),
         content: Vec::new(),
     };
-    let mut seen: HashMap<Vec<u32>, usize> = HashMap::new();
+    // Contents by the hash of their pixels; a hit is compared pixel for pixel, so two
+    // different frames are never taken for one.
+    let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
     let mut add = |frames: &mut Frames, name: String, image: Rgb32FImage| -> usize {
         let target = TargetImage {
             name: name.clone(),
             pixels: image,
         };
         let pixels = resample(&target, width, height);
-        let key: Vec<u32> = pixels
-            .iter()
-            .flat_map(|p| p.map(|v| (v as f32).to_bits()))
-            .collect();
-        *seen.entry(key).or_insert_with(|| {
-            frames.contents.push(pixels);
-            frames.names.push(name);
-            frames.contents.len() - 1
-        })
+        let mut hasher = std::collections::hash_map::DefaultHasher::new();
+        for p in &pixels {
+            for v in p {
+                std::hash::Hash::hash(&v.to_bits(), &mut hasher);
+            }
+        }
+        let candidates = seen.entry(std::hash::Hasher::finish(&hasher)).or_default();
+        if let Some(&index) = candidates.iter().find(|&&i| frames.contents[i] == pixels) {
+            return index;
+        }
+        frames.contents.push(pixels);
+        frames.names.push(name);
+        candidates.push(frames.contents.len() - 1);
+        frames.contents.len() - 1
     };
     if source.is_dir() {
         if duration.is_some() {
