@@ -207,22 +207,10 @@ fn movie_figures(
         &Method::defaults(MethodKind::Proposed),
         &Progress::new(),
     )?;
-    let installation = &simulator.transport.installation;
-    let material = &installation.material;
+    let material = &simulator.transport.installation.material;
     let weights = &simulator.transport.led_weights;
     let targets = [proposed.target.clone(), proposed.target.scaled(0.6)];
-    let problems: Vec<Problem> = targets
-        .iter()
-        .map(|target| Problem {
-            transport: simulator.transport.form_factors.as_ref(),
-            blend: &simulator.transport.blend,
-            material,
-            led_weights: weights,
-            target,
-            white: simulator.white,
-            solver: installation.solver,
-        })
-        .collect();
+    let problems: Vec<Problem> = targets.iter().map(|t| simulator.problem(t)).collect();
     let drive = &proposed.solution.led_values;
     let uv = weights.illuminance(drive);
     let start = proposed

@@ -135,24 +135,12 @@ fn drive(
         let windows = every_projector(&file, placement);
         // The app solves the same scene with the same systems and keeps the LEDs and the
         // projector in step with any edit.
-        open_viewer(ViewOptions {
-            scene: file,
-            origin,
-            path: Some(scene.to_path_buf()),
-            target: image,
-            method,
-            camera: CameraMode::Viewer,
-            hide_ui: false,
-            frames: 5,
-            screenshot: None,
-            projector_window: windows,
-            projector_screenshot: None,
-            port: port.map(String::from),
-            operator: None,
-            movie: None,
-            live: None,
-            walk_start: None,
-        })?;
+        open_viewer(installation_view(
+            (file, origin, scene),
+            (image, method),
+            windows,
+            port,
+        ))?;
     }
     Ok(())
 }
@@ -173,12 +161,29 @@ fn show_movie(scene: &Path, dir: &Path, port: Option<&str>, placement: Placement
         );
     }
     let windows = every_projector(&file, placement);
+    let target = interreflect::reproduce::embedded_target("camera")?;
+    let method = Method::defaults(MethodKind::Proposed);
     open_viewer(ViewOptions {
+        movie: Some((timeline, None)),
+        ..installation_view((file, origin, scene), (target, method), windows, port)
+    })
+}
+
+/// The viewer as the installation runs it: the scene (its file watched) seen from the
+/// viewer's pose, solving `target` with `method`, the projector windows, and the LED
+/// driver on `port`.
+fn installation_view(
+    (file, origin, path): (scene::SceneFile, String, &Path),
+    (target, method): (interreflect::simulate::TargetImage, Method),
+    windows: Vec<WindowRequest>,
+    port: Option<&str>,
+) -> ViewOptions {
+    ViewOptions {
         scene: file,
         origin,
-        path: Some(scene.to_path_buf()),
-        target: interreflect::reproduce::embedded_target("camera")?,
-        method: Method::defaults(MethodKind::Proposed),
+        path: Some(path.to_path_buf()),
+        target,
+        method,
         camera: CameraMode::Viewer,
         hide_ui: false,
         frames: 5,
@@ -187,10 +192,10 @@ fn show_movie(scene: &Path, dir: &Path, port: Option<&str>, placement: Placement
         projector_screenshot: None,
         port: port.map(String::from),
         operator: None,
-        movie: Some((timeline, None)),
+        movie: None,
         live: None,
         walk_start: None,
-    })
+    }
 }
 
 /// Plays the LED schedule of the movie in `dir` on `port` (or prints each frame in hex

@@ -14,7 +14,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use super::frames::Frames;
-use super::problem;
 use crate::model::RgbField;
 use crate::model::optimisation::{self, FrameCompensation, Method, MethodKind, compensate_frame};
 use crate::model::progress::Progress;
@@ -175,7 +174,7 @@ fn play(
                 simulator.white,
                 TargetSampling::Area,
             );
-            let problem = problem(simulator, &target);
+            let problem = simulator.problem(&target);
             let ideal = optimisation::solve(
                 &problem,
                 &Method::defaults(MethodKind::Proposed),
@@ -188,7 +187,7 @@ fn play(
         let uv = weights.illuminance(&drive);
         evolve_patches(material, &mut reflectance, &uv, period);
         let solution = compensate_frame(
-            &problem(simulator, target),
+            &simulator.problem(target),
             &reflectance,
             &drive,
             &uv,

@@ -34,7 +34,7 @@ use crate::model::delivery::{self, DeliveredLight, DeliveryInputs, ProjectorImag
 use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::optimisation::{
-    self, FrameCompensation, JointOptions, Method, MethodKind, Problem, compensate_frame,
+    self, FrameCompensation, JointOptions, Method, MethodKind, compensate_frame,
     reflectance_sensitivity,
 };
 use crate::model::progress::Progress;
@@ -291,7 +291,7 @@ pub fn run(
         }
         previous = Some(drive.clone());
         let content = &contents[frames.content[k]];
-        let problem = problem(simulator, &content.target);
+        let problem = simulator.problem(&content.target);
         let solution = compensate_frame(
             &problem,
             &reflectance,
@@ -458,20 +458,6 @@ fn deliver_frame(
     Ok((perceived, delivered))
 }
 
-/// The problem of one frame's target.
-pub(crate) fn problem<'a>(simulator: &'a Simulator, target: &'a RgbField) -> Problem<'a> {
-    let installation = &simulator.transport.installation;
-    Problem {
-        transport: simulator.transport.form_factors.as_ref(),
-        blend: &simulator.transport.blend,
-        material: &installation.material,
-        led_weights: &simulator.transport.led_weights,
-        target,
-        white: simulator.white,
-        solver: installation.solver,
-    }
-}
-
 /// Every content's target, ideal and references.
 fn solve_contents(
     simulator: &Simulator,
@@ -491,7 +477,7 @@ fn solve_contents(
                 simulator.white,
                 TargetSampling::Area,
             );
-            let problem = problem(simulator, &target);
+            let problem = simulator.problem(&target);
             let none = Progress::new();
             let ideal = optimisation::solve(&problem, &method.ideal_method(), &none)?;
             let projection =

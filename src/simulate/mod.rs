@@ -196,15 +196,7 @@ impl Simulator {
         progress: &Progress,
     ) -> Result<Simulation> {
         let installation = &self.transport.installation;
-        let problem = Problem {
-            transport: self.transport.form_factors.as_ref(),
-            blend: &self.transport.blend,
-            material: &installation.material,
-            led_weights: &self.transport.led_weights,
-            target: &target,
-            white: self.white,
-            solver: installation.solver,
-        };
+        let problem = self.problem(&target);
         let solution = optimisation::solve(&problem, method, progress)?;
         let scale = 255.0 / self.white;
         let (w, h) = self.viewer().resolution;
@@ -266,6 +258,21 @@ impl Simulator {
             delivered_mse,
             delivery_ms: started.elapsed().as_secs_f64() * 1e3,
         })
+    }
+
+    /// The problem of making the screens show `target`: this scene's light transport,
+    /// projectors, coating, LEDs, white scale and solver.
+    pub fn problem<'a>(&'a self, target: &'a RgbField) -> Problem<'a> {
+        let installation = &self.transport.installation;
+        Problem {
+            transport: self.transport.form_factors.as_ref(),
+            blend: &self.transport.blend,
+            material: &installation.material,
+            led_weights: &self.transport.led_weights,
+            target,
+            white: self.white,
+            solver: installation.solver,
+        }
     }
 
     /// The LEDs' illuminance for drive values `values`, sampled finer than the patches
