@@ -5,7 +5,8 @@
 //! builds scene files into the model's types; [`pipeline`] runs the computations a scene
 //! needs and [`simulate`] the compensation methods on it; [`sim`] runs all of that as a Bevy
 //! plugin (with or without a window); [`movie`] plays moving content on a coating that lags
-//! behind it; [`export`], [`reproduce`] and [`bench`] back the command line.
+//! behind it; [`study`] varies a scene over many points and [`placement`] places its LEDs;
+//! [`export`], [`reproduce`] and [`bench`] back the command line.
 
 pub use interreflect_model as model;
 
@@ -15,8 +16,10 @@ pub mod hardware;
 pub mod movie;
 pub mod output;
 pub mod pipeline;
+pub mod placement;
 pub mod reproduce;
 pub mod scene;
 pub mod sim;
 pub mod simulate;
+pub mod study;
 pub mod view;

@@ -102,6 +102,14 @@ pub enum Command {
         #[arg(long, conflicts_with = "with_joint")]
         rooms: bool,
     },
+    /// Run a parameter study: a base scene with fields varied over a grid or random
+    /// points, every point x target x method simulated; writes study.csv, study.json,
+    /// plots and best.ron. `study merge` joins shards.
+    Study(StudyArgs),
+    /// Optimise the LED positions for the lowest mean MSE over training images, against
+    /// the even honeycomb of the same count (on those images and on --validate images);
+    /// writes scene.ron with the placed layout and report.json.
+    PlaceLeds(PlaceLedsArgs),
     /// Drive the UV LED array over serial.
     Hardware {
         #[command(subcommand)]
@@ -123,6 +131,114 @@ pub enum Command {
         /// How the form factors are stored (default: the scene's choice at its scaled size).
         #[arg(long, value_enum)]
         operator: Option<OperatorKind>,
+    },
+}
+
+/// `interreflect place-leds`.
+#[derive(clap::Args)]
+pub struct PlaceLedsArgs {
+    /// Scene file (RON).
+    pub scene: PathBuf,
+    /// Training images: a folder of PNG/JPEG files, or one image.
+    #[arg(long)]
+    pub targets: PathBuf,
+    /// LEDs per array: K, or A..B for a curve (every --count-step from A, and B).
+    #[arg(long, value_parser = parse_counts)]
+    pub count: CountRange,
+    /// Step of a --count range.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    pub count_step: u32,
+    /// Place only the array behind this surface (e.g. `corner/left`); default: every array.
+    #[arg(long)]
+    pub surface: Option<String>,
+    /// Images the search never sees, to report the layouts on.
+    #[arg(long)]
+    pub validate: Option<PathBuf>,
+    /// The method whose mean MSE is minimised.
+    #[arg(long, value_enum, default_value_t = MethodKind::Proposed)]
+    pub method: MethodKind,
+    /// Also choose each placed array's spread (the Gaussian's sigma), by the same
+    /// gradient.
+    #[arg(long)]
+    pub spread: bool,
+    /// Rounds of the search (each runs the method on every training image).
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(1..=10000))]
+    pub rounds: u64,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `--count`: one count or an inclusive range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CountRange {
+    /// First count.
+    pub from: u32,
+    /// Last count.
+    pub to: u32,
+}
+
+impl CountRange {
+    /// Every `step` from `from`, and `to`.
+    pub fn counts(self, step: u32) -> Vec<u32> {
+        let mut counts: Vec<u32> = (self.from..=self.to).step_by(step as usize).collect();
+        if counts.last() != Some(&self.to) {
+            counts.push(self.to);
+        }
+        counts
+    }
+}
+
+fn parse_counts(text: &str) -> Result<CountRange, String> {
+    let number = |t: &str| -> Result<u32, String> {
+        match t.trim().parse::<u32>() {
+            Ok(0) => Err("a count must be at least 1".to_string()),
+            Ok(n) => Ok(n),
+            Err(_) => Err(format!("`{t}` is not a count of LEDs")),
+        }
+    };
+    match text.split_once("..") {
+        None => number(text).map(|n| CountRange { from: n, to: n }),
+        Some((a, b)) => {
+            let (from, to) = (number(a)?, number(b)?);
+            if from > to {
+                return Err(format!("{from}..{to} is an empty range"));
+            }
+            Ok(CountRange { from, to })
+        }
+    }
+}
+
+/// `interreflect study`.
+#[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct StudyArgs {
+    #[command(subcommand)]
+    pub command: Option<StudyCommand>,
+    /// The study spec (RON): base scene, parameters (field paths and values), targets,
+    /// methods.
+    #[arg(required = true)]
+    pub spec: Option<PathBuf>,
+    /// Output directory (created if missing; a stopped study resumes from what it holds).
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// Run every N-th point from the I-th (I/N, from 0/N); `study merge` joins the shards.
+    #[arg(long)]
+    pub shard: Option<interreflect::study::Shard>,
+}
+
+/// `interreflect study merge`.
+#[derive(Subcommand)]
+pub enum StudyCommand {
+    /// Join the output directories of a study's shards into what one unsharded run
+    /// writes.
+    Merge {
+        /// The shards' output directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 

@@ -22,7 +22,7 @@ use interreflect::simulate::{self, Simulation, Simulator, TargetImage, TargetSam
 use interreflect::{bench, export, movie, reproduce};
 
 pub use args::Cli;
-use args::{Command, MovieArgs, PlannerKind};
+use args::{Command, MovieArgs, PlaceLedsArgs, PlannerKind, StudyArgs, StudyCommand};
 
 /// Runs the command line.
 pub fn run(cli: Cli) -> Result<()> {
@@ -72,6 +72,8 @@ pub fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Movie(args) => movie(args),
+        Command::Study(args) => study(args),
+        Command::PlaceLeds(args) => place_leds(args),
         Command::Hardware { command } => hardware::run(command),
         Command::Bench {
             scene,
@@ -220,6 +222,104 @@ fn simulate_to(
         simulation.delivered_mse,
         out.display()
     );
+    Ok(())
+}
+
+fn place_leds(args: PlaceLedsArgs) -> Result<()> {
+    use interreflect::model::optimisation::placement::PlacementOptions;
+    use interreflect::placement::{self, PlaceOptions};
+    let (scene, origin) = scene::load_or_default(Some(&args.scene))?;
+    let options = PlaceOptions {
+        counts: args.count.counts(args.count_step),
+        surface: args.surface,
+        method: args.method,
+        spread: args.spread,
+        search: PlacementOptions {
+            rounds: args.rounds as usize,
+            ..PlacementOptions::default()
+        },
+    };
+    let report = placement::run(
+        &scene,
+        &origin,
+        &args.targets,
+        args.validate.as_deref(),
+        &options,
+        &args.out,
+    )?;
+    for c in &report.counts {
+        let validation = match (
+            c.honeycomb_validation_mse,
+            c.placed_validation_mse,
+            c.validation_ratio,
+        ) {
+            (Some(h), Some(p), Some(r)) => {
+                format!("; unseen images: honeycomb {h:.3}, placed {p:.3} ({r:.3}x)")
+            }
+            _ => String::new(),
+        };
+        println!(
+            "{} LEDs per array: mean {} MSE on the training images: honeycomb {:.3}, placed {:.3} ({:.3}x){validation}; {} rounds in {:.0} s",
+            c.count,
+            report.method,
+            c.honeycomb_training_mse,
+            c.placed_training_mse,
+            c.training_ratio,
+            c.rounds.len(),
+            c.seconds
+        );
+    }
+    println!("wrote {}", args.out.join("scene.ron").display());
+    Ok(())
+}
+
+fn study(args: StudyArgs) -> Result<()> {
+    use interreflect::study::{self, Shard, outputs};
+    let record = match args.command {
+        Some(StudyCommand::Merge { dirs, out }) => {
+            let record = study::merge(&dirs, &out)?;
+            println!(
+                "{}: merged {} shard(s), {} points, {} rows into {}",
+                record.name,
+                dirs.len(),
+                record.points.len(),
+                record.rows.len(),
+                out.display()
+            );
+            record
+        }
+        None => {
+            let (Some(spec), Some(out)) = (args.spec, args.out) else {
+                bail!("study needs a spec and --out (clap requires both)");
+            };
+            let spec = study::spec::load(&spec)?;
+            let shard = args.shard.unwrap_or(Shard::ALL);
+            let started = Instant::now();
+            let record = study::run(&spec, &out, shard)?;
+            println!(
+                "{}: {} of {} point(s) x {} target(s) x {} method(s) in {:.1} s ({} resumed, {} form factor operator(s) built); wrote {}",
+                record.name,
+                record.computed_points().len(),
+                record.points.len(),
+                record.targets.len(),
+                record.methods.len(),
+                started.elapsed().as_secs_f64(),
+                record.points_resumed,
+                record.operators_built,
+                out.join(outputs::STUDY_CSV).display()
+            );
+            record
+        }
+    };
+    if let Some(best) = &record.best {
+        println!(
+            "  best: point {} ({}), mean {} MSE {:.3}",
+            best.point,
+            study::spec::describe_values(&record, best.point),
+            record.objective,
+            best.mean_mse
+        );
+    }
     Ok(())
 }
 

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
-use crate::simulate::{TargetImage, load_target, resample};
+use crate::simulate::{TargetImage, image_files, load_target, resample};
 
 /// The most output frames a movie may have: about 9 hours at 30 fps. A frame count beyond
 /// it is almost certainly a mistaken `--fps` or `--duration`.
@@ -123,20 +123,9 @@ pub fn is_still(source: &Path) -> Result<bool> {
     Ok(!source.is_dir() && animation(source)?.is_none())
 }
 
-/// The PNG and JPEG files of a folder, sorted by name.
+/// The frames of a folder: its PNG and JPEG files, sorted by name.
 fn frame_files(folder: &Path) -> Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(folder)
-        .with_context(|| format!("{}: cannot list the frames", folder.display()))?
-        .filter_map(|entry| entry.ok().map(|e| e.path()))
-        .filter(|path| {
-            path.is_file()
-                && path.extension().is_some_and(|e| {
-                    let e = e.to_string_lossy().to_ascii_lowercase();
-                    e == "png" || e == "jpg" || e == "jpeg"
-                })
-        })
-        .collect();
-    files.sort();
+    let files = image_files(folder)?;
     if files.is_empty() {
         bail!("{}: no PNG or JPEG frames in this folder", folder.display());
     }

@@ -626,6 +626,12 @@ fn declared_leds(check: &Checker, field: &str, layout: &LedLayoutDef) -> Result<
             }
             Ok(u64::from(*columns) * u64::from(*rows))
         }
+        LedLayoutDef::Even { count } => {
+            if *count == 0 {
+                return Err(check.fail(format!("{field}.layout.count"), "must be at least 1 LED"));
+            }
+            Ok(u64::from(*count))
+        }
         LedLayoutDef::Explicit { positions } => {
             if positions.is_empty() {
                 return Err(check.fail(format!("{field}.layout.positions"), "lists no LED"));
@@ -676,6 +682,10 @@ fn place_leds(
             }
             Ok(leds)
         }
+        LedLayoutDef::Even { count } => Ok(led::even_positions(length_u, length_v, *count)
+            .into_iter()
+            .filter_map(|(s, t)| led::led_at(patches, surface_index, s, t, def.depth))
+            .collect()),
         LedLayoutDef::Explicit { positions } => positions
             .iter()
             .enumerate()

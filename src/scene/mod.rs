@@ -7,8 +7,10 @@
 
 mod build;
 mod memory;
+mod path;
 
 pub use build::{Installation, LedArrayInfo, memory_available};
+pub use path::{FieldPath, PathError};
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -298,6 +300,12 @@ pub enum LedLayoutDef {
         /// Shift of the whole pattern, metres.
         #[serde(default)]
         offset: (f64, f64),
+    },
+    /// `count` LEDs spread evenly over the whole surface in a honeycomb (the paper's 6 x 10
+    /// at 60 on its corner): the layout a count study or `place-leds` compares against.
+    Even {
+        /// LEDs behind the surface.
+        count: u32,
     },
     /// Explicit positions in surface coordinates, metres from the lower-left corner.
     Explicit {

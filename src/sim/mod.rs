@@ -19,7 +19,8 @@
 //!    of each screen and the [`UvLed`] children of each array, and announced with
 //!    [`SolutionReady`].
 //!
-//! Beside the pipeline, [`timeline`] holds a movie on a timeline (recorded frames, or a
+//! Beside the pipeline, [`design`] runs the viewer's design tools (a small study, an LED
+//! placement) on threads of their own, and [`timeline`] holds a movie on a timeline (recorded frames, or a
 //! live playback on the lit scene) that the view paints and the hardware follows.
 //!
 //! Nothing here renders or opens windows: the plugin runs with `MinimalPlugins` (that is
@@ -29,6 +30,7 @@
 #![allow(clippy::type_complexity, clippy::too_many_arguments)]
 
 mod components;
+pub mod design;
 pub mod headless;
 mod load;
 mod publish;

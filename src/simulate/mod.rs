@@ -33,7 +33,9 @@ use crate::pipeline::SceneTransport;
 
 pub use images::{difference_image, pseudo_colour};
 pub use outputs::{planned_files, save, write_outputs};
-pub use target::{TargetImage, TargetSampling, load_target, resample, target_radiosity};
+pub use target::{
+    TargetImage, TargetSampling, image_files, load_target, resample, target_radiosity,
+};
 
 /// The white scale: the scene's, or `r_max * median G` over lit patches.
 pub fn white_scale(transport: &SceneTransport, gain: &[f64]) -> f64 {

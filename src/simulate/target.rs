@@ -54,6 +54,23 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     })
 }
 
+/// The PNG and JPEG files of a folder, sorted by name (possibly none).
+pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(folder)
+        .with_context(|| format!("{}: cannot list the folder", folder.display()))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|path| {
+            path.is_file()
+                && path.extension().is_some_and(|e| {
+                    let e = e.to_string_lossy().to_ascii_lowercase();
+                    e == "png" || e == "jpg" || e == "jpeg"
+                })
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 /// Refuses an empty image or one over [`MAX_TARGET_PIXELS`], saying how large it is.
 fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
     if width == 0 || height == 0 {

@@ -258,6 +258,7 @@ pub fn run(options: ViewOptions) -> AppExit {
     .add_plugins((
         bevy_egui::EguiPlugin::default(),
         crate::sim::SimPlugin,
+        crate::sim::design::DesignPlugin,
         ViewPlugin,
         crate::hardware::HardwarePlugin {
             port: options.port.clone(),

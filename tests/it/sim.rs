@@ -141,3 +141,113 @@ fn a_changed_scene_file_is_picked_up_without_restarting() {
     );
     assert!(status.scene.is_some());
 }
+
+#[test]
+fn the_design_panel_jobs_study_a_field_and_move_the_leds() {
+    use interreflect::scene::LedLayoutDef;
+    use interreflect::sim::design::{DesignJobs, DesignPlugin, StudyRequest};
+    use interreflect::sim::{SimResults, Target, UvLedArray};
+    let file = scene::parse(&small_corner_text(), "small").unwrap();
+    let mut app = headless::app();
+    app.add_plugins(DesignPlugin);
+    let method = Method::defaults(MethodKind::Proposed);
+    headless::load(&mut app, file.clone(), "small", camera(), method);
+    headless::run_until_solved(&mut app, Duration::from_secs(120)).unwrap();
+
+    // A bad path is refused naming it; a good one runs every point in the background.
+    let scene = app.world().resource::<SimStatus>().scene.clone().unwrap();
+    let world = app.world_mut();
+    let target = world
+        .query::<&Target>()
+        .single(world)
+        .unwrap()
+        .image
+        .clone();
+    let request = |path: &str| StudyRequest {
+        path: path.into(),
+        from: 0.3,
+        to: 0.5,
+        steps: 3,
+        method: MethodKind::Proposed,
+    };
+    let mut jobs = app.world_mut().resource_mut::<DesignJobs>();
+    let error = jobs
+        .start_study(&scene, target.clone(), request("material.r_mn"))
+        .unwrap_err();
+    assert!(error.contains("r_mn"), "{error}");
+    jobs.start_study(&scene, target, request("material.r_min"))
+        .unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while !app
+        .world()
+        .resource::<DesignJobs>()
+        .study
+        .as_ref()
+        .unwrap()
+        .done
+    {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the study did not finish"
+        );
+        app.update();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let study = app.world().resource::<DesignJobs>().study.as_ref().unwrap();
+    assert!(study.error.is_none(), "{:?}", study.error);
+    // Each point's MSE is what a plain simulation of its scene gives.
+    for point in &study.points {
+        let mut expected = file.clone();
+        expected.material.r_min = [point.value; 3];
+        let (_, simulation) = headless::simulate(expected, "small", camera(), method).unwrap();
+        let mse = point.mse.unwrap();
+        assert!(
+            (mse - simulation.solution.mse).abs() < 1e-9 * mse.max(1.0),
+            "{mse} vs {}",
+            simulation.solution.mse
+        );
+    }
+
+    // The placement moves the LED entities to every layout it keeps.
+    let results = app.world().resource::<SimResults>();
+    let (simulator, target) = (
+        results.simulator.clone().unwrap(),
+        results.simulation.as_ref().unwrap().target.clone(),
+    );
+    app.world_mut()
+        .resource_mut::<DesignJobs>()
+        .start_placement(simulator, target, method, 4);
+    let deadline = std::time::Instant::now() + Duration::from_secs(120);
+    while !app
+        .world()
+        .resource::<DesignJobs>()
+        .placement
+        .as_ref()
+        .unwrap()
+        .done
+    {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the placement did not finish"
+        );
+        app.update();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let placement = app
+        .world()
+        .resource::<DesignJobs>()
+        .placement
+        .as_ref()
+        .unwrap();
+    assert!(placement.error.is_none(), "{:?}", placement.error);
+    let (from, to) = placement.result.unwrap();
+    assert!(to <= from);
+    let kept = placement.rounds.iter().filter(|r| r.1).count();
+    let world = app.world_mut();
+    let explicit = world
+        .query::<&UvLedArray>()
+        .iter(world)
+        .filter(|a| matches!(a.def.layout, LedLayoutDef::Explicit { .. }))
+        .count();
+    assert_eq!(explicit, if kept > 0 { 2 } else { 0 }, "{kept} rounds kept");
+}

@@ -1,141 +1,364 @@
-//! The paper's simulation study, rerun: the orderings and ratios issue #3 promises.
+//! Parameter studies: sharding and merging are exact, the cluster files run as written,
+//! a stopped study resumes, and bad specs are refused whole before any work.
 
-use interreflect::model::optimisation::{Method, MethodKind};
-use interreflect::model::progress::Progress;
-use interreflect::pipeline::SceneTransport;
-use interreflect::reproduce;
-use interreflect::scene;
-use interreflect::simulate::Simulator;
+use std::path::{Path, PathBuf};
 
-#[test]
-fn the_study_orders_the_methods_on_every_screen_and_image() {
-    let dir = tempfile::tempdir().unwrap();
-    let study = reproduce::run(dir.path(), false).unwrap();
-    assert_eq!(
-        study.runs.len(),
-        reproduce::SCREENS.len() * reproduce::IMAGES.len() * 3
+use super::{interreflect, scene_file, small_corner_text};
+
+const LAYOUT: &str = "Honeycomb(pitch: 0.0115, columns: 6, rows: 10)";
+
+/// A 12-point study (3 coatings x 4 LED counts per wall) on a small corner, two methods.
+fn study_spec(dir: &tempfile::TempDir) -> PathBuf {
+    let scene = small_corner_text().replace(LAYOUT, "Even(count: 60)");
+    scene_file(dir, "corner.ron", &scene);
+    let target = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png");
+    let spec = format!(
+        r#"Study(
+    name: "test",
+    scene: "corner.ron",
+    parameters: [
+        Parameter(path: "material.r_min", values: [0.2, 0.4, (0.3, 0.4, 0.5)]),
+        Parameter(
+            name: "LEDs per wall",
+            paths: ["leds[0].layout.count", "leds[1].layout.count"],
+            range: Range(from: 10, to: 100, steps: 4),
+        ),
+    ],
+    targets: ["{}"],
+    methods: ["projection", "proposed"],
+)"#,
+        target.display()
     );
-    for chunk in study.runs.chunks(3) {
-        let [direct, projection, proposed] = chunk else {
-            unreachable!()
-        };
-        assert_eq!(
-            (
-                direct.method.as_str(),
-                projection.method.as_str(),
-                proposed.method.as_str()
-            ),
-            ("direct", "projection", "proposed")
-        );
-        let case = format!("{} / {}", direct.screen, direct.image);
-        assert!(
-            projection.mse < direct.mse,
-            "{case}: projection {} vs direct {}",
-            projection.mse,
-            direct.mse
-        );
-        assert!(
-            proposed.mse <= projection.mse,
-            "{case}: proposed {} vs projection {}",
-            proposed.mse,
-            projection.mse
-        );
-        if projection.mse > 1.0 {
-            assert!(
-                proposed.mse < projection.mse,
-                "{case}: proposed {} not below projection {}",
-                proposed.mse,
-                projection.mse
-            );
-        }
-        // The history starts at uniform r_max, i.e. at projection only.
-        assert!((proposed.mse_history[0] - projection.mse).abs() < 1e-9 * projection.mse.max(1.0));
-    }
-    let ratio = |screen: &str| {
-        study
-            .summary
-            .iter()
-            .find(|s| s.screen == screen)
-            .unwrap()
-            .ratio
-    };
-    assert!(
-        ratio("corner") <= 0.6,
-        "corner, 2:1 PhC: proposed / projection = {}",
-        ratio("corner")
-    );
-    assert!(
-        ratio("corner-30to1") < ratio("corner"),
-        "30:1 {} vs 2:1 {}",
-        ratio("corner-30to1"),
-        ratio("corner")
-    );
-    for file in [
-        "reproduce.json",
-        "fig6_corner.png",
-        "fig8_corner.png",
-        "fig6_dome.png",
-        "fig8_cylinder.png",
-    ] {
-        assert!(
-            dir.path().join(file).metadata().unwrap().len() > 1000,
-            "{file}"
-        );
-    }
-    let table = reproduce::table(&study);
-    assert!(
-        table.contains("1272.6") && table.contains("corner-30to1"),
-        "{table}"
-    );
+    scene_file(dir, "study.ron", &spec)
 }
 
-/// The paper's motivating case: a black left wall beside a white right wall. Projection
-/// alone cannot take the white wall's light off the black one; lowering the black wall's
-/// reflectance can.
-#[test]
-fn a_black_wall_beside_a_white_wall_needs_reflectance_modulation() {
-    for (text, limit) in [
-        (include_str!("../../scenes/corner.ron"), 0.5),
-        (include_str!("../../scenes/corner-30to1.ron"), 0.2),
-    ] {
-        let installation = scene::parse(text, "corner")
-            .unwrap()
-            .build("corner")
-            .unwrap();
-        let stage = Simulator::new(SceneTransport::new(installation, &Progress::new()).unwrap());
-        let patches = &stage.transport.installation.patches;
-        let right = patches
-            .surfaces
-            .iter()
-            .position(|s| s.name == "corner/right")
-            .unwrap();
-        let target = interreflect::model::RgbField::from_fn(patches.len(), |_, x| {
-            if patches.surface_of[x] as usize == right {
-                stage.white
-            } else {
-                0.0
+/// `study.csv` as rows of cells.
+fn rows(dir: &Path) -> Vec<Vec<String>> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .from_path(dir.join("study.csv"))
+        .unwrap()
+        .records()
+        .map(|r| r.unwrap().iter().map(String::from).collect())
+        .collect()
+}
+
+/// Asserts two `study.csv` files hold the same rows: text cells equal, numbers within 1e-9
+/// (the wall time, the last column, excepted).
+fn assert_same_rows(a: &[Vec<String>], b: &[Vec<String>], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: row count");
+    assert_eq!(a[0], b[0], "{what}: header");
+    let time = a[0].iter().position(|c| c == "time_s").unwrap();
+    for (k, (ra, rb)) in a.iter().zip(b).enumerate().skip(1) {
+        assert_eq!(ra.len(), rb.len(), "{what}: row {k}");
+        for (c, (x, y)) in ra.iter().zip(rb).enumerate() {
+            if c == time {
+                continue;
             }
-        });
-        let run = |name| {
-            stage
-                .simulate_radiosity(
-                    "black|white",
-                    target.clone(),
-                    &Method::defaults(name),
-                    &Progress::new(),
-                )
-                .unwrap()
-                .solution
-                .mse
-        };
-        let (projection, proposed) = (run(MethodKind::Projection), run(MethodKind::Proposed));
-        assert!(
-            projection > 100.0,
-            "inter-reflection must lift the black wall: {projection}"
-        );
-        assert!(
-            proposed <= limit * projection,
-            "proposed {proposed} vs projection {projection} (limit {limit})"
-        );
+            match (x.parse::<f64>(), y.parse::<f64>()) {
+                (Ok(x), Ok(y)) => {
+                    assert!((x - y).abs() <= 1e-9, "{what}: row {k} col {c}: {x} vs {y}")
+                }
+                _ => assert_eq!(x, y, "{what}: row {k} col {c}"),
+            }
+        }
     }
+}
+
+fn record(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("study.json")).unwrap()).unwrap()
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let (ok, stdout, stderr) = interreflect(args);
+    assert!(ok, "interreflect {args:?} failed: {stderr}");
+    stdout
+}
+
+#[test]
+fn shards_merge_to_the_unsharded_study_row_for_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = study_spec(&dir);
+    let spec = spec.to_str().unwrap();
+    let whole = dir.path().join("whole");
+    run_ok(&["study", spec, "--out", whole.to_str().unwrap()]);
+    let all = rows(&whole);
+    assert_eq!(all.len(), 1 + 12 * 2, "12 points x 1 target x 2 methods");
+    // Only the material and the LEDs change: one form factor operator for all 12 points.
+    assert_eq!(record(&whole)["operators_built"], 1);
+    // The LED count really changed the scene: proposed differs between 10 and 100 LEDs.
+    let proposed: Vec<f64> = all[1..]
+        .iter()
+        .filter(|r| r[4] == "proposed")
+        .map(|r| r[5].parse().unwrap())
+        .collect();
+    assert!((proposed[0] - proposed[3]).abs() > 1e-3, "{proposed:?}");
+    for file in [
+        "best.ron",
+        "heatmap.png",
+        "mse_material_r_min.png",
+        "mse_leds_per_wall.png",
+    ] {
+        assert!(whole.join(file).is_file(), "{file}");
+    }
+    // best.ron is the point with the lowest mean proposed MSE, and a scene that builds.
+    let best = record(&whole)["best"]["point"].as_u64().unwrap() as usize;
+    let lowest = (0..12)
+        .min_by(|&a, &b| proposed[a].total_cmp(&proposed[b]))
+        .unwrap();
+    assert_eq!(best, lowest);
+    run_ok(&["check", whole.join("best.ron").to_str().unwrap()]);
+
+    let mut shards = Vec::new();
+    for i in 0..3 {
+        let out = dir.path().join(format!("shard_{i}"));
+        run_ok(&[
+            "study",
+            spec,
+            "--shard",
+            &format!("{i}/3"),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(rows(&out).len(), 1 + 4 * 2, "shard {i}: every third point");
+        shards.push(out.to_str().unwrap().to_string());
+    }
+    let merged = dir.path().join("merged");
+    let mut args = vec!["study", "merge"];
+    args.extend(shards.iter().map(String::as_str));
+    args.extend(["--out", merged.to_str().unwrap()]);
+    run_ok(&args);
+    assert_same_rows(&all, &rows(&merged), "merged shards");
+    assert_eq!(record(&merged)["best"], record(&whole)["best"]);
+    // A shard missing or given twice is refused.
+    let (ok, _, stderr) = interreflect(&[
+        "study",
+        "merge",
+        &shards[0],
+        &shards[1],
+        "--out",
+        "/tmp/never",
+    ]);
+    assert!(!ok && stderr.contains("in no shard"), "{stderr}");
+    let (ok, _, stderr) = interreflect(&[
+        "study",
+        "merge",
+        &shards[0],
+        &shards[0],
+        &shards[1],
+        &shards[2],
+        "--out",
+        "/tmp/never",
+    ]);
+    assert!(!ok && stderr.contains("point 0 is in both"), "{stderr}");
+
+    // A stopped study resumes: points it had finished are taken as written (even a
+    // corrupted one is recomputed), the rest computed, the rows the same.
+    let points = whole.join("points");
+    for k in 6..12 {
+        std::fs::remove_file(points.join(format!("{k:05}.json"))).unwrap();
+    }
+    std::fs::write(points.join("00002.json"), "{ truncated").unwrap();
+    run_ok(&["study", spec, "--out", whole.to_str().unwrap()]);
+    assert_eq!(record(&whole)["points_resumed"], 5);
+    assert_same_rows(&all, &rows(&whole), "resumed");
+}
+
+/// The env entries of a Kubernetes container as (name, value).
+fn container_env(container: &yaml_rust2::Yaml) -> Vec<(String, String)> {
+    container["env"]
+        .as_vec()
+        .map(|env| {
+            env.iter()
+                .map(|e| {
+                    (
+                        e["name"].as_str().unwrap().to_string(),
+                        e["value"].as_str().unwrap().to_string(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Runs a container's command locally with its env, overridden by `env`.
+fn run_container(container: &yaml_rust2::Yaml, env: &[(&str, String)]) {
+    let command: Vec<&str> = container["command"]
+        .as_vec()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    let mut process = std::process::Command::new(command[0]);
+    process.args(&command[1..]);
+    for (name, value) in container_env(container) {
+        process.env(name, value);
+    }
+    for (name, value) in env {
+        process.env(name, value);
+    }
+    let status = process.status().unwrap();
+    assert!(status.success(), "{command:?}");
+}
+
+#[test]
+fn the_slurm_and_kubernetes_files_run_a_study_and_merge_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = study_spec(&dir);
+    let whole = dir.path().join("whole");
+    run_ok(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        whole.to_str().unwrap(),
+    ]);
+    let expected = rows(&whole);
+    let binary = env!("CARGO_BIN_EXE_interreflect");
+
+    // Slurm: array tasks 0..3, then the merge step.
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("contrib/slurm/study.sbatch");
+    let slurm = dir.path().join("slurm");
+    let sbatch = |task: Option<&str>, extra: &[&str]| {
+        let mut command = std::process::Command::new("bash");
+        command
+            .arg(&script)
+            .arg(&spec)
+            .arg(&slurm)
+            .arg("3")
+            .args(extra)
+            .env("INTERREFLECT", binary);
+        if let Some(task) = task {
+            command.env("SLURM_ARRAY_TASK_ID", task);
+        }
+        assert!(
+            command.status().unwrap().success(),
+            "task {task:?} {extra:?}"
+        );
+    };
+    for task in ["0", "1", "2"] {
+        sbatch(Some(task), &[]);
+    }
+    sbatch(None, &["merge"]);
+    assert_same_rows(&expected, &rows(&slurm.join("merged")), "slurm");
+
+    // Kubernetes: the Indexed Job's pods 0..completions, then the merge Job.
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("contrib/k8s/study-job.yaml"),
+    )
+    .unwrap();
+    let documents = yaml_rust2::YamlLoader::load_from_str(&text).unwrap();
+    let indexed = documents
+        .iter()
+        .find(|d| d["spec"]["completionMode"].as_str() == Some("Indexed"))
+        .expect("an Indexed Job");
+    let completions = indexed["spec"]["completions"].as_i64().unwrap();
+    let shard = &indexed["spec"]["template"]["spec"]["containers"][0];
+    let shards_env = container_env(shard)
+        .into_iter()
+        .find(|(n, _)| n == "SHARDS")
+        .unwrap()
+        .1;
+    assert_eq!(
+        shards_env,
+        completions.to_string(),
+        "SHARDS must equal completions"
+    );
+    let merge = documents
+        .iter()
+        .find(|d| d["metadata"]["name"].as_str() == Some("interreflect-study-merge"))
+        .expect("the merge Job");
+    let k8s = dir.path().join("k8s");
+    let env = |index: Option<i64>| {
+        let mut env = vec![
+            ("STUDY_SPEC", spec.display().to_string()),
+            ("STUDY_OUT", k8s.display().to_string()),
+            ("INTERREFLECT", binary.to_string()),
+        ];
+        if let Some(i) = index {
+            env.push(("JOB_COMPLETION_INDEX", i.to_string()));
+        }
+        env
+    };
+    for index in 0..completions {
+        run_container(shard, &env(Some(index)));
+    }
+    run_container(
+        &merge["spec"]["template"]["spec"]["containers"][0],
+        &env(None),
+    );
+    assert_same_rows(&expected, &rows(&k8s.join("merged")), "kubernetes");
+}
+
+#[test]
+fn bad_specs_are_refused_whole_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = std::fs::read_to_string(study_spec(&dir)).unwrap();
+    let out = dir.path().join("out");
+    let cases = [
+        (
+            good.replace("material.r_min", "material.r_mni"),
+            vec!["parameters[0].path", "material.r_mni", "no field `r_mni`"],
+        ),
+        (
+            // 0.9 is above r_max (0.8): the scene refuses it, naming the point and field.
+            good.replace("values: [0.2, 0.4,", "values: [0.2, 0.9,"),
+            vec!["point 4", "material.r_min = 0.9", "material.r_min"],
+        ),
+        (
+            good.replace("steps: 4", "steps: 0"),
+            vec!["parameters[1].range.steps", "empty range"],
+        ),
+        (
+            good.replace("values: [0.2, 0.4, (0.3, 0.4, 0.5)]", "values: []"),
+            vec!["parameters[0].values", "is empty"],
+        ),
+        (
+            good.replace("leds[1].layout.count", "leds[2].layout.count"),
+            vec!["leds[2].layout.count", "index 2 is past its end"],
+        ),
+        (
+            good.replace("from: 10,", "from: 10.5,"),
+            vec![
+                "parameters[1] = 10.5",
+                "leds[0].layout.count",
+                "whole number",
+            ],
+        ),
+        (
+            good.replace("\"proposed\"]", "\"proposd\"]"),
+            vec!["methods[1]", "no method called `proposd`"],
+        ),
+    ];
+    for (k, (text, expected)) in cases.iter().enumerate() {
+        let spec = scene_file(&dir, &format!("bad{k}.ron"), text);
+        let (ok, _, stderr) = interreflect(&[
+            "study",
+            spec.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(!ok, "case {k} ran");
+        for e in expected {
+            assert!(stderr.contains(e), "case {k}: `{e}` not in: {stderr}");
+        }
+        assert!(!out.exists(), "case {k}: the output directory was made");
+    }
+}
+
+#[test]
+fn the_shipped_studies_are_valid() {
+    let folder = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+    let mut found = 0;
+    for entry in std::fs::read_dir(&folder).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "ron") {
+            let spec = interreflect::study::spec::load(&path)
+                .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            assert!(!spec.points.is_empty());
+            found += 1;
+        }
+    }
+    assert!(found >= 5, "quick plus the four design questions");
+    let quick = interreflect::study::spec::load(&folder.join("quick.ron")).unwrap();
+    assert!(quick.points.len() >= 12);
 }

@@ -86,6 +86,42 @@ pub fn honeycomb(
     leds
 }
 
+/// Surface coordinates `(s, t)` of `count` LEDs spread evenly over a `length_u` x
+/// `length_v` surface in a honeycomb: as many rows as a regular hexagonal lattice of that
+/// density would have on this aspect ratio, the LEDs per row differing by at most one, each
+/// row's LEDs at the centres of equal cells, alternate rows shifted by a quarter of a cell
+/// either way. The same count always gives the same layout, whatever the surface's size.
+pub fn even_positions(length_u: f64, length_v: f64, count: u32) -> Vec<(f64, f64)> {
+    if count == 0 || length_u <= 0.0 || length_v <= 0.0 {
+        return Vec::new();
+    }
+    // A hexagonal lattice of pitch p has rows p sqrt(3) / 2 apart and covers p^2 sqrt(3) / 2
+    // per LED: count = (u / p) (v / (p sqrt(3) / 2)) rows = v / (p sqrt(3) / 2).
+    let rows = (f64::from(count) * length_v * 2.0 / (length_u * 3f64.sqrt()))
+        .sqrt()
+        .round()
+        .clamp(1.0, f64::from(count)) as u32;
+    let (base, extra) = (count / rows, count % rows);
+    let mut positions = Vec::with_capacity(count as usize);
+    for row in 0..rows {
+        // The rows with one more LED are spread over the height, not bunched at the bottom.
+        let here = base + u32::from((row + 1) * extra / rows > row * extra / rows);
+        let cell = length_u / f64::from(here);
+        let shift = if rows == 1 || here == 1 {
+            0.0
+        } else if row % 2 == 0 {
+            -0.25
+        } else {
+            0.25
+        };
+        let t = (f64::from(row) + 0.5) * length_v / f64::from(rows);
+        for column in 0..here {
+            positions.push(((f64::from(column) + 0.5 + shift) * cell, t));
+        }
+    }
+    positions
+}
+
 /// The LED `depth` metres behind surface `surface` at surface coordinates `(s, t)` metres
 /// (along u and v from the (0, 0) corner); `None` off the surface.
 pub fn led_at(patches: &PatchTable, surface: usize, s: f64, t: f64, depth: f64) -> Option<Led> {
@@ -419,6 +455,26 @@ mod tests {
                 assert!((led.position - led.foot).dot(led.axis) < 0.0);
             }
         }
+    }
+
+    #[test]
+    fn even_layout_places_every_led_on_the_surface_and_matches_the_paper_at_sixty() {
+        for count in [1, 2, 7, 10, 59, 60, 61, 120, 333] {
+            let positions = even_positions(0.07, 0.1, count);
+            assert_eq!(positions.len(), count as usize, "count {count}");
+            for &(s, t) in &positions {
+                assert!((0.0..=0.07).contains(&s) && (0.0..=0.1).contains(&t));
+            }
+        }
+        // 60 on a 7 x 10 cm wall: the paper's 6 x 10 honeycomb, about 1.17 x 1.0 cm apart.
+        let positions = even_positions(0.07, 0.1, 60);
+        let rows: std::collections::BTreeSet<u64> = positions
+            .iter()
+            .map(|p| (p.1 * 1e6).round() as u64)
+            .collect();
+        assert_eq!(rows.len(), 10);
+        let gap = positions[1].0 - positions[0].0;
+        assert!((gap - 0.07 / 6.0).abs() < 1e-12);
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub mod frame;
 pub mod joint;
 pub mod led_fit;
 pub mod method;
+pub mod placement;
 pub mod problem;
 pub mod proposed;
 

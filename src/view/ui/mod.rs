@@ -6,6 +6,7 @@
 //! ([`scene`], [`devices`], [`hardware`], and the view, method and target sections here);
 //! edits are written back with `set_if_neq`, so an untouched widget triggers nothing.
 
+mod design;
 mod devices;
 mod hardware;
 mod scene;
@@ -20,6 +21,7 @@ use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
 use crate::hardware::projector_output::ProjectorOutputs;
 use crate::model::optimisation::{Method, MethodKind, UpdateRule};
+use crate::sim::design::DesignJobs;
 use crate::sim::timeline::{LiveMovie, MovieTimeline};
 use crate::sim::{
     LoadScene, MethodChoice, Projector, Rerun, SceneFileWatch, SceneSettings, Screen, SimResults,
@@ -37,6 +39,7 @@ pub struct UiState {
     initialised: bool,
     port: String,
     ports: Vec<String>,
+    design: design::DesignFields,
 }
 
 /// The simulation's state and the method controls.
@@ -77,6 +80,7 @@ pub fn panels(
     times: Res<FrameTimes>,
     timeline: Option<ResMut<MovieTimeline>>,
     live: Option<Res<LiveMovie>>,
+    jobs: Option<ResMut<DesignJobs>>,
     mut state: Local<UiState>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?;
@@ -133,6 +137,18 @@ pub fn panels(
                     devices,
                     &mut state,
                 );
+                if let Some(mut jobs) = jobs {
+                    egui::CollapsingHeader::new("Design").show(ui, |ui| {
+                        design::design_section(
+                            ui,
+                            &mut state.design,
+                            &mut jobs,
+                            (&simulation.status, &simulation.results, &simulation.method),
+                            &scene.targets,
+                            &mut scene.loads,
+                        );
+                    });
+                }
             });
         });
     Ok(())

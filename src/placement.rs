@@ -1,0 +1,428 @@
+//! `interreflect place-leds`: the LED positions behind a scene's screens that give the
+//! lowest mean MSE over a set of training images, against the even honeycomb of the same
+//! count, on those images and on images the search never saw.
+//!
+//! For each count: the scene's arrays (or the one behind `--surface`) get the even
+//! honeycomb of that many LEDs, the search of
+//! [`placement`](crate::model::optimisation::placement) moves them, and both layouts are
+//! scored by the method on the training and the validation images. Writes `scene.ron` (the
+//! scene with the placed LEDs as an explicit layout; with a range of counts, the largest,
+//! and `scene_<K>.ron` for each), `report.json`, and `mse_against_count.png` for a range.
+
+use anyhow::{Context, Result, anyhow, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::model::RgbField;
+use crate::model::devices::LedSpread;
+use crate::model::optimisation::placement::{
+    self, Placement, PlacementOptions, PlacementProblem, PlacementRound,
+};
+use crate::model::optimisation::{Method, MethodKind};
+use crate::model::progress::Progress;
+use crate::output::OutputDir;
+use crate::pipeline::SceneTransport;
+use crate::scene::{LedLayoutDef, LedSpreadDef, SceneFile};
+use crate::simulate::{
+    Simulator, TargetImage, image_files, load_target, resample, target_radiosity,
+};
+use crate::study::outputs::{legend, marked_line};
+
+/// What to place and how.
+#[derive(Clone, Debug)]
+pub struct PlaceOptions {
+    /// LEDs per array, one run per count.
+    pub counts: Vec<u32>,
+    /// Only the arrays behind this surface move (all when `None`).
+    pub surface: Option<String>,
+    /// The method minimised (`proposed` or `joint`).
+    pub method: MethodKind,
+    /// Also choose each placed array's spread (Gaussian arrays).
+    pub spread: bool,
+    /// The search's settings.
+    pub search: PlacementOptions,
+}
+
+/// One count's result.
+#[derive(Clone, Debug, Serialize)]
+pub struct CountReport {
+    /// LEDs per placed array.
+    pub count: u32,
+    /// The honeycomb's mean MSE on the training images.
+    pub honeycomb_training_mse: f64,
+    /// The placed layout's.
+    pub placed_training_mse: f64,
+    /// `placed / honeycomb` on the training images.
+    pub training_ratio: f64,
+    /// The honeycomb's mean MSE on the validation images.
+    pub honeycomb_validation_mse: Option<f64>,
+    /// The placed layout's.
+    pub placed_validation_mse: Option<f64>,
+    /// `placed / honeycomb` on the validation images.
+    pub validation_ratio: Option<f64>,
+    /// Per training image: (name, honeycomb, placed).
+    pub training: Vec<(String, f64, f64)>,
+    /// Per validation image: (name, honeycomb, placed).
+    pub validation: Vec<(String, f64, f64)>,
+    /// Each placed array's Gaussian spread afterwards, metres (the scene's unless
+    /// `--spread`).
+    pub sigma: Vec<Option<f64>>,
+    /// Rounds of the search: (candidate MSE, kept, trust radius in metres).
+    pub rounds: Vec<(f64, bool, f64)>,
+    /// Seconds the search took.
+    pub seconds: f64,
+}
+
+/// Everything `report.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlaceReport {
+    /// The scene's name.
+    pub scene: String,
+    /// The method minimised.
+    pub method: String,
+    /// How the search works.
+    pub search: &'static str,
+    /// The arrays placed (scene entries).
+    pub arrays: Vec<usize>,
+    /// One entry per count.
+    pub counts: Vec<CountReport>,
+}
+
+const SEARCH: &str = "trust-region gradient descent on a per-round surrogate: each training image's MSE modelled to second order in the reflectance at the method's solution (adjoint gradient, Gauss-Newton curvature), displayed by a weighted LED fit; the fit's gradient in the LED positions by the envelope theorem with central differences of each LED's spread; a round's layout kept only if the method's true mean MSE falls";
+
+/// The image files of `source` (a folder or one image).
+fn images(source: &Path) -> Result<Vec<TargetImage>> {
+    let files: Vec<PathBuf> = if source.is_dir() {
+        image_files(source)?
+    } else {
+        vec![source.to_path_buf()]
+    };
+    if files.is_empty() {
+        bail!("{}: holds no PNG or JPEG image", source.display());
+    }
+    files.iter().map(|f| load_target(f)).collect()
+}
+
+fn stem(image: &TargetImage) -> String {
+    Path::new(&image.name)
+        .file_stem()
+        .map_or_else(|| image.name.clone(), |s| s.to_string_lossy().into_owned())
+}
+
+/// The scene with `count` LEDs spread evenly behind each placed array.
+fn with_even(scene: &SceneFile, arrays: &[usize], count: u32) -> SceneFile {
+    let mut scene = scene.clone();
+    for &a in arrays {
+        scene.leds[a].layout = LedLayoutDef::Even { count };
+    }
+    scene
+}
+
+/// Runs the placement for every count; writes into `out` (checked and locked first).
+pub fn run(
+    scene: &SceneFile,
+    origin: &str,
+    training: &Path,
+    validation: Option<&Path>,
+    options: &PlaceOptions,
+    out: &Path,
+) -> Result<PlaceReport> {
+    if !matches!(options.method, MethodKind::Proposed | MethodKind::Joint) {
+        bail!(
+            "--method: place-leds minimises `proposed` or `joint` (the methods that use the LEDs)"
+        );
+    }
+    if scene.leds.is_empty() {
+        bail!("{origin}: leds: the scene has no LED array to place");
+    }
+    let arrays: Vec<usize> = match &options.surface {
+        None => (0..scene.leds.len()).collect(),
+        Some(surface) => {
+            let named: Vec<usize> = (0..scene.leds.len())
+                .filter(|&a| scene.leds[a].surface == *surface)
+                .collect();
+            if named.is_empty() {
+                let known: Vec<&str> = scene.leds.iter().map(|l| l.surface.as_str()).collect();
+                bail!(
+                    "--surface: no LED array sits behind `{surface}`; the scene's arrays are behind: {}",
+                    known.join(", ")
+                );
+            }
+            named
+        }
+    };
+    // Every count's scene is validated before any work.
+    for &count in &options.counts {
+        with_even(scene, &arrays, count)
+            .build(origin)
+            .with_context(|| format!("--count {count}"))?;
+    }
+    let training_images = images(training)?;
+    let validation_images = validation.map(images).transpose()?.unwrap_or_default();
+    let mut planned: Vec<String> = vec!["scene.ron".into()];
+    if options.counts.len() > 1 {
+        planned.extend(options.counts.iter().map(|k| format!("scene_{k}.ron")));
+        planned.push("mse_against_count.png".into());
+    }
+    planned.push("report.json".into());
+    let mut inputs: Vec<PathBuf> = training_images
+        .iter()
+        .map(|i| PathBuf::from(&i.name))
+        .collect();
+    inputs.extend(validation_images.iter().map(|i| PathBuf::from(&i.name)));
+    inputs.push(PathBuf::from(origin));
+    let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let dir = OutputDir::create(out, &planned, &input_refs)?;
+
+    let method = Method::defaults(options.method);
+    let first = with_even(scene, &arrays, options.counts[0]).build(origin)?;
+    let form_factors = Arc::new(first.form_factors(&Progress::new())?);
+    let mut previous: Option<Simulator> = None;
+    let mut report = PlaceReport {
+        scene: scene.name.clone(),
+        method: options.method.name().to_string(),
+        search: SEARCH,
+        arrays: arrays.clone(),
+        counts: Vec::new(),
+    };
+    let bar = ProgressBar::new((options.counts.len() * options.search.rounds) as u64).with_style(
+        ProgressStyle::with_template("{msg:44} {bar:30} {pos}/{len} {elapsed}").expect("template"),
+    );
+    let mut placed_scenes = Vec::new();
+    for &count in &options.counts {
+        let even = with_even(scene, &arrays, count);
+        let installation = even.build(origin)?;
+        let transport = SceneTransport::reusing(
+            installation,
+            form_factors.clone(),
+            previous.as_ref().map(|p| &p.transport),
+        );
+        let simulator = Simulator::reusing(transport, previous.as_ref());
+        let targets = |images: &[TargetImage]| -> Vec<RgbField> {
+            images
+                .iter()
+                .map(|image| patch_target(&simulator, image))
+                .collect()
+        };
+        let (train, validate) = (targets(&training_images), targets(&validation_images));
+        let installation = &simulator.transport.installation;
+        let movable: Vec<bool> = (0..installation.led_arrays.len())
+            .map(|a| arrays.contains(&a))
+            .collect();
+        let started = Instant::now();
+        bar.set_message(format!("{count} LEDs per array: searching"));
+        let mut best = f64::NAN;
+        let placement: Placement = placement::place(
+            &problem_for(&simulator, (&movable, options.spread), method, &train),
+            &installation.led_arrays,
+            &options.search,
+            &Progress::new(),
+            |round: &PlacementRound, _| {
+                if round.accepted || best.is_nan() {
+                    best = if round.accepted {
+                        round.candidate_mse
+                    } else {
+                        best
+                    };
+                }
+                bar.set_message(format!(
+                    "{count} LEDs per array: mean MSE {:.3}",
+                    if best.is_nan() {
+                        round.candidate_mse
+                    } else {
+                        best
+                    }
+                ));
+                bar.inc(1);
+            },
+        )?;
+        let seconds = started.elapsed().as_secs_f64();
+        let honeycomb_weights = &simulator.transport.led_weights;
+        let placed_weights = placement::weights_of(&installation.patches, &placement.arrays);
+        let score = |targets: &[RgbField], weights| -> Result<Vec<f64>> {
+            let problem = problem_for(&simulator, (&movable, options.spread), method, targets);
+            Ok(
+                placement::evaluate_layout(&problem, weights, &Progress::new())?
+                    .1
+                    .iter()
+                    .map(|s| s.mse)
+                    .collect(),
+            )
+        };
+        let honeycomb_train = score(&train, honeycomb_weights)?;
+        let placed_train = placement.per_target.clone();
+        let honeycomb_validate = score(&validate, honeycomb_weights)?;
+        let placed_validate = score(&validate, &placed_weights)?;
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let pair = |images: &[TargetImage], a: &[f64], b: &[f64]| -> Vec<(String, f64, f64)> {
+            images
+                .iter()
+                .zip(a.iter().zip(b))
+                .map(|(i, (a, b))| (stem(i), *a, *b))
+                .collect()
+        };
+        let has_validation = !validate.is_empty();
+        report.counts.push(CountReport {
+            count,
+            honeycomb_training_mse: mean(&honeycomb_train),
+            placed_training_mse: placement.mse,
+            training_ratio: placement.mse / mean(&honeycomb_train),
+            honeycomb_validation_mse: has_validation.then(|| mean(&honeycomb_validate)),
+            placed_validation_mse: has_validation.then(|| mean(&placed_validate)),
+            validation_ratio: has_validation
+                .then(|| mean(&placed_validate) / mean(&honeycomb_validate)),
+            training: pair(&training_images, &honeycomb_train, &placed_train),
+            validation: pair(&validation_images, &honeycomb_validate, &placed_validate),
+            sigma: arrays
+                .iter()
+                .map(|&a| match placement.arrays[a].spread {
+                    LedSpread::Gaussian { sigma } => Some(sigma),
+                    LedSpread::PointSource { .. } => None,
+                })
+                .collect(),
+            rounds: placement
+                .rounds
+                .iter()
+                .map(|r| (r.candidate_mse, r.accepted, r.trust))
+                .collect(),
+            seconds,
+        });
+        let mut placed = scene.clone();
+        for &a in &arrays {
+            placed.leds[a].layout = LedLayoutDef::Explicit {
+                positions: placement.arrays[a]
+                    .leds
+                    .iter()
+                    .map(|l| l.coordinates)
+                    .collect(),
+            };
+            if let LedSpread::Gaussian { sigma } = placement.arrays[a].spread {
+                placed.leds[a].spread = LedSpreadDef::Gaussian { sigma };
+            }
+        }
+        placed_scenes.push((count, placed));
+        previous = Some(simulator);
+    }
+    bar.finish_and_clear();
+    let (_, last) = placed_scenes.last().expect("at least one count");
+    dir.write("scene.ron", |path| Ok(crate::scene::save(last, path)?))?;
+    if options.counts.len() > 1 {
+        for (count, placed) in &placed_scenes {
+            dir.write(&format!("scene_{count}.ron"), |path| {
+                Ok(crate::scene::save(placed, path)?)
+            })?;
+        }
+        dir.write("mse_against_count.png", |path| plot(path, &report))?;
+    }
+    dir.write("report.json", |path| {
+        Ok(std::fs::write(
+            path,
+            serde_json::to_string_pretty(&report)?,
+        )?)
+    })?;
+    dir.commit()?;
+    Ok(report)
+}
+
+/// The placement problem of `simulator`'s scene for `targets`.
+fn problem_for<'a>(
+    simulator: &'a Simulator,
+    (movable, spread): (&'a [bool], bool),
+    method: Method,
+    targets: &'a [RgbField],
+) -> PlacementProblem<'a> {
+    let installation = &simulator.transport.installation;
+    PlacementProblem {
+        patches: &installation.patches,
+        transport: simulator.transport.form_factors.as_ref(),
+        blend: &simulator.transport.blend,
+        material: &installation.material,
+        targets,
+        white: simulator.white,
+        solver: installation.solver,
+        method,
+        movable,
+        spread,
+    }
+}
+
+/// `image` mapped onto the patches as `simulate` maps it.
+fn patch_target(simulator: &Simulator, image: &TargetImage) -> RgbField {
+    let viewer = simulator.viewer();
+    let (w, h) = viewer.resolution;
+    target_radiosity(
+        &simulator.transport.installation.patches,
+        viewer,
+        &simulator.viewer_hits,
+        &resample(image, w, h),
+        simulator.white,
+        simulator.sampling,
+    )
+}
+
+/// Mean MSE against the LED count: honeycomb and placed, training and validation.
+fn plot(path: &Path, report: &PlaceReport) -> Result<()> {
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, crate::reproduce::FONT);
+    let counts: Vec<f64> = report.counts.iter().map(|c| f64::from(c.count)).collect();
+    let (x0, x1) = (counts[0], *counts.last().expect("counts"));
+    type Figure = fn(&CountReport) -> Option<f64>;
+    let series: [(&str, RGBColor, Figure); 4] = [
+        ("honeycomb, training", RGBColor(60, 60, 60), |c| {
+            Some(c.honeycomb_training_mse)
+        }),
+        ("placed, training", RGBColor(200, 40, 40), |c| {
+            Some(c.placed_training_mse)
+        }),
+        ("honeycomb, unseen images", RGBColor(120, 120, 120), |c| {
+            c.honeycomb_validation_mse
+        }),
+        ("placed, unseen images", RGBColor(40, 90, 200), |c| {
+            c.placed_validation_mse
+        }),
+    ];
+    let peak = report
+        .counts
+        .iter()
+        .flat_map(|c| series.iter().filter_map(move |(_, _, f)| f(c)))
+        .fold(1e-9, f64::max);
+    let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "{}: mean {} MSE against LEDs per array",
+                report.scene, report.method
+            ),
+            ("sans-serif", 22),
+        )
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0 - 1.0..x1 + 1.0, 0.0..peak * 1.08)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("LEDs per array")
+        .y_desc("mean MSE (0-255 scale)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    for (label, colour, figure) in series {
+        let points: Vec<(f64, f64)> = report
+            .counts
+            .iter()
+            .filter_map(|c| figure(c).map(|v| (f64::from(c.count), v)))
+            .collect();
+        if points.is_empty() {
+            continue;
+        }
+        marked_line(&mut chart, label, colour, &points)?;
+    }
+    legend(&mut chart)?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}

@@ -1,0 +1,384 @@
+//! Field paths into a scene file, spelled as the validation errors spell them
+//! (`screens[0].shape.wall_width`, `leds[1].layout.count`, `material.r_min`,
+//! `projectors[0].position[2]`): how a study names what it varies.
+//!
+//! A path walks the scene as its serde data: struct fields by name, list and tuple items by
+//! index. An enum's variant is stepped through without being named (`shape.wall_width`,
+//! not `shape.Corner.wall_width`), as the file reads. Setting a value checks its shape
+//! against what is there: a whole number for a count, a number for every component when a
+//! vector is given one number (`material.r_min = 0.4` is grey), and the scene must still
+//! parse; whether the value makes sense is [`SceneFile::build`]'s to say.
+
+use serde_json::Value;
+use std::fmt;
+use std::str::FromStr;
+
+use super::SceneFile;
+
+/// A parsed field path.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct FieldPath {
+    text: String,
+    steps: Vec<Step>,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum Step {
+    Field(String),
+    Index(usize),
+}
+
+/// Why a field path cannot be used on a scene.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct PathError {
+    /// The path as written.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl PathError {
+    fn new(path: &str, message: impl Into<String>) -> Self {
+        Self {
+            path: path.to_string(),
+            message: message.into(),
+        }
+    }
+}
+
+impl FromStr for FieldPath {
+    type Err = PathError;
+
+    fn from_str(text: &str) -> Result<Self, PathError> {
+        let fail = |message: &str| PathError::new(text, message);
+        let mut steps = Vec::new();
+        for part in text.split('.') {
+            let (name, mut rest) = part.split_at(part.find('[').unwrap_or(part.len()));
+            if name.is_empty() {
+                return Err(fail("every step needs a field name (e.g. `leds[0].depth`)"));
+            }
+            if !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                return Err(fail(&format!(
+                    "`{name}` is not a field name (letters, digits and `_`)"
+                )));
+            }
+            steps.push(Step::Field(name.to_string()));
+            while !rest.is_empty() {
+                let close = rest
+                    .find(']')
+                    .filter(|_| rest.starts_with('['))
+                    .ok_or_else(|| fail("an index is written `[N]`"))?;
+                let index = rest[1..close]
+                    .parse()
+                    .map_err(|_| fail(&format!("`{}` is not an index", &rest[1..close])))?;
+                steps.push(Step::Index(index));
+                rest = &rest[close + 1..];
+            }
+        }
+        Ok(Self {
+            text: text.to_string(),
+            steps,
+        })
+    }
+}
+
+impl fmt::Display for FieldPath {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+impl serde::Serialize for FieldPath {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(&self.text)
+    }
+}
+
+impl SceneFile {
+    /// The scene as serde data, the form paths walk.
+    fn as_data(&self) -> Value {
+        serde_json::to_value(self).expect("a scene is plain data")
+    }
+
+    /// The value at `path`.
+    pub fn field(&self, path: &FieldPath) -> Result<Value, PathError> {
+        let mut data = self.as_data();
+        Ok(slot(&mut data, path, false)?.clone())
+    }
+
+    /// The scene with each path set to its value, in order.
+    pub fn with_fields<'a>(
+        &self,
+        assignments: impl IntoIterator<Item = (&'a FieldPath, &'a Value)>,
+    ) -> Result<SceneFile, PathError> {
+        let mut data = self.as_data();
+        let mut last = None;
+        for (path, value) in assignments {
+            let place = slot(&mut data, path, true)?;
+            let value = match (value, path.steps.last()) {
+                (Value::String(text), Some(Step::Field(field))) if place.is_object() => {
+                    variant_value(field, text).map_err(|m| PathError::new(&path.text, m))?
+                }
+                _ => value.clone(),
+            };
+            *place = shaped_like(place, &value)
+                .map_err(|message| PathError::new(&path.text, message))?;
+            last = Some(path.text.clone());
+        }
+        serde_json::from_value(data).map_err(|e| {
+            PathError::new(
+                last.as_deref().unwrap_or("<scene>"),
+                format!("the scene does not take this value: {e}"),
+            )
+        })
+    }
+}
+
+/// The value `path` names in `data`. With `create`, a last field that the scene leaves out
+/// (an optional one, such as `throw_ratio`) is added, for the scene's parser to accept or
+/// refuse.
+fn slot<'a>(
+    data: &'a mut Value,
+    path: &FieldPath,
+    create: bool,
+) -> Result<&'a mut Value, PathError> {
+    let mut here = data;
+    let mut walked = String::new();
+    for (i, step) in path.steps.iter().enumerate() {
+        here = step_into_variant(here, step);
+        let last = i + 1 == path.steps.len();
+        here = match step {
+            Step::Field(name) => {
+                let Value::Object(fields) = here else {
+                    return Err(PathError::new(
+                        &path.text,
+                        format!("`{walked}` has no fields (it is {})", describe(here)),
+                    ));
+                };
+                if !fields.contains_key(name) {
+                    if !(create && last) {
+                        let known: Vec<&str> = fields.keys().map(String::as_str).collect();
+                        return Err(PathError::new(
+                            &path.text,
+                            format!(
+                                "the scene has no field `{name}`{}; there: {}",
+                                if walked.is_empty() {
+                                    String::new()
+                                } else {
+                                    format!(" in `{walked}`")
+                                },
+                                known.join(", ")
+                            ),
+                        ));
+                    }
+                    fields.insert(name.clone(), Value::Null);
+                }
+                fields.get_mut(name).expect("present")
+            }
+            Step::Index(index) => {
+                let Value::Array(items) = here else {
+                    return Err(PathError::new(
+                        &path.text,
+                        format!("`{walked}` is not a list (it is {})", describe(here)),
+                    ));
+                };
+                let len = items.len();
+                items.get_mut(*index).ok_or_else(|| {
+                    PathError::new(
+                        &path.text,
+                        format!("`{walked}` has {len} item(s); index {index} is past its end"),
+                    )
+                })?
+            }
+        };
+        match step {
+            Step::Field(name) if walked.is_empty() => walked.push_str(name),
+            Step::Field(name) => {
+                walked.push('.');
+                walked.push_str(name);
+            }
+            Step::Index(index) => walked.push_str(&format!("[{index}]")),
+        }
+    }
+    Ok(here)
+}
+
+/// An enum variant with data is `{ "Variant": data }` in serde's form; a field step walks
+/// through it, since the scene file names the variant's fields directly.
+fn step_into_variant<'a>(here: &'a mut Value, step: &Step) -> &'a mut Value {
+    let is_variant = |v: &Value| match (v, step) {
+        (Value::Object(fields), Step::Field(name)) => {
+            fields.len() == 1
+                && !fields.contains_key(name)
+                && fields
+                    .keys()
+                    .all(|k| k.starts_with(|c: char| c.is_ascii_uppercase()))
+        }
+        _ => false,
+    };
+    if is_variant(here) {
+        let Value::Object(fields) = here else {
+            unreachable!()
+        };
+        fields.values_mut().next().expect("one variant")
+    } else {
+        here
+    }
+}
+
+/// A variant with data written as RON text (`"Even(count: 60)"`), for the scene's enum
+/// fields: a study can switch a layout, spread, shape or projection as a whole.
+fn variant_value(field: &str, text: &str) -> Result<Value, String> {
+    use super::{LedLayoutDef, LedSpreadDef, OperatorDef, ProjectionDef, ShapeDef};
+    fn parse<T: serde::de::DeserializeOwned + serde::Serialize>(
+        text: &str,
+    ) -> Result<Value, String> {
+        let value: T = ron::from_str(text).map_err(|e| format!("`{text}`: {e}"))?;
+        Ok(serde_json::to_value(value).expect("plain data"))
+    }
+    match field {
+        "layout" => parse::<LedLayoutDef>(text),
+        "spread" => parse::<LedSpreadDef>(text),
+        "shape" => parse::<ShapeDef>(text),
+        "projection" => parse::<ProjectionDef>(text),
+        "operator" => parse::<OperatorDef>(text),
+        _ => Err(format!(
+            "`{field}` is not a field a variant can be written for as text"
+        )),
+    }
+}
+
+/// `value` in the shape of `old`: a whole number where `old` is one, the same number for
+/// every component where `old` is a list of numbers and `value` a number.
+fn shaped_like(old: &Value, value: &Value) -> Result<Value, String> {
+    match (old, value) {
+        (Value::Number(o), Value::Number(v)) if (o.is_u64() || o.is_i64()) && v.is_f64() => {
+            let f = v.as_f64().expect("a number");
+            if f.fract() == 0.0 && f.abs() < 9.0e15 {
+                Ok(if f >= 0.0 {
+                    Value::from(f as u64)
+                } else {
+                    Value::from(f as i64)
+                })
+            } else {
+                Err(format!("must be a whole number, got {f}"))
+            }
+        }
+        (Value::Array(items), Value::Number(_)) if items.iter().all(Value::is_number) => items
+            .iter()
+            .map(|item| shaped_like(item, value))
+            .collect::<Result<Vec<_>, _>>()
+            .map(Value::Array),
+        (Value::Array(items), Value::Array(values)) if items.len() == values.len() => items
+            .iter()
+            .zip(values)
+            .map(|(item, value)| shaped_like(item, value))
+            .collect::<Result<Vec<_>, _>>()
+            .map(Value::Array),
+        _ => Ok(value.clone()),
+    }
+}
+
+fn describe(value: &Value) -> &'static str {
+    match value {
+        Value::Null => "absent",
+        Value::Bool(_) => "a flag",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a name",
+        Value::Array(_) => "a list",
+        Value::Object(_) => "a group of fields",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{LedLayoutDef, ShapeDef, default_scene};
+
+    fn path(text: &str) -> FieldPath {
+        text.parse().unwrap()
+    }
+
+    #[test]
+    fn paths_reach_through_enum_variants_lists_and_vectors() {
+        let scene = default_scene();
+        assert_eq!(
+            scene.field(&path("screens[0].shape.wall_width")).unwrap(),
+            Value::from(0.07)
+        );
+        let changed = scene
+            .with_fields([
+                (&path("screens[0].shape.wall_width"), &Value::from(0.09)),
+                (&path("material.r_min"), &Value::from(0.3)),
+                (&path("projectors[0].position[2]"), &Value::from(0.6)),
+                (&path("leds[1].layout.columns"), &Value::from(5.0)),
+            ])
+            .unwrap();
+        assert!(matches!(
+            changed.screens[0].shape,
+            ShapeDef::Corner { wall_width, .. } if wall_width == 0.09
+        ));
+        assert_eq!(changed.material.r_min, [0.3; 3]);
+        assert_eq!(changed.projectors[0].position, [0.0, 0.05, 0.6]);
+        assert!(matches!(
+            changed.leds[1].layout,
+            LedLayoutDef::Honeycomb { columns: 5, .. }
+        ));
+        // Nothing else moved.
+        let mut back = changed.clone();
+        back.screens = scene.screens.clone();
+        back.material = scene.material.clone();
+        back.projectors = scene.projectors.clone();
+        back.leds = scene.leds.clone();
+        assert_eq!(back, scene);
+    }
+
+    #[test]
+    fn a_variant_can_be_switched_as_ron_text() {
+        let scene = default_scene();
+        let changed = scene
+            .with_fields([(&path("leds[0].layout"), &Value::from("Even(count: 30)"))])
+            .unwrap();
+        assert_eq!(changed.leds[0].layout, LedLayoutDef::Even { count: 30 });
+        let error = scene
+            .with_fields([(&path("leds[0].layout"), &Value::from("Evn(count: 30)"))])
+            .unwrap_err();
+        assert!(error.message.contains("Evn"), "{error}");
+    }
+
+    #[test]
+    fn an_optional_field_the_scene_leaves_out_can_be_set() {
+        let scene = default_scene();
+        let changed = scene
+            .with_fields([(&path("white_scale"), &Value::from(2.5))])
+            .unwrap();
+        assert_eq!(changed.white_scale, Some(2.5));
+        let changed = scene
+            .with_fields([(&path("projectors[0].lumens"), &Value::from(3000.0))])
+            .unwrap();
+        assert_eq!(changed.projectors[0].lumens, Some(3000.0));
+    }
+
+    #[test]
+    fn bad_paths_and_values_say_what_is_wrong() {
+        let scene = default_scene();
+        let error = scene.field(&path("leds[0].layout.pich")).unwrap_err();
+        assert!(error.message.contains("no field `pich`"), "{error}");
+        assert!(error.message.contains("pitch"), "{error}");
+        let error = scene.field(&path("screens[3].name")).unwrap_err();
+        assert!(error.message.contains("1 item"), "{error}");
+        let error = scene
+            .with_fields([(&path("leds[0].layout.rows"), &Value::from(2.5))])
+            .unwrap_err();
+        assert!(error.message.contains("whole number"), "{error}");
+        let error = scene
+            .with_fields([(&path("material.bogus"), &Value::from(1.0))])
+            .unwrap_err();
+        assert!(error.message.contains("unknown field `bogus`"), "{error}");
+        assert_eq!(error.path, "material.bogus");
+        for bad in ["", "a..b", "leds[x]", "leds[0", "le ds"] {
+            assert!(bad.parse::<FieldPath>().is_err(), "{bad}");
+        }
+    }
+}

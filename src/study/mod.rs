@@ -1,0 +1,490 @@
+//! `interreflect study`: many simulations of one installation with fields varied, side by
+//! side. The pipeline:
+//!
+//! 1. [`spec::load`] reads the spec, expands its points (a grid, or seeded random draws)
+//!    and builds every point's scene, so a bad path or value is refused with the point and
+//!    the field before any work starts;
+//! 2. [`run`] simulates this shard's points (`--shard I/N`: every N-th point) for every
+//!    target and method, in point order. Points whose geometry is the same (only the
+//!    material, the LEDs or the projector change) share the form factors, and the camera
+//!    hits and LED influence too when those are unchanged. Each finished point is written
+//!    to `points/NNNNN.json` at once, so a stopped study resumes where it stopped;
+//! 3. [`outputs`] writes `study.csv`, `study.json`, the plots and `best.ron`, all at once;
+//! 4. [`merge`] joins shards into what one unsharded run writes.
+//!
+//! Each point is computed from its scene alone, whatever ran before it in the same
+//! process, so sharded and unsharded studies agree number for number.
+
+pub mod outputs;
+pub mod spec;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::model::optimisation::{Method, MethodKind};
+use crate::model::progress::Progress;
+use crate::model::transport::Operator;
+use crate::output::{OutputDir, write_atomically};
+use crate::pipeline::SceneTransport;
+use crate::scene::SceneFile;
+use crate::simulate::{Simulator, TargetImage, load_target};
+
+pub use spec::{Point, Sampling, Spec};
+
+/// The folder of finished points inside a study's output directory.
+pub const POINTS: &str = "points";
+
+/// Which points a run computes: every `count`-th from `index`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Shard {
+    /// This shard, from 0.
+    pub index: usize,
+    /// Shards in all.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole study.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// Whether `point` is this shard's.
+    pub fn holds(&self, point: usize) -> bool {
+        point % self.count == self.index
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let (i, n) = text
+            .split_once('/')
+            .ok_or_else(|| format!("`{text}` is not I/N (e.g. 0/4)"))?;
+        let index: usize = i
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{i}` is not a shard index"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{n}` is not a shard count"))?;
+        if count == 0 || index >= count {
+            return Err(format!(
+                "shard {index}/{count}: I must be below N (0/{count} .. {}/{count})",
+                count.max(1) - 1
+            ));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+/// One simulation of a study: a point, a target, a method.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// The point's index.
+    pub point: usize,
+    /// The target image's name (file stem).
+    pub target: String,
+    /// The method.
+    pub method: String,
+    /// The paper's per-patch MSE (0–255 scale).
+    pub mse: f64,
+    /// The paper's SSIM (through the patches).
+    pub ssim: f64,
+    /// The perceived image against the original target at the viewer's resolution.
+    pub image_mse: f64,
+    /// Its SSIM.
+    pub image_ssim: f64,
+    /// Per patch, what the projector images deliver.
+    pub delivered_mse: f64,
+    /// Wall time of the simulation, seconds (the one column that differs between runs).
+    pub time_s: f64,
+}
+
+/// A parameter as a record keeps it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ParameterRecord {
+    /// Its column name.
+    pub name: String,
+    /// The fields it sets.
+    pub paths: Vec<String>,
+}
+
+/// The best point for the objective method.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Its index.
+    pub point: usize,
+    /// Its mean MSE over the targets.
+    pub mean_mse: f64,
+}
+
+/// Everything a study (or one shard of it) found: what `study.json` holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// The study's name.
+    pub name: String,
+    /// Its description.
+    pub description: String,
+    /// Identifies the study's scenes, targets and methods: shards merge only when equal.
+    pub fingerprint: String,
+    /// The base scene.
+    pub scene: SceneFile,
+    /// What varies.
+    pub parameters: Vec<ParameterRecord>,
+    /// How the points were drawn.
+    pub sampling: Sampling,
+    /// Every point of the study (a shard computes some of them).
+    pub points: Vec<Point>,
+    /// The shards this record holds, `None` for the whole study.
+    pub shards: Option<Vec<Shard>>,
+    /// Target names, in order.
+    pub targets: Vec<String>,
+    /// Methods, in order.
+    pub methods: Vec<String>,
+    /// The method whose mean MSE picks the best point.
+    pub objective: String,
+    /// One row per computed point x target x method, in that order.
+    pub rows: Vec<Row>,
+    /// Form factors computed (points with the same geometry share one).
+    pub operators_built: usize,
+    /// Points taken from an earlier, stopped run.
+    pub points_resumed: usize,
+    /// The best computed point.
+    pub best: Option<Best>,
+}
+
+impl Record {
+    /// The points this record has rows for.
+    pub fn computed_points(&self) -> Vec<usize> {
+        let mut points: Vec<usize> = self.rows.iter().map(|r| r.point).collect();
+        points.dedup();
+        points
+    }
+
+    /// The scene of point `index`.
+    pub fn scene_of(&self, index: usize) -> Result<SceneFile> {
+        let point = &self.points[index];
+        let paths = self
+            .parameters
+            .iter()
+            .map(|p| {
+                p.paths
+                    .iter()
+                    .map(|t| t.parse())
+                    .collect::<Result<Vec<crate::scene::FieldPath>, _>>()
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let assignments = paths
+            .iter()
+            .zip(&point.values)
+            .flat_map(|(ps, v)| ps.iter().map(move |p| (p, v)));
+        Ok(self.scene.with_fields(assignments)?)
+    }
+
+    /// The best computed point: the lowest mean MSE of the objective method over the
+    /// targets.
+    fn find_best(&mut self) {
+        self.best = self
+            .computed_points()
+            .into_iter()
+            .filter_map(|point| {
+                let mse: Vec<f64> = self
+                    .rows
+                    .iter()
+                    .filter(|r| r.point == point && r.method == self.objective)
+                    .map(|r| r.mse)
+                    .collect();
+                (!mse.is_empty()).then(|| Best {
+                    point,
+                    mean_mse: mse.iter().sum::<f64>() / mse.len() as f64,
+                })
+            })
+            .min_by(|a, b| a.mean_mse.total_cmp(&b.mean_mse));
+    }
+}
+
+/// A finished point as `points/NNNNN.json` keeps it.
+#[derive(Serialize, Deserialize)]
+struct PointFile {
+    fingerprint: String,
+    rows: Vec<Row>,
+}
+
+/// The record a study starts from: everything but its rows.
+fn empty_record(spec: &Spec, fingerprint: String, shard: Shard) -> Record {
+    Record {
+        name: spec.name.clone(),
+        description: spec.description.clone(),
+        fingerprint,
+        scene: spec.scene.clone(),
+        parameters: spec
+            .parameters
+            .iter()
+            .map(|p| ParameterRecord {
+                name: p.name.clone(),
+                paths: p.paths.iter().map(ToString::to_string).collect(),
+            })
+            .collect(),
+        sampling: spec.sampling,
+        points: spec.points.clone(),
+        shards: (shard != Shard::ALL).then(|| vec![shard]),
+        targets: spec.targets.iter().map(|t| target_name(t)).collect(),
+        methods: spec.methods.iter().map(|m| m.name().to_string()).collect(),
+        objective: spec.objective.name().to_string(),
+        rows: Vec::new(),
+        operators_built: 0,
+        points_resumed: 0,
+        best: None,
+    }
+}
+
+fn target_name(path: &Path) -> String {
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
+
+/// What identifies a study's results: every point's scene, the targets' names and bytes,
+/// and the methods.
+fn fingerprint(spec: &Spec) -> Result<String> {
+    let crc = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
+    let mut digest = crc.digest();
+    for scene in &spec.scenes {
+        digest.update(serde_json::to_string(scene)?.as_bytes());
+    }
+    for target in &spec.targets {
+        digest.update(target_name(target).as_bytes());
+        let bytes = std::fs::read(target)
+            .with_context(|| format!("{}: cannot read the target", target.display()))?;
+        digest.update(&crc.checksum(&bytes).to_le_bytes());
+    }
+    for method in &spec.methods {
+        digest.update(method.name().as_bytes());
+    }
+    Ok(format!("{:016x}", digest.finalize()))
+}
+
+/// How many form factor operators a study keeps for reuse (the most recent geometries).
+const KEPT_OPERATORS: usize = 2;
+
+/// Runs `shard` of the study `spec` into `out` (checked and locked first). Points already
+/// in `out/points/` from a stopped run of the same study are taken as they are.
+pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
+    let mut inputs: Vec<&Path> = vec![spec.origin.as_path(), spec.scene_path.as_path()];
+    inputs.extend(spec.targets.iter().map(PathBuf::as_path));
+    let mut record = empty_record(spec, fingerprint(spec)?, shard);
+    let dir = OutputDir::create(out, &outputs::planned_files(&record), &inputs)?;
+    let targets = spec
+        .targets
+        .iter()
+        .map(|t| load_target(t))
+        .collect::<Result<Vec<_>>>()?;
+    let points_dir = out.join(POINTS);
+    std::fs::create_dir_all(&points_dir)
+        .with_context(|| format!("cannot create {}", points_dir.display()))?;
+    let mine: Vec<usize> = (0..spec.points.len()).filter(|&p| shard.holds(p)).collect();
+    let per_point = targets.len() * spec.methods.len();
+    let bar = ProgressBar::new((mine.len() * per_point) as u64).with_style(
+        ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed} (eta {eta})")
+            .expect("template"),
+    );
+    let mut runner = PointRunner::default();
+    for &index in &mine {
+        let point_file = points_dir.join(format!("{index:05}.json"));
+        if let Some(rows) = finished(&point_file, &record.fingerprint, per_point) {
+            record.rows.extend(rows);
+            record.points_resumed += 1;
+            bar.inc(per_point as u64);
+            continue;
+        }
+        let described = spec.describe(&spec.points[index]);
+        let origin = format!("{}, {described}", spec.origin.display());
+        let rows = runner
+            .run(
+                &spec.scenes[index],
+                &origin,
+                index,
+                (&targets, &spec.methods),
+                &mut |step| {
+                    bar.set_message(format!("point {index}: {step}"));
+                    if step != "form factors" {
+                        bar.inc(1);
+                    }
+                },
+            )
+            .with_context(|| described.clone())?;
+        let file = PointFile {
+            fingerprint: record.fingerprint.clone(),
+            rows,
+        };
+        write_atomically(&point_file, serde_json::to_string(&file)?.as_bytes())?;
+        record.rows.extend(file.rows);
+    }
+    record.operators_built = runner.operators_built;
+    bar.finish_and_clear();
+    record.find_best();
+    outputs::write(&dir, &record)?;
+    dir.commit()?;
+    Ok(record)
+}
+
+/// Simulates points one after another, sharing between them what their scenes share: the
+/// form factors of the last few geometries, and the camera hits and LED influence of the
+/// point before when those are unchanged. Each point's numbers are what it would get alone.
+#[derive(Default)]
+pub struct PointRunner {
+    operators: VecDeque<(String, Arc<Operator>)>,
+    previous: Option<Simulator>,
+    /// Form factor operators computed so far.
+    pub operators_built: usize,
+}
+
+impl PointRunner {
+    /// Every target x method of the point `index` with scene `scene`, in that order;
+    /// `step` hears `form factors` when they are computed and `TARGET METHOD` after each
+    /// simulation.
+    pub fn run(
+        &mut self,
+        scene: &SceneFile,
+        origin: &str,
+        index: usize,
+        (targets, methods): (&[TargetImage], &[MethodKind]),
+        step: &mut dyn FnMut(&str),
+    ) -> Result<Vec<Row>> {
+        let installation = scene.build(origin)?;
+        let geometry =
+            serde_json::to_string(&(&scene.screens, &scene.occluders, &scene.solver.operator))?;
+        let form_factors = match self.operators.iter().find(|(key, _)| *key == geometry) {
+            Some((_, operator)) => operator.clone(),
+            None => {
+                step("form factors");
+                let operator = Arc::new(installation.form_factors(&Progress::new())?);
+                self.operators_built += 1;
+                self.operators.push_back((geometry, operator.clone()));
+                if self.operators.len() > KEPT_OPERATORS {
+                    self.operators.pop_front();
+                }
+                operator
+            }
+        };
+        let previous = self.previous.take();
+        let transport = SceneTransport::reusing(
+            installation,
+            form_factors,
+            previous.as_ref().map(|p| &p.transport),
+        );
+        let simulator = Simulator::reusing(transport, previous.as_ref());
+        let mut rows = Vec::with_capacity(targets.len() * methods.len());
+        for target in targets {
+            let name = target_name(Path::new(&target.name));
+            for method in methods {
+                let started = Instant::now();
+                let simulation = simulator
+                    .simulate(target, &Method::defaults(*method), &Progress::new())
+                    .with_context(|| format!("{name}: {method}"))?;
+                rows.push(Row {
+                    point: index,
+                    target: name.clone(),
+                    method: method.name().to_string(),
+                    mse: simulation.solution.mse,
+                    ssim: simulation.ssim,
+                    image_mse: simulation.image_mse,
+                    image_ssim: simulation.image_ssim,
+                    delivered_mse: simulation.delivered_mse,
+                    time_s: started.elapsed().as_secs_f64(),
+                });
+                step(&format!("{name} {method}"));
+            }
+        }
+        self.previous = Some(simulator);
+        Ok(rows)
+    }
+}
+
+/// The rows of a point a stopped run finished, when they are this study's and complete.
+fn finished(path: &Path, fingerprint: &str, rows: usize) -> Option<Vec<Row>> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let file: PointFile = serde_json::from_str(&text).ok()?;
+    (file.fingerprint == fingerprint && file.rows.len() == rows).then_some(file.rows)
+}
+
+/// Joins the shards in `dirs` (each a `study --shard` output) into `out`: the rows of every
+/// point in study order, as one unsharded run writes them. Refuses shards of different
+/// studies, a point computed twice, and a point no shard computed.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
+    if dirs.is_empty() {
+        bail!("study merge: name the shards' output directories");
+    }
+    let records = dirs
+        .iter()
+        .map(|dir| {
+            let path = dir.join(outputs::STUDY_JSON);
+            let text = std::fs::read_to_string(&path).with_context(|| {
+                format!("{}: cannot read (is it a study's output?)", path.display())
+            })?;
+            serde_json::from_str::<Record>(&text)
+                .with_context(|| format!("{}: not a study record", path.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let first = &records[0];
+    let mut merged = Record {
+        shards: None,
+        rows: Vec::new(),
+        operators_built: 0,
+        points_resumed: 0,
+        best: None,
+        ..first.clone()
+    };
+    let mut owner: Vec<Option<usize>> = vec![None; first.points.len()];
+    for (d, record) in records.iter().enumerate() {
+        if record.fingerprint != first.fingerprint {
+            bail!(
+                "{} is a different study from {} (fingerprint {} against {}): its scenes, targets or methods differ",
+                dirs[d].display(),
+                dirs[0].display(),
+                record.fingerprint,
+                first.fingerprint
+            );
+        }
+        for point in record.computed_points() {
+            if let Some(other) = owner[point].replace(d) {
+                bail!(
+                    "point {point} is in both {} and {}",
+                    dirs[other].display(),
+                    dirs[d].display()
+                );
+            }
+        }
+        merged.operators_built += record.operators_built;
+        merged.points_resumed += record.points_resumed;
+    }
+    let missing: Vec<usize> = (0..owner.len()).filter(|&p| owner[p].is_none()).collect();
+    if !missing.is_empty() {
+        bail!(
+            "{} point(s) are in no shard (first: {}); run the missing shards first",
+            missing.len(),
+            missing[0]
+        );
+    }
+    for (point, d) in owner.iter().enumerate() {
+        let d = d.expect("checked");
+        merged
+            .rows
+            .extend(records[d].rows.iter().filter(|r| r.point == point).cloned());
+    }
+    merged.find_best();
+    let planned = outputs::planned_files(&merged);
+    let inputs: Vec<PathBuf> = dirs.iter().map(|d| d.join(outputs::STUDY_JSON)).collect();
+    let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    let dir = OutputDir::create(out, &planned, &input_refs)?;
+    outputs::write(&dir, &merged)?;
+    dir.commit()?;
+    Ok(merged)
+}

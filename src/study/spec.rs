@@ -1,0 +1,551 @@
+//! A study's spec file (RON) and the points it expands to.
+//!
+//! ```ron
+//! Study(
+//!     name: "led-count",
+//!     scene: "../scenes/corner.ron",            // relative to this file
+//!     parameters: [
+//!         Parameter(
+//!             name: "LEDs per wall",
+//!             paths: ["leds[0].layout.count", "leds[1].layout.count"],
+//!             range: Range(from: 10, to: 120, steps: 12),
+//!         ),
+//!         Parameter(path: "material.r_min", values: [0.2, 0.4]),
+//!     ],
+//!     points: Grid,                             // or Random(count: 20, seed: 1)
+//!     targets: ["../assets/targets"],           // images or folders of them
+//!     methods: ["projection", "proposed"],
+//! )
+//! ```
+//!
+//! [`Spec::expand`] turns it into [`Point`]s and validates every one (its scene is built)
+//! before any work starts; a bad path or value is refused with the point and the field.
+
+use anyhow::{Context, Result, bail};
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+use crate::model::optimisation::MethodKind;
+use crate::scene::{self, FieldPath, SceneFile};
+
+/// The spec as written.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename = "Study")]
+pub struct SpecFile {
+    /// Short name for reports.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// The base scene, relative to the spec file.
+    pub scene: PathBuf,
+    /// What varies.
+    pub parameters: Vec<ParameterDef>,
+    /// How the points are chosen.
+    #[serde(default)]
+    pub points: Sampling,
+    /// Target images, or folders of them, relative to the spec file.
+    pub targets: Vec<PathBuf>,
+    /// The methods, by their command-line names.
+    pub methods: Vec<String>,
+    /// The method whose mean MSE picks `best.ron` (default: the last one listed).
+    #[serde(default)]
+    pub objective: Option<String>,
+}
+
+/// One parameter: one or more field paths set to the same value.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename = "Parameter")]
+pub struct ParameterDef {
+    /// Name for columns and plots (default: the first path).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// One field path (or give `paths`).
+    #[serde(default)]
+    pub path: Option<String>,
+    /// Several field paths set together (the LED count of both walls).
+    #[serde(default)]
+    pub paths: Vec<String>,
+    /// The values (or give `range`).
+    #[serde(default)]
+    pub values: Option<Vec<ron::Value>>,
+    /// Evenly spaced values (or give `values`).
+    #[serde(default)]
+    pub range: Option<RangeDef>,
+}
+
+/// `steps` values from `from` to `to`, both included.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename = "Range")]
+pub struct RangeDef {
+    /// First value.
+    pub from: f64,
+    /// Last value.
+    pub to: f64,
+    /// How many values (at least 1; 1 gives `from`).
+    pub steps: u32,
+}
+
+/// How points are drawn from the parameters' values.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+pub enum Sampling {
+    /// Every combination, the first parameter varying slowest.
+    #[default]
+    Grid,
+    /// `count` points, each parameter drawn independently: uniformly within a range, or
+    /// one of its values, from a generator seeded with `seed` (the same spec gives the
+    /// same points on every machine).
+    Random {
+        /// Number of points.
+        count: u32,
+        /// Generator seed.
+        seed: u64,
+    },
+}
+
+/// A parameter, checked.
+#[derive(Clone, Debug, Serialize)]
+pub struct Parameter {
+    /// Column name.
+    pub name: String,
+    /// The fields it sets.
+    pub paths: Vec<FieldPath>,
+    /// Its values (for a `Random` range: its bounds only).
+    #[serde(skip)]
+    values: Values,
+}
+
+#[derive(Clone, Debug)]
+enum Values {
+    List(Vec<Value>),
+    Range(RangeDef),
+}
+
+/// One point of a study: a value for every parameter.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Point {
+    /// Index in the whole study (shards keep it).
+    pub index: usize,
+    /// One value per parameter, in the spec's order.
+    pub values: Vec<Value>,
+}
+
+/// A spec, checked, with its points expanded and validated.
+#[derive(Debug)]
+pub struct Spec {
+    /// The spec file.
+    pub origin: PathBuf,
+    /// Its name.
+    pub name: String,
+    /// Its description.
+    pub description: String,
+    /// The base scene's file.
+    pub scene_path: PathBuf,
+    /// The base scene.
+    pub scene: SceneFile,
+    /// What varies.
+    pub parameters: Vec<Parameter>,
+    /// How the points were drawn.
+    pub sampling: Sampling,
+    /// Every point.
+    pub points: Vec<Point>,
+    /// Each point's scene, validated.
+    pub scenes: Vec<SceneFile>,
+    /// Target image files, in order.
+    pub targets: Vec<PathBuf>,
+    /// The methods, in order.
+    pub methods: Vec<MethodKind>,
+    /// The method whose MSE picks the best point.
+    pub objective: MethodKind,
+}
+
+/// Reads, checks and expands the spec at `path`: every point's scene is built, so a bad
+/// value is refused here, with the point and the field, before any simulation runs.
+pub fn load(path: &Path) -> Result<Spec> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{origin}: cannot read the study"))?;
+    // `path: "x"` rather than `path: Some("x")`: optional fields read as written.
+    let options =
+        ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    let file: SpecFile = options.from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "{origin}:{}:{}: {}",
+            e.span.start.line,
+            e.span.start.col,
+            e.code
+        )
+    })?;
+    let folder = path.parent().unwrap_or(Path::new("."));
+    Spec::from_file(file, path, folder)
+}
+
+impl Spec {
+    fn from_file(file: SpecFile, origin: &Path, folder: &Path) -> Result<Self> {
+        let name = origin.display().to_string();
+        let scene_path = folder.join(&file.scene);
+        let scene = scene::load(&scene_path).with_context(|| format!("{name}: scene"))?;
+        if file.parameters.is_empty() {
+            bail!("{name}: parameters: lists none; a study varies at least one field");
+        }
+        // Each parameter's paths are checked on the scene as the parameters before it
+        // leave it (a layout switched to `Even` has a `count`).
+        let mut parameters: Vec<Parameter> = Vec::new();
+        let mut so_far = scene.clone();
+        for (i, def) in file.parameters.iter().enumerate() {
+            let parameter = parameter(&name, i, def, &so_far)?;
+            let first = parameter.first_value();
+            so_far = so_far
+                .with_fields(parameter.paths.iter().map(|p| (p, &first)))
+                .map_err(|e| {
+                    anyhow::anyhow!(
+                        "{name}: parameters[{i}] = {} (its first value): {e}",
+                        format_value(&first)
+                    )
+                })?;
+            parameters.push(parameter);
+        }
+        let methods = file
+            .methods
+            .iter()
+            .enumerate()
+            .map(|(i, m)| method_named(&name, &format!("methods[{i}]"), m))
+            .collect::<Result<Vec<_>>>()?;
+        if methods.is_empty() {
+            bail!("{name}: methods: lists none");
+        }
+        let objective = match &file.objective {
+            Some(m) => {
+                let kind = method_named(&name, "objective", m)?;
+                if !methods.contains(&kind) {
+                    bail!("{name}: objective: `{m}` is not one of the study's methods");
+                }
+                kind
+            }
+            None => *methods.last().expect("at least one"),
+        };
+        let targets = target_files(&name, folder, &file.targets)?;
+        let values = points(&name, &parameters, file.points)?;
+        let points: Vec<Point> = values
+            .into_iter()
+            .enumerate()
+            .map(|(index, values)| Point { index, values })
+            .collect();
+        let scenes = validated_scenes(&name, &scene, &parameters, &points)?;
+        Ok(Self {
+            origin: origin.to_path_buf(),
+            name: file.name,
+            description: file.description,
+            scene_path,
+            scene,
+            parameters,
+            sampling: file.points,
+            points,
+            scenes,
+            targets,
+            methods,
+            objective,
+        })
+    }
+
+    /// How a point reads in messages: `point 3 (material.r_min = 0.4, ...)`.
+    pub fn describe(&self, point: &Point) -> String {
+        describe(&self.parameters, point)
+    }
+}
+
+fn describe(parameters: &[Parameter], point: &Point) -> String {
+    let values: Vec<String> = parameters
+        .iter()
+        .zip(&point.values)
+        .map(|(p, v)| format!("{} = {}", p.name, format_value(v)))
+        .collect();
+    format!("point {} ({})", point.index, values.join(", "))
+}
+
+/// Point `index` of `record` as `name = value, ...`.
+pub fn describe_values(record: &super::Record, index: usize) -> String {
+    record
+        .parameters
+        .iter()
+        .zip(&record.points[index].values)
+        .map(|(p, v)| format!("{} = {}", p.name, format_value(v)))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// A value as a CSV cell and a label reads it: numbers as Rust prints them (shortest
+/// exact form), lists in parentheses.
+pub fn format_value(value: &Value) -> String {
+    match value {
+        Value::Number(n) => match n.as_f64() {
+            Some(f) if n.is_f64() => format!("{f:?}"),
+            _ => n.to_string(),
+        },
+        Value::String(s) => s.clone(),
+        Value::Array(items) => {
+            let items: Vec<String> = items.iter().map(format_value).collect();
+            format!("({})", items.join(", "))
+        }
+        other => other.to_string(),
+    }
+}
+
+fn method_named(spec: &str, field: &str, name: &str) -> Result<MethodKind> {
+    MethodKind::ALL
+        .into_iter()
+        .find(|m| m.name() == name)
+        .with_context(|| {
+            let known: Vec<&str> = MethodKind::ALL.iter().map(|m| m.name()).collect();
+            format!(
+                "{spec}: {field}: no method called `{name}`; there are: {}",
+                known.join(", ")
+            )
+        })
+}
+
+fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Result<Parameter> {
+    let field = format!("parameters[{i}]");
+    let texts: Vec<&String> = def.path.iter().chain(&def.paths).collect();
+    if texts.is_empty() {
+        bail!("{spec}: {field}: names no field (give `path` or `paths`)");
+    }
+    let paths = texts
+        .iter()
+        .map(|t| {
+            let path: FieldPath = t
+                .parse()
+                .map_err(|e| anyhow::anyhow!("{spec}: {field}.path: {e}"))?;
+            scene
+                .field(&path)
+                .map_err(|e| anyhow::anyhow!("{spec}: {field}.path: {e}"))?;
+            Ok(path)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let values = match (&def.values, &def.range) {
+        (Some(_), Some(_)) => bail!("{spec}: {field}: give `values` or `range`, not both"),
+        (None, None) => bail!("{spec}: {field}: gives neither `values` nor `range`"),
+        (Some(list), None) => {
+            if list.is_empty() {
+                bail!("{spec}: {field}.values: is empty");
+            }
+            Values::List(
+                list.iter()
+                    .enumerate()
+                    .map(|(k, v)| {
+                        serde_json::to_value(v).map_err(|e| {
+                            anyhow::anyhow!("{spec}: {field}.values[{k}]: not a usable value: {e}")
+                        })
+                    })
+                    .collect::<Result<_>>()?,
+            )
+        }
+        (None, Some(range)) => {
+            if range.steps == 0 {
+                bail!("{spec}: {field}.range.steps: is 0, an empty range");
+            }
+            if !(range.from.is_finite() && range.to.is_finite()) {
+                bail!("{spec}: {field}.range: from and to must be finite numbers");
+            }
+            Values::Range(*range)
+        }
+    };
+    Ok(Parameter {
+        name: def.name.clone().unwrap_or_else(|| texts[0].clone()),
+        paths,
+        values,
+    })
+}
+
+impl Parameter {
+    /// Its first value (what later parameters' paths are checked against).
+    fn first_value(&self) -> Value {
+        match &self.values {
+            Values::List(list) => list[0].clone(),
+            Values::Range(r) => number(r.value(0)),
+        }
+    }
+}
+
+impl RangeDef {
+    /// The `k`-th of its values.
+    fn value(&self, k: u32) -> f64 {
+        if self.steps <= 1 {
+            self.from
+        } else {
+            let last = f64::from(self.steps - 1);
+            let v = (self.from * (last - f64::from(k)) + self.to * f64::from(k)) / last;
+            // Twelve significant digits: 0.005, not 0.004999999999999999, in every column.
+            format!("{v:.11e}").parse().unwrap_or(v)
+        }
+    }
+}
+
+/// A range's value: a whole number as an integer (a count reads `60`, not `60.0`).
+fn number(v: f64) -> Value {
+    if v.fract() == 0.0 && v.abs() < 9.0e15 {
+        Value::from(v as i64)
+    } else {
+        serde_json::Number::from_f64(v).map_or(Value::Null, Value::Number)
+    }
+}
+
+/// Every point's values, in study order.
+fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Vec<Vec<Value>>> {
+    match sampling {
+        Sampling::Grid => {
+            let lists: Vec<Vec<Value>> = parameters
+                .iter()
+                .map(|p| match &p.values {
+                    Values::List(list) => list.clone(),
+                    Values::Range(r) => (0..r.steps).map(|k| number(r.value(k))).collect(),
+                })
+                .collect();
+            let total: usize = lists.iter().map(Vec::len).product();
+            Ok((0..total)
+                .map(|mut index| {
+                    let mut values = vec![Value::Null; lists.len()];
+                    for (slot, list) in values.iter_mut().zip(&lists).rev() {
+                        *slot = list[index % list.len()].clone();
+                        index /= list.len();
+                    }
+                    values
+                })
+                .collect())
+        }
+        Sampling::Random { count, seed } => {
+            if count == 0 {
+                bail!("{spec}: points: Random(count: 0) draws no point");
+            }
+            let mut generator = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
+            Ok((0..count)
+                .map(|_| {
+                    parameters
+                        .iter()
+                        .map(|p| match &p.values {
+                            Values::List(list) => {
+                                list[generator.random_range(0..list.len())].clone()
+                            }
+                            Values::Range(r) if r.steps <= 1 || r.from == r.to => number(r.from),
+                            Values::Range(r) => {
+                                let (lo, hi) = (r.from.min(r.to), r.from.max(r.to));
+                                number(generator.random_range(lo..=hi))
+                            }
+                        })
+                        .collect()
+                })
+                .collect())
+        }
+    }
+}
+
+/// Each point's scene, built and validated; the first failure names the point and field.
+fn validated_scenes(
+    spec: &str,
+    base: &SceneFile,
+    parameters: &[Parameter],
+    points: &[Point],
+) -> Result<Vec<SceneFile>> {
+    use rayon::prelude::*;
+    let results: Vec<Result<SceneFile>> = points
+        .par_iter()
+        .map(|point| {
+            let assignments = parameters
+                .iter()
+                .zip(&point.values)
+                .flat_map(|(p, v)| p.paths.iter().map(move |path| (path, v)));
+            let scene = base
+                .with_fields(assignments)
+                .map_err(|e| anyhow::anyhow!("{spec}: {}: {e}", describe(parameters, point)))?;
+            let origin = format!("{spec}, {}", describe(parameters, point));
+            scene.build(&origin)?;
+            Ok(scene)
+        })
+        .collect();
+    let refused = results.iter().filter(|r| r.is_err()).count();
+    let mut scenes = Vec::with_capacity(results.len());
+    for result in results {
+        match result {
+            Ok(scene) => scenes.push(scene),
+            Err(error) if refused > 1 => {
+                return Err(error.context(format!(
+                    "{spec}: {refused} of the {} points are refused; the first",
+                    points.len()
+                )));
+            }
+            Err(error) => return Err(error),
+        }
+    }
+    Ok(scenes)
+}
+
+/// The target images: files as given, folders as their PNG and JPEG files by name.
+fn target_files(spec: &str, folder: &Path, targets: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    if targets.is_empty() {
+        bail!("{spec}: targets: lists none");
+    }
+    let mut files = Vec::new();
+    for (i, target) in targets.iter().enumerate() {
+        let path = folder.join(target);
+        if path.is_dir() {
+            let images = crate::simulate::image_files(&path)
+                .with_context(|| format!("{spec}: targets[{i}]"))?;
+            if images.is_empty() {
+                bail!(
+                    "{spec}: targets[{i}]: {} holds no PNG or JPEG image",
+                    path.display()
+                );
+            }
+            files.extend(images);
+        } else if path.is_file() {
+            files.push(path);
+        } else {
+            bail!(
+                "{spec}: targets[{i}]: {} is neither an image nor a folder",
+                path.display()
+            );
+        }
+    }
+    Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn range(from: f64, to: f64, steps: u32) -> Parameter {
+        Parameter {
+            name: "x".into(),
+            paths: vec!["material.sensitivity".parse().unwrap()],
+            values: Values::Range(RangeDef { from, to, steps }),
+        }
+    }
+
+    #[test]
+    fn a_grid_is_every_combination_first_parameter_slowest() {
+        let mut b = range(0.0, 1.0, 2);
+        b.values = Values::List(vec![Value::from("a"), Value::from("b"), Value::from("c")]);
+        let points = points("s", &[range(10.0, 20.0, 3), b], Sampling::Grid).unwrap();
+        assert_eq!(points.len(), 9);
+        assert_eq!(points[0], vec![Value::from(10), Value::from("a")]);
+        assert_eq!(points[1], vec![Value::from(10), Value::from("b")]);
+        assert_eq!(points[3], vec![Value::from(15), Value::from("a")]);
+        assert_eq!(points[8], vec![Value::from(20), Value::from("c")]);
+    }
+
+    #[test]
+    fn random_points_stay_in_range_and_repeat_with_the_seed() {
+        let parameters = [range(2.0, 30.0, 5)];
+        let sampling = Sampling::Random { count: 50, seed: 7 };
+        let a = points("s", &parameters, sampling).unwrap();
+        assert_eq!(a, points("s", &parameters, sampling).unwrap());
+        assert!(
+            a.iter()
+                .all(|p| (2.0..=30.0).contains(&p[0].as_f64().unwrap()))
+        );
+        let other = points("s", &parameters, Sampling::Random { count: 50, seed: 8 }).unwrap();
+        assert_ne!(a, other);
+    }
+}
