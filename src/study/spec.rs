@@ -94,9 +94,10 @@ pub enum Sampling {
     /// Every combination, the first parameter varying slowest.
     #[default]
     Grid,
-    /// `count` points, each parameter drawn independently: uniformly within a range, or
-    /// one of its values, from a generator seeded with `seed` (the same spec gives the
-    /// same points on every machine).
+    /// `count` points, each parameter's value drawn independently and uniformly from its
+    /// values (a range's `steps` values, so a count stays whole and the range's
+    /// resolution is the user's), from a generator seeded with `seed` (the same spec
+    /// gives the same points on every machine).
     Random {
         /// Number of points.
         count: u32,
@@ -112,7 +113,7 @@ pub struct Parameter {
     pub name: String,
     /// The fields it sets.
     pub paths: Vec<FieldPath>,
-    /// Its values (for a `Random` range: its bounds only).
+    /// Its values.
     #[serde(skip)]
     values: Values,
 }
@@ -428,11 +429,7 @@ fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Ve
                             Values::List(list) => {
                                 list[generator.random_range(0..list.len())].clone()
                             }
-                            Values::Range(r) if r.steps <= 1 || r.from == r.to => number(r.from),
-                            Values::Range(r) => {
-                                let (lo, hi) = (r.from.min(r.to), r.from.max(r.to));
-                                number(generator.random_range(lo..=hi))
-                            }
+                            Values::Range(r) => number(r.value(generator.random_range(0..r.steps))),
                         })
                         .collect()
                 })
@@ -536,15 +533,15 @@ mod tests {
     }
 
     #[test]
-    fn random_points_stay_in_range_and_repeat_with_the_seed() {
+    fn random_points_are_drawn_from_the_values_and_repeat_with_the_seed() {
         let parameters = [range(2.0, 30.0, 5)];
         let sampling = Sampling::Random { count: 50, seed: 7 };
         let a = points("s", &parameters, sampling).unwrap();
         assert_eq!(a, points("s", &parameters, sampling).unwrap());
-        assert!(
-            a.iter()
-                .all(|p| (2.0..=30.0).contains(&p[0].as_f64().unwrap()))
-        );
+        // Drawn from the range's five values (2, 9, 16, 23, 30), every one of them.
+        let drawn: std::collections::BTreeSet<i64> =
+            a.iter().map(|p| p[0].as_i64().unwrap()).collect();
+        assert_eq!(drawn, [2, 9, 16, 23, 30].into_iter().collect());
         let other = points("s", &parameters, Sampling::Random { count: 50, seed: 8 }).unwrap();
         assert_ne!(a, other);
     }
