@@ -139,22 +139,7 @@ pub fn run(
     if scene.leds.is_empty() {
         bail!("{origin}: leds: the scene has no LED array to place");
     }
-    let arrays: Vec<usize> = match &options.surface {
-        None => (0..scene.leds.len()).collect(),
-        Some(surface) => {
-            let named: Vec<usize> = (0..scene.leds.len())
-                .filter(|&a| scene.leds[a].surface == *surface)
-                .collect();
-            if named.is_empty() {
-                let known: Vec<&str> = scene.leds.iter().map(|l| l.surface.as_str()).collect();
-                bail!(
-                    "--surface: no LED array sits behind `{surface}`; the scene's arrays are behind: {}",
-                    known.join(", ")
-                );
-            }
-            named
-        }
-    };
+    let arrays = placed_arrays(scene, options.surface.as_deref())?;
     // Every count's scene is validated before any work.
     for &count in &options.counts {
         with_even(scene, &arrays, count)
@@ -215,28 +200,18 @@ pub fn run(
             .collect();
         let started = Instant::now();
         bar.set_message(format!("{count} LEDs per array: searching"));
-        let mut best = f64::NAN;
         let placement: Placement = placement::place(
             &problem_for(&simulator, (&movable, options.spread), method, &train),
             &installation.led_arrays,
             &options.search,
             &Progress::new(),
             |round: &PlacementRound, _| {
-                if round.accepted || best.is_nan() {
-                    best = if round.accepted {
+                if round.accepted {
+                    bar.set_message(format!(
+                        "{count} LEDs per array: mean MSE {:.3}",
                         round.candidate_mse
-                    } else {
-                        best
-                    };
+                    ));
                 }
-                bar.set_message(format!(
-                    "{count} LEDs per array: mean MSE {:.3}",
-                    if best.is_nan() {
-                        round.candidate_mse
-                    } else {
-                        best
-                    }
-                ));
                 bar.inc(1);
             },
         )?;
@@ -253,57 +228,20 @@ pub fn run(
                     .collect(),
             )
         };
-        let honeycomb_train = score(&train, honeycomb_weights)?;
-        let placed_train = placement.per_target.clone();
-        let honeycomb_validate = score(&validate, honeycomb_weights)?;
-        let placed_validate = score(&validate, &placed_weights)?;
-        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let pair = |images: &[TargetImage], a: &[f64], b: &[f64]| -> Vec<(String, f64, f64)> {
-            images
-                .iter()
-                .zip(a.iter().zip(b))
-                .map(|(i, (a, b))| (stem(i), *a, *b))
-                .collect()
+        let scores = Scores {
+            honeycomb_train: score(&train, honeycomb_weights)?,
+            honeycomb_validate: score(&validate, honeycomb_weights)?,
+            placed_validate: score(&validate, &placed_weights)?,
         };
-        let has_validation = !validate.is_empty();
-        report.counts.push(CountReport {
+        report.counts.push(count_report(
             count,
-            honeycomb_training_mse: mean(&honeycomb_train),
-            placed_training_mse: placement.mse,
-            training_ratio: placement.mse / mean(&honeycomb_train),
-            honeycomb_validation_mse: has_validation.then(|| mean(&honeycomb_validate)),
-            placed_validation_mse: has_validation.then(|| mean(&placed_validate)),
-            validation_ratio: has_validation
-                .then(|| mean(&placed_validate) / mean(&honeycomb_validate)),
-            training: pair(&training_images, &honeycomb_train, &placed_train),
-            validation: pair(&validation_images, &honeycomb_validate, &placed_validate),
-            sigma: arrays
-                .iter()
-                .map(|&a| match placement.arrays[a].spread {
-                    LedSpread::Gaussian { sigma } => Some(sigma),
-                    LedSpread::PointSource { .. } => None,
-                })
-                .collect(),
-            rounds: placement
-                .rounds
-                .iter()
-                .map(|r| (r.candidate_mse, r.accepted, r.trust))
-                .collect(),
+            &placement,
+            &arrays,
+            (&training_images, &validation_images),
+            &scores,
             seconds,
-        });
-        let mut placed = scene.clone();
-        for &a in &arrays {
-            placed.leds[a].layout = LedLayoutDef::Explicit {
-                positions: placement.arrays[a]
-                    .leds
-                    .iter()
-                    .map(|l| l.coordinates)
-                    .collect(),
-            };
-            if let LedSpread::Gaussian { sigma } = placement.arrays[a].spread {
-                placed.leds[a].spread = LedSpreadDef::Gaussian { sigma };
-            }
-        }
+        ));
+        let placed = placed_scene(scene, &arrays, &placement);
         placed_scenes.push((count, placed));
         previous = Some(simulator);
     }
@@ -326,6 +264,101 @@ pub fn run(
     })?;
     dir.commit()?;
     Ok(report)
+}
+
+/// The scene entries whose arrays are placed: all, or those behind `surface`.
+fn placed_arrays(scene: &SceneFile, surface: Option<&str>) -> Result<Vec<usize>> {
+    let Some(surface) = surface else {
+        return Ok((0..scene.leds.len()).collect());
+    };
+    let named: Vec<usize> = (0..scene.leds.len())
+        .filter(|&a| scene.leds[a].surface == surface)
+        .collect();
+    if named.is_empty() {
+        let known: Vec<&str> = scene.leds.iter().map(|l| l.surface.as_str()).collect();
+        bail!(
+            "--surface: no LED array sits behind `{surface}`; the scene's arrays are behind: {}",
+            known.join(", ")
+        );
+    }
+    Ok(named)
+}
+
+/// Per image, the MSE of the layouts that the search itself did not measure.
+struct Scores {
+    honeycomb_train: Vec<f64>,
+    honeycomb_validate: Vec<f64>,
+    placed_validate: Vec<f64>,
+}
+
+/// One count's entry of the report.
+fn count_report(
+    count: u32,
+    placement: &Placement,
+    arrays: &[usize],
+    (training, validation): (&[TargetImage], &[TargetImage]),
+    scores: &Scores,
+    seconds: f64,
+) -> CountReport {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let pair = |images: &[TargetImage], a: &[f64], b: &[f64]| -> Vec<(String, f64, f64)> {
+        images
+            .iter()
+            .zip(a.iter().zip(b))
+            .map(|(i, (a, b))| (stem(i), *a, *b))
+            .collect()
+    };
+    let validated = !validation.is_empty();
+    let (honeycomb_validation, placed_validation) = (
+        mean(&scores.honeycomb_validate),
+        mean(&scores.placed_validate),
+    );
+    CountReport {
+        count,
+        honeycomb_training_mse: mean(&scores.honeycomb_train),
+        placed_training_mse: placement.mse,
+        training_ratio: placement.mse / mean(&scores.honeycomb_train),
+        honeycomb_validation_mse: validated.then_some(honeycomb_validation),
+        placed_validation_mse: validated.then_some(placed_validation),
+        validation_ratio: validated.then(|| placed_validation / honeycomb_validation),
+        training: pair(training, &scores.honeycomb_train, &placement.per_target),
+        validation: pair(
+            validation,
+            &scores.honeycomb_validate,
+            &scores.placed_validate,
+        ),
+        sigma: arrays
+            .iter()
+            .map(|&a| match placement.arrays[a].spread {
+                LedSpread::Gaussian { sigma } => Some(sigma),
+                LedSpread::PointSource { .. } => None,
+            })
+            .collect(),
+        rounds: placement
+            .rounds
+            .iter()
+            .map(|r| (r.candidate_mse, r.accepted, r.trust))
+            .collect(),
+        seconds,
+    }
+}
+
+/// `scene` with the placed arrays' LEDs as explicit layouts (and their chosen spreads).
+fn placed_scene(scene: &SceneFile, arrays: &[usize], placement: &Placement) -> SceneFile {
+    let mut placed = scene.clone();
+    for &a in arrays {
+        placed.leds[a].layout = LedLayoutDef::Explicit {
+            positions: placement.arrays[a]
+                .leds
+                .iter()
+                .map(|l| l.coordinates)
+                .collect(),
+        };
+        if let LedSpread::Gaussian { sigma } = placement.arrays[a].spread {
+            placed.leds[a].spread = LedSpreadDef::Gaussian { sigma };
+        }
+    }
+    placed
 }
 
 /// The placement problem of `simulator`'s scene for `targets`.

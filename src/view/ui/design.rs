@@ -41,6 +41,20 @@ pub fn design_section(
     targets: &Query<&mut Target>,
     loads: &mut MessageWriter<LoadScene>,
 ) {
+    study_part(ui, fields, jobs, (status, method), targets, loads);
+    ui.separator();
+    placement_part(ui, fields, jobs, results, method);
+}
+
+/// The study: its fields, run and stop, the live plot, the points (click to load).
+fn study_part(
+    ui: &mut egui::Ui,
+    fields: &mut DesignFields,
+    jobs: &mut DesignJobs,
+    (status, method): (&SimStatus, &MethodChoice),
+    targets: &Query<&mut Target>,
+    loads: &mut MessageWriter<LoadScene>,
+) {
     ui.label("Study one field of this scene (current target and method):");
     ui.text_edit_singleline(&mut fields.path);
     ui.horizontal(|ui| {
@@ -139,7 +153,16 @@ pub fn design_section(
             }
         }
     }
-    ui.separator();
+}
+
+/// The placement: rounds, start and stop, its progress and the MSE it kept.
+fn placement_part(
+    ui: &mut egui::Ui,
+    fields: &mut DesignFields,
+    jobs: &mut DesignJobs,
+    results: &SimResults,
+    method: &MethodChoice,
+) {
     ui.label("Place the LEDs for the current target:");
     ui.add(egui::Slider::new(&mut fields.rounds, 1..=100).text("rounds"));
     let placing = jobs.placement.as_ref().is_some_and(|j| !j.done);
