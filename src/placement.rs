@@ -27,10 +27,8 @@ use crate::model::progress::Progress;
 use crate::output::OutputDir;
 use crate::pipeline::SceneTransport;
 use crate::scene::{LedLayoutDef, LedSpreadDef, SceneFile};
-use crate::simulate::{
-    Simulator, TargetImage, image_files, load_target, resample, target_radiosity,
-};
-use crate::study::outputs::{legend, marked_line};
+use crate::simulate::{Simulator, TargetImage, images_at, load_target, stem};
+use crate::study::outputs::{legend, marked_line, mse_chart};
 
 /// What to place and how.
 #[derive(Clone, Debug)]
@@ -96,21 +94,7 @@ const SEARCH: &str = "trust-region gradient descent on a per-round surrogate: ea
 
 /// The image files of `source` (a folder or one image).
 fn images(source: &Path) -> Result<Vec<TargetImage>> {
-    let files: Vec<PathBuf> = if source.is_dir() {
-        image_files(source)?
-    } else {
-        vec![source.to_path_buf()]
-    };
-    if files.is_empty() {
-        bail!("{}: holds no PNG or JPEG image", source.display());
-    }
-    files.iter().map(|f| load_target(f)).collect()
-}
-
-fn stem(image: &TargetImage) -> String {
-    Path::new(&image.name)
-        .file_stem()
-        .map_or_else(|| image.name.clone(), |s| s.to_string_lossy().into_owned())
+    images_at(source)?.iter().map(|f| load_target(f)).collect()
 }
 
 /// The scene with `count` LEDs spread evenly behind each placed array.
@@ -190,7 +174,7 @@ pub fn run(
         let targets = |images: &[TargetImage]| -> Vec<RgbField> {
             images
                 .iter()
-                .map(|image| patch_target(&simulator, image))
+                .map(|image| simulator.map_target(image).1)
                 .collect()
         };
         let (train, validate) = (targets(&training_images), targets(&validation_images));
@@ -305,7 +289,7 @@ fn count_report(
         images
             .iter()
             .zip(a.iter().zip(b))
-            .map(|(i, (a, b))| (stem(i), *a, *b))
+            .map(|(i, (a, b))| (stem(Path::new(&i.name)), *a, *b))
             .collect()
     };
     let validated = !validation.is_empty();
@@ -361,8 +345,9 @@ fn placed_scene(scene: &SceneFile, arrays: &[usize], placement: &Placement) -> S
     placed
 }
 
-/// The placement problem of `simulator`'s scene for `targets`.
-fn problem_for<'a>(
+/// The placement problem of `simulator`'s scene for `targets`: the arrays `movable` may
+/// move, and with `spread` their spreads change too.
+pub fn problem_for<'a>(
     simulator: &'a Simulator,
     (movable, spread): (&'a [bool], bool),
     method: Method,
@@ -381,20 +366,6 @@ fn problem_for<'a>(
         movable,
         spread,
     }
-}
-
-/// `image` mapped onto the patches as `simulate` maps it.
-fn patch_target(simulator: &Simulator, image: &TargetImage) -> RgbField {
-    let viewer = simulator.viewer();
-    let (w, h) = viewer.resolution;
-    target_radiosity(
-        &simulator.transport.installation.patches,
-        viewer,
-        &simulator.viewer_hits,
-        &resample(image, w, h),
-        simulator.white,
-        simulator.sampling,
-    )
 }
 
 /// Mean MSE against the LED count: honeycomb and placed, training and validation.
@@ -423,20 +394,11 @@ fn plot(path: &Path, report: &PlaceReport) -> Result<()> {
         .flat_map(|c| series.iter().filter_map(move |(_, _, f)| f(c)))
         .fold(1e-9, f64::max);
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "{}: mean {} MSE against LEDs per array",
-                report.scene, report.method
-            ),
-            ("sans-serif", 22),
-        )
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x0 - 1.0..x1 + 1.0, 0.0..peak * 1.08)
-        .map_err(|e| anyhow!("{e}"))?;
+    let caption = format!(
+        "{}: mean {} MSE against LEDs per array",
+        report.scene, report.method
+    );
+    let mut chart = mse_chart(&root, &caption, x0 - 1.0..x1 + 1.0, peak)?;
     chart
         .configure_mesh()
         .x_desc("LEDs per array")

@@ -416,7 +416,24 @@ impl OperatorKind {
     }
 }
 
+/// What a scene's form factors depend on: two scenes with equal keys share them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GeometryKey {
+    screens: Vec<ScreenDef>,
+    occluders: Vec<OccluderDef>,
+    operator: OperatorDef,
+}
+
 impl SceneFile {
+    /// The key of this scene's form factors.
+    pub fn geometry(&self) -> GeometryKey {
+        GeometryKey {
+            screens: self.screens.clone(),
+            occluders: self.occluders.clone(),
+            operator: self.solver.operator,
+        }
+    }
+
     /// Applies `--operator`, when given.
     pub fn override_operator(&mut self, kind: Option<OperatorKind>) {
         if let Some(kind) = kind {

@@ -4,10 +4,10 @@ use bevy::prelude::*;
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::tasks::GeometryKey;
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
 use crate::model::transport::Operator;
+use crate::scene::GeometryKey;
 use crate::scene::{
     LedArrayDef, MaterialDef, OccluderDef, ProjectorDef, SceneFile, ScreenDef, SolverDef, ViewerDef,
 };

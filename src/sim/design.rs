@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex};
 use super::{SimSet, UvLedArray};
 use crate::model::RgbField;
 use crate::model::devices::LedSpread;
-use crate::model::optimisation::placement::{self, PlacementOptions, PlacementProblem};
+use crate::model::optimisation::placement::{self, PlacementOptions};
 use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
 use crate::scene::{FieldPath, LedLayoutDef, LedSpreadDef, SceneFile};
@@ -194,18 +194,8 @@ impl DesignJobs {
             let installation = &simulator.transport.installation;
             let movable = vec![true; installation.led_arrays.len()];
             let targets = [target];
-            let problem = PlacementProblem {
-                patches: &installation.patches,
-                transport: simulator.transport.form_factors.as_ref(),
-                blend: &simulator.transport.blend,
-                material: &installation.material,
-                targets: &targets,
-                white: simulator.white,
-                solver: installation.solver,
-                method,
-                movable: &movable,
-                spread: false,
-            };
+            let problem =
+                crate::placement::problem_for(&simulator, (&movable, false), method, &targets);
             let options = PlacementOptions {
                 rounds,
                 ..PlacementOptions::default()

@@ -38,8 +38,8 @@ mod tasks;
 pub mod timeline;
 mod watch;
 
+pub use crate::scene::GeometryKey;
 pub use components::*;
-pub use tasks::GeometryKey;
 pub use watch::SceneFileWatch;
 
 use bevy::prelude::*;

@@ -12,26 +12,8 @@ use crate::model::optimisation::{Method, MethodKind};
 use crate::model::progress::Progress;
 use crate::model::transport::Operator;
 use crate::pipeline::SceneTransport;
-use crate::scene::{OccluderDef, OperatorDef, SceneFile, ScreenDef};
+use crate::scene::{GeometryKey, SceneFile};
 use crate::simulate::{Simulation, Simulator};
-
-/// What the form factors depend on.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GeometryKey {
-    screens: Vec<ScreenDef>,
-    occluders: Vec<OccluderDef>,
-    operator: OperatorDef,
-}
-
-impl GeometryKey {
-    fn of(scene: &SceneFile) -> Self {
-        Self {
-            screens: scene.screens.clone(),
-            occluders: scene.occluders.clone(),
-            operator: scene.solver.operator,
-        }
-    }
-}
 
 /// Everything a solve depends on.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,7 +107,7 @@ pub(super) fn run_form_factors(
     let Some(scene) = status.scene.clone() else {
         return;
     };
-    let key = GeometryKey::of(&scene);
+    let key = scene.geometry();
     if results
         .form_factors
         .as_ref()
@@ -173,7 +155,7 @@ pub(super) fn run_solve(
     let Some((ff_key, form_factors)) = results.form_factors.clone() else {
         return;
     };
-    if ff_key != GeometryKey::of(&scene) {
+    if ff_key != scene.geometry() {
         return;
     }
     let Some(target) = targets.iter().next() else {

@@ -34,7 +34,8 @@ use crate::pipeline::SceneTransport;
 pub use images::{difference_image, pseudo_colour};
 pub use outputs::{planned_files, save, write_outputs};
 pub use target::{
-    TargetImage, TargetSampling, image_files, load_target, resample, target_radiosity,
+    TargetImage, TargetSampling, image_files, images_at, load_target, resample, stem,
+    target_radiosity,
 };
 
 /// The white scale: the scene's, or `r_max * median G` over lit patches.
@@ -159,10 +160,16 @@ impl Simulator {
         method: &Method,
         progress: &Progress,
     ) -> Result<Simulation> {
+        let (image, target_radiosity) = self.map_target(target);
+        self.simulate_image(&target.name, target_radiosity, image, method, progress)
+    }
+
+    /// `target` at the viewer's resolution (0–255) and mapped onto the patches as `B~`.
+    pub fn map_target(&self, target: &TargetImage) -> (Vec<[f64; 3]>, RgbField) {
         let viewer = self.viewer();
         let (w, h) = viewer.resolution;
         let image = resample(target, w, h);
-        let target_radiosity = target_radiosity(
+        let radiosity = target_radiosity(
             &self.transport.installation.patches,
             viewer,
             &self.viewer_hits,
@@ -170,7 +177,7 @@ impl Simulator {
             self.white,
             self.sampling,
         );
-        self.simulate_image(&target.name, target_radiosity, image, method, progress)
+        (image, radiosity)
     }
 
     /// Runs `method` for a given target radiosity `B~` (the viewer's image of it is the

@@ -71,6 +71,29 @@ pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(files)
 }
 
+/// The images `source` names: a folder's PNG and JPEG files (at least one), or the file.
+pub fn images_at(source: &Path) -> Result<Vec<std::path::PathBuf>> {
+    if source.is_dir() {
+        let files = image_files(source)?;
+        if files.is_empty() {
+            bail!("{}: holds no PNG or JPEG image", source.display());
+        }
+        Ok(files)
+    } else if source.is_file() {
+        Ok(vec![source.to_path_buf()])
+    } else {
+        bail!("{} is neither an image nor a folder", source.display())
+    }
+}
+
+/// How reports name a target: its file name without the extension.
+pub fn stem(path: &Path) -> String {
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
+
 /// Refuses an empty image or one over [`MAX_TARGET_PIXELS`], saying how large it is.
 fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
     if width == 0 || height == 0 {

@@ -31,8 +31,8 @@ use crate::model::progress::Progress;
 use crate::model::transport::Operator;
 use crate::output::{OutputDir, write_atomically};
 use crate::pipeline::SceneTransport;
-use crate::scene::SceneFile;
-use crate::simulate::{Simulator, TargetImage, load_target};
+use crate::scene::{GeometryKey, SceneFile};
+use crate::simulate::{Simulator, TargetImage, load_target, stem};
 
 pub use spec::{Point, Sampling, Spec};
 
@@ -234,7 +234,7 @@ fn empty_record(spec: &Spec, fingerprint: String, shard: Shard) -> Record {
         sampling: spec.sampling,
         points: spec.points.clone(),
         shards: (shard != Shard::ALL).then(|| vec![shard]),
-        targets: spec.targets.iter().map(|t| target_name(t)).collect(),
+        targets: spec.targets.iter().map(|t| stem(t)).collect(),
         methods: spec.methods.iter().map(|m| m.name().to_string()).collect(),
         objective: spec.objective.name().to_string(),
         rows: Vec::new(),
@@ -242,13 +242,6 @@ fn empty_record(spec: &Spec, fingerprint: String, shard: Shard) -> Record {
         points_resumed: 0,
         best: None,
     }
-}
-
-fn target_name(path: &Path) -> String {
-    path.file_stem().map_or_else(
-        || path.display().to_string(),
-        |s| s.to_string_lossy().into_owned(),
-    )
 }
 
 /// What identifies a study's results: every point's scene, the targets' names and bytes,
@@ -260,7 +253,7 @@ fn fingerprint(spec: &Spec) -> Result<String> {
         digest.update(serde_json::to_string(scene)?.as_bytes());
     }
     for target in &spec.targets {
-        digest.update(target_name(target).as_bytes());
+        digest.update(stem(target).as_bytes());
         let bytes = std::fs::read(target)
             .with_context(|| format!("{}: cannot read the target", target.display()))?;
         digest.update(&crc.checksum(&bytes).to_le_bytes());
@@ -340,7 +333,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
 /// point before when those are unchanged. Each point's numbers are what it would get alone.
 #[derive(Default)]
 pub struct PointRunner {
-    operators: VecDeque<(String, Arc<Operator>)>,
+    operators: VecDeque<(GeometryKey, Arc<Operator>)>,
     previous: Option<Simulator>,
     /// Form factor operators computed so far.
     pub operators_built: usize,
@@ -359,8 +352,7 @@ impl PointRunner {
         step: &mut dyn FnMut(&str),
     ) -> Result<Vec<Row>> {
         let installation = scene.build(origin)?;
-        let geometry =
-            serde_json::to_string(&(&scene.screens, &scene.occluders, &scene.solver.operator))?;
+        let geometry = scene.geometry();
         let form_factors = match self.operators.iter().find(|(key, _)| *key == geometry) {
             Some((_, operator)) => operator.clone(),
             None => {
@@ -383,7 +375,7 @@ impl PointRunner {
         let simulator = Simulator::reusing(transport, previous.as_ref());
         let mut rows = Vec::with_capacity(targets.len() * methods.len());
         for target in targets {
-            let name = target_name(Path::new(&target.name));
+            let name = stem(Path::new(&target.name));
             for method in methods {
                 let started = Instant::now();
                 let simulation = simulator

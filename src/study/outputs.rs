@@ -250,20 +250,11 @@ fn plot_parameter(path: &Path, record: &Record, parameter: usize) -> Result<()> 
         .flat_map(|(_, m)| m.values().copied())
         .fold(1e-9, f64::max);
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "{}: MSE against {}",
-                record.name, record.parameters[parameter].name
-            ),
-            ("sans-serif", 22),
-        )
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1, 0.0..peak * 1.08)
-        .map_err(|e| anyhow!("{e}"))?;
+    let caption = format!(
+        "{}: MSE against {}",
+        record.name, record.parameters[parameter].name
+    );
+    let mut chart = mse_chart(&root, &caption, x0..x1, peak)?;
     let labels = |x: &f64| axis.label(*x);
     chart
         .configure_mesh()
@@ -407,6 +398,24 @@ fn category(labels: &[String], x: f64) -> String {
 pub(crate) type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// `root` cleared to white with an MSE chart on it: `caption`, x over `x`, y from 0 to a
+/// little above `peak`.
+pub(crate) fn mse_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    x: std::ops::Range<f64>,
+    peak: f64,
+) -> Result<Chart<'a, 'b>> {
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x, 0.0..peak * 1.08)
+        .map_err(|e| anyhow!("{e}"))
+}
+
 /// A labelled line through `points` with a marker on each.
 pub(crate) fn marked_line<'b>(
     chart: &mut Chart<'_, 'b>,
@@ -426,7 +435,7 @@ pub(crate) fn marked_line<'b>(
 }
 
 /// The legend, in the lower left (where MSE curves that fall leave room).
-pub(crate) fn legend<'b>(chart: &mut Chart<'b, 'b>) -> Result<()> {
+pub(crate) fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<()> {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerLeft)

@@ -258,21 +258,23 @@ impl Spec {
 }
 
 fn describe(parameters: &[Parameter], point: &Point) -> String {
-    let values: Vec<String> = parameters
-        .iter()
-        .zip(&point.values)
-        .map(|(p, v)| format!("{} = {}", p.name, format_value(v)))
-        .collect();
-    format!("point {} ({})", point.index, values.join(", "))
+    let values = named_values(parameters.iter().map(|p| p.name.as_str()), &point.values);
+    format!("point {} ({values})", point.index)
 }
 
 /// Point `index` of `record` as `name = value, ...`.
 pub fn describe_values(record: &super::Record, index: usize) -> String {
-    record
-        .parameters
-        .iter()
-        .zip(&record.points[index].values)
-        .map(|(p, v)| format!("{} = {}", p.name, format_value(v)))
+    named_values(
+        record.parameters.iter().map(|p| p.name.as_str()),
+        &record.points[index].values,
+    )
+}
+
+/// Parameter names and values as `name = value, ...`.
+fn named_values<'a>(names: impl Iterator<Item = &'a str>, values: &[Value]) -> String {
+    names
+        .zip(values)
+        .map(|(name, v)| format!("{name} = {}", format_value(v)))
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -485,25 +487,10 @@ fn target_files(spec: &str, folder: &Path, targets: &[PathBuf]) -> Result<Vec<Pa
     }
     let mut files = Vec::new();
     for (i, target) in targets.iter().enumerate() {
-        let path = folder.join(target);
-        if path.is_dir() {
-            let images = crate::simulate::image_files(&path)
-                .with_context(|| format!("{spec}: targets[{i}]"))?;
-            if images.is_empty() {
-                bail!(
-                    "{spec}: targets[{i}]: {} holds no PNG or JPEG image",
-                    path.display()
-                );
-            }
-            files.extend(images);
-        } else if path.is_file() {
-            files.push(path);
-        } else {
-            bail!(
-                "{spec}: targets[{i}]: {} is neither an image nor a folder",
-                path.display()
-            );
-        }
+        files.extend(
+            crate::simulate::images_at(&folder.join(target))
+                .with_context(|| format!("{spec}: targets[{i}]"))?,
+        );
     }
     Ok(files)
 }
