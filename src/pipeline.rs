@@ -60,6 +60,11 @@ impl SceneTransport {
             &installation.projectors,
             installation.gains(),
             &installation.patches,
+        )
+        .with_mode(
+            installation.blend,
+            &installation.projectors,
+            &installation.patches,
         );
         Self {
             installation,

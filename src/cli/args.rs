@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use interreflect::hardware::projector_output::{Placement, WindowRequest};
 use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
 use interreflect::movie::{MovieMethod, Start};
-use interreflect::scene::OperatorKind;
+use interreflect::scene::{BlendKind, OperatorKind};
 use interreflect::simulate::TargetSampling;
 use interreflect::view::CameraMode;
 
@@ -81,6 +81,11 @@ pub enum Command {
         /// How the form factors are stored (default: the scene's choice).
         #[arg(long, value_enum)]
         operator: Option<OperatorKind>,
+        /// How each patch's light is split among the projectors that reach it: feathered
+        /// edge blending, or the split least hurt by misregistered projectors (default:
+        /// the scene's choice).
+        #[arg(long, value_enum)]
+        blend: Option<BlendKind>,
         #[command(flatten)]
         proposed: ProposedArgs,
     },

@@ -108,7 +108,7 @@ fn drive(
     if show.is_some() {
         check_display()?;
     }
-    let prepared = SimulationRun::prepare(scene, target, out, None)?;
+    let prepared = SimulationRun::prepare(scene, target, out, (None, None))?;
     let (file, origin, image) = (
         prepared.file.clone(),
         prepared.origin.clone(),

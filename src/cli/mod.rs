@@ -17,7 +17,7 @@ use interreflect::model::progress::Progress;
 use interreflect::model::temporal::{LookaheadOptions, Planner};
 use interreflect::output::OutputDir;
 use interreflect::pipeline::{self, SceneTransport};
-use interreflect::scene::{self, Installation, OperatorKind, SceneFile};
+use interreflect::scene::{self, BlendKind, Installation, OperatorKind, SceneFile};
 use interreflect::simulate::{self, Simulation, Simulator, TargetImage, TargetSampling};
 use interreflect::{bench, export, movie, reproduce};
 
@@ -52,12 +52,13 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             target_sampling,
             operator,
+            blend,
             proposed,
         } => simulate_to(
             &scene,
             &target,
             proposed.method(method),
-            (target_sampling, operator),
+            (target_sampling, operator, blend),
             &out,
         ),
         Command::Reproduce {
@@ -156,16 +157,17 @@ struct SimulationRun {
 
 impl SimulationRun {
     /// Checks everything a simulation of `scene` for `target` into `out` needs, with the
-    /// operator `--operator` names (the scene's when `None`).
+    /// operator `--operator` and the blend `--blend` name (the scene's when `None`).
     fn prepare(
         scene: &Path,
         target: &Path,
         out: &Path,
-        operator: Option<OperatorKind>,
+        (operator, blend): (Option<OperatorKind>, Option<BlendKind>),
     ) -> Result<Self> {
         let image = simulate::load_target(target)?;
         let (mut file, origin) = scene::load_or_default(Some(scene))?;
         file.override_operator(operator);
+        file.override_blend(blend);
         let installation = file.build(&origin)?;
         let output = OutputDir::create(
             out,
@@ -200,13 +202,21 @@ fn simulate_to(
     scene: &Path,
     target: &Path,
     method: Method,
-    (sampling, operator): (TargetSampling, Option<OperatorKind>),
+    (sampling, operator, blend): (TargetSampling, Option<OperatorKind>, Option<BlendKind>),
     out: &Path,
 ) -> Result<()> {
     method.validate()?;
     let (simulator, simulation, _) =
-        SimulationRun::prepare(scene, target, out, operator)?.run(method, sampling)?;
+        SimulationRun::prepare(scene, target, out, (operator, blend))?.run(method, sampling)?;
     let s = &simulation.solution;
+    if let Some(split) = s.split
+        && !split.converged
+    {
+        eprintln!(
+            "warning: the optimal blend did not converge in {} sweeps: every patch gets its light, but the split is not the least misregistration-prone one",
+            split.sweeps
+        );
+    }
     println!(
         "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; image MSE {:.1}, image SSIM {:.3}, delivered MSE {:.2}; wrote {}",
         simulator.transport.installation.name,

@@ -435,7 +435,10 @@ fn deliver_frame(
 ) -> Result<(Vec<[f64; 3]>, delivery::Delivery)> {
     let scale = 255.0 / simulator.white;
     let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
-    let shares = simulator.transport.blend.shares(&solution.light);
+    let shares = simulator
+        .transport
+        .blend
+        .shares_of(&solution.projector_fractions);
     let inputs = DeliveryInputs {
         scene: simulator.light_scene(uv_field, coating),
         solver: simulator.transport.installation.solver,

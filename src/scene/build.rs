@@ -11,11 +11,12 @@ use std::collections::HashSet;
 
 use super::memory::MemoryEstimate;
 use super::{
-    CaveFace, IntensityDef, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef, OccluderDef,
-    OperatorDef, ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef, ViewerDef,
+    BlendDef, CaveFace, IntensityDef, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef,
+    OccluderDef, OperatorDef, ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef,
+    ViewerDef,
 };
 use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
-use crate::model::devices::{Intensity, PhcMaterial, ProjectorModel};
+use crate::model::devices::{BlendMode, Intensity, PhcMaterial, ProjectorModel};
 use crate::model::geometry::{CaveFaces, PatchTable, PlacedScreen, Pose, ScreenShape};
 use crate::model::imaging::{Camera, Projection};
 use crate::model::progress::{Cancelled, Progress};
@@ -54,6 +55,8 @@ pub struct Installation {
     pub operator: OperatorChoice,
     /// The scene's white scale `s`, when it sets one.
     pub white_scale: Option<f64>,
+    /// How a patch's light is split among the projectors.
+    pub blend: BlendMode,
 }
 
 /// Where an LED array sits.
@@ -781,6 +784,7 @@ struct Validated {
     spreads: Vec<LedSpread>,
     led_counts: Vec<u64>,
     operator: OperatorChoice,
+    blend: BlendMode,
 }
 
 impl SceneFile {
@@ -869,6 +873,7 @@ impl SceneFile {
             },
             operator: valid.operator,
             white_scale: self.white_scale,
+            blend: valid.blend,
         })
     }
 
@@ -919,7 +924,9 @@ impl SceneFile {
             spreads.push(led_spread(check, &field, def)?);
             led_counts.push(declared_leds(check, &field, &def.layout)?);
         }
+        let blend = self.blend_mode(check)?;
         Ok(Validated {
+            blend,
             operator,
             screens,
             projectors,
@@ -946,6 +953,21 @@ impl SceneFile {
                     ));
                 }
                 OperatorChoice::Compressed { tolerance }
+            }
+        })
+    }
+
+    fn blend_mode(&self, check: &Checker) -> Result<BlendMode, SceneError> {
+        Ok(match self.blend {
+            BlendDef::Feathered => BlendMode::Feathered,
+            BlendDef::Optimal { misregistration_px } => {
+                if !(misregistration_px > 0.0 && misregistration_px <= 100.0) {
+                    return Err(check.fail(
+                        "blend.misregistration_px",
+                        format!("must lie in (0, 100] pixels, got {misregistration_px}"),
+                    ));
+                }
+                BlendMode::Optimal { misregistration_px }
             }
         })
     }

@@ -49,6 +49,45 @@ pub struct SceneFile {
     /// The white scale `s` (radiosity of target white); default `r_max * median G_x`.
     #[serde(default)]
     pub white_scale: Option<f64>,
+    /// How a patch's light is split among the projectors that reach it.
+    #[serde(default, skip_serializing_if = "BlendDef::is_feathered")]
+    pub blend: BlendDef,
+}
+
+/// How a patch's light is split among the projectors that reach it: `Feathered` (edge
+/// blending, the default) or `Optimal(misregistration_px: 1.0)` (the split least hurt by
+/// projectors that many pixels off their calibration, rms in each direction).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum BlendDef {
+    /// Feathered weights, with water filling where a projector runs out of headroom.
+    #[default]
+    Feathered,
+    /// The split with the least expected misregistration error.
+    Optimal {
+        /// Projector pixels rms per direction, in (0, 100].
+        #[serde(default = "default_misregistration_px")]
+        misregistration_px: f64,
+    },
+}
+
+impl BlendDef {
+    /// Whether this is the default blend (not written to scene files).
+    pub fn is_feathered(&self) -> bool {
+        *self == Self::Feathered
+    }
+}
+
+fn default_misregistration_px() -> f64 {
+    1.0
+}
+
+/// The blend named on the command line (`--blend`), overriding the scene's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum BlendKind {
+    /// Feathered weights (edge blending).
+    Feathered,
+    /// The split least hurt by misregistration (the scene's misregistration, or 1 pixel).
+    Optimal,
 }
 
 /// A screen: shape, patch counts, pose.
@@ -432,6 +471,18 @@ impl SceneFile {
             occluders: self.occluders.clone(),
             operator: self.solver.operator,
         }
+    }
+
+    /// Applies `--blend`, when given: `optimal` keeps the scene's misregistration.
+    pub fn override_blend(&mut self, kind: Option<BlendKind>) {
+        self.blend = match (kind, self.blend) {
+            (None, current) => current,
+            (Some(BlendKind::Feathered), _) => BlendDef::Feathered,
+            (Some(BlendKind::Optimal), current @ BlendDef::Optimal { .. }) => current,
+            (Some(BlendKind::Optimal), BlendDef::Feathered) => BlendDef::Optimal {
+                misregistration_px: default_misregistration_px(),
+            },
+        };
     }
 
     /// Applies `--operator`, when given.

@@ -9,7 +9,8 @@ use crate::model::progress::Progress;
 use crate::model::transport::Operator;
 use crate::scene::GeometryKey;
 use crate::scene::{
-    LedArrayDef, MaterialDef, OccluderDef, ProjectorDef, SceneFile, ScreenDef, SolverDef, ViewerDef,
+    BlendDef, LedArrayDef, MaterialDef, OccluderDef, ProjectorDef, SceneFile, ScreenDef, SolverDef,
+    ViewerDef,
 };
 use crate::simulate::{Simulation, Simulator, TargetImage, TargetSampling};
 
@@ -116,6 +117,8 @@ pub struct SceneSettings {
     pub solver: SolverDef,
     /// White scale override.
     pub white_scale: Option<f64>,
+    /// How the light is split among the projectors.
+    pub blend: BlendDef,
 }
 
 /// The compensation method to run.

@@ -67,6 +67,7 @@ pub(super) fn load_scene(
         occluders: scene.occluders.clone(),
         solver: scene.solver.clone(),
         white_scale: scene.white_scale,
+        blend: scene.blend,
     });
 }
 
@@ -117,6 +118,7 @@ pub(super) fn assemble_scene(
         occluders: settings.occluders.clone(),
         solver: settings.solver.clone(),
         white_scale: settings.white_scale,
+        blend: settings.blend,
     };
     // Validation is cheap next to the work it guards (patches, gains, LED layouts).
     match scene.build(&settings.origin) {

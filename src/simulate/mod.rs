@@ -32,7 +32,7 @@ use crate::model::progress::Progress;
 use crate::pipeline::SceneTransport;
 
 pub use images::{difference_image, pseudo_colour};
-pub use outputs::{planned_files, save, write_outputs};
+pub use outputs::{ProjectorSummary, planned_files, save, write_outputs};
 pub use target::{
     TargetImage, TargetSampling, image_files, images_at, load_target, resample, stem,
     target_radiosity,
@@ -220,7 +220,10 @@ impl Simulator {
         let uv = self.uv_field(&solution.led_values);
         let coating = CoatingField::steady(&installation.material, &uv);
         let sharp: Vec<[f64; 3]> = image.iter().map(|p| p.map(|v| v / scale)).collect();
-        let shares = self.transport.blend.shares(&solution.light);
+        let shares = self
+            .transport
+            .blend
+            .shares_of(&solution.projector_fractions);
         let inputs = DeliveryInputs {
             scene: self.light_scene(&uv, &coating),
             solver: installation.solver,
@@ -252,6 +255,7 @@ impl Simulator {
         let image_mse = image_mse(&perceived, &seen_target, &seen);
         let image_ssim = ssim_rgb(&perceived, &seen_target, w as usize, h as usize);
         let delivered_mse = patch_mse(&delivery.radiosity, &target, self.white);
+        let projectors = outputs::projector_summaries(self, &solution);
         Ok(Simulation {
             target_name: target_name.to_string(),
             target,
@@ -266,6 +270,7 @@ impl Simulator {
             image_ssim,
             delivered_mse,
             delivery_ms: started.elapsed().as_secs_f64() * 1e3,
+            projectors,
         })
     }
 
@@ -377,4 +382,6 @@ pub struct Simulation {
     pub delivered_mse: f64,
     /// Milliseconds to compose the images and measure what they deliver.
     pub delivery_ms: f64,
+    /// What each projector does in the solution, in scene order.
+    pub projectors: Vec<ProjectorSummary>,
 }

@@ -17,6 +17,7 @@ use super::{Simulation, Simulator};
 use crate::export::{write_npy_f32, write_npy_f32_shaped};
 use crate::model::RgbField;
 use crate::model::delivery::ProjectorImage;
+use crate::model::devices::BlendMode;
 use crate::model::optimisation::{MethodKind, Solution, Timings};
 use crate::model::transport::SolveReport;
 use crate::output::OutputDir;
@@ -96,24 +97,88 @@ struct Report<'a> {
     leds: usize,
     projector_clipped_fraction: f64,
     projectors: Vec<ProjectorSummary>,
+    /// How the light was split among the projectors.
+    blend: BlendSummary,
     /// The ranges of the design maps (`luminance.png` and the others span them).
     design: DesignSummary,
 }
 
-/// What one projector does in a solution.
-#[derive(Serialize)]
-struct ProjectorSummary {
-    name: String,
+/// What one projector does in a solution (`report.json` and the viewer's projector
+/// panel).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ProjectorSummary {
+    /// The projector's name.
+    pub name: String,
     /// Its image file.
-    image: String,
+    pub image: String,
     /// Patches it reaches.
-    patches_reached: usize,
+    pub patches_reached: usize,
     /// Of those, the patches another projector reaches too.
-    overlap_patches: usize,
+    pub overlap_patches: usize,
     /// Its share of the direct light on the screens (flux, all channels).
-    share_of_light: f64,
+    pub share_of_light: f64,
     /// The fraction of its reached patches and channels whose input is at 0 or 1.
-    clipped_fraction: f64,
+    pub clipped_fraction: f64,
+}
+
+/// How the light was split among the projectors (`--blend`).
+#[derive(Serialize)]
+struct BlendSummary {
+    /// `feathered` or `optimal`.
+    mode: &'static str,
+    /// The misregistration the optimal split is made for, projector pixels rms.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    misregistration_px: Option<f64>,
+    /// The per-patch MSE (0–255) that misregistration by that much is expected to add to
+    /// the direct light at `r_max`, under the feathered split and under this one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    misregistration_mse_feathered: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    misregistration_mse: Option<f64>,
+    /// Block sweeps of the optimal split, and whether they converged.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sweeps: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    converged: Option<bool>,
+}
+
+impl BlendSummary {
+    fn of(simulator: &Simulator, solution: &Solution) -> Self {
+        let Some(split) = solution.split else {
+            return Self {
+                mode: "feathered",
+                misregistration_px: None,
+                misregistration_mse_feathered: None,
+                misregistration_mse: None,
+                sweeps: None,
+                converged: None,
+            };
+        };
+        let installation = &simulator.transport.installation;
+        // `J` is the squared irradiance error summed over patches and channels; the
+        // channels' reflectances are averaged in power.
+        let r_max_squared: f64 = installation
+            .material
+            .r_max
+            .iter()
+            .map(|r| r * r)
+            .sum::<f64>()
+            / 3.0;
+        let scale = (255.0 / simulator.white).powi(2) * r_max_squared
+            / (3 * installation.patches.len()).max(1) as f64;
+        let misregistration_px = match simulator.transport.blend.mode() {
+            BlendMode::Optimal { misregistration_px } => Some(misregistration_px),
+            BlendMode::Feathered => None,
+        };
+        Self {
+            mode: "optimal",
+            misregistration_px,
+            misregistration_mse_feathered: Some(split.feathered_error * scale),
+            misregistration_mse: Some(split.optimal_error * scale),
+            sweeps: Some(split.sweeps),
+            converged: Some(split.converged),
+        }
+    }
 }
 
 /// How the projector images were brought into agreement with the patch solution.
@@ -334,7 +399,8 @@ fn report<'a>(
         patches: n,
         leds: installation.led_count(),
         projector_clipped_fraction: clipped,
-        projectors: projector_summaries(simulator, solution),
+        projectors: simulation.projectors.clone(),
+        blend: BlendSummary::of(simulator, solution),
         design,
     }
 }
@@ -371,12 +437,12 @@ fn write_design_maps(simulator: &Simulator, design: &DesignMaps, out: &OutputDir
 }
 
 /// Per projector: what it reaches, its share of the light, how much of it clips.
-fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<ProjectorSummary> {
+pub fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<ProjectorSummary> {
     let installation = &simulator.transport.installation;
     let blend = &simulator.transport.blend;
     let areas = &installation.patches.areas;
     let n = installation.patches.len();
-    let fractions = blend.fractions(&solution.light);
+    let fractions = &solution.projector_fractions;
     let flux = |p: usize| -> f64 {
         (0..n)
             .map(|x| {

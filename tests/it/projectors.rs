@@ -52,29 +52,43 @@ fn read_npy(path: &Path) -> (Vec<usize>, Vec<f32>) {
     (shape, data)
 }
 
-/// Runs `simulate` and `export` on `scene` into `dir/sim` and `dir/export`.
-fn simulate_and_export(scene: &Path, dir: &Path, method: &str, target: &str) -> (PathBuf, PathBuf) {
-    let sim = dir.join("sim");
-    let export = dir.join("export");
-    let (ok, _, stderr) = interreflect(&[
+/// Runs `simulate` on `scene` for `target` with `method` and the `extra` arguments into
+/// `out`.
+fn simulate(scene: &Path, target: &Path, method: &str, extra: &[&str], out: &Path) {
+    let mut args = vec![
         "simulate",
         scene.to_str().unwrap(),
         "--target",
-        repo(&format!("assets/targets/{target}")).to_str().unwrap(),
+        target.to_str().unwrap(),
         "--method",
         method,
         "--out",
-        sim.to_str().unwrap(),
-    ]);
-    assert!(ok, "simulate {}: {stderr}", scene.display());
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let (ok, _, stderr) = interreflect(&args);
+    assert!(ok, "simulate {} {extra:?}: {stderr}", scene.display());
+}
+
+/// Runs `export` on `scene` into `out`.
+fn export(scene: &Path, out: &Path) {
     let (ok, _, stderr) = interreflect(&[
         "export",
         scene.to_str().unwrap(),
         "--out",
-        export.to_str().unwrap(),
+        out.to_str().unwrap(),
     ]);
     assert!(ok, "export {}: {stderr}", scene.display());
-    (sim, export)
+}
+
+/// Runs `simulate` and `export` on `scene` into `dir/sim` and `dir/export`.
+fn simulate_and_export(scene: &Path, dir: &Path, method: &str, target: &str) -> (PathBuf, PathBuf) {
+    let sim = dir.join("sim");
+    let export_dir = dir.join("export");
+    let target = repo(&format!("assets/targets/{target}"));
+    simulate(scene, &target, method, &[], &sim);
+    export(scene, &export_dir);
+    (sim, export_dir)
 }
 
 fn report(sim: &Path) -> serde_json::Value {
@@ -337,26 +351,10 @@ fn the_default_blend_has_no_seams_in_the_overlaps() {
         let path = repo(&format!("scenes/{name}.ron"));
         let d = dir.path().join(name);
         let sim = d.join("sim");
-        let export = d.join("export");
-        let (ok, _, stderr) = interreflect(&[
-            "simulate",
-            path.to_str().unwrap(),
-            "--target",
-            grey.to_str().unwrap(),
-            "--method",
-            "projection",
-            "--out",
-            sim.to_str().unwrap(),
-        ]);
-        assert!(ok, "{stderr}");
-        let (ok, _, stderr) = interreflect(&[
-            "export",
-            path.to_str().unwrap(),
-            "--out",
-            export.to_str().unwrap(),
-        ]);
-        assert!(ok, "{stderr}");
-        let (worst, pairs) = largest_jump_in_overlaps(&path, &sim, &export);
+        let exported = d.join("export");
+        simulate(&path, &grey, "projection", &[], &sim);
+        export(&path, &exported);
+        let (worst, pairs) = largest_jump_in_overlaps(&path, &sim, &exported);
         println!(
             "{name}: largest input step between neighbours in overlaps {worst:.4} over {pairs} pairs"
         );
@@ -654,4 +652,88 @@ fn mpcdi_reads_back_with_each_projector_s_frustum_and_blend_maps_that_sum_to_one
         );
         assert!(at(0.5) <= 0.01 && at(0.99) <= 0.05, "{name}");
     }
+}
+
+/// Each projector's light error, summed over patches and channels, when its image moves by
+/// one patch in each of the four directions of its surfaces' grids, computed from the
+/// files: `projector_input.npy` through each projector's gamma, times its gains.
+fn light_error_under_shifts(scene_path: &Path, sim: &Path, export: &Path) -> f64 {
+    let file = scene::load(scene_path).unwrap();
+    let installation = file.build("scene").unwrap();
+    let patches = &installation.patches;
+    let n = patches.len();
+    let (shape, input) = read_npy(&sim.join("projector_input.npy"));
+    let (_, gains) = read_npy(&export.join("projector_gains.npy"));
+    let mut index = std::collections::HashMap::new();
+    for x in 0..n {
+        index.insert((patches.surface_of[x], patches.grid[x]), x);
+    }
+    let mut error = 0.0;
+    for (p, def) in file.projectors.iter().enumerate().take(shape[0]) {
+        let fraction = |x: usize, c: usize| f64::from(input[(p * n + x) * 3 + c]).powf(def.gamma);
+        let capacity = |x: usize| f64::from(gains[p * n + x]) * (1.0 - def.black_level);
+        for x in (0..n).filter(|&x| capacity(x) > 0.0) {
+            let (i, j) = patches.grid[x];
+            for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                let from = (i as i64 - di, j as i64 - dj);
+                let moved = |c: usize| {
+                    if from.0 < 0 || from.1 < 0 {
+                        return 0.0;
+                    }
+                    index
+                        .get(&(patches.surface_of[x], (from.0 as u32, from.1 as u32)))
+                        .map_or(0.0, |&y| fraction(y, c))
+                };
+                for c in 0..3 {
+                    error += (capacity(x) * (moved(c) - fraction(x, c))).powi(2);
+                }
+            }
+        }
+    }
+    error
+}
+
+/// `--blend optimal` splits the same light differently: the patch solution, the emission
+/// and the MSE are those of the feathered blend, the emission still adds up from the files,
+/// and the light moves less when the projector images are shifted (an actual shift of
+/// the written inputs, not the optimiser's own model of it).
+#[test]
+fn the_optimal_blend_delivers_the_same_light_and_suffers_less_from_misregistration() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = repo("scenes/corner-two-projectors.ron");
+    let target = repo("assets/targets/camera.png");
+    let run = |blend: &str| {
+        let sim = dir.path().join(blend);
+        simulate(&path, &target, "proposed", &["--blend", blend], &sim);
+        sim
+    };
+    let (feathered, optimal) = (run("feathered"), run("optimal"));
+    let exported = dir.path().join("export");
+    export(&path, &exported);
+    check_emission_adds_up(&path, &optimal, &exported);
+    let (a, b) = (report(&feathered), report(&optimal));
+    assert_eq!(a["blend"]["mode"], "feathered");
+    assert_eq!(b["blend"]["mode"], "optimal");
+    assert_eq!(b["blend"]["converged"], true, "{}", b["blend"]);
+    let (ma, mb) = (a["mse"].as_f64().unwrap(), b["mse"].as_f64().unwrap());
+    assert!((ma - mb).abs() <= 1e-9 * ma, "patch MSE {ma} vs {mb}");
+    let (_, ea) = read_npy(&feathered.join("emission.npy"));
+    let (_, eb) = read_npy(&optimal.join("emission.npy"));
+    assert_eq!(ea, eb, "the emission is the same light");
+    let expected = (
+        b["blend"]["misregistration_mse_feathered"]
+            .as_f64()
+            .unwrap(),
+        b["blend"]["misregistration_mse"].as_f64().unwrap(),
+    );
+    assert!(expected.1 < expected.0, "{}", b["blend"]);
+    let shifted = (
+        light_error_under_shifts(&path, &feathered, &exported),
+        light_error_under_shifts(&path, &optimal, &exported),
+    );
+    println!(
+        "corner, two projectors, camera.png: expected misregistration MSE feathered {:.4}, optimal {:.4}; light error under one-patch shifts feathered {:.4e}, optimal {:.4e}",
+        expected.0, expected.1, shifted.0, shifted.1
+    );
+    assert!(shifted.1 < shifted.0, "{shifted:?}");
 }

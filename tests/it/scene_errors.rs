@@ -86,6 +86,32 @@ fn reflectance_outside_the_unit_interval_is_refused() {
 }
 
 #[test]
+fn a_blend_without_a_usable_misregistration_is_refused() {
+    let with_blend = |blend: &str| {
+        corner_text().replace(
+            "    viewer: Viewer(",
+            &format!("    blend: {blend},\n    viewer: Viewer("),
+        )
+    };
+    for bad in ["0.0", "-1.0", "1e9"] {
+        let message = refusal(&with_blend(&format!("Optimal(misregistration_px: {bad})")));
+        assert!(message.contains("blend.misregistration_px"), "{message}");
+        assert!(message.contains("(0, 100]"), "{message}");
+    }
+    let message = refusal(&with_blend("Optimum"));
+    assert!(message.contains("Optimum"), "{message}");
+    let dir = tempfile::tempdir().unwrap();
+    let path = scene_file(&dir, "good.ron", &with_blend("Optimal()"));
+    let installation = scene::load(&path).unwrap().build("good").unwrap();
+    assert_eq!(
+        installation.blend,
+        interreflect::model::devices::BlendMode::Optimal {
+            misregistration_px: 1.0
+        }
+    );
+}
+
+#[test]
 fn a_matrix_too_large_for_memory_says_how_much_it_needs() {
     let dense = |text: String| {
         text.replace(

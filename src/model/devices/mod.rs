@@ -15,7 +15,7 @@ pub mod led;
 pub mod phc;
 pub mod projector;
 
-pub use blend::Blend;
+pub use blend::{Blend, BlendMode, Split, SplitReport};
 pub use coating::CoatingField;
 pub use led::{Led, LedArray, LedSpread, LedWeights, UvField};
 pub use phc::PhcMaterial;

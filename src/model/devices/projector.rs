@@ -209,6 +209,28 @@ impl ProjectorModel {
         self.intensity_at_plane(x, y) * self.pixel_solid_angle(column, row)
     }
 
+    /// The size on the screen of the pixel that lights the surface point `point` with unit
+    /// `normal`: the side of a square of the pixel footprint's area, metres (`None` outside
+    /// the frustum or facing away). A footprint is stretched along the direction of
+    /// incidence; its area is what a shift of the image by one pixel sweeps.
+    pub fn pixel_size_at(&self, point: DVec3, normal: DVec3) -> Option<f64> {
+        self.project(point)?;
+        let d = point - self.position;
+        let distance2 = d.length_squared();
+        let cosine = -normal.dot(d) / distance2.sqrt();
+        if cosine <= 0.0 {
+            return None;
+        }
+        let local = self.rotation.inverse() * d;
+        let (x, y) = self.plane_coordinates(local)?;
+        let (w, h) = self.resolution;
+        let (tan_x, tan_y) = self.half_extent();
+        let plane_area = (2.0 * tan_x / f64::from(w)) * (2.0 * tan_y / f64::from(h));
+        let cos2 = 1.0 / (1.0 + x * x + y * y);
+        let solid_angle = plane_area * cos2 * cos2.sqrt();
+        Some((solid_angle * distance2 / cosine).sqrt())
+    }
+
     /// Where a world point lands in the image: normalised device coordinates in [-1, 1]^2
     /// (x right, y up), or `None` behind the lens or outside the frustum.
     pub fn project(&self, point: DVec3) -> Option<(f64, f64)> {

@@ -290,6 +290,7 @@ pub fn refine(
         return Ok(start.clone());
     }
     let best_iteration = history.len() - 1;
+    let split = problem.blend.split_light(&point.q);
     Ok(Solution {
         method: if options.optimise_leds {
             MethodKind::Joint
@@ -299,7 +300,9 @@ pub fn refine(
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
-        projector_inputs: problem.blend.inputs(&point.q),
+        projector_inputs: problem.blend.inputs_of(&split.fractions),
+        projector_fractions: split.fractions,
+        split: split.report,
         light: point.q,
         emission: current.emission,
         radiosity: current.radiosity,

@@ -5,7 +5,7 @@
 use serde::Serialize;
 use std::time::Instant;
 
-use crate::devices::{Blend, LedWeights, PhcMaterial};
+use crate::devices::{Blend, LedWeights, PhcMaterial, SplitReport};
 use crate::field::RgbField;
 use crate::imaging::metrics::patch_mse;
 use crate::transport::LightTransport;
@@ -156,6 +156,11 @@ pub struct Solution {
     /// Each projector's input per patch in [0, 1] (gamma-encoded), in scene order: the
     /// blend's split of `light`.
     pub projector_inputs: Vec<RgbField>,
+    /// Each projector's linear light fraction per patch in [0, 1], in scene order: the
+    /// blend's split of `light`, before the gamma of `projector_inputs`.
+    pub projector_fractions: Vec<RgbField>,
+    /// How the optimal split went (`None` under the feathered blend).
+    pub split: Option<SplitReport>,
     /// Emission `E = r I(p)` (the directly reflected projector light).
     pub emission: RgbField,
     /// Radiosity `B` (what the viewer sees).
@@ -257,6 +262,7 @@ impl Record {
         kept: Candidate,
         best_iteration: usize,
     ) -> Solution {
+        let split = problem.blend.split_light(&kept.evaluation.light);
         let mut timings = self.timings;
         timings.total = ms(self.started);
         Solution {
@@ -264,7 +270,9 @@ impl Record {
             reflectance: kept.reflectance,
             led_values: kept.led_values,
             uv: kept.uv,
-            projector_inputs: problem.blend.inputs(&kept.evaluation.light),
+            projector_inputs: problem.blend.inputs_of(&split.fractions),
+            projector_fractions: split.fractions,
+            split: split.report,
             light: kept.evaluation.light,
             emission: kept.evaluation.emission,
             radiosity: kept.evaluation.radiosity,

@@ -180,8 +180,13 @@ fn side_panel(
             &mut scene.screens,
         );
     });
-    egui::CollapsingHeader::new("Projector").show(ui, |ui| {
-        devices::projector_section(ui, &mut scene.projectors)
+    egui::CollapsingHeader::new("Projectors").show(ui, |ui| {
+        devices::projector_section(
+            ui,
+            &mut scene.projectors,
+            scene.settings.as_mut().map(|s| s.reborrow()),
+            simulation.results.simulation.as_deref(),
+        )
     });
     if let Some(material) = scene.settings.as_mut() {
         egui::CollapsingHeader::new("Photochromic coating")

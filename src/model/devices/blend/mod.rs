@@ -19,10 +19,42 @@
 //!
 //! With one projector the blend is the identity: `f = q`, and the patch's light is that
 //! projector's `G (b + (1 - b) f)`.
+//!
+//! [`BlendMode::Optimal`] replaces the feathered split by the one that least suffers from
+//! misregistered projectors (see [`optimal`]): the same light on every patch, so the same
+//! patch-level solution, split for robustness.
+
+pub mod optimal;
+
+use std::sync::Arc;
 
 use super::projector::ProjectorModel;
 use crate::field::RgbField;
 use crate::geometry::PatchTable;
+pub use optimal::{Misregistration, SplitReport};
+
+/// How a patch's light is split among the projectors that reach it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum BlendMode {
+    /// Feathered weights with water filling (the default): local, immediate.
+    #[default]
+    Feathered,
+    /// The split with the least expected error when every projector's image is off by
+    /// `misregistration_px` pixels rms in each direction (a global optimisation).
+    Optimal {
+        /// Assumed misregistration, projector pixels rms per direction (> 0).
+        misregistration_px: f64,
+    },
+}
+
+/// Every projector's linear light fractions, and how the split that made them went.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    /// Per projector, per patch and channel, in [0, 1].
+    pub fractions: Vec<RgbField>,
+    /// The optimal split's report (`None` for the feathered split).
+    pub report: Option<SplitReport>,
+}
 
 /// How far from the edge of a projector's image (as a fraction of the way to its centre)
 /// its blend weight reaches its full value.
@@ -47,6 +79,8 @@ pub struct Blend {
     floor: Vec<f64>,
     /// `sum_p G_px (1 - b_p)`: the light the projectors can add above black.
     span: Vec<f64>,
+    /// The misregistration model of [`BlendMode::Optimal`] (`None`: feathered).
+    misregistration: Option<Arc<Misregistration>>,
 }
 
 /// The feather of a projector at a point of its image in normalised device coordinates,
@@ -130,6 +164,37 @@ impl Blend {
             weights,
             floor,
             span,
+            misregistration: None,
+        }
+    }
+
+    /// This blend split as `mode` says, for `projectors` (the blend's own, in order) on
+    /// `patches`.
+    pub fn with_mode(
+        mut self,
+        mode: BlendMode,
+        projectors: &[ProjectorModel],
+        patches: &PatchTable,
+    ) -> Self {
+        self.misregistration = match mode {
+            BlendMode::Feathered => None,
+            BlendMode::Optimal { misregistration_px } => Some(Arc::new(Misregistration::new(
+                projectors,
+                &self.gains,
+                patches,
+                misregistration_px,
+            ))),
+        };
+        self
+    }
+
+    /// How this blend splits the light.
+    pub fn mode(&self) -> BlendMode {
+        match &self.misregistration {
+            None => BlendMode::Feathered,
+            Some(m) => BlendMode::Optimal {
+                misregistration_px: m.pixels,
+            },
         }
     }
 
@@ -245,8 +310,50 @@ impl Blend {
     }
 
     /// Every projector's linear light fraction on every patch for the blend's fractions
-    /// `q`.
+    /// `q`, split as the blend's mode says.
+    pub fn split_light(&self, q: &RgbField) -> Split {
+        let feathered = self.feathered_fractions(q);
+        match &self.misregistration {
+            None => Split {
+                fractions: feathered,
+                report: None,
+            },
+            Some(model) => {
+                let (fractions, report) = model.split(&self.capacities(), &feathered);
+                Split {
+                    fractions,
+                    report: Some(report),
+                }
+            }
+        }
+    }
+
+    /// `G_px (1 - b_p)`: what each projector can add above its black, per patch.
+    fn capacities(&self) -> Vec<Vec<f64>> {
+        self.gains
+            .iter()
+            .zip(&self.black)
+            .map(|(g, b)| g.iter().map(|g| g * (1.0 - b)).collect())
+            .collect()
+    }
+
+    /// Every projector's linear light fraction on every patch for the blend's fractions
+    /// `q`, split as the blend's mode says.
     pub fn fractions(&self, q: &RgbField) -> Vec<RgbField> {
+        self.split_light(q).fractions
+    }
+
+    /// The expected squared misregistration error of a split (see [`optimal`]), for a
+    /// blend in [`BlendMode::Optimal`].
+    pub fn misregistration_error(&self, fractions: &[RgbField]) -> Option<f64> {
+        self.misregistration
+            .as_ref()
+            .map(|m| m.total_error(fractions))
+    }
+
+    /// Every projector's linear light fraction on every patch for the blend's fractions
+    /// `q` under the feathered split.
+    pub fn feathered_fractions(&self, q: &RgbField) -> Vec<RgbField> {
         let n = self.n();
         let mut out = vec![RgbField::filled(n, [0.0; 3]); self.projectors()];
         for c in 0..3 {
@@ -262,8 +369,13 @@ impl Blend {
     /// Every projector's input (gamma-encoded, in [0, 1]) on every patch for the blend's
     /// fractions `q`.
     pub fn inputs(&self, q: &RgbField) -> Vec<RgbField> {
-        self.fractions(q)
-            .into_iter()
+        self.inputs_of(&self.fractions(q))
+    }
+
+    /// Every projector's input (gamma-encoded, in [0, 1]) for its linear light fractions.
+    pub fn inputs_of(&self, fractions: &[RgbField]) -> Vec<RgbField> {
+        fractions
+            .iter()
             .zip(&self.gamma)
             .map(|(f, &gamma)| f.map(|_, _, v| v.powf(1.0 / gamma)))
             .collect()
@@ -273,13 +385,18 @@ impl Blend {
     /// `q` (its black included): what the projector images must put on each patch. The
     /// shares sum to 1 on every patch a projector reaches.
     pub fn shares(&self, q: &RgbField) -> Vec<RgbField> {
+        self.shares_of(&self.fractions(q))
+    }
+
+    /// The share of each projector in every patch's irradiance (its black included) for
+    /// every projector's linear light fractions.
+    pub fn shares_of(&self, fractions: &[RgbField]) -> Vec<RgbField> {
         let n = self.n();
         let mut out = vec![RgbField::filled(n, [0.0; 3]); self.projectors()];
         for c in 0..3 {
             for x in 0..n {
-                let fractions = self.split(x, q[c][x]);
                 let light: Vec<f64> = (0..self.projectors())
-                    .map(|i| self.projector_light(i, x, fractions[i]))
+                    .map(|i| self.projector_light(i, x, fractions[i][c][x]))
                     .collect();
                 let total: f64 = light.iter().sum();
                 for (i, l) in light.iter().enumerate() {
@@ -431,6 +548,134 @@ mod tests {
         assert!(
             f[1] == 1.0 && f[0] < 1.0,
             "the right projector saturates first: {f:?}"
+        );
+    }
+
+    /// Stripes four patches wide across the wall: sharp content for the split to share.
+    fn stripes(wall: &PatchTable) -> RgbField {
+        RgbField::from_fn(wall.len(), |c, x| {
+            let (i, _) = wall.grid[x];
+            if (i / 4) % 2 == 0 {
+                0.15 + 0.05 * c as f64
+            } else {
+                0.8
+            }
+        })
+    }
+
+    fn optimal(blend: Blend, projectors: &[ProjectorModel], wall: &PatchTable) -> Blend {
+        blend.with_mode(
+            BlendMode::Optimal {
+                misregistration_px: 1.0,
+            },
+            projectors,
+            wall,
+        )
+    }
+
+    #[test]
+    fn the_optimal_split_keeps_every_patchs_light_and_lowers_the_error() {
+        let (wall, projectors) = wall_and_two_projectors();
+        let (_, feathered) = blend();
+        let optimal = optimal(feathered.clone(), &projectors, &wall);
+        let q = stripes(&wall);
+        let split = optimal.split_light(&q);
+        let report = split.report.expect("the optimal split reports");
+        assert!(report.converged, "{report:?}");
+        let before = feathered.fractions(&q);
+        for c in 0..3 {
+            for x in 0..wall.len() {
+                let light = |f: &[RgbField]| -> f64 {
+                    (0..2)
+                        .map(|p| optimal.projector_light(p, x, f[p][c][x]))
+                        .sum()
+                };
+                let (a, b) = (light(&split.fractions), light(&before));
+                assert!(
+                    (a - b).abs() <= 1e-9 * b.max(1e-12),
+                    "patch {x}: {a} vs {b}"
+                );
+                for f in &split.fractions {
+                    assert!((0.0..=1.0).contains(&f[c][x]));
+                }
+            }
+        }
+        assert_eq!(
+            optimal.misregistration_error(&before),
+            Some(report.feathered_error)
+        );
+        // Most of the wall is lit by one projector alone, whose error no split changes.
+        assert!(
+            report.optimal_error < 0.99 * report.feathered_error,
+            "{report:?}"
+        );
+    }
+
+    /// The light error, summed over patches, when each projector's image in turn moves by
+    /// one patch in each of the four directions of the grid (an actual shift of the
+    /// fractions, not the model's derivative).
+    fn shifted_error(blend: &Blend, wall: &PatchTable, fractions: &[RgbField]) -> f64 {
+        let columns = wall.surfaces[0].columns as i64;
+        let rows = wall.surfaces[0].rows as i64;
+        let mut error = 0.0;
+        for (p, f) in fractions.iter().enumerate() {
+            for (di, dj) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                for c in 0..3 {
+                    for x in 0..wall.len() {
+                        let gain = blend.gains[p][x] * (1.0 - blend.black[p]);
+                        if gain <= 0.0 {
+                            continue;
+                        }
+                        let (i, j) = (wall.grid[x].0 as i64 - di, wall.grid[x].1 as i64 - dj);
+                        let moved = if (0..columns).contains(&i) && (0..rows).contains(&j) {
+                            f[c][(j * columns + i) as usize]
+                        } else {
+                            0.0
+                        };
+                        error += (gain * (moved - f[c][x])).powi(2);
+                    }
+                }
+            }
+        }
+        error
+    }
+
+    #[test]
+    fn the_optimal_split_suffers_less_from_a_shifted_image() {
+        let (wall, projectors) = wall_and_two_projectors();
+        let (_, feathered) = blend();
+        let optimal = optimal(feathered.clone(), &projectors, &wall);
+        let q = stripes(&wall);
+        let before = shifted_error(&feathered, &wall, &feathered.fractions(&q));
+        let after = shifted_error(&optimal, &wall, &optimal.fractions(&q));
+        assert!(after < 0.98 * before, "{after} against {before}");
+    }
+
+    /// Two identical projectors in one place: however the light is split, a content edge
+    /// costs `(a^2 + (1 - a)^2)` times one projector's error, least at the even split
+    /// `a = 1/2` (both projectors at `q`). Started from an uneven 0.8 / 0.2 split, the
+    /// optimal one comes within 0.2 % of that bound and never below it.
+    #[test]
+    fn two_projectors_in_one_place_split_sharp_content_evenly() {
+        let (wall, projectors) = wall_and_two_projectors();
+        let pair = vec![projectors[0].clone(), projectors[0].clone()];
+        let gain = pair[0].gains(&wall, None);
+        let weights = vec![
+            gain.iter().map(|g| 0.8 * g).collect(),
+            gain.iter().map(|g| 0.2 * g).collect(),
+        ];
+        let uneven = Blend::with_weights(&pair, vec![gain.clone(); 2], weights);
+        let optimal = optimal(uneven, &pair, &wall);
+        let q = stripes(&wall);
+        let split = optimal.split_light(&q);
+        let report = split.report.unwrap();
+        let even = optimal
+            .misregistration_error(&[q.clone(), q.clone()])
+            .unwrap();
+        assert!(report.feathered_error > 1.01 * even, "{report:?}, {even}");
+        assert!(
+            report.optimal_error >= even * (1.0 - 1e-9) && report.optimal_error <= 1.002 * even,
+            "{report:?}, even split {even}"
         );
     }
 
