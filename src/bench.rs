@@ -7,6 +7,7 @@ use serde::Serialize;
 use std::time::Instant;
 
 use crate::model::RgbField;
+use crate::model::devices::BlendMode;
 use crate::model::optimisation::{
     self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, reflectance_sensitivity,
 };
@@ -56,6 +57,11 @@ pub struct BenchResult {
     pub movie_frame_evaluated_ms: f64,
     /// One `lookahead` plan (two switching times ahead at 30 fps, a cut in the middle).
     pub movie_plan_ms: f64,
+    /// The optimal blend's split (`--blend optimal`, 1 pixel) of that run's light, on
+    /// scenes with several projectors.
+    pub optimal_split_ms: Option<f64>,
+    /// Its block sweeps.
+    pub optimal_split_sweeps: Option<usize>,
     /// Worker threads used.
     pub threads: usize,
     /// The light-transport operator the figures are for.
@@ -162,6 +168,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     let mut delivery_times = Vec::new();
     let mut iteration_times = Vec::new();
     let mut proposed_iterations = 0;
+    let mut light = None;
     for _ in 0..repeats {
         let simulation = simulator.simulate(&target, &method, &Progress::new())?;
         let timings = &simulation.solution.timings_ms;
@@ -169,9 +176,18 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         delivery_times.push(simulation.delivery_ms);
         iteration_times.extend(timings.per_iteration.iter().skip(1).copied());
         proposed_iterations = simulation.solution.iterations;
+        light = Some(simulation.solution.light.clone());
     }
+    let split = match light {
+        Some(light) if simulator.transport.installation.projectors.len() > 1 => {
+            Some(optimal_split_figures(&simulator, &light, repeats))
+        }
+        _ => None,
+    };
     let movie = movie_figures(&simulator, &target, repeats)?;
     Ok(BenchResult {
+        optimal_split_ms: split.map(|s| s.0),
+        optimal_split_sweeps: split.map(|s| s.1),
         movie_frame_ms: movie.0,
         movie_frame_evaluated_ms: movie.1,
         movie_plan_ms: movie.2,
@@ -193,6 +209,29 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         threads: rayon::current_num_threads(),
         operator: operator_info,
     })
+}
+
+/// The median time of the optimal blend's split of `light` (1 pixel misregistration) and
+/// its sweeps.
+fn optimal_split_figures(simulator: &Simulator, light: &RgbField, repeats: usize) -> (f64, usize) {
+    let installation = &simulator.transport.installation;
+    let blend = simulator.transport.blend.clone().with_mode(
+        BlendMode::Optimal {
+            misregistration_px: 1.0,
+        },
+        &installation.projectors,
+        &installation.patches,
+    );
+    let mut sweeps = 0;
+    let times = (0..repeats)
+        .map(|_| {
+            time_ms(|| {
+                let split = blend.split_light(light);
+                sweeps = split.report.map_or(0, |r| r.sweeps);
+            })
+        })
+        .collect();
+    (median(times), sweeps)
 }
 
 /// Medians of a movie frame's compensation (alone and with its forward solve) and of one

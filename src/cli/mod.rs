@@ -512,6 +512,9 @@ fn run_bench(
         "movie frame     {:8.1} ms compensation, {:.1} ms with its forward solve; a lookahead plan {:.1} ms",
         result.movie_frame_ms, result.movie_frame_evaluated_ms, result.movie_plan_ms
     );
+    if let (Some(ms), Some(sweeps)) = (result.optimal_split_ms, result.optimal_split_sweeps) {
+        println!("optimal blend   {ms:8.1} ms ({sweeps} sweeps, 1 pixel misregistration)");
+    }
     Ok(())
 }
 

@@ -70,6 +70,8 @@ fn bench_json_has_the_comparable_keys() {
     ] {
         assert!(json[key].as_f64().unwrap() >= 0.0, "{key}");
     }
+    // One projector: no split to optimise.
+    assert!(json["optimal_split_ms"].is_null(), "{json}");
 }
 
 #[test]
