@@ -155,17 +155,17 @@ impl BlendSummary {
             };
         };
         let installation = &simulator.transport.installation;
-        // `J` is the squared irradiance error summed over patches and channels; the
-        // channels' reflectances are averaged in power.
-        let r_max_squared: f64 = installation
-            .material
-            .r_max
-            .iter()
-            .map(|r| r * r)
-            .sum::<f64>()
-            / 3.0;
-        let scale = (255.0 / simulator.white).powi(2) * r_max_squared
-            / (3 * installation.patches.len()).max(1) as f64;
+        // `J` is the squared irradiance error per channel summed over patches; times the
+        // channel's `r_max` squared it is the radiosity's, per patch on the 0–255 scale.
+        let material = &installation.material;
+        let scale =
+            (255.0 / simulator.white).powi(2) / (3 * installation.patches.len()).max(1) as f64;
+        let mse = |errors: [f64; 3]| -> f64 {
+            (0..3)
+                .map(|c| errors[c] * material.r_max[c].powi(2))
+                .sum::<f64>()
+                * scale
+        };
         let misregistration_px = match simulator.transport.blend.mode() {
             BlendMode::Optimal { misregistration_px } => Some(misregistration_px),
             BlendMode::Feathered => None,
@@ -173,8 +173,8 @@ impl BlendSummary {
         Self {
             mode: "optimal",
             misregistration_px,
-            misregistration_mse_feathered: Some(split.feathered_error * scale),
-            misregistration_mse: Some(split.optimal_error * scale),
+            misregistration_mse_feathered: Some(mse(split.feathered_error)),
+            misregistration_mse: Some(mse(split.optimal_error)),
             sweeps: Some(split.sweeps),
             converged: Some(split.converged),
         }

@@ -79,7 +79,7 @@ fn blend_editor(
     if let Some(split) = simulation.and_then(|s| s.solution.split) {
         ui.label(format!(
             "misregistration error {:.3} of the feathered split's, {} sweeps{}",
-            split.optimal_error / split.feathered_error.max(f64::MIN_POSITIVE),
+            split.improvement(),
             split.sweeps,
             if split.converged {
                 ""

@@ -343,12 +343,10 @@ impl Blend {
         self.split_light(q).fractions
     }
 
-    /// The expected squared misregistration error of a split (see [`optimal`]), for a
-    /// blend in [`BlendMode::Optimal`].
-    pub fn misregistration_error(&self, fractions: &[RgbField]) -> Option<f64> {
-        self.misregistration
-            .as_ref()
-            .map(|m| m.total_error(fractions))
+    /// The expected squared misregistration error of a split per channel (see
+    /// [`optimal`]), for a blend in [`BlendMode::Optimal`].
+    pub fn misregistration_error(&self, fractions: &[RgbField]) -> Option<[f64; 3]> {
+        self.misregistration.as_ref().map(|m| m.errors(fractions))
     }
 
     /// Every projector's linear light fraction on every patch for the blend's fractions
@@ -605,10 +603,7 @@ mod tests {
             Some(report.feathered_error)
         );
         // Most of the wall is lit by one projector alone, whose error no split changes.
-        assert!(
-            report.optimal_error < 0.99 * report.feathered_error,
-            "{report:?}"
-        );
+        assert!(report.improvement() < 0.99, "{report:?}");
     }
 
     /// The light error, summed over patches, when each projector's image in turn moves by
@@ -669,12 +664,16 @@ mod tests {
         let q = stripes(&wall);
         let split = optimal.split_light(&q);
         let report = split.report.unwrap();
-        let even = optimal
+        let even: f64 = optimal
             .misregistration_error(&[q.clone(), q.clone()])
-            .unwrap();
-        assert!(report.feathered_error > 1.01 * even, "{report:?}, {even}");
+            .unwrap()
+            .iter()
+            .sum();
+        let feathered: f64 = report.feathered_error.iter().sum();
+        let optimal: f64 = report.optimal_error.iter().sum();
+        assert!(feathered > 1.01 * even, "{report:?}, {even}");
         assert!(
-            report.optimal_error >= even * (1.0 - 1e-9) && report.optimal_error <= 1.002 * even,
+            optimal >= even * (1.0 - 1e-9) && optimal <= 1.002 * even,
             "{report:?}, even split {even}"
         );
     }

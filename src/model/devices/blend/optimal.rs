@@ -31,7 +31,13 @@
 //! over the patches that more than one projector reaches: each patch's block is the
 //! exact minimiser of its `P` fractions with the neighbours held (a one-dimensional search
 //! for the multiplier of its equality, over the breakpoints where fractions meet their
-//! bounds), over-relaxed and projected back onto the block's feasible set.
+//! bounds), and the step over-relaxed along the line from the patch's split to it (every
+//! point of that line delivers the patch's light, and any step short of twice the way
+//! lowers `J`), stopping at the bounds.
+//!
+//! Every term of `J` scales with `sigma^2`, and the pull with it: the optimal split is the
+//! same for any misregistration, which only scales the error it is expected to cause. The
+//! model is first order, valid while `sigma s_p` is small against the patches.
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -74,11 +80,24 @@ pub struct SplitReport {
     pub sweeps: usize,
     /// Whether every channel converged within [`MAX_SWEEPS`].
     pub converged: bool,
-    /// The expected squared misregistration error `J` of the feathered split, in the
-    /// gains' units squared, summed over patches and channels.
-    pub feathered_error: f64,
+    /// The expected squared misregistration error `J` of the feathered split per
+    /// channel, in the gains' units squared, summed over patches.
+    pub feathered_error: [f64; 3],
     /// The same for the optimal split.
-    pub optimal_error: f64,
+    pub optimal_error: [f64; 3],
+}
+
+impl SplitReport {
+    /// The optimal split's `J` over the feathered split's, all channels together.
+    pub fn improvement(&self) -> f64 {
+        let feathered: f64 = self.feathered_error.iter().sum();
+        let optimal: f64 = self.optimal_error.iter().sum();
+        if feathered > 0.0 {
+            optimal / feathered
+        } else {
+            1.0
+        }
+    }
 }
 
 impl Misregistration {
@@ -194,14 +213,12 @@ impl Misregistration {
             .sum()
     }
 
-    /// `J` of every projector's fractions, summed over the channels.
-    pub fn total_error(&self, fractions: &[RgbField]) -> f64 {
-        (0..3)
-            .map(|c| {
-                let channel: Vec<&[f64]> = fractions.iter().map(|f| &f[c][..]).collect();
-                self.error(&channel)
-            })
-            .sum()
+    /// `J` of every projector's fractions, per channel.
+    pub fn errors(&self, fractions: &[RgbField]) -> [f64; 3] {
+        std::array::from_fn(|c| {
+            let channel: Vec<&[f64]> = fractions.iter().map(|f| &f[c][..]).collect();
+            self.error(&channel)
+        })
     }
 
     /// Improves one channel's `fractions` (per projector, per patch, starting from the
@@ -221,49 +238,48 @@ impl Misregistration {
             .iter()
             .map(|&x| (0..projectors).map(|p| capacity[p][x] * start[p][x]).sum())
             .collect();
-        // Each free patch's pull toward the feathered split, per projector.
-        let pull: Vec<Vec<f64>> = free
-            .iter()
-            .map(|&x| {
-                (0..projectors)
-                    .map(|p| {
-                        let links = self.neighbours(x);
-                        let total: f64 = links
-                            .iter()
-                            .map(|&(y, h)| self.weight(p, x, y as usize, h))
-                            .sum();
-                        PULL * total / links.len().max(1) as f64
-                    })
-                    .collect()
-            })
-            .collect();
+        // Per free patch and projector, its terms of `J`: the neighbour, the weight, and
+        // whether the neighbour is lit (else its fraction counts as 0); then the pull
+        // toward the feathered split.
+        let mut terms: Vec<(u32, f64, bool)> = Vec::new();
+        let mut term_offsets: Vec<usize> = Vec::with_capacity(free.len() * projectors + 1);
+        let mut pull: Vec<f64> = Vec::with_capacity(free.len() * projectors);
+        term_offsets.push(0);
+        for &x in free {
+            let links = self.neighbours(x);
+            for p in 0..projectors {
+                let mut total = 0.0;
+                for &(y, h) in links {
+                    let w = self.weight(p, x, y as usize, h);
+                    if w > 0.0 {
+                        terms.push((y, w, self.lights(p, y as usize)));
+                        total += w;
+                    }
+                }
+                term_offsets.push(terms.len());
+                pull.push(PULL * total / links.len().max(1) as f64);
+            }
+        }
         let mut curvature = vec![0.0; projectors];
         let mut centre = vec![0.0; projectors];
         let mut cap = vec![0.0; projectors];
         let mut block = vec![0.0; projectors];
+        let mut breakpoints = Vec::with_capacity(2 * projectors);
         for sweep in 1..=MAX_SWEEPS {
             let mut largest_change = 0.0f64;
             for (k, &x) in free.iter().enumerate() {
-                let wanted = light[k];
                 for p in 0..projectors {
                     cap[p] = capacity[p][x];
-                    if cap[p] <= 0.0 {
-                        curvature[p] = 1.0;
-                        centre[p] = 0.0;
-                        continue;
-                    }
-                    let mut a = pull[k][p];
-                    let mut b = pull[k][p] * start[p][x];
-                    for &(y, h) in self.neighbours(x) {
-                        let w = self.weight(p, x, y as usize, h);
-                        if w > 0.0 {
-                            a += w;
-                            if self.lights(p, y as usize) {
-                                b += w * fractions[p][y as usize];
-                            }
+                    let slot = k * projectors + p;
+                    let mut a = pull[slot];
+                    let mut b = pull[slot] * start[p][x];
+                    for &(y, w, lit) in &terms[term_offsets[slot]..term_offsets[slot + 1]] {
+                        a += w;
+                        if lit {
+                            b += w * fractions[p][y as usize];
                         }
                     }
-                    if a <= 0.0 {
+                    if !(a > 0.0 && a.is_finite() && b.is_finite()) {
                         // Nothing ties this projector here: keep where it is.
                         a = 1.0;
                         b = fractions[p][x];
@@ -271,15 +287,32 @@ impl Misregistration {
                     curvature[p] = a;
                     centre[p] = b / a;
                 }
-                split_block(&centre, &curvature, &cap, wanted, &mut block);
-                // Over-relax, then back onto the block's feasible set.
+                split_block(
+                    &centre,
+                    &curvature,
+                    &cap,
+                    light[k],
+                    &mut block,
+                    &mut breakpoints,
+                );
+                // Over-relax along the line from the current split to the block's
+                // minimiser: every point on it delivers the patch's light, and any step
+                // short of twice the way to the minimiser lowers `J`; stop at the bounds.
+                let mut step = RELAXATION;
                 for p in 0..projectors {
-                    centre[p] = fractions[p][x] + RELAXATION * (block[p] - fractions[p][x]);
+                    let d = block[p] - fractions[p][x];
+                    if d > 0.0 {
+                        step = step.min((1.0 - fractions[p][x]) / d);
+                    } else if d < 0.0 {
+                        step = step.min(-fractions[p][x] / d);
+                    }
                 }
-                split_block(&centre, &curvature, &cap, wanted, &mut block);
+                let step = step.max(1.0);
                 for p in 0..projectors {
-                    largest_change = largest_change.max((block[p] - fractions[p][x]).abs());
-                    fractions[p][x] = block[p];
+                    let moved =
+                        (fractions[p][x] + step * (block[p] - fractions[p][x])).clamp(0.0, 1.0);
+                    largest_change = largest_change.max((moved - fractions[p][x]).abs());
+                    fractions[p][x] = moved;
                 }
             }
             if largest_change < TOLERANCE {
@@ -324,8 +357,8 @@ impl Misregistration {
         let report = SplitReport {
             sweeps,
             converged,
-            feathered_error: self.total_error(feathered),
-            optimal_error: self.total_error(&out),
+            feathered_error: self.errors(feathered),
+            optimal_error: self.errors(&out),
         };
         (out, report)
     }
@@ -335,7 +368,14 @@ impl Misregistration {
 /// `wanted = sum_p capacity_p out_p` (projectors of zero capacity get 0): `out_p =
 /// clamp(centre_p + mu capacity_p / curvature_p, 0, 1)` with the multiplier `mu` found
 /// among the breakpoints where fractions meet their bounds.
-fn split_block(centre: &[f64], curvature: &[f64], capacity: &[f64], wanted: f64, out: &mut [f64]) {
+fn split_block(
+    centre: &[f64],
+    curvature: &[f64],
+    capacity: &[f64],
+    wanted: f64,
+    out: &mut [f64],
+    breakpoints: &mut Vec<f64>,
+) {
     let at = |mu: f64, p: usize| {
         if capacity[p] <= 0.0 {
             0.0
@@ -344,13 +384,15 @@ fn split_block(centre: &[f64], curvature: &[f64], capacity: &[f64], wanted: f64,
         }
     };
     let delivered = |mu: f64| -> f64 { (0..centre.len()).map(|p| capacity[p] * at(mu, p)).sum() };
-    let mut breakpoints: Vec<f64> = (0..centre.len())
-        .filter(|&p| capacity[p] > 0.0)
-        .flat_map(|p| {
-            let slope = capacity[p] / curvature[p];
-            [-centre[p] / slope, (1.0 - centre[p]) / slope]
-        })
-        .collect();
+    breakpoints.clear();
+    breakpoints.extend(
+        (0..centre.len())
+            .filter(|&p| capacity[p] > 0.0)
+            .flat_map(|p| {
+                let slope = capacity[p] / curvature[p];
+                [-centre[p] / slope, (1.0 - centre[p]) / slope]
+            }),
+    );
     breakpoints.sort_by(f64::total_cmp);
     let total: f64 = capacity.iter().filter(|&&c| c > 0.0).sum();
     let wanted = wanted.clamp(0.0, total);
@@ -358,7 +400,7 @@ fn split_block(centre: &[f64], curvature: &[f64], capacity: &[f64], wanted: f64,
     // between consecutive ones.
     let mut mu = breakpoints.last().copied().unwrap_or(0.0);
     let mut previous: Option<(f64, f64)> = None;
-    for &b in &breakpoints {
+    for &b in breakpoints.iter() {
         let d = delivered(b);
         if d >= wanted {
             mu = match previous {
@@ -385,14 +427,14 @@ mod tests {
         #[test]
         fn a_block_delivers_its_light_and_is_nearest(
             centre in prop::collection::vec(-0.5f64..1.5, 3),
-            curvature in prop::collection::vec(0.1f64..10.0, 3),
+            curvature in prop::collection::vec(1e-6f64..1e6, 3),
             capacity in prop::collection::vec(0.1f64..5.0, 3),
             share in 0.0f64..=1.0,
         ) {
             let total: f64 = capacity.iter().sum();
             let wanted = share * total;
             let mut out = vec![0.0; 3];
-            split_block(&centre, &curvature, &capacity, wanted, &mut out);
+            split_block(&centre, &curvature, &capacity, wanted, &mut out, &mut Vec::new());
             let delivered: f64 = (0..3).map(|p| capacity[p] * out[p]).sum();
             prop_assert!((delivered - wanted).abs() <= 1e-9 * total);
             let distance = |f: &[f64]| -> f64 {
