@@ -169,25 +169,42 @@ impl ProjectorModel {
     /// ignoring occluders: intensity times the cosine of incidence over the squared
     /// distance; 0 outside the frustum or facing away.
     pub fn irradiance_at(&self, point: DVec3, normal: DVec3) -> f64 {
-        if self.project(point).is_none() {
-            return 0.0;
-        }
+        self.incidence(point, normal)
+            .map_or(0.0, |(distance2, cosine)| {
+                self.intensity_towards(point) * cosine / distance2
+            })
+    }
+
+    /// The squared distance from the lens to a surface point in the frustum with unit
+    /// `normal`, and the cosine of incidence there (`None` outside the frustum or facing
+    /// away).
+    fn incidence(&self, point: DVec3, normal: DVec3) -> Option<(f64, f64)> {
+        self.project(point)?;
         let d = point - self.position;
         let distance2 = d.length_squared();
         let cosine = -normal.dot(d) / distance2.sqrt();
-        if cosine <= 0.0 {
-            return 0.0;
-        }
-        self.intensity_towards(point) * cosine / distance2
+        (cosine > 0.0).then_some((distance2, cosine))
+    }
+
+    /// A pixel's width and height on the image plane at unit distance.
+    fn pixel_size_on_plane(&self) -> (f64, f64) {
+        let (w, h) = self.resolution;
+        let (tan_x, tan_y) = self.half_extent();
+        (2.0 * tan_x / f64::from(w), 2.0 * tan_y / f64::from(h))
+    }
+
+    /// The solid angle of a pixel of image-plane size `size` at image-plane point `(x, y)`.
+    fn solid_angle_on_plane((x, y): (f64, f64), size: (f64, f64)) -> f64 {
+        let cos2 = 1.0 / (1.0 + x * x + y * y);
+        size.0 * size.1 * cos2 * cos2.sqrt()
     }
 
     /// The centre of pixel `(column, row)` (row 0 at the top) on the image plane at unit
     /// distance, and the pixel's size there.
     fn pixel_on_plane(&self, column: u32, row: u32) -> ((f64, f64), (f64, f64)) {
-        let (w, h) = self.resolution;
         let (tan_x, tan_y) = self.half_extent();
         let (centre_x, centre_y) = self.image_centre();
-        let size = (2.0 * tan_x / f64::from(w), 2.0 * tan_y / f64::from(h));
+        let size = self.pixel_size_on_plane();
         let centre = (
             centre_x - tan_x + (f64::from(column) + 0.5) * size.0,
             centre_y + tan_y - (f64::from(row) + 0.5) * size.1,
@@ -197,9 +214,8 @@ impl ProjectorModel {
 
     /// The solid angle of pixel `(column, row)` (row 0 at the top), steradians.
     pub fn pixel_solid_angle(&self, column: u32, row: u32) -> f64 {
-        let ((x, y), (size_x, size_y)) = self.pixel_on_plane(column, row);
-        let cos2 = 1.0 / (1.0 + x * x + y * y);
-        size_x * size_y * cos2 * cos2.sqrt()
+        let (centre, size) = self.pixel_on_plane(column, row);
+        Self::solid_angle_on_plane(centre, size)
     }
 
     /// The flux pixel `(column, row)` emits at full white, W: its intensity times its solid
@@ -214,20 +230,9 @@ impl ProjectorModel {
     /// the frustum or facing away). A footprint is stretched along the direction of
     /// incidence; its area is what a shift of the image by one pixel sweeps.
     pub fn pixel_size_at(&self, point: DVec3, normal: DVec3) -> Option<f64> {
-        self.project(point)?;
-        let d = point - self.position;
-        let distance2 = d.length_squared();
-        let cosine = -normal.dot(d) / distance2.sqrt();
-        if cosine <= 0.0 {
-            return None;
-        }
-        let local = self.rotation.inverse() * d;
-        let (x, y) = self.plane_coordinates(local)?;
-        let (w, h) = self.resolution;
-        let (tan_x, tan_y) = self.half_extent();
-        let plane_area = (2.0 * tan_x / f64::from(w)) * (2.0 * tan_y / f64::from(h));
-        let cos2 = 1.0 / (1.0 + x * x + y * y);
-        let solid_angle = plane_area * cos2 * cos2.sqrt();
+        let (distance2, cosine) = self.incidence(point, normal)?;
+        let on_plane = self.plane_coordinates(self.rotation.inverse() * (point - self.position))?;
+        let solid_angle = Self::solid_angle_on_plane(on_plane, self.pixel_size_on_plane());
         Some((solid_angle * distance2 / cosine).sqrt())
     }
 

@@ -379,15 +379,9 @@ impl Blend {
             .collect()
     }
 
-    /// The share of each projector in every patch's irradiance for the blend's fractions
-    /// `q` (its black included): what the projector images must put on each patch. The
-    /// shares sum to 1 on every patch a projector reaches.
-    pub fn shares(&self, q: &RgbField) -> Vec<RgbField> {
-        self.shares_of(&self.fractions(q))
-    }
-
     /// The share of each projector in every patch's irradiance (its black included) for
-    /// every projector's linear light fractions.
+    /// every projector's linear light fractions: what the projector images must put on
+    /// each patch. The shares sum to 1 on every patch a projector reaches.
     pub fn shares_of(&self, fractions: &[RgbField]) -> Vec<RgbField> {
         let n = self.n();
         let mut out = vec![RgbField::filled(n, [0.0; 3]); self.projectors()];

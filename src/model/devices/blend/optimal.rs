@@ -39,7 +39,6 @@
 //! same for any misregistration, which only scales the error it is expected to cause. The
 //! model is first order, valid while `sigma s_p` is small against the patches.
 
-use glam::DVec3;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -141,8 +140,7 @@ impl Misregistration {
             .map(|(projector, gain)| {
                 (0..n)
                     .map(|x| {
-                        let (centre, normal): (DVec3, DVec3) =
-                            (patches.centres[x], patches.normals[x]);
+                        let (centre, normal) = (patches.centres[x], patches.normals[x]);
                         projector.project(centre)?;
                         if gain[x] <= 0.0 {
                             return Some(0.0);
