@@ -377,6 +377,9 @@ fn the_projector_image_delivers_the_reported_patch_mse() {
     let dir = tempfile::tempdir().unwrap();
     let unseen = unseen_image(dir.path());
     let camera = root().join("assets/targets/camera.png");
+    // A dark silhouette on full white: patches at full white beside black ones, where a
+    // patch out of reach once flooded its neighbours through the pixels they share.
+    let horse = root().join("assets/validation/horse.png");
     let cases: Vec<(&Path, &str)> = vec![
         (&camera, "direct"),
         (&camera, "projection"),
@@ -384,6 +387,8 @@ fn the_projector_image_delivers_the_reported_patch_mse() {
         (&camera, "joint"),
         (&unseen, "projection"),
         (&unseen, "proposed"),
+        (&horse, "proposed"),
+        (&horse, "joint"),
     ];
     for (target, method) in cases {
         let out = simulate(target, method, dir.path());

@@ -505,11 +505,14 @@ fn shift_patch(
         return (own, 0.0);
     }
     let before = (here - target).abs() / scale;
-    // A bracket where every pixel that matters is at one bound or the other (a pixel with
-    // a sliver of its footprint here hardly moves the flux, and would widen the bracket
-    // beyond what the search can resolve).
+    // A bracket where every pixel this patch mainly drives is at one bound or the other.
+    // A pixel with only a sliver of its footprint here is mainly its neighbour's: taken
+    // into the bracket, a patch that cannot reach its flux (its own pixels at full white)
+    // would push such pixels to the bound through a huge shift and flood the neighbour,
+    // which then pushes back through the pixels they share.
+    let major = 0.5 * members.iter().map(|m| m.4).fold(0.0, f64::max);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(_, fraction, gain, rest, ours) in members.iter().filter(|m| m.4 > 1e-3) {
+    for &(_, fraction, gain, rest, ours) in members.iter().filter(|m| m.4 >= major.max(1e-3)) {
         let to = |bound: f64| ((bound - fraction) * gain - rest) / ours;
         lo = lo.min(to(black));
         hi = hi.max(to(1.0));
@@ -672,4 +675,59 @@ pub fn delivered_emission(
     RgbField::from_fn(n, |c, x| {
         reflectance[c][x] * flux[x][c] / inputs.scene.patches.areas[x]
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two pixels of a patch: one wholly its own, one that only grazes it (2 % of its
+    /// footprint; the rest lies on a neighbour).
+    fn own_and_grazing() -> (Vec<(u32, f32)>, Vec<Option<Wanted>>) {
+        let pixel = |fraction: f64| {
+            Some(Wanted {
+                fraction: [fraction; 3],
+                flux: 1.0,
+                gain: 1.0,
+            })
+        };
+        (vec![(0, 1.0), (1, 0.02)], vec![pixel(0.5), pixel(0.2)])
+    }
+
+    fn flux_after(pixels: &[(u32, f32)], wanted: &[Option<Wanted>], shift: f64) -> f64 {
+        pixels
+            .iter()
+            .map(|&(i, s)| {
+                let w = wanted[i as usize].as_ref().unwrap();
+                f64::from(s) * w.fraction_with(0, f64::from(s) * shift, 0.0)
+            })
+            .sum()
+    }
+
+    #[test]
+    fn a_patch_reaches_its_flux_through_its_pixels() {
+        let (pixels, wanted) = own_and_grazing();
+        let target = 0.8;
+        let (shift, _) = shift_patch(&pixels, &wanted, &[0.0; 2], &[1.0; 2], 0.0, 0, 0.0, target);
+        let flux = flux_after(&pixels, &wanted, shift);
+        assert!(
+            (flux - target).abs() < 1e-4 * target,
+            "{flux} against {target}"
+        );
+    }
+
+    #[test]
+    fn a_patch_out_of_reach_does_not_flood_the_pixels_it_only_grazes() {
+        let (pixels, wanted) = own_and_grazing();
+        // More than every pixel at full white gives (1 + 0.02).
+        let (shift, _) = shift_patch(&pixels, &wanted, &[0.0; 2], &[1.0; 2], 0.0, 0, 0.0, 2.0);
+        assert!(
+            shift >= 0.5,
+            "its own pixel reaches full white: shift {shift}"
+        );
+        // The grazed pixel belongs to the neighbour: it moves by its 2 % of the shift only
+        // as far as the own pixel needed, not to full white.
+        let grazed = 0.02 * shift;
+        assert!(grazed < 0.05, "the grazed pixel moved by {grazed}");
+    }
 }
