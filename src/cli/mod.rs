@@ -217,6 +217,14 @@ fn simulate_to(
             split.sweeps
         );
     }
+    // The bound issue 13 holds the images to: what they deliver within 10 % (+1) of what
+    // the method reports.
+    if (simulation.delivered_mse - s.mse).abs() > 0.1 * s.mse + 1.0 {
+        eprintln!(
+            "warning: the projector images deliver a per-patch MSE of {:.2}, not the {:.2} the method reached: their pixels cannot give every patch the light the solution asks (a projector coarser than the patches, or light clipped at full white; see report.json's delivery)",
+            simulation.delivered_mse, s.mse
+        );
+    }
     println!(
         "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; image MSE {:.1}, image SSIM {:.3}, delivered MSE {:.2}; wrote {}",
         simulator.transport.installation.name,

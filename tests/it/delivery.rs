@@ -510,3 +510,45 @@ fn the_perceived_image_is_the_light_the_image_delivers_and_is_sharp() {
         }
     }
 }
+
+#[test]
+fn simulate_warns_when_the_images_cannot_deliver_the_solution() {
+    // A projector of 8 x 6 pixels over 12 x 8 patches: no image it shows can give each
+    // patch its own light, whatever the method reached.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("coarse.ron");
+    let text = crate::small_corner_text().replace("resolution: (1024, 768)", "resolution: (8, 6)");
+    assert!(text.contains("resolution: (8, 6)"));
+    std::fs::write(&scene, text).unwrap();
+    let out = dir.path().join("out");
+    let output = Command::new(BINARY)
+        .arg("simulate")
+        .arg(&scene)
+        .arg("--target")
+        .arg(root().join("assets/targets/camera.png"))
+        .args(["--method", "projection", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let report = report(&out);
+    let (reported, delivered) = (
+        report["mse"].as_f64().unwrap(),
+        report["delivered_mse"].as_f64().unwrap(),
+    );
+    assert!(
+        delivered > 1.1 * reported + 1.0,
+        "the coarse projector delivers {delivered:.2} against {reported:.2}"
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "warning: the projector images deliver a per-patch MSE of {delivered:.2}, not the {reported:.2}"
+        )),
+        "{stderr}"
+    );
+}
