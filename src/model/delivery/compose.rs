@@ -18,7 +18,8 @@
 //! the patches. Where it differs from what the patches were composed for (clipping that no
 //! shift could absorb, quantisation), the patch solution takes the delivered light, the
 //! radiosity is solved again, and the images are composed again for it, until the two
-//! agree: the delivered radiosity is what the report's `delivered_mse` measures.
+//! agree, or a pass no longer brings them closer (the 8-bit floor): the delivered radiosity
+//! is what the report's `delivered_mse` measures.
 
 use rayon::prelude::*;
 
@@ -38,6 +39,10 @@ const MAX_PASSES: usize = 4;
 /// 8-bit images cannot do much better than a quarter of a percent (a step of the input is up
 /// to a few percent of a dark pixel's light), so that is the floor.
 const AGREEMENT: f64 = 2.5e-3;
+/// A pass that leaves the disagreement above this fraction of the previous pass's has hit
+/// the floor of what the 8-bit images can do (with several projectors overlapping, their
+/// rounding adds up above [`AGREEMENT`]): further passes cost as much and change nothing.
+const STALL: f64 = 0.9;
 /// Gauss–Seidel sweeps of the patch balance at most.
 const SWEEPS: usize = 200;
 /// The balance is reached when a sweep changes no coefficient by more than this fraction
@@ -152,6 +157,7 @@ pub fn deliver(
     let mut emission = emission.clone();
     let mut radiosity = radiosity.clone();
     let mut passes = 0;
+    let mut previous = f64::INFINITY;
     loop {
         passes += 1;
         let indirect = inputs.scene.transport.product(&radiosity);
@@ -182,7 +188,9 @@ pub fn deliver(
         )?;
         emission = delivered;
         radiosity = solved;
-        if disagreement < AGREEMENT || passes == MAX_PASSES {
+        let stalled = disagreement > STALL * previous;
+        previous = disagreement;
+        if disagreement < AGREEMENT || stalled || passes == MAX_PASSES {
             return Ok(Delivery {
                 images,
                 emission,
