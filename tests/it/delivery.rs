@@ -229,21 +229,24 @@ fn simulate(target: &Path, method: &str, dir: &Path) -> PathBuf {
         "{method}-{}",
         target.file_stem().unwrap().to_string_lossy()
     ));
+    simulate_scene(&root().join("scenes/corner.ron"), target, method, &out);
+    out
+}
+
+/// `simulate` of `scene` for `target` with `method` into `out`; returns its stderr.
+fn simulate_scene(scene: &Path, target: &Path, method: &str, out: &Path) -> String {
     let output = Command::new(BINARY)
         .arg("simulate")
-        .arg(root().join("scenes/corner.ron"))
+        .arg(scene)
         .arg("--target")
         .arg(target)
         .args(["--method", method, "--out"])
-        .arg(&out)
+        .arg(out)
         .output()
         .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    out
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert!(output.status.success(), "{stderr}");
+    stderr
 }
 
 /// N x 3 arrays as three channels.
@@ -521,19 +524,11 @@ fn simulate_warns_when_the_images_cannot_deliver_the_solution() {
     assert!(text.contains("resolution: (8, 6)"));
     std::fs::write(&scene, text).unwrap();
     let out = dir.path().join("out");
-    let output = Command::new(BINARY)
-        .arg("simulate")
-        .arg(&scene)
-        .arg("--target")
-        .arg(root().join("assets/targets/camera.png"))
-        .args(["--method", "projection", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
+    let stderr = simulate_scene(
+        &scene,
+        &root().join("assets/targets/camera.png"),
+        "projection",
+        &out,
     );
     let report = report(&out);
     let (reported, delivered) = (
@@ -544,7 +539,6 @@ fn simulate_warns_when_the_images_cannot_deliver_the_solution() {
         delivered > 1.1 * reported + 1.0,
         "the coarse projector delivers {delivered:.2} against {reported:.2}"
     );
-    let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
         stderr.contains(&format!(
             "warning: the projector images deliver a per-patch MSE of {delivered:.2}, not the {reported:.2}"
