@@ -518,9 +518,9 @@ fn shift_patch(
     // into the bracket, a patch that cannot reach its flux (its own pixels at full white)
     // would push such pixels to the bound through a huge shift and flood the neighbour,
     // which then pushes back through the pixels they share.
-    let major = 0.5 * members.iter().map(|m| m.4).fold(0.0, f64::max);
+    let major = (0.5 * members.iter().map(|m| m.4).fold(0.0, f64::max)).max(1e-3);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for &(_, fraction, gain, rest, ours) in members.iter().filter(|m| m.4 >= major.max(1e-3)) {
+    for &(_, fraction, gain, rest, ours) in members.iter().filter(|m| m.4 >= major) {
         let to = |bound: f64| ((bound - fraction) * gain - rest) / ours;
         lo = lo.min(to(black));
         hi = hi.max(to(1.0));
