@@ -28,7 +28,7 @@ use crate::devices::{CoatingField, ProjectorModel, UvField};
 use crate::field::RgbField;
 use crate::geometry::PatchTable;
 use crate::imaging::Camera;
-use crate::imaging::render::{bilinear, sample, taps};
+use crate::imaging::render::{bilinear, interpolate, sample, taps};
 use crate::transport::LightTransport;
 use crate::transport::radiosity::{self, SolveError, SolveReport, SolverOptions};
 use crate::transport::visibility::OcclusionScene;
@@ -104,11 +104,20 @@ pub struct ProjectorImage {
 }
 
 impl ProjectorImage {
-    /// The fraction of full white each channel of pixel `i` emits through `projector`'s
-    /// response.
-    pub fn light(&self, projector: &ProjectorModel, i: usize) -> [f64; 3] {
-        self.pixels[i].map(|v| projector.response(f64::from(v) / 255.0))
+    /// The fraction of full white each channel of pixel `i` emits, with `response` the
+    /// projector's [`response_table`].
+    pub fn light(&self, response: &ResponseTable, i: usize) -> [f64; 3] {
+        self.pixels[i].map(|v| response[usize::from(v)])
     }
+}
+
+/// A projector's response to each 8-bit input: the fraction of full white it emits.
+pub type ResponseTable = [f64; 256];
+
+/// `projector`'s [`ResponseTable`]: an image has millions of pixels, its inputs only 256
+/// values.
+pub fn response_table(projector: &ProjectorModel) -> ResponseTable {
+    std::array::from_fn(|v| projector.response(v as f64 / 255.0))
 }
 
 /// What the projectors' images deliver.
@@ -148,11 +157,8 @@ pub fn deliver(
     let reached: Vec<bool> = (0..n)
         .map(|x| inputs.shares.iter().any(|s| (0..3).any(|c| s[c][x] > 0.0)))
         .collect();
-    let pixels_of_patches: Vec<Vec<Vec<(u32, f32)>>> = inputs
-        .scene
-        .footprints
-        .iter()
-        .map(|f| f.pixels_of_patches(n))
+    let pixels: Vec<ProjectorPixels> = (0..inputs.scene.projectors.len())
+        .map(|p| ProjectorPixels::new(inputs, p, &reached))
         .collect();
     let mut emission = emission.clone();
     let mut radiosity = radiosity.clone();
@@ -166,10 +172,9 @@ pub fn deliver(
             emission: &emission,
             radiosity: &radiosity,
             indirect: &indirect,
-            reached: &reached,
         };
         let images: Vec<ProjectorImage> = (0..inputs.scene.projectors.len())
-            .map(|p| compose(inputs, p, &state, &pixels_of_patches[p]))
+            .map(|p| compose(inputs, p, &state, &pixels[p]))
             .collect();
         let delivered = delivered_emission(inputs, &images, reflectance);
         let peak = emission.values().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
@@ -209,8 +214,149 @@ struct PatchState<'a> {
     emission: &'a RgbField,
     radiosity: &'a RgbField,
     indirect: &'a RgbField,
-    /// Whether any projector reaches each patch.
-    reached: &'a [bool],
+}
+
+/// What a projector's pixels bring to every pass of the composition. It depends on the
+/// geometry, the coating, the blend and the target, not on the patch solution a pass
+/// composes for, so it is found once per delivery.
+struct ProjectorPixels<'a> {
+    patches: &'a PatchTable,
+    footprints: &'a ProjectorFootprints,
+    /// Per pixel, `None` where its light reaches no patch.
+    terms: Vec<Option<PixelTerms>>,
+    /// For every patch, the pixels that give it light, with their shares.
+    of_patches: Vec<Vec<(u32, f32)>>,
+    /// Per pixel, the part of its flux that lands on patches (its shares' sum).
+    totals: Vec<f64>,
+    /// The patches that share a pixel with each patch: those to look at again when its
+    /// shift changes in the exact balance.
+    neighbours: Vec<Vec<u32>>,
+    /// Row x of the smooth balance's matrix (see [`balance`]).
+    rows: Vec<BalanceRow>,
+}
+
+/// One pixel's part in the composition, apart from the patch solution and its footprint.
+#[derive(Clone, Copy)]
+struct PixelTerms {
+    /// The projector's share of the direct light there, per channel.
+    share: [f64; 3],
+    /// The coating's reflectance there.
+    reflectance: [f64; 3],
+    /// The target's detail there: the sharp target less its patch-level interpolation
+    /// (none where the viewer does not see the point).
+    detail: [f64; 3],
+}
+
+/// Row x of the smooth balance's matrix `M`: `M_xx` and the other `(y, M_xy)`.
+struct BalanceRow {
+    diagonal: f64,
+    others: SparseRow,
+}
+
+impl BalanceRow {
+    /// Whether Gauss–Seidel may update this row: where pixels are larger than patches (near
+    /// a dome's pole) the row is not dominant and the iteration could swing; the exact
+    /// balance handles those.
+    fn dominant(&self) -> bool {
+        let others: f64 = self.others.iter().map(|(_, m)| m.abs()).sum();
+        self.diagonal > 0.0 && self.diagonal >= others
+    }
+}
+
+impl<'a> ProjectorPixels<'a> {
+    fn new(inputs: &DeliveryInputs<'a>, p: usize, reached: &[bool]) -> Self {
+        let footprints = &inputs.scene.footprints[p];
+        let patches = inputs.scene.patches;
+        let n = patches.len();
+        let (vw, vh) = inputs.viewer.resolution;
+        let totals: Vec<f64> = (0..footprints.pixels.len())
+            .map(|i| {
+                footprints
+                    .shares(i)
+                    .iter()
+                    .map(|&(_, s)| f64::from(s))
+                    .sum()
+            })
+            .collect();
+        let terms: Vec<Option<PixelTerms>> = footprints
+            .pixels
+            .par_iter()
+            .zip(&totals)
+            .map(|(footprint, &total)| {
+                let f = footprint.as_ref()?;
+                if total <= 0.0 {
+                    return None;
+                }
+                let smooth_target = sample(patches, inputs.target, &f.hit);
+                let sharp_target = inputs
+                    .viewer
+                    .sees_front(f.position, f.normal)
+                    .then(|| inputs.viewer.project(f.position))
+                    .flatten()
+                    .map(|(px, py)| bilinear(inputs.image, vw, vh, px, py));
+                Some(PixelTerms {
+                    share: share_at(patches, &inputs.shares[p], reached, f),
+                    reflectance: inputs
+                        .scene
+                        .coating
+                        .at(f.hit.surface as usize, f.hit.u, f.hit.v),
+                    detail: std::array::from_fn(|c| {
+                        sharp_target.map_or(0.0, |t| t[c] - smooth_target[c])
+                    }),
+                })
+            })
+            .collect();
+        let of_patches = footprints.pixels_of_patches(n);
+        let neighbours = (0..n)
+            .into_par_iter()
+            .map(|x| {
+                let mut near: Vec<u32> = of_patches[x]
+                    .iter()
+                    .flat_map(|&(i, _)| footprints.shares(i as usize).iter().map(|&(y, _)| y))
+                    .filter(|&y| y as usize != x)
+                    .collect();
+                near.sort_unstable();
+                near.dedup();
+                near
+            })
+            .collect();
+        // Row x of M: the flux patch x receives per unit of each coefficient.
+        let rows = (0..n)
+            .into_par_iter()
+            .map(|x| {
+                let mut row: SparseRow = Vec::with_capacity(9);
+                for &(i, s) in &of_patches[x] {
+                    let i = i as usize;
+                    let (Some(_), Some(f)) = (&terms[i], &footprints.pixels[i]) else {
+                        continue;
+                    };
+                    let share = f64::from(s) * f.flux;
+                    for (y, weight) in taps(patches, &f.hit) {
+                        let value = share * weight / f.gain;
+                        match row.iter_mut().find(|(z, _)| *z == y) {
+                            Some((_, m)) => *m += value,
+                            None => row.push((y, value)),
+                        }
+                    }
+                }
+                let diagonal = row.iter().find(|(y, _)| *y == x).map_or(0.0, |(_, m)| *m);
+                row.retain(|(y, _)| *y != x);
+                BalanceRow {
+                    diagonal,
+                    others: row,
+                }
+            })
+            .collect();
+        Self {
+            patches,
+            footprints,
+            terms,
+            of_patches,
+            totals,
+            neighbours,
+            rows,
+        }
+    }
 }
 
 /// One pixel in the composition: its wanted fraction of full white per channel, its
@@ -235,12 +381,12 @@ fn compose(
     inputs: &DeliveryInputs,
     p: usize,
     state: &PatchState,
-    pixels_of_patches: &[Vec<(u32, f32)>],
+    pixels: &ProjectorPixels,
 ) -> ProjectorImage {
     let projector = &inputs.scene.projectors[p];
     let footprints = &inputs.scene.footprints[p];
     let patches = inputs.scene.patches;
-    let wanted = wanted_fractions(inputs, p, state);
+    let wanted = wanted_fractions(pixels, state);
     let n = patches.len();
     // The flux each patch must get from this projector: its share of the patch's light.
     let share = &inputs.shares[p];
@@ -251,7 +397,7 @@ fn compose(
             })
         })
         .collect();
-    let correction = balance(patches, footprints, pixels_of_patches, &wanted, &patch_flux);
+    let correction = balance(pixels, &wanted, &patch_flux);
     // The smooth correction leaves what clipping adds or takes; a shift per patch (the same
     // irradiance added to each of its pixels, solved against the clipped flux) restores
     // every patch's flux exactly.
@@ -263,13 +409,7 @@ fn compose(
             }
         }
     }
-    let shifts = exact_balance(
-        footprints,
-        pixels_of_patches,
-        &wanted,
-        &patch_flux,
-        projector.black_level,
-    );
+    let shifts = exact_balance(pixels, &wanted, &patch_flux, projector.black_level);
     let pixels = wanted
         .par_iter()
         .zip(&shifts)
@@ -306,25 +446,18 @@ struct Correction {
 /// itself on its own patch), so Gauss–Seidel converges. Clipping is not balanced here: the
 /// light it adds or removes is measured afterwards, and the patch solution takes it.
 fn balance(
-    patches: &PatchTable,
-    footprints: &ProjectorFootprints,
-    pixels_of_patches: &[Vec<(u32, f32)>],
+    pixels: &ProjectorPixels,
     wanted: &[Option<Wanted>],
     patch_flux: &[[f64; 3]],
 ) -> Correction {
-    let n = patches.len();
-    let taps: Vec<[(usize, f64); 4]> = footprints
-        .pixels
+    let n = patch_flux.len();
+    let missing: Vec<[f64; 3]> = pixels
+        .of_patches
         .par_iter()
-        .map(|f| f.as_ref().map_or([(0, 0.0); 4], |f| taps(patches, &f.hit)))
-        .collect();
-    // Row x of M as (y, M_xy), and e_x.
-    let (rows, missing): (Vec<SparseRow>, Vec<[f64; 3]>) = (0..n)
-        .into_par_iter()
-        .map(|x| {
-            let mut row: Vec<(usize, f64)> = Vec::with_capacity(9);
+        .zip(patch_flux)
+        .map(|(members, target)| {
             let mut flux = [0.0; 3];
-            for &(i, s) in &pixels_of_patches[x] {
+            for &(i, s) in members {
                 let Some(w) = &wanted[i as usize] else {
                     continue;
                 };
@@ -332,44 +465,24 @@ fn balance(
                 for c in 0..3 {
                     flux[c] += share * w.fraction[c];
                 }
-                for &(y, weight) in &taps[i as usize] {
-                    let value = share * weight / w.gain;
-                    match row.iter_mut().find(|(z, _)| *z == y) {
-                        Some((_, m)) => *m += value,
-                        None => row.push((y, value)),
-                    }
-                }
             }
-            let missing = std::array::from_fn(|c| patch_flux[x][c] - flux[c]);
-            (row, missing)
+            std::array::from_fn(|c| target[c] - flux[c])
         })
-        .unzip();
+        .collect();
+    let dominant: Vec<usize> = (0..n).filter(|&x| pixels.rows[x].dominant()).collect();
     let mut coefficients = vec![[0.0f64; 3]; n];
     for _ in 0..SWEEPS {
         let mut change = 0.0f64;
         let mut size = 0.0f64;
-        for x in 0..n {
-            let diagonal = rows[x]
-                .iter()
-                .find(|(y, _)| *y == x)
-                .map_or(0.0, |(_, m)| *m);
-            let off_diagonal: f64 = rows[x]
-                .iter()
-                .filter(|(y, _)| *y != x)
-                .map(|(_, m)| m.abs())
-                .sum();
-            // Where pixels are larger than patches (near a dome's pole) the row is not
-            // dominant and the iteration could swing; the exact balance handles those.
-            if diagonal <= 0.0 || diagonal < off_diagonal {
-                continue;
-            }
+        for x in dominant.iter().copied() {
+            let row = &pixels.rows[x];
             for c in 0..3 {
-                let off: f64 = rows[x]
+                let off: f64 = row
+                    .others
                     .iter()
-                    .filter(|(y, _)| *y != x)
                     .map(|&(y, m)| m * coefficients[y][c])
                     .sum();
-                let next = (missing[x][c] - off) / diagonal;
+                let next = (missing[x][c] - off) / row.diagonal;
                 change = change.max((next - coefficients[x][c]).abs());
                 size = size.max(next.abs());
                 coefficients[x][c] = next;
@@ -379,9 +492,17 @@ fn balance(
             break;
         }
     }
-    let offsets = taps
+    let offsets = pixels
+        .terms
         .par_iter()
-        .map(|t| std::array::from_fn(|c| t.iter().map(|&(x, w)| w * coefficients[x][c]).sum()))
+        .zip(&pixels.footprints.pixels)
+        .map(|(t, f)| match (t, f) {
+            (Some(_), Some(f)) => {
+                let taps = taps(pixels.patches, &f.hit);
+                std::array::from_fn(|c| taps.iter().map(|&(x, w)| w * coefficients[x][c]).sum())
+            }
+            _ => [0.0; 3],
+        })
         .collect();
     Correction { offsets }
 }
@@ -392,37 +513,14 @@ fn balance(
 /// patches, as near a dome's pole, no colouring keeps neighbours apart), the three
 /// channels at once.
 fn exact_balance(
-    footprints: &ProjectorFootprints,
-    pixels_of_patches: &[Vec<(u32, f32)>],
+    pixels: &ProjectorPixels,
     wanted: &[Option<Wanted>],
     patch_flux: &[[f64; 3]],
     black: f64,
 ) -> Vec<[f64; 3]> {
     let n = patch_flux.len();
-    let totals: Vec<f64> = (0..wanted.len())
-        .map(|i| {
-            footprints
-                .shares(i)
-                .iter()
-                .map(|&(_, s)| f64::from(s))
-                .sum()
-        })
-        .collect();
-    // The patches that share a pixel with each patch: those to look at again when its
-    // shift changes.
-    let neighbours: Vec<Vec<u32>> = (0..n)
-        .into_par_iter()
-        .map(|x| {
-            let mut near: Vec<u32> = pixels_of_patches[x]
-                .iter()
-                .flat_map(|&(i, _)| footprints.shares(i as usize).iter().map(|&(y, _)| y))
-                .filter(|&y| y as usize != x)
-                .collect();
-            near.sort_unstable();
-            near.dedup();
-            near
-        })
-        .collect();
+    let (totals, pixels_of_patches, neighbours) =
+        (&pixels.totals, &pixels.of_patches, &pixels.neighbours);
     let per_channel: Vec<Vec<f64>> = (0..3)
         .into_par_iter()
         .map(|c| {
@@ -431,15 +529,17 @@ fn exact_balance(
             let mut dirty = vec![true; n];
             for _ in 0..EXACT_SWEEPS {
                 let mut worst = 0.0f64;
+                let mut members = Vec::new();
                 for x in 0..n {
                     if !std::mem::take(&mut dirty[x]) {
                         continue;
                     }
                     let (next, miss) = shift_patch(
+                        &mut members,
                         &pixels_of_patches[x],
                         wanted,
                         &pixel_shift,
-                        &totals,
+                        totals,
                         shift[x],
                         c,
                         black,
@@ -469,12 +569,17 @@ fn exact_balance(
         .collect()
 }
 
+/// One pixel in a patch's exact balance: its flux weight there, its wanted fraction, its
+/// gain, and its shift as a function of the patch's: `rest + ours * shift`.
+type Member = (f64, f64, f64, f64, f64);
+
 /// The shift of patch x (irradiance added to each of its pixels) that gives it `target`
 /// flux in channel `c` after clipping, with `current` every pixel's present shift and `own`
 /// the patch's present one; and how far from `target` the flux was before, relative to it
 /// (0 when the target is out of reach, every pixel that matters at its bound).
 #[allow(clippy::too_many_arguments)]
 fn shift_patch(
+    members: &mut Vec<Member>,
     pixels: &[(u32, f32)],
     wanted: &[Option<Wanted>],
     current: &[f64],
@@ -484,17 +589,14 @@ fn shift_patch(
     black: f64,
     target: f64,
 ) -> (f64, f64) {
-    // Per pixel: flux weight, wanted fraction, gain, and its shift as a function of ours:
-    // `rest + ours * shift`.
-    let members: Vec<(f64, f64, f64, f64, f64)> = pixels
-        .iter()
-        .filter_map(|&(i, s)| {
-            let w = wanted[i as usize].as_ref()?;
-            let ours = f64::from(s) / totals[i as usize];
-            let rest = current[i as usize] - ours * own;
-            Some((f64::from(s) * w.flux, w.fraction[c], w.gain, rest, ours))
-        })
-        .collect();
+    members.clear();
+    members.extend(pixels.iter().filter_map(|&(i, s)| {
+        let w = wanted[i as usize].as_ref()?;
+        let ours = f64::from(s) / totals[i as usize];
+        let rest = current[i as usize] - ours * own;
+        Some((f64::from(s) * w.flux, w.fraction[c], w.gain, rest, ours))
+    }));
+    let members = &*members;
     if members.is_empty() {
         return (own, 0.0);
     }
@@ -572,41 +674,18 @@ fn shift_patch(
 
 /// Each pixel's wanted fraction of full white before the patch balance: the direct light
 /// that makes its point show the patch solution plus the target's detail.
-fn wanted_fractions(inputs: &DeliveryInputs, p: usize, state: &PatchState) -> Vec<Option<Wanted>> {
-    let footprints = &inputs.scene.footprints[p];
-    let (vw, vh) = inputs.viewer.resolution;
-    let patches = inputs.scene.patches;
-    footprints
-        .pixels
+fn wanted_fractions(pixels: &ProjectorPixels, state: &PatchState) -> Vec<Option<Wanted>> {
+    pixels
+        .terms
         .par_iter()
-        .enumerate()
-        .map(|(i, footprint)| {
-            let f = footprint.as_ref()?;
-            let shares: f64 = footprints
-                .shares(i)
-                .iter()
-                .map(|&(_, s)| f64::from(s))
-                .sum();
-            if shares <= 0.0 {
-                return None;
-            }
-            let share = share_at(patches, &inputs.shares[p], state.reached, f);
-            let reflectance = inputs
-                .scene
-                .coating
-                .at(f.hit.surface as usize, f.hit.u, f.hit.v);
-            let indirect = sample(patches, state.indirect, &f.hit);
-            let solved = sample(patches, state.radiosity, &f.hit);
-            let smooth_target = sample(patches, inputs.target, &f.hit);
-            let sharp_target = inputs
-                .viewer
-                .sees_front(f.position, f.normal)
-                .then(|| inputs.viewer.project(f.position))
-                .flatten()
-                .map(|(px, py)| bilinear(inputs.image, vw, vh, px, py));
+        .zip(&pixels.footprints.pixels)
+        .map(|(t, f)| {
+            let (t, f) = (t.as_ref()?, f.as_ref()?);
+            let taps = taps(pixels.patches, &f.hit);
+            let indirect = interpolate(&taps, state.indirect);
+            let solved = interpolate(&taps, state.radiosity);
             let fraction = std::array::from_fn(|c| {
-                let detail = sharp_target.map_or(0.0, |t| t[c] - smooth_target[c]);
-                ((solved[c] + detail) / reflectance[c] - indirect[c]) * share[c] / f.gain
+                ((solved[c] + t.detail[c]) / t.reflectance[c] - indirect[c]) * t.share[c] / f.gain
             });
             Some(Wanted {
                 fraction,
@@ -666,13 +745,13 @@ pub fn delivered_emission(
     let n = inputs.scene.patches.len();
     let mut flux = vec![[0.0f64; 3]; n];
     for (p, image) in images.iter().enumerate() {
-        let projector = &inputs.scene.projectors[p];
+        let response = response_table(&inputs.scene.projectors[p]);
         let footprints = &inputs.scene.footprints[p];
         for (i, footprint) in footprints.pixels.iter().enumerate() {
             let Some(f) = footprint else {
                 continue;
             };
-            let light = image.light(projector, i);
+            let light = image.light(&response, i);
             for &(x, s) in footprints.shares(i) {
                 for c in 0..3 {
                     flux[x as usize][c] += f64::from(s) * f.flux * light[c];
@@ -716,7 +795,17 @@ mod tests {
     fn a_patch_reaches_its_flux_through_its_pixels() {
         let (pixels, wanted) = own_and_grazing();
         let target = 0.8;
-        let (shift, _) = shift_patch(&pixels, &wanted, &[0.0; 2], &[1.0; 2], 0.0, 0, 0.0, target);
+        let (shift, _) = shift_patch(
+            &mut Vec::new(),
+            &pixels,
+            &wanted,
+            &[0.0; 2],
+            &[1.0; 2],
+            0.0,
+            0,
+            0.0,
+            target,
+        );
         let flux = flux_after(&pixels, &wanted, shift);
         assert!(
             (flux - target).abs() < 1e-4 * target,
@@ -728,7 +817,17 @@ mod tests {
     fn a_patch_out_of_reach_does_not_flood_the_pixels_it_only_grazes() {
         let (pixels, wanted) = own_and_grazing();
         // More than every pixel at full white gives (1 + 0.02).
-        let (shift, _) = shift_patch(&pixels, &wanted, &[0.0; 2], &[1.0; 2], 0.0, 0, 0.0, 2.0);
+        let (shift, _) = shift_patch(
+            &mut Vec::new(),
+            &pixels,
+            &wanted,
+            &[0.0; 2],
+            &[1.0; 2],
+            0.0,
+            0,
+            0.0,
+            2.0,
+        );
         assert!(
             shift >= 0.5,
             "its own pixel reaches full white: shift {shift}"

@@ -10,7 +10,7 @@
 
 use rayon::prelude::*;
 
-use super::compose::{Delivery, LightScene};
+use super::compose::{Delivery, LightScene, response_table};
 use super::footprint::ProjectorFootprints;
 use crate::devices::{CoatingField, ProjectorModel, UvField};
 use crate::field::RgbField;
@@ -55,10 +55,11 @@ impl<'a> DeliveredLight<'a> {
             .iter()
             .zip(scene.projectors)
             .map(|(image, projector)| {
+                let response = response_table(projector);
                 (0..image.pixels.len())
                     .map(|i| {
                         (
-                            image.light(projector, i),
+                            image.light(&response, i),
                             image.pixels[i].map(|v| f64::from(v) / 255.0),
                         )
                     })

@@ -146,27 +146,37 @@ pub fn taps(patches: &PatchTable, hit: &Hit) -> [(usize, f64); 4] {
     let gv = hit.v * rows as f64 - 0.5;
     let (i0, j0) = (gu.floor() as i64, gv.floor() as i64);
     let (fu, fv) = (gu - i0 as f64, gv - j0 as f64);
+    // Integer division is slow, and this runs for every pixel of every image: the columns
+    // need wrapping only just outside the grid.
     let column = |i: i64| {
-        if wraps {
+        if (0..cols).contains(&i) {
+            i
+        } else if wraps {
             i.rem_euclid(cols)
         } else {
             i.clamp(0, cols - 1)
         }
     };
-    let row = |j: i64| j.clamp(0, rows - 1);
-    let index = |i: i64, j: i64| grid.first_patch + (row(j) * cols + column(i)) as usize;
+    let row = |j: i64| grid.first_patch + (j.clamp(0, rows - 1) * cols) as usize;
+    let (left, right) = (column(i0) as usize, column(i0 + 1) as usize);
+    let (top, bottom) = (row(j0), row(j0 + 1));
     [
-        (index(i0, j0), (1.0 - fu) * (1.0 - fv)),
-        (index(i0 + 1, j0), fu * (1.0 - fv)),
-        (index(i0, j0 + 1), (1.0 - fu) * fv),
-        (index(i0 + 1, j0 + 1), fu * fv),
+        (top + left, (1.0 - fu) * (1.0 - fv)),
+        (top + right, fu * (1.0 - fv)),
+        (bottom + left, (1.0 - fu) * fv),
+        (bottom + right, fu * fv),
     ]
 }
 
 /// Smoothly interpolated value of a per-patch field at a surface point.
 pub fn sample(patches: &PatchTable, field: &RgbField, hit: &Hit) -> [f64; 3] {
-    let corners = taps(patches, hit);
-    std::array::from_fn(|c| corners.iter().map(|&(x, w)| w * field[c][x]).sum())
+    interpolate(&taps(patches, hit), field)
+}
+
+/// A per-patch field's value at a point with the bilinear weights `taps` (as [`taps`] gives
+/// them): for a point whose weights are known already.
+pub fn interpolate(taps: &[(usize, f64); 4], field: &RgbField) -> [f64; 3] {
+    std::array::from_fn(|c| taps.iter().map(|&(x, w)| w * field[c][x]).sum())
 }
 
 /// Bilinear sample of a row-major image at pixel coordinates (centres at +0.5), clamped at
@@ -257,5 +267,65 @@ mod tests {
             }
         }
         assert!(checked > 5000, "{checked}");
+    }
+
+    #[test]
+    fn taps_wrap_around_a_sphere_and_clamp_at_a_border() {
+        let screen = |shape| PlacedScreen {
+            name: "s".into(),
+            shape,
+            pose: Pose::IDENTITY,
+        };
+        let patches = PatchTable::build(&[
+            screen(ScreenShape::Sphere {
+                radius: 1.0,
+                columns: 8,
+                rows: 4,
+            }),
+            screen(ScreenShape::Corner {
+                wall_width: 1.0,
+                height: 1.0,
+                columns: 8,
+                rows: 4,
+            }),
+        ]);
+        let grid = &patches.surfaces[1];
+        let (f, columns, rows) = (grid.first_patch, grid.columns as usize, grid.rows as usize);
+        let indices = |surface: u32, u: f64, v: f64| -> Vec<usize> {
+            taps(&patches, &Hit { surface, u, v })
+                .iter()
+                .map(|&(x, _)| x)
+                .collect()
+        };
+        // Left of the first column's centre: the last column is the left neighbour.
+        assert_eq!(indices(0, 0.01, 0.3), vec![7, 0, 15, 8]);
+        // Right of the last column's centre: the first column is the right neighbour.
+        assert_eq!(indices(0, 0.99, 0.3), vec![7, 0, 15, 8]);
+        // The same points on a screen that does not wrap take their own column twice.
+        let (last, row) = (f + columns - 1, columns);
+        assert_eq!(indices(1, 0.01, 0.3), vec![f, f, f + row, f + row]);
+        assert_eq!(
+            indices(1, 0.99, 0.3),
+            vec![last, last, last + row, last + row]
+        );
+        // Above the top row's centre and below the bottom's, the rows clamp.
+        let (u, bottom) = (1.7 / columns as f64, f + (rows - 1) * row);
+        assert_eq!(indices(1, u, 0.01), vec![f + 1, f + 2, f + 1, f + 2]);
+        assert_eq!(
+            indices(1, u, 0.99),
+            vec![bottom + 1, bottom + 2, bottom + 1, bottom + 2]
+        );
+        let weights: f64 = taps(
+            &patches,
+            &Hit {
+                surface: 0,
+                u: 0.37,
+                v: 0.61,
+            },
+        )
+        .iter()
+        .map(|&(_, w)| w)
+        .sum();
+        assert!((weights - 1.0).abs() < 1e-12);
     }
 }
