@@ -791,21 +791,29 @@ mod tests {
             .sum()
     }
 
-    #[test]
-    fn a_patch_reaches_its_flux_through_its_pixels() {
-        let (pixels, wanted) = own_and_grazing();
-        let target = 0.8;
-        let (shift, _) = shift_patch(
+    /// The shift that gives the patch `target` flux in channel 0 (no black level), every
+    /// other patch's shift at zero.
+    fn shift_alone(pixels: &[(u32, f32)], wanted: &[Option<Wanted>], target: f64) -> f64 {
+        let (none, whole) = (vec![0.0; wanted.len()], vec![1.0; wanted.len()]);
+        shift_patch(
             &mut Vec::new(),
-            &pixels,
-            &wanted,
-            &[0.0; 2],
-            &[1.0; 2],
+            pixels,
+            wanted,
+            &none,
+            &whole,
             0.0,
             0,
             0.0,
             target,
-        );
+        )
+        .0
+    }
+
+    #[test]
+    fn a_patch_reaches_its_flux_through_its_pixels() {
+        let (pixels, wanted) = own_and_grazing();
+        let target = 0.8;
+        let shift = shift_alone(&pixels, &wanted, target);
         let flux = flux_after(&pixels, &wanted, shift);
         assert!(
             (flux - target).abs() < 1e-4 * target,
@@ -817,17 +825,7 @@ mod tests {
     fn a_patch_out_of_reach_does_not_flood_the_pixels_it_only_grazes() {
         let (pixels, wanted) = own_and_grazing();
         // More than every pixel at full white gives (1 + 0.02).
-        let (shift, _) = shift_patch(
-            &mut Vec::new(),
-            &pixels,
-            &wanted,
-            &[0.0; 2],
-            &[1.0; 2],
-            0.0,
-            0,
-            0.0,
-            2.0,
-        );
+        let shift = shift_alone(&pixels, &wanted, 2.0);
         assert!(
             shift >= 0.5,
             "its own pixel reaches full white: shift {shift}"
