@@ -233,6 +233,8 @@ struct ProjectorPixels<'a> {
     neighbours: Vec<Vec<u32>>,
     /// Row x of the smooth balance's matrix (see [`balance`]).
     rows: Vec<BalanceRow>,
+    /// The patches whose rows Gauss–Seidel may update (see [`BalanceRow::dominant`]).
+    dominant: Vec<usize>,
 }
 
 /// One pixel's part in the composition, apart from the patch solution and its footprint.
@@ -346,7 +348,8 @@ impl<'a> ProjectorPixels<'a> {
                     others: row,
                 }
             })
-            .collect();
+            .collect::<Vec<BalanceRow>>();
+        let dominant = (0..n).filter(|&x| rows[x].dominant()).collect();
         Self {
             patches,
             footprints,
@@ -355,6 +358,7 @@ impl<'a> ProjectorPixels<'a> {
             totals,
             neighbours,
             rows,
+            dominant,
         }
     }
 }
@@ -469,12 +473,11 @@ fn balance(
             std::array::from_fn(|c| target[c] - flux[c])
         })
         .collect();
-    let dominant: Vec<usize> = (0..n).filter(|&x| pixels.rows[x].dominant()).collect();
     let mut coefficients = vec![[0.0f64; 3]; n];
     for _ in 0..SWEEPS {
         let mut change = 0.0f64;
         let mut size = 0.0f64;
-        for x in dominant.iter().copied() {
+        for x in pixels.dominant.iter().copied() {
             let row = &pixels.rows[x];
             for c in 0..3 {
                 let off: f64 = row
