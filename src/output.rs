@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 const MANIFEST: &str = ".interreflect-run";
 /// The lock file.
 const LOCK: &str = ".interreflect-lock";
+/// How long a held lock is tried again before the directory is called busy: far longer
+/// than a spawned process keeps an inherited descriptor, far shorter than any run.
+const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_secs(1);
 /// Prefix of the staging folders.
 const STAGING: &str = ".interreflect-staging-";
 
@@ -244,14 +247,24 @@ fn lock(dir: &Path) -> Result<File> {
         .write(true)
         .open(&path)
         .with_context(|| format!("cannot write into {} (lock file)", dir.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => bail!(
-            "{} is being written by another interreflect run; wait for it or choose another output directory",
-            dir.display()
-        ),
-        Err(std::fs::TryLockError::Error(error)) => {
-            Err(error).with_context(|| format!("cannot lock {}", path.display()))
+    // A process this one spawns (from any thread) holds a copy of every open descriptor
+    // between its fork and its exec, and a `flock` belongs to the open file, not to the
+    // process: a lock this process has just released can look held for that moment. So a
+    // held lock is tried again for a while before it is taken for another run's.
+    let deadline = std::time::Instant::now() + LOCK_PATIENCE;
+    loop {
+        match file.try_lock() {
+            Ok(()) => return Ok(file),
+            Err(std::fs::TryLockError::WouldBlock) if std::time::Instant::now() < deadline => {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+            Err(std::fs::TryLockError::WouldBlock) => bail!(
+                "{} is being written by another interreflect run; wait for it or choose another output directory",
+                dir.display()
+            ),
+            Err(std::fs::TryLockError::Error(error)) => {
+                return Err(error).with_context(|| format!("cannot lock {}", path.display()));
+            }
         }
     }
 }
@@ -402,6 +415,34 @@ mod tests {
             error.to_string().contains("another interreflect run"),
             "{error}"
         );
+    }
+
+    #[test]
+    fn a_lock_released_while_other_threads_spawn_processes_can_be_taken_again() {
+        // Each spawned child holds the lock file's descriptor until its exec; without the
+        // retry about a third of these takes failed on the machine this was found on.
+        let root = tempfile::tempdir().unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let spawners: Vec<_> = (0..2)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        let _ = std::process::Command::new("true").status();
+                    }
+                })
+            })
+            .collect();
+        let outcome = (0..300).try_for_each(|_| {
+            let run = OutputDir::create(root.path(), &["a.txt"], &[])?;
+            run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))?;
+            run.commit().map(drop)
+        });
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for spawner in spawners {
+            spawner.join().unwrap();
+        }
+        outcome.unwrap();
     }
 
     #[test]
