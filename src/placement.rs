@@ -115,39 +115,13 @@ pub fn run(
     options: &PlaceOptions,
     out: &Path,
 ) -> Result<PlaceReport> {
-    if !matches!(options.method, MethodKind::Proposed | MethodKind::Joint) {
-        bail!(
-            "--method: place-leds minimises `proposed` or `joint` (the methods that use the LEDs)"
-        );
-    }
-    if scene.leds.is_empty() {
-        bail!("{origin}: leds: the scene has no LED array to place");
-    }
-    let arrays = placed_arrays(scene, options.surface.as_deref())?;
-    // Every count's scene is validated before any work.
-    for &count in &options.counts {
-        with_even(scene, &arrays, count)
-            .build(origin)
-            .with_context(|| format!("--count {count}"))?;
-    }
-    let training_images = images(training)?;
-    let validation_images = validation.map(images).transpose()?.unwrap_or_default();
-    let mut planned: Vec<String> = vec!["scene.ron".into()];
-    if options.counts.len() > 1 {
-        planned.extend(options.counts.iter().map(|k| format!("scene_{k}.ron")));
-        planned.push("mse_against_count.png".into());
-    }
-    planned.push("report.json".into());
-    let mut inputs: Vec<PathBuf> = training_images
-        .iter()
-        .map(|i| PathBuf::from(&i.name))
-        .collect();
-    inputs.extend(validation_images.iter().map(|i| PathBuf::from(&i.name)));
-    inputs.push(PathBuf::from(origin));
-    let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
-    let dir = OutputDir::create(out, &planned, &input_refs)?;
+    let arrays = checked_arrays(scene, origin, options)?;
+    let images = (
+        images(training)?,
+        validation.map(images).transpose()?.unwrap_or_default(),
+    );
+    let dir = output_dir(out, origin, options, &images)?;
 
-    let method = Method::defaults(options.method);
     let first = with_even(scene, &arrays, options.counts[0]).build(origin)?;
     let form_factors = Arc::new(first.form_factors(&Progress::new())?);
     let mut previous: Option<Simulator> = None;
@@ -163,91 +137,157 @@ pub fn run(
     );
     let mut placed_scenes = Vec::new();
     for &count in &options.counts {
-        let even = with_even(scene, &arrays, count);
-        let installation = even.build(origin)?;
+        let installation = with_even(scene, &arrays, count).build(origin)?;
         let transport = SceneTransport::reusing(
             installation,
             form_factors.clone(),
             previous.as_ref().map(|p| &p.transport),
         );
         let simulator = Simulator::reusing(transport, previous.as_ref());
-        let targets = |images: &[TargetImage]| -> Vec<RgbField> {
-            images
-                .iter()
-                .map(|image| simulator.map_target(image).1)
-                .collect()
-        };
-        let (train, validate) = (targets(&training_images), targets(&validation_images));
-        let installation = &simulator.transport.installation;
-        let movable: Vec<bool> = (0..installation.led_arrays.len())
-            .map(|a| arrays.contains(&a))
-            .collect();
-        let started = Instant::now();
-        bar.set_message(format!("{count} LEDs per array: searching"));
-        let placement: Placement = placement::place(
-            &problem_for(&simulator, (&movable, options.spread), method, &train),
-            &installation.led_arrays,
-            &options.search,
-            &Progress::new(),
-            |round: &PlacementRound, _| {
-                if round.accepted {
-                    bar.set_message(format!(
-                        "{count} LEDs per array: mean MSE {:.3}",
-                        round.candidate_mse
-                    ));
-                }
-                bar.inc(1);
-            },
-        )?;
-        let seconds = started.elapsed().as_secs_f64();
-        let honeycomb_weights = &simulator.transport.led_weights;
-        let placed_weights = placement::weights_of(&installation.patches, &placement.arrays);
-        let score = |targets: &[RgbField], weights| -> Result<Vec<f64>> {
-            let problem = problem_for(&simulator, (&movable, options.spread), method, targets);
-            Ok(
-                placement::evaluate_layout(&problem, weights, &Progress::new())?
-                    .1
-                    .iter()
-                    .map(|s| s.mse)
-                    .collect(),
-            )
-        };
-        let scores = Scores {
-            honeycomb_train: score(&train, honeycomb_weights)?,
-            honeycomb_validate: score(&validate, honeycomb_weights)?,
-            placed_validate: score(&validate, &placed_weights)?,
-        };
-        report.counts.push(count_report(
-            count,
-            &placement,
-            &arrays,
-            (&training_images, &validation_images),
-            &scores,
-            seconds,
-        ));
-        let placed = placed_scene(scene, &arrays, &placement);
-        placed_scenes.push((count, placed));
+        let (entry, placement) = place_count(&simulator, count, &arrays, &images, options, &bar)?;
+        report.counts.push(entry);
+        placed_scenes.push((count, placed_scene(scene, &arrays, &placement)));
         previous = Some(simulator);
     }
     bar.finish_and_clear();
+    write_outputs(dir, &report, &placed_scenes)?;
+    Ok(report)
+}
+
+/// The scene entries to place, after refusing what cannot be placed: a method that does not
+/// use the LEDs, a scene without LEDs, or a count whose honeycomb fails validation.
+fn checked_arrays(scene: &SceneFile, origin: &str, options: &PlaceOptions) -> Result<Vec<usize>> {
+    if !matches!(options.method, MethodKind::Proposed | MethodKind::Joint) {
+        bail!(
+            "--method: place-leds minimises `proposed` or `joint` (the methods that use the LEDs)"
+        );
+    }
+    if scene.leds.is_empty() {
+        bail!("{origin}: leds: the scene has no LED array to place");
+    }
+    let arrays = placed_arrays(scene, options.surface.as_deref())?;
+    // Every count's scene is validated before any work.
+    for &count in &options.counts {
+        with_even(scene, &arrays, count)
+            .build(origin)
+            .with_context(|| format!("--count {count}"))?;
+    }
+    Ok(arrays)
+}
+
+/// The output directory, checked and locked, with the files a run of `options` writes.
+fn output_dir(
+    out: &Path,
+    origin: &str,
+    options: &PlaceOptions,
+    (training, validation): &(Vec<TargetImage>, Vec<TargetImage>),
+) -> Result<OutputDir> {
+    let mut planned: Vec<String> = vec!["scene.ron".into()];
+    if options.counts.len() > 1 {
+        planned.extend(options.counts.iter().map(|k| format!("scene_{k}.ron")));
+        planned.push("mse_against_count.png".into());
+    }
+    planned.push("report.json".into());
+    let mut inputs: Vec<PathBuf> = training
+        .iter()
+        .chain(validation)
+        .map(|i| PathBuf::from(&i.name))
+        .collect();
+    inputs.push(PathBuf::from(origin));
+    let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    OutputDir::create(out, &planned, &input_refs)
+}
+
+/// Searches one count's layout from `simulator`'s honeycomb, and scores both layouts on
+/// the training and the validation images.
+fn place_count(
+    simulator: &Simulator,
+    count: u32,
+    arrays: &[usize],
+    (training_images, validation_images): &(Vec<TargetImage>, Vec<TargetImage>),
+    options: &PlaceOptions,
+    bar: &ProgressBar,
+) -> Result<(CountReport, Placement)> {
+    let method = Method::defaults(options.method);
+    let targets = |images: &[TargetImage]| -> Vec<RgbField> {
+        images
+            .iter()
+            .map(|image| simulator.map_target(image).1)
+            .collect()
+    };
+    let (train, validate) = (targets(training_images), targets(validation_images));
+    let installation = &simulator.transport.installation;
+    let movable: Vec<bool> = (0..installation.led_arrays.len())
+        .map(|a| arrays.contains(&a))
+        .collect();
+    let started = Instant::now();
+    bar.set_message(format!("{count} LEDs per array: searching"));
+    let placement: Placement = placement::place(
+        &problem_for(simulator, (&movable, options.spread), method, &train),
+        &installation.led_arrays,
+        &options.search,
+        &Progress::new(),
+        |round: &PlacementRound, _| {
+            if round.accepted {
+                bar.set_message(format!(
+                    "{count} LEDs per array: mean MSE {:.3}",
+                    round.candidate_mse
+                ));
+            }
+            bar.inc(1);
+        },
+    )?;
+    let seconds = started.elapsed().as_secs_f64();
+    let honeycomb_weights = &simulator.transport.led_weights;
+    let placed_weights = placement::weights_of(&installation.patches, &placement.arrays);
+    let score = |targets: &[RgbField], weights| -> Result<Vec<f64>> {
+        let problem = problem_for(simulator, (&movable, options.spread), method, targets);
+        Ok(
+            placement::evaluate_layout(&problem, weights, &Progress::new())?
+                .1
+                .iter()
+                .map(|s| s.mse)
+                .collect(),
+        )
+    };
+    let scores = Scores {
+        honeycomb_train: score(&train, honeycomb_weights)?,
+        honeycomb_validate: score(&validate, honeycomb_weights)?,
+        placed_validate: score(&validate, &placed_weights)?,
+    };
+    let entry = count_report(
+        count,
+        &placement,
+        arrays,
+        (training_images, validation_images),
+        &scores,
+        seconds,
+    );
+    Ok((entry, placement))
+}
+
+/// Writes the placed scenes (the last count's as `scene.ron`; with several counts each as
+/// `scene_<K>.ron`, and the curve), then the report, and commits them.
+fn write_outputs(
+    dir: OutputDir,
+    report: &PlaceReport,
+    placed_scenes: &[(u32, SceneFile)],
+) -> Result<()> {
     let (_, last) = placed_scenes.last().expect("at least one count");
     dir.write("scene.ron", |path| Ok(crate::scene::save(last, path)?))?;
-    if options.counts.len() > 1 {
-        for (count, placed) in &placed_scenes {
+    if placed_scenes.len() > 1 {
+        for (count, placed) in placed_scenes {
             dir.write(&format!("scene_{count}.ron"), |path| {
                 Ok(crate::scene::save(placed, path)?)
             })?;
         }
-        dir.write("mse_against_count.png", |path| plot(path, &report))?;
+        dir.write("mse_against_count.png", |path| plot(path, report))?;
     }
     dir.write("report.json", |path| {
-        Ok(std::fs::write(
-            path,
-            serde_json::to_string_pretty(&report)?,
-        )?)
+        Ok(std::fs::write(path, serde_json::to_string_pretty(report)?)?)
     })?;
     dir.commit()?;
-    Ok(report)
+    Ok(())
 }
 
 /// The scene entries whose arrays are placed: all, or those behind `surface`.

@@ -238,13 +238,7 @@ pub fn run(
         Some(state) => state.next_frame,
         None => range.start - warmup_frames,
     };
-    let Screen {
-        mut drive,
-        mut uv_field,
-        mut reflectance,
-        mut coating,
-        mut warm,
-    } = initial_screen(
+    let mut screen = initial_screen(
         simulator,
         options.start,
         &ideals[frames.content[first]],
@@ -263,24 +257,22 @@ pub fn run(
         plans: 0,
         state: ScreenState::default(),
     };
-    let scale = 255.0 / simulator.white;
-    let (w, h) = simulator.viewer().resolution;
     let mut previous: Option<Vec<f64>> = None;
     for k in first..range.end {
         let frame_started = Instant::now();
-        let next = planner.drive(&schedule, k, &reflectance);
-        if next != drive {
-            drive = next;
-            uv_field = simulator.uv_field(&drive);
+        let next = planner.drive(&schedule, k, &screen.reflectance);
+        if next != screen.drive {
+            screen.drive = next;
+            screen.uv_field = simulator.uv_field(&screen.drive);
         }
-        let uv = led_weights.illuminance(&drive);
-        temporal::evolve_patches(material, &mut reflectance, &uv, dt);
-        coating.evolve(material, &uv_field, dt);
+        let uv = led_weights.illuminance(&screen.drive);
+        temporal::evolve_patches(material, &mut screen.reflectance, &uv, dt);
+        screen.coating.evolve(material, &screen.uv_field, dt);
         if k < range.start {
             continue;
         }
         let time_s = k as f64 * dt;
-        for (index, &value) in drive.iter().enumerate() {
+        for (index, &value) in screen.drive.iter().enumerate() {
             if previous.as_ref().is_none_or(|p| p[index] != value) {
                 movie.schedule.push(LedChange {
                     time_s,
@@ -289,68 +281,29 @@ pub fn run(
                 });
             }
         }
-        previous = Some(drive.clone());
-        let content = &contents[frames.content[k]];
-        let problem = simulator.problem(&content.target);
-        let solution = compensate_frame(
-            &problem,
-            &reflectance,
-            &drive,
+        previous = Some(screen.drive.clone());
+        let shown = show_frame(
+            simulator,
+            (
+                &contents[frames.content[k]],
+                &frames.contents[frames.content[k]],
+            ),
+            (k, time_s, frame_started),
+            &screen,
             &uv,
-            &options.method.compensation(),
-            warm.as_ref(),
+            options,
         )?;
-        let compensation_ms = frame_started.elapsed().as_secs_f64() * 1e3;
-        let ssim = ssim_rgb(
-            &simulator.render_viewer(&solution.radiosity.scaled(scale)),
-            &simulator.render_viewer(&content.target.scaled(scale)),
-            w as usize,
-            h as usize,
-        );
-        let mut record = FrameRecord {
-            frame: k,
-            time_s,
-            mse: solution.mse,
-            ssim,
-            projection_mse: content.projection_mse,
-            instant_mse: content.instant_mse,
-            delivered_mse: None,
-            mean_reflectance: reflectance.values().sum::<f64>() / (3 * reflectance.len()) as f64,
-            compensation_ms,
-            delivery_ms: None,
-        };
-        let radiosity = solution.radiosity.scaled(scale);
-        let delivered = if options.images {
-            let delivery_started = Instant::now();
-            let image = &frames.contents[frames.content[k]];
-            let (perceived, delivered) = deliver_frame(
-                simulator,
-                image,
-                &content.target,
-                &solution,
-                &uv_field,
-                &coating,
-            )?;
-            record.delivered_mse = Some(patch_mse(
-                &delivered.radiosity,
-                &content.target,
-                simulator.white,
-            ));
-            record.delivery_ms = Some(delivery_started.elapsed().as_secs_f64() * 1e3);
-            Some((perceived, delivered))
-        } else {
-            None
-        };
         emit(RenderedFrame {
             frame: k,
-            reflectance: &reflectance,
-            radiosity: &radiosity,
-            images: delivered
+            reflectance: &screen.reflectance,
+            radiosity: &shown.radiosity.scaled(255.0 / simulator.white),
+            images: shown
+                .delivered
                 .as_ref()
                 .map(|(perceived, delivered)| (perceived.as_slice(), delivered.images.as_slice())),
         })?;
-        movie.records.push(record);
-        warm = Some(solution.radiosity);
+        movie.records.push(shown.record);
+        screen.warm = Some(shown.radiosity);
         progress(k + 1 - range.start, range.len());
     }
     movie.planning_ms = planner.planning_ms;
@@ -359,13 +312,90 @@ pub fn run(
         simulator,
         options.fps,
         range.end,
-        &reflectance,
-        &coating,
-        &drive,
+        &screen.reflectance,
+        &screen.coating,
+        &screen.drive,
         planner.plan(),
-        warm.as_ref(),
+        screen.warm.as_ref(),
     );
     Ok(movie)
+}
+
+/// A frame as the screen shows it: its figures, the radiosity of its compensation, and
+/// with `--images` the perceived image (0–255) and what the projector images deliver.
+struct ShownFrame {
+    record: FrameRecord,
+    radiosity: RgbField,
+    delivered: Option<(Vec<[f64; 3]>, delivery::Delivery)>,
+}
+
+/// Compensates the projector for the reflectance on `screen` now (step 4), measures the
+/// frame against its content's target and, with `options.images`, composes its projector
+/// images and renders what they deliver.
+fn show_frame(
+    simulator: &Simulator,
+    (content, image): (&Content, &[[f64; 3]]),
+    (frame, time_s, started): (usize, f64, Instant),
+    screen: &Screen,
+    uv: &[f64],
+    options: &MovieOptions,
+) -> Result<ShownFrame> {
+    let problem = simulator.problem(&content.target);
+    let solution = compensate_frame(
+        &problem,
+        &screen.reflectance,
+        &screen.drive,
+        uv,
+        &options.method.compensation(),
+        screen.warm.as_ref(),
+    )?;
+    let compensation_ms = started.elapsed().as_secs_f64() * 1e3;
+    let scale = 255.0 / simulator.white;
+    let (w, h) = simulator.viewer().resolution;
+    let ssim = ssim_rgb(
+        &simulator.render_viewer(&solution.radiosity.scaled(scale)),
+        &simulator.render_viewer(&content.target.scaled(scale)),
+        w as usize,
+        h as usize,
+    );
+    let reflectance = &screen.reflectance;
+    let mut record = FrameRecord {
+        frame,
+        time_s,
+        mse: solution.mse,
+        ssim,
+        projection_mse: content.projection_mse,
+        instant_mse: content.instant_mse,
+        delivered_mse: None,
+        mean_reflectance: reflectance.values().sum::<f64>() / (3 * reflectance.len()) as f64,
+        compensation_ms,
+        delivery_ms: None,
+    };
+    let delivered = if options.images {
+        let delivery_started = Instant::now();
+        let (perceived, delivered) = deliver_frame(
+            simulator,
+            image,
+            &content.target,
+            &solution,
+            &screen.uv_field,
+            &screen.coating,
+        )?;
+        record.delivered_mse = Some(patch_mse(
+            &delivered.radiosity,
+            &content.target,
+            simulator.white,
+        ));
+        record.delivery_ms = Some(delivery_started.elapsed().as_secs_f64() * 1e3);
+        Some((perceived, delivered))
+    } else {
+        None
+    };
+    Ok(ShownFrame {
+        record,
+        radiosity: solution.radiosity,
+        delivered,
+    })
 }
 
 /// The screen before the first frame: the LED drive, its UV between patch centres, the

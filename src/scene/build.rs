@@ -467,6 +467,44 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
             "must be at least 1 x 1 pixels",
         ));
     }
+    let fov_y = lens(check, &field, def)?;
+    check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
+    if !(def.black_level >= 0.0 && def.black_level < 1.0) {
+        return Err(check.fail(
+            format!("{field}.black_level"),
+            format!("must lie in [0, 1), got {}", def.black_level),
+        ));
+    }
+    check.within(
+        format!("{field}.uniformity"),
+        def.uniformity,
+        0.0,
+        1.0,
+        "a corner-to-centre brightness ratio in (0, 1]",
+    )?;
+    let mut model = ProjectorModel {
+        name: def.name.clone(),
+        position,
+        rotation: Pose::looking_at(position, target, up),
+        fov_y,
+        resolution: def.resolution,
+        gamma: def.gamma,
+        black_level: def.black_level,
+        power: 1.0,
+        intensity: match def.intensity {
+            IntensityDef::FlatField => Intensity::FlatField,
+            IntensityDef::Constant => Intensity::Constant,
+        },
+        uniformity: def.uniformity,
+        lens_shift: (def.lens_shift[0], def.lens_shift[1]),
+    };
+    model.power = power(check, &field, def, &model)?;
+    Ok(model)
+}
+
+/// The vertical field of view (radians) of projector `field`'s lens, given as `fov_y_deg`
+/// or `throw_ratio`, after checking that its shifted image stays in front of the lens.
+fn lens(check: &Checker, field: &str, def: &ProjectorDef) -> Result<f64, SceneError> {
     let aspect = f64::from(def.resolution.0) / f64::from(def.resolution.1);
     let fov_y = match (def.fov_y_deg, def.throw_ratio) {
         (Some(fov_y_deg), None) => {
@@ -520,37 +558,18 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
             "moves the image's edge to 90 degrees off the axis or beyond: reduce the shift or the field of view",
         ));
     }
-    check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
-    if !(def.black_level >= 0.0 && def.black_level < 1.0) {
-        return Err(check.fail(
-            format!("{field}.black_level"),
-            format!("must lie in [0, 1), got {}", def.black_level),
-        ));
-    }
-    check.within(
-        format!("{field}.uniformity"),
-        def.uniformity,
-        0.0,
-        1.0,
-        "a corner-to-centre brightness ratio in (0, 1]",
-    )?;
-    let mut model = ProjectorModel {
-        name: def.name.clone(),
-        position,
-        rotation: Pose::looking_at(position, target, up),
-        fov_y,
-        resolution: def.resolution,
-        gamma: def.gamma,
-        black_level: def.black_level,
-        power: 1.0,
-        intensity: match def.intensity {
-            IntensityDef::FlatField => Intensity::FlatField,
-            IntensityDef::Constant => Intensity::Constant,
-        },
-        uniformity: def.uniformity,
-        lens_shift: (def.lens_shift[0], def.lens_shift[1]),
-    };
-    model.power = match (def.power, def.lumens) {
+    Ok(fov_y)
+}
+
+/// The power (W/sr on the axis) of projector `field`, given as `power` or as `lumens`
+/// (converted through `model`'s light distribution).
+fn power(
+    check: &Checker,
+    field: &str,
+    def: &ProjectorDef,
+    model: &ProjectorModel,
+) -> Result<f64, SceneError> {
+    Ok(match (def.power, def.lumens) {
         (Some(power), None) => {
             brightness(check, format!("{field}.power"), power)?;
             power
@@ -571,8 +590,7 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
                 "is missing: give the brightness as power (W/sr on the axis) or lumens",
             ));
         }
-    };
-    Ok(model)
+    })
 }
 
 /// A projector's brightness must be a positive, finite number.
