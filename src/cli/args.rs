@@ -395,6 +395,11 @@ pub struct ViewArgs {
     /// With --walk-from: the point the walk-through camera looks at.
     #[arg(long, value_parser = point, requires = "walk_from", allow_hyphen_values = true)]
     pub walk_to: Option<[f32; 3]>,
+    /// Run a study in the Design panel once the first solution is shown:
+    /// `PATH=FROM..TO:STEPS` (`material.r_min=0.2..0.6:5`), with --method on the current
+    /// target. With --screenshot, the screenshot waits for the study to finish.
+    #[arg(long, allow_hyphen_values = true)]
+    pub design_study: Option<String>,
     #[command(flatten)]
     pub proposed: ProposedArgs,
 }

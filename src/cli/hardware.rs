@@ -195,6 +195,7 @@ fn installation_view(
         movie: None,
         live: None,
         walk_start: None,
+        design_study: None,
     }
 }
 

@@ -8,6 +8,7 @@ use super::args::ViewArgs;
 use interreflect::hardware::projector_output::WindowRequest;
 use interreflect::reproduce;
 use interreflect::scene;
+use interreflect::sim::design::StudyRequest;
 use interreflect::sim::timeline::MovieTimeline;
 use interreflect::simulate;
 use interreflect::view::{ViewOptions, WalkStart};
@@ -71,6 +72,15 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         }
         None => None,
     };
+    let design_study = match &arguments.design_study {
+        Some(text) => {
+            let request = StudyRequest::parse(text, arguments.method)
+                .and_then(|request| request.points(&file).map(|_| request))
+                .map_err(|error| anyhow::anyhow!("--design-study: {error}"))?;
+            Some(request)
+        }
+        None => None,
+    };
     check_display()?;
     open_viewer(ViewOptions {
         scene: file,
@@ -95,6 +105,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
                 from: from.into(),
                 to: to.into(),
             }),
+        design_study,
     })
 }
 

@@ -9,7 +9,7 @@ use bevy::prelude::*;
 use std::sync::mpsc::{Receiver, channel};
 use std::sync::{Arc, Mutex};
 
-use super::{SimSet, UvLedArray};
+use super::{SimSet, SimStatus, Target, UvLedArray};
 use crate::model::RgbField;
 use crate::model::devices::LedSpread;
 use crate::model::optimisation::placement::{self, PlacementOptions};
@@ -25,7 +25,11 @@ pub struct DesignPlugin;
 impl Plugin for DesignPlugin {
     fn build(&self, app: &mut App) {
         app.init_resource::<DesignJobs>()
-            .add_systems(Update, poll_design.in_set(SimSet::Load));
+            .init_resource::<RequestedStudy>()
+            .add_systems(
+                Update,
+                (start_requested_study, poll_design).in_set(SimSet::Load),
+            );
     }
 }
 
@@ -42,6 +46,91 @@ pub struct StudyRequest {
     pub steps: u32,
     /// The method.
     pub method: MethodKind,
+}
+
+impl StudyRequest {
+    /// The study `PATH=FROM..TO:STEPS` (`material.r_min=0.2..0.6:5`) with `method`, as
+    /// `view --design-study` takes it.
+    pub fn parse(text: &str, method: MethodKind) -> Result<Self, String> {
+        let expected =
+            || format!("`{text}`: expected PATH=FROM..TO:STEPS, e.g. material.r_min=0.2..0.6:5");
+        let (path, range) = text.split_once('=').ok_or_else(expected)?;
+        let (range, steps) = range.rsplit_once(':').ok_or_else(expected)?;
+        let (from, to) = range.split_once("..").ok_or_else(expected)?;
+        let number = |part: &str, what: &str| -> Result<f64, String> {
+            part.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("`{text}`: the {what} `{part}` is not a finite number"))
+        };
+        Ok(Self {
+            path: path.trim().to_string(),
+            from: number(from, "first value")?,
+            to: number(to, "last value")?,
+            steps: steps
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{text}`: the number of values `{steps}` is not a count"))?,
+            method,
+        })
+    }
+
+    /// Every point of the study on `scene`, each validated as a scene: a bad path, too few
+    /// values or a value the scene refuses is an error naming the point and the field.
+    pub fn points(&self, scene: &SceneFile) -> Result<Vec<DesignPoint>, String> {
+        let path: FieldPath = self.path.parse().map_err(|e| format!("{e}"))?;
+        scene.field(&path).map_err(|e| e.to_string())?;
+        if self.steps < 2 {
+            return Err("a study needs at least 2 values".into());
+        }
+        let mut points = Vec::new();
+        for k in 0..self.steps {
+            let t = f64::from(k) / f64::from(self.steps - 1);
+            let value = self.from + (self.to - self.from) * t;
+            let json = serde_json::Number::from_f64(value)
+                .map(serde_json::Value::Number)
+                .ok_or("the values must be finite")?;
+            let scene = scene
+                .with_fields([(&path, &json)])
+                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
+            scene
+                .build(&format!("design study point {k}"))
+                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
+            points.push(DesignPoint {
+                value,
+                scene,
+                mse: None,
+            });
+        }
+        Ok(points)
+    }
+}
+
+/// A study to start once the first solution is shown (`view --design-study`).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct RequestedStudy(pub Option<StudyRequest>);
+
+/// Starts the [`RequestedStudy`] on the current scene and target once they have a first
+/// solution, so that the study does not compete with it for the cores.
+pub fn start_requested_study(
+    mut requested: ResMut<RequestedStudy>,
+    status: Res<SimStatus>,
+    targets: Query<&Target>,
+    mut jobs: ResMut<DesignJobs>,
+) {
+    if requested.0.is_none() || status.solutions == 0 {
+        return;
+    }
+    let (Some(scene), Some(target)) = (status.scene.as_ref(), targets.iter().next()) else {
+        return;
+    };
+    let request = requested.0.take().expect("checked above");
+    // The request was checked against the scene before the window opened; the scene may
+    // have been edited or reloaded since.
+    if let Err(error) = jobs.start_study(scene, target.image.clone(), request) {
+        error!("--design-study: {error}");
+    }
 }
 
 /// One point of the panel's study.
@@ -113,30 +202,7 @@ impl DesignJobs {
         target: Arc<TargetImage>,
         request: StudyRequest,
     ) -> Result<(), String> {
-        let path: FieldPath = request.path.parse().map_err(|e| format!("{e}"))?;
-        scene.field(&path).map_err(|e| e.to_string())?;
-        if request.steps < 2 {
-            return Err("a study needs at least 2 values".into());
-        }
-        let mut points = Vec::new();
-        for k in 0..request.steps {
-            let t = f64::from(k) / f64::from(request.steps - 1);
-            let value = request.from + (request.to - request.from) * t;
-            let json = serde_json::Number::from_f64(value)
-                .map(serde_json::Value::Number)
-                .ok_or("the values must be finite")?;
-            let scene = scene
-                .with_fields([(&path, &json)])
-                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
-            scene
-                .build(&format!("design study point {k}"))
-                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
-            points.push(DesignPoint {
-                value,
-                scene,
-                mse: None,
-            });
-        }
+        let points = request.points(scene)?;
         self.cancel_study();
         let (sender, receiver) = channel();
         let cancel = Arc::new(Progress::new());

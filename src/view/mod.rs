@@ -32,6 +32,7 @@ pub mod ui;
 use bevy::prelude::*;
 use std::path::PathBuf;
 
+use crate::sim::design::{DesignJobs, RequestedStudy};
 use crate::sim::{SceneFileWatch, SimSet, SimStatus};
 
 pub use ui::UiState;
@@ -227,6 +228,8 @@ pub struct ViewOptions {
     pub live: Option<(crate::movie::Frames, f64)>,
     /// Where the walk-through starts (the viewer's pose when `None`).
     pub walk_start: Option<WalkStart>,
+    /// A study for the Design panel to run once the first solution is shown.
+    pub design_study: Option<crate::sim::design::StudyRequest>,
 }
 
 /// Opens the viewer window and runs until it is closed (or the screenshot is taken).
@@ -293,6 +296,7 @@ pub fn run(options: ViewOptions) -> AppExit {
     if let Some(start) = options.walk_start {
         app.insert_resource(start);
     }
+    app.insert_resource(RequestedStudy(options.design_study));
     if let Some((frames, fps)) = options.live {
         app.insert_resource(crate::sim::timeline::LiveMovie {
             frames: std::sync::Arc::new(frames),
@@ -349,13 +353,18 @@ fn take_screenshot(
     results: Res<crate::sim::SimResults>,
     light: Res<meshes::SurfaceLight>,
     times: Res<FrameTimes>,
+    design: (Option<Res<DesignJobs>>, Option<Res<RequestedStudy>>),
     mut exit: MessageWriter<AppExit>,
 ) {
     use bevy::render::view::screenshot::Screenshot;
     let Some(mut request) = request else {
         return;
     };
-    if status.solutions == 0 || !status.idle() {
+    // A study asked for with `--design-study` is shown finished.
+    let (jobs, requested) = design;
+    let studying = requested.is_some_and(|r| r.0.is_some())
+        || jobs.is_some_and(|j| j.study.as_ref().is_some_and(|s| !s.done));
+    if status.solutions == 0 || !status.idle() || studying {
         if let Some(error) = &status.error
             && status.idle()
         {

@@ -403,6 +403,33 @@ fn screenshot_paths_that_cannot_be_written_are_refused_before_the_window_opens()
 }
 
 #[test]
+fn a_design_study_the_scene_refuses_is_named_before_the_window_opens() {
+    for (study, needles) in [
+        (
+            "material.r_mni=0.2..0.6:5",
+            &["--design-study", "r_mni"][..],
+        ),
+        (
+            "material.r_min=0.2..0.6",
+            &["--design-study", "PATH=FROM..TO:STEPS"],
+        ),
+        (
+            "material.r_min=0.2..0.6:1",
+            &["--design-study", "at least 2 values"],
+        ),
+        // The coating's r_min must stay below r_max (0.8 on the corner).
+        (
+            "material.r_min=0.2..0.9:5",
+            &["--design-study", "point 4", "r_min"],
+        ),
+    ] {
+        let (output, took) = run(&["view", "--design-study", study]);
+        refused(&output, needles);
+        assert!(took < Duration::from_secs(30));
+    }
+}
+
+#[test]
 fn hardware_run_without_a_port_is_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let scene = scene_file(&dir, "small.ron", &small_corner_text());

@@ -145,7 +145,7 @@ fn a_changed_scene_file_is_picked_up_without_restarting() {
 #[test]
 fn the_design_panel_jobs_study_a_field_and_move_the_leds() {
     use interreflect::scene::LedLayoutDef;
-    use interreflect::sim::design::{DesignJobs, DesignPlugin, StudyRequest};
+    use interreflect::sim::design::{DesignJobs, DesignPlugin, RequestedStudy, StudyRequest};
     use interreflect::sim::{SimResults, Target, UvLedArray};
     let file = scene::parse(&small_corner_text(), "small").unwrap();
     let mut app = headless::app();
@@ -175,8 +175,13 @@ fn the_design_panel_jobs_study_a_field_and_move_the_leds() {
         .start_study(&scene, target.clone(), request("material.r_mn"))
         .unwrap_err();
     assert!(error.contains("r_mn"), "{error}");
-    jobs.start_study(&scene, target, request("material.r_min"))
-        .unwrap();
+    // `view --design-study` asks for the study on the command line; it starts once the
+    // scene is solved.
+    let asked = StudyRequest::parse("material.r_min = 0.3..0.5:3", MethodKind::Proposed).unwrap();
+    assert_eq!(asked, request("material.r_min"));
+    app.insert_resource(RequestedStudy(Some(asked)));
+    app.update();
+    assert!(app.world().resource::<RequestedStudy>().0.is_none());
     let deadline = std::time::Instant::now() + Duration::from_secs(120);
     while !app
         .world()

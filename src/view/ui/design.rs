@@ -32,6 +32,19 @@ impl Default for DesignFields {
     }
 }
 
+impl From<&StudyRequest> for DesignFields {
+    /// The fields showing `request` (`view --design-study`).
+    fn from(request: &StudyRequest) -> Self {
+        Self {
+            path: request.path.clone(),
+            from: request.from,
+            to: request.to,
+            steps: request.steps,
+            ..Self::default()
+        }
+    }
+}
+
 /// The panel.
 pub fn design_section(
     ui: &mut egui::Ui,

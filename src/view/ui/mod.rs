@@ -21,7 +21,7 @@ use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
 use crate::hardware::projector_output::ProjectorOutputs;
 use crate::model::optimisation::{Method, MethodKind, UpdateRule};
-use crate::sim::design::DesignJobs;
+use crate::sim::design::{DesignJobs, RequestedStudy};
 use crate::sim::timeline::{LiveMovie, MovieTimeline};
 use crate::sim::{
     LoadScene, MethodChoice, Projector, Rerun, SceneFileWatch, SceneSettings, Screen, SimResults,
@@ -40,6 +40,8 @@ pub struct UiState {
     port: String,
     ports: Vec<String>,
     design: design::DesignFields,
+    /// A study was asked for on the command line: its section comes first, open.
+    design_first: bool,
 }
 
 /// The simulation's state and the method controls.
@@ -80,7 +82,7 @@ pub fn panels(
     times: Res<FrameTimes>,
     timeline: Option<ResMut<MovieTimeline>>,
     live: Option<Res<LiveMovie>>,
-    jobs: Option<ResMut<DesignJobs>>,
+    (mut jobs, requested): (Option<ResMut<DesignJobs>>, Option<Res<RequestedStudy>>),
     mut state: Local<UiState>,
 ) -> Result {
     let ctx = contexts.ctx_mut()?;
@@ -98,6 +100,10 @@ pub fn panels(
             .next()
             .map(|t| t.image.name.clone())
             .unwrap_or_default();
+        if let Some(request) = requested.as_ref().and_then(|r| r.0.as_ref()) {
+            state.design = design::DesignFields::from(request);
+            state.design_first = true;
+        }
     }
     if settings.camera == CameraMode::Compare && simulation.results.comparison.len() == 3 {
         compare_labels(ctx, &settings, &simulation.results);
@@ -129,6 +135,10 @@ pub fn panels(
                         .default_open(true)
                         .show(ui, |ui| live_section(ui, &live));
                 }
+                let first = state.design_first;
+                if let (true, Some(jobs)) = (first, jobs.as_mut()) {
+                    design_header(ui, true, jobs, &simulation, &mut scene, &mut state);
+                }
                 side_panel(
                     ui,
                     &mut settings,
@@ -137,21 +147,35 @@ pub fn panels(
                     devices,
                     &mut state,
                 );
-                if let Some(mut jobs) = jobs {
-                    egui::CollapsingHeader::new("Design").show(ui, |ui| {
-                        design::design_section(
-                            ui,
-                            &mut state.design,
-                            &mut jobs,
-                            (&simulation.status, &simulation.results, &simulation.method),
-                            &scene.targets,
-                            &mut scene.loads,
-                        );
-                    });
+                if let (false, Some(jobs)) = (first, jobs.as_mut()) {
+                    design_header(ui, false, jobs, &simulation, &mut scene, &mut state);
                 }
             });
         });
     Ok(())
+}
+
+/// The Design section (open at first when `open`).
+fn design_header(
+    ui: &mut egui::Ui,
+    open: bool,
+    jobs: &mut DesignJobs,
+    simulation: &SimControls,
+    scene: &mut SceneEdits,
+    state: &mut UiState,
+) {
+    egui::CollapsingHeader::new("Design")
+        .default_open(open)
+        .show(ui, |ui| {
+            design::design_section(
+                ui,
+                &mut state.design,
+                jobs,
+                (&simulation.status, &simulation.results, &simulation.method),
+                &scene.targets,
+                &mut scene.loads,
+            );
+        });
 }
 
 /// The side panel's sections, top to bottom.
