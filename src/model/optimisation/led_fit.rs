@@ -295,6 +295,61 @@ mod tests {
         }
     }
 
+    /// Forty overlapping LEDs on a line of 400 patches: enough couplings for the
+    /// normal matrix to matter. The fit must be a stationary point of the box-constrained
+    /// problem, judged by central differences of the cost alone.
+    #[test]
+    fn many_coupled_leds_reach_a_stationary_point_of_the_box_problem() {
+        let (m, n, k) = (material(), 400, 40);
+        let mut w = vec![0.0f32; k * n];
+        for led in 0..k {
+            let centre = (led as f64 + 0.5) / k as f64;
+            for x in 0..n {
+                let p = x as f64 / n as f64;
+                w[led * n + x] = (-(p - centre).powi(2) / (2.0 * 0.03f64.powi(2))).exp() as f32;
+            }
+        }
+        let w = LedWeights::new(k, n, w);
+        // Dark bands the LEDs cannot all reach, beside parts that want no UV at all.
+        let wanted = RgbField::from_fn(n, |c, x| {
+            let p = x as f64 / n as f64;
+            let band = (p * 7.0).sin().max(0.0) * (p * 2.0).cos().abs();
+            m.r_max[c] - (m.r_max[c] - m.r_min[c]) * 0.9 * band
+        });
+        let fit = fit(&m, &w, &wanted, None, &LedFitOptions::default());
+        let cost = |v: &[f64]| cost_of(&display(&m, &w, v).1, &wanted, None);
+        assert!((cost(&fit.values) - fit.cost).abs() <= 1e-12 * fit.cost.max(1e-300));
+        let (mut interior, mut at_bounds) = (0, 0);
+        for led in 0..k {
+            let h = 1e-6;
+            let v = fit.values[led];
+            let (lo, hi) = ((v - h).max(0.0), (v + h).min(1.0));
+            let at = |value: f64| {
+                let mut values = fit.values.clone();
+                values[led] = value;
+                cost(&values)
+            };
+            let slope = (at(hi) - at(lo)) / (hi - lo);
+            if v <= 0.0 {
+                at_bounds += 1;
+                assert!(
+                    slope >= -1e-6,
+                    "LED {led} off but its cost falls when lit: {slope}"
+                );
+            } else if v >= 1.0 {
+                at_bounds += 1;
+                assert!(slope <= 1e-6, "LED {led} at full but wants more: {slope}");
+            } else {
+                interior += 1;
+                assert!(slope.abs() <= 1e-6, "LED {led} at {v}: slope {slope}");
+            }
+        }
+        assert!(
+            interior > 0 && at_bounds > 0,
+            "{interior} interior, {at_bounds} at bounds"
+        );
+    }
+
     #[test]
     fn displayed_reflectance_is_what_the_values_give() {
         let m = material();
