@@ -72,15 +72,15 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         }
         None => None,
     };
-    let design_study = match &arguments.design_study {
-        Some(text) => {
-            let request = StudyRequest::parse(text, arguments.method)
+    let design_study = arguments
+        .design_study
+        .as_deref()
+        .map(|text| {
+            StudyRequest::parse(text, arguments.method)
                 .and_then(|request| request.points(&file).map(|_| request))
-                .map_err(|error| anyhow::anyhow!("--design-study: {error}"))?;
-            Some(request)
-        }
-        None => None,
-    };
+                .map_err(|error| anyhow::anyhow!("--design-study: {error}"))
+        })
+        .transpose()?;
     check_display()?;
     open_viewer(ViewOptions {
         scene: file,

@@ -185,10 +185,11 @@ pub struct Movie {
     pub state: ScreenState,
 }
 
-/// What each distinct content needs: its target on the patches, its ideal, and the
-/// per-frame references.
+/// What each distinct content needs: its target on the patches (and as the viewer sees it,
+/// 0–255, for each frame's SSIM), its ideal, and the per-frame references.
 struct Content {
     target: RgbField,
+    viewed_target: Vec<[f64; 3]>,
     ideal: Ideal,
     projection_mse: f64,
     instant_mse: f64,
@@ -296,7 +297,7 @@ pub fn run(
         emit(RenderedFrame {
             frame: k,
             reflectance: &screen.reflectance,
-            radiosity: &shown.radiosity.scaled(255.0 / simulator.white),
+            radiosity: &shown.radiosity_255,
             images: shown
                 .delivered
                 .as_ref()
@@ -326,6 +327,8 @@ pub fn run(
 struct ShownFrame {
     record: FrameRecord,
     radiosity: RgbField,
+    /// `radiosity` on the 0–255 scale.
+    radiosity_255: RgbField,
     delivered: Option<(Vec<[f64; 3]>, delivery::Delivery)>,
 }
 
@@ -350,11 +353,11 @@ fn show_frame(
         screen.warm.as_ref(),
     )?;
     let compensation_ms = started.elapsed().as_secs_f64() * 1e3;
-    let scale = 255.0 / simulator.white;
+    let radiosity_255 = solution.radiosity.scaled(255.0 / simulator.white);
     let (w, h) = simulator.viewer().resolution;
     let ssim = ssim_rgb(
-        &simulator.render_viewer(&solution.radiosity.scaled(scale)),
-        &simulator.render_viewer(&content.target.scaled(scale)),
+        &simulator.render_viewer(&radiosity_255),
+        &content.viewed_target,
         w as usize,
         h as usize,
     );
@@ -394,6 +397,7 @@ fn show_frame(
     Ok(ShownFrame {
         record,
         radiosity: solution.radiosity,
+        radiosity_255,
         delivered,
     })
 }
@@ -534,6 +538,7 @@ fn solve_contents(
                 },
                 projection_mse: projection.mse,
                 instant_mse: instant.mse,
+                viewed_target: simulator.render_viewer(&target.scaled(255.0 / simulator.white)),
                 target,
             })
         })
