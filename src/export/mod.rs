@@ -19,6 +19,7 @@ use npyz::WriterBuilder;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::model::devices::LedWeights;
 use crate::model::geometry::PatchTable;
 use crate::model::transport::{FormFactors, LightTransport, Operator};
 use crate::output::OutputDir;
@@ -94,9 +95,7 @@ pub fn export(
         })?;
     }
     let weights = &transport.led_weights;
-    out.write("led_weights.npy", |path| {
-        write_npy_f32(path, weights.leds(), weights.patches(), weights.as_slice())
-    })?;
+    out.write("led_weights.npy", |path| write_led_weights(path, weights))?;
     let surfaces = patches.surfaces.len();
     let sums = surface_row_sums(operator, patches);
     out.write("row_sums.npy", |path| {
@@ -279,13 +278,35 @@ pub fn write_npy_f32_shaped(path: &Path, shape: &[usize], data: &[f32]) -> Resul
         data.len() == shape.iter().product::<usize>(),
         "array is not of shape {shape:?}"
     );
+    write_npy_f32_rows(path, shape, std::iter::once(data))
+}
+
+/// Writes the LED weights `w_kx` dense, K x N float32 (`led_weights.npy`), one LED's row
+/// at a time: the dense matrix is never held in memory.
+pub fn write_led_weights(path: &Path, weights: &LedWeights) -> Result<()> {
+    write_npy_f32_rows(
+        path,
+        &[weights.leds(), weights.patches()],
+        (0..weights.leds()).map(|k| weights.dense_row(k)),
+    )
+}
+
+/// Writes `.npy` data of `shape` given in pieces, in order (the caller sees that they add
+/// up to the shape).
+fn write_npy_f32_rows<R: AsRef<[f32]>>(
+    path: &Path,
+    shape: &[usize],
+    pieces: impl IntoIterator<Item = R>,
+) -> Result<()> {
     let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
     let mut writer = npyz::WriteOptions::new()
         .default_dtype()
         .shape(&shape)
         .writer(BufWriter::new(std::fs::File::create(path)?))
         .begin_nd()?;
-    writer.extend(data.iter().copied())?;
+    for piece in pieces {
+        writer.extend(piece.as_ref().iter().copied())?;
+    }
     writer.finish()?;
     Ok(())
 }

@@ -24,13 +24,7 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
     export::write_form_factors(&dir.path().join("form_factors.npy"), &prepared.form_factors)
         .unwrap();
     let k = prepared.installation.led_count();
-    export::write_npy_f32(
-        &dir.path().join("led_weights.npy"),
-        k,
-        n,
-        prepared.led_weights.as_slice(),
-    )
-    .unwrap();
+    export::write_led_weights(&dir.path().join("led_weights.npy"), &prepared.led_weights).unwrap();
 
     let csv = std::fs::read_to_string(dir.path().join("patches.csv")).unwrap();
     let mut lines = csv.lines();
@@ -49,7 +43,13 @@ fn exported_arrays_match_the_model_and_solve_the_same() {
     assert_eq!(f, prepared.form_factors.to_dense());
     let (r, c, w) = export::read_npy_f32(&dir.path().join("led_weights.npy")).unwrap();
     assert_eq!((r, c), (k, n));
-    assert_eq!(w, prepared.led_weights.as_slice());
+    let dense: Vec<f32> = (0..k)
+        .flat_map(|led| prepared.led_weights.dense_row(led))
+        .collect();
+    assert_eq!(w, dense);
+    for (led, x) in [(0, 0), (k - 1, n - 1), (k / 2, n / 3)] {
+        assert_eq!(prepared.led_weights.get(led, x), w[led * n + x]);
+    }
 
     // The exported matrix, taken as a plain (non-symmetric) matrix, solves to the same
     // radiosity with the other solver.

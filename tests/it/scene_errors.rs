@@ -21,7 +21,7 @@ fn refusal(text: &str) -> String {
 
 #[test]
 fn the_shipped_scenes_are_accepted() {
-    for name in ["corner", "cylinder", "dome", "cave"] {
+    for name in ["corner", "corner-dense-leds", "cylinder", "dome", "cave"] {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}.ron"));
         let installation = scene::load(&path).unwrap().build(name).unwrap();

@@ -48,11 +48,9 @@ fn written_arrays_are_one_consistent_forward_solve() {
     .unwrap();
     let k = stage.transport.installation.led_count();
     let n = stage.transport.installation.patches.len();
-    interreflect::export::write_npy_f32(
+    interreflect::export::write_led_weights(
         &dir.path().join("led_weights.npy"),
-        k,
-        n,
-        stage.transport.led_weights.as_slice(),
+        &stage.transport.led_weights,
     )
     .unwrap();
 

@@ -141,17 +141,23 @@ pub fn led_at(patches: &PatchTable, surface: usize, s: f64, t: f64, depth: f64) 
     })
 }
 
-/// The influence matrix `w_kx`: UV illuminance at patch x from LED k at full drive, K x N,
-/// stored row-major in `f32` (what `led_weights.npy` holds).
+/// The influence matrix `w_kx`: UV illuminance at patch x from LED k at full drive, K x N.
+///
+/// Stored sparse by LED (each LED's non-zero weights, patches ascending): an LED lights
+/// only the surface it sits behind, and a Gaussian spot only a few spreads around its foot,
+/// so a room of 10^6 patches and a thousand LEDs holds megabytes, not the dense matrix's
+/// gigabytes. Values are `f32`, as `led_weights.npy` holds them (dense there).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LedWeights {
-    leds: usize,
     patches: usize,
-    data: Vec<f32>,
+    /// LED k's entries are `offsets[k]..offsets[k + 1]` of `columns` and `values`.
+    offsets: Vec<usize>,
+    columns: Vec<u32>,
+    values: Vec<f32>,
 }
 
 impl LedWeights {
-    /// Weights from K x N row-major data.
+    /// Weights from K x N row-major dense data (zeros are not stored).
     ///
     /// # Panics
     /// If `data.len() != leds * patches`.
@@ -161,16 +167,56 @@ impl LedWeights {
             leds * patches,
             "LED weights must be {leds} x {patches}"
         );
-        Self {
-            leds,
+        Self::from_rows(
             patches,
-            data,
+            (0..leds).map(|k| {
+                data[k * patches..(k + 1) * patches]
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, w)| **w != 0.0)
+                    .map(|(x, &w)| (x, w))
+                    .collect()
+            }),
+        )
+    }
+
+    /// Weights from each LED's `(patch, weight)` entries, patches ascending (zeros are not
+    /// stored).
+    ///
+    /// # Panics
+    /// If a row's patches are not ascending or not below `patches`.
+    pub fn from_rows(patches: usize, rows: impl IntoIterator<Item = Vec<(usize, f32)>>) -> Self {
+        assert!(
+            u32::try_from(patches).is_ok(),
+            "LED weights over {patches} patches: at most 2^32 - 1"
+        );
+        let mut weights = Self::none(patches);
+        for row in rows {
+            let mut previous = None;
+            for (x, w) in row {
+                assert!(
+                    x < patches && previous.is_none_or(|p| p < x),
+                    "LED weight rows must have ascending patches below {patches}"
+                );
+                previous = Some(x);
+                if w != 0.0 {
+                    weights.columns.push(x as u32);
+                    weights.values.push(w);
+                }
+            }
+            weights.offsets.push(weights.columns.len());
         }
+        weights
     }
 
     /// No LEDs over `patches` patches.
     pub fn none(patches: usize) -> Self {
-        Self::new(0, patches, Vec::new())
+        Self {
+            patches,
+            offsets: vec![0],
+            columns: Vec::new(),
+            values: Vec::new(),
+        }
     }
 
     /// The arrays' weights one after the other (LEDs in array order).
@@ -181,15 +227,18 @@ impl LedWeights {
         let mut all = Self::none(patches);
         for array in arrays {
             assert_eq!(array.patches, patches, "LED arrays over different patches");
-            all.leds += array.leds;
-            all.data.extend(array.data);
+            let base = all.columns.len();
+            all.offsets
+                .extend(array.offsets[1..].iter().map(|offset| base + offset));
+            all.columns.extend(array.columns);
+            all.values.extend(array.values);
         }
         all
     }
 
     /// Number of LEDs K.
     pub fn leds(&self) -> usize {
-        self.leds
+        self.offsets.len() - 1
     }
 
     /// Number of patches N.
@@ -197,24 +246,42 @@ impl LedWeights {
         self.patches
     }
 
-    /// The weights of LED `k` over all patches.
-    pub fn row(&self, k: usize) -> &[f32] {
-        &self.data[k * self.patches..(k + 1) * self.patches]
+    /// Number of stored (non-zero) weights.
+    pub fn stored(&self) -> usize {
+        self.values.len()
+    }
+
+    /// LED `k`'s non-zero weights: `(patch, w_kx)`, patches ascending.
+    pub fn row(&self, k: usize) -> impl ExactSizeIterator<Item = (usize, f32)> + '_ {
+        let range = self.offsets[k]..self.offsets[k + 1];
+        self.columns[range.clone()]
+            .iter()
+            .zip(&self.values[range])
+            .map(|(&x, &w)| (x as usize, w))
     }
 
     /// `w_kx`.
     pub fn get(&self, k: usize, x: usize) -> f32 {
-        self.data[k * self.patches + x]
+        let range = self.offsets[k]..self.offsets[k + 1];
+        let columns = &self.columns[range.clone()];
+        match columns.binary_search(&(x as u32)) {
+            Ok(i) => self.values[range.start + i],
+            Err(_) => 0.0,
+        }
     }
 
-    /// The K x N row-major data.
-    pub fn as_slice(&self) -> &[f32] {
-        &self.data
+    /// LED `k`'s weights over every patch, zeros included (a row of `led_weights.npy`).
+    pub fn dense_row(&self, k: usize) -> Vec<f32> {
+        let mut row = vec![0.0; self.patches];
+        for (x, w) in self.row(k) {
+            row[x] = w;
+        }
+        row
     }
 
     /// The largest weight in magnitude.
     pub fn largest(&self) -> f32 {
-        self.data.iter().fold(0.0f32, |m, &w| m.max(w.abs()))
+        self.values.iter().fold(0.0f32, |m, &w| m.max(w.abs()))
     }
 
     /// UV illuminance `l = W^T v` of drive values `values` (one per LED).
@@ -222,8 +289,8 @@ impl LedWeights {
         let mut l = vec![0.0; self.patches];
         for (k, &v) in values.iter().enumerate() {
             if v != 0.0 {
-                for (lx, &w) in l.iter_mut().zip(self.row(k)) {
-                    *lx += v * f64::from(w);
+                for (x, w) in self.row(k) {
+                    l[x] += v * f64::from(w);
                 }
             }
         }
@@ -233,42 +300,19 @@ impl LedWeights {
     /// `W g`: per LED, the sum over patches of its weight times `per_patch` (the chain rule
     /// from a per-patch derivative to the drive values).
     pub fn weighted_sums(&self, per_patch: &[f64]) -> Vec<f64> {
-        (0..self.leds)
-            .map(|k| {
-                self.row(k)
-                    .iter()
-                    .zip(per_patch)
-                    .map(|(w, d)| f64::from(*w) * d)
-                    .sum()
-            })
+        (0..self.leds())
+            .map(|k| self.row(k).map(|(x, w)| f64::from(w) * per_patch[x]).sum())
             .collect()
     }
 
     /// Per LED, the sum over patches of its squared weight times `per_patch` (the diagonal
     /// of `W diag(s) W^T`).
     pub fn squared_weighted_sums(&self, per_patch: &[f64]) -> Vec<f64> {
-        (0..self.leds)
+        (0..self.leds())
             .map(|k| {
                 self.row(k)
-                    .iter()
-                    .zip(per_patch)
-                    .map(|(w, s)| f64::from(*w).powi(2) * s)
+                    .map(|(x, w)| f64::from(w).powi(2) * per_patch[x])
                     .sum::<f64>()
-            })
-            .collect()
-    }
-
-    /// Per patch, the LEDs whose weight there exceeds `cutoff` in magnitude, with that
-    /// weight: the sparse columns an LED fit assembles its model from.
-    pub fn columns_above(&self, cutoff: f32) -> Vec<Vec<(usize, f64)>> {
-        (0..self.patches)
-            .map(|x| {
-                (0..self.leds)
-                    .filter_map(|k| {
-                        let w = self.get(k, x);
-                        (w.abs() > cutoff).then_some((k, f64::from(w)))
-                    })
-                    .collect()
             })
             .collect()
     }
@@ -418,15 +462,31 @@ pub fn node_taps(nu: usize, nv: usize, u: f64, v: f64) -> [(usize, f64); 4] {
 /// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.
 /// An LED lights only the surface it sits behind.
 pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
-    let n = patches.len();
-    let mut w = vec![0.0f32; array.leds.len() * n];
-    for (k, led) in array.leds.iter().enumerate() {
-        let row = &mut w[k * n..(k + 1) * n];
-        for x in patches.surfaces[led.surface].patch_range() {
-            row[x] = array.weight_at(k, patches.centres[x], patches.normals[x]) as f32;
+    // Beyond this squared distance from its foot a Gaussian spot's weight is below half the
+    // least f32 subnormal, so it would be stored as zero: skipping it changes nothing.
+    let zero_beyond2 = match array.spread {
+        LedSpread::Gaussian { sigma } if array.peak > 0.0 => {
+            2.0 * sigma * sigma * (array.peak.ln() + 150.0 * std::f64::consts::LN_2 + 1.0)
         }
-    }
-    LedWeights::new(array.leds.len(), n, w)
+        _ => f64::INFINITY,
+    };
+    let rows: Vec<Vec<(usize, f32)>> = array
+        .leds
+        .par_iter()
+        .enumerate()
+        .map(|(k, led)| {
+            patches.surfaces[led.surface]
+                .patch_range()
+                .filter(|&x| patches.centres[x].distance_squared(led.foot) <= zero_beyond2)
+                .map(|x| {
+                    let w = array.weight_at(k, patches.centres[x], patches.normals[x]) as f32;
+                    (x, w)
+                })
+                .filter(|(_, w)| *w != 0.0)
+                .collect()
+        })
+        .collect();
+    LedWeights::from_rows(patches.len(), rows)
 }
 
 /// Total UV flux a Gaussian spot of standard deviation `sigma` and peak `peak` delivers to an
@@ -488,23 +548,106 @@ mod tests {
             peak: 2.0,
         };
         let w = influence(&table, &array);
-        let flux: f64 = w
-            .row(0)
-            .iter()
-            .zip(&table.areas)
-            .map(|(w, a)| f64::from(*w) * a)
-            .sum();
+        let flux: f64 = w.row(0).map(|(x, w)| f64::from(w) * table.areas[x]).sum();
         let expected = gaussian_flux(sigma, 2.0);
         assert!(
             (flux - expected).abs() < 0.01 * expected,
             "{flux} vs {expected}"
         );
         // Only the wall the LED is behind.
-        assert!(
-            w.row(0)[..table.surfaces[1].first_patch]
+        assert!(w.row(0).all(|(x, _)| x >= table.surfaces[1].first_patch));
+    }
+
+    /// The influence skips the patches where a spot's weight rounds to zero in f32, and
+    /// stores only non-zero weights: the same matrix as every patch evaluated.
+    #[test]
+    fn sparse_influence_is_the_dense_one_exactly() {
+        let table = PatchTable::build(&[PlacedScreen::paper_corner(168, 120)]);
+        for (sigma, peak) in [(0.0015, 1.0), (0.0008, 3.0e6), (0.02, 0.5)] {
+            let leds = [0, 1]
                 .iter()
-                .all(|&v| v == 0.0)
-        );
+                .flat_map(|&surface| honeycomb(&table, surface, 0.02, 3, 4, (0.0, 0.0), 0.01))
+                .collect();
+            let array = LedArray {
+                leds,
+                spread: LedSpread::Gaussian { sigma },
+                peak,
+            };
+            let sparse = influence(&table, &array);
+            let mut stored = 0;
+            for (k, led) in array.leds.iter().enumerate() {
+                let dense: Vec<f32> = (0..table.len())
+                    .map(|x| {
+                        if table.surfaces[led.surface].patch_range().contains(&x) {
+                            array.weight_at(k, table.centres[x], table.normals[x]) as f32
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                assert_eq!(sparse.dense_row(k), dense, "sigma {sigma}, LED {k}");
+                stored += dense.iter().filter(|w| **w != 0.0).count();
+            }
+            assert_eq!(sparse.stored(), stored);
+            assert_eq!(
+                LedWeights::new(
+                    sparse.leds(),
+                    table.len(),
+                    (0..sparse.leds())
+                        .flat_map(|k| sparse.dense_row(k))
+                        .collect()
+                ),
+                sparse
+            );
+            // A narrow spot keeps a small part of its wall; a wide one all of it.
+            let wall = table.len() / 2 * array.leds.len();
+            if sigma < 0.002 {
+                assert!(stored < wall / 4, "sigma {sigma}: {stored} of {wall}");
+            } else {
+                assert_eq!(stored, wall);
+            }
+        }
+    }
+
+    #[test]
+    fn weights_products_match_the_dense_sums() {
+        let (leds, patches) = (3, 7);
+        let data: Vec<f32> = (0..leds * patches)
+            .map(|i| {
+                if i % 3 == 0 {
+                    0.0
+                } else {
+                    i as f32 * 0.25 - 2.0
+                }
+            })
+            .collect();
+        let w = LedWeights::new(leds, patches, data.clone());
+        let v = [0.5, 0.0, 2.0];
+        let g: Vec<f64> = (0..patches).map(|x| 1.0 + x as f64).collect();
+        for x in 0..patches {
+            let l: f64 = (0..leds)
+                .map(|k| v[k] * f64::from(data[k * patches + x]))
+                .sum();
+            assert_eq!(w.illuminance(&v)[x], l);
+        }
+        for k in 0..leds {
+            let row = &data[k * patches..(k + 1) * patches];
+            let sum: f64 = row.iter().zip(&g).map(|(w, g)| f64::from(*w) * g).sum();
+            let squares: f64 = row
+                .iter()
+                .zip(&g)
+                .map(|(w, g)| f64::from(*w).powi(2) * g)
+                .sum();
+            assert_eq!(w.weighted_sums(&g)[k], sum);
+            assert_eq!(w.squared_weighted_sums(&g)[k], squares);
+            for x in 0..patches {
+                assert_eq!(w.get(k, x), row[x]);
+            }
+        }
+        let both = LedWeights::stacked(patches, [w.clone(), LedWeights::none(patches), w.clone()]);
+        assert_eq!(both.leds(), 2 * leds);
+        assert_eq!(both.dense_row(leds + 1), w.dense_row(1));
+        assert_eq!(both.largest(), 3.0);
     }
 
     #[test]

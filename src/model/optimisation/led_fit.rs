@@ -4,10 +4,14 @@
 //!
 //! Bound-constrained Levenberg–Marquardt: Gauss–Newton steps on the variables that are free
 //! (not held at a bound by the gradient), projected onto the box, with the damping raised
-//! on a rejected step and lowered on an accepted one. The K x K normal matrix is small
-//! (a few hundred LEDs), so each step is one Cholesky factorisation.
+//! on a rejected step and lowered on an accepted one. Each step is one Cholesky
+//! factorisation of the K x K normal matrix: dense for a few hundred LEDs, sparse for more
+//! (an LED couples only to the LEDs whose spots overlap its own).
 
 use nalgebra::{DMatrix, DVector};
+use nalgebra_sparse::CscMatrix;
+use nalgebra_sparse::factorization::{CscCholesky, CscSymbolicCholesky};
+use rayon::prelude::*;
 
 use crate::devices::{LedWeights, PhcMaterial};
 use crate::field::RgbField;
@@ -118,6 +122,21 @@ impl Iterate {
     }
 }
 
+/// From this many LEDs up, a step factorises the sparse normal matrix. An LED couples only
+/// to the LEDs whose spots overlap its own, so for a dense array (thousands of LEDs behind
+/// a wall) the K x K matrix is nearly all zeros and its dense factorisation, cubic in K,
+/// would be most of the fit's time. Below it the dense one takes milliseconds.
+const SPARSE_FROM_LEDS: usize = 400;
+
+/// How each Levenberg–Marquardt step solves its damped normal equations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Factorisation {
+    /// Dense Cholesky of the free variables' matrix.
+    Dense,
+    /// Sparse Cholesky (nalgebra-sparse), the LEDs ordered along the patches.
+    Sparse,
+}
+
 /// [`fit`] with a non-negative importance per patch and channel multiplying each squared
 /// error: `min_v sum_x sum_c i_cx (r~_cx - f_c(l_x))^2`.
 pub fn fit_weighted(
@@ -128,116 +147,399 @@ pub fn fit_weighted(
     initial: Option<&[f64]>,
     options: &LedFitOptions,
 ) -> LedFit {
-    let k = weights.leds();
-    let values: Vec<f64> = match initial {
-        Some(v) => v.iter().map(|x| x.clamp(0.0, 1.0)).collect(),
-        None => vec![0.0; k],
-    };
-    let mut current = Iterate::of(values, material, weights, wanted, importance);
-    if k == 0 {
-        return current.into_fit(0);
+    LedFitter::new(weights).fit(material, wanted, importance, initial, options)
+}
+
+/// Fits LEDs of one set of weights, again and again: which weights count at each patch,
+/// how the LEDs couple and how a step is factorised are worked out once (the proposed
+/// method fits every iteration, the placement every target of a round).
+pub struct LedFitter<'a> {
+    weights: &'a LedWeights,
+    model: SparseModel,
+    factorisation: Factorisation,
+}
+
+impl<'a> LedFitter<'a> {
+    /// A fitter for `weights`.
+    pub fn new(weights: &'a LedWeights) -> Self {
+        let factorisation = if weights.leds() >= SPARSE_FROM_LEDS {
+            Factorisation::Sparse
+        } else {
+            Factorisation::Dense
+        };
+        Self::with_factorisation(weights, factorisation)
     }
-    // Each LED lights a small part of the screen: the Gauss–Newton model is assembled
-    // from the non-negligible weights of each patch. Costs and the displayed pattern always
-    // use every weight.
-    let lit_by = weights.columns_above(1e-7 * weights.largest());
-    let mut damping = 1e-3;
-    let mut iterations = 0;
-    while iterations < options.max_iterations {
-        iterations += 1;
-        let (normal, jt_res) = normal_equations(material, &lit_by, &current, wanted, importance);
-        // Variables pinned at a bound by the gradient stay there this step.
-        let free: Vec<usize> = (0..k)
-            .filter(|&i| {
-                let v = current.values[i];
-                !((v <= 0.0 && jt_res[i] > 0.0) || (v >= 1.0 && jt_res[i] < 0.0))
-            })
-            .collect();
-        if free.is_empty() {
-            break;
+
+    fn with_factorisation(weights: &'a LedWeights, factorisation: Factorisation) -> Self {
+        // Each LED lights a small part of the screen: the Gauss–Newton model is assembled
+        // from the non-negligible weights of each patch. Costs and the displayed pattern
+        // always use every weight.
+        Self {
+            weights,
+            model: SparseModel::new(weights, 1e-7 * weights.largest()),
+            factorisation,
         }
-        let mut accepted = false;
-        for _ in 0..30 {
-            let Some(step) = damped_step(&normal, &jt_res, &free, damping) else {
-                damping *= 4.0;
-                continue;
-            };
-            let mut trial = current.values.clone();
-            for (p, &i) in free.iter().enumerate() {
-                trial[i] = (trial[i] + step[p]).clamp(0.0, 1.0);
-            }
-            let trial = Iterate::of(trial, material, weights, wanted, importance);
-            if trial.cost < current.cost {
-                let decrease = (current.cost - trial.cost) / current.cost.max(f64::MIN_POSITIVE);
-                current = trial;
-                damping = (damping / 3.0).max(1e-12);
-                accepted = true;
-                if decrease < options.relative_tolerance {
-                    return current.into_fit(iterations);
-                }
+    }
+
+    /// [`fit_weighted`] with this fitter's weights.
+    pub fn fit(
+        &self,
+        material: &PhcMaterial,
+        wanted: &RgbField,
+        importance: Option<&RgbField>,
+        initial: Option<&[f64]>,
+        options: &LedFitOptions,
+    ) -> LedFit {
+        let (weights, model, factorisation) = (self.weights, &self.model, self.factorisation);
+        let k = weights.leds();
+        let values: Vec<f64> = match initial {
+            Some(v) => v.iter().map(|x| x.clamp(0.0, 1.0)).collect(),
+            None => vec![0.0; k],
+        };
+        let mut current = Iterate::of(values, material, weights, wanted, importance);
+        if k == 0 {
+            return current.into_fit(0);
+        }
+        let mut damping = 1e-3;
+        let mut iterations = 0;
+        while iterations < options.max_iterations {
+            iterations += 1;
+            let normal = model.normal_equations(material, &current, wanted, importance);
+            // Variables pinned at a bound by the gradient stay there this step.
+            let free: Vec<usize> = (0..k)
+                .filter(|&i| {
+                    let v = current.values[i];
+                    let g = normal.jt_res[i];
+                    !((v <= 0.0 && g > 0.0) || (v >= 1.0 && g < 0.0))
+                })
+                .collect();
+            if free.is_empty() {
                 break;
             }
-            damping *= 4.0;
+            let system = StepSystem::new(model, &normal, &free, factorisation);
+            let mut accepted = false;
+            for _ in 0..30 {
+                let Some(step) = system.step(damping) else {
+                    damping *= 4.0;
+                    continue;
+                };
+                let mut trial = current.values.clone();
+                for (p, &i) in free.iter().enumerate() {
+                    trial[i] = (trial[i] + step[p]).clamp(0.0, 1.0);
+                }
+                let trial = Iterate::of(trial, material, weights, wanted, importance);
+                if trial.cost < current.cost {
+                    let decrease =
+                        (current.cost - trial.cost) / current.cost.max(f64::MIN_POSITIVE);
+                    current = trial;
+                    damping = (damping / 3.0).max(1e-12);
+                    accepted = true;
+                    if decrease < options.relative_tolerance {
+                        return current.into_fit(iterations);
+                    }
+                    break;
+                }
+                damping *= 4.0;
+            }
+            if !accepted {
+                break;
+            }
         }
-        if !accepted {
-            break;
-        }
+        current.into_fit(iterations)
     }
-    current.into_fit(iterations)
 }
 
-/// The Gauss–Newton model at `current`: `J^T J = W diag(d) W^T` (K x K, per-channel
-/// slopes times `W^T`) and `J^T res`, from each patch's few non-negligible weights.
-fn normal_equations(
-    material: &PhcMaterial,
-    lit_by: &[Vec<(usize, f64)>],
-    current: &Iterate,
-    wanted: &RgbField,
-    importance: Option<&RgbField>,
-) -> (DMatrix<f64>, DVector<f64>) {
-    let k = current.values.len();
-    let mut normal = DMatrix::<f64>::zeros(k, k);
-    let mut jt_res = DVector::<f64>::zeros(k);
-    for (x, leds) in lit_by.iter().enumerate() {
-        let mut d = 0.0;
-        let mut g = 0.0;
-        for c in 0..3 {
-            let weight = importance.map_or(1.0, |i| i[c][x]);
-            let slope = material.slope(c, current.illuminance[x]);
-            d += weight * slope * slope;
-            g += weight * slope * (current.reflectance[c][x] - wanted[c][x]);
+/// The non-negligible weights the Gauss–Newton model is built from, by patch and by LED,
+/// the pattern of the normal matrix they give, and an order of the LEDs along the patches
+/// (for the sparse factorisation's fill). All fixed for a fit; only the values change.
+struct SparseModel {
+    /// Per patch x, `lit_by[lit_from[x]..lit_from[x + 1]]`: `(LED, w_kx)`, LEDs ascending.
+    lit_from: Vec<usize>,
+    lit_by: Vec<(usize, f64)>,
+    /// Per LED k: `(patch x, w_kx, where (k, w_kx) is in lit_by)`, patches ascending.
+    lights: Vec<Vec<(usize, f64, usize)>>,
+    /// Per LED i: the LEDs `j >= i` it shares a lit patch with, ascending, i itself first
+    /// (column i of the normal matrix's upper triangle; the diagonal is always there,
+    /// because the damping goes there).
+    coupled: Vec<Vec<usize>>,
+    /// The LEDs by the patch where each is strongest (patches run along rows of a surface's
+    /// grid, so LEDs near each other stay near each other in this order).
+    order: Vec<usize>,
+}
+
+impl SparseModel {
+    fn new(weights: &LedWeights, cutoff: f32) -> Self {
+        let (k, n) = (weights.leds(), weights.patches());
+        let above = |led: usize| weights.row(led).filter(move |(_, w)| w.abs() > cutoff);
+        let mut lit_from = vec![0; n + 1];
+        for led in 0..k {
+            for (x, _) in above(led) {
+                lit_from[x + 1] += 1;
+            }
         }
-        for (p, &(i, wi)) in leds.iter().enumerate() {
-            jt_res[i] += wi * g;
-            let dwi = d * wi;
-            for &(j, wj) in &leds[p..] {
-                normal[(i, j)] += dwi * wj;
+        for x in 0..n {
+            lit_from[x + 1] += lit_from[x];
+        }
+        let mut next = lit_from.clone();
+        let mut lit_by = vec![(0, 0.0); lit_from[n]];
+        let lights: Vec<Vec<(usize, f64, usize)>> = (0..k)
+            .map(|led| {
+                above(led)
+                    .map(|(x, w)| {
+                        let (at, w) = (next[x], f64::from(w));
+                        next[x] += 1;
+                        lit_by[at] = (led, w);
+                        (x, w, at)
+                    })
+                    .collect()
+            })
+            .collect();
+        let coupled = lights
+            .par_iter()
+            .enumerate()
+            .map_init(
+                || vec![usize::MAX; k],
+                |seen_by, (i, row)| {
+                    let mut column = vec![i];
+                    seen_by[i] = i;
+                    for &(x, _, at) in row {
+                        for &(j, _) in &lit_by[at..lit_from[x + 1]] {
+                            if seen_by[j] != i {
+                                seen_by[j] = i;
+                                column.push(j);
+                            }
+                        }
+                    }
+                    column.sort_unstable();
+                    column
+                },
+            )
+            .collect();
+        let strongest: Vec<usize> = lights
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .fold((0, 0.0f64), |best, &(x, w, _)| {
+                        if w.abs() > best.1 { (x, w.abs()) } else { best }
+                    })
+                    .0
+            })
+            .collect();
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by_key(|&led| (strongest[led], led));
+        Self {
+            lit_from,
+            lit_by,
+            lights,
+            coupled,
+            order,
+        }
+    }
+
+    /// The Gauss–Newton model at `current`: `J^T J = W diag(d) W^T` (per-channel slopes
+    /// times `W^T`) and `J^T res`.
+    fn normal_equations(
+        &self,
+        material: &PhcMaterial,
+        current: &Iterate,
+        wanted: &RgbField,
+        importance: Option<&RgbField>,
+    ) -> NormalEquations {
+        let k = self.lights.len();
+        let (d, g): (Vec<f64>, Vec<f64>) = (0..self.lit_from.len() - 1)
+            .map(|x| {
+                let mut d = 0.0;
+                let mut g = 0.0;
+                for c in 0..3 {
+                    let weight = importance.map_or(1.0, |i| i[c][x]);
+                    let slope = material.slope(c, current.illuminance[x]);
+                    d += weight * slope * slope;
+                    g += weight * slope * (current.reflectance[c][x] - wanted[c][x]);
+                }
+                (d, g)
+            })
+            .unzip();
+        let jt_res = DVector::from_iterator(
+            k,
+            self.lights
+                .iter()
+                .map(|row| row.iter().fold(0.0, |sum, &(x, w, _)| sum + w * g[x])),
+        );
+        // Column i of the upper triangle, Gustavson's way: LED i's patches, and at each
+        // the LEDs j >= i lit there. Each entry sums over the patches in ascending order.
+        let upper = self
+            .lights
+            .par_iter()
+            .zip(&self.coupled)
+            .map_init(
+                || vec![0.0; k],
+                |work, (row, column)| {
+                    for &(x, wi, at) in row {
+                        let dwi = d[x] * wi;
+                        for &(j, wj) in &self.lit_by[at..self.lit_from[x + 1]] {
+                            work[j] += dwi * wj;
+                        }
+                    }
+                    column
+                        .iter()
+                        .map(|&j| std::mem::take(&mut work[j]))
+                        .collect()
+                },
+            )
+            .collect();
+        NormalEquations { upper, jt_res }
+    }
+}
+
+/// `J^T J` (its upper triangle, by column) and `J^T res` at one iterate.
+struct NormalEquations {
+    /// Per LED i: the values of `J^T J` at [`SparseModel::coupled`]`[i]`.
+    upper: Vec<Vec<f64>>,
+    jt_res: DVector<f64>,
+}
+
+/// One iteration's damped normal equations on its free variables, ready to be solved for
+/// any damping: `(A + damping (diag(A) + 1e-12)) step = -J^T res`.
+enum StepSystem {
+    Dense {
+        matrix: DMatrix<f64>,
+        rhs: DVector<f64>,
+    },
+    Sparse(Box<SparseSystem>),
+}
+
+/// [`StepSystem::Sparse`]: the matrix in the factor's order, and its symbolic factorisation
+/// (shared by every damping tried).
+struct SparseSystem {
+    symbolic: CscSymbolicCholesky,
+    matrix: CscMatrix<f64>,
+    /// Per factor position, where its diagonal entry is in `matrix`'s values.
+    diagonal_at: Vec<usize>,
+    /// Per free variable (in `free`'s order), its position in the factor.
+    position: Vec<usize>,
+    rhs: DVector<f64>,
+}
+
+impl StepSystem {
+    fn new(
+        model: &SparseModel,
+        normal: &NormalEquations,
+        free: &[usize],
+        factorisation: Factorisation,
+    ) -> Self {
+        let column = |i: usize| {
+            model.coupled[i]
+                .iter()
+                .copied()
+                .zip(normal.upper[i].iter().copied())
+        };
+        let m = free.len();
+        let mut index_of = vec![usize::MAX; normal.upper.len()];
+        match factorisation {
+            Factorisation::Dense => {
+                for (p, &i) in free.iter().enumerate() {
+                    index_of[i] = p;
+                }
+                let mut matrix = DMatrix::zeros(m, m);
+                for (p, &i) in free.iter().enumerate() {
+                    for (j, value) in column(i) {
+                        let q = index_of[j];
+                        if q != usize::MAX {
+                            matrix[(p, q)] = value;
+                            matrix[(q, p)] = value;
+                        }
+                    }
+                }
+                let rhs = DVector::from_fn(m, |p, _| -normal.jt_res[free[p]]);
+                StepSystem::Dense { matrix, rhs }
+            }
+            Factorisation::Sparse => {
+                let mut is_free = vec![false; normal.upper.len()];
+                for &i in free {
+                    is_free[i] = true;
+                }
+                for (r, &i) in model.order.iter().filter(|&&i| is_free[i]).enumerate() {
+                    index_of[i] = r;
+                }
+                // Both triangles, (column, row) sorted: the factorisation wants the pattern
+                // symmetric.
+                let mut entries = Vec::new();
+                for &i in free {
+                    for (j, value) in column(i) {
+                        let (a, b) = (index_of[i], index_of[j]);
+                        if b != usize::MAX {
+                            entries.push((a, b, value));
+                            if a != b {
+                                entries.push((b, a, value));
+                            }
+                        }
+                    }
+                }
+                entries.sort_unstable_by_key(|&(column, row, _)| (column, row));
+                let mut offsets = vec![0; m + 1];
+                for &(column, _, _) in &entries {
+                    offsets[column + 1] += 1;
+                }
+                for c in 0..m {
+                    offsets[c + 1] += offsets[c];
+                }
+                let rows = entries.iter().map(|e| e.1).collect();
+                let values = entries.iter().map(|e| e.2).collect();
+                let matrix = CscMatrix::try_from_csc_data(m, m, offsets, rows, values)
+                    .expect("the normal matrix's entries are sorted and in range");
+                let diagonal_at = (0..m)
+                    .map(|c| {
+                        let start = matrix.col_offsets()[c];
+                        let rows = &matrix.row_indices()[start..matrix.col_offsets()[c + 1]];
+                        start
+                            + rows
+                                .binary_search(&c)
+                                .expect("every LED's diagonal is stored")
+                    })
+                    .collect();
+                let symbolic = CscSymbolicCholesky::factor(matrix.pattern().clone());
+                let position: Vec<usize> = free.iter().map(|&i| index_of[i]).collect();
+                let mut rhs = DVector::zeros(m);
+                for (p, &i) in free.iter().enumerate() {
+                    rhs[position[p]] = -normal.jt_res[i];
+                }
+                StepSystem::Sparse(Box::new(SparseSystem {
+                    symbolic,
+                    matrix,
+                    diagonal_at,
+                    position,
+                    rhs,
+                }))
             }
         }
     }
-    for i in 0..k {
-        for j in 0..i {
-            normal[(i, j)] = normal[(j, i)];
+
+    /// The Levenberg–Marquardt step on the free variables (in `free`'s order), `None` when
+    /// the damped matrix is not positive definite.
+    fn step(&self, damping: f64) -> Option<DVector<f64>> {
+        match self {
+            StepSystem::Dense { matrix, rhs } => {
+                let mut a = matrix.clone();
+                for p in 0..a.nrows() {
+                    a[(p, p)] += damping * (matrix[(p, p)] + 1e-12);
+                }
+                Some(a.cholesky()?.solve(rhs))
+            }
+            StepSystem::Sparse(system) => {
+                let original = system.matrix.values();
+                let mut values = original.to_vec();
+                for &at in &system.diagonal_at {
+                    values[at] += damping * (original[at] + 1e-12);
+                }
+                let factor =
+                    CscCholesky::factor_numerical(system.symbolic.clone(), &values).ok()?;
+                let solution = factor.solve(&system.rhs);
+                Some(DVector::from_fn(system.position.len(), |p, _| {
+                    solution[system.position[p]]
+                }))
+            }
         }
     }
-    (normal, jt_res)
-}
-
-/// The Levenberg–Marquardt step on the free variables, `None` when the damped normal
-/// matrix is not positive definite.
-fn damped_step(
-    normal: &DMatrix<f64>,
-    jt_res: &DVector<f64>,
-    free: &[usize],
-    damping: f64,
-) -> Option<DVector<f64>> {
-    let m = free.len();
-    let mut a = DMatrix::from_fn(m, m, |p, q| normal[(free[p], free[q])]);
-    for p in 0..m {
-        a[(p, p)] += damping * (normal[(free[p], free[p])] + 1e-12);
-    }
-    let b = DVector::from_fn(m, |p, _| -jt_res[free[p]]);
-    Some(a.cholesky()?.solve(&b))
 }
 
 #[cfg(test)]
@@ -295,59 +597,106 @@ mod tests {
         }
     }
 
-    /// Forty overlapping LEDs on a line of 400 patches: enough couplings for the
-    /// normal matrix to matter. The fit must be a stationary point of the box-constrained
-    /// problem, judged by central differences of the cost alone.
-    #[test]
-    fn many_coupled_leds_reach_a_stationary_point_of_the_box_problem() {
+    /// Forty overlapping LEDs on a line of 400 patches, listed out of their order along
+    /// the line: enough couplings for the normal matrix to matter, and an order the sparse
+    /// factorisation must rearrange. Dark bands the LEDs cannot all reach, beside parts that
+    /// want no UV at all.
+    fn coupled_line() -> (LedWeights, RgbField) {
         let (m, n, k) = (material(), 400, 40);
         let mut w = vec![0.0f32; k * n];
         for led in 0..k {
-            let centre = (led as f64 + 0.5) / k as f64;
+            let centre = ((led * 17) % k) as f64 / k as f64 + 0.5 / k as f64;
             for x in 0..n {
                 let p = x as f64 / n as f64;
                 w[led * n + x] = (-(p - centre).powi(2) / (2.0 * 0.03f64.powi(2))).exp() as f32;
             }
         }
-        let w = LedWeights::new(k, n, w);
-        // Dark bands the LEDs cannot all reach, beside parts that want no UV at all.
         let wanted = RgbField::from_fn(n, |c, x| {
             let p = x as f64 / n as f64;
             let band = (p * 7.0).sin().max(0.0) * (p * 2.0).cos().abs();
             m.r_max[c] - (m.r_max[c] - m.r_min[c]) * 0.9 * band
         });
-        let fit = fit(&m, &w, &wanted, None, &LedFitOptions::default());
-        let cost = |v: &[f64]| cost_of(&display(&m, &w, v).1, &wanted, None);
-        assert!((cost(&fit.values) - fit.cost).abs() <= 1e-12 * fit.cost.max(1e-300));
-        let (mut interior, mut at_bounds) = (0, 0);
-        for led in 0..k {
-            let h = 1e-6;
-            let v = fit.values[led];
-            let (lo, hi) = ((v - h).max(0.0), (v + h).min(1.0));
-            let at = |value: f64| {
-                let mut values = fit.values.clone();
-                values[led] = value;
-                cost(&values)
-            };
-            let slope = (at(hi) - at(lo)) / (hi - lo);
-            if v <= 0.0 {
-                at_bounds += 1;
-                assert!(
-                    slope >= -1e-6,
-                    "LED {led} off but its cost falls when lit: {slope}"
-                );
-            } else if v >= 1.0 {
-                at_bounds += 1;
-                assert!(slope <= 1e-6, "LED {led} at full but wants more: {slope}");
-            } else {
-                interior += 1;
-                assert!(slope.abs() <= 1e-6, "LED {led} at {v}: slope {slope}");
+        (LedWeights::new(k, n, w), wanted)
+    }
+
+    /// The fit must be a stationary point of the box-constrained problem, judged by central
+    /// differences of the cost alone, with either factorisation.
+    #[test]
+    fn many_coupled_leds_reach_a_stationary_point_of_the_box_problem() {
+        let m = material();
+        let (w, wanted) = coupled_line();
+        for factorisation in [Factorisation::Dense, Factorisation::Sparse] {
+            let options = LedFitOptions::default();
+            let fit = LedFitter::with_factorisation(&w, factorisation)
+                .fit(&m, &wanted, None, None, &options);
+            let cost = |v: &[f64]| cost_of(&display(&m, &w, v).1, &wanted, None);
+            assert!((cost(&fit.values) - fit.cost).abs() <= 1e-12 * fit.cost.max(1e-300));
+            let (mut interior, mut at_bounds) = (0, 0);
+            for led in 0..w.leds() {
+                let h = 1e-6;
+                let v = fit.values[led];
+                let (lo, hi) = ((v - h).max(0.0), (v + h).min(1.0));
+                let at = |value: f64| {
+                    let mut values = fit.values.clone();
+                    values[led] = value;
+                    cost(&values)
+                };
+                let slope = (at(hi) - at(lo)) / (hi - lo);
+                let what = format!("{factorisation:?}: LED {led} at {v}: slope {slope}");
+                if v <= 0.0 {
+                    at_bounds += 1;
+                    assert!(slope >= -1e-6, "{what}: off but its cost falls when lit");
+                } else if v >= 1.0 {
+                    at_bounds += 1;
+                    assert!(slope <= 1e-6, "{what}: at full but wants more");
+                } else {
+                    interior += 1;
+                    assert!(slope.abs() <= 1e-6, "{what}");
+                }
             }
+            assert!(
+                interior > 0 && at_bounds > 0,
+                "{factorisation:?}: {interior} interior, {at_bounds} at bounds"
+            );
         }
-        assert!(
-            interior > 0 && at_bounds > 0,
-            "{interior} interior, {at_bounds} at bounds"
-        );
+    }
+
+    /// Both factorisations solve the same damped systems, so the fits agree to rounding.
+    #[test]
+    fn sparse_and_dense_steps_agree() {
+        let m = material();
+        let (w, wanted) = coupled_line();
+        let importance = RgbField::from_fn(w.patches(), |c, x| 1.0 + ((x + c) % 5) as f64);
+        let start: Vec<f64> = (0..w.leds()).map(|k| (k % 3) as f64 * 0.5).collect();
+        let options = LedFitOptions::default();
+        let fits = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
+            LedFitter::with_factorisation(&w, factorisation).fit(
+                &m,
+                &wanted,
+                Some(&importance),
+                Some(&start),
+                &options,
+            )
+        });
+        let [dense, sparse] = &fits;
+        assert!(dense.iterations > 2, "{} iterations", dense.iterations);
+        assert!((dense.cost - sparse.cost).abs() <= 1e-9 * dense.cost);
+        for (a, b) in dense.values.iter().zip(&sparse.values) {
+            assert!((a - b).abs() <= 1e-6, "{a} vs {b}");
+        }
+        // And one step from the start, before iterations could drift apart.
+        let model = SparseModel::new(&w, 1e-7 * w.largest());
+        let current = Iterate::of(start, &m, &w, &wanted, Some(&importance));
+        let normal = model.normal_equations(&m, &current, &wanted, Some(&importance));
+        let free: Vec<usize> = (0..w.leds()).filter(|k| k % 4 != 1).collect();
+        let steps = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
+            StepSystem::new(&model, &normal, &free, factorisation)
+                .step(1e-3)
+                .unwrap()
+        });
+        let scale = steps[0].amax();
+        assert!(scale > 0.0);
+        assert!((&steps[0] - &steps[1]).amax() <= 1e-10 * scale);
     }
 
     #[test]

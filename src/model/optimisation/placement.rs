@@ -191,12 +191,12 @@ fn surrogate(
     weights: &LedWeights,
     samples: &[Sample],
 ) -> (f64, Vec<led_fit::LedFit>) {
+    let fitter = led_fit::LedFitter::new(weights);
     let fits: Vec<led_fit::LedFit> = samples
         .par_iter()
         .map(|s| {
-            led_fit::fit_weighted(
+            fitter.fit(
                 material,
-                weights,
                 &s.wanted,
                 Some(&s.importance),
                 Some(&s.drive),

@@ -128,6 +128,9 @@ pub fn proposed(
     progress.advance(1);
     let mut best = (0usize, current.mse);
     let mut kept: Option<Candidate> = None;
+    let fitter_start = Instant::now();
+    let fitter = led_fit::LedFitter::new(problem.led_weights);
+    record.timings.led_fit += ms(fitter_start);
     for iteration in 1..=options.max_iterations {
         if progress.is_cancelled() {
             return Err(MethodError::Cancelled);
@@ -136,9 +139,8 @@ pub fn proposed(
         let wanted = wanted_reflectance(problem, options, &reflectance, &current.radiosity);
         let fit_start = Instant::now();
         let importance = led_importance(problem, options.weighting, &reflectance, &current);
-        let fit = led_fit::fit_weighted(
+        let fit = fitter.fit(
             problem.material,
-            problem.led_weights,
             &wanted,
             importance.as_ref(),
             Some(&values),
