@@ -9,8 +9,8 @@
 //! (an LED couples only to the LEDs whose spots overlap its own).
 
 use nalgebra::{DMatrix, DVector};
-use nalgebra_sparse::CscMatrix;
 use nalgebra_sparse::factorization::{CscCholesky, CscSymbolicCholesky};
+use nalgebra_sparse::{CooMatrix, CscMatrix};
 use rayon::prelude::*;
 
 use crate::devices::{LedWeights, PhcMaterial};
@@ -461,32 +461,20 @@ impl StepSystem {
                 for (r, &i) in model.order.iter().filter(|&&i| is_free[i]).enumerate() {
                     index_of[i] = r;
                 }
-                // Both triangles, (column, row) sorted: the factorisation wants the pattern
-                // symmetric.
-                let mut entries = Vec::new();
+                // Both triangles: the factorisation wants the pattern symmetric.
+                let mut entries = CooMatrix::new(m, m);
                 for &i in free {
                     for (j, value) in column(i) {
                         let (a, b) = (index_of[i], index_of[j]);
                         if b != usize::MAX {
-                            entries.push((a, b, value));
+                            entries.push(b, a, value);
                             if a != b {
-                                entries.push((b, a, value));
+                                entries.push(a, b, value);
                             }
                         }
                     }
                 }
-                entries.sort_unstable_by_key(|&(column, row, _)| (column, row));
-                let mut offsets = vec![0; m + 1];
-                for &(column, _, _) in &entries {
-                    offsets[column + 1] += 1;
-                }
-                for c in 0..m {
-                    offsets[c + 1] += offsets[c];
-                }
-                let rows = entries.iter().map(|e| e.1).collect();
-                let values = entries.iter().map(|e| e.2).collect();
-                let matrix = CscMatrix::try_from_csc_data(m, m, offsets, rows, values)
-                    .expect("the normal matrix's entries are sorted and in range");
+                let matrix = CscMatrix::from(&entries);
                 let diagonal_at = (0..m)
                     .map(|c| {
                         let start = matrix.col_offsets()[c];
