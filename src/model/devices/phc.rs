@@ -54,8 +54,15 @@ impl PhcMaterial {
     /// solution of the kinetics (relaxation toward `f(l)` at rate `b (1 + s l)`).
     pub fn evolve(&self, channel: usize, r: f64, l: f64, dt: f64) -> f64 {
         let target = self.reflectance(channel, l);
+        target + (r - target) * self.remaining(l, dt)
+    }
+
+    /// The fraction of its distance from the steady state `f(l)` that a reflectance still
+    /// has after `dt` seconds under UV `l`: `exp(-b (1 + s l) dt)`, the same for every
+    /// channel (so a caller evolving all three computes it once).
+    pub fn remaining(&self, l: f64, dt: f64) -> f64 {
         let rate = self.recovery_rate * (1.0 + self.sensitivity * l.max(0.0));
-        target + (r - target) * (-rate * dt).exp()
+        (-rate * dt).exp()
     }
 }
 

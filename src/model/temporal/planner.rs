@@ -9,7 +9,8 @@
 //! * `lookahead` plans the drive over a receding horizon: piecewise constant over control
 //!   intervals, it minimises the summed MSE of the coming frames by projected, diagonally
 //!   scaled gradient steps, the gradient by back-propagation through the closed-form
-//!   kinetics. Then it applies the first interval and plans again. It starts switching
+//!   kinetics and each step's length from the Gauss–Newton curvature along it (a forward
+//!   tangent pass). Then it applies the first interval and plans again. It starts switching
 //!   before a cut, and it may over-drive (full UV darkens faster than the drive that holds
 //!   the target).
 //!
@@ -245,96 +246,156 @@ fn samples(frames: &Range<usize>) -> Vec<(usize, f64)> {
         .collect()
 }
 
-/// The planned cost with its gradient and Gauss–Newton diagonal per interval.
+/// A plan's control intervals with the frames at which the cost is sampled: what every
+/// evaluation of the plans from one frame shares.
+struct Horizon {
+    intervals: Vec<Range<usize>>,
+    /// Per interval, its sampled frames: the frame, the frames it stands for, and the
+    /// time from the interval's start to the end of that frame, seconds.
+    sampled: Vec<Vec<(usize, f64, f64)>>,
+    /// Per interval, its length, seconds.
+    durations: Vec<f64>,
+    /// Where each interval's decays begin in a patch's table (its samples', then its end's).
+    offsets: Vec<usize>,
+}
+
+impl Horizon {
+    fn new(intervals: Vec<Range<usize>>, fps: f64) -> Self {
+        let dt = 1.0 / fps;
+        let sampled: Vec<Vec<(usize, f64, f64)>> = intervals
+            .iter()
+            .map(|frames| {
+                samples(frames)
+                    .into_iter()
+                    .map(|(k, weight)| (k, weight, (k - frames.start + 1) as f64 * dt))
+                    .collect()
+            })
+            .collect();
+        let durations = intervals.iter().map(|f| f.len() as f64 * dt).collect();
+        let offsets = sampled
+            .iter()
+            .scan(0, |next, samples| {
+                let at = *next;
+                *next += samples.len() + 1;
+                Some(at)
+            })
+            .collect();
+        Self {
+            intervals,
+            sampled,
+            durations,
+            offsets,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.intervals.len()
+    }
+
+    /// Fills `table` with patch `x`'s decays [`PhcMaterial::remaining`] under the UV
+    /// `uvs[j][x]` of each interval: at every sample, then at the interval's end. They are
+    /// the same for the three channels and for the forward and backward passes, and they
+    /// are most of the arithmetic, so each is computed once per evaluation.
+    fn decays(&self, material: &PhcMaterial, uvs: &[Vec<f64>], x: usize, table: &mut Vec<f64>) {
+        table.clear();
+        for (j, samples) in self.sampled.iter().enumerate() {
+            let l = uvs[j][x];
+            table.extend(samples.iter().map(|&(_, _, t)| material.remaining(l, t)));
+            table.push(material.remaining(l, self.durations[j]));
+        }
+    }
+
+    /// Interval `j`'s part of a patch's decay table: its samples', then its end's.
+    fn interval<'t>(&self, table: &'t [f64], j: usize) -> &'t [f64] {
+        &table[self.offsets[j]..=self.offsets[j] + self.sampled[j].len()]
+    }
+}
+
+/// The planned cost with its gradient and Gauss–Newton diagonal per interval, and the UV
+/// of each interval's drive per patch.
 struct Evaluated {
     cost: f64,
     gradient: Vec<Vec<f64>>,
     diagonal: Vec<Vec<f64>>,
+    uvs: Vec<Vec<f64>>,
 }
 
 /// One patch's share of the cost, and per interval its derivative with respect to the
 /// patch's UV and the Gauss–Newton term.
 type PatchTerms = (f64, Vec<f64>, Vec<f64>);
 
-/// The cost of holding `plan[j]` over `intervals[j]` from reflectance `start`; with
-/// `derivatives`, also its gradient. Patches evolve independently given their UV, so the
-/// forward pass and the back-propagation run patch by patch, in parallel.
+/// `d r(t) / d l` for a patch that starts the interval at `r0` under UV `l` with steady
+/// state `f = f(l)` and slope `f'(l)`, at time `t` where the decay is `e`:
+/// `f'(l) (1 - e) - (r0 - f) t b s e`.
+fn by_uv(material: &PhcMaterial, (r0, f, slope): (f64, f64, f64), t: f64, e: f64) -> f64 {
+    let (b, s) = (material.recovery_rate, material.sensitivity);
+    slope * (1.0 - e) - (r0 - f) * t * b * s * e
+}
+
+/// The cost of holding `plan[j]` over the horizon's interval `j` from reflectance `start`;
+/// with `derivatives`, also its gradient. Patches evolve independently given their UV, so
+/// the forward pass and the back-propagation run patch by patch, in parallel.
 fn evaluate(
     schedule: &Schedule,
-    intervals: &[Range<usize>],
+    horizon: &Horizon,
     start: &RgbField,
     plan: &[Vec<f64>],
     derivatives: bool,
 ) -> Evaluated {
     let material = schedule.material;
-    let (b, s) = (material.recovery_rate, material.sensitivity);
-    let dt = 1.0 / schedule.fps;
     let uvs: Vec<Vec<f64>> = plan
         .par_iter()
         .map(|drive| schedule.led_weights.illuminance(drive))
         .collect();
-    let sampled: Vec<Vec<(usize, f64, f64)>> = intervals
-        .iter()
-        .map(|frames| {
-            samples(frames)
-                .into_iter()
-                .map(|(k, weight)| (k, weight, (k - frames.start + 1) as f64 * dt))
-                .collect()
-        })
-        .collect();
-    let m = intervals.len();
+    let m = horizon.len();
     let per_patch: Vec<PatchTerms> = (0..start.len())
         .into_par_iter()
-        .map(|x| {
-            let mut cost = 0.0;
-            let mut dl = vec![0.0; if derivatives { m } else { 0 }];
-            let mut gauss_newton = dl.clone();
-            for c in 0..3 {
-                let mut starts = Vec::with_capacity(m);
-                let mut r = start[c][x];
-                for (j, frames) in intervals.iter().enumerate() {
-                    let l = uvs[j][x];
-                    for &(k, weight, t) in &sampled[j] {
-                        let rt = material.evolve(c, r, l, t);
-                        cost += weight * schedule.ideal(k).excess(c, x, rt).0;
+        .map_init(
+            || (Vec::new(), Vec::with_capacity(m)),
+            |(table, starts), x| {
+                horizon.decays(material, &uvs, x, table);
+                let mut cost = 0.0;
+                let mut dl = vec![0.0; if derivatives { m } else { 0 }];
+                let mut gauss_newton = dl.clone();
+                for c in 0..3 {
+                    starts.clear();
+                    let mut r = start[c][x];
+                    for j in 0..m {
+                        let f = material.reflectance(c, uvs[j][x]);
+                        let decays = horizon.interval(table, j);
+                        for (&(k, weight, _), &e) in horizon.sampled[j].iter().zip(decays) {
+                            cost += weight * schedule.ideal(k).excess(c, x, f + (r - f) * e).0;
+                        }
+                        starts.push(r);
+                        r = f + (r - f) * decays[decays.len() - 1];
                     }
-                    starts.push(r);
-                    r = material.evolve(c, r, l, frames.len() as f64 * dt);
-                }
-                if !derivatives {
-                    continue;
-                }
-                // d r(t) / d r0 = e, d r(t) / d l = f'(l) (1 - e) - (r0 - f) t b s e,
-                // e = exp(-b (1 + s l) t); `adjoint` is dcost / d r at an interval's end.
-                let mut adjoint = 0.0;
-                for j in (0..m).rev() {
-                    let (l, r0) = (uvs[j][x], starts[j]);
-                    let f = material.reflectance(c, l);
-                    let slope = material.slope(c, l);
-                    let step = |t: f64| {
-                        let e = (-b * (1.0 + s * l) * t).exp();
-                        (
-                            f + (r0 - f) * e,
-                            e,
-                            slope * (1.0 - e) - (r0 - f) * t * b * s * e,
-                        )
-                    };
-                    let (_, e, by_l) = step(intervals[j].len() as f64 * dt);
-                    dl[j] += adjoint * by_l;
-                    let mut before = adjoint * e;
-                    for &(k, weight, t) in &sampled[j] {
-                        let (rt, e, by_l) = step(t);
-                        let ideal = schedule.ideal(k);
-                        let g = weight * ideal.excess(c, x, rt).1;
-                        before += g * e;
-                        dl[j] += g * by_l;
-                        gauss_newton[j] += weight * ideal.curvature[c][x] * by_l * by_l;
+                    if !derivatives {
+                        continue;
                     }
-                    adjoint = before;
+                    // `adjoint` is dcost / d r at an interval's end; d r(t) / d r0 = e.
+                    let mut adjoint = 0.0;
+                    for j in (0..m).rev() {
+                        let l = uvs[j][x];
+                        let f = material.reflectance(c, l);
+                        let at = (starts[j], f, material.slope(c, l));
+                        let decays = horizon.interval(table, j);
+                        let end = decays[decays.len() - 1];
+                        dl[j] += adjoint * by_uv(material, at, horizon.durations[j], end);
+                        let mut before = adjoint * end;
+                        for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
+                            let ideal = schedule.ideal(k);
+                            let g = weight * ideal.excess(c, x, f + (starts[j] - f) * e).1;
+                            let by_l = by_uv(material, at, t, e);
+                            before += g * e;
+                            dl[j] += g * by_l;
+                            gauss_newton[j] += weight * ideal.curvature[c][x] * by_l * by_l;
+                        }
+                        adjoint = before;
+                    }
                 }
-            }
-            (cost, dl, gauss_newton)
-        })
+                (cost, dl, gauss_newton)
+            },
+        )
         .collect();
     let cost = per_patch.iter().map(|p| p.0).sum();
     if !derivatives {
@@ -342,6 +403,7 @@ fn evaluate(
             cost,
             gradient: Vec::new(),
             diagonal: Vec::new(),
+            uvs,
         };
     }
     let column = |j: usize, which: fn(&PatchTerms) -> &Vec<f64>| -> Vec<f64> {
@@ -364,11 +426,59 @@ fn evaluate(
         cost,
         gradient,
         diagonal,
+        uvs,
     }
 }
 
-/// The plan from `frame` that lowers the cost most, by projected, diagonally scaled
-/// gradient steps with backtracking from `initial`.
+/// The Gauss–Newton curvature of the cost along `direction` (a change of every interval's
+/// drive) at the plan whose UV is `uvs`: `sum weight h (dr/d step)^2` over the sampled
+/// frames, the reflectance's first-order change carried from interval to interval.
+fn curvature_along(
+    schedule: &Schedule,
+    horizon: &Horizon,
+    start: &RgbField,
+    uvs: &[Vec<f64>],
+    direction: &[Vec<f64>],
+) -> f64 {
+    let material = schedule.material;
+    let changes: Vec<Vec<f64>> = direction
+        .par_iter()
+        .map(|drive| schedule.led_weights.illuminance(drive))
+        .collect();
+    // Summed in patch order after the parallel pass: a parallel sum's order depends on how
+    // the threads split the work, and a resumed movie must repeat its plans bit for bit.
+    let per_patch: Vec<f64> = (0..start.len())
+        .into_par_iter()
+        .map_init(Vec::new, |table, x| {
+            horizon.decays(material, uvs, x, table);
+            let mut sum = 0.0;
+            for c in 0..3 {
+                let (mut r, mut dr) = (start[c][x], 0.0);
+                for j in 0..horizon.len() {
+                    let (l, dl) = (uvs[j][x], changes[j][x]);
+                    let f = material.reflectance(c, l);
+                    let at = (r, f, material.slope(c, l));
+                    let decays = horizon.interval(table, j);
+                    for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
+                        let change = e * dr + by_uv(material, at, t, e) * dl;
+                        sum += weight * schedule.ideal(k).curvature[c][x] * change * change;
+                    }
+                    let end = decays[decays.len() - 1];
+                    dr = end * dr + by_uv(material, at, horizon.durations[j], end) * dl;
+                    r = f + (r - f) * end;
+                }
+            }
+            sum
+        })
+        .collect();
+    per_patch.iter().sum()
+}
+
+/// The plan from `frame` that lowers the cost most, from `initial`, by projected descent
+/// steps along the gradient scaled by its Gauss–Newton diagonal. The diagonal ignores how
+/// overlapping LEDs add up, so its own step overshoots by about the number of LEDs that
+/// light a patch; each step's length is instead the minimum of the Gauss–Newton model along
+/// the direction (one more pass over the patches), then backtracked until the cost falls.
 fn optimise(
     schedule: &Schedule,
     options: &LookaheadOptions,
@@ -377,28 +487,69 @@ fn optimise(
     reflectance: &RgbField,
     initial: Vec<Vec<f64>>,
 ) -> Vec<Vec<f64>> {
-    let intervals = horizon_intervals(options, schedule, frame, interval);
+    let horizon = Horizon::new(
+        horizon_intervals(options, schedule, frame, interval),
+        schedule.fps,
+    );
     let mut plan = initial;
     if schedule.led_weights.leds() == 0 {
         return plan;
     }
-    let mut current = evaluate(schedule, &intervals, reflectance, &plan, true);
+    let mut current = evaluate(schedule, &horizon, reflectance, &plan, true);
     for _ in 0..options.max_iterations {
-        let mut step = 1.0;
+        // Drives held at a bound the gradient pushes against do not move.
+        let direction: Vec<Vec<f64>> = plan
+            .iter()
+            .zip(current.gradient.iter().zip(&current.diagonal))
+            .map(|(drive, (g, h))| {
+                drive
+                    .iter()
+                    .zip(g.iter().zip(h))
+                    .map(|(&v, (&g, &h))| {
+                        let d = -g / h;
+                        if (v <= 0.0 && d < 0.0) || (v >= 1.0 && d > 0.0) {
+                            0.0
+                        } else {
+                            d
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let slope: f64 = direction
+            .iter()
+            .flatten()
+            .zip(current.gradient.iter().flatten())
+            .map(|(d, g)| d * g)
+            .sum();
+        let longest = direction
+            .iter()
+            .flatten()
+            .fold(0.0f64, |a, d| a.max(d.abs()));
+        if slope >= 0.0 || longest == 0.0 {
+            break;
+        }
+        let curvature = curvature_along(schedule, &horizon, reflectance, &current.uvs, &direction);
+        // No step longer than moving some drive across its whole range.
+        let mut step = if curvature > 0.0 {
+            (-slope / curvature).min(1.0 / longest)
+        } else {
+            1.0 / longest
+        };
         let mut accepted = None;
         for _ in 0..12 {
             let trial: Vec<Vec<f64>> = plan
                 .iter()
-                .zip(current.gradient.iter().zip(&current.diagonal))
-                .map(|(drive, (g, h))| {
+                .zip(&direction)
+                .map(|(drive, d)| {
                     drive
                         .iter()
-                        .zip(g.iter().zip(h))
-                        .map(|(v, (g, h))| (v - step * g / h).clamp(0.0, 1.0))
+                        .zip(d)
+                        .map(|(v, d)| (v + step * d).clamp(0.0, 1.0))
                         .collect()
                 })
                 .collect();
-            let cost = evaluate(schedule, &intervals, reflectance, &trial, false).cost;
+            let cost = evaluate(schedule, &horizon, reflectance, &trial, false).cost;
             if cost < current.cost {
                 accepted = Some((trial, cost));
                 break;
@@ -410,7 +561,7 @@ fn optimise(
         };
         let decrease = (current.cost - cost) / current.cost.abs().max(1e-12);
         plan = trial;
-        current = evaluate(schedule, &intervals, reflectance, &plan, true);
+        current = evaluate(schedule, &horizon, reflectance, &plan, true);
         if decrease < 1e-4 {
             break;
         }
@@ -504,6 +655,18 @@ mod tests {
         assert!(early > 0.05, "drive of LED 1 before the cut: {early}");
     }
 
+    /// Where the derivative tests probe: a horizon of 4 s in intervals of 5 frames, a start
+    /// and a plan that touch no bound.
+    fn probe(schedule: &Schedule) -> (Horizon, RgbField, Vec<Vec<f64>>) {
+        let options = LookaheadOptions::for_material(schedule.material, Some(4.0));
+        let horizon = Horizon::new(horizon_intervals(&options, schedule, 0, 5), schedule.fps);
+        let start = RgbField::from_fn(2, |c, x| 0.5 + 0.05 * (c + x) as f64);
+        let plan = (0..horizon.len())
+            .map(|j| vec![0.1 + 0.1 * j as f64, 0.7 - 0.05 * j as f64])
+            .collect();
+        (horizon, start, plan)
+    }
+
     #[test]
     fn the_gradient_matches_finite_differences() {
         let (material, weights, ideals) = setup();
@@ -515,14 +678,9 @@ mod tests {
             ideals: &ideals,
             content: &content,
         };
-        let options = LookaheadOptions::for_material(&material, Some(4.0));
-        let intervals = horizon_intervals(&options, &schedule, 0, 5);
-        assert_eq!(intervals.len(), 8);
-        let start = RgbField::from_fn(2, |c, x| 0.5 + 0.05 * (c + x) as f64);
-        let plan: Vec<Vec<f64>> = (0..intervals.len())
-            .map(|j| vec![0.1 + 0.1 * j as f64, 0.7 - 0.05 * j as f64])
-            .collect();
-        let at = evaluate(&schedule, &intervals, &start, &plan, true);
+        let (horizon, start, plan) = probe(&schedule);
+        assert_eq!(horizon.len(), 8);
+        let at = evaluate(&schedule, &horizon, &start, &plan, true);
         let h = 1e-6;
         for j in [0, 3, 7] {
             for k in 0..2 {
@@ -530,8 +688,8 @@ mod tests {
                 plus[j][k] += h;
                 let mut minus = plan.clone();
                 minus[j][k] -= h;
-                let numeric = (evaluate(&schedule, &intervals, &start, &plus, false).cost
-                    - evaluate(&schedule, &intervals, &start, &minus, false).cost)
+                let numeric = (evaluate(&schedule, &horizon, &start, &plus, false).cost
+                    - evaluate(&schedule, &horizon, &start, &minus, false).cost)
                     / (2.0 * h);
                 let analytic = at.gradient[j][k];
                 assert!(
@@ -540,6 +698,65 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_curvature_along_a_direction_is_the_gauss_newton_one() {
+        let (material, weights, ideals) = setup();
+        let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
+        let schedule = Schedule {
+            material: &material,
+            led_weights: &weights,
+            fps: 10.0,
+            ideals: &ideals,
+            content: &content,
+        };
+        let (horizon, start, plan) = probe(&schedule);
+        let direction: Vec<Vec<f64>> = (0..horizon.len())
+            .map(|j| vec![0.3 - 0.05 * j as f64, 0.1 + 0.02 * j as f64])
+            .collect();
+        // Every sampled frame's reflectance, the kinetics stepped one frame at a time.
+        let sampled = |plan: &[Vec<f64>]| -> Vec<(f64, usize, usize, usize, f64)> {
+            let mut out = Vec::new();
+            for x in 0..2 {
+                for c in 0..3 {
+                    let mut r = start[c][x];
+                    for (j, frames) in horizon.intervals.iter().enumerate() {
+                        let l = weights.illuminance(&plan[j])[x];
+                        for k in frames.clone() {
+                            r = material.evolve(c, r, l, 1.0 / schedule.fps);
+                            if let Some(&(_, weight, _)) =
+                                horizon.sampled[j].iter().find(|s| s.0 == k)
+                            {
+                                out.push((weight, k, c, x, r));
+                            }
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let h = 1e-6;
+        let moved = |sign: f64| -> Vec<Vec<f64>> {
+            plan.iter()
+                .zip(&direction)
+                .map(|(v, d)| v.iter().zip(d).map(|(v, d)| v + sign * h * d).collect())
+                .collect()
+        };
+        let numeric: f64 = sampled(&moved(1.0))
+            .iter()
+            .zip(sampled(&moved(-1.0)))
+            .map(|(&(weight, k, c, x, plus), (.., minus))| {
+                let change = (plus - minus) / (2.0 * h);
+                weight * schedule.ideal(k).curvature[c][x] * change * change
+            })
+            .sum();
+        let uvs: Vec<Vec<f64>> = plan.iter().map(|d| weights.illuminance(d)).collect();
+        let analytic = curvature_along(&schedule, &horizon, &start, &uvs, &direction);
+        assert!(
+            (numeric - analytic).abs() <= 1e-6 * numeric,
+            "{analytic} vs {numeric}"
+        );
     }
 
     #[test]
