@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use crate::model::RgbField;
 use crate::model::devices::BlendMode;
+use crate::model::imaging::metrics::ssim_rgb;
 use crate::model::optimisation::{
     self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, reflectance_sensitivity,
 };
@@ -48,6 +49,9 @@ pub struct BenchResult {
     /// Composing the projector images for that run's solution and measuring what they
     /// deliver (footprints excluded: they are computed once per geometry).
     pub delivery_ms: f64,
+    /// The image SSIM of that run's perceived image against the target at the viewer's
+    /// resolution (what `simulate` reports and `movie` measures on every frame).
+    pub image_ssim_ms: f64,
     /// One movie frame's compensation for the reflectance on the screen (the kinetics step,
     /// the reverse step, the clip and the per-projector inputs: what a live show computes
     /// per frame), alternating between two targets.
@@ -166,6 +170,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     let method = Method::defaults(MethodKind::Proposed);
     let mut run_times = Vec::new();
     let mut delivery_times = Vec::new();
+    let mut ssim_times = Vec::new();
     let mut iteration_times = Vec::new();
     let mut proposed_iterations = 0;
     let mut light = None;
@@ -174,6 +179,15 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         let timings = &simulation.solution.timings_ms;
         run_times.push(timings.total);
         delivery_times.push(simulation.delivery_ms);
+        let (w, h) = simulator.viewer().resolution;
+        ssim_times.push(time_ms(|| {
+            std::hint::black_box(ssim_rgb(
+                &simulation.perceived,
+                &simulation.seen_target,
+                w as usize,
+                h as usize,
+            ));
+        }));
         iteration_times.extend(timings.per_iteration.iter().skip(1).copied());
         proposed_iterations = simulation.solution.iterations;
         light = Some(simulation.solution.light.clone());
@@ -198,6 +212,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         },
         proposed_run_ms: median(run_times),
         delivery_ms: median(delivery_times),
+        image_ssim_ms: median(ssim_times),
         proposed_iterations,
         scene: scene.name.clone(),
         patches: n,

@@ -517,6 +517,10 @@ fn run_bench(
         result.delivery_ms
     );
     println!(
+        "image SSIM      {:8.1} ms (at the viewer's resolution)",
+        result.image_ssim_ms
+    );
+    println!(
         "movie frame     {:8.1} ms compensation, {:.1} ms with its forward solve; a lookahead plan {:.1} ms",
         result.movie_frame_ms, result.movie_frame_evaluated_ms, result.movie_plan_ms
     );

@@ -64,6 +64,8 @@ fn bench_json_has_the_comparable_keys() {
         "reverse_rgb_ms",
         "proposed_iteration_ms",
         "proposed_run_ms",
+        "delivery_ms",
+        "image_ssim_ms",
         "movie_frame_ms",
         "movie_frame_evaluated_ms",
         "movie_plan_ms",

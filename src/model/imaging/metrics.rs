@@ -63,40 +63,50 @@ fn reflect(i: i64, n: i64) -> usize {
     (if m < n { m } else { period - 1 - m }) as usize
 }
 
+/// `plane` convolved with `kernel` along rows, then along columns, mirrored at the borders.
+/// Away from the left and right borders, and in the column pass everywhere, each tap is
+/// added to a whole run of pixels at once: contiguous memory for the SIMD units, and per
+/// pixel the same additions in the same order as a tap-by-tap sum (which starts at -0.0),
+/// so the result is that sum's to the bit.
 fn filter(plane: &Plane, kernel: &[f64]) -> Vec<f64> {
     let (w, h) = (plane.width, plane.height);
-    let r = kernel.len() / 2;
-    // Per output position, the source index of every tap (mirrored at the borders), so the
-    // inner loops only multiply and add.
-    let taps = |n: usize| -> Vec<usize> {
-        (0..n)
-            .flat_map(|i| {
-                (0..kernel.len()).map(move |k| reflect(i as i64 + k as i64 - r as i64, n as i64))
-            })
-            .collect()
-    };
-    let (across, down) = (taps(w), taps(h));
+    let (taps, r) = (kernel.len(), kernel.len() / 2);
+    let mirrored = |x: usize, k: usize, n: usize| reflect(x as i64 + k as i64 - r as i64, n as i64);
     let mut rows = vec![0.0; plane.data.len()];
     rows.par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| {
             let source = &plane.data[y * w..(y + 1) * w];
+            let interior = if w >= taps { r..w - r } else { 0..0 };
             for (x, out) in row.iter_mut().enumerate() {
-                let at = &across[x * kernel.len()..(x + 1) * kernel.len()];
-                *out = kernel.iter().zip(at).map(|(kv, &i)| kv * source[i]).sum();
+                if !interior.contains(&x) {
+                    *out = kernel
+                        .iter()
+                        .enumerate()
+                        .map(|(k, kv)| kv * source[mirrored(x, k, w)])
+                        .sum();
+                }
+            }
+            if interior.is_empty() {
+                return;
+            }
+            let inside = &mut row[interior];
+            inside.fill(-0.0);
+            for (k, kv) in kernel.iter().enumerate() {
+                for (out, v) in inside.iter_mut().zip(&source[k..]) {
+                    *out += kv * v;
+                }
             }
         });
-    let mut out = vec![0.0; plane.data.len()];
+    let mut out = vec![-0.0; plane.data.len()];
     out.par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| {
-            let at = &down[y * kernel.len()..(y + 1) * kernel.len()];
-            for (x, value) in row.iter_mut().enumerate() {
-                *value = kernel
-                    .iter()
-                    .zip(at)
-                    .map(|(kv, &j)| kv * rows[j * w + x])
-                    .sum();
+            for (k, kv) in kernel.iter().enumerate() {
+                let j = mirrored(y, k, h);
+                for (value, v) in row.iter_mut().zip(&rows[j * w..(j + 1) * w]) {
+                    *value += kv * v;
+                }
             }
         });
     out
@@ -168,6 +178,44 @@ mod tests {
             .join("../../assets/targets")
             .join(name);
         image::open(path).unwrap()
+    }
+
+    /// The filter against a per-pixel sum over mirrored taps, on sizes narrower than the
+    /// kernel, as wide as it and wider.
+    #[test]
+    fn the_filter_is_the_mirrored_convolution() {
+        let kernel = gaussian_kernel(1.5, 3.5);
+        let r = (kernel.len() / 2) as i64;
+        for (w, h) in [(1, 1), (3, 5), (11, 11), (12, 7), (40, 13)] {
+            let data: Vec<f64> = (0..w * h).map(|i| ((i * 37) % 101) as f64 - 50.0).collect();
+            let plane = Plane {
+                width: w,
+                height: h,
+                data: data.clone(),
+            };
+            let filtered = filter(&plane, &kernel);
+            for y in 0..h {
+                for x in 0..w {
+                    let mut expected = 0.0;
+                    for (i, ki) in kernel.iter().enumerate() {
+                        let yy = reflect(y as i64 + i as i64 - r, h as i64);
+                        let row: f64 = kernel
+                            .iter()
+                            .enumerate()
+                            .map(|(k, kv)| {
+                                kv * data[yy * w + reflect(x as i64 + k as i64 - r, w as i64)]
+                            })
+                            .sum();
+                        expected += ki * row;
+                    }
+                    let got = filtered[y * w + x];
+                    assert!(
+                        (got - expected).abs() <= 1e-12 * expected.abs().max(1.0),
+                        "{w} x {h} at ({x}, {y}): {got} vs {expected}"
+                    );
+                }
+            }
+        }
     }
 
     /// Reference values from scikit-image 0.26 `structural_similarity(x, y,
