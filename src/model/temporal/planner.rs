@@ -305,9 +305,11 @@ impl Horizon {
         }
     }
 
-    /// Interval `j`'s part of a patch's decay table: its samples', then its end's.
-    fn interval<'t>(&self, table: &'t [f64], j: usize) -> &'t [f64] {
-        &table[self.offsets[j]..=self.offsets[j] + self.sampled[j].len()]
+    /// Interval `j`'s part of a patch's decay table: its samples' decays and its end's.
+    fn interval<'t>(&self, table: &'t [f64], j: usize) -> (&'t [f64], f64) {
+        let at = self.offsets[j];
+        let n = self.sampled[j].len();
+        (&table[at..at + n], table[at + n])
     }
 }
 
@@ -362,12 +364,12 @@ fn evaluate(
                     let mut r = start[c][x];
                     for j in 0..m {
                         let f = material.reflectance(c, uvs[j][x]);
-                        let decays = horizon.interval(table, j);
+                        let (decays, end) = horizon.interval(table, j);
                         for (&(k, weight, _), &e) in horizon.sampled[j].iter().zip(decays) {
                             cost += weight * schedule.ideal(k).excess(c, x, f + (r - f) * e).0;
                         }
                         starts.push(r);
-                        r = f + (r - f) * decays[decays.len() - 1];
+                        r = f + (r - f) * end;
                     }
                     if !derivatives {
                         continue;
@@ -378,8 +380,7 @@ fn evaluate(
                         let l = uvs[j][x];
                         let f = material.reflectance(c, l);
                         let at = (starts[j], f, material.slope(c, l));
-                        let decays = horizon.interval(table, j);
-                        let end = decays[decays.len() - 1];
+                        let (decays, end) = horizon.interval(table, j);
                         dl[j] += adjoint * by_uv(material, at, horizon.durations[j], end);
                         let mut before = adjoint * end;
                         for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
@@ -458,12 +459,11 @@ fn curvature_along(
                     let (l, dl) = (uvs[j][x], changes[j][x]);
                     let f = material.reflectance(c, l);
                     let at = (r, f, material.slope(c, l));
-                    let decays = horizon.interval(table, j);
+                    let (decays, end) = horizon.interval(table, j);
                     for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
                         let change = e * dr + by_uv(material, at, t, e) * dl;
                         sum += weight * schedule.ideal(k).curvature[c][x] * change * change;
                     }
-                    let end = decays[decays.len() - 1];
                     dr = end * dr + by_uv(material, at, horizon.durations[j], end) * dl;
                     r = f + (r - f) * end;
                 }
@@ -598,6 +598,23 @@ mod tests {
         (material, weights, ideals)
     }
 
+    /// The schedule of `content` at `fps` over the material, LEDs and ideals of [`setup`].
+    fn schedule_of<'a>(
+        material: &'a PhcMaterial,
+        led_weights: &'a LedWeights,
+        ideals: &'a [Ideal],
+        content: &'a [usize],
+        fps: f64,
+    ) -> Schedule<'a> {
+        Schedule {
+            material,
+            led_weights,
+            fps,
+            ideals,
+            content,
+        }
+    }
+
     /// The summed weighted reflectance error of a run under `planner`.
     fn run(planner: Planner, schedule: &Schedule) -> f64 {
         let mut state = PlannerState::new(planner);
@@ -622,13 +639,7 @@ mod tests {
         let (material, weights, ideals) = setup();
         // A for two switching times (8 s), then B for two, at 10 fps.
         let content: Vec<usize> = (0..160).map(|k| usize::from(k >= 80)).collect();
-        let schedule = Schedule {
-            material: &material,
-            led_weights: &weights,
-            fps: 10.0,
-            ideals: &ideals,
-            content: &content,
-        };
+        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
         let greedy = run(Planner::Greedy, &schedule);
         let lookahead = run(
             Planner::Lookahead(LookaheadOptions::for_material(&material, None)),
@@ -671,13 +682,7 @@ mod tests {
     fn the_gradient_matches_finite_differences() {
         let (material, weights, ideals) = setup();
         let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
-        let schedule = Schedule {
-            material: &material,
-            led_weights: &weights,
-            fps: 10.0,
-            ideals: &ideals,
-            content: &content,
-        };
+        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
         let (horizon, start, plan) = probe(&schedule);
         assert_eq!(horizon.len(), 8);
         let at = evaluate(&schedule, &horizon, &start, &plan, true);
@@ -704,13 +709,7 @@ mod tests {
     fn the_curvature_along_a_direction_is_the_gauss_newton_one() {
         let (material, weights, ideals) = setup();
         let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
-        let schedule = Schedule {
-            material: &material,
-            led_weights: &weights,
-            fps: 10.0,
-            ideals: &ideals,
-            content: &content,
-        };
+        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
         let (horizon, start, plan) = probe(&schedule);
         let direction: Vec<Vec<f64>> = (0..horizon.len())
             .map(|j| vec![0.3 - 0.05 * j as f64, 0.1 + 0.02 * j as f64])
@@ -763,13 +762,7 @@ mod tests {
     fn greedy_is_the_ideal_drive_of_each_frame() {
         let (material, weights, ideals) = setup();
         let content = vec![0, 0, 1, 0];
-        let schedule = Schedule {
-            material: &material,
-            led_weights: &weights,
-            fps: 30.0,
-            ideals: &ideals,
-            content: &content,
-        };
+        let schedule = schedule_of(&material, &weights, &ideals, &content, 30.0);
         let mut state = PlannerState::new(Planner::Greedy);
         let r = RgbField::filled(2, material.r_max);
         for (k, &c) in content.iter().enumerate() {
