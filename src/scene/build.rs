@@ -9,7 +9,7 @@
 use glam::DVec3;
 use std::collections::HashSet;
 
-use super::memory::MemoryEstimate;
+use super::memory::{DeclaredLeds, MemoryEstimate};
 use super::{
     BlendDef, CaveFace, IntensityDef, LedArrayDef, LedLayoutDef, LedSpreadDef, MaterialDef,
     OccluderDef, OperatorDef, ProjectionDef, ProjectorDef, SceneError, SceneFile, ShapeDef,
@@ -628,6 +628,42 @@ fn led_spread(check: &Checker, field: &str, def: &LedArrayDef) -> Result<LedSpre
     }
 }
 
+/// The smallest a patch may be across, as a fraction of its distance from the origin.
+/// Below it the differences of nearby points' coordinates, which the form factors between
+/// neighbouring patches are computed from, have lost most of their digits.
+const MIN_RELATIVE_PATCH_SIZE: f64 = 1e-6;
+
+/// Refuses a screen whose smallest patch is below [`MIN_RELATIVE_PATCH_SIZE`].
+fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
+    for surface in &patches.surfaces {
+        let first = surface.first_patch;
+        let count = surface.columns as usize * surface.rows as usize;
+        let Some((x, size)) = (first..first + count)
+            .map(|x| (x, patches.areas[x].sqrt()))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            continue;
+        };
+        let distance = patches.centres[x].length();
+        let large_enough = size > 0.0 && size >= MIN_RELATIVE_PATCH_SIZE * distance.max(size);
+        if !large_enough {
+            return Err(check.fail(
+                format!("screens[{}].shape", surface.screen),
+                format!(
+                    "`{}` has patches {}, {distance:.3} m from the origin: too small for the form factors between them to be computed (at least {MIN_RELATIVE_PATCH_SIZE:e} of that distance across); make the screen larger or its patches fewer",
+                    surface.name,
+                    if size > 0.0 {
+                        format!("{size:.3e} m across")
+                    } else {
+                        "of no area".into()
+                    }
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The number of LEDs a layout declares, checked for sense but not yet placed.
 fn declared_leds(check: &Checker, field: &str, layout: &LedLayoutDef) -> Result<u64, SceneError> {
     match layout {
@@ -816,11 +852,17 @@ impl SceneFile {
     pub fn build_with_memory(&self, origin: &str, memory: u64) -> Result<Installation, SceneError> {
         let check = Checker { path: origin };
         let valid = self.validate(&check, memory)?;
-        let led_arrays: Vec<(&str, u64)> = self
+        let led_arrays: Vec<DeclaredLeds> = self
             .leds
             .iter()
             .zip(&valid.led_counts)
-            .map(|(def, &count)| (def.surface.as_str(), count))
+            .zip(&valid.spreads)
+            .map(|((def, &count), &spread)| DeclaredLeds {
+                surface: def.surface.as_str(),
+                count,
+                spread,
+                peak: def.peak,
+            })
             .collect();
         MemoryEstimate::of(
             (valid.operator, !valid.occluders.is_empty()),
@@ -832,6 +874,7 @@ impl SceneFile {
         .check(&check, memory)?;
 
         let patches = PatchTable::build(&valid.screens);
+        check_patch_sizes(&check, &patches)?;
         let occlusion = OcclusionScene::build(&valid.occluders);
         for (i, projector) in valid.projectors.iter().enumerate() {
             if projector

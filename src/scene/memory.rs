@@ -5,10 +5,11 @@
 
 use super::SceneError;
 use super::build::Checker;
-use crate::model::devices::ProjectorModel;
+use crate::model::devices::{LedSpread, ProjectorModel};
 use crate::model::geometry::PlacedScreen;
 use crate::model::imaging::Camera;
 use crate::model::imaging::render::Hit;
+use crate::model::optimisation::led_fit;
 use crate::model::transport::OperatorChoice;
 
 /// Bytes per patch of everything kept per patch: the patch table (centre, normal, area,
@@ -22,6 +23,41 @@ const PER_VIEWER_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 8 * 24 + 12)
 
 /// Bytes per projector pixel: the ray hit and the rendered image.
 const PER_PROJECTOR_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 24 + 3) as u64;
+
+/// One LED array as the estimate sees it: the surface it is behind, its LED count, and its
+/// spot (how many patches and neighbouring LEDs each LED reaches).
+pub(super) struct DeclaredLeds<'a> {
+    /// The surface's name.
+    pub surface: &'a str,
+    /// How many LEDs.
+    pub count: u64,
+    /// Their spread.
+    pub spread: LedSpread,
+    /// Their peak UV illuminance.
+    pub peak: f64,
+}
+
+/// A surface as the estimate sees it: its name, patch count, and area (from its extent).
+struct DeclaredSurface {
+    name: String,
+    patches: u64,
+    area: f64,
+}
+
+impl DeclaredSurface {
+    /// How many of its patches lie within `reach` of a point (at most all of them), with a
+    /// margin of a patch around the disc and a factor of two for curved surfaces, whose
+    /// extent only approximates their area.
+    fn patches_within(&self, reach: f64) -> u64 {
+        if !(reach.is_finite() && self.area > 0.0) {
+            return self.patches;
+        }
+        let patch = (self.area / self.patches.max(1) as f64).sqrt();
+        let disc = std::f64::consts::PI * (reach + 2.0 * patch).powi(2);
+        let within = 2.0 * disc / (patch * patch);
+        (within.ceil() as u64).clamp(1, self.patches)
+    }
+}
 
 /// One large allocation: what it is for, the field that sets its size, and its bytes.
 struct Part {
@@ -79,16 +115,15 @@ impl MemoryEstimate {
         Ok(())
     }
 
-    /// The estimate for `screens`, LED arrays given as `(surface name, LED count)`, the
-    /// viewer and the projectors.
+    /// The estimate for `screens`, their LED arrays, the viewer and the projectors.
     pub fn of(
         (operator, occluded): (OperatorChoice, bool),
         screens: &[PlacedScreen],
-        led_arrays: &[(&str, u64)],
+        led_arrays: &[DeclaredLeds],
         viewer: &Camera,
         projectors: &[ProjectorModel],
     ) -> Self {
-        let surfaces: Vec<(String, u64)> = screens
+        let surfaces: Vec<DeclaredSurface> = screens
             .iter()
             .flat_map(|screen| {
                 screen.shape.local_surfaces().into_iter().map(|s| {
@@ -97,13 +132,16 @@ impl MemoryEstimate {
                     } else {
                         format!("{}/{}", screen.name, s.face)
                     };
-                    (name, u64::from(s.columns) * u64::from(s.rows))
+                    let (u, v) = s.surface.extent();
+                    DeclaredSurface {
+                        name,
+                        patches: u64::from(s.columns) * u64::from(s.rows),
+                        area: u * v,
+                    }
                 })
             })
             .collect();
-        let n: u64 = surfaces.iter().map(|(_, count)| count).sum();
-        let largest_surface = surfaces.iter().map(|(_, c)| *c).max().unwrap_or(0);
-        let k: u64 = led_arrays.iter().map(|(_, count)| count).sum();
+        let n: u64 = surfaces.iter().map(|s| s.patches).sum();
         let mut parts = vec![
             Part {
                 what: format!("{} form factors of {n} patches", operator.kind()),
@@ -116,41 +154,8 @@ impl MemoryEstimate {
                 bytes: u128::from(n) * u128::from(PER_PATCH),
             },
         ];
-        if k > 0 {
-            // The array with the most LEDs is the field to change.
-            let largest = led_arrays
-                .iter()
-                .enumerate()
-                .max_by_key(|(_, (_, count))| *count)
-                .map_or(0, |(i, _)| i);
-            let field = format!("leds[{largest}].layout");
-            // The LED fit's K x K normal matrix and its damped copy; the influence is K x N.
-            parts.push(Part {
-                what: format!("LED fit for {k} LEDs"),
-                field: field.clone(),
-                bytes: 2 * u128::from(k) * u128::from(k) * 8,
-            });
-            parts.push(Part {
-                what: format!("LED influence of {k} LEDs on {n} patches"),
-                field: field.clone(),
-                bytes: u128::from(k) * u128::from(n) * 4,
-            });
-            // Each patch's list of the LEDs that reach it: at most every LED behind its surface.
-            let sparse: u128 = led_arrays
-                .iter()
-                .map(|(surface, count)| {
-                    let covered = surfaces
-                        .iter()
-                        .find(|(name, _)| name == surface)
-                        .map_or(largest_surface, |(_, c)| *c);
-                    u128::from(*count) * u128::from(covered) * 16
-                })
-                .sum();
-            parts.push(Part {
-                what: "LED fit's sparse model".into(),
-                field,
-                bytes: sparse,
-            });
+        if !led_arrays.is_empty() {
+            parts.extend(Self::led_parts(&surfaces, led_arrays));
         }
         let (w, h) = viewer.resolution;
         parts.push(Part {
@@ -167,6 +172,85 @@ impl MemoryEstimate {
             });
         }
         Self { parts }
+    }
+
+    /// The LEDs' weights, the LED fit's model of them, and its factorisation. Each LED
+    /// reaches the patches within its spot and couples to the LEDs whose spots overlap its
+    /// own (a point source, or a spot as wide as the surface: all of them).
+    fn led_parts(surfaces: &[DeclaredSurface], led_arrays: &[DeclaredLeds]) -> Vec<Part> {
+        let k: u64 = led_arrays.iter().map(|a| a.count).sum();
+        // The array with the most LEDs is the field to change.
+        let largest = led_arrays
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, a)| a.count)
+            .map_or(0, |(i, _)| i);
+        let field = format!("leds[{largest}].layout");
+        let everything = DeclaredSurface {
+            name: String::new(),
+            patches: surfaces.iter().map(|s| s.patches).max().unwrap_or(0),
+            area: 0.0,
+        };
+        let (mut stored, mut modelled, mut fit) = (0u128, 0u128, 0u128);
+        for array in led_arrays {
+            let surface = surfaces
+                .iter()
+                .find(|s| s.name == array.surface)
+                .unwrap_or(&everything);
+            let count = u128::from(array.count);
+            stored +=
+                count * u128::from(surface.patches_within(array.spread.stored_reach(array.peak)));
+            let fit_reach = array
+                .spread
+                .reach_above(f64::from(led_fit::MODELLED_WEIGHT));
+            modelled += count * u128::from(surface.patches_within(fit_reach));
+            // Two LEDs couple when their spots overlap: feet within twice the reach, on a
+            // surface where the LEDs are spread like its patches. Half of them are in the
+            // lower triangle, and the factor's fill in faer's minimum degree order grows
+            // like the log of the count: measured on a 3 m wall of 96 x 96 patches, 1,600
+            // to 12,544 LEDs with 2 and 4 cm spots, the matrix and factor held 281 to 2,336
+            // entries per LED, 0.31 to 0.42 of this estimate.
+            let pitch = (surface.area / array.count.max(1) as f64).sqrt();
+            let lower = if surface.area > 0.0 && fit_reach.is_finite() {
+                (std::f64::consts::PI * (2.0 * fit_reach + pitch).powi(2) / (2.0 * pitch * pitch))
+                    .min(array.count as f64)
+            } else {
+                array.count as f64
+            };
+            let per_led = lower * (1.0 + (array.count.max(2) as f64).log2());
+            // A factor holds at most the whole lower triangle.
+            let entries = (count as f64 * per_led).min((count * count) as f64);
+            // Values and row indices, of the matrix and of its factor.
+            fit += entries as u128 * 16;
+        }
+        let fit = if k < led_fit::SPARSE_FROM_LEDS as u64 {
+            2 * u128::from(k) * u128::from(k) * 8
+        } else {
+            fit
+        };
+        vec![
+            Part {
+                what: format!("LED fit for {k} LEDs"),
+                field: field.clone(),
+                bytes: fit,
+            },
+            Part {
+                what: format!(
+                    "LED influence of {k} LEDs on {} patches",
+                    surfaces.iter().map(|s| s.patches).sum::<u64>()
+                ),
+                field: field.clone(),
+                // A patch index and a weight per entry.
+                bytes: stored * 8,
+            },
+            Part {
+                what: "LED fit's sparse model".into(),
+                field,
+                // Each entry by patch (an LED and a weight) and by LED (a patch, a weight and
+                // where it is by patch).
+                bytes: modelled * 40,
+            },
+        ]
     }
 
     /// Total bytes.
@@ -197,5 +281,73 @@ impl MemoryEstimate {
                 gib(u128::from(memory))
             ),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall(patches: u64) -> DeclaredSurface {
+        DeclaredSurface {
+            name: "wall".into(),
+            patches,
+            area: 9.0,
+        }
+    }
+
+    fn leds(count: u64, spread: LedSpread) -> DeclaredLeds<'static> {
+        DeclaredLeds {
+            surface: "wall",
+            count,
+            spread,
+            peak: 1.0,
+        }
+    }
+
+    #[test]
+    fn small_spots_on_a_large_wall_need_memory_in_proportion_to_the_leds() {
+        // A 3 m wall of 96 x 96 patches behind 112 x 112 LEDs with 2 cm spots: each LED
+        // reaches a few hundred patches and couples to a hundred LEDs, so nothing is
+        // K x K or K x N. What the fit really held there (faer's factor and the matrix,
+        // 874 entries per LED) and the weights stored (246 per LED) stay below the estimate.
+        let (k, n) = (12_544u128, 9216u128);
+        let spread = LedSpread::Gaussian { sigma: 0.02 };
+        let parts = MemoryEstimate::led_parts(&[wall(9216)], &[leds(12_544, spread)]);
+        let [fit, influence, model] = [&parts[0], &parts[1], &parts[2]].map(|p| p.bytes);
+        assert!(fit < 2 * k * k * 8 / 4, "{fit}");
+        assert!(fit >= k * 874 * 16, "{fit}");
+        assert!(
+            influence < k * n * 8 / 4 && influence >= k * 246 * 8,
+            "{influence}"
+        );
+        assert!(model < k * n * 40 / 4, "{model}");
+        // Four times the patches, about four times the weights: the spots cover as much.
+        let finer = MemoryEstimate::led_parts(&[wall(4 * 9216)], &[leds(12_544, spread)]);
+        assert!(
+            finer[1].bytes > 3 * influence,
+            "{} {influence}",
+            finer[1].bytes
+        );
+        assert_eq!(finer[0].bytes, fit, "the fit couples LEDs, not patches");
+    }
+
+    #[test]
+    fn wide_spots_and_point_sources_reach_every_patch_and_led() {
+        let (k, n) = (1000u128, 576u128);
+        for spread in [
+            LedSpread::PointSource { exponent: 1.0 },
+            LedSpread::Gaussian { sigma: 2.0 },
+        ] {
+            let parts = MemoryEstimate::led_parts(&[wall(576)], &[leds(1000, spread)]);
+            assert_eq!(parts[0].bytes, 2 * k * k * 8, "{spread:?}: the dense bound");
+            assert_eq!(parts[1].bytes, k * n * 8, "{spread:?}");
+        }
+        // Below the sparse factorisation's threshold the fit is dense whatever the spots.
+        let parts = MemoryEstimate::led_parts(
+            &[wall(576)],
+            &[leds(120, LedSpread::Gaussian { sigma: 0.001 })],
+        );
+        assert_eq!(parts[0].bytes, 2 * 120 * 120 * 8);
     }
 }

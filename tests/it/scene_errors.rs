@@ -21,7 +21,14 @@ fn refusal(text: &str) -> String {
 
 #[test]
 fn the_shipped_scenes_are_accepted() {
-    for name in ["corner", "corner-dense-leds", "cylinder", "dome", "cave"] {
+    for name in [
+        "corner",
+        "corner-dense-leds",
+        "cylinder",
+        "dome",
+        "cave",
+        "cave-dense-leds",
+    ] {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenes/{name}.ron"));
         let installation = scene::load(&path).unwrap().build(name).unwrap();
@@ -192,4 +199,17 @@ fn saving_and_loading_round_trips() {
     let original = scene::default_scene();
     scene::save(&original, &path).unwrap();
     assert_eq!(scene::load(&path).unwrap(), original);
+}
+
+#[test]
+fn patches_too_small_to_compute_form_factors_between_are_refused() {
+    let dome = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dome.ron"),
+    )
+    .unwrap();
+    let message = refusal(&dome.replace("cap_angle_deg: 90.0", "cap_angle_deg: 1e-9"));
+    assert!(
+        message.contains("screens[0].shape") && message.contains("too small"),
+        "{message}"
+    );
 }

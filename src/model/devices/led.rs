@@ -318,6 +318,29 @@ impl LedWeights {
     }
 }
 
+impl LedSpread {
+    /// How far from its foot an LED of this spread and `peak` has weights that are stored:
+    /// beyond it a Gaussian spot's weight is below half the least `f32` subnormal, so it
+    /// would be stored as zero (a point source reaches its whole surface).
+    pub fn stored_reach(self, peak: f64) -> f64 {
+        match self {
+            LedSpread::Gaussian { sigma } if peak > 0.0 => {
+                sigma * (2.0 * (peak.ln() + 150.0 * std::f64::consts::LN_2 + 1.0)).sqrt()
+            }
+            _ => f64::INFINITY,
+        }
+    }
+
+    /// How far from its foot an LED's weight is above `relative` of its peak (the weights
+    /// the LED fit models; a point source: everywhere).
+    pub fn reach_above(self, relative: f64) -> f64 {
+        match self {
+            LedSpread::Gaussian { sigma } => sigma * (2.0 * (1.0 / relative).ln()).sqrt(),
+            LedSpread::PointSource { .. } => f64::INFINITY,
+        }
+    }
+}
+
 impl LedArray {
     /// UV illuminance at full drive of LED `k` at a point of its surface with unit
     /// `normal` (the same for every point of a flat surface).
@@ -462,14 +485,7 @@ pub fn node_taps(nu: usize, nv: usize, u: f64, v: f64) -> [(usize, f64); 4] {
 /// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.
 /// An LED lights only the surface it sits behind.
 pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
-    // Beyond this squared distance from its foot a Gaussian spot's weight is below half the
-    // least f32 subnormal, so it would be stored as zero: skipping it changes nothing.
-    let zero_beyond2 = match array.spread {
-        LedSpread::Gaussian { sigma } if array.peak > 0.0 => {
-            2.0 * sigma * sigma * (array.peak.ln() + 150.0 * std::f64::consts::LN_2 + 1.0)
-        }
-        _ => f64::INFINITY,
-    };
+    let zero_beyond2 = array.spread.stored_reach(array.peak).powi(2);
     let rows: Vec<Vec<(usize, f32)>> = array
         .leds
         .par_iter()

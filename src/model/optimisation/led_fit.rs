@@ -8,9 +8,13 @@
 //! factorisation of the K x K normal matrix: dense for a few hundred LEDs, sparse for more
 //! (an LED couples only to the LEDs whose spots overlap its own).
 
+use std::sync::Arc;
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{SymbolicCholesky, factorize_symbolic_cholesky};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, Par, Side};
 use nalgebra::{DMatrix, DVector};
-use nalgebra_sparse::factorization::{CscCholesky, CscSymbolicCholesky};
-use nalgebra_sparse::{CooMatrix, CscMatrix};
 use rayon::prelude::*;
 
 use crate::devices::{LedWeights, PhcMaterial};
@@ -126,14 +130,14 @@ impl Iterate {
 /// to the LEDs whose spots overlap its own, so for a dense array (thousands of LEDs behind
 /// a wall) the K x K matrix is nearly all zeros and its dense factorisation, cubic in K,
 /// would be most of the fit's time. Below it the dense one takes milliseconds.
-const SPARSE_FROM_LEDS: usize = 400;
+pub const SPARSE_FROM_LEDS: usize = 400;
 
 /// How each Levenberg–Marquardt step solves its damped normal equations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Factorisation {
     /// Dense Cholesky of the free variables' matrix.
     Dense,
-    /// Sparse Cholesky (nalgebra-sparse), the LEDs ordered along the patches.
+    /// Supernodal sparse Cholesky (faer, in its approximate minimum degree order).
     Sparse,
 }
 
@@ -149,6 +153,9 @@ pub fn fit_weighted(
 ) -> LedFit {
     LedFitter::new(weights).fit(material, wanted, importance, initial, options)
 }
+
+/// The smallest weight, relative to the largest, the Gauss–Newton model is assembled from.
+pub const MODELLED_WEIGHT: f32 = 1e-7;
 
 /// Fits LEDs of one set of weights, again and again: which weights count at each patch,
 /// how the LEDs couple and how a step is factorised are worked out once (the proposed
@@ -176,7 +183,7 @@ impl<'a> LedFitter<'a> {
         // always use every weight.
         Self {
             weights,
-            model: SparseModel::new(weights, 1e-7 * weights.largest()),
+            model: SparseModel::new(weights, MODELLED_WEIGHT * weights.largest()),
             factorisation,
         }
     }
@@ -202,6 +209,9 @@ impl<'a> LedFitter<'a> {
         }
         let mut damping = 1e-3;
         let mut iterations = 0;
+        // The sparse factorisation's ordering and symbolic analysis depend only on which
+        // variables are free, which seldom changes from one iteration to the next.
+        let mut analysed: Option<(Vec<usize>, Arc<SymbolicCholesky<usize>>)> = None;
         while iterations < options.max_iterations {
             iterations += 1;
             let normal = model.normal_equations(material, &current, wanted, importance);
@@ -216,7 +226,10 @@ impl<'a> LedFitter<'a> {
             if free.is_empty() {
                 break;
             }
-            let system = StepSystem::new(model, &normal, &free, factorisation);
+            let Some(system) = StepSystem::new(model, &normal, &free, factorisation, &mut analysed)
+            else {
+                break;
+            };
             let mut accepted = false;
             for _ in 0..30 {
                 let Some(step) = system.step(damping) else {
@@ -250,8 +263,8 @@ impl<'a> LedFitter<'a> {
 }
 
 /// The non-negligible weights the Gauss–Newton model is built from, by patch and by LED,
-/// the pattern of the normal matrix they give, and an order of the LEDs along the patches
-/// (for the sparse factorisation's fill). All fixed for a fit; only the values change.
+/// and the pattern of the normal matrix they give. All fixed for a fit; only the values
+/// change.
 struct SparseModel {
     /// Per patch x, `lit_by[lit_from[x]..lit_from[x + 1]]`: `(LED, w_kx)`, LEDs ascending.
     lit_from: Vec<usize>,
@@ -262,9 +275,6 @@ struct SparseModel {
     /// (column i of the normal matrix's upper triangle; the diagonal is always there,
     /// because the damping goes there).
     coupled: Vec<Vec<usize>>,
-    /// The LEDs by the patch where each is strongest (patches run along rows of a surface's
-    /// grid, so LEDs near each other stay near each other in this order).
-    order: Vec<usize>,
 }
 
 impl SparseModel {
@@ -315,24 +325,11 @@ impl SparseModel {
                 },
             )
             .collect();
-        let strongest: Vec<usize> = lights
-            .iter()
-            .map(|row| {
-                row.iter()
-                    .fold((0, 0.0f64), |best, &(x, w, _)| {
-                        if w.abs() > best.1 { (x, w.abs()) } else { best }
-                    })
-                    .0
-            })
-            .collect();
-        let mut order: Vec<usize> = (0..k).collect();
-        order.sort_by_key(|&led| (strongest[led], led));
         Self {
             lit_from,
             lit_by,
             lights,
             coupled,
-            order,
         }
     }
 
@@ -408,25 +405,24 @@ enum StepSystem {
     Sparse(Box<SparseSystem>),
 }
 
-/// [`StepSystem::Sparse`]: the matrix in the factor's order, and its symbolic factorisation
-/// (shared by every damping tried).
+/// [`StepSystem::Sparse`]: the lower triangle of the free variables' matrix (in `free`'s
+/// order) by column, and its symbolic factorisation (shared by every damping tried).
 struct SparseSystem {
-    symbolic: CscSymbolicCholesky,
-    matrix: CscMatrix<f64>,
-    /// Per factor position, where its diagonal entry is in `matrix`'s values.
-    diagonal_at: Vec<usize>,
-    /// Per free variable (in `free`'s order), its position in the factor.
-    position: Vec<usize>,
-    rhs: DVector<f64>,
+    pattern: SymbolicSparseColMat<usize>,
+    values: Vec<f64>,
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    rhs: faer::Mat<f64>,
 }
 
 impl StepSystem {
+    /// The system of one iteration, `None` when the sparse analysis runs out of memory.
     fn new(
         model: &SparseModel,
         normal: &NormalEquations,
         free: &[usize],
         factorisation: Factorisation,
-    ) -> Self {
+        analysed: &mut Option<(Vec<usize>, Arc<SymbolicCholesky<usize>>)>,
+    ) -> Option<Self> {
         let column = |i: usize| {
             model.coupled[i]
                 .iter()
@@ -435,11 +431,11 @@ impl StepSystem {
         };
         let m = free.len();
         let mut index_of = vec![usize::MAX; normal.upper.len()];
+        for (p, &i) in free.iter().enumerate() {
+            index_of[i] = p;
+        }
         match factorisation {
             Factorisation::Dense => {
-                for (p, &i) in free.iter().enumerate() {
-                    index_of[i] = p;
-                }
                 let mut matrix = DMatrix::zeros(m, m);
                 for (p, &i) in free.iter().enumerate() {
                     for (j, value) in column(i) {
@@ -451,53 +447,46 @@ impl StepSystem {
                     }
                 }
                 let rhs = DVector::from_fn(m, |p, _| -normal.jt_res[free[p]]);
-                StepSystem::Dense { matrix, rhs }
+                Some(StepSystem::Dense { matrix, rhs })
             }
             Factorisation::Sparse => {
-                let mut is_free = vec![false; normal.upper.len()];
+                // `free` ascends, so column p holds LED free[p]'s couplings to later free
+                // LEDs in ascending rows, its diagonal first: the lower triangle as it is.
+                let mut column_starts = Vec::with_capacity(m + 1);
+                let mut rows = Vec::new();
+                let mut values = Vec::new();
                 for &i in free {
-                    is_free[i] = true;
-                }
-                for (r, &i) in model.order.iter().filter(|&&i| is_free[i]).enumerate() {
-                    index_of[i] = r;
-                }
-                // Both triangles: the factorisation wants the pattern symmetric.
-                let mut entries = CooMatrix::new(m, m);
-                for &i in free {
+                    column_starts.push(rows.len());
                     for (j, value) in column(i) {
-                        let (a, b) = (index_of[i], index_of[j]);
-                        if b != usize::MAX {
-                            entries.push(b, a, value);
-                            if a != b {
-                                entries.push(a, b, value);
-                            }
+                        let q = index_of[j];
+                        if q != usize::MAX {
+                            rows.push(q);
+                            values.push(value);
                         }
                     }
                 }
-                let matrix = CscMatrix::from(&entries);
-                let diagonal_at = (0..m)
-                    .map(|c| {
-                        let start = matrix.col_offsets()[c];
-                        let rows = &matrix.row_indices()[start..matrix.col_offsets()[c + 1]];
-                        start
-                            + rows
-                                .binary_search(&c)
-                                .expect("every LED's diagonal is stored")
-                    })
-                    .collect();
-                let symbolic = CscSymbolicCholesky::factor(matrix.pattern().clone());
-                let position: Vec<usize> = free.iter().map(|&i| index_of[i]).collect();
-                let mut rhs = DVector::zeros(m);
-                for (p, &i) in free.iter().enumerate() {
-                    rhs[position[p]] = -normal.jt_res[i];
-                }
-                StepSystem::Sparse(Box::new(SparseSystem {
+                column_starts.push(rows.len());
+                let pattern = SymbolicSparseColMat::new_checked(m, m, column_starts, None, rows);
+                let symbolic = match analysed.take() {
+                    Some((previous, symbolic)) if previous == free => symbolic,
+                    _ => Arc::new(
+                        factorize_symbolic_cholesky(
+                            pattern.as_ref(),
+                            Side::Lower,
+                            Default::default(),
+                            Default::default(),
+                        )
+                        .ok()?,
+                    ),
+                };
+                *analysed = Some((free.to_vec(), symbolic.clone()));
+                let rhs = faer::Mat::from_fn(m, 1, |p, _| -normal.jt_res[free[p]]);
+                Some(StepSystem::Sparse(Box::new(SparseSystem {
+                    pattern,
+                    values,
                     symbolic,
-                    matrix,
-                    diagonal_at,
-                    position,
                     rhs,
-                }))
+                })))
             }
         }
     }
@@ -514,17 +503,41 @@ impl StepSystem {
                 Some(a.cholesky()?.solve(rhs))
             }
             StepSystem::Sparse(system) => {
-                let original = system.matrix.values();
-                let mut values = original.to_vec();
-                for &at in &system.diagonal_at {
-                    values[at] += damping * (original[at] + 1e-12);
+                let mut values = system.values.clone();
+                for &start in &system.pattern.col_ptr()[..system.rhs.nrows()] {
+                    values[start] += damping * (system.values[start] + 1e-12);
                 }
-                let factor =
-                    CscCholesky::factor_numerical(system.symbolic.clone(), &values).ok()?;
-                let solution = factor.solve(&system.rhs);
-                Some(DVector::from_fn(system.position.len(), |p, _| {
-                    solution[system.position[p]]
-                }))
+                let matrix = SparseColMatRef::new(system.pattern.as_ref(), &values);
+                // Sequential: the supernodes of an LED array are small, and faer's parallel
+                // factorisation of them was slower than one thread (the fits of a
+                // placement run in parallel anyway).
+                let symbolic = &system.symbolic;
+                let mut factor = vec![0.0; symbolic.len_val()];
+                let mut workspace = MemBuffer::try_new(
+                    symbolic
+                        .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                        .or(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
+                )
+                .ok()?;
+                let llt = symbolic
+                    .factorize_numeric_llt(
+                        &mut factor,
+                        matrix,
+                        Side::Lower,
+                        Default::default(),
+                        Par::Seq,
+                        MemStack::new(&mut workspace),
+                        Default::default(),
+                    )
+                    .ok()?;
+                let mut solution = system.rhs.clone();
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    solution.as_mut(),
+                    Par::Seq,
+                    MemStack::new(&mut workspace),
+                );
+                Some(DVector::from_fn(solution.nrows(), |p, _| solution[(p, 0)]))
             }
         }
     }
@@ -673,12 +686,13 @@ mod tests {
             assert!((a - b).abs() <= 1e-6, "{a} vs {b}");
         }
         // And one step from the start, before iterations could drift apart.
-        let model = SparseModel::new(&w, 1e-7 * w.largest());
+        let model = SparseModel::new(&w, MODELLED_WEIGHT * w.largest());
         let current = Iterate::of(start, &m, &w, &wanted, Some(&importance));
         let normal = model.normal_equations(&m, &current, &wanted, Some(&importance));
         let free: Vec<usize> = (0..w.leds()).filter(|k| k % 4 != 1).collect();
         let steps = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
-            StepSystem::new(&model, &normal, &free, factorisation)
+            StepSystem::new(&model, &normal, &free, factorisation, &mut None)
+                .unwrap()
                 .step(1e-3)
                 .unwrap()
         });
