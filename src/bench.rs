@@ -325,7 +325,9 @@ fn movie_figures(
         })
         .collect::<Result<Vec<_>>>()?;
     let options = LookaheadOptions::for_material(material, None);
-    let frames = (2.0 * options.horizon_s * 30.0) as usize;
+    // Two horizons, and at least a few frames: a coating that switches within a frame has
+    // a horizon shorter than one.
+    let frames = ((2.0 * options.horizon_s * 30.0) as usize).max(8);
     let content: Vec<usize> = (0..frames).map(|k| usize::from(2 * k >= frames)).collect();
     let schedule = Schedule {
         material,

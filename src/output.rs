@@ -36,7 +36,7 @@ pub struct OutputDir {
     created_dir: bool,
     committed: bool,
     // Held for the lifetime of the run; the kernel releases the lock if the process dies.
-    _lock: File,
+    lock: Lock,
 }
 
 impl OutputDir {
@@ -82,9 +82,10 @@ impl OutputDir {
             previous: read_manifest(dir)?,
             created_dir,
             committed: false,
-            _lock: lock,
+            lock,
         };
         output.refuse_overwrites(inputs)?;
+        output.announce_stale_files();
         output.remove_stale_staging();
         output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
         std::fs::create_dir(&output.staging).with_context(|| {
@@ -95,6 +96,39 @@ impl OutputDir {
             )
         })?;
         Ok(output)
+    }
+
+    /// Refuses a path the run writes or reads beside this directory (a movie's state file,
+    /// its folder of frames) when it is the directory itself or one of the files the run
+    /// writes into it: the run would read its own outputs, or replace one with the other.
+    pub fn refuse_own_path(&self, path: &Path, what: &str) -> Result<()> {
+        let (Some(resolved), Ok(dir)) = (resolve(path), self.dir.canonicalize()) else {
+            return Ok(());
+        };
+        if resolved == dir {
+            bail!(
+                "{what} {} is the output directory; choose another path",
+                path.display()
+            );
+        }
+        let Ok(relative) = resolved.strip_prefix(&dir) else {
+            return Ok(());
+        };
+        let relative = relative.to_string_lossy();
+        let ours = self
+            .planned
+            .iter()
+            .chain(&self.previous)
+            .any(|name| *name == relative)
+            || [MANIFEST, LOCK].contains(&relative.as_ref());
+        if ours {
+            bail!(
+                "{what} {} is one of the files this run writes into {}; choose another path",
+                path.display(),
+                self.dir.display()
+            );
+        }
+        Ok(())
     }
 
     /// The output directory.
@@ -209,6 +243,30 @@ impl OutputDir {
         Ok(())
     }
 
+    /// Says, before any work, which files of the earlier run (perhaps another command's)
+    /// this run will remove at its end because it does not write them again.
+    fn announce_stale_files(&self) {
+        let stale: Vec<&String> = self
+            .previous
+            .iter()
+            .filter(|name| !self.planned.contains(name) && self.dir.join(name).is_file())
+            .collect();
+        if stale.is_empty() {
+            return;
+        }
+        let shown: Vec<&str> = stale.iter().take(5).map(|s| s.as_str()).collect();
+        let more = match stale.len() - shown.len() {
+            0 => String::new(),
+            n => format!(" and {n} more"),
+        };
+        eprintln!(
+            "{} holds {} file(s) of an earlier run that this one does not write ({}{more}); they are removed when this run completes",
+            self.dir.display(),
+            stale.len(),
+            shown.join(", ")
+        );
+    }
+
     /// Removes staging folders left by runs that were killed (none is running: we hold the
     /// lock).
     fn remove_stale_staging(&self) {
@@ -229,24 +287,40 @@ impl Drop for OutputDir {
             if !self.staging.as_os_str().is_empty() {
                 let _ = std::fs::remove_dir_all(&self.staging);
             }
-            if self.created_dir {
+            // A refused or failed run leaves a folder as it found it.
+            if self.created_dir || self.lock.created {
                 let _ = std::fs::remove_file(self.dir.join(LOCK));
+            }
+            if self.created_dir {
                 let _ = std::fs::remove_dir(&self.dir);
             }
         }
     }
 }
 
+/// A held lock on an output directory, and whether this run made its file.
+#[derive(Debug)]
+struct Lock {
+    _file: File,
+    created: bool,
+}
+
 /// Takes the directory's lock, or says which run holds it.
-fn lock(dir: &Path) -> Result<File> {
+fn lock(dir: &Path) -> Result<Lock> {
     let path = dir.join(LOCK);
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .read(true)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("cannot write into {} (lock file)", dir.display()))?;
+    let open = |create_new: bool| {
+        std::fs::OpenOptions::new()
+            .create_new(create_new)
+            .read(true)
+            .write(true)
+            .open(&path)
+    };
+    let (file, created) = match open(true) {
+        Ok(file) => (Ok(file), true),
+        Err(error) if error.kind() == std::io::ErrorKind::AlreadyExists => (open(false), false),
+        Err(error) => (Err(error), false),
+    };
+    let file = file.with_context(|| format!("cannot write into {} (lock file)", dir.display()))?;
     // A process this one spawns (from any thread) holds a copy of every open descriptor
     // between its fork and its exec, and a `flock` belongs to the open file, not to the
     // process: a lock this process has just released can look held for that moment. So a
@@ -254,7 +328,12 @@ fn lock(dir: &Path) -> Result<File> {
     let deadline = std::time::Instant::now() + LOCK_PATIENCE;
     loop {
         match file.try_lock() {
-            Ok(()) => return Ok(file),
+            Ok(()) => {
+                return Ok(Lock {
+                    _file: file,
+                    created,
+                });
+            }
             Err(std::fs::TryLockError::WouldBlock) if std::time::Instant::now() < deadline => {
                 std::thread::sleep(std::time::Duration::from_millis(5));
             }
@@ -292,6 +371,26 @@ fn is_plain_name(name: &str) -> bool {
         && parts
             .iter()
             .all(|p| !p.is_empty() && !p.starts_with('.') && !p.contains('\\'))
+}
+
+/// Where `path` is, with its folders' links resolved: its nearest existing ancestor
+/// resolved, and the rest of the path (which may name folders not made yet) after it.
+fn resolve(path: &Path) -> Option<PathBuf> {
+    let absolute = std::env::current_dir().ok()?.join(path);
+    // The nearest ancestor that exists, resolved, and the rest of the path after it.
+    absolute.ancestors().find_map(|ancestor| {
+        let mut resolved = ancestor.canonicalize().ok()?;
+        for component in absolute.strip_prefix(ancestor).ok()?.components() {
+            match component {
+                std::path::Component::ParentDir => {
+                    resolved.pop();
+                }
+                std::path::Component::Normal(name) => resolved.push(name),
+                _ => {}
+            }
+        }
+        Some(resolved)
+    })
 }
 
 /// Writes `bytes` to `path` through a temporary file beside it and a rename, so the file
@@ -404,6 +503,17 @@ mod tests {
             !dir.exists(),
             "a directory the failed run created is removed"
         );
+        // A folder of the user's, refused because it holds one of the run's inputs under
+        // the name of an output: the folder is left with exactly what it had.
+        let folder = root.path().join("photos");
+        std::fs::create_dir(&folder).unwrap();
+        std::fs::write(folder.join("a.txt"), "user's").unwrap();
+        assert!(OutputDir::create(&folder, &["a.txt"], &[&folder.join("a.txt")]).is_err());
+        let left: Vec<_> = std::fs::read_dir(&folder)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(left, ["a.txt"]);
     }
 
     #[test]
@@ -455,5 +565,36 @@ mod tests {
         let error = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap_err();
         assert!(error.to_string().contains("not written by"), "{error}");
         assert_eq!(std::fs::read_to_string(&input).unwrap(), "the user's");
+    }
+
+    /// A movie's state file or frames folder may sit beside the outputs, not on them.
+    #[test]
+    fn a_path_on_the_runs_own_outputs_is_refused() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let output = OutputDir::create(&dir, &["report.json", "frames/000.png"], &[]).unwrap();
+        for (path, problem) in [
+            (dir.join("report.json"), "one of the files this run writes"),
+            (
+                dir.join("frames/000.png"),
+                "one of the files this run writes",
+            ),
+            (dir.clone(), "is the output directory"),
+            (dir.join("."), "is the output directory"),
+        ] {
+            let error = output.refuse_own_path(&path, "--state").unwrap_err();
+            assert!(
+                error.to_string().contains(problem),
+                "{}: {error}",
+                path.display()
+            );
+        }
+        for path in [
+            dir.join("state.json"),
+            root.path().join("report.json"),
+            root.path().join("elsewhere/report.json"),
+        ] {
+            output.refuse_own_path(&path, "--state").unwrap();
+        }
     }
 }

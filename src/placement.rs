@@ -166,8 +166,9 @@ fn checked_arrays(scene: &SceneFile, origin: &str, options: &PlaceOptions) -> Re
         bail!("{origin}: leds: the scene has no LED array to place");
     }
     let arrays = placed_arrays(scene, options.surface.as_deref())?;
-    // Every count's scene is validated before any work.
-    for &count in &options.counts {
+    // Every count's scene is validated before any work, the largest first (it is the one
+    // that does not fit).
+    for &count in options.counts.iter().rev() {
         with_even(scene, &arrays, count)
             .build(origin)
             .with_context(|| format!("--count {count}"))?;

@@ -183,14 +183,27 @@ pub struct CountRange {
     pub to: u32,
 }
 
+/// The most counts one `place-leds` runs: each is a whole placement search (minutes), so
+/// a longer curve is a mistake in `--count` or `--count-step`.
+pub const MAX_COUNTS: u32 = 200;
+
 impl CountRange {
-    /// Every `step` from `from`, and `to`.
-    pub fn counts(self, step: u32) -> Vec<u32> {
+    /// Every `step` from `from`, and `to`; refused when that is more than [`MAX_COUNTS`].
+    pub fn counts(self, step: u32) -> Result<Vec<u32>, String> {
+        let step = step.max(1);
+        let span = self.to - self.from;
+        let runs = span / step + 1 + u32::from(!span.is_multiple_of(step));
+        if runs > MAX_COUNTS {
+            return Err(format!(
+                "--count {}..{} in steps of {step} is {runs} placements; at most {MAX_COUNTS} run in one call (raise --count-step, or split the range)",
+                self.from, self.to
+            ));
+        }
         let mut counts: Vec<u32> = (self.from..=self.to).step_by(step as usize).collect();
         if counts.last() != Some(&self.to) {
             counts.push(self.to);
         }
-        counts
+        Ok(counts)
     }
 }
 

@@ -129,6 +129,10 @@ fn export_scene(
     let files = plan.files();
     let inputs: Vec<&Path> = std::iter::once(scene).chain(apply).collect();
     let output = OutputDir::create(out, &files, &inputs)?;
+    if let Some(path) = mpcdi {
+        output.refuse_own_path(path, "--mpcdi")?;
+        export::mpcdi::check_folder(path)?;
+    }
     let transport = prepare(installation)?;
     export::export(&transport, &plan, output)?;
     println!("wrote {} to {}", files.join(", "), out.display());
@@ -248,7 +252,10 @@ fn place_leds(args: PlaceLedsArgs) -> Result<()> {
     use interreflect::placement::{self, PlaceOptions};
     let (scene, origin) = scene::load_or_default(Some(&args.scene))?;
     let options = PlaceOptions {
-        counts: args.count.counts(args.count_step),
+        counts: args
+            .count
+            .counts(args.count_step)
+            .map_err(anyhow::Error::msg)?,
         surface: args.surface,
         method: args.method,
         spread: args.spread,
@@ -347,6 +354,12 @@ fn movie(args: MovieArgs) -> Result<()> {
             "--warmup and a saved --state both say where the screen starts; the state is exact, so leave --warmup out"
         );
     }
+    if args.horizon.is_some() && args.planner == PlannerKind::Greedy {
+        // Not refused: a script may pass one set of options to both planners.
+        eprintln!(
+            "--horizon is how far the lookahead planner plans; the greedy planner ignores it"
+        );
+    }
     let resume = match &args.state {
         Some(path) if path.exists() => Some(movie::ScreenState::load(path)?),
         _ => None,
@@ -395,6 +408,14 @@ fn movie(args: MovieArgs) -> Result<()> {
             shown.end
         );
     }
+    let before = shown.start as f64 / args.fps;
+    if args.warmup > before {
+        // The first piece of a job array gets the same --warmup as the others.
+        eprintln!(
+            "--warmup {} s: the movie has {before} s before frame {}; simulating those",
+            args.warmup, shown.start
+        );
+    }
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
     let output = OutputDir::create(
@@ -402,6 +423,10 @@ fn movie(args: MovieArgs) -> Result<()> {
         &movie::outputs::planned_files(&installation, &shown, options.images),
         &inputs,
     )?;
+    output.refuse_own_path(&args.frames, "--frames")?;
+    if let Some(state) = &args.state {
+        output.refuse_own_path(state, "--state")?;
+    }
     let started = Instant::now();
     let simulator = Simulator::new(prepare(installation)?);
     let bar = ProgressBar::new(shown.len() as u64).with_style(

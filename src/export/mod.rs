@@ -201,6 +201,7 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
     let npy = npyz::NpyFile::new(&bytes[..])
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
+    let fortran = npy.order() == npyz::Order::Fortran;
     let columns = match shape[..] {
         [rows] if rows as usize == patches => 1,
         [rows, columns] if rows as usize == patches && columns > 0 => columns as usize,
@@ -231,6 +232,14 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
             path.display(),
             other.descr()
         ),
+    };
+    // NumPy's column-major arrays (`fortran_order`) list column after column.
+    let data = if fortran && columns > 1 {
+        (0..data.len())
+            .map(|i| data[(i % columns) * patches + i / columns])
+            .collect()
+    } else {
+        data
     };
     if let Some(bad) = data.iter().position(|v| !v.is_finite()) {
         anyhow::bail!(
@@ -320,6 +329,11 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     anyhow::ensure!(
         shape.len() == 2,
         "{}: expected a 2-D array, found shape {shape:?}",
+        path.display()
+    );
+    anyhow::ensure!(
+        npy.order() == npyz::Order::C,
+        "{}: the array is in Fortran (column-major) order; save it in C order (numpy.ascontiguousarray)",
         path.display()
     );
     let data: Vec<f32> = npy

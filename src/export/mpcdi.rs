@@ -130,6 +130,13 @@ pub fn write_mpcdi(transport: &SceneTransport, path: &Path) -> Result<()> {
 /// Refuses to replace a file that is not an MPCDI archive (checked before any work, and
 /// again when writing).
 pub fn check_replaceable(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        anyhow::bail!(
+            "{} is a directory; name the MPCDI file to write (e.g. {}/installation.mpcdi)",
+            path.display(),
+            path.display()
+        );
+    }
     if !path.exists() {
         return Ok(());
     }
@@ -141,6 +148,22 @@ pub fn check_replaceable(path: &Path) -> Result<()> {
         is_mpcdi,
         "{} exists and is not an MPCDI file: not replaced (choose another name)",
         path.display()
+    );
+    Ok(())
+}
+
+/// Refuses a path whose folder does not exist (checked once the output directory, which
+/// may hold it, is made).
+pub fn check_folder(path: &Path) -> Result<()> {
+    let folder = match path.parent() {
+        Some(folder) if !folder.as_os_str().is_empty() => folder,
+        _ => Path::new("."),
+    };
+    anyhow::ensure!(
+        folder.is_dir(),
+        "{}: the folder {} does not exist",
+        path.display(),
+        folder.display()
     );
     Ok(())
 }

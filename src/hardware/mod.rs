@@ -18,7 +18,12 @@ use std::path::Path;
 pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines().enumerate();
+    // Spreadsheets save CSV with a byte-order mark.
+    let mut lines = text
+        .strip_prefix('\u{feff}')
+        .unwrap_or(&text)
+        .lines()
+        .enumerate();
     match lines.next() {
         Some((_, "index,screen,x,y,z,value")) => {}
         Some((_, header)) => bail!(
@@ -41,7 +46,7 @@ pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
                 fields.len()
             );
         }
-        let index: usize = fields[0].parse().with_context(|| {
+        let index: usize = fields[0].trim().parse().with_context(|| {
             format!(
                 "{}:{}: index `{}` is not a number",
                 path.display(),
@@ -57,7 +62,23 @@ pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
                 values.len()
             );
         }
-        let value: f64 = fields[5].parse().with_context(|| {
+        if fields[1].trim().is_empty() {
+            bail!(
+                "{}:{}: screen: names no surface",
+                path.display(),
+                number + 1
+            );
+        }
+        for (name, text) in ["x", "y", "z"].iter().zip(&fields[2..5]) {
+            if !text.trim().parse::<f64>().is_ok_and(f64::is_finite) {
+                bail!(
+                    "{}:{}: {name} `{text}` is not a position (metres, a finite number)",
+                    path.display(),
+                    number + 1
+                );
+            }
+        }
+        let value: f64 = fields[5].trim().parse().with_context(|| {
             format!(
                 "{}:{}: value `{}` is not a number",
                 path.display(),
@@ -91,4 +112,37 @@ pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
 /// Duty values of drive values.
 pub fn duties(values: &[f64]) -> Vec<u16> {
     values.iter().map(|&v| protocol::duty(v)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(text: &str) -> Result<Vec<f64>> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("leds.csv");
+        std::fs::write(&path, text).unwrap();
+        read_leds_csv(&path)
+    }
+
+    #[test]
+    fn a_spreadsheets_csv_with_a_byte_order_mark_and_crlf_is_read() {
+        let values = read(
+            "\u{feff}index,screen,x,y,z,value\r\n0,corner/left,0.1,0.2,-0.01,0.25\r\n1,corner/left,0.3,0.2,-0.01,1\r\n",
+        )
+        .unwrap();
+        assert_eq!(values, [0.25, 1.0]);
+    }
+
+    #[test]
+    fn a_row_without_a_screen_or_position_is_refused_naming_line_and_column() {
+        let error = read("index,screen,x,y,z,value\n0,corner/left,0,0,0,1\n1,,0,0,0,1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("leds.csv:3: screen"), "{error}");
+        let error = read("index,screen,x,y,z,value\n0,corner/left,0,nan,0,1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("leds.csv:2: y `nan`"), "{error}");
+    }
 }

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::model::RgbField;
 use crate::model::devices::{CoatingField, PhcMaterial, UvField};
@@ -39,6 +39,9 @@ pub struct ScreenState {
     pub plan_start: usize,
     /// Per channel, the last frame's radiosity.
     pub radiosity: Option<[Vec<f64>; 3]>,
+    /// The file it was read from, for errors that refuse it.
+    #[serde(skip)]
+    pub source: Option<PathBuf>,
 }
 
 impl ScreenState {
@@ -67,6 +70,7 @@ impl ScreenState {
             plan: plan.to_vec(),
             plan_start,
             radiosity: radiosity.map(channels),
+            source: None,
         }
     }
 
@@ -74,7 +78,7 @@ impl ScreenState {
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("{}: cannot read the movie state", path.display()))?;
-        let state: Self = serde_json::from_str(&text)
+        let mut state: Self = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a movie state written by --state", path.display()))?;
         if state.format != FORMAT {
             bail!(
@@ -83,7 +87,16 @@ impl ScreenState {
                 state.format
             );
         }
+        state.source = Some(path.to_path_buf());
         Ok(state)
+    }
+
+    /// How errors name the state: its file, when it was read from one.
+    fn named(&self) -> String {
+        match &self.source {
+            Some(path) => format!("{}: the movie state", path.display()),
+            None => "the movie state".into(),
+        }
     }
 
     /// Writes the state to `path` (atomically).
@@ -98,22 +111,25 @@ impl ScreenState {
         let leds = simulator.transport.led_weights.leds();
         if self.patches != n || self.patch_reflectance.iter().any(|c| c.len() != n) {
             bail!(
-                "the movie state is for {} patches, the scene has {n}",
+                "{} is for {} patches, the scene has {n}",
+                self.named(),
                 self.patches
             );
         }
         if self.drive.len() != leds || self.plan.iter().any(|p| p.len() != leds) {
             bail!(
-                "the movie state drives {} LEDs, the scene has {leds}",
+                "{} drives {} LEDs, the scene has {leds}",
+                self.named(),
                 self.drive.len()
             );
         }
         if self.fps != fps {
-            bail!("the movie state is at {} fps, this run at {fps}", self.fps);
+            bail!("{} is at {} fps, this run at {fps}", self.named(), self.fps);
         }
         if self.next_frame != first_frame {
             bail!(
-                "the movie state ends before frame {}, but --frames-range starts at {first_frame}",
+                "{} ends before frame {}, but --frames-range starts at {first_frame}",
+                self.named(),
                 self.next_frame
             );
         }
@@ -135,7 +151,8 @@ impl ScreenState {
         let mut coating = CoatingField::unexposed(material, uv);
         if !coating.set_nodes(&self.coating) {
             bail!(
-                "the movie state has {} coating nodes, the scene {}",
+                "{} has {} coating nodes, the scene {}",
+                self.named(),
                 self.coating.len(),
                 coating.nodes().count()
             );

@@ -170,6 +170,12 @@ fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
             path.display()
         );
     }
+    if npy.order() != npyz::Order::C {
+        bail!(
+            "{}: the array is in Fortran (column-major) order, not as `movie` writes it",
+            path.display()
+        );
+    }
     let data = npy
         .into_vec::<f32>()
         .with_context(|| format!("{}: not float32", path.display()))?;

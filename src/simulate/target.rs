@@ -39,6 +39,16 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     })?;
     check_size(path, width, height)?;
     let mut reader = open()?;
+    if reader.format() == Some(image::ImageFormat::Jpeg) {
+        let bytes = std::fs::read(path)
+            .with_context(|| format!("{}: cannot read the target image", path.display()))?;
+        if !jpeg_is_complete(&bytes) {
+            bail!(
+                "{}: the JPEG ends before its end-of-image marker (the file is cut short)",
+                path.display()
+            );
+        }
+    }
     // The size is checked above; the decoder's own allocation limit would refuse large
     // images with a less useful message.
     reader.no_limits();
@@ -54,13 +64,29 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     })
 }
 
-/// The PNG and JPEG files of a folder, sorted by name (possibly none).
+/// Whether a JPEG's data reaches the end-of-image marker after its last scan. A file cut
+/// short decodes without an error, its missing rows grey. Neither marker can occur inside
+/// a scan's entropy-coded data (a 0xFF there is followed by 0x00 or a restart marker).
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    const START_OF_SCAN: [u8; 2] = [0xFF, 0xDA];
+    const END_OF_IMAGE: [u8; 2] = [0xFF, 0xD9];
+    bytes
+        .windows(2)
+        .rposition(|w| w == START_OF_SCAN)
+        .is_some_and(|scan| bytes[scan..].windows(2).any(|w| w == END_OF_IMAGE))
+}
+
+/// The PNG and JPEG files of a folder, sorted by name (possibly none). Hidden files are
+/// left out: `._frame.png` is the metadata macOS writes beside a copied `frame.png`.
 pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
     let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(folder)
         .with_context(|| format!("{}: cannot list the folder", folder.display()))?
         .filter_map(|entry| entry.ok().map(|e| e.path()))
         .filter(|path| {
             path.is_file()
+                && !path
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
                 && path.extension().is_some_and(|e| {
                     let e = e.to_string_lossy().to_ascii_lowercase();
                     e == "png" || e == "jpg" || e == "jpeg"
@@ -180,4 +206,31 @@ fn point_samples(patches: &PatchTable, camera: &Camera, image: &[[f64; 3]]) -> V
             None => [0.0; 3],
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_folders_images_are_its_visible_png_and_jpeg_files_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in [
+            "b.JPG",
+            "a.png",
+            "._a.png",
+            ".hidden.jpg",
+            "notes.txt",
+            "c.jpeg",
+        ] {
+            std::fs::write(dir.path().join(name), b"").unwrap();
+        }
+        std::fs::create_dir(dir.path().join("d.png")).unwrap();
+        let names: Vec<String> = image_files(dir.path())
+            .unwrap()
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["a.png", "b.JPG", "c.jpeg"]);
+    }
 }

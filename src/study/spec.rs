@@ -197,6 +197,20 @@ impl Spec {
         let mut so_far = scene.clone();
         for (i, def) in file.parameters.iter().enumerate() {
             let parameter = parameter(&name, i, def, &so_far)?;
+            for earlier in &parameters {
+                if earlier.name == parameter.name {
+                    bail!(
+                        "{name}: parameters[{i}]: `{}` names an earlier parameter too; give it another `name`",
+                        parameter.name
+                    );
+                }
+                if let Some(path) = parameter.paths.iter().find(|p| earlier.paths.contains(p)) {
+                    bail!(
+                        "{name}: parameters[{i}].path: `{path}` is varied by an earlier parameter (`{}`) too",
+                        earlier.name
+                    );
+                }
+            }
             let first = parameter.first_value();
             so_far = so_far
                 .with_fields(parameter.paths.iter().map(|p| (p, &first)))
@@ -216,6 +230,12 @@ impl Spec {
             .collect::<Result<Vec<_>>>()?;
         if methods.is_empty() {
             bail!("{name}: methods: lists none");
+        }
+        if let Some(i) = (1..methods.len()).find(|&i| methods[..i].contains(&methods[i])) {
+            bail!(
+                "{name}: methods[{i}]: `{}` is listed twice",
+                methods[i].name()
+            );
         }
         let objective = match &file.objective {
             Some(m) => {
@@ -311,6 +331,9 @@ fn method_named(spec: &str, field: &str, name: &str) -> Result<MethodKind> {
 
 fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Result<Parameter> {
     let field = format!("parameters[{i}]");
+    if def.path.is_some() && !def.paths.is_empty() {
+        bail!("{spec}: {field}: give `path` or `paths`, not both");
+    }
     let texts: Vec<&String> = def.path.iter().chain(&def.paths).collect();
     if texts.is_empty() {
         bail!("{spec}: {field}: names no field (give `path` or `paths`)");
@@ -333,6 +356,12 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
         (Some(list), None) => {
             if list.is_empty() {
                 bail!("{spec}: {field}.values: is empty");
+            }
+            if let Some(k) = list.iter().position(holds_a_non_finite_number) {
+                bail!(
+                    "{spec}: {field}.values[{k}]: `{}` is not a finite number",
+                    ron::to_string(&list[k]).unwrap_or_else(|_| "?".into())
+                );
             }
             Values::List(
                 list.iter()
@@ -360,6 +389,20 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
         paths,
         values,
     })
+}
+
+/// Whether `value` is or holds NaN or an infinity (which JSON, the points' form, cannot
+/// carry: it would become `null`).
+fn holds_a_non_finite_number(value: &ron::Value) -> bool {
+    match value {
+        ron::Value::Number(n) => !n.into_f64().is_finite(),
+        ron::Value::Seq(items) => items.iter().any(holds_a_non_finite_number),
+        ron::Value::Option(Some(inner)) => holds_a_non_finite_number(inner),
+        ron::Value::Map(map) => map
+            .iter()
+            .any(|(k, v)| holds_a_non_finite_number(k) || holds_a_non_finite_number(v)),
+        _ => false,
+    }
 }
 
 impl Parameter {
@@ -395,10 +438,33 @@ fn number(v: f64) -> Value {
     }
 }
 
+/// The most points one study runs: each is a scene built and checked before any work
+/// starts, and simulated for every target and method (seconds each), so a larger grid is a
+/// mistake in the spec, or work for several studies.
+const MAX_POINTS: usize = 100_000;
+
 /// Every point's values, in study order.
 fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Vec<Vec<Value>>> {
     match sampling {
         Sampling::Grid => {
+            let sizes: Vec<usize> = parameters
+                .iter()
+                .map(|p| match &p.values {
+                    Values::List(list) => list.len(),
+                    Values::Range(r) => r.steps as usize,
+                })
+                .collect();
+            let total = sizes
+                .iter()
+                .try_fold(1usize, |total, &size| total.checked_mul(size));
+            if total.is_none_or(|total| total > MAX_POINTS) {
+                let product: Vec<String> = sizes.iter().map(usize::to_string).collect();
+                bail!(
+                    "{spec}: points: the grid has {} points ({}), more than the {MAX_POINTS} one study runs; use fewer values, or Random(count: ..) points",
+                    total.map_or("too many".to_string(), |t| t.to_string()),
+                    product.join(" x ")
+                );
+            }
             let lists: Vec<Vec<Value>> = parameters
                 .iter()
                 .map(|p| match &p.values {
@@ -421,6 +487,11 @@ fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Ve
         Sampling::Random { count, seed } => {
             if count == 0 {
                 bail!("{spec}: points: Random(count: 0) draws no point");
+            }
+            if count as usize > MAX_POINTS {
+                bail!(
+                    "{spec}: points: Random(count: {count}) is more than the {MAX_POINTS} points one study runs"
+                );
             }
             let mut generator = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
             Ok((0..count)
@@ -485,12 +556,22 @@ fn target_files(spec: &str, folder: &Path, targets: &[PathBuf]) -> Result<Vec<Pa
     if targets.is_empty() {
         bail!("{spec}: targets: lists none");
     }
-    let mut files = Vec::new();
+    let mut files: Vec<PathBuf> = Vec::new();
     for (i, target) in targets.iter().enumerate() {
-        files.extend(
-            crate::simulate::images_at(&folder.join(target))
-                .with_context(|| format!("{spec}: targets[{i}]"))?,
-        );
+        for file in crate::simulate::images_at(&folder.join(target))
+            .with_context(|| format!("{spec}: targets[{i}]"))?
+        {
+            // The results name a target by its file's stem.
+            let name = crate::simulate::stem(&file);
+            if let Some(other) = files.iter().find(|f| crate::simulate::stem(f) == name) {
+                bail!(
+                    "{spec}: targets[{i}]: {} and {} would both be called `{name}` in the results; rename one",
+                    other.display(),
+                    file.display()
+                );
+            }
+            files.push(file);
+        }
     }
     Ok(files)
 }
@@ -531,5 +612,43 @@ mod tests {
         assert_eq!(drawn, [2, 9, 16, 23, 30].into_iter().collect());
         let other = points("s", &parameters, Sampling::Random { count: 50, seed: 8 }).unwrap();
         assert_ne!(a, other);
+    }
+
+    /// A grid too large to run is refused before a point is built, its size named, even
+    /// where the product overflows.
+    #[test]
+    fn an_oversized_grid_is_refused_before_any_point_is_built() {
+        let error = points(
+            "s",
+            &[range(0.0, 1.0, 1000), range(0.0, 1.0, 1000)],
+            Sampling::Grid,
+        )
+        .unwrap_err();
+        assert!(
+            error.to_string().contains("1000000 points (1000 x 1000)"),
+            "{error}"
+        );
+        let error = points(
+            "s",
+            &std::array::from_fn::<_, 3, _>(|_| range(0.0, 1.0, u32::MAX)),
+            Sampling::Grid,
+        )
+        .unwrap_err();
+        assert!(error.to_string().contains("too many points"), "{error}");
+        let sampling = Sampling::Random {
+            count: 1_000_000,
+            seed: 1,
+        };
+        assert!(points("s", &[range(0.0, 1.0, 2)], sampling).is_err());
+        assert_eq!(
+            points(
+                "s",
+                &[range(0.0, 1.0, 100), range(0.0, 1.0, 100)],
+                Sampling::Grid
+            )
+            .unwrap()
+            .len(),
+            10_000
+        );
     }
 }

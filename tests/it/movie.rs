@@ -392,8 +392,8 @@ fn pieces_of_a_movie_match_one_whole_run() {
     ]);
     assert!(!ok);
     assert!(
-        err.contains("frame 60") && err.contains("starts at 10"),
-        "{err}"
+        err.contains("frame 60") && err.contains("starts at 10") && err.contains("screen.json"),
+        "the refusal names the state file and the frames: {err}"
     );
 }
 
@@ -465,4 +465,53 @@ fn live_playback_keeps_up_or_counts_what_it_drops() {
         status.computed,
         status.dropped
     );
+}
+
+/// A state file or a folder of frames on the run's own outputs is refused before any work:
+/// the state would replace the report, the frames would take in the last run's plot.
+#[test]
+fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(60.0, (22, 15)));
+    let out = dir.path().join("out");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    std::fs::copy(target("camera.png"), frames.join("000.png")).unwrap();
+    let state = out.join("report.json");
+    let cases = [
+        (
+            vec![
+                "--frames",
+                frames.to_str().unwrap(),
+                "--state",
+                state.to_str().unwrap(),
+            ],
+            "--state",
+            "one of the files this run writes",
+        ),
+        (
+            vec!["--frames", out.to_str().unwrap()],
+            "--frames",
+            "is the output directory",
+        ),
+    ];
+    for (extra, what, problem) in cases {
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::copy(target("camera.png"), out.join("000.png")).unwrap();
+        let mut args = vec![
+            "movie",
+            scene.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        args.extend(["--fps", "2", "--no-images"]);
+        let (ok, _, stderr) = interreflect(&args);
+        assert!(!ok, "{args:?} ran");
+        assert!(
+            stderr.contains(what) && stderr.contains(problem),
+            "{args:?}: {stderr}"
+        );
+        assert!(!state.exists(), "{args:?} wrote {}", state.display());
+    }
 }

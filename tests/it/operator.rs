@@ -103,6 +103,36 @@ fn export_apply_matches_the_dense_product_and_says_which_operator_ran() {
             "column {c}: worst {worst} of {scale}"
         );
     }
+    // The same vectors saved column-major (NumPy's `fortran_order`) give the same product.
+    let fortran = dir.path().join("v_fortran.npy");
+    let mut writer = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[n as u64, 4])
+        .order(npyz::Order::Fortran)
+        .writer(std::io::BufWriter::new(
+            std::fs::File::create(&fortran).unwrap(),
+        ))
+        .begin_nd()
+        .unwrap();
+    writer
+        .extend((0..4 * n).map(|k| v[(k % n) * 4 + k / n]))
+        .unwrap();
+    writer.finish().unwrap();
+    let fortran_out = dir.path().join("fortran");
+    run(&[
+        "export",
+        scene.to_str().unwrap(),
+        "--out",
+        fortran_out.to_str().unwrap(),
+        "--apply",
+        fortran.to_str().unwrap(),
+        "--operator",
+        "compressed",
+    ]);
+    assert_eq!(
+        read_npy_f32(&fortran_out.join("applied.npy")).unwrap(),
+        (n, 4, applied.clone())
+    );
     // The per-surface row sums add up to the row sums, and the corner's walls only see
     // each other.
     let (rows, columns, sums) = read_npy_f32(&compressed_out.join("row_sums.npy")).unwrap();

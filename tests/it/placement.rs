@@ -151,6 +151,10 @@ fn bad_placement_arguments_are_refused_before_any_work() {
     };
     assert!(base(&["--count", "0"]).contains("at least 1"));
     assert!(base(&["--count", "9..3"]).contains("empty range"));
+    // Ten million placements, or one whose largest count cannot fit: refused at once.
+    assert!(base(&["--count", "1..100000000"]).contains("at most 200"));
+    let largest = base(&["--count", "10..4000000000", "--count-step", "1000000000"]);
+    assert!(largest.contains("--count 4000000000"), "{largest}");
     assert!(base(&["--count", "10", "--surface", "corner/middle"]).contains("corner/left"));
     assert!(base(&["--count", "10", "--method", "direct"]).contains("proposed"));
     let empty = dir.path().join("empty");

@@ -170,6 +170,23 @@ fn unreadable_and_empty_images_are_refused_with_their_name() {
         "{message}"
     );
 
+    // A JPEG cut short decodes without an error (its missing rows grey): refused too,
+    // and the whole file is still read.
+    let rocket = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/rocket.jpg"),
+    )
+    .unwrap();
+    let cut = dir.path().join("cut.jpg");
+    std::fs::write(&cut, &rocket[..rocket.len() / 2]).unwrap();
+    let message = format!("{:#}", simulate::load_target(&cut).unwrap_err());
+    assert!(
+        message.contains("cut.jpg") && message.contains("cut short"),
+        "{message}"
+    );
+    let whole = dir.path().join("whole.jpg");
+    std::fs::write(&whole, &rocket).unwrap();
+    simulate::load_target(&whole).unwrap();
+
     let empty = dir.path().join("empty.png");
     std::fs::write(&empty, b"").unwrap();
     let message = format!("{:#}", simulate::load_target(&empty).unwrap_err());

@@ -328,7 +328,67 @@ fn bad_specs_are_refused_whole_before_any_work() {
             good.replace("\"proposed\"]", "\"proposd\"]"),
             vec!["methods[1]", "no method called `proposd`"],
         ),
+        // Specs whose results could not be told apart.
+        (
+            good.replace("\"proposed\"]", "\"projection\"]"),
+            vec!["methods[1]", "`projection` is listed twice"],
+        ),
+        (
+            good.replace(
+                "            name: \"LEDs per wall\",\n",
+                "            name: \"material.r_min\",\n",
+            ),
+            vec![
+                "parameters[1]",
+                "`material.r_min` names an earlier parameter",
+            ],
+        ),
+        (
+            good.replace(
+                "paths: [\"leds[0].layout.count\", \"leds[1].layout.count\"]",
+                "paths: [\"leds[0].layout.count\", \"material.r_min\"]",
+            ),
+            vec![
+                "parameters[1].path",
+                "`material.r_min` is varied by an earlier",
+            ],
+        ),
+        (
+            good.replace(
+                "Parameter(path: \"material.r_min\",",
+                "Parameter(path: \"material.r_min\", paths: [\"material.sensitivity\"],",
+            ),
+            vec!["parameters[0]", "give `path` or `paths`, not both"],
+        ),
+        (
+            // JSON, which points are stored in, has no NaN: it would become `null`.
+            good.replace("values: [0.2, 0.4,", "values: [0.2, NaN,"),
+            vec!["parameters[0].values[1]", "`NaN` is not a finite number"],
+        ),
+        (
+            // Two points of 10^4 values each: refused before a scene is built.
+            good.replace("steps: 4", "steps: 100000").replace(
+                "values: [0.2, 0.4, (0.3, 0.4, 0.5)]",
+                "range: Range(from: 0.2, to: 0.4, steps: 100000)",
+            ),
+            vec!["points", "10000000000 points (100000 x 100000)"],
+        ),
     ];
+    let targets = good
+        .lines()
+        .find(|line| line.trim_start().starts_with("targets: ["))
+        .unwrap();
+    let listed = targets
+        .trim_start()
+        .trim_start_matches("targets: [")
+        .trim_end_matches(',')
+        .trim_end_matches(']');
+    let twice = targets.replace(listed, &format!("{listed}, {listed}"));
+    let mut cases = cases.to_vec();
+    cases.push((
+        good.replace(targets, &twice),
+        vec!["targets[1]", "would both be called `camera`"],
+    ));
     for (k, (text, expected)) in cases.iter().enumerate() {
         let spec = scene_file(&dir, &format!("bad{k}.ron"), text);
         let (ok, _, stderr) = interreflect(&[

@@ -49,6 +49,25 @@ fn to_vec3a(v: DVec3) -> Vec3A {
     Vec3A::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
+/// A triangle's vertices in f64.
+fn vertices(triangle: &Triangle) -> [DVec3; 3] {
+    [triangle.v0, triangle.v1, triangle.v2].map(|v| DVec3::new(v.x.into(), v.y.into(), v.z.into()))
+}
+
+/// The Gram determinant `|e1|^2 |e2|^2 - (e1 . e2)^2` of a triangle's edges from its first
+/// vertex (four times its squared area): zero, or below rounding, for a degenerate one.
+fn barycentric_denominator(triangle: &Triangle) -> f64 {
+    let [a, b, c] = vertices(triangle);
+    let (e1, e2) = (b - a, c - a);
+    let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+    let denominator = d11 * d22 - d12 * d12;
+    if denominator > 1e-12 * d11 * d22 {
+        denominator
+    } else {
+        0.0
+    }
+}
+
 impl ScreenRaycaster {
     /// Builds the BVH over every patch.
     pub fn new(patches: &PatchTable) -> Self {
@@ -59,12 +78,18 @@ impl ScreenRaycaster {
             let [u0, u1, v0, v1] = patches.cells[x];
             let uv = [[u0, v0], [u1, v0], [u1, v1], [u0, v1]];
             for [a, b, d] in [[0, 1, 2], [0, 2, 3]] {
-                triangles.push(Triangle {
+                let triangle = Triangle {
                     v0: to_vec3a(c[a]),
                     v1: to_vec3a(c[b]),
                     v2: to_vec3a(c[d]),
-                });
-                parameters.push((patches.surface_of[x], [uv[a], uv[b], uv[d]]));
+                };
+                // A patch at a pole (a dome's or a sphere's) is a triangle or a point: its
+                // degenerate half cannot be hit, and a ray grazing it would have no
+                // barycentric coordinates.
+                if barycentric_denominator(&triangle) > 0.0 {
+                    triangles.push(triangle);
+                    parameters.push((patches.surface_of[x], [uv[a], uv[b], uv[d]]));
+                }
             }
         }
         let bvh = build_cwbvh_from_tris(
@@ -93,12 +118,11 @@ impl ScreenRaycaster {
         // Barycentric coordinates of the hit point (obvhs' helper assumes unit-area
         // triangles), in f64.
         let point = origin + direction * f64::from(hit.t);
-        let [a, b, c] = [triangle.v0, triangle.v1, triangle.v2]
-            .map(|v| DVec3::new(v.x.into(), v.y.into(), v.z.into()));
+        let [a, b, c] = vertices(triangle);
         let (e1, e2, q) = (b - a, c - a, point - a);
         let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
         let (q1, q2) = (q.dot(e1), q.dot(e2));
-        let denominator = d11 * d22 - d12 * d12;
+        let denominator = barycentric_denominator(triangle);
         let b1 = ((d22 * q1 - d12 * q2) / denominator).clamp(0.0, 1.0);
         let b2 = ((d11 * q2 - d12 * q1) / denominator).clamp(0.0, 1.0 - b1);
         let b0 = 1.0 - b1 - b2;
@@ -267,6 +291,51 @@ mod tests {
             }
         }
         assert!(checked > 5000, "{checked}");
+    }
+
+    /// A dome closed to a sphere has degenerate patches at both poles; rays through the
+    /// poles and the pixel corners around them still find a point of the screen.
+    #[test]
+    fn rays_through_a_closed_domes_poles_hit_the_screen() {
+        let patches = PatchTable::build(&[PlacedScreen {
+            name: "dome".into(),
+            shape: ScreenShape::Dome {
+                radius: 0.07,
+                cap_angle: std::f64::consts::PI,
+                columns: 84,
+                rows: 60,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let caster = ScreenRaycaster::new(&patches);
+        // Along the axis onto each pole, and a projector's view of the closed side.
+        let views = [
+            (DVec3::new(0.0, 0.0, 1.0), DVec3::ZERO),
+            (DVec3::new(0.0, 0.0, -1.0), DVec3::ZERO),
+            (DVec3::new(0.0, 0.05, 0.45), DVec3::new(0.0, 0.05, 0.0)),
+        ];
+        for (position, target) in views {
+            let camera = Camera::looking_at(
+                position,
+                target,
+                DVec3::Y,
+                Projection::Perspective {
+                    fov_y: 16f64.to_radians(),
+                    shift: (0.0, 0.0),
+                },
+                (256, 192),
+            );
+            let mut hits = 0;
+            for py in 0..=192 {
+                for px in 0..=256 {
+                    if let Some(hit) = caster.hit_at(&camera, f64::from(px), f64::from(py)) {
+                        assert!(hit.u.is_finite() && hit.v.is_finite(), "{hit:?}");
+                        hits += 1;
+                    }
+                }
+            }
+            assert!(hits > 1000, "{hits} hits from {position}");
+        }
     }
 
     #[test]

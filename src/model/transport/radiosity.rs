@@ -346,7 +346,14 @@ fn conjugate_gradient(
                 }
                 iterations[c] += 1;
                 let curvature = dot(&direction[c], &a_direction[c]);
-                if curvature.is_nan() || curvature <= 0.0 || curvature.is_infinite() {
+                if curvature == 0.0 {
+                    // The direction vanished (the residual fell to rounding, or below what
+                    // f64 can hold): CG can go no further, so this run ends here and
+                    // `forward` judges the residual it reached.
+                    active[c] = false;
+                    continue;
+                }
+                if curvature.is_nan() || curvature < 0.0 || curvature.is_infinite() {
                     return Err(SolveError::Breakdown {
                         method: METHOD,
                         iteration: iterations[c],
@@ -618,6 +625,30 @@ mod tests {
                 let message = error.to_string();
                 assert!(message.contains("did not converge"), "{message}");
                 assert!(message.contains("tolerance 1.0e-12"), "{message}");
+            }
+            other => panic!("expected NotConverged, got {other:?}"),
+        }
+    }
+
+    /// A tolerance below what f64 can reach ends in a residual of rounding size and a
+    /// direction that vanishes: that is a solve that did not converge, not a broken
+    /// operator.
+    #[test]
+    fn an_unreachable_tolerance_is_not_a_breakdown() {
+        let (table, ff) = corner();
+        let n = table.len();
+        let reflectance = RgbField::filled(n, [0.8, 0.8, 0.8]);
+        let emission = RgbField::from_fn(n, |c, x| ((x + c) % 3) as f64);
+        let options = SolverOptions {
+            tolerance: 1e-300,
+            ..SolverOptions::default()
+        };
+        match forward(&ff, &reflectance, &emission, None, &options) {
+            Err(SolveError::NotConverged { report, .. }) => {
+                assert!(
+                    report.relative_residual.iter().all(|&r| r < 1e-12),
+                    "{report:?}"
+                );
             }
             other => panic!("expected NotConverged, got {other:?}"),
         }
