@@ -93,7 +93,8 @@ fn summary(scene: Option<&Path>) -> Result<()> {
 }
 
 fn check(scene: &Path) -> Result<()> {
-    let installation = load(Some(scene))?;
+    let (file, origin) = scene::load_or_default(Some(scene))?;
+    let installation = file.build(&origin)?;
     println!("{}: ok", installation.origin);
     for s in &installation.patches.surfaces {
         println!(
@@ -108,6 +109,7 @@ fn check(scene: &Path) -> Result<()> {
         installation.led_count(),
         installation.occluders.len()
     );
+    println!("  memory: {}", file.estimated_memory(&origin)?);
     Ok(())
 }
 

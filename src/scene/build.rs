@@ -852,26 +852,7 @@ impl SceneFile {
     pub fn build_with_memory(&self, origin: &str, memory: u64) -> Result<Installation, SceneError> {
         let check = Checker { path: origin };
         let valid = self.validate(&check, memory)?;
-        let led_arrays: Vec<DeclaredLeds> = self
-            .leds
-            .iter()
-            .zip(&valid.led_counts)
-            .zip(&valid.spreads)
-            .map(|((def, &count), &spread)| DeclaredLeds {
-                surface: def.surface.as_str(),
-                count,
-                spread,
-                peak: def.peak,
-            })
-            .collect();
-        MemoryEstimate::of(
-            (valid.operator, !valid.occluders.is_empty()),
-            &valid.screens,
-            &led_arrays,
-            &valid.viewer,
-            &valid.projectors,
-        )
-        .check(&check, memory)?;
+        self.memory_estimate(&valid).check(&check, memory)?;
 
         let patches = PatchTable::build(&valid.screens);
         check_patch_sizes(&check, &patches)?;
@@ -997,6 +978,36 @@ impl SceneFile {
             spreads,
             led_counts,
         })
+    }
+
+    /// What the scene is estimated to need in memory, built and run: about how much, and
+    /// what needs it (the parts over a hundredth of the total, largest first). Checked by
+    /// [`build`](Self::build), which refuses a scene that needs more than the machine has.
+    pub fn estimated_memory(&self, origin: &str) -> Result<String, SceneError> {
+        let valid = self.validate(&Checker { path: origin }, u64::MAX)?;
+        Ok(self.memory_estimate(&valid).summary())
+    }
+
+    fn memory_estimate(&self, valid: &Validated) -> MemoryEstimate {
+        let led_arrays: Vec<DeclaredLeds> = self
+            .leds
+            .iter()
+            .zip(&valid.led_counts)
+            .zip(&valid.spreads)
+            .map(|((def, &count), &spread)| DeclaredLeds {
+                surface: def.surface.as_str(),
+                count,
+                spread,
+                peak: def.peak,
+            })
+            .collect();
+        MemoryEstimate::of(
+            (valid.operator, !valid.occluders.is_empty()),
+            &valid.screens,
+            &led_arrays,
+            &valid.viewer,
+            &valid.projectors,
+        )
     }
 
     /// The operator the scene asks for, `Auto` resolved by its patch count.

@@ -258,6 +258,32 @@ impl MemoryEstimate {
         self.parts.iter().map(|p| p.bytes).sum()
     }
 
+    /// About how much is needed, and what needs it: the parts over a hundredth of the
+    /// total, largest first.
+    pub fn summary(&self) -> String {
+        format!(
+            "about {} ({})",
+            gib(self.total()),
+            self.largest_parts().join(", ")
+        )
+    }
+
+    /// The parts over a hundredth of the total, largest first, with their sizes.
+    fn largest_parts(&self) -> Vec<String> {
+        let total = self.total();
+        self.by_size()
+            .iter()
+            .filter(|p| p.bytes * 100 >= total)
+            .map(|p| format!("{} {}", p.what, gib(p.bytes)))
+            .collect()
+    }
+
+    fn by_size(&self) -> Vec<&Part> {
+        let mut parts: Vec<&Part> = self.parts.iter().collect();
+        parts.sort_by_key(|p| std::cmp::Reverse(p.bytes));
+        parts
+    }
+
     /// Refuses the scene when the estimate exceeds `memory` bytes, naming the field of the
     /// largest part and listing the parts over a hundredth of the total.
     pub fn check(&self, check: &Checker, memory: u64) -> Result<(), SceneError> {
@@ -265,19 +291,12 @@ impl MemoryEstimate {
         if total <= u128::from(memory) {
             return Ok(());
         }
-        let mut parts: Vec<&Part> = self.parts.iter().collect();
-        parts.sort_by_key(|p| std::cmp::Reverse(p.bytes));
-        let listed: Vec<String> = parts
-            .iter()
-            .filter(|p| p.bytes * 100 >= total)
-            .map(|p| format!("{} {}", p.what, gib(p.bytes)))
-            .collect();
         Err(check.fail(
-            parts[0].field.clone(),
+            self.by_size()[0].field.clone(),
             format!(
                 "the scene needs about {} of memory ({}), but only {} is available",
                 gib(total),
-                listed.join(", "),
+                self.largest_parts().join(", "),
                 gib(u128::from(memory))
             ),
         ))

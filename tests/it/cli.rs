@@ -9,6 +9,11 @@ fn check_accepts_the_shipped_scenes_and_refuses_a_broken_one() {
         let (ok, out, err) = interreflect(&["check", &path]);
         assert!(ok, "{name}: {err}");
         assert!(out.contains("ok"), "{out}");
+        // What it will need in memory, and for what.
+        assert!(
+            out.contains("memory: about") && out.contains("form factors of"),
+            "{out}"
+        );
     }
     let dir = tempfile::tempdir().unwrap();
     let broken = scene_file(
