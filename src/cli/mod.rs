@@ -370,10 +370,8 @@ fn movie(args: MovieArgs) -> Result<()> {
     let resolution = installation.viewer.resolution;
     let frames = movie::read_frames(&args.frames, args.fps, args.duration, resolution)?;
     let total = frames.content.len();
-    let range = args
-        .frames_range
-        .clone()
-        .map(|r| r.start..if r.end == usize::MAX { total } else { r.end });
+    let range = movie_frames(&args, total)?;
+    let shown = range.clone().unwrap_or(0..total);
     let planner = match args.planner {
         PlannerKind::Greedy => Planner::Greedy,
         PlannerKind::Lookahead => Planner::Lookahead(LookaheadOptions::for_material(
@@ -390,34 +388,6 @@ fn movie(args: MovieArgs) -> Result<()> {
         warmup_s: args.warmup,
         images: !args.no_images,
     };
-    let mut options = options;
-    if let Some(range) = &mut options.range
-        && range.start < total
-        && range.end > total
-    {
-        // The last piece of a job array may reach past the end.
-        eprintln!(
-            "--frames-range {}..{}: the movie ends at frame {total}; rendering {}..{total}",
-            range.start, range.end, range.start
-        );
-        range.end = total;
-    }
-    let shown = options.range.clone().unwrap_or(0..total);
-    if shown.start >= shown.end || shown.end > total {
-        bail!(
-            "--frames-range {}..{}: the movie has {total} frames (0..{total})",
-            shown.start,
-            shown.end
-        );
-    }
-    let before = shown.start as f64 / args.fps;
-    if args.warmup > before {
-        // The first piece of a job array gets the same --warmup as the others.
-        eprintln!(
-            "--warmup {} s: the movie has {before} s before frame {}; simulating those",
-            args.warmup, shown.start
-        );
-    }
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
     let output = OutputDir::create(
@@ -478,6 +448,43 @@ fn movie(args: MovieArgs) -> Result<()> {
         args.out.display()
     );
     Ok(())
+}
+
+/// The frames a movie run renders, of its `total`: `--frames-range` (cut at the end when it
+/// reaches past it, as the last piece of a job array may), or all of them (`None`). Says
+/// when `--warmup` asks for more than the movie has before them.
+fn movie_frames(args: &MovieArgs, total: usize) -> Result<Option<std::ops::Range<usize>>> {
+    let mut range = args
+        .frames_range
+        .clone()
+        .map(|r| r.start..if r.end == usize::MAX { total } else { r.end });
+    if let Some(range) = &mut range
+        && range.start < total
+        && range.end > total
+    {
+        eprintln!(
+            "--frames-range {}..{}: the movie ends at frame {total}; rendering {}..{total}",
+            range.start, range.end, range.start
+        );
+        range.end = total;
+    }
+    let shown = range.clone().unwrap_or(0..total);
+    if shown.start >= shown.end || shown.end > total {
+        bail!(
+            "--frames-range {}..{}: the movie has {total} frames (0..{total})",
+            shown.start,
+            shown.end
+        );
+    }
+    let before = shown.start as f64 / args.fps;
+    if args.warmup > before {
+        // The first piece of a job array gets the same --warmup as the others.
+        eprintln!(
+            "--warmup {} s: the movie has {before} s before frame {}; simulating those",
+            args.warmup, shown.start
+        );
+    }
+    Ok(range)
 }
 
 fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
