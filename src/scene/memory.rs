@@ -46,17 +46,21 @@ struct DeclaredSurface {
 
 impl DeclaredSurface {
     /// How many of its patches lie within `reach` of a point (at most all of them), with a
-    /// margin of a patch around the disc and a factor of two for curved surfaces, whose
+    /// margin of two patches around the disc and a factor of two for curved surfaces, whose
     /// extent only approximates their area.
     fn patches_within(&self, reach: f64) -> u64 {
         if !(reach.is_finite() && self.area > 0.0) {
             return self.patches;
         }
         let patch = (self.area / self.patches.max(1) as f64).sqrt();
-        let disc = std::f64::consts::PI * (reach + 2.0 * patch).powi(2);
-        let within = 2.0 * disc / (patch * patch);
+        let within = 2.0 * grid_points_within(reach + 2.0 * patch, patch);
         (within.ceil() as u64).clamp(1, self.patches)
     }
+}
+
+/// About how many points of a square grid of `spacing` lie within `reach` of a point.
+fn grid_points_within(reach: f64, spacing: f64) -> f64 {
+    std::f64::consts::PI * reach.powi(2) / (spacing * spacing)
 }
 
 /// One large allocation: what it is for, the field that sets its size, and its bytes.
@@ -212,8 +216,7 @@ impl MemoryEstimate {
             // entries per LED, 0.31 to 0.42 of this estimate.
             let pitch = (surface.area / array.count.max(1) as f64).sqrt();
             let lower = if surface.area > 0.0 && fit_reach.is_finite() {
-                (std::f64::consts::PI * (2.0 * fit_reach + pitch).powi(2) / (2.0 * pitch * pitch))
-                    .min(array.count as f64)
+                (grid_points_within(2.0 * fit_reach + pitch, pitch) / 2.0).min(array.count as f64)
             } else {
                 array.count as f64
             };

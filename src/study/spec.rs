@@ -415,6 +415,16 @@ impl Parameter {
     }
 }
 
+impl Values {
+    /// How many values there are.
+    fn len(&self) -> usize {
+        match self {
+            Values::List(list) => list.len(),
+            Values::Range(r) => r.steps as usize,
+        }
+    }
+}
+
 impl RangeDef {
     /// The `k`-th of its values.
     fn value(&self, k: u32) -> f64 {
@@ -447,24 +457,21 @@ const MAX_POINTS: usize = 100_000;
 fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Vec<Vec<Value>>> {
     match sampling {
         Sampling::Grid => {
-            let sizes: Vec<usize> = parameters
+            let sizes: Vec<usize> = parameters.iter().map(|p| p.values.len()).collect();
+            let total = match sizes
                 .iter()
-                .map(|p| match &p.values {
-                    Values::List(list) => list.len(),
-                    Values::Range(r) => r.steps as usize,
-                })
-                .collect();
-            let total = sizes
-                .iter()
-                .try_fold(1usize, |total, &size| total.checked_mul(size));
-            if total.is_none_or(|total| total > MAX_POINTS) {
-                let product: Vec<String> = sizes.iter().map(usize::to_string).collect();
-                bail!(
-                    "{spec}: points: the grid has {} points ({}), more than the {MAX_POINTS} one study runs; use fewer values, or Random(count: ..) points",
-                    total.map_or("too many".to_string(), |t| t.to_string()),
-                    product.join(" x ")
-                );
-            }
+                .try_fold(1usize, |t, &size| t.checked_mul(size))
+            {
+                Some(total) if total <= MAX_POINTS => total,
+                total => {
+                    let product: Vec<String> = sizes.iter().map(usize::to_string).collect();
+                    bail!(
+                        "{spec}: points: the grid has {} points ({}), more than the {MAX_POINTS} one study runs; use fewer values, or Random(count: ..) points",
+                        total.map_or("too many".to_string(), |t| t.to_string()),
+                        product.join(" x ")
+                    );
+                }
+            };
             let lists: Vec<Vec<Value>> = parameters
                 .iter()
                 .map(|p| match &p.values {
@@ -472,7 +479,6 @@ fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Ve
                     Values::Range(r) => (0..r.steps).map(|k| number(r.value(k))).collect(),
                 })
                 .collect();
-            let total: usize = lists.iter().map(Vec::len).product();
             Ok((0..total)
                 .map(|mut index| {
                     let mut values = vec![Value::Null; lists.len()];

@@ -122,7 +122,8 @@ impl ScreenRaycaster {
         let (e1, e2, q) = (b - a, c - a, point - a);
         let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
         let (q1, q2) = (q.dot(e1), q.dot(e2));
-        let denominator = barycentric_denominator(triangle);
+        // Never zero: degenerate triangles are left out of the BVH.
+        let denominator = d11 * d22 - d12 * d12;
         let b1 = ((d22 * q1 - d12 * q2) / denominator).clamp(0.0, 1.0);
         let b2 = ((d11 * q2 - d12 * q1) / denominator).clamp(0.0, 1.0 - b1);
         let b0 = 1.0 - b1 - b2;
