@@ -1,14 +1,18 @@
 //! Criterion benchmarks of the hot steps at the paper's 84 x 60 patches and at 168 x 120:
-//! form factors, one forward RGB solve, one reverse RGB step.
+//! form factors, one forward RGB solve, one reverse RGB step; and the LEDs' UV field (the
+//! coating between patch centres) on the dense-LED scenes, by buckets and by the scan over
+//! every LED that it replaced.
 //!
 //! `cargo bench --bench radiosity`; `interreflect bench SCENE --json` gives the same figures
 //! for any scene.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use rayon::prelude::*;
 use std::hint::black_box;
 use std::time::Duration;
 
 use interreflect::model::RgbField;
+use interreflect::model::devices::UvField;
 use interreflect::model::progress::Progress;
 use interreflect::model::transport::radiosity::{self, SolverOptions};
 use interreflect::pipeline::SceneTransport;
@@ -65,5 +69,66 @@ fn radiosity_benches(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, radiosity_benches);
+/// The UV field node by node (in parallel), every LED of every array asked (what
+/// `UvField::new` did before its buckets).
+fn uv_field_by_scanning(
+    installation: &scene::Installation,
+    values: &[f64],
+    oversampling: u32,
+) -> Vec<f64> {
+    let mut field = Vec::new();
+    for (surface, grid) in installation.patches.surfaces.iter().enumerate() {
+        let nu = (grid.columns * oversampling) as usize + 1;
+        let nv = (grid.rows * oversampling) as usize + 1;
+        let nodes: Vec<f64> = (0..nu * nv)
+            .into_par_iter()
+            .map(|node| {
+                let point = grid.surface.point(
+                    (node % nu) as f64 / (nu - 1) as f64,
+                    (node / nu) as f64 / (nv - 1) as f64,
+                );
+                let mut first = 0;
+                let mut sum = 0.0;
+                for array in &installation.led_arrays {
+                    let drive = &values[first..first + array.leds.len()];
+                    first += array.leds.len();
+                    sum += array.illuminance_at(drive, surface, point.position, point.normal);
+                }
+                sum
+            })
+            .collect();
+        field.extend(nodes);
+    }
+    field
+}
+
+fn uv_field_benches(c: &mut Criterion) {
+    for name in ["corner-dense-leds", "cave-dense-leds"] {
+        let path = std::path::PathBuf::from(format!("scenes/{name}.ron"));
+        let installation = scene::load(&path).unwrap().build(name).unwrap();
+        let leds: usize = installation.led_arrays.iter().map(|a| a.leds.len()).sum();
+        let values: Vec<f64> = (0..leds).map(|k| (k % 10) as f64 / 9.0).collect();
+        // As `Simulator::uv_field` chooses it.
+        let n = installation.patches.len() as f64;
+        let oversampling = (200_000.0 / n).sqrt().clamp(1.0, 4.0) as u32;
+        let mut group = c.benchmark_group(format!("uv_field_{name}"));
+        group.sample_size(10);
+        group.bench_function("buckets", |b| {
+            b.iter(|| {
+                black_box(UvField::new(
+                    &installation.patches,
+                    &installation.led_arrays,
+                    &values,
+                    oversampling,
+                ))
+            })
+        });
+        group.bench_function("scan", |b| {
+            b.iter(|| black_box(uv_field_by_scanning(&installation, &values, oversampling)))
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, radiosity_benches, uv_field_benches);
 criterion_main!(benches);

@@ -3,6 +3,7 @@
 
 use glam::DVec3;
 use rayon::prelude::*;
+use std::collections::HashMap;
 use std::f64::consts::PI;
 
 use crate::geometry::PatchTable;
@@ -376,20 +377,101 @@ impl LedArray {
         point: DVec3,
         normal: DVec3,
     ) -> f64 {
-        // A Gaussian spot is below 1e-13 of its peak beyond 8 sigma.
-        let reach2 = match self.spread {
-            LedSpread::Gaussian { sigma } => 64.0 * sigma * sigma,
+        self.illuminance_among(0..self.leds.len(), values, surface, point, normal)
+    }
+
+    /// How far from its foot an LED of this array is counted at all: a Gaussian spot is
+    /// below 1e-13 of its peak beyond 8 sigma (a point source: everywhere).
+    fn counted_reach(&self) -> f64 {
+        match self.spread {
+            LedSpread::Gaussian { sigma } => 8.0 * sigma,
             LedSpread::PointSource { .. } => f64::INFINITY,
-        };
-        self.leds
-            .iter()
-            .zip(values)
-            .enumerate()
-            .filter(|(_, (led, v))| {
-                led.surface == surface && **v != 0.0 && led.foot.distance_squared(point) <= reach2
+        }
+    }
+
+    /// [`Self::illuminance_at`] summed over the LEDs `candidates` only (ascending, a
+    /// superset of those within [`Self::counted_reach`] of `point`): the same terms in the
+    /// same order, so the same value to the last bit.
+    fn illuminance_among(
+        &self,
+        candidates: impl Iterator<Item = usize>,
+        values: &[f64],
+        surface: usize,
+        point: DVec3,
+        normal: DVec3,
+    ) -> f64 {
+        let reach = self.counted_reach();
+        let reach2 = reach * reach;
+        candidates
+            .filter(|&k| {
+                let led = &self.leds[k];
+                led.surface == surface
+                    && values[k] != 0.0
+                    && led.foot.distance_squared(point) <= reach2
             })
-            .map(|(k, (_, v))| v * self.weight_at(k, point, normal))
+            .map(|k| values[k] * self.weight_at(k, point, normal))
             .sum()
+    }
+}
+
+/// The LEDs of one array bucketed by their foot points into cubes as wide as a spot's
+/// reach, so that the LEDs that can light a point are among those of the 27 cubes around
+/// it: a UV field over 10^5 nodes and 10^4 LEDs visits hundreds of LEDs per node, not all.
+struct FootBuckets {
+    cube: f64,
+    buckets: HashMap<[i64; 3], Vec<usize>>,
+}
+
+impl FootBuckets {
+    /// `None` where every LED may reach every point (a point source, or a reach too large
+    /// or too small for cubes of that width to be counted in `i64`).
+    fn new(array: &LedArray) -> Option<Self> {
+        // A hair wider than the reach, so that rounding in `key` never puts an LED within
+        // reach two cubes away.
+        let cube = array.counted_reach() * (1.0 + 1e-9);
+        let largest = array
+            .leds
+            .iter()
+            .map(|led| led.foot.abs().max_element())
+            .fold(0.0, f64::max);
+        if !(cube.is_finite() && cube > 0.0 && largest / cube < 1e15) {
+            return None;
+        }
+        let mut buckets = Self {
+            cube,
+            buckets: HashMap::new(),
+        };
+        for (k, led) in array.leds.iter().enumerate() {
+            let key = buckets.key(led.foot);
+            buckets.buckets.entry(key).or_default().push(k);
+        }
+        Some(buckets)
+    }
+
+    /// The cube a point lies in.
+    fn key(&self, point: DVec3) -> [i64; 3] {
+        (point / self.cube).floor().as_i64vec3().to_array()
+    }
+
+    /// Into `near`, ascending: the LEDs in the 27 cubes around cube `key` (every LED within
+    /// one cube's width of any point of it).
+    fn near(&self, key: [i64; 3], near: &mut Vec<usize>) {
+        near.clear();
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let neighbour = [
+                        key[0].saturating_add(dx),
+                        key[1].saturating_add(dy),
+                        key[2].saturating_add(dz),
+                    ];
+                    if let Some(leds) = self.buckets.get(&neighbour) {
+                        near.extend_from_slice(leds);
+                    }
+                }
+            }
+        }
+        near.sort_unstable();
     }
 }
 
@@ -417,6 +499,7 @@ impl UvField {
             offsets.push(first);
             first += array.leds.len();
         }
+        let buckets: Vec<Option<FootBuckets>> = arrays.iter().map(FootBuckets::new).collect();
         let grids = patches
             .surfaces
             .iter()
@@ -428,20 +511,41 @@ impl UvField {
                 );
                 let values: Vec<f64> = (0..nu * nv)
                     .into_par_iter()
-                    .map(|node| {
-                        let (i, j) = (node % nu, node / nu);
-                        let point = grid
-                            .surface
-                            .point(i as f64 / (nu - 1) as f64, j as f64 / (nv - 1) as f64);
-                        arrays
-                            .iter()
-                            .zip(&offsets)
-                            .map(|(array, &offset)| {
-                                let drive = &values[offset..offset + array.leds.len()];
-                                array.illuminance_at(drive, surface, point.position, point.normal)
-                            })
-                            .sum()
-                    })
+                    .map_init(
+                        // Per array: the cube last looked up and the LEDs around it
+                        // (neighbouring nodes mostly share a cube).
+                        || vec![(None, Vec::new()); arrays.len()],
+                        |near: &mut Vec<(Option<[i64; 3]>, Vec<usize>)>, node| {
+                            let (i, j) = (node % nu, node / nu);
+                            let point = grid
+                                .surface
+                                .point(i as f64 / (nu - 1) as f64, j as f64 / (nv - 1) as f64);
+                            let (position, normal) = (point.position, point.normal);
+                            let mut sum = 0.0;
+                            for (a, array) in arrays.iter().enumerate() {
+                                let drive = &values[offsets[a]..offsets[a] + array.leds.len()];
+                                sum += match &buckets[a] {
+                                    Some(buckets) => {
+                                        let key = buckets.key(position);
+                                        let (cached, leds) = &mut near[a];
+                                        if *cached != Some(key) {
+                                            buckets.near(key, leds);
+                                            *cached = Some(key);
+                                        }
+                                        array.illuminance_among(
+                                            leds.iter().copied(),
+                                            drive,
+                                            surface,
+                                            position,
+                                            normal,
+                                        )
+                                    }
+                                    None => array.illuminance_at(drive, surface, position, normal),
+                                };
+                            }
+                            sum
+                        },
+                    )
                     .collect();
                 (nu, nv, values)
             })
@@ -664,6 +768,106 @@ mod tests {
         assert_eq!(both.leds(), 2 * leds);
         assert_eq!(both.dense_row(leds + 1), w.dense_row(1));
         assert_eq!(both.largest(), 3.0);
+    }
+
+    /// The UV field node by node, every LED of every array asked.
+    fn uv_field_by_scanning(
+        patches: &PatchTable,
+        arrays: &[LedArray],
+        values: &[f64],
+        oversampling: u32,
+    ) -> Vec<Vec<f64>> {
+        patches
+            .surfaces
+            .iter()
+            .enumerate()
+            .map(|(surface, grid)| {
+                let nu = (grid.columns * oversampling) as usize + 1;
+                let nv = (grid.rows * oversampling) as usize + 1;
+                (0..nu * nv)
+                    .map(|node| {
+                        let point = grid.surface.point(
+                            (node % nu) as f64 / (nu - 1) as f64,
+                            (node / nu) as f64 / (nv - 1) as f64,
+                        );
+                        let mut first = 0;
+                        arrays
+                            .iter()
+                            .map(|array| {
+                                let drive = &values[first..first + array.leds.len()];
+                                first += array.leds.len();
+                                array.illuminance_at(drive, surface, point.position, point.normal)
+                            })
+                            .sum()
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn uv_field_by_buckets_is_the_scan_over_every_led_to_the_last_bit() {
+        let screens = [
+            PlacedScreen::paper_corner(28, 20),
+            PlacedScreen {
+                name: "cylinder".into(),
+                shape: crate::geometry::ScreenShape::Cylinder {
+                    radius: 0.05,
+                    height: 0.08,
+                    angle: 1.9 * PI,
+                    columns: 40,
+                    rows: 10,
+                },
+                pose: crate::geometry::Pose::from_position_ypr_deg(
+                    DVec3::new(0.3, -0.2, 0.1),
+                    DVec3::new(20.0, 5.0, 0.0),
+                ),
+            },
+        ];
+        let table = PatchTable::build(&screens);
+        let spreads = [
+            LedSpread::Gaussian { sigma: 1e-4 },
+            LedSpread::Gaussian { sigma: 0.006 },
+            LedSpread::Gaussian { sigma: 0.03 },
+            LedSpread::Gaussian { sigma: 10.0 },
+            LedSpread::PointSource { exponent: 2.0 },
+        ];
+        for spread in spreads {
+            // The corner's arrays meet at its crease; the cylinder's LEDs face each other
+            // across it.
+            let arrays: Vec<LedArray> = (0..table.surfaces.len())
+                .map(|surface| LedArray {
+                    leds: honeycomb(&table, surface, 0.004, 30, 30, (0.0, 0.0), 0.01),
+                    spread,
+                    peak: 1.5,
+                })
+                .collect();
+            let count: usize = arrays.iter().map(|a| a.leds.len()).sum();
+            let values: Vec<f64> = (0..count)
+                .map(|k| {
+                    if k % 7 == 3 {
+                        0.0
+                    } else {
+                        (k % 11) as f64 / 10.0
+                    }
+                })
+                .collect();
+            let field = UvField::new(&table, &arrays, &values, 3);
+            let scanned = uv_field_by_scanning(&table, &arrays, &values, 3);
+            for (surface, (grid, scan)) in field.grids().iter().zip(&scanned).enumerate() {
+                assert_eq!(grid.2.len(), scan.len());
+                for (node, (a, b)) in grid.2.iter().zip(scan).enumerate() {
+                    assert!(
+                        a.to_bits() == b.to_bits() || (*a == 0.0 && *b == 0.0),
+                        "{spread:?}, surface {surface}, node {node}: {a} against {b}"
+                    );
+                }
+            }
+            assert!(
+                scanned.iter().flatten().any(|&l| l > 0.1),
+                "{spread:?}: lit"
+            );
+        }
     }
 
     #[test]
