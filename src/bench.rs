@@ -334,6 +334,7 @@ fn movie_figures(
         led_weights: weights,
         fps: 30.0,
         ideals: &ideals,
+        first: 0,
         content: &content,
     };
     let mut plans = Vec::new();

@@ -175,8 +175,11 @@ pub struct Movie {
     pub range: Range<usize>,
     /// Frames simulated before the range (the warm-up).
     pub warmup_frames: usize,
-    /// Milliseconds solving every content's ideal and references.
+    /// Milliseconds solving the ideals and references of the contents the run needed.
     pub ideals_ms: f64,
+    /// Distinct contents solved: those of the frames simulated (warm-up included) and of
+    /// the frames the planner looked ahead to, not the whole movie's.
+    pub contents_solved: usize,
     /// Milliseconds the planner took, and the plans it made.
     pub planning_ms: f64,
     /// Plans the lookahead made.
@@ -220,8 +223,18 @@ pub fn run(
     if let Some(state) = &resume {
         state.check(simulator, options.fps, range.start)?;
     }
+    let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
+    let first = match &resume {
+        Some(state) => state.next_frame,
+        None => range.start - warmup_frames,
+    };
+    // Only the contents of the frames this run simulates and of those its planner looks
+    // ahead to: a piece of a long movie solves its own part, not the whole movie's.
+    let ahead = options.planner.frames_ahead(options.fps);
+    let window = first..(range.end - 1 + ahead).min(total);
+    let needed = WindowContents::of(frames, window);
     let started = Instant::now();
-    let contents = solve_contents(simulator, frames, options.method)?;
+    let contents = solve_contents(simulator, frames, &needed.solved, options.method)?;
     let ideals_ms = started.elapsed().as_secs_f64() * 1e3;
     let ideals: Vec<Ideal> = contents.iter().map(|c| c.ideal.clone()).collect();
     let schedule = Schedule {
@@ -229,22 +242,13 @@ pub fn run(
         led_weights,
         fps: options.fps,
         ideals: &ideals,
-        content: &frames.content,
+        first,
+        content: &needed.content,
     };
     let dt = 1.0 / options.fps;
     let mut planner = PlannerState::new(options.planner);
     let resumed_plan = resume.as_ref().map(|s| (s.plan.clone(), s.plan_start));
-    let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
-    let first = match &resume {
-        Some(state) => state.next_frame,
-        None => range.start - warmup_frames,
-    };
-    let mut screen = initial_screen(
-        simulator,
-        options.start,
-        &ideals[frames.content[first]],
-        resume,
-    )?;
+    let mut screen = initial_screen(simulator, options.start, &ideals[needed.content[0]], resume)?;
     if let Some((plan, plan_start)) = resumed_plan {
         planner.restore(plan, plan_start);
     }
@@ -254,6 +258,7 @@ pub fn run(
         range: range.clone(),
         warmup_frames: range.start - first,
         ideals_ms,
+        contents_solved: needed.solved.len(),
         planning_ms: 0.0,
         plans: 0,
         state: ScreenState::default(),
@@ -286,7 +291,7 @@ pub fn run(
         let shown = show_frame(
             simulator,
             (
-                &contents[frames.content[k]],
+                &contents[needed.content[k - first]],
                 &frames.contents[frames.content[k]],
             ),
             (k, time_s, frame_started),
@@ -495,17 +500,43 @@ fn deliver_frame(
     Ok((perceived, delivered))
 }
 
-/// Every content's target, ideal and references.
+/// The distinct contents of a window of a movie's frames.
+struct WindowContents {
+    /// Indices into the movie's contents, in the order the window first shows them.
+    solved: Vec<usize>,
+    /// For every frame of the window, its content's index into `solved`.
+    content: Vec<usize>,
+}
+
+impl WindowContents {
+    fn of(frames: &Frames, window: Range<usize>) -> Self {
+        let mut position = vec![None; frames.contents.len()];
+        let mut solved = Vec::new();
+        let content = frames.content[window]
+            .iter()
+            .map(|&c| {
+                *position[c].get_or_insert_with(|| {
+                    solved.push(c);
+                    solved.len() - 1
+                })
+            })
+            .collect();
+        Self { solved, content }
+    }
+}
+
+/// The target, ideal and references of each of the movie's contents `which`.
 fn solve_contents(
     simulator: &Simulator,
     frames: &Frames,
+    which: &[usize],
     method: MovieMethod,
 ) -> Result<Vec<Content>> {
     let installation = &simulator.transport.installation;
-    frames
-        .contents
+    which
         .iter()
-        .map(|image| {
+        .map(|&c| {
+            let image = &frames.contents[c];
             let target = target_radiosity(
                 &installation.patches,
                 simulator.viewer(),

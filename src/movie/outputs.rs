@@ -192,6 +192,7 @@ struct Report<'a> {
     start: &'static str,
     frames_range: [usize; 2],
     warmup_frames: usize,
+    contents_solved: usize,
     resumed: bool,
     /// The coating's kinetics per channel: `dr/dt = -a l (r - r_min) + b (r_max - r)`,
     /// `a = sensitivity b`, `b = recovery_rate`.
@@ -282,6 +283,7 @@ pub fn write_movie(
         },
         frames_range: [movie.range.start, movie.range.end],
         warmup_frames: movie.warmup_frames,
+        contents_solved: movie.contents_solved,
         resumed,
         material: Material {
             r_max: material.r_max,

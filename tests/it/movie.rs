@@ -324,6 +324,15 @@ fn pieces_of_a_movie_match_one_whole_run() {
     };
     let (whole, whole_r) = run("whole", &[]);
     assert_eq!(whole.len(), 60);
+    // A piece solves the contents of its own frames (and of those its planner looks
+    // ahead to), not the whole movie's three.
+    let solved = |name: &str, extra: &[&str]| {
+        let mut args = vec!["--fps", "10", "--duration", "6", "--no-images"];
+        args.extend_from_slice(extra);
+        movie(&scene, &frames, &dir.path().join(name), &args)["contents_solved"].clone()
+    };
+    assert_eq!(solved("solved_most", &["--frames-range", "0..40"]), 3);
+    assert_eq!(solved("solved_piece", &["--frames-range", "0..5"]), 1);
     let (piece, _) = run("piece", &["--frames-range", "30..60", "--warmup", "2.5"]);
     for (k, (a, b)) in piece.iter().zip(&whole[30..]).enumerate() {
         assert!((a - b).abs() <= 0.01 * b, "frame {}: {a} vs {b}", 30 + k);

@@ -62,15 +62,24 @@ pub struct Schedule<'a> {
     pub led_weights: &'a LedWeights,
     /// Frames per second.
     pub fps: f64,
-    /// The ideal of every distinct content.
+    /// The ideal of every distinct content the planner may look at.
     pub ideals: &'a [Ideal],
-    /// For every frame of the movie, its content's index into `ideals`.
+    /// The movie frame `content[0]` is: a piece of a movie plans from its first frame
+    /// (after its warm-up) and sees no earlier one.
+    pub first: usize,
+    /// For every frame of the movie from `first` on, as far as the planner may look, its
+    /// content's index into `ideals`.
     pub content: &'a [usize],
 }
 
 impl Schedule<'_> {
     fn ideal(&self, frame: usize) -> &Ideal {
-        &self.ideals[self.content[frame]]
+        &self.ideals[self.content[frame - self.first]]
+    }
+
+    /// One past the last frame the schedule holds.
+    fn end(&self) -> usize {
+        self.first + self.content.len()
     }
 }
 
@@ -120,6 +129,15 @@ impl Planner {
         match self {
             Planner::Greedy => "greedy",
             Planner::Lookahead(_) => "lookahead",
+        }
+    }
+
+    /// How many frames from the one it drives the planner looks at (that one included):
+    /// the frames whose ideals a movie, or a piece of one, must have solved.
+    pub fn frames_ahead(&self, fps: f64) -> usize {
+        match self {
+            Planner::Greedy => 1,
+            Planner::Lookahead(options) => options.frames_ahead(fps),
         }
     }
 }
@@ -208,6 +226,15 @@ impl PlannerState {
     }
 }
 
+impl LookaheadOptions {
+    /// How many frames a plan made at one frame covers, that frame included: its horizon,
+    /// and at least one control interval.
+    pub fn frames_ahead(&self, fps: f64) -> usize {
+        let horizon = ((self.horizon_s * fps).ceil() as usize).max(1);
+        horizon.max(interval_frames(self, fps))
+    }
+}
+
 /// Frames per control interval (at least one).
 fn interval_frames(options: &LookaheadOptions, fps: f64) -> usize {
     ((options.control_interval_s * fps).round() as usize).max(1)
@@ -221,9 +248,7 @@ fn horizon_intervals(
     frame: usize,
     interval: usize,
 ) -> Vec<Range<usize>> {
-    let frames = schedule.content.len();
-    let horizon = ((options.horizon_s * schedule.fps).ceil() as usize).max(1);
-    let end = (frame + horizon.max(interval)).min(frames);
+    let end = (frame + options.frames_ahead(schedule.fps)).min(schedule.end());
     (frame..end)
         .step_by(interval)
         .map(|start| start..(start + interval).min(end))
@@ -611,6 +636,7 @@ mod tests {
             led_weights,
             fps,
             ideals,
+            first: 0,
             content,
         }
     }
