@@ -368,8 +368,8 @@ fn movie(args: MovieArgs) -> Result<()> {
     };
     let installation = load(Some(&args.scene))?;
     let resolution = installation.viewer.resolution;
-    let frames = movie::read_frames(&args.frames, args.fps, args.duration, resolution)?;
-    let total = frames.content.len();
+    let source = movie::FrameSource::open(&args.frames, args.fps, args.duration)?;
+    let total = source.len();
     let range = movie_frames(&args, total)?;
     let shown = range.clone().unwrap_or(0..total);
     let planner = match args.planner {
@@ -388,6 +388,10 @@ fn movie(args: MovieArgs) -> Result<()> {
         warmup_s: args.warmup,
         images: !args.no_images,
     };
+    let frames = source.read(
+        movie::frames_needed(&options, total, resume.as_ref()),
+        resolution,
+    )?;
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
     let output = OutputDir::create(

@@ -15,107 +15,197 @@ use crate::simulate::{TargetImage, image_files, load_target, resample};
 /// it is almost certainly a mistaken `--fps` or `--duration`.
 pub const MAX_FRAMES: usize = 1_000_000;
 
-/// A movie's frames at the viewer's resolution.
+/// A movie's frames at the viewer's resolution: all of them, or a window of them (a piece
+/// of a long movie reads only the frames it simulates).
 pub struct Frames {
     /// What the frames were read from.
     pub source: String,
-    /// Every distinct content, 0–255 RGB at the viewer's resolution.
+    /// Every distinct content read, 0–255 RGB at the viewer's resolution.
     pub contents: Vec<Vec<[f64; 3]>>,
     /// A name per content (the file or the frame it first appeared as).
     pub names: Vec<String>,
-    /// For every output frame, its content.
+    /// The first output frame read.
+    pub first: usize,
+    /// For every output frame read, from `first` on, its content.
     pub content: Vec<usize>,
+    /// Output frames in the whole movie.
+    pub total: usize,
 }
 
-/// Reads the frames at `source` for a movie at `fps`, resampled to `width x height`.
+impl Frames {
+    /// The content of output frame `frame` (one that was read).
+    pub fn content_of(&self, frame: usize) -> usize {
+        self.content[frame - self.first]
+    }
+}
+
+/// Reads every frame at `source` for a movie at `fps`, resampled to `width x height`.
 /// `duration` holds a still (or loops an animation) for that many seconds.
 pub fn read_frames(
     source: &Path,
     fps: f64,
     duration: Option<f64>,
-    (width, height): (u32, u32),
+    size: (u32, u32),
 ) -> Result<Frames> {
-    let mut frames = Frames {
-        source: source.display().to_string(),
-        contents: Vec::new(),
-        names: Vec::new(),
-        content: Vec::new(),
-    };
-    // Contents by the hash of their pixels; a hit is compared pixel for pixel, so two
-    // different frames are never taken for one.
-    let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
-    let mut add = |frames: &mut Frames, name: String, image: Rgb32FImage| -> usize {
-        let target = TargetImage {
-            name: name.clone(),
-            pixels: image,
-        };
-        let pixels = resample(&target, width, height);
-        let mut hasher = std::collections::hash_map::DefaultHasher::new();
-        for p in &pixels {
-            for v in p {
-                std::hash::Hash::hash(&v.to_bits(), &mut hasher);
+    let source = FrameSource::open(source, fps, duration)?;
+    source.read(0..source.len(), size)
+}
+
+/// A movie's frames opened and counted, not yet read: a folder's file names, or an
+/// animation's (or a held still's) images and which one each output frame shows.
+pub struct FrameSource {
+    path: PathBuf,
+    shown: Shown,
+}
+
+enum Shown {
+    /// One file per output frame.
+    Files(Vec<PathBuf>),
+    /// Each output frame shows one of `images`.
+    Timed {
+        images: Vec<Rgb32FImage>,
+        frames: Vec<usize>,
+    },
+}
+
+impl FrameSource {
+    /// Opens the frames at `source` for a movie at `fps`; `duration` holds a still (or loops
+    /// an animation) for that many seconds. Refuses what cannot be a movie.
+    pub fn open(source: &Path, fps: f64, duration: Option<f64>) -> Result<Self> {
+        let path = source.to_path_buf();
+        if source.is_dir() {
+            if duration.is_some() {
+                bail!(
+                    "{}: --duration holds a single image or loops an animation; a folder has one frame per file",
+                    source.display()
+                );
             }
+            let shown = Shown::Files(frame_files(source)?);
+            return Ok(Self { path, shown });
         }
-        let candidates = seen.entry(std::hash::Hasher::finish(&hasher)).or_default();
-        if let Some(&index) = candidates.iter().find(|&&i| frames.contents[i] == pixels) {
-            return index;
-        }
-        frames.contents.push(pixels);
-        frames.names.push(name);
-        candidates.push(frames.contents.len() - 1);
-        frames.contents.len() - 1
-    };
-    if source.is_dir() {
-        if duration.is_some() {
+        let timed = match animation(source)? {
+            Some(timed) => timed,
+            None => {
+                let image = load_target(source)?;
+                let Some(duration) = duration else {
+                    bail!(
+                        "{}: a single image needs --duration SECONDS (how long it is shown)",
+                        source.display()
+                    );
+                };
+                vec![(image.pixels, duration)]
+            }
+        };
+        let total: f64 = timed.iter().map(|(_, seconds)| seconds).sum();
+        let length = duration.unwrap_or(total);
+        let count = (length * fps).round();
+        if !(count >= 1.0 && count <= MAX_FRAMES as f64) {
             bail!(
-                "{}: --duration holds a single image or loops an animation; a folder has one frame per file",
+                "{}: {length} s at {fps} fps is {count} frames; between 1 and {MAX_FRAMES} are possible",
                 source.display()
             );
         }
-        for path in frame_files(source)? {
-            let image = load_target(&path)?;
-            let index = add(&mut frames, image.name, image.pixels);
-            frames.content.push(index);
+        let mut starts = Vec::with_capacity(timed.len());
+        let mut at = 0.0;
+        for (_, seconds) in &timed {
+            starts.push(at);
+            at += seconds;
         }
-        return Ok(frames);
+        let frames = (0..count as usize)
+            .map(|k| {
+                // The middle of output frame k, in the (looped) animation's time.
+                let t = ((k as f64 + 0.5) / fps) % total;
+                starts.partition_point(|&s| s <= t).saturating_sub(1)
+            })
+            .collect();
+        let images = timed.into_iter().map(|(image, _)| image).collect();
+        Ok(Self {
+            path,
+            shown: Shown::Timed { images, frames },
+        })
     }
-    let timed = match animation(source)? {
-        Some(timed) => timed,
-        None => {
-            let image = load_target(source)?;
-            let Some(duration) = duration else {
-                bail!(
-                    "{}: a single image needs --duration SECONDS (how long it is shown)",
-                    source.display()
-                );
+
+    /// Output frames in the movie.
+    pub fn len(&self) -> usize {
+        match &self.shown {
+            Shown::Files(files) => files.len(),
+            Shown::Timed { frames, .. } => frames.len(),
+        }
+    }
+
+    /// Whether the movie has no frames (never: opening refuses that).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Reads output frames `window` (within `0..len()`), resampled to `width x height`;
+    /// identical frames share one content.
+    pub fn read(
+        &self,
+        window: std::ops::Range<usize>,
+        (width, height): (u32, u32),
+    ) -> Result<Frames> {
+        let mut frames = Frames {
+            source: self.path.display().to_string(),
+            contents: Vec::new(),
+            names: Vec::new(),
+            first: window.start,
+            content: Vec::with_capacity(window.len()),
+            total: self.len(),
+        };
+        // Contents by the hash of their pixels; a hit is compared pixel for pixel, so two
+        // different frames are never taken for one.
+        let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
+        let mut add = |frames: &mut Frames, name: String, image: Rgb32FImage| -> usize {
+            let target = TargetImage {
+                name: name.clone(),
+                pixels: image,
             };
-            vec![(image.pixels, duration)]
+            let pixels = resample(&target, width, height);
+            let mut hasher = std::collections::hash_map::DefaultHasher::new();
+            for p in &pixels {
+                for v in p {
+                    std::hash::Hash::hash(&v.to_bits(), &mut hasher);
+                }
+            }
+            let candidates = seen.entry(std::hash::Hasher::finish(&hasher)).or_default();
+            if let Some(&index) = candidates.iter().find(|&&i| frames.contents[i] == pixels) {
+                return index;
+            }
+            frames.contents.push(pixels);
+            frames.names.push(name);
+            candidates.push(frames.contents.len() - 1);
+            frames.contents.len() - 1
+        };
+        match &self.shown {
+            Shown::Files(files) => {
+                for path in &files[window] {
+                    let image = load_target(path)?;
+                    let index = add(&mut frames, image.name, image.pixels);
+                    frames.content.push(index);
+                }
+            }
+            Shown::Timed {
+                images,
+                frames: shown,
+            } => {
+                let mut indices: Vec<Option<usize>> = vec![None; images.len()];
+                for &image in &shown[window] {
+                    let index = match indices[image] {
+                        Some(index) => index,
+                        None => {
+                            let name = format!("{}#{image}", self.path.display());
+                            let index = add(&mut frames, name, images[image].clone());
+                            indices[image] = Some(index);
+                            index
+                        }
+                    };
+                    frames.content.push(index);
+                }
+            }
         }
-    };
-    let total: f64 = timed.iter().map(|(_, seconds)| seconds).sum();
-    let length = duration.unwrap_or(total);
-    let count = (length * fps).round();
-    if !(count >= 1.0 && count <= MAX_FRAMES as f64) {
-        bail!(
-            "{}: {length} s at {fps} fps is {count} frames; between 1 and {MAX_FRAMES} are possible",
-            source.display()
-        );
+        Ok(frames)
     }
-    let mut starts = Vec::with_capacity(timed.len());
-    let mut at = 0.0;
-    let mut indices = Vec::with_capacity(timed.len());
-    for (k, (image, seconds)) in timed.into_iter().enumerate() {
-        starts.push(at);
-        at += seconds;
-        indices.push(add(&mut frames, format!("{}#{k}", source.display()), image));
-    }
-    for k in 0..count as usize {
-        // The middle of output frame k, in the (looped) animation's time.
-        let t = ((k as f64 + 0.5) / fps) % total;
-        let shown = starts.partition_point(|&s| s <= t).saturating_sub(1);
-        frames.content.push(indices[shown]);
-    }
-    Ok(frames)
 }
 
 /// Whether `source` is a single still image (not a folder, GIF or APNG animation).
@@ -196,4 +286,59 @@ fn rgb(image: RgbaImage) -> Rgb32FImage {
         let a = f32::from(p[3]) / 255.0;
         image::Rgb([0, 1, 2].map(|c| f32::from(p[c]) / 255.0 * a))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grey(path: &Path, level: u8) {
+        image::RgbImage::from_pixel(8, 6, image::Rgb([level; 3]))
+            .save(path)
+            .unwrap();
+    }
+
+    #[test]
+    fn a_window_of_a_folder_reads_only_its_own_files() {
+        let dir = tempfile::tempdir().unwrap();
+        // Frame 0 is not an image: only a read that includes it finds out.
+        std::fs::write(dir.path().join("f0.png"), b"not a png").unwrap();
+        for (k, level) in [(1, 10), (2, 200), (3, 10), (4, 90)] {
+            grey(&dir.path().join(format!("f{k}.png")), level);
+        }
+        let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
+        assert_eq!(source.len(), 5);
+        let frames = source.read(1..4, (4, 3)).unwrap();
+        assert_eq!((frames.first, frames.total), (1, 5));
+        assert_eq!(frames.content, [0, 1, 0], "frames 1 and 3 are one content");
+        assert_eq!(frames.content_of(3), 0);
+        assert_eq!(frames.contents.len(), 2);
+        let error = source.read(0..5, (4, 3)).err().unwrap();
+        assert!(format!("{error:#}").contains("f0.png"), "{error:#}");
+    }
+
+    #[test]
+    fn a_window_of_a_held_still_is_its_frames_of_one_content() {
+        let dir = tempfile::tempdir().unwrap();
+        let still = dir.path().join("still.png");
+        grey(&still, 128);
+        assert!(
+            FrameSource::open(&still, 10.0, None).is_err(),
+            "a still needs a duration"
+        );
+        let source = FrameSource::open(&still, 10.0, Some(2.0)).unwrap();
+        assert_eq!(source.len(), 20);
+        let frames = source.read(5..10, (4, 3)).unwrap();
+        assert_eq!((frames.first, frames.total), (5, 20));
+        assert_eq!(frames.content, [0; 5]);
+        assert_eq!(frames.contents.len(), 1);
+        assert!(
+            frames.contents[0]
+                .iter()
+                .flatten()
+                .all(|v| (v - 128.0).abs() < 1e-3),
+            "{:?}",
+            frames.contents[0]
+        );
+    }
 }

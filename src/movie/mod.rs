@@ -42,7 +42,7 @@ use crate::model::temporal::{self, Ideal, Planner, PlannerState, Schedule};
 use crate::simulate::Simulator;
 use crate::simulate::target::{TargetSampling, target_radiosity};
 
-pub use frames::{Frames, is_still, read_frames};
+pub use frames::{FrameSource, Frames, is_still, read_frames};
 pub use state::ScreenState;
 
 /// How each frame is compensated, and which steady-state method gives the ideals.
@@ -211,7 +211,7 @@ pub fn run(
     let installation = &simulator.transport.installation;
     let material = &installation.material;
     let led_weights = &simulator.transport.led_weights;
-    let total = frames.content.len();
+    let total = frames.total;
     let range = options.range.clone().unwrap_or(0..total);
     if range.start >= range.end || range.end > total {
         bail!(
@@ -223,15 +223,18 @@ pub fn run(
     if let Some(state) = &resume {
         state.check(simulator, options.fps, range.start)?;
     }
-    let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
-    let first = match &resume {
-        Some(state) => state.next_frame,
-        None => range.start - warmup_frames,
-    };
-    // Only the contents of the frames this run simulates and of those its planner looks
-    // ahead to: a piece of a long movie solves its own part, not the whole movie's.
-    let ahead = options.planner.frames_ahead(options.fps);
-    let window = first..(range.end - 1 + ahead).min(total);
+    let window = frames_needed(options, total, resume.as_ref());
+    let first = window.start;
+    if first < frames.first || window.end > frames.first + frames.content.len() {
+        bail!(
+            "{}: frames {}..{} were read, but the run needs {}..{}",
+            frames.source,
+            frames.first,
+            frames.first + frames.content.len(),
+            window.start,
+            window.end
+        );
+    }
     let needed = WindowContents::of(frames, window);
     let started = Instant::now();
     let contents = solve_contents(simulator, frames, &needed.solved, options.method)?;
@@ -292,7 +295,7 @@ pub fn run(
             simulator,
             (
                 &contents[needed.content[k - first]],
-                &frames.contents[frames.content[k]],
+                &frames.contents[frames.content_of(k)],
             ),
             (k, time_s, frame_started),
             &screen,
@@ -500,6 +503,26 @@ fn deliver_frame(
     Ok((perceived, delivered))
 }
 
+/// The output frames a run of `options` on a movie of `total` frames simulates, and those
+/// its planner looks at past them: from the first frame of the warm-up (or the frame a
+/// saved state `resume` stops at) to as far as the planner looks from the range's last.
+/// Only their contents need be read and solved: a piece of a long movie does its own part.
+pub fn frames_needed(
+    options: &MovieOptions,
+    total: usize,
+    resume: Option<&ScreenState>,
+) -> Range<usize> {
+    let range = options.range.clone().unwrap_or(0..total);
+    let warmup_frames = ((options.warmup_s * options.fps).round() as usize).min(range.start);
+    let first = match resume {
+        Some(state) => state.next_frame,
+        None => range.start - warmup_frames,
+    };
+    let end = (range.end.saturating_sub(1) + options.planner.frames_ahead(options.fps)).min(total);
+    // A state from elsewhere in the movie is refused by the run, not here.
+    first.min(end)..end
+}
+
 /// The distinct contents of a window of a movie's frames.
 struct WindowContents {
     /// Indices into the movie's contents, in the order the window first shows them.
@@ -512,7 +535,7 @@ impl WindowContents {
     fn of(frames: &Frames, window: Range<usize>) -> Self {
         let mut position = vec![None; frames.contents.len()];
         let mut solved = Vec::new();
-        let content = frames.content[window]
+        let content = frames.content[window.start - frames.first..window.end - frames.first]
             .iter()
             .map(|&c| {
                 *position[c].get_or_insert_with(|| {
