@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use image::{AnimationDecoder, Rgb32FImage, RgbaImage};
 use std::collections::HashMap;
 use std::io::BufReader;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use crate::simulate::{TargetImage, image_files, load_target, resample};
@@ -140,11 +141,7 @@ impl FrameSource {
 
     /// Reads output frames `window` (within `0..len()`), resampled to `width x height`;
     /// identical frames share one content.
-    pub fn read(
-        &self,
-        window: std::ops::Range<usize>,
-        (width, height): (u32, u32),
-    ) -> Result<Frames> {
+    pub fn read(&self, window: Range<usize>, (width, height): (u32, u32)) -> Result<Frames> {
         let mut frames = Frames {
             source: self.path.display().to_string(),
             contents: Vec::new(),

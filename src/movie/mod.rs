@@ -225,17 +225,7 @@ pub fn run(
     }
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
-    if first < frames.first || window.end > frames.first + frames.content.len() {
-        bail!(
-            "{}: frames {}..{} were read, but the run needs {}..{}",
-            frames.source,
-            frames.first,
-            frames.first + frames.content.len(),
-            window.start,
-            window.end
-        );
-    }
-    let needed = WindowContents::of(frames, window);
+    let needed = WindowContents::of(frames, window)?;
     let started = Instant::now();
     let contents = solve_contents(simulator, frames, &needed.solved, options.method)?;
     let ideals_ms = started.elapsed().as_secs_f64() * 1e3;
@@ -532,7 +522,19 @@ struct WindowContents {
 }
 
 impl WindowContents {
-    fn of(frames: &Frames, window: Range<usize>) -> Self {
+    /// Those of `window`, which `frames` must hold.
+    fn of(frames: &Frames, window: Range<usize>) -> Result<Self> {
+        let read = frames.first..frames.first + frames.content.len();
+        if window.start < read.start || window.end > read.end {
+            bail!(
+                "{}: frames {}..{} were read, but the run needs {}..{}",
+                frames.source,
+                read.start,
+                read.end,
+                window.start,
+                window.end
+            );
+        }
         let mut position = vec![None; frames.contents.len()];
         let mut solved = Vec::new();
         let content = frames.content[window.start - frames.first..window.end - frames.first]
@@ -544,7 +546,7 @@ impl WindowContents {
                 })
             })
             .collect();
-        Self { solved, content }
+        Ok(Self { solved, content })
     }
 }
 
