@@ -14,7 +14,7 @@ use crate::model::optimisation::{
 };
 use crate::model::progress::Progress;
 use crate::model::temporal::{
-    Ideal, LookaheadOptions, Planner, PlannerState, Schedule, evolve_patches,
+    Ideal, IdealTable, LookaheadOptions, Planner, PlannerState, Schedule, evolve_patches,
 };
 use crate::model::transport::{OperatorInfo, radiosity};
 use crate::pipeline::SceneTransport;
@@ -329,13 +329,17 @@ fn movie_figures(
     // a horizon shorter than one.
     let frames = ((2.0 * options.horizon_s * 30.0) as usize).max(8);
     let content: Vec<usize> = (0..frames).map(|k| usize::from(2 * k >= frames)).collect();
+    let table = IdealTable {
+        ideals: &ideals,
+        first: 0,
+        content: &content,
+    };
     let schedule = Schedule {
         material,
         led_weights: weights,
         fps: 30.0,
-        ideals: &ideals,
-        first: 0,
-        content: &content,
+        ideals: &table,
+        end: table.end(),
     };
     let mut plans = Vec::new();
     for _ in 0..repeats {

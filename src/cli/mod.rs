@@ -367,7 +367,6 @@ fn movie(args: MovieArgs) -> Result<()> {
         _ => None,
     };
     let installation = load(Some(&args.scene))?;
-    let resolution = installation.viewer.resolution;
     let source = movie::FrameSource::open(&args.frames, args.fps, args.duration)?;
     let total = source.len();
     let range = movie_frames(&args, total)?;
@@ -388,10 +387,6 @@ fn movie(args: MovieArgs) -> Result<()> {
         warmup_s: args.warmup,
         images: !args.no_images,
     };
-    let frames = source.read(
-        movie::frames_needed(&options, total, resume.as_ref()),
-        resolution,
-    )?;
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
     let output = OutputDir::create(
@@ -414,7 +409,7 @@ fn movie(args: MovieArgs) -> Result<()> {
     let resumed = resume.is_some();
     let result = movie::run(
         &simulator,
-        &frames,
+        &source,
         &options,
         resume,
         &|done, _| bar.set_position(done as u64),
@@ -427,7 +422,7 @@ fn movie(args: MovieArgs) -> Result<()> {
         &simulator,
         &result,
         &options,
-        (&frames.source, resumed, total_ms),
+        (&source.name(), resumed, total_ms),
         &output,
     )?;
     output.commit()?;

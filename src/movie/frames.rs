@@ -139,70 +139,154 @@ impl FrameSource {
         self.len() == 0
     }
 
+    /// What the frames were read from.
+    pub fn name(&self) -> String {
+        self.path.display().to_string()
+    }
+
     /// Reads output frames `window` (within `0..len()`), resampled to `width x height`;
     /// identical frames share one content.
-    pub fn read(&self, window: Range<usize>, (width, height): (u32, u32)) -> Result<Frames> {
-        let mut frames = Frames {
-            source: self.path.display().to_string(),
-            contents: Vec::new(),
-            names: Vec::new(),
+    pub fn read(&self, window: Range<usize>, size: (u32, u32)) -> Result<Frames> {
+        let mut contents = Vec::new();
+        let indexed = self.deduplicate(window.clone(), size, Some(&mut contents))?;
+        Ok(Frames {
+            source: self.name(),
+            contents,
+            names: indexed.names,
+            first: window.start,
+            content: indexed.content,
+            total: self.len(),
+        })
+    }
+
+    /// Which content every output frame of `window` shows, at `width x height`, holding
+    /// none of them: each frame is decoded once here and again when [`frame`](Self::frame)
+    /// reads it, so that a movie of any length needs the memory of a few frames.
+    pub fn index(&self, window: Range<usize>, size: (u32, u32)) -> Result<FrameIndex> {
+        self.deduplicate(window, size, None)
+    }
+
+    /// Output frame `frame` (within `0..len()`), resampled to `width x height`.
+    pub fn frame(&self, frame: usize, (width, height): (u32, u32)) -> Result<Vec<[f64; 3]>> {
+        let (name, pixels, _) = self.image(frame)?;
+        Ok(resample(&TargetImage { name, pixels }, width, height))
+    }
+
+    /// Output frame `frame` as read, with its name and, in an animation or a held still,
+    /// which of its images it is.
+    fn image(&self, frame: usize) -> Result<(String, Rgb32FImage, Option<usize>)> {
+        Ok(match &self.shown {
+            Shown::Files(files) => {
+                let image = load_target(&files[frame])?;
+                (image.name, image.pixels, None)
+            }
+            Shown::Timed { images, frames } => {
+                let image = frames[frame];
+                let name = format!("{}#{image}", self.path.display());
+                (name, images[image].clone(), Some(image))
+            }
+        })
+    }
+
+    /// The contents of `window` at `size`: every distinct frame's pixels go to `held` when
+    /// given; without it, a frame that hashes like an earlier content is compared with
+    /// that content's first frame read again.
+    fn deduplicate(
+        &self,
+        window: Range<usize>,
+        (width, height): (u32, u32),
+        mut held: Option<&mut Vec<Vec<[f64; 3]>>>,
+    ) -> Result<FrameIndex> {
+        let mut index = FrameIndex {
             first: window.start,
             content: Vec::with_capacity(window.len()),
-            total: self.len(),
+            first_shown: Vec::new(),
+            names: Vec::new(),
         };
         // Contents by the hash of their pixels; a hit is compared pixel for pixel, so two
         // different frames are never taken for one.
         let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
-        let mut add = |frames: &mut Frames, name: String, image: Rgb32FImage| -> usize {
-            let target = TargetImage {
-                name: name.clone(),
-                pixels: image,
-            };
-            let pixels = resample(&target, width, height);
-            let mut hasher = std::collections::hash_map::DefaultHasher::new();
-            for p in &pixels {
-                for v in p {
-                    std::hash::Hash::hash(&v.to_bits(), &mut hasher);
+        // An animation's image, once resampled, is its content wherever it is shown.
+        let mut of_image: HashMap<usize, usize> = HashMap::new();
+        for frame in window {
+            if let Shown::Timed { frames, .. } = &self.shown
+                && let Some(&content) = of_image.get(&frames[frame])
+            {
+                index.content.push(content);
+                continue;
+            }
+            let (name, pixels, image) = self.image(frame)?;
+            let pixels = resample(
+                &TargetImage {
+                    name: name.clone(),
+                    pixels,
+                },
+                width,
+                height,
+            );
+            let candidates = seen.entry(fingerprint(&pixels)).or_default();
+            let mut found = None;
+            for &candidate in candidates.iter() {
+                let same = match held.as_deref() {
+                    Some(held) => held[candidate] == pixels,
+                    None => self.frame(index.first_shown[candidate], (width, height))? == pixels,
+                };
+                if same {
+                    found = Some(candidate);
+                    break;
                 }
             }
-            let candidates = seen.entry(std::hash::Hasher::finish(&hasher)).or_default();
-            if let Some(&index) = candidates.iter().find(|&&i| frames.contents[i] == pixels) {
-                return index;
-            }
-            frames.contents.push(pixels);
-            frames.names.push(name);
-            candidates.push(frames.contents.len() - 1);
-            frames.contents.len() - 1
-        };
-        match &self.shown {
-            Shown::Files(files) => {
-                for path in &files[window] {
-                    let image = load_target(path)?;
-                    let index = add(&mut frames, image.name, image.pixels);
-                    frames.content.push(index);
+            let content = found.unwrap_or_else(|| {
+                candidates.push(index.first_shown.len());
+                index.first_shown.push(frame);
+                index.names.push(name);
+                if let Some(held) = held.as_deref_mut() {
+                    held.push(pixels);
                 }
+                index.first_shown.len() - 1
+            });
+            if let Some(image) = image {
+                of_image.insert(image, content);
             }
-            Shown::Timed {
-                images,
-                frames: shown,
-            } => {
-                let mut indices: Vec<Option<usize>> = vec![None; images.len()];
-                for &image in &shown[window] {
-                    let index = match indices[image] {
-                        Some(index) => index,
-                        None => {
-                            let name = format!("{}#{image}", self.path.display());
-                            let index = add(&mut frames, name, images[image].clone());
-                            indices[image] = Some(index);
-                            index
-                        }
-                    };
-                    frames.content.push(index);
-                }
-            }
+            index.content.push(content);
         }
-        Ok(frames)
+        Ok(index)
     }
+}
+
+/// Which content every output frame of a window of a movie shows.
+pub struct FrameIndex {
+    /// The first output frame indexed.
+    pub first: usize,
+    /// For every output frame from `first` on, its content.
+    pub content: Vec<usize>,
+    /// Per content, the first frame of the window that shows it.
+    pub first_shown: Vec<usize>,
+    /// A name per content (the file or the animation's image it first appeared as).
+    pub names: Vec<String>,
+}
+
+impl FrameIndex {
+    /// The content of output frame `frame` (one that was indexed).
+    pub fn content_of(&self, frame: usize) -> usize {
+        self.content[frame - self.first]
+    }
+
+    /// One past the last frame indexed.
+    pub fn end(&self) -> usize {
+        self.first + self.content.len()
+    }
+}
+
+/// A hash of a frame's pixels, bit for bit.
+fn fingerprint(pixels: &[[f64; 3]]) -> u64 {
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    for p in pixels {
+        for v in p {
+            std::hash::Hash::hash(&v.to_bits(), &mut hasher);
+        }
+    }
+    std::hash::Hasher::finish(&hasher)
 }
 
 /// Whether `source` is a single still image (not a folder, GIF or APNG animation).
@@ -312,6 +396,29 @@ mod tests {
         assert_eq!(frames.contents.len(), 2);
         let error = source.read(0..5, (4, 3)).err().unwrap();
         assert!(format!("{error:#}").contains("f0.png"), "{error:#}");
+    }
+
+    #[test]
+    fn an_index_is_the_read_without_the_pixels() {
+        let dir = tempfile::tempdir().unwrap();
+        for (k, level) in [10, 200, 10, 90, 200].into_iter().enumerate() {
+            grey(&dir.path().join(format!("f{k}.png")), level);
+        }
+        let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
+        let read = source.read(1..5, (4, 3)).unwrap();
+        let index = source.index(1..5, (4, 3)).unwrap();
+        assert_eq!(index.content, read.content);
+        assert_eq!(index.content, [0, 1, 2, 0]);
+        assert_eq!(index.first_shown, [1, 2, 3]);
+        assert_eq!((index.content_of(4), index.end()), (0, 5));
+        assert_eq!(index.names, read.names);
+        for (content, &frame) in index.first_shown.iter().enumerate() {
+            assert_eq!(source.frame(frame, (4, 3)).unwrap(), read.contents[content]);
+        }
+        let still = dir.path().join("f1.png");
+        let held = FrameSource::open(&still, 10.0, Some(2.0)).unwrap();
+        let index = held.index(5..10, (4, 3)).unwrap();
+        assert_eq!((index.content, index.first_shown), (vec![0; 5], vec![5]));
     }
 
     #[test]

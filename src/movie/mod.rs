@@ -3,12 +3,15 @@
 //!
 //! The pipeline, frame by frame:
 //!
-//! 1. [`frames`]: the frames are read and resampled to the viewer; identical frames share
-//!    one content;
-//! 2. every content's target is mapped onto the patches and solved once at steady state
-//!    (`proposed`, or `joint` with `--method joint`): its [`Ideal`] reflectance and LED
-//!    drive, and the two references of `mse_over_time.png` (projection only at `r_max`; an
-//!    instant-switching screen that has the ideal reflectance at every frame);
+//! 1. [`frames`]: the frames the run needs are indexed, each resampled to the viewer and
+//!    hashed, none held; identical frames share one content;
+//! 2. a content is solved when a frame shown or the planner
+//!    ([`PlannerState::frames_read`]) first needs it, from its first frame read again: its
+//!    target is mapped onto the patches and solved at steady state (`proposed`, or `joint`
+//!    with `--method joint`): its [`Ideal`] reflectance and LED drive, and the two
+//!    references of `mse_over_time.png` (projection only at `r_max`; an instant-switching
+//!    screen that has the ideal reflectance at every frame). It is let go after the last
+//!    frame that shows it, so a long movie holds only what its planner looks ahead to;
 //! 3. the planner chooses the frame's LED drive ([`PlannerState::drive`]); the reflectance
 //!    of every patch, and of the coating between patch centres, evolves by the exact
 //!    kinetics over the frame;
@@ -38,11 +41,11 @@ use crate::model::optimisation::{
     reflectance_sensitivity,
 };
 use crate::model::progress::Progress;
-use crate::model::temporal::{self, Ideal, Planner, PlannerState, Schedule};
+use crate::model::temporal::{self, Ideal, Ideals, Planner, PlannerState, Schedule};
 use crate::simulate::Simulator;
 use crate::simulate::target::{TargetSampling, target_radiosity};
 
-pub use frames::{FrameSource, Frames, is_still, read_frames};
+pub use frames::{FrameIndex, FrameSource, Frames, is_still, read_frames};
 pub use state::ScreenState;
 
 /// How each frame is compensated, and which steady-state method gives the ideals.
@@ -177,9 +180,11 @@ pub struct Movie {
     pub warmup_frames: usize,
     /// Milliseconds solving the ideals and references of the contents the run needed.
     pub ideals_ms: f64,
-    /// Distinct contents solved: those of the frames simulated (warm-up included) and of
-    /// the frames the planner looked ahead to, not the whole movie's.
+    /// Distinct contents solved: those of the frames rendered and of the frames the
+    /// planner read (warm-up included), not the whole movie's.
     pub contents_solved: usize,
+    /// The most contents held at once: each is let go after the last frame that shows it.
+    pub most_contents_held: usize,
     /// Milliseconds the planner took, and the plans it made.
     pub planning_ms: f64,
     /// Plans the lookahead made.
@@ -188,21 +193,21 @@ pub struct Movie {
     pub state: ScreenState,
 }
 
-/// What each distinct content needs: its target on the patches (and as the viewer sees it,
-/// 0–255, for each frame's SSIM), its ideal, and the per-frame references.
+/// What each distinct content needs: its target on the patches, its ideal, and the
+/// per-frame references.
 struct Content {
     target: RgbField,
-    viewed_target: Vec<[f64; 3]>,
     ideal: Ideal,
     projection_mse: f64,
     instant_mse: f64,
 }
 
-/// Runs a movie on `simulator`'s scene. `resume` continues from a saved state; `emit`
-/// receives every rendered frame (with its images when `options.images`).
+/// Runs a movie of the frames at `source` on `simulator`'s scene. `resume` continues from
+/// a saved state; `emit` receives every rendered frame (with its images when
+/// `options.images`).
 pub fn run(
     simulator: &Simulator,
-    frames: &Frames,
+    source: &FrameSource,
     options: &MovieOptions,
     resume: Option<ScreenState>,
     progress: &dyn Fn(usize, usize),
@@ -211,7 +216,7 @@ pub fn run(
     let installation = &simulator.transport.installation;
     let material = &installation.material;
     let led_weights = &simulator.transport.led_weights;
-    let total = frames.total;
+    let total = source.len();
     let range = options.range.clone().unwrap_or(0..total);
     if range.start >= range.end || range.end > total {
         bail!(
@@ -225,23 +230,14 @@ pub fn run(
     }
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
-    let needed = WindowContents::of(frames, window)?;
-    let started = Instant::now();
-    let contents = solve_contents(simulator, frames, &needed.solved, options.method)?;
-    let ideals_ms = started.elapsed().as_secs_f64() * 1e3;
-    let ideals: Vec<Ideal> = contents.iter().map(|c| c.ideal.clone()).collect();
-    let schedule = Schedule {
-        material,
-        led_weights,
-        fps: options.fps,
-        ideals: &ideals,
-        first,
-        content: &needed.content,
-    };
+    let size = simulator.viewer().resolution;
+    let mut store = ContentStore::new(simulator, options.method, source.index(window, size)?);
+    let end = store.index.end();
     let dt = 1.0 / options.fps;
     let mut planner = PlannerState::new(options.planner);
     let resumed_plan = resume.as_ref().map(|s| (s.plan.clone(), s.plan_start));
-    let mut screen = initial_screen(simulator, options.start, &ideals[needed.content[0]], resume)?;
+    store.solve(source, &[first])?;
+    let mut screen = initial_screen(simulator, options.start, store.ideal(first), resume)?;
     if let Some((plan, plan_start)) = resumed_plan {
         planner.restore(plan, plan_start);
     }
@@ -250,15 +246,29 @@ pub fn run(
         schedule: Vec::new(),
         range: range.clone(),
         warmup_frames: range.start - first,
-        ideals_ms,
-        contents_solved: needed.solved.len(),
+        ideals_ms: 0.0,
+        contents_solved: 0,
+        most_contents_held: 0,
         planning_ms: 0.0,
         plans: 0,
         state: ScreenState::default(),
     };
     let mut previous: Option<Vec<f64>> = None;
+    let mut shown_last: Option<ShownContent> = None;
     for k in first..range.end {
         let frame_started = Instant::now();
+        let mut wanted = planner.frames_read(k, end, options.fps);
+        if k >= range.start {
+            wanted.push(k);
+        }
+        store.solve(source, &wanted)?;
+        let schedule = Schedule {
+            material,
+            led_weights,
+            fps: options.fps,
+            ideals: &store,
+            end,
+        };
         let next = planner.drive(&schedule, k, &screen.reflectance);
         if next != screen.drive {
             screen.drive = next;
@@ -268,6 +278,7 @@ pub fn run(
         temporal::evolve_patches(material, &mut screen.reflectance, &uv, dt);
         screen.coating.evolve(material, &screen.uv_field, dt);
         if k < range.start {
+            store.release_after(k);
             continue;
         }
         let time_s = k as f64 * dt;
@@ -281,12 +292,18 @@ pub fn run(
             }
         }
         previous = Some(screen.drive.clone());
+        let content = store.index.content_of(k);
+        if shown_last.as_ref().is_none_or(|s| s.content != content) {
+            shown_last = Some(ShownContent::read(
+                simulator,
+                source,
+                (k, content, &store.content(k).target),
+                options.images,
+            )?);
+        }
         let shown = show_frame(
             simulator,
-            (
-                &contents[needed.content[k - first]],
-                &frames.contents[frames.content_of(k)],
-            ),
+            (store.content(k), shown_last.as_ref().expect("read above")),
             (k, time_s, frame_started),
             &screen,
             &uv,
@@ -303,8 +320,12 @@ pub fn run(
         })?;
         movie.records.push(shown.record);
         screen.warm = Some(shown.radiosity);
+        store.release_after(k);
         progress(k + 1 - range.start, range.len());
     }
+    movie.ideals_ms = store.solving_ms;
+    movie.contents_solved = store.solved_count;
+    movie.most_contents_held = store.most_held;
     movie.planning_ms = planner.planning_ms;
     movie.plans = planner.plans;
     movie.state = ScreenState::new(
@@ -318,6 +339,116 @@ pub fn run(
         screen.warm.as_ref(),
     );
     Ok(movie)
+}
+
+/// What the frames shown of one content share: the target as the viewer sees it through
+/// the patches (0–255), and with `--images` the frame itself at the viewer's resolution.
+struct ShownContent {
+    content: usize,
+    viewed_target: Vec<[f64; 3]>,
+    image: Option<Vec<[f64; 3]>>,
+}
+
+impl ShownContent {
+    /// Those of output `frame`, which shows `content` with its `target` on the patches;
+    /// the frame is read again when `images` are made.
+    fn read(
+        simulator: &Simulator,
+        source: &FrameSource,
+        (frame, content, target): (usize, usize, &RgbField),
+        images: bool,
+    ) -> Result<Self> {
+        let image = if images {
+            Some(source.frame(frame, simulator.viewer().resolution)?)
+        } else {
+            None
+        };
+        Ok(Self {
+            content,
+            viewed_target: simulator.render_viewer(&target.scaled(255.0 / simulator.white)),
+            image,
+        })
+    }
+}
+
+/// The contents a run needs, each solved when a frame shown or the planner first needs it
+/// and let go after the last frame of the run's window that shows it. A movie of distinct
+/// frames so holds only the frames its planner looks ahead to, whatever its length.
+struct ContentStore<'a> {
+    simulator: &'a Simulator,
+    method: MovieMethod,
+    /// Which content every frame of the window shows.
+    index: FrameIndex,
+    /// Per content, the last frame of the window that shows it.
+    last_shown: Vec<usize>,
+    /// Per content, its solution while it is held.
+    held: Vec<Option<Content>>,
+    /// Contents solved so far, how many were held at once at most, and the milliseconds
+    /// solving them took.
+    solved_count: usize,
+    most_held: usize,
+    solving_ms: f64,
+}
+
+impl<'a> ContentStore<'a> {
+    fn new(simulator: &'a Simulator, method: MovieMethod, index: FrameIndex) -> Self {
+        let contents = index.first_shown.len();
+        let mut last_shown = vec![0; contents];
+        for (offset, &content) in index.content.iter().enumerate() {
+            last_shown[content] = index.first + offset;
+        }
+        Self {
+            simulator,
+            method,
+            index,
+            last_shown,
+            held: (0..contents).map(|_| None).collect(),
+            solved_count: 0,
+            most_held: 0,
+            solving_ms: 0.0,
+        }
+    }
+
+    /// Solves the contents of `frames` that are not held, each from its first frame read
+    /// again from `source`.
+    fn solve(&mut self, source: &FrameSource, frames: &[usize]) -> Result<()> {
+        for &frame in frames {
+            let content = self.index.content_of(frame);
+            if self.held[content].is_some() {
+                continue;
+            }
+            let started = Instant::now();
+            let size = self.simulator.viewer().resolution;
+            let image = source.frame(self.index.first_shown[content], size)?;
+            self.held[content] = Some(solve_content(self.simulator, &image, self.method)?);
+            self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
+            self.solved_count += 1;
+            let held = self.held.iter().filter(|c| c.is_some()).count();
+            self.most_held = self.most_held.max(held);
+        }
+        Ok(())
+    }
+
+    /// The solved content of `frame`.
+    fn content(&self, frame: usize) -> &Content {
+        self.held[self.index.content_of(frame)]
+            .as_ref()
+            .expect("a frame's content is solved before it is read")
+    }
+
+    /// Lets go of the contents no frame after `frame` shows.
+    fn release_after(&mut self, frame: usize) {
+        let content = self.index.content_of(frame);
+        if self.last_shown[content] == frame {
+            self.held[content] = None;
+        }
+    }
+}
+
+impl Ideals for ContentStore<'_> {
+    fn ideal(&self, frame: usize) -> &Ideal {
+        &self.content(frame).ideal
+    }
 }
 
 /// A frame as the screen shows it: its figures, the radiosity of its compensation, and
@@ -335,7 +466,7 @@ struct ShownFrame {
 /// images and renders what they deliver.
 fn show_frame(
     simulator: &Simulator,
-    (content, image): (&Content, &[[f64; 3]]),
+    (content, shown): (&Content, &ShownContent),
     (frame, time_s, started): (usize, f64, Instant),
     screen: &Screen,
     uv: &[f64],
@@ -355,7 +486,7 @@ fn show_frame(
     let (w, h) = simulator.viewer().resolution;
     let ssim = ssim_rgb(
         &simulator.render_viewer(&radiosity_255),
-        &content.viewed_target,
+        &shown.viewed_target,
         w as usize,
         h as usize,
     );
@@ -372,7 +503,7 @@ fn show_frame(
         compensation_ms,
         delivery_ms: None,
     };
-    let delivered = if options.images {
+    let delivered = if let Some(image) = &shown.image {
         let delivery_started = Instant::now();
         let (perceived, delivered) = deliver_frame(
             simulator,
@@ -513,90 +644,46 @@ pub fn frames_needed(
     first.min(end)..end
 }
 
-/// The distinct contents of a window of a movie's frames.
-struct WindowContents {
-    /// Indices into the movie's contents, in the order the window first shows them.
-    solved: Vec<usize>,
-    /// For every frame of the window, its content's index into `solved`.
-    content: Vec<usize>,
-}
-
-impl WindowContents {
-    /// Those of `window`, which `frames` must hold.
-    fn of(frames: &Frames, window: Range<usize>) -> Result<Self> {
-        let read = frames.first..frames.first + frames.content.len();
-        if window.start < read.start || window.end > read.end {
-            bail!(
-                "{}: frames {}..{} were read, but the run needs {}..{}",
-                frames.source,
-                read.start,
-                read.end,
-                window.start,
-                window.end
-            );
-        }
-        let mut position = vec![None; frames.contents.len()];
-        let mut solved = Vec::new();
-        let content = frames.content[window.start - frames.first..window.end - frames.first]
-            .iter()
-            .map(|&c| {
-                *position[c].get_or_insert_with(|| {
-                    solved.push(c);
-                    solved.len() - 1
-                })
-            })
-            .collect();
-        Ok(Self { solved, content })
-    }
-}
-
-/// The target, ideal and references of each of the movie's contents `which`.
-fn solve_contents(
+/// The target, ideal and references of a content whose frame is `image` (0–255 at the
+/// viewer's resolution).
+fn solve_content(
     simulator: &Simulator,
-    frames: &Frames,
-    which: &[usize],
+    image: &[[f64; 3]],
     method: MovieMethod,
-) -> Result<Vec<Content>> {
+) -> Result<Content> {
     let installation = &simulator.transport.installation;
-    which
-        .iter()
-        .map(|&c| {
-            let image = &frames.contents[c];
-            let target = target_radiosity(
-                &installation.patches,
-                simulator.viewer(),
-                &simulator.viewer_hits,
-                image,
-                simulator.white,
-                TargetSampling::Area,
-            );
-            let problem = simulator.problem(&target);
-            let none = Progress::new();
-            let ideal = optimisation::solve(&problem, &method.ideal_method(), &none)?;
-            let projection =
-                optimisation::solve(&problem, &Method::defaults(MethodKind::Projection), &none)?;
-            let instant = compensate_frame(
-                &problem,
-                &ideal.reflectance,
-                &ideal.led_values,
-                &ideal.uv,
-                &method.compensation(),
-                None,
-            )?;
-            let (gradient, curvature) =
-                reflectance_sensitivity(&problem, &instant, &method.compensation())?;
-            Ok(Content {
-                ideal: Ideal {
-                    reflectance: ideal.reflectance,
-                    led_values: ideal.led_values,
-                    gradient,
-                    curvature,
-                },
-                projection_mse: projection.mse,
-                instant_mse: instant.mse,
-                viewed_target: simulator.render_viewer(&target.scaled(255.0 / simulator.white)),
-                target,
-            })
-        })
-        .collect()
+    let target = target_radiosity(
+        &installation.patches,
+        simulator.viewer(),
+        &simulator.viewer_hits,
+        image,
+        simulator.white,
+        TargetSampling::Area,
+    );
+    let problem = simulator.problem(&target);
+    let none = Progress::new();
+    let ideal = optimisation::solve(&problem, &method.ideal_method(), &none)?;
+    let projection =
+        optimisation::solve(&problem, &Method::defaults(MethodKind::Projection), &none)?;
+    let instant = compensate_frame(
+        &problem,
+        &ideal.reflectance,
+        &ideal.led_values,
+        &ideal.uv,
+        &method.compensation(),
+        None,
+    )?;
+    let (gradient, curvature) =
+        reflectance_sensitivity(&problem, &instant, &method.compensation())?;
+    Ok(Content {
+        ideal: Ideal {
+            reflectance: ideal.reflectance,
+            led_values: ideal.led_values,
+            gradient,
+            curvature,
+        },
+        projection_mse: projection.mse,
+        instant_mse: instant.mse,
+        target,
+    })
 }

@@ -193,6 +193,7 @@ struct Report<'a> {
     frames_range: [usize; 2],
     warmup_frames: usize,
     contents_solved: usize,
+    most_contents_held: usize,
     resumed: bool,
     /// The coating's kinetics per channel: `dr/dt = -a l (r - r_min) + b (r_max - r)`,
     /// `a = sensitivity b`, `b = recovery_rate`.
@@ -284,6 +285,7 @@ pub fn write_movie(
         frames_range: [movie.range.start, movie.range.end],
         warmup_frames: movie.warmup_frames,
         contents_solved: movie.contents_solved,
+        most_contents_held: movie.most_contents_held,
         resumed,
         material: Material {
             r_max: material.r_max,

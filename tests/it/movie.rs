@@ -406,6 +406,45 @@ fn pieces_of_a_movie_match_one_whole_run() {
     );
 }
 
+/// A movie's memory is that of the frames its planner looks at: twenty distinct frames,
+/// then the first four again. Each content is solved once and let go after its last frame,
+/// so the greedy run holds the four that come back and the current one, and the lookahead
+/// no more than its horizon besides.
+#[test]
+fn a_movie_holds_a_content_only_until_its_last_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(0.5, (28, 20)));
+    let folder = dir.path().join("bar");
+    std::fs::create_dir(&folder).unwrap();
+    for k in 0..24u32 {
+        let bar = k % 20 + 6;
+        image::RgbImage::from_fn(32, 24, |x, _| {
+            image::Rgb(if x == bar { [250; 3] } else { [30; 3] })
+        })
+        .save(folder.join(format!("f{k:02}.png")))
+        .unwrap();
+    }
+    let held = |planner: &str| {
+        let out = dir.path().join(planner);
+        let report = movie(
+            &scene,
+            &folder,
+            &out,
+            &["--fps", "10", "--planner", planner, "--no-images"],
+        );
+        assert_eq!(frame_mse(&report).len(), 24);
+        (
+            report["contents_solved"].as_u64().unwrap(),
+            report["most_contents_held"].as_u64().unwrap(),
+        )
+    };
+    assert_eq!(held("greedy"), (20, 5));
+    // A 1 s horizon at 10 fps: ten frames ahead, the frame shown among them.
+    let (solved, most) = held("lookahead");
+    assert_eq!(solved, 20);
+    assert!((5..=4 + 10).contains(&most), "{most}");
+}
+
 /// The live mode's playback: at 10 fps on a small corner it keeps up (frames computed at
 /// the rate, none or few dropped); asked for 5000 fps it cannot, and says so by dropping
 /// the frames it overran while the screen's time goes on.

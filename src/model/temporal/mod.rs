@@ -13,7 +13,9 @@
 
 pub mod planner;
 
-pub use planner::{Ideal, LookaheadOptions, Planner, PlannerState, Schedule, switching_time};
+pub use planner::{
+    Ideal, IdealTable, Ideals, LookaheadOptions, Planner, PlannerState, Schedule, switching_time,
+};
 
 use crate::devices::PhcMaterial;
 use crate::field::RgbField;

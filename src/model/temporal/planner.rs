@@ -62,24 +62,48 @@ pub struct Schedule<'a> {
     pub led_weights: &'a LedWeights,
     /// Frames per second.
     pub fps: f64,
-    /// The ideal of every distinct content the planner may look at.
-    pub ideals: &'a [Ideal],
-    /// The movie frame `content[0]` is: a piece of a movie plans from its first frame
-    /// (after its warm-up) and sees no earlier one.
-    pub first: usize,
-    /// For every frame of the movie from `first` on, as far as the planner may look, its
-    /// content's index into `ideals`.
-    pub content: &'a [usize],
+    /// Where the planner finds the ideal of each frame it reads.
+    pub ideals: &'a dyn Ideals,
+    /// One past the last frame the planner may look at: the movie's end, or the end of the
+    /// frames a piece of it holds.
+    pub end: usize,
 }
 
 impl Schedule<'_> {
     fn ideal(&self, frame: usize) -> &Ideal {
-        &self.ideals[self.content[frame - self.first]]
+        self.ideals.ideal(frame)
     }
+}
 
-    /// One past the last frame the schedule holds.
-    fn end(&self) -> usize {
+/// The ideals of a movie's frames, as a planner reads them. A movie run solves them as the
+/// planner comes to need them ([`PlannerState::frames_read`]) and lets them go once their
+/// frames are past, so that a long movie never holds them all.
+pub trait Ideals: Sync {
+    /// The ideal of movie frame `frame`. Asked only for the frames
+    /// [`PlannerState::frames_read`] names for the frame being driven.
+    fn ideal(&self, frame: usize) -> &Ideal;
+}
+
+/// Every frame's ideal from a table: frame `first + i` shows content `content[i]`.
+pub struct IdealTable<'a> {
+    /// The ideal of every content.
+    pub ideals: &'a [Ideal],
+    /// The frame `content[0]` is.
+    pub first: usize,
+    /// Per frame from `first` on, its content's index into `ideals`.
+    pub content: &'a [usize],
+}
+
+impl IdealTable<'_> {
+    /// One past the last frame the table holds.
+    pub fn end(&self) -> usize {
         self.first + self.content.len()
+    }
+}
+
+impl Ideals for IdealTable<'_> {
+    fn ideal(&self, frame: usize) -> &Ideal {
+        &self.ideals[self.content[frame - self.first]]
     }
 }
 
@@ -186,9 +210,7 @@ impl PlannerState {
             return schedule.ideal(frame).led_values.clone();
         };
         let interval = interval_frames(&options, schedule.fps);
-        let current =
-            !self.plan.is_empty() && (self.plan_start..self.plan_start + interval).contains(&frame);
-        if !current {
+        if self.plans_at(frame, interval) {
             let started = Instant::now();
             let initial = self.initial_plan(schedule, &options, frame, interval);
             self.plan = optimise(schedule, &options, frame, interval, reflectance, initial);
@@ -197,6 +219,35 @@ impl PlannerState {
             self.plans += 1;
         }
         self.plan[0].clone()
+    }
+
+    /// The frames whose ideals [`drive`](Self::drive) reads to drive `frame` of a movie at
+    /// `fps` whose schedule ends at `end`: the frame itself for `greedy`; for `lookahead`
+    /// none while its plan holds, else the middle of every control interval of the new
+    /// horizon and the frames its cost is sampled at. Ascending, without repeats.
+    pub fn frames_read(&self, frame: usize, end: usize, fps: f64) -> Vec<usize> {
+        let Planner::Lookahead(options) = self.planner else {
+            return vec![frame];
+        };
+        let interval = interval_frames(&options, fps);
+        if !self.plans_at(frame, interval) {
+            return Vec::new();
+        }
+        let mut frames: Vec<usize> = horizon_intervals(&options, fps, end, frame, interval)
+            .iter()
+            .flat_map(|frames| {
+                let middle = (frames.start + frames.end) / 2;
+                samples(frames).into_iter().map(|(k, _)| k).chain([middle])
+            })
+            .collect();
+        frames.sort_unstable();
+        frames.dedup();
+        frames
+    }
+
+    /// Whether driving `frame` makes a new plan: there is none, or the one kept has run out.
+    fn plans_at(&self, frame: usize, interval: usize) -> bool {
+        self.plan.is_empty() || !(self.plan_start..self.plan_start + interval).contains(&frame)
     }
 
     /// The starting guess of a plan from `frame`: the previous plan moved on where it
@@ -208,7 +259,7 @@ impl PlannerState {
         frame: usize,
         interval: usize,
     ) -> Vec<Vec<f64>> {
-        let intervals = horizon_intervals(options, schedule, frame, interval);
+        let intervals = horizon_intervals(options, schedule.fps, schedule.end, frame, interval);
         let elapsed = (frame.saturating_sub(self.plan_start) / interval.max(1)).max(1);
         intervals
             .iter()
@@ -240,15 +291,17 @@ fn interval_frames(options: &LookaheadOptions, fps: f64) -> usize {
     ((options.control_interval_s * fps).round() as usize).max(1)
 }
 
-/// The control intervals of a plan from `frame`: consecutive frame ranges of `interval`
-/// frames covering the horizon (at least one interval), cut at the movie's end.
+/// The control intervals of a plan from `frame` at `fps`: consecutive frame ranges of
+/// `interval` frames covering the horizon (at least one interval), cut at the schedule's
+/// `end`.
 fn horizon_intervals(
     options: &LookaheadOptions,
-    schedule: &Schedule,
+    fps: f64,
+    end: usize,
     frame: usize,
     interval: usize,
 ) -> Vec<Range<usize>> {
-    let end = (frame + options.frames_ahead(schedule.fps)).min(schedule.end());
+    let end = (frame + options.frames_ahead(fps)).min(end);
     (frame..end)
         .step_by(interval)
         .map(|start| start..(start + interval).min(end))
@@ -513,7 +566,7 @@ fn optimise(
     initial: Vec<Vec<f64>>,
 ) -> Vec<Vec<f64>> {
     let horizon = Horizon::new(
-        horizon_intervals(options, schedule, frame, interval),
+        horizon_intervals(options, schedule.fps, schedule.end, frame, interval),
         schedule.fps,
     );
     let mut plan = initial;
@@ -623,18 +676,25 @@ mod tests {
         (material, weights, ideals)
     }
 
-    /// The schedule of `content` at `fps` over the material, LEDs and ideals of [`setup`].
+    /// The schedule of `table` at `fps` over the material and LEDs of [`setup`].
     fn schedule_of<'a>(
         material: &'a PhcMaterial,
         led_weights: &'a LedWeights,
-        ideals: &'a [Ideal],
-        content: &'a [usize],
+        table: &'a IdealTable<'a>,
         fps: f64,
     ) -> Schedule<'a> {
         Schedule {
             material,
             led_weights,
             fps,
+            ideals: table,
+            end: table.end(),
+        }
+    }
+
+    /// Every frame's content from frame 0 on.
+    fn table<'a>(ideals: &'a [Ideal], content: &'a [usize]) -> IdealTable<'a> {
+        IdealTable {
             ideals,
             first: 0,
             content,
@@ -646,7 +706,7 @@ mod tests {
         let mut state = PlannerState::new(planner);
         let mut r = RgbField::filled(2, schedule.material.r_max);
         let mut cost = 0.0;
-        for k in 0..schedule.content.len() {
+        for k in 0..schedule.end {
             let drive = state.drive(schedule, k, &r);
             let l = schedule.led_weights.illuminance(&drive);
             evolve_patches(schedule.material, &mut r, &l, 1.0 / schedule.fps);
@@ -665,7 +725,8 @@ mod tests {
         let (material, weights, ideals) = setup();
         // A for two switching times (8 s), then B for two, at 10 fps.
         let content: Vec<usize> = (0..160).map(|k| usize::from(k >= 80)).collect();
-        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
+        let frames = table(&ideals, &content);
+        let schedule = schedule_of(&material, &weights, &frames, 10.0);
         let greedy = run(Planner::Greedy, &schedule);
         let lookahead = run(
             Planner::Lookahead(LookaheadOptions::for_material(&material, None)),
@@ -696,7 +757,8 @@ mod tests {
     /// and a plan that touch no bound.
     fn probe(schedule: &Schedule) -> (Horizon, RgbField, Vec<Vec<f64>>) {
         let options = LookaheadOptions::for_material(schedule.material, Some(4.0));
-        let horizon = Horizon::new(horizon_intervals(&options, schedule, 0, 5), schedule.fps);
+        let intervals = horizon_intervals(&options, schedule.fps, schedule.end, 0, 5);
+        let horizon = Horizon::new(intervals, schedule.fps);
         let start = RgbField::from_fn(2, |c, x| 0.5 + 0.05 * (c + x) as f64);
         let plan = (0..horizon.len())
             .map(|j| vec![0.1 + 0.1 * j as f64, 0.7 - 0.05 * j as f64])
@@ -708,7 +770,8 @@ mod tests {
     fn the_gradient_matches_finite_differences() {
         let (material, weights, ideals) = setup();
         let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
-        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
+        let frames = table(&ideals, &content);
+        let schedule = schedule_of(&material, &weights, &frames, 10.0);
         let (horizon, start, plan) = probe(&schedule);
         assert_eq!(horizon.len(), 8);
         let at = evaluate(&schedule, &horizon, &start, &plan, true);
@@ -735,7 +798,8 @@ mod tests {
     fn the_curvature_along_a_direction_is_the_gauss_newton_one() {
         let (material, weights, ideals) = setup();
         let content: Vec<usize> = (0..40).map(|k| usize::from(k >= 17)).collect();
-        let schedule = schedule_of(&material, &weights, &ideals, &content, 10.0);
+        let frames = table(&ideals, &content);
+        let schedule = schedule_of(&material, &weights, &frames, 10.0);
         let (horizon, start, plan) = probe(&schedule);
         let direction: Vec<Vec<f64>> = (0..horizon.len())
             .map(|j| vec![0.3 - 0.05 * j as f64, 0.1 + 0.02 * j as f64])
@@ -784,11 +848,83 @@ mod tests {
         );
     }
 
+    /// The ideals of a table, noting every frame a planner asks for.
+    struct Recording<'a> {
+        table: IdealTable<'a>,
+        asked: std::sync::Mutex<Vec<usize>>,
+    }
+
+    impl Ideals for Recording<'_> {
+        fn ideal(&self, frame: usize) -> &Ideal {
+            self.asked.lock().unwrap().push(frame);
+            self.table.ideal(frame)
+        }
+    }
+
+    #[test]
+    fn a_planner_reads_only_the_ideals_it_names_beforehand() {
+        let (material, weights, ideals) = setup();
+        // 30 fps, a 4 s horizon of 0.5 s intervals: each plan samples 8 of every 15 frames.
+        let content: Vec<usize> = (0..400).map(|k| usize::from((k / 90) % 2 == 1)).collect();
+        let options = LookaheadOptions {
+            horizon_s: 4.0,
+            control_interval_s: 0.5,
+            max_iterations: 30,
+        };
+        for planner in [Planner::Greedy, Planner::Lookahead(options)] {
+            let ideals = Recording {
+                table: table(&ideals, &content),
+                asked: Default::default(),
+            };
+            let schedule = Schedule {
+                material: &material,
+                led_weights: &weights,
+                fps: 30.0,
+                ideals: &ideals,
+                end: content.len(),
+            };
+            let mut state = PlannerState::new(planner);
+            let mut r = RgbField::filled(2, material.r_max);
+            let mut named_in_all = std::collections::BTreeSet::new();
+            for k in 0..content.len() {
+                let named = state.frames_read(k, schedule.end, schedule.fps);
+                assert!(named.windows(2).all(|w| w[0] < w[1]), "{named:?}");
+                assert!(named.iter().all(|&f| f >= k && f < schedule.end));
+                named_in_all.extend(named.iter().copied());
+                let drive = state.drive(&schedule, k, &r);
+                let mut asked = std::mem::take(&mut *ideals.asked.lock().unwrap());
+                asked.sort_unstable();
+                asked.dedup();
+                assert!(
+                    asked.iter().all(|f| named.binary_search(f).is_ok()),
+                    "{}: frame {k} read {asked:?}, named {named:?}",
+                    planner.name()
+                );
+                let l = weights.illuminance(&drive);
+                evolve_patches(&material, &mut r, &l, 1.0 / 30.0);
+            }
+            match planner {
+                Planner::Greedy => assert_eq!(named_in_all.len(), content.len()),
+                // Plans every 15 frames on the same grid of intervals: each interval's 8
+                // sampled frames and its middle, not all 15 of its frames.
+                Planner::Lookahead(_) => {
+                    let intervals = content.len().div_ceil(15);
+                    assert!(
+                        named_in_all.len() <= 9 * intervals,
+                        "{}",
+                        named_in_all.len()
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn greedy_is_the_ideal_drive_of_each_frame() {
         let (material, weights, ideals) = setup();
         let content = vec![0, 0, 1, 0];
-        let schedule = schedule_of(&material, &weights, &ideals, &content, 30.0);
+        let frames = table(&ideals, &content);
+        let schedule = schedule_of(&material, &weights, &frames, 30.0);
         let mut state = PlannerState::new(Planner::Greedy);
         let r = RgbField::filled(2, material.r_max);
         for (k, &c) in content.iter().enumerate() {
