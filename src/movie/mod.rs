@@ -166,14 +166,15 @@ pub struct RenderedFrame<'a> {
     /// With images: the perceived image (0–255, viewer resolution) and the projector
     /// images, in scene order.
     pub images: Option<(&'a [[f64; 3]], &'a [ProjectorImage])>,
+    /// The LED schedule's rows from this frame on: every LED at the first frame rendered,
+    /// then the LEDs whose drive changed.
+    pub led_changes: &'a [LedChange],
 }
 
 /// A finished movie (or piece of one).
 pub struct Movie {
     /// The rendered frames' figures.
     pub records: Vec<FrameRecord>,
-    /// The LED schedule over the rendered frames (every LED at the first, then changes).
-    pub schedule: Vec<LedChange>,
     /// The frames rendered.
     pub range: Range<usize>,
     /// Frames simulated before the range (the warm-up).
@@ -243,7 +244,6 @@ pub fn run(
     }
     let mut movie = Movie {
         records: Vec::new(),
-        schedule: Vec::new(),
         range: range.clone(),
         warmup_frames: range.start - first,
         ideals_ms: 0.0,
@@ -282,15 +282,14 @@ pub fn run(
             continue;
         }
         let time_s = k as f64 * dt;
-        for (index, &value) in screen.drive.iter().enumerate() {
-            if previous.as_ref().is_none_or(|p| p[index] != value) {
-                movie.schedule.push(LedChange {
-                    time_s,
-                    index,
-                    value,
-                });
-            }
-        }
+        let led_changes: Vec<LedChange> = (screen.drive.iter().enumerate())
+            .filter(|&(index, &value)| previous.as_ref().is_none_or(|p| p[index] != value))
+            .map(|(index, &value)| LedChange {
+                time_s,
+                index,
+                value,
+            })
+            .collect();
         previous = Some(screen.drive.clone());
         let content = store.index.content_of(k);
         if shown_last.as_ref().is_none_or(|s| s.content != content) {
@@ -317,6 +316,7 @@ pub fn run(
                 .delivered
                 .as_ref()
                 .map(|(perceived, delivered)| (perceived.as_slice(), delivered.images.as_slice())),
+            led_changes: &led_changes,
         })?;
         movie.records.push(shown.record);
         screen.warm = Some(shown.radiosity);

@@ -13,7 +13,7 @@ use std::io::Write;
 use std::ops::Range;
 use std::path::Path;
 
-use super::{FrameRecord, Movie, MovieOptions, RenderedFrame};
+use super::{FrameRecord, LedChange, Movie, MovieOptions, RenderedFrame};
 use crate::output::OutputDir;
 use crate::scene::Installation;
 use crate::simulate::Simulator;
@@ -69,11 +69,14 @@ pub fn planned_files(
 /// A `.npy` file written frame by frame.
 type NpyStream = npyz::NpyWriter<f32, std::io::BufWriter<std::fs::File>>;
 
-/// Writes frames as the run makes them: their images, their row of `reflectance.npy`,
-/// and a small copy of every few for the preview.
+/// Writes frames as the run makes them: their images, their LED changes in `leds.csv`,
+/// their row of `reflectance.npy`, and a small copy of every few for the preview.
 pub struct FrameWriter<'a> {
     out: &'a OutputDir,
     installation: &'a Installation,
+    /// Every LED with the surface of its array, in the scene's order.
+    scene_leds: Vec<(&'a crate::model::devices::Led, &'a str)>,
+    leds: std::io::BufWriter<std::fs::File>,
     reflectance: NpyStream,
     radiosity: NpyStream,
     every: usize,
@@ -95,9 +98,18 @@ impl<'a> FrameWriter<'a> {
                 .begin_nd()
                 .with_context(|| format!("cannot write {}", out.dir().join(name).display()))
         };
+        let leds_csv = || out.dir().join("leds.csv").display().to_string();
+        let mut leds = std::io::BufWriter::new(
+            std::fs::File::create(out.staged("leds.csv"))
+                .with_context(|| format!("cannot write {}", leds_csv()))?,
+        );
+        writeln!(leds, "time_s,index,screen,x,y,z,value")
+            .with_context(|| format!("cannot write {}", leds_csv()))?;
         Ok(Self {
             out,
             installation,
+            scene_leds: installation.leds().collect(),
+            leds,
             reflectance: stream("reflectance.npy")?,
             radiosity: stream("radiosity.npy")?,
             every: frames.div_ceil(PREVIEW_FRAMES).max(1),
@@ -106,9 +118,12 @@ impl<'a> FrameWriter<'a> {
         })
     }
 
-    /// Writes one frame's reflectance and, when it has them, its perceived and projector
-    /// images.
+    /// Writes one frame's LED changes, its reflectance and, when it has them, its perceived
+    /// and projector images.
     pub fn write(&mut self, frame: RenderedFrame) -> Result<()> {
+        self.write_led_changes(frame.led_changes).with_context(|| {
+            format!("cannot write {}", self.out.dir().join("leds.csv").display())
+        })?;
         self.reflectance
             .extend(frame.reflectance.interleaved_f32(1.0))
             .context("cannot write reflectance.npy")?;
@@ -144,9 +159,26 @@ impl<'a> FrameWriter<'a> {
         Ok(())
     }
 
-    /// Completes `reflectance.npy` and, with images, writes `preview.gif` from the frames
-    /// kept (looping, at the movie's pace).
-    pub fn finish(self, fps: f64, images: bool) -> Result<()> {
+    /// `leds.csv`'s rows: each LED's position and array with its change.
+    fn write_led_changes(&mut self, changes: &[LedChange]) -> std::io::Result<()> {
+        for change in changes {
+            let (led, screen) = self.scene_leds[change.index];
+            let p = led.position;
+            writeln!(
+                self.leds,
+                "{},{},{screen},{},{},{},{}",
+                change.time_s, change.index, p.x, p.y, p.z, change.value
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Completes `leds.csv`, `reflectance.npy` and `radiosity.npy` and, with images, writes
+    /// `preview.gif` from the frames kept (looping, at the movie's pace).
+    pub fn finish(mut self, fps: f64, images: bool) -> Result<()> {
+        self.leds.flush().with_context(|| {
+            format!("cannot write {}", self.out.dir().join("leds.csv").display())
+        })?;
         self.reflectance
             .finish()
             .context("cannot write reflectance.npy")?;
@@ -226,7 +258,8 @@ struct Timings {
     delivery_median_per_frame: Option<f64>,
 }
 
-/// Writes the schedule, the reflectance, the plot and the report of `movie`.
+/// Writes the plot and the report of `movie` (its frames' files are the
+/// [`FrameWriter`]'s).
 pub fn write_movie(
     simulator: &Simulator,
     movie: &Movie,
@@ -235,22 +268,6 @@ pub fn write_movie(
     out: &OutputDir,
 ) -> Result<()> {
     let installation = &simulator.transport.installation;
-    out.write("leds.csv", |path| {
-        let leds: Vec<_> = installation.leds().collect();
-        let mut csv = std::io::BufWriter::new(std::fs::File::create(path)?);
-        writeln!(csv, "time_s,index,screen,x,y,z,value")?;
-        for change in &movie.schedule {
-            let (led, screen) = leds[change.index];
-            let p = led.position;
-            writeln!(
-                csv,
-                "{},{},{screen},{},{},{},{}",
-                change.time_s, change.index, p.x, p.y, p.z, change.value
-            )?;
-        }
-        csv.flush()?;
-        Ok(())
-    })?;
     out.write("mse_over_time.png", |path| {
         plot(path, &movie.records, options)
     })?;
