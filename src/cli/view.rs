@@ -62,7 +62,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
         Some(source) => {
             // A still is shown for ten seconds, then again.
             let duration = interreflect::movie::is_still(source)?.then_some(10.0);
-            let frames = interreflect::movie::read_frames(
+            let frames = interreflect::movie::index_frames(
                 source,
                 arguments.live_fps,
                 duration,

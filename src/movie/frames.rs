@@ -1,7 +1,9 @@
 //! A movie's frames: a folder of PNG/JPEG files (sorted by name, one per frame), an
 //! animated GIF or APNG (each frame held for its delay, sampled at the movie's rate), or one
 //! still held for `--duration` seconds. Frames are resampled to the viewer's resolution as
-//! they are read, and identical frames share one content (a held still is one content).
+//! they are read, and identical frames share one content (a held still is one content). A
+//! run indexes its frames first (which content each shows), holding none, and reads a
+//! frame again when it needs its pixels.
 
 use anyhow::{Context, Result, bail};
 use image::{AnimationDecoder, Rgb32FImage, RgbaImage};
@@ -16,40 +18,32 @@ use crate::simulate::{TargetImage, image_files, load_target, resample};
 /// it is almost certainly a mistaken `--fps` or `--duration`.
 pub const MAX_FRAMES: usize = 1_000_000;
 
-/// A movie's frames at the viewer's resolution: all of them, or a window of them (a piece
-/// of a long movie reads only the frames it simulates).
-pub struct Frames {
-    /// What the frames were read from.
-    pub source: String,
-    /// Every distinct content read, 0–255 RGB at the viewer's resolution.
-    pub contents: Vec<Vec<[f64; 3]>>,
-    /// A name per content (the file or the frame it first appeared as).
-    pub names: Vec<String>,
-    /// The first output frame read.
-    pub first: usize,
-    /// For every output frame read, from `first` on, its content.
-    pub content: Vec<usize>,
-    /// Output frames in the whole movie.
-    pub total: usize,
+/// A movie's frames indexed at the viewer's resolution, none held: what the live playback
+/// plays, reading a content's first frame again when it first comes up.
+pub struct IndexedFrames {
+    /// Where the frames are read from.
+    pub source: FrameSource,
+    /// Which content every frame shows.
+    pub index: FrameIndex,
+    /// The resolution they are read at.
+    pub size: (u32, u32),
 }
 
-impl Frames {
-    /// The content of output frame `frame` (one that was read).
-    pub fn content_of(&self, frame: usize) -> usize {
-        self.content[frame - self.first]
-    }
-}
-
-/// Reads every frame at `source` for a movie at `fps`, resampled to `width x height`.
-/// `duration` holds a still (or loops an animation) for that many seconds.
-pub fn read_frames(
+/// Opens and indexes every frame at `source` for a movie at `fps`, resampled to
+/// `width x height`. `duration` holds a still (or loops an animation) for that many seconds.
+pub fn index_frames(
     source: &Path,
     fps: f64,
     duration: Option<f64>,
     size: (u32, u32),
-) -> Result<Frames> {
+) -> Result<IndexedFrames> {
     let source = FrameSource::open(source, fps, duration)?;
-    source.read(0..source.len(), size)
+    let index = source.index(0..source.len(), size)?;
+    Ok(IndexedFrames {
+        source,
+        index,
+        size,
+    })
 }
 
 /// A movie's frames opened and counted, not yet read: a folder's file names, or an
@@ -144,67 +138,19 @@ impl FrameSource {
         self.path.display().to_string()
     }
 
-    /// Reads output frames `window` (within `0..len()`), resampled to `width x height`;
-    /// identical frames share one content.
-    pub fn read(&self, window: Range<usize>, size: (u32, u32)) -> Result<Frames> {
-        let mut contents = Vec::new();
-        let indexed = self.deduplicate(window.clone(), size, Some(&mut contents))?;
-        Ok(Frames {
-            source: self.name(),
-            contents,
-            names: indexed.names,
-            first: window.start,
-            content: indexed.content,
-            total: self.len(),
-        })
-    }
-
     /// Which content every output frame of `window` shows, at `width x height`, holding
     /// none of them: each frame is decoded once here and again when [`frame`](Self::frame)
     /// reads it, so that a movie of any length needs the memory of a few frames.
-    pub fn index(&self, window: Range<usize>, size: (u32, u32)) -> Result<FrameIndex> {
-        self.deduplicate(window, size, None)
-    }
-
-    /// Output frame `frame` (within `0..len()`), resampled to `width x height`.
-    pub fn frame(&self, frame: usize, (width, height): (u32, u32)) -> Result<Vec<[f64; 3]>> {
-        let (name, pixels, _) = self.image(frame)?;
-        Ok(resample(&TargetImage { name, pixels }, width, height))
-    }
-
-    /// Output frame `frame` as read, with its name and, in an animation or a held still,
-    /// which of its images it is.
-    fn image(&self, frame: usize) -> Result<(String, Rgb32FImage, Option<usize>)> {
-        Ok(match &self.shown {
-            Shown::Files(files) => {
-                let image = load_target(&files[frame])?;
-                (image.name, image.pixels, None)
-            }
-            Shown::Timed { images, frames } => {
-                let image = frames[frame];
-                let name = format!("{}#{image}", self.path.display());
-                (name, images[image].clone(), Some(image))
-            }
-        })
-    }
-
-    /// The contents of `window` at `size`: every distinct frame's pixels go to `held` when
-    /// given; without it, a frame that hashes like an earlier content is compared with
-    /// that content's first frame read again.
-    fn deduplicate(
-        &self,
-        window: Range<usize>,
-        (width, height): (u32, u32),
-        mut held: Option<&mut Vec<Vec<[f64; 3]>>>,
-    ) -> Result<FrameIndex> {
+    pub fn index(&self, window: Range<usize>, (width, height): (u32, u32)) -> Result<FrameIndex> {
         let mut index = FrameIndex {
             first: window.start,
             content: Vec::with_capacity(window.len()),
             first_shown: Vec::new(),
             names: Vec::new(),
         };
-        // Contents by the hash of their pixels; a hit is compared pixel for pixel, so two
-        // different frames are never taken for one.
+        // Contents by the hash of their pixels; a hit is compared pixel for pixel with the
+        // content's first frame, read again, so two different frames are never taken for
+        // one.
         let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
         // An animation's image, once resampled, is its content wherever it is shown.
         let mut of_image: HashMap<usize, usize> = HashMap::new();
@@ -227,11 +173,7 @@ impl FrameSource {
             let candidates = seen.entry(fingerprint(&pixels)).or_default();
             let mut found = None;
             for &candidate in candidates.iter() {
-                let same = match held.as_deref() {
-                    Some(held) => held[candidate] == pixels,
-                    None => self.frame(index.first_shown[candidate], (width, height))? == pixels,
-                };
-                if same {
+                if self.frame(index.first_shown[candidate], (width, height))? == pixels {
                     found = Some(candidate);
                     break;
                 }
@@ -240,9 +182,6 @@ impl FrameSource {
                 candidates.push(index.first_shown.len());
                 index.first_shown.push(frame);
                 index.names.push(name);
-                if let Some(held) = held.as_deref_mut() {
-                    held.push(pixels);
-                }
                 index.first_shown.len() - 1
             });
             if let Some(image) = image {
@@ -251,6 +190,28 @@ impl FrameSource {
             index.content.push(content);
         }
         Ok(index)
+    }
+
+    /// Output frame `frame` (within `0..len()`), resampled to `width x height`.
+    pub fn frame(&self, frame: usize, (width, height): (u32, u32)) -> Result<Vec<[f64; 3]>> {
+        let (name, pixels, _) = self.image(frame)?;
+        Ok(resample(&TargetImage { name, pixels }, width, height))
+    }
+
+    /// Output frame `frame` as read, with its name and, in an animation or a held still,
+    /// which of its images it is.
+    fn image(&self, frame: usize) -> Result<(String, Rgb32FImage, Option<usize>)> {
+        Ok(match &self.shown {
+            Shown::Files(files) => {
+                let image = load_target(&files[frame])?;
+                (image.name, image.pixels, None)
+            }
+            Shown::Timed { images, frames } => {
+                let image = frames[frame];
+                let name = format!("{}#{image}", self.path.display());
+                (name, images[image].clone(), Some(image))
+            }
+        })
     }
 }
 
@@ -382,43 +343,45 @@ mod tests {
     #[test]
     fn a_window_of_a_folder_reads_only_its_own_files() {
         let dir = tempfile::tempdir().unwrap();
-        // Frame 0 is not an image: only a read that includes it finds out.
+        // Frame 0 is not an image: only an index that includes it finds out.
         std::fs::write(dir.path().join("f0.png"), b"not a png").unwrap();
         for (k, level) in [(1, 10), (2, 200), (3, 10), (4, 90)] {
             grey(&dir.path().join(format!("f{k}.png")), level);
         }
         let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
         assert_eq!(source.len(), 5);
-        let frames = source.read(1..4, (4, 3)).unwrap();
-        assert_eq!((frames.first, frames.total), (1, 5));
-        assert_eq!(frames.content, [0, 1, 0], "frames 1 and 3 are one content");
-        assert_eq!(frames.content_of(3), 0);
-        assert_eq!(frames.contents.len(), 2);
-        let error = source.read(0..5, (4, 3)).err().unwrap();
+        let index = source.index(1..4, (4, 3)).unwrap();
+        assert_eq!(index.first, 1);
+        assert_eq!(index.content, [0, 1, 0], "frames 1 and 3 are one content");
+        assert_eq!(index.content_of(3), 0);
+        assert_eq!(index.first_shown, [1, 2]);
+        let error = source.index(0..5, (4, 3)).err().unwrap();
         assert!(format!("{error:#}").contains("f0.png"), "{error:#}");
     }
 
     #[test]
-    fn an_index_is_the_read_without_the_pixels() {
+    fn equal_frames_are_one_content_and_read_again_as_they_were() {
         let dir = tempfile::tempdir().unwrap();
-        for (k, level) in [10, 200, 10, 90, 200].into_iter().enumerate() {
+        let levels = [10, 200, 10, 90, 200];
+        for (k, level) in levels.into_iter().enumerate() {
             grey(&dir.path().join(format!("f{k}.png")), level);
         }
         let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
-        let read = source.read(1..5, (4, 3)).unwrap();
         let index = source.index(1..5, (4, 3)).unwrap();
-        assert_eq!(index.content, read.content);
         assert_eq!(index.content, [0, 1, 2, 0]);
         assert_eq!(index.first_shown, [1, 2, 3]);
         assert_eq!((index.content_of(4), index.end()), (0, 5));
-        assert_eq!(index.names, read.names);
-        for (content, &frame) in index.first_shown.iter().enumerate() {
-            assert_eq!(source.frame(frame, (4, 3)).unwrap(), read.contents[content]);
+        assert!(index.names[0].ends_with("f1.png"), "{:?}", index.names);
+        for (frame, level) in levels.into_iter().enumerate() {
+            let pixels = source.frame(frame, (4, 3)).unwrap();
+            assert_eq!(pixels.len(), 12);
+            assert!(
+                pixels
+                    .iter()
+                    .flatten()
+                    .all(|&v| (v - f64::from(level)).abs() < 1e-3)
+            );
         }
-        let still = dir.path().join("f1.png");
-        let held = FrameSource::open(&still, 10.0, Some(2.0)).unwrap();
-        let index = held.index(5..10, (4, 3)).unwrap();
-        assert_eq!((index.content, index.first_shown), (vec![0; 5], vec![5]));
     }
 
     #[test]
@@ -430,19 +393,15 @@ mod tests {
             FrameSource::open(&still, 10.0, None).is_err(),
             "a still needs a duration"
         );
-        let source = FrameSource::open(&still, 10.0, Some(2.0)).unwrap();
-        assert_eq!(source.len(), 20);
-        let frames = source.read(5..10, (4, 3)).unwrap();
-        assert_eq!((frames.first, frames.total), (5, 20));
-        assert_eq!(frames.content, [0; 5]);
-        assert_eq!(frames.contents.len(), 1);
+        let indexed = index_frames(&still, 10.0, Some(2.0), (4, 3)).unwrap();
+        assert_eq!(indexed.source.len(), 20);
+        assert_eq!(indexed.index.first_shown, [0]);
+        let index = indexed.source.index(5..10, (4, 3)).unwrap();
+        assert_eq!((index.content, index.first_shown), (vec![0; 5], vec![5]));
+        let pixels = indexed.source.frame(7, (4, 3)).unwrap();
         assert!(
-            frames.contents[0]
-                .iter()
-                .flatten()
-                .all(|v| (v - 128.0).abs() < 1e-3),
-            "{:?}",
-            frames.contents[0]
+            pixels.iter().flatten().all(|v| (v - 128.0).abs() < 1e-3),
+            "{pixels:?}"
         );
     }
 }

@@ -5,15 +5,16 @@
 //! say whether the compensation keeps up.
 //!
 //! The LEDs follow each content's `proposed` ideal (the greedy planner); an ideal is solved
-//! the first time its content comes up, which a source of ever new frames pays for in
-//! dropped frames.
+//! the first time its content comes up, from its frame read again from the source, which a
+//! source of ever new frames pays for in dropped frames. Only the targets and drives of the
+//! contents played are kept, not the frames.
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::frames::Frames;
+use super::frames::IndexedFrames;
 use crate::model::RgbField;
 use crate::model::optimisation::{self, FrameCompensation, Method, MethodKind, compensate_frame};
 use crate::model::progress::Progress;
@@ -75,7 +76,7 @@ pub struct LivePlayer {
 
 impl LivePlayer {
     /// Starts playing `frames` at `fps` on `simulator`'s scene, from an unexposed screen.
-    pub fn start(simulator: Arc<Simulator>, frames: Arc<Frames>, fps: f64) -> Self {
+    pub fn start(simulator: Arc<Simulator>, frames: Arc<IndexedFrames>, fps: f64) -> Self {
         let status = Arc::new(Mutex::new(LiveStatus::default()));
         let paused = Arc::new(AtomicBool::new(false));
         let stop = Arc::new(AtomicBool::new(false));
@@ -124,7 +125,7 @@ impl Drop for LivePlayer {
 /// The playback loop.
 fn play(
     simulator: &Simulator,
-    frames: &Frames,
+    frames: &IndexedFrames,
     fps: f64,
     status: &Mutex<LiveStatus>,
     paused: &AtomicBool,
@@ -151,7 +152,7 @@ fn play(
         }
         last_tick = now;
         let count = (played * fps).floor() as usize;
-        let due = count % frames.content.len();
+        let due = count % frames.index.content.len();
         if last_frame == Some(count) {
             std::thread::sleep(Duration::from_secs_f64(period / 4.0).min(Duration::from_millis(5)));
             continue;
@@ -164,13 +165,16 @@ fn play(
             let uv = weights.illuminance(&drive);
             evolve_patches(material, &mut reflectance, &uv, skipped as f64 * period);
         }
-        let content = frames.content[due];
+        let content = frames.index.content_of(due);
         if let std::collections::hash_map::Entry::Vacant(slot) = targets.entry(content) {
+            let image = frames
+                .source
+                .frame(frames.index.first_shown[content], frames.size)?;
             let target = target_radiosity(
                 &installation.patches,
                 simulator.viewer(),
                 &simulator.viewer_hits,
-                &frames.contents[content],
+                &image,
                 simulator.white,
                 TargetSampling::Area,
             );

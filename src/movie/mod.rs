@@ -45,7 +45,7 @@ use crate::model::temporal::{self, Ideal, Ideals, Planner, PlannerState, Schedul
 use crate::simulate::Simulator;
 use crate::simulate::target::{TargetSampling, target_radiosity};
 
-pub use frames::{FrameIndex, FrameSource, Frames, is_still, read_frames};
+pub use frames::{FrameIndex, FrameSource, IndexedFrames, index_frames, is_still};
 pub use state::ScreenState;
 
 /// How each frame is compensated, and which steady-state method gives the ideals.

@@ -16,7 +16,7 @@ use super::SimResults;
 use crate::hardware::movie::MovieTrack;
 use crate::model::RgbField;
 use crate::model::devices::LedWeights;
-use crate::movie::Frames;
+use crate::movie::IndexedFrames;
 use crate::movie::live::LivePlayer;
 use crate::simulate::Simulator;
 use std::sync::Arc;
@@ -24,8 +24,8 @@ use std::sync::Arc;
 /// A frame source played live on the current scene.
 #[derive(Resource)]
 pub struct LiveMovie {
-    /// The frames (at the viewer's resolution).
-    pub frames: Arc<Frames>,
+    /// The frames, indexed at the viewer's resolution.
+    pub frames: Arc<IndexedFrames>,
     /// Frames per second.
     pub fps: f64,
     /// The playback, for the lit scene it was started on.

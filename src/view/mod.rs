@@ -225,7 +225,7 @@ pub struct ViewOptions {
     /// A movie to play on the timeline (loaded), and the frame to start paused at.
     pub movie: Option<(crate::sim::timeline::MovieTimeline, Option<usize>)>,
     /// A frame source to play live, and its frame rate.
-    pub live: Option<(crate::movie::Frames, f64)>,
+    pub live: Option<(crate::movie::IndexedFrames, f64)>,
     /// Where the walk-through starts (the viewer's pose when `None`).
     pub walk_start: Option<WalkStart>,
     /// A study for the Design panel to run once the first solution is shown.

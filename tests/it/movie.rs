@@ -470,7 +470,7 @@ fn live_playback_keeps_up_or_counts_what_it_drops() {
         &[("camera.png", 300), ("chelsea.png", 300)],
     );
     let frames =
-        Arc::new(interreflect::movie::read_frames(&source, 10.0, None, resolution).unwrap());
+        Arc::new(interreflect::movie::index_frames(&source, 10.0, None, resolution).unwrap());
 
     let player = LivePlayer::start(simulator.clone(), frames.clone(), 10.0);
     std::thread::sleep(Duration::from_millis(2500));
@@ -487,7 +487,7 @@ fn live_playback_keeps_up_or_counts_what_it_drops() {
     assert!(status.dropped <= 5, "{}", status.dropped);
     assert!(status.median_ms().unwrap() < 100.0);
     let shown = status.shown.unwrap();
-    assert!(shown.mse.is_finite() && shown.frame < frames.content.len());
+    assert!(shown.mse.is_finite() && shown.frame < frames.index.content.len());
 
     // The whole corner (5040 patches) at 1000 fps: a frame takes longer than 1 ms.
     let installation = interreflect::scene::parse(&crate::corner_text(), "corner")

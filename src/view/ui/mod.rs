@@ -275,7 +275,7 @@ fn live_section(ui: &mut egui::Ui, live: &LiveMovie) {
             ui.label(format!(
                 "frame {} of {} at {} fps, MSE {:.2}",
                 frame.frame,
-                live.frames.content.len(),
+                live.frames.index.content.len(),
                 live.fps,
                 frame.mse
             ));
