@@ -214,19 +214,18 @@ impl<'a> LedFitter<'a> {
         let mut analysed: Option<(Vec<usize>, Arc<SymbolicCholesky<usize>>)> = None;
         while iterations < options.max_iterations {
             iterations += 1;
-            let normal = model.normal_equations(material, &current, wanted, importance);
             // Variables pinned at a bound by the gradient stay there this step.
-            let free: Vec<usize> = (0..k)
-                .filter(|&i| {
-                    let v = current.values[i];
-                    let g = normal.jt_res[i];
-                    !((v <= 0.0 && g > 0.0) || (v >= 1.0 && g < 0.0))
-                })
-                .collect();
+            let values = &current.values;
+            let pinned =
+                |i: usize, g: f64| (values[i] <= 0.0 && g > 0.0) || (values[i] >= 1.0 && g < 0.0);
+            let normal = model.normal_equations(material, &current, wanted, importance, &|i, g| {
+                !pinned(i, g)
+            });
+            let free = &normal.free;
             if free.is_empty() {
                 break;
             }
-            let Some(system) = StepSystem::new(model, &normal, &free, factorisation, &mut analysed)
+            let Some(system) = StepSystem::new(model, &normal, free, factorisation, &mut analysed)
             else {
                 break;
             };
@@ -333,14 +332,16 @@ impl SparseModel {
         }
     }
 
-    /// The Gauss–Newton model at `current`: `J^T J = W diag(d) W^T` (per-channel slopes
-    /// times `W^T`) and `J^T res`.
+    /// The Gauss–Newton model at `current`: `J^T res`, and the columns of
+    /// `J^T J = W diag(d) W^T` (per-channel slopes times `W^T`) of the LEDs `free` keeps
+    /// (given each LED and its gradient): a step moves only those.
     fn normal_equations(
         &self,
         material: &PhcMaterial,
         current: &Iterate,
         wanted: &RgbField,
         importance: Option<&RgbField>,
+        free: &(dyn Fn(usize, f64) -> bool + Sync),
     ) -> NormalEquations {
         let k = self.lights.len();
         let (d, g): (Vec<f64>, Vec<f64>) = (0..self.lit_from.len() - 1)
@@ -362,15 +363,21 @@ impl SparseModel {
                 .iter()
                 .map(|row| row.iter().fold(0.0, |sum, &(x, w, _)| sum + w * g[x])),
         );
+        let is_free: Vec<bool> = (0..k).map(|i| free(i, jt_res[i])).collect();
         // Column i of the upper triangle, Gustavson's way: LED i's patches, and at each
         // the LEDs j >= i lit there. Each entry sums over the patches in ascending order.
+        // A pinned LED's column is not needed (its rows are dropped from the system too).
         let upper = self
             .lights
             .par_iter()
             .zip(&self.coupled)
+            .zip(&is_free)
             .map_init(
                 || vec![0.0; k],
-                |work, (row, column)| {
+                |work, ((row, column), &free)| {
+                    if !free {
+                        return Vec::new();
+                    }
                     for &(x, wi, at) in row {
                         let dwi = d[x] * wi;
                         for &(j, wj) in &self.lit_by[at..self.lit_from[x + 1]] {
@@ -384,15 +391,23 @@ impl SparseModel {
                 },
             )
             .collect();
-        NormalEquations { upper, jt_res }
+        let free = (0..k).filter(|&i| is_free[i]).collect();
+        NormalEquations {
+            upper,
+            jt_res,
+            free,
+        }
     }
 }
 
-/// `J^T J` (its upper triangle, by column) and `J^T res` at one iterate.
+/// `J^T J` (its upper triangle, by column, for the free LEDs) and `J^T res` at one iterate.
 struct NormalEquations {
-    /// Per LED i: the values of `J^T J` at [`SparseModel::coupled`]`[i]`.
+    /// Per free LED i: the values of `J^T J` at [`SparseModel::coupled`]`[i]`; empty for
+    /// the others.
     upper: Vec<Vec<f64>>,
     jt_res: DVector<f64>,
+    /// The free LEDs, ascending.
+    free: Vec<usize>,
 }
 
 /// One iteration's damped normal equations on its free variables, ready to be solved for
@@ -688,8 +703,10 @@ mod tests {
         // And one step from the start, before iterations could drift apart.
         let model = SparseModel::new(&w, MODELLED_WEIGHT * w.largest());
         let current = Iterate::of(start, &m, &w, &wanted, Some(&importance));
-        let normal = model.normal_equations(&m, &current, &wanted, Some(&importance));
+        let normal =
+            model.normal_equations(&m, &current, &wanted, Some(&importance), &|k, _| k % 4 != 1);
         let free: Vec<usize> = (0..w.leds()).filter(|k| k % 4 != 1).collect();
+        assert_eq!(normal.free, free);
         let steps = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
             StepSystem::new(&model, &normal, &free, factorisation, &mut None)
                 .unwrap()
