@@ -12,7 +12,7 @@ use std::io::BufReader;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use crate::simulate::{TargetImage, image_files, load_target, resample};
+use crate::simulate::{TargetImage, check_target, image_files, load_target, resample};
 
 /// The most output frames a movie may have: about 9 hours at 30 fps. A frame count beyond
 /// it is almost certainly a mistaken `--fps` or `--duration`.
@@ -38,7 +38,7 @@ pub fn index_frames(
     size: (u32, u32),
 ) -> Result<IndexedFrames> {
     let source = FrameSource::open(source, fps, duration)?;
-    let index = source.index(0..source.len(), size)?;
+    let index = source.index(0..source.len())?;
     Ok(IndexedFrames {
         source,
         index,
@@ -138,79 +138,86 @@ impl FrameSource {
         self.path.display().to_string()
     }
 
-    /// Which content every output frame of `window` shows, at `width x height`, holding
-    /// none of them: each frame is decoded once here and again when [`frame`](Self::frame)
-    /// reads it, so that a movie of any length needs the memory of a few frames.
-    pub fn index(&self, window: Range<usize>, (width, height): (u32, u32)) -> Result<FrameIndex> {
+    /// Which content every output frame of `window` shows, holding none of them and
+    /// decoding none: a folder's frames are one content when their files are equal byte
+    /// for byte (each file is checked from its header to be an image we accept), an
+    /// animation's when its images are equal pixel for pixel. A frame is decoded when
+    /// [`frame`](Self::frame) reads it, so a movie of any length needs the memory of a
+    /// few frames and decodes each distinct one about once.
+    pub fn index(&self, window: Range<usize>) -> Result<FrameIndex> {
         let mut index = FrameIndex {
             first: window.start,
             content: Vec::with_capacity(window.len()),
             first_shown: Vec::new(),
             names: Vec::new(),
         };
-        // Contents by the hash of their pixels; a hit is compared pixel for pixel with the
-        // content's first frame, read again, so two different frames are never taken for
-        // one.
+        // Contents by a hash of what identifies them; a hit is compared in full, so two
+        // different frames are never taken for one.
         let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
-        // An animation's image, once resampled, is its content wherever it is shown.
-        let mut of_image: HashMap<usize, usize> = HashMap::new();
-        for frame in window {
-            if let Shown::Timed { frames, .. } = &self.shown
-                && let Some(&content) = of_image.get(&frames[frame])
-            {
-                index.content.push(content);
-                continue;
-            }
-            let (name, pixels, image) = self.image(frame)?;
-            let pixels = resample(
-                &TargetImage {
-                    name: name.clone(),
-                    pixels,
-                },
-                width,
-                height,
-            );
-            let candidates = seen.entry(fingerprint(&pixels)).or_default();
-            let mut found = None;
-            for &candidate in candidates.iter() {
-                if self.frame(index.first_shown[candidate], (width, height))? == pixels {
-                    found = Some(candidate);
-                    break;
+        match &self.shown {
+            Shown::Files(files) => {
+                let read = |path: &Path| {
+                    std::fs::read(path)
+                        .with_context(|| format!("{}: cannot read the frame", path.display()))
+                };
+                for frame in window {
+                    let path = &files[frame];
+                    check_target(path)?;
+                    let bytes = read(path)?;
+                    let candidates = seen.entry(fingerprint(&bytes)).or_default();
+                    let mut found = None;
+                    for &candidate in candidates.iter() {
+                        if read(&files[index.first_shown[candidate]])? == bytes {
+                            found = Some(candidate);
+                            break;
+                        }
+                    }
+                    let content = found.unwrap_or_else(|| {
+                        candidates.push(index.first_shown.len());
+                        index.first_shown.push(frame);
+                        index.names.push(path.display().to_string());
+                        index.first_shown.len() - 1
+                    });
+                    index.content.push(content);
                 }
             }
-            let content = found.unwrap_or_else(|| {
-                candidates.push(index.first_shown.len());
-                index.first_shown.push(frame);
-                index.names.push(name);
-                index.first_shown.len() - 1
-            });
-            if let Some(image) = image {
-                of_image.insert(image, content);
+            Shown::Timed { images, frames } => {
+                let mut of_image: HashMap<usize, usize> = HashMap::new();
+                for frame in window {
+                    let image = frames[frame];
+                    let content = *of_image.entry(image).or_insert_with(|| {
+                        let pixels = images[image].as_raw();
+                        let bits: Vec<u8> = pixels.iter().flat_map(|v| v.to_le_bytes()).collect();
+                        let candidates = seen.entry(fingerprint(&bits)).or_default();
+                        let shown = |c: usize| &images[frames[index.first_shown[c]]];
+                        if let Some(&c) = candidates.iter().find(|&&c| shown(c) == &images[image]) {
+                            return c;
+                        }
+                        candidates.push(index.first_shown.len());
+                        index.first_shown.push(frame);
+                        index.names.push(format!("{}#{image}", self.path.display()));
+                        index.first_shown.len() - 1
+                    });
+                    index.content.push(content);
+                }
             }
-            index.content.push(content);
         }
         Ok(index)
     }
 
     /// Output frame `frame` (within `0..len()`), resampled to `width x height`.
     pub fn frame(&self, frame: usize, (width, height): (u32, u32)) -> Result<Vec<[f64; 3]>> {
-        let (name, pixels, _) = self.image(frame)?;
-        Ok(resample(&TargetImage { name, pixels }, width, height))
+        Ok(resample(&self.image(frame)?, width, height))
     }
 
-    /// Output frame `frame` as read, with its name and, in an animation or a held still,
-    /// which of its images it is.
-    fn image(&self, frame: usize) -> Result<(String, Rgb32FImage, Option<usize>)> {
+    /// Output frame `frame` as read, with its name.
+    fn image(&self, frame: usize) -> Result<TargetImage> {
         Ok(match &self.shown {
-            Shown::Files(files) => {
-                let image = load_target(&files[frame])?;
-                (image.name, image.pixels, None)
-            }
-            Shown::Timed { images, frames } => {
-                let image = frames[frame];
-                let name = format!("{}#{image}", self.path.display());
-                (name, images[image].clone(), Some(image))
-            }
+            Shown::Files(files) => load_target(&files[frame])?,
+            Shown::Timed { images, frames } => TargetImage {
+                name: format!("{}#{}", self.path.display(), frames[frame]),
+                pixels: images[frames[frame]].clone(),
+            },
         })
     }
 }
@@ -239,14 +246,10 @@ impl FrameIndex {
     }
 }
 
-/// A hash of a frame's pixels, bit for bit.
-fn fingerprint(pixels: &[[f64; 3]]) -> u64 {
+/// A hash of what identifies a frame: its file's bytes, or its image's pixels' bits.
+fn fingerprint(bytes: &[u8]) -> u64 {
     let mut hasher = std::collections::hash_map::DefaultHasher::new();
-    for p in pixels {
-        for v in p {
-            std::hash::Hash::hash(&v.to_bits(), &mut hasher);
-        }
-    }
+    std::hash::Hash::hash(bytes, &mut hasher);
     std::hash::Hasher::finish(&hasher)
 }
 
@@ -350,12 +353,12 @@ mod tests {
         }
         let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
         assert_eq!(source.len(), 5);
-        let index = source.index(1..4, (4, 3)).unwrap();
+        let index = source.index(1..4).unwrap();
         assert_eq!(index.first, 1);
         assert_eq!(index.content, [0, 1, 0], "frames 1 and 3 are one content");
         assert_eq!(index.content_of(3), 0);
         assert_eq!(index.first_shown, [1, 2]);
-        let error = source.index(0..5, (4, 3)).err().unwrap();
+        let error = source.index(0..5).err().unwrap();
         assert!(format!("{error:#}").contains("f0.png"), "{error:#}");
     }
 
@@ -367,7 +370,7 @@ mod tests {
             grey(&dir.path().join(format!("f{k}.png")), level);
         }
         let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
-        let index = source.index(1..5, (4, 3)).unwrap();
+        let index = source.index(1..5).unwrap();
         assert_eq!(index.content, [0, 1, 2, 0]);
         assert_eq!(index.first_shown, [1, 2, 3]);
         assert_eq!((index.content_of(4), index.end()), (0, 5));
@@ -385,6 +388,44 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_cut_short_is_named_when_it_is_decoded() {
+        let dir = tempfile::tempdir().unwrap();
+        grey(&dir.path().join("f0.png"), 10);
+        let whole = dir.path().join("f1.png");
+        image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 4) as u8, (y * 5) as u8, 7]))
+            .save(&whole)
+            .unwrap();
+        let bytes = std::fs::read(&whole).unwrap();
+        std::fs::write(&whole, &bytes[..bytes.len() / 2]).unwrap();
+        let source = FrameSource::open(dir.path(), 30.0, None).unwrap();
+        // Its header is whole: the index (which decodes nothing) takes it.
+        assert_eq!(source.index(0..2).unwrap().content, [0, 1]);
+        assert!(source.frame(0, (4, 3)).is_ok());
+        let error = source.frame(1, (4, 3)).err().unwrap();
+        assert!(format!("{error:#}").contains("f1.png"), "{error:#}");
+    }
+
+    #[test]
+    fn an_animations_equal_images_are_one_content() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("aba.gif");
+        let mut encoder =
+            image::codecs::gif::GifEncoder::new(std::fs::File::create(&path).unwrap());
+        for level in [40, 220, 40] {
+            let rgba = image::RgbaImage::from_pixel(8, 6, image::Rgba([level, level, level, 255]));
+            let delay = image::Delay::from_numer_denom_ms(100, 1);
+            encoder
+                .encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))
+                .unwrap();
+        }
+        drop(encoder);
+        let source = FrameSource::open(&path, 10.0, None).unwrap();
+        assert_eq!(source.len(), 3);
+        let index = source.index(0..3).unwrap();
+        assert_eq!((index.content, index.first_shown), (vec![0, 1, 0], vec![0, 1]));
+    }
+
+    #[test]
     fn a_window_of_a_held_still_is_its_frames_of_one_content() {
         let dir = tempfile::tempdir().unwrap();
         let still = dir.path().join("still.png");
@@ -396,7 +437,7 @@ mod tests {
         let indexed = index_frames(&still, 10.0, Some(2.0), (4, 3)).unwrap();
         assert_eq!(indexed.source.len(), 20);
         assert_eq!(indexed.index.first_shown, [0]);
-        let index = indexed.source.index(5..10, (4, 3)).unwrap();
+        let index = indexed.source.index(5..10).unwrap();
         assert_eq!((index.content, index.first_shown), (vec![0; 5], vec![5]));
         let pixels = indexed.source.frame(7, (4, 3)).unwrap();
         assert!(

@@ -5,7 +5,7 @@
 //! say whether the compensation keeps up.
 //!
 //! The LEDs follow each content's `proposed` ideal (the greedy planner); an ideal is solved
-//! the first time its content comes up, from its frame read again from the source, which a
+//! the first time its content comes up, from its frame decoded from the source, which a
 //! source of ever new frames pays for in dropped frames. Only the targets and drives of the
 //! contents played are kept, not the frames.
 

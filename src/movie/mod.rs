@@ -3,10 +3,10 @@
 //!
 //! The pipeline, frame by frame:
 //!
-//! 1. [`frames`]: the frames the run needs are indexed, each resampled to the viewer and
-//!    hashed, none held; identical frames share one content;
+//! 1. [`frames`]: the frames the run needs are indexed, none decoded or held; identical
+//!    frames (equal files, equal images of an animation) share one content;
 //! 2. a content is solved when a frame shown or the planner
-//!    ([`PlannerState::frames_read`]) first needs it, from its first frame read again: its
+//!    ([`PlannerState::frames_read`]) first needs it, from that frame decoded: its
 //!    target is mapped onto the patches and solved at steady state (`proposed`, or `joint`
 //!    with `--method joint`): its [`Ideal`] reflectance and LED drive, and the two
 //!    references of `mse_over_time.png` (projection only at `r_max`; an instant-switching
@@ -232,7 +232,7 @@ pub fn run(
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
     let size = simulator.viewer().resolution;
-    let mut store = ContentStore::new(simulator, options.method, source.index(window, size)?);
+    let mut store = ContentStore::new(simulator, options.method, source.index(window)?);
     let end = store.index.end();
     let dt = 1.0 / options.fps;
     let mut planner = PlannerState::new(options.planner);
@@ -257,11 +257,26 @@ pub fn run(
     let mut shown_last: Option<ShownContent> = None;
     for k in first..range.end {
         let frame_started = Instant::now();
-        let mut wanted = planner.frames_read(k, end, options.fps);
         if k >= range.start {
-            wanted.push(k);
+            let content = store.index.content_of(k);
+            let new_content = shown_last.as_ref().is_none_or(|s| s.content != content);
+            // The frame is decoded once for its solution and its images, when either needs it.
+            let image = if (new_content && options.images) || !store.holds(k) {
+                Some(source.frame(k, size)?)
+            } else {
+                None
+            };
+            store.solve_frame(source, k, image.as_deref())?;
+            if new_content {
+                shown_last = Some(ShownContent::new(
+                    simulator,
+                    content,
+                    &store.content(k).target,
+                    image.filter(|_| options.images),
+                ));
+            }
         }
-        store.solve(source, &wanted)?;
+        store.solve(source, &planner.frames_read(k, end, options.fps))?;
         let schedule = Schedule {
             material,
             led_weights,
@@ -291,15 +306,6 @@ pub fn run(
             })
             .collect();
         previous = Some(screen.drive.clone());
-        let content = store.index.content_of(k);
-        if shown_last.as_ref().is_none_or(|s| s.content != content) {
-            shown_last = Some(ShownContent::read(
-                simulator,
-                source,
-                (k, content, &store.content(k).target),
-                options.images,
-            )?);
-        }
         let shown = show_frame(
             simulator,
             (store.content(k), shown_last.as_ref().expect("read above")),
@@ -350,24 +356,19 @@ struct ShownContent {
 }
 
 impl ShownContent {
-    /// Those of output `frame`, which shows `content` with its `target` on the patches;
-    /// the frame is read again when `images` are made.
-    fn read(
+    /// Those of `content`, whose target on the patches is `target`, and its frame's
+    /// `image` when images are made.
+    fn new(
         simulator: &Simulator,
-        source: &FrameSource,
-        (frame, content, target): (usize, usize, &RgbField),
-        images: bool,
-    ) -> Result<Self> {
-        let image = if images {
-            Some(source.frame(frame, simulator.viewer().resolution)?)
-        } else {
-            None
-        };
-        Ok(Self {
+        content: usize,
+        target: &RgbField,
+        image: Option<Vec<[f64; 3]>>,
+    ) -> Self {
+        Self {
             content,
             viewed_target: simulator.render_viewer(&target.scaled(255.0 / simulator.white)),
             image,
-        })
+        }
     }
 }
 
@@ -409,24 +410,47 @@ impl<'a> ContentStore<'a> {
         }
     }
 
-    /// Solves the contents of `frames` that are not held, each from its first frame read
-    /// again from `source`.
+    /// Solves the contents of `frames` that are not held, each from its frame read from
+    /// `source`.
     fn solve(&mut self, source: &FrameSource, frames: &[usize]) -> Result<()> {
         for &frame in frames {
-            let content = self.index.content_of(frame);
-            if self.held[content].is_some() {
-                continue;
-            }
-            let started = Instant::now();
-            let size = self.simulator.viewer().resolution;
-            let image = source.frame(self.index.first_shown[content], size)?;
-            self.held[content] = Some(solve_content(self.simulator, &image, self.method)?);
-            self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
-            self.solved_count += 1;
-            let held = self.held.iter().filter(|c| c.is_some()).count();
-            self.most_held = self.most_held.max(held);
+            self.solve_frame(source, frame, None)?;
         }
         Ok(())
+    }
+
+    /// Solves the content of `frame` unless it is held, from `image` (the frame at the
+    /// viewer's resolution) or else the frame read from `source`.
+    fn solve_frame(
+        &mut self,
+        source: &FrameSource,
+        frame: usize,
+        image: Option<&[[f64; 3]]>,
+    ) -> Result<()> {
+        if self.holds(frame) {
+            return Ok(());
+        }
+        let read;
+        let image = match image {
+            Some(image) => image,
+            None => {
+                read = source.frame(frame, self.simulator.viewer().resolution)?;
+                &read
+            }
+        };
+        let started = Instant::now();
+        let content = self.index.content_of(frame);
+        self.held[content] = Some(solve_content(self.simulator, image, self.method)?);
+        self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
+        self.solved_count += 1;
+        let held = self.held.iter().filter(|c| c.is_some()).count();
+        self.most_held = self.most_held.max(held);
+        Ok(())
+    }
+
+    /// Whether the content of `frame` is solved and held.
+    fn holds(&self, frame: usize) -> bool {
+        self.held[self.index.content_of(frame)].is_some()
     }
 
     /// The solved content of `frame`.

@@ -34,7 +34,7 @@ use crate::pipeline::SceneTransport;
 pub use images::{difference_image, pseudo_colour};
 pub use outputs::{ProjectorSummary, planned_files, save, write_outputs};
 pub use target::{
-    TargetImage, TargetSampling, image_files, images_at, load_target, resample, stem,
+    TargetImage, TargetSampling, check_target, image_files, images_at, load_target, resample, stem,
     target_radiosity,
 };
 

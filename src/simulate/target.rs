@@ -25,20 +25,8 @@ pub struct TargetImage {
 
 /// Reads any image the `image` crate decodes (PNG, JPEG; 8 or 16 bit; grey or colour).
 pub fn load_target(path: &Path) -> Result<TargetImage> {
-    let open = || {
-        image::ImageReader::open(path)
-            .with_context(|| format!("{}: cannot open the target image", path.display()))?
-            .with_guessed_format()
-            .with_context(|| format!("{}: cannot read the target image", path.display()))
-    };
-    let (width, height) = open()?.into_dimensions().with_context(|| {
-        format!(
-            "{}: not a readable image (PNG or JPEG expected)",
-            path.display()
-        )
-    })?;
-    check_size(path, width, height)?;
-    let mut reader = open()?;
+    check_target(path)?;
+    let mut reader = open_target(path)?;
     if reader.format() == Some(image::ImageFormat::Jpeg) {
         let bytes = std::fs::read(path)
             .with_context(|| format!("{}: cannot read the target image", path.display()))?;
@@ -62,6 +50,25 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
         name: path.display().to_string(),
         pixels: decoded.to_rgb32f(),
     })
+}
+
+/// Checks from its header that `path` is an image of a size we accept, without decoding
+/// it: what a movie's index asks of every frame before the run starts.
+pub fn check_target(path: &Path) -> Result<()> {
+    let (width, height) = open_target(path)?.into_dimensions().with_context(|| {
+        format!(
+            "{}: not a readable image (PNG or JPEG expected)",
+            path.display()
+        )
+    })?;
+    check_size(path, width, height)
+}
+
+fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    image::ImageReader::open(path)
+        .with_context(|| format!("{}: cannot open the target image", path.display()))?
+        .with_guessed_format()
+        .with_context(|| format!("{}: cannot read the target image", path.display()))
 }
 
 /// Whether a JPEG's data reaches the end-of-image marker after its last scan. A file cut
