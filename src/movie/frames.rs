@@ -422,7 +422,10 @@ mod tests {
         let source = FrameSource::open(&path, 10.0, None).unwrap();
         assert_eq!(source.len(), 3);
         let index = source.index(0..3).unwrap();
-        assert_eq!((index.content, index.first_shown), (vec![0, 1, 0], vec![0, 1]));
+        assert_eq!(
+            (index.content, index.first_shown),
+            (vec![0, 1, 0], vec![0, 1])
+        );
     }
 
     #[test]

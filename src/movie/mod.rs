@@ -29,6 +29,7 @@ pub mod outputs;
 pub mod state;
 
 use anyhow::{Result, bail};
+use std::collections::HashMap;
 use std::ops::Range;
 use std::time::Instant;
 
@@ -382,8 +383,8 @@ struct ContentStore<'a> {
     index: FrameIndex,
     /// Per content, the last frame of the window that shows it.
     last_shown: Vec<usize>,
-    /// Per content, its solution while it is held.
-    held: Vec<Option<Content>>,
+    /// The solutions held, by content.
+    held: HashMap<usize, Content>,
     /// Contents solved so far, how many were held at once at most, and the milliseconds
     /// solving them took.
     solved_count: usize,
@@ -403,7 +404,7 @@ impl<'a> ContentStore<'a> {
             method,
             index,
             last_shown,
-            held: (0..contents).map(|_| None).collect(),
+            held: HashMap::new(),
             solved_count: 0,
             most_held: 0,
             solving_ms: 0.0,
@@ -440,23 +441,23 @@ impl<'a> ContentStore<'a> {
         };
         let started = Instant::now();
         let content = self.index.content_of(frame);
-        self.held[content] = Some(solve_content(self.simulator, image, self.method)?);
+        let solved = solve_content(self.simulator, image, self.method)?;
+        self.held.insert(content, solved);
         self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
         self.solved_count += 1;
-        let held = self.held.iter().filter(|c| c.is_some()).count();
-        self.most_held = self.most_held.max(held);
+        self.most_held = self.most_held.max(self.held.len());
         Ok(())
     }
 
     /// Whether the content of `frame` is solved and held.
     fn holds(&self, frame: usize) -> bool {
-        self.held[self.index.content_of(frame)].is_some()
+        self.held.contains_key(&self.index.content_of(frame))
     }
 
     /// The solved content of `frame`.
     fn content(&self, frame: usize) -> &Content {
-        self.held[self.index.content_of(frame)]
-            .as_ref()
+        self.held
+            .get(&self.index.content_of(frame))
             .expect("a frame's content is solved before it is read")
     }
 
@@ -464,7 +465,7 @@ impl<'a> ContentStore<'a> {
     fn release_after(&mut self, frame: usize) {
         let content = self.index.content_of(frame);
         if self.last_shown[content] == frame {
-            self.held[content] = None;
+            self.held.remove(&content);
         }
     }
 }
