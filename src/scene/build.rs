@@ -998,7 +998,6 @@ impl SceneFile {
                 surface: def.surface.as_str(),
                 count,
                 spread,
-                peak: def.peak,
             })
             .collect();
         MemoryEstimate::of(

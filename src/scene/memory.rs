@@ -33,8 +33,6 @@ pub(super) struct DeclaredLeds<'a> {
     pub count: u64,
     /// Their spread.
     pub spread: LedSpread,
-    /// Their peak UV illuminance.
-    pub peak: f64,
 }
 
 /// A surface as the estimate sees it: its name, patch count, and area (from its extent).
@@ -202,8 +200,7 @@ impl MemoryEstimate {
                 .find(|s| s.name == array.surface)
                 .unwrap_or(&everything);
             let count = u128::from(array.count);
-            stored +=
-                count * u128::from(surface.patches_within(array.spread.stored_reach(array.peak)));
+            stored += count * u128::from(surface.patches_within(array.spread.reach()));
             let fit_reach = array
                 .spread
                 .reach_above(f64::from(led_fit::MODELLED_WEIGHT));
@@ -323,7 +320,6 @@ mod tests {
             surface: "wall",
             count,
             spread,
-            peak: 1.0,
         }
     }
 
@@ -332,7 +328,8 @@ mod tests {
         // A 3 m wall of 96 x 96 patches behind 112 x 112 LEDs with 2 cm spots: each LED
         // reaches a few hundred patches and couples to a hundred LEDs, so nothing is
         // K x K or K x N. What the fit really held there (faer's factor and the matrix,
-        // 874 entries per LED) and the weights stored (246 per LED) stay below the estimate.
+        // 874 entries per LED) and the weights stored (80 per LED, out to 8 sigma; measured
+        // with 112 x 56 such LEDs on a wall of the corner) stay below the estimate.
         let (k, n) = (12_544u128, 9216u128);
         let spread = LedSpread::Gaussian { sigma: 0.02 };
         let parts = MemoryEstimate::led_parts(&[wall(9216)], &[leds(12_544, spread)]);
@@ -340,14 +337,16 @@ mod tests {
         assert!(fit < 2 * k * k * 8 / 4, "{fit}");
         assert!(fit >= k * 874 * 16, "{fit}");
         assert!(
-            influence < k * n * 8 / 4 && influence >= k * 246 * 8,
+            influence < k * n * 8 / 4 && influence >= k * 80 * 8,
             "{influence}"
         );
         assert!(model < k * n * 40 / 4, "{model}");
-        // Four times the patches, about four times the weights: the spots cover as much.
+        // Four times the patches, about four times the weights: the spots cover as much
+        // (a little less in the estimate, whose margin of two patches around a 16 cm reach
+        // is wider on the coarser wall).
         let finer = MemoryEstimate::led_parts(&[wall(4 * 9216)], &[leds(12_544, spread)]);
         assert!(
-            finer[1].bytes > 3 * influence,
+            finer[1].bytes > 5 * influence / 2,
             "{} {influence}",
             finer[1].bytes
         );

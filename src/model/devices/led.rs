@@ -320,15 +320,14 @@ impl LedWeights {
 }
 
 impl LedSpread {
-    /// How far from its foot an LED of this spread and `peak` has weights that are stored:
-    /// beyond it a Gaussian spot's weight is below half the least `f32` subnormal, so it
-    /// would be stored as zero (a point source reaches its whole surface).
-    pub fn stored_reach(self, peak: f64) -> f64 {
+    /// How far from its foot an LED of this spread is counted at all, in its influence on
+    /// the patches and in the UV between them: a Gaussian spot is below 1.3e-14 of its
+    /// peak beyond 8 sigma, far under the rounding of the `f32` weights it would add to (a
+    /// point source: everywhere).
+    pub fn reach(self) -> f64 {
         match self {
-            LedSpread::Gaussian { sigma } if peak > 0.0 => {
-                sigma * (2.0 * (peak.ln() + 150.0 * std::f64::consts::LN_2 + 1.0)).sqrt()
-            }
-            _ => f64::INFINITY,
+            LedSpread::Gaussian { sigma } => 8.0 * sigma,
+            LedSpread::PointSource { .. } => f64::INFINITY,
         }
     }
 
@@ -380,17 +379,8 @@ impl LedArray {
         self.illuminance_among(0..self.leds.len(), values, surface, point, normal)
     }
 
-    /// How far from its foot an LED of this array is counted at all: a Gaussian spot is
-    /// below 1e-13 of its peak beyond 8 sigma (a point source: everywhere).
-    fn counted_reach(&self) -> f64 {
-        match self.spread {
-            LedSpread::Gaussian { sigma } => 8.0 * sigma,
-            LedSpread::PointSource { .. } => f64::INFINITY,
-        }
-    }
-
     /// [`Self::illuminance_at`] summed over the LEDs `candidates` only (ascending, a
-    /// superset of those within [`Self::counted_reach`] of `point`): the same terms in the
+    /// superset of those within [`LedSpread::reach`] of `point`): the same terms in the
     /// same order, so the same value to the last bit.
     fn illuminance_among(
         &self,
@@ -400,7 +390,7 @@ impl LedArray {
         point: DVec3,
         normal: DVec3,
     ) -> f64 {
-        let reach = self.counted_reach();
+        let reach = self.spread.reach();
         let reach2 = reach * reach;
         candidates
             .filter(|&k| {
@@ -428,7 +418,7 @@ impl FootBuckets {
     fn new(array: &LedArray) -> Option<Self> {
         // A hair wider than the reach, so that rounding in `key` never puts an LED within
         // reach two cubes away.
-        let cube = array.counted_reach() * (1.0 + 1e-9);
+        let cube = array.spread.reach() * (1.0 + 1e-9);
         let largest = array
             .leds
             .iter()
@@ -589,7 +579,7 @@ pub fn node_taps(nu: usize, nv: usize, u: f64, v: f64) -> [(usize, f64); 4] {
 /// The influence of one array's LEDs: UV illuminance at patch x from LED k at full drive.
 /// An LED lights only the surface it sits behind.
 pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
-    let zero_beyond2 = array.spread.stored_reach(array.peak).powi(2);
+    let reach2 = array.spread.reach().powi(2);
     let rows: Vec<Vec<(usize, f32)>> = array
         .leds
         .par_iter()
@@ -597,7 +587,7 @@ pub fn influence(patches: &PatchTable, array: &LedArray) -> LedWeights {
         .map(|(k, led)| {
             patches.surfaces[led.surface]
                 .patch_range()
-                .filter(|&x| patches.centres[x].distance_squared(led.foot) <= zero_beyond2)
+                .filter(|&x| patches.centres[x].distance_squared(led.foot) <= reach2)
                 .map(|x| {
                     let w = array.weight_at(k, patches.centres[x], patches.normals[x]) as f32;
                     (x, w)
@@ -681,7 +671,7 @@ mod tests {
     /// The influence skips the patches where a spot's weight rounds to zero in f32, and
     /// stores only non-zero weights: the same matrix as every patch evaluated.
     #[test]
-    fn sparse_influence_is_the_dense_one_exactly() {
+    fn sparse_influence_is_the_dense_one_within_the_reach() {
         let table = PatchTable::build(&[PlacedScreen::paper_corner(168, 120)]);
         for (sigma, peak) in [(0.0015, 1.0), (0.0008, 3.0e6), (0.02, 0.5)] {
             let leds = [0, 1]
@@ -694,18 +684,34 @@ mod tests {
                 peak,
             };
             let sparse = influence(&table, &array);
+            let reach = array.spread.reach();
             let mut stored = 0;
             for (k, led) in array.leds.iter().enumerate() {
-                let dense: Vec<f32> = (0..table.len())
+                let on_its_surface =
+                    |x: usize| table.surfaces[led.surface].patch_range().contains(&x);
+                let every: Vec<f32> = (0..table.len())
                     .map(|x| {
-                        if table.surfaces[led.surface].patch_range().contains(&x) {
+                        if on_its_surface(x) {
                             array.weight_at(k, table.centres[x], table.normals[x]) as f32
                         } else {
                             0.0
                         }
                     })
                     .collect();
+                let within = |x: usize| table.centres[x].distance(led.foot) <= reach;
+                let dense: Vec<f32> = (0..table.len())
+                    .map(|x| if within(x) { every[x] } else { 0.0 })
+                    .collect();
                 assert_eq!(sparse.dense_row(k), dense, "sigma {sigma}, LED {k}");
+                // What lies beyond the reach is nothing the f32 weights near it could hold.
+                let largest = every.iter().fold(0.0f32, |a, &w| a.max(w));
+                for x in (0..table.len()).filter(|&x| !within(x)) {
+                    assert!(
+                        f64::from(every[x]) <= 1.3e-14 * peak && every[x] <= largest * 1e-13,
+                        "sigma {sigma}, LED {k}, patch {x}: {} of peak {peak}",
+                        every[x]
+                    );
+                }
                 stored += dense.iter().filter(|w| **w != 0.0).count();
             }
             assert_eq!(sparse.stored(), stored);
