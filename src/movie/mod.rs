@@ -155,6 +155,23 @@ pub struct LedChange {
     pub value: f64,
 }
 
+impl LedChange {
+    /// The rows of the LEDs whose drive at `time_s` differs from `previous` (every LED
+    /// when there is none).
+    fn between(previous: Option<&[f64]>, drive: &[f64], time_s: f64) -> Vec<LedChange> {
+        drive
+            .iter()
+            .enumerate()
+            .filter(|&(index, &value)| previous.is_none_or(|p| p[index] != value))
+            .map(|(index, &value)| LedChange {
+                time_s,
+                index,
+                value,
+            })
+            .collect()
+    }
+}
+
 /// What a frame shows, handed to the writer as it is made (so that a long movie is never
 /// held in memory).
 pub struct RenderedFrame<'a> {
@@ -232,7 +249,6 @@ pub fn run(
     }
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
-    let size = simulator.viewer().resolution;
     let mut store = ContentStore::new(simulator, options.method, source.index(window)?);
     let end = store.index.end();
     let dt = 1.0 / options.fps;
@@ -259,23 +275,7 @@ pub fn run(
     for k in first..range.end {
         let frame_started = Instant::now();
         if k >= range.start {
-            let content = store.index.content_of(k);
-            let new_content = shown_last.as_ref().is_none_or(|s| s.content != content);
-            // The frame is decoded once for its solution and its images, when either needs it.
-            let image = if (new_content && options.images) || !store.holds(k) {
-                Some(source.frame(k, size)?)
-            } else {
-                None
-            };
-            store.solve_frame(source, k, image.as_deref())?;
-            if new_content {
-                shown_last = Some(ShownContent::new(
-                    simulator,
-                    content,
-                    &store.content(k).target,
-                    image.filter(|_| options.images),
-                ));
-            }
+            store.prepare_shown(source, k, options.images, &mut shown_last)?;
         }
         store.solve(source, &planner.frames_read(k, end, options.fps))?;
         let schedule = Schedule {
@@ -298,14 +298,7 @@ pub fn run(
             continue;
         }
         let time_s = k as f64 * dt;
-        let led_changes: Vec<LedChange> = (screen.drive.iter().enumerate())
-            .filter(|&(index, &value)| previous.as_ref().is_none_or(|p| p[index] != value))
-            .map(|(index, &value)| LedChange {
-                time_s,
-                index,
-                value,
-            })
-            .collect();
+        let led_changes = LedChange::between(previous.as_deref(), &screen.drive, time_s);
         previous = Some(screen.drive.clone());
         let shown = show_frame(
             simulator,
@@ -446,6 +439,35 @@ impl<'a> ContentStore<'a> {
         self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
         self.solved_count += 1;
         self.most_held = self.most_held.max(self.held.len());
+        Ok(())
+    }
+
+    /// Readies output `frame` to be shown: its content solved and, when it shows another
+    /// content than the frame before, what the frames of that content share (`shown`).
+    /// The frame is decoded once for both, and only when either needs it.
+    fn prepare_shown(
+        &mut self,
+        source: &FrameSource,
+        frame: usize,
+        images: bool,
+        shown: &mut Option<ShownContent>,
+    ) -> Result<()> {
+        let content = self.index.content_of(frame);
+        let new_content = shown.as_ref().is_none_or(|s| s.content != content);
+        let image = if (new_content && images) || !self.holds(frame) {
+            Some(source.frame(frame, self.simulator.viewer().resolution)?)
+        } else {
+            None
+        };
+        self.solve_frame(source, frame, image.as_deref())?;
+        if new_content {
+            *shown = Some(ShownContent::new(
+                self.simulator,
+                content,
+                &self.content(frame).target,
+                image.filter(|_| images),
+            ));
+        }
         Ok(())
     }
 

@@ -20,6 +20,9 @@ use crate::simulate::Simulator;
 use crate::simulate::images::to_rgb_image;
 use crate::simulate::outputs::save_projector_image;
 
+/// The LED schedule's file.
+const LEDS_CSV: &str = "leds.csv";
+
 /// The preview's largest width in pixels and frame count.
 const PREVIEW_WIDTH: u32 = 160;
 const PREVIEW_FRAMES: usize = 40;
@@ -55,7 +58,7 @@ pub fn planned_files(
         files.push("preview.gif".into());
     }
     for name in [
-        "leds.csv",
+        LEDS_CSV,
         "reflectance.npy",
         "radiosity.npy",
         "mse_over_time.png",
@@ -98,13 +101,11 @@ impl<'a> FrameWriter<'a> {
                 .begin_nd()
                 .with_context(|| format!("cannot write {}", out.dir().join(name).display()))
         };
-        let leds_csv = || out.dir().join("leds.csv").display().to_string();
+        let leds_failed = || format!("cannot write {}", out.dir().join(LEDS_CSV).display());
         let mut leds = std::io::BufWriter::new(
-            std::fs::File::create(out.staged("leds.csv"))
-                .with_context(|| format!("cannot write {}", leds_csv()))?,
+            std::fs::File::create(out.staged(LEDS_CSV)).with_context(leds_failed)?,
         );
-        writeln!(leds, "time_s,index,screen,x,y,z,value")
-            .with_context(|| format!("cannot write {}", leds_csv()))?;
+        writeln!(leds, "time_s,index,screen,x,y,z,value").with_context(leds_failed)?;
         Ok(Self {
             out,
             installation,
@@ -121,9 +122,8 @@ impl<'a> FrameWriter<'a> {
     /// Writes one frame's LED changes, its reflectance and, when it has them, its perceived
     /// and projector images.
     pub fn write(&mut self, frame: RenderedFrame) -> Result<()> {
-        self.write_led_changes(frame.led_changes).with_context(|| {
-            format!("cannot write {}", self.out.dir().join("leds.csv").display())
-        })?;
+        self.write_led_changes(frame.led_changes)
+            .with_context(|| self.leds_failed())?;
         self.reflectance
             .extend(frame.reflectance.interleaved_f32(1.0))
             .context("cannot write reflectance.npy")?;
@@ -159,6 +159,11 @@ impl<'a> FrameWriter<'a> {
         Ok(())
     }
 
+    /// What a failed write of `leds.csv` says: the file as the user will know it.
+    fn leds_failed(&self) -> String {
+        format!("cannot write {}", self.out.dir().join(LEDS_CSV).display())
+    }
+
     /// `leds.csv`'s rows: each LED's position and array with its change.
     fn write_led_changes(&mut self, changes: &[LedChange]) -> std::io::Result<()> {
         for change in changes {
@@ -176,9 +181,7 @@ impl<'a> FrameWriter<'a> {
     /// Completes `leds.csv`, `reflectance.npy` and `radiosity.npy` and, with images, writes
     /// `preview.gif` from the frames kept (looping, at the movie's pace).
     pub fn finish(mut self, fps: f64, images: bool) -> Result<()> {
-        self.leds.flush().with_context(|| {
-            format!("cannot write {}", self.out.dir().join("leds.csv").display())
-        })?;
+        self.leds.flush().with_context(|| self.leds_failed())?;
         self.reflectance
             .finish()
             .context("cannot write reflectance.npy")?;
