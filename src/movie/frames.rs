@@ -2,8 +2,8 @@
 //! animated GIF or APNG (each frame held for its delay, sampled at the movie's rate), or one
 //! still held for `--duration` seconds. Frames are resampled to the viewer's resolution as
 //! they are read, and identical frames share one content (a held still is one content). A
-//! run indexes its frames first (which content each shows), holding none, and reads a
-//! frame again when it needs its pixels.
+//! run indexes its frames first (which content each shows), decoding and holding none,
+//! and decodes a frame when it needs its pixels.
 
 use anyhow::{Context, Result, bail};
 use image::{AnimationDecoder, Rgb32FImage, RgbaImage};
@@ -19,7 +19,7 @@ use crate::simulate::{TargetImage, check_target, image_files, load_target, resam
 pub const MAX_FRAMES: usize = 1_000_000;
 
 /// A movie's frames indexed at the viewer's resolution, none held: what the live playback
-/// plays, reading a content's first frame again when it first comes up.
+/// plays, decoding a content's first frame when the content first comes up.
 pub struct IndexedFrames {
     /// Where the frames are read from.
     pub source: FrameSource,
@@ -149,7 +149,6 @@ impl FrameSource {
             first: window.start,
             content: Vec::with_capacity(window.len()),
             first_shown: Vec::new(),
-            names: Vec::new(),
         };
         // Contents by a hash of what identifies them; a hit is compared in full, so two
         // different frames are never taken for one.
@@ -175,7 +174,6 @@ impl FrameSource {
                     let content = found.unwrap_or_else(|| {
                         candidates.push(index.first_shown.len());
                         index.first_shown.push(frame);
-                        index.names.push(path.display().to_string());
                         index.first_shown.len() - 1
                     });
                     index.content.push(content);
@@ -195,7 +193,6 @@ impl FrameSource {
                         }
                         candidates.push(index.first_shown.len());
                         index.first_shown.push(frame);
-                        index.names.push(format!("{}#{image}", self.path.display()));
                         index.first_shown.len() - 1
                     });
                     index.content.push(content);
@@ -230,8 +227,6 @@ pub struct FrameIndex {
     pub content: Vec<usize>,
     /// Per content, the first frame of the window that shows it.
     pub first_shown: Vec<usize>,
-    /// A name per content (the file or the animation's image it first appeared as).
-    pub names: Vec<String>,
 }
 
 impl FrameIndex {
@@ -374,7 +369,6 @@ mod tests {
         assert_eq!(index.content, [0, 1, 2, 0]);
         assert_eq!(index.first_shown, [1, 2, 3]);
         assert_eq!((index.content_of(4), index.end()), (0, 5));
-        assert!(index.names[0].ends_with("f1.png"), "{:?}", index.names);
         for (frame, level) in levels.into_iter().enumerate() {
             let pixels = source.frame(frame, (4, 3)).unwrap();
             assert_eq!(pixels.len(), 12);

@@ -675,7 +675,7 @@ fn deliver_frame(
 /// its planner looks at past them: from the first frame of the warm-up (or the frame a
 /// saved state `resume` stops at) to as far as the planner looks from the range's last.
 /// Only their contents need be read and solved: a piece of a long movie does its own part.
-pub fn frames_needed(
+fn frames_needed(
     options: &MovieOptions,
     total: usize,
     resume: Option<&ScreenState>,
