@@ -41,9 +41,10 @@ pub struct OutputDir {
 
 impl OutputDir {
     /// Prepares `dir` for a run that will write the files `planned` (names, no folders) and
-    /// reads `inputs`. Refuses, naming the problem, when `dir` is not a directory, when
-    /// another run is writing it, when an input is one of the files the run would replace,
-    /// or when a planned file exists that no earlier run wrote. The files are moved into
+    /// reads `inputs` (files, or folders it reads whole). Refuses, naming the problem, when
+    /// `dir` is not a directory, when another run is writing it, when an input is one of
+    /// the files the run would replace or a folder it would write into, or when a planned
+    /// file exists that no earlier run wrote. The files are moved into
     /// place in the order planned, so the last (a report) appears only with all the others.
     pub fn create<S: AsRef<str>>(dir: &Path, planned: &[S], inputs: &[&Path]) -> Result<Self> {
         let mut unique = BTreeSet::new();
@@ -221,6 +222,19 @@ impl OutputDir {
             let Ok(input) = input.canonicalize() else {
                 continue;
             };
+            // A folder is read whole (a movie's frames, a folder of targets): a file written
+            // into it would be read as one of them next time, or replace one now.
+            if input.is_dir()
+                && let Some(path) = replaced
+                    .iter()
+                    .find(|p| resolve(p).is_some_and(|p| p.parent() == Some(input.as_path())))
+            {
+                bail!(
+                    "{} is a folder this run reads its inputs from, and it would write {} into it; choose another output directory",
+                    input.display(),
+                    path.display()
+                );
+            }
             if let Some(path) = replaced
                 .iter()
                 .find(|p| p.canonicalize().is_ok_and(|p| p == input))
@@ -391,6 +405,55 @@ fn resolve(path: &Path) -> Option<PathBuf> {
         }
         Some(resolved)
     })
+}
+
+/// Refuses, before any work, a file path (`what` names the option) that a run can not
+/// write at its end: it is a folder, its folder does not exist, or the folder is read-only.
+pub fn check_writable(path: &Path, what: &str) -> Result<()> {
+    if path.is_dir() {
+        bail!("{what} {} is a folder; name a file", path.display());
+    }
+    let folder = match path.parent() {
+        Some(folder) if !folder.as_os_str().is_empty() => folder,
+        _ => Path::new("."),
+    };
+    if !folder.is_dir() {
+        bail!(
+            "{what} {}: the folder {} does not exist",
+            path.display(),
+            folder.display()
+        );
+    }
+    // The surest test of writability is to write.
+    let probe = folder.join(format!(".interreflect-check-{}", std::process::id()));
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .with_context(|| {
+            format!(
+                "{what} {}: cannot write into {}",
+                path.display(),
+                folder.display()
+            )
+        })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// The bytes free for an unprivileged user on the file system that holds `path` (an
+/// existing file or folder); `None` where that cannot be asked.
+pub fn free_space(path: &Path) -> Option<u64> {
+    #[cfg(unix)]
+    {
+        let stats = rustix::fs::statvfs(path).ok()?;
+        Some(stats.f_bavail.saturating_mul(stats.f_frsize))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = path;
+        None
+    }
 }
 
 /// Writes `bytes` to `path` through a temporary file beside it and a rename, so the file
@@ -568,6 +631,26 @@ mod tests {
     }
 
     /// A movie's state file or frames folder may sit beside the outputs, not on them.
+    #[test]
+    fn a_folder_the_run_reads_is_not_written_into() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let frames = dir.join("perceived");
+        std::fs::create_dir_all(&frames).unwrap();
+        let error = OutputDir::create(&dir, &["perceived/00000.png"], &[&frames]).unwrap_err();
+        assert!(
+            format!("{error:#}").contains("a folder this run reads"),
+            "{error:#}"
+        );
+        let error = OutputDir::create(&dir, &["report.json"], &[&dir]).unwrap_err();
+        assert!(format!("{error:#}").contains("out"), "{error:#}");
+        // A folder beside the outputs, or above them, is not written into.
+        let elsewhere = root.path().join("frames");
+        std::fs::create_dir(&elsewhere).unwrap();
+        let out = OutputDir::create(&dir, &["report.json"], &[&elsewhere, root.path()]);
+        assert!(out.is_ok(), "{:#}", out.unwrap_err());
+    }
+
     #[test]
     fn a_path_on_the_runs_own_outputs_is_refused() {
         let root = tempfile::tempdir().unwrap();

@@ -117,10 +117,16 @@ pub fn run(
 ) -> Result<PlaceReport> {
     let arrays = checked_arrays(scene, origin, options)?;
     let images = (
-        images(training)?,
-        validation.map(images).transpose()?.unwrap_or_default(),
+        images(training).context("--targets")?,
+        validation
+            .map(images)
+            .transpose()
+            .context("--validate")?
+            .unwrap_or_default(),
     );
-    let dir = output_dir(out, origin, options, &images)?;
+    let mut folders = vec![training];
+    folders.extend(validation);
+    let dir = output_dir(out, origin, options, &images, &folders)?;
 
     let first = with_even(scene, &arrays, options.counts[0]).build(origin)?;
     let form_factors = Arc::new(first.form_factors(&Progress::new())?);
@@ -182,6 +188,7 @@ fn output_dir(
     origin: &str,
     options: &PlaceOptions,
     (training, validation): &(Vec<TargetImage>, Vec<TargetImage>),
+    image_sources: &[&Path],
 ) -> Result<OutputDir> {
     let mut planned: Vec<String> = vec!["scene.ron".into()];
     if options.counts.len() > 1 {
@@ -195,6 +202,7 @@ fn output_dir(
         .map(|i| PathBuf::from(&i.name))
         .collect();
     inputs.push(PathBuf::from(origin));
+    inputs.extend(image_sources.iter().map(|p| p.to_path_buf()));
     let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
     OutputDir::create(out, &planned, &input_refs)
 }

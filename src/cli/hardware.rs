@@ -36,7 +36,7 @@ pub fn run(command: HardwareCommand) -> Result<()> {
         } => {
             let port = required_port(port.as_deref(), dry_run)?;
             let values = hardware::read_leds_csv(&leds)?;
-            send_frame(&values, port, timeout_ms)
+            send_frame(&values, open_link(port, timeout_ms)?.as_mut())
         }
         HardwareCommand::Run {
             scene,
@@ -108,6 +108,8 @@ fn drive(
     if show.is_some() {
         check_display()?;
     }
+    // A port that cannot be opened is found before any work (or output).
+    let mut link = open_link(port, timeout_ms)?;
     let prepared = SimulationRun::prepare(scene, target, out, (None, None))?;
     let (file, origin, image) = (
         prepared.file.clone(),
@@ -116,7 +118,8 @@ fn drive(
     );
     let method = Method::defaults(MethodKind::Proposed);
     let (_, simulation, _) = prepared.run(method, TargetSampling::default())?;
-    send_frame(&simulation.solution.led_values, port, timeout_ms)?;
+    send_frame(&simulation.solution.led_values, link.as_mut())?;
+    drop(link);
     let images: Vec<String> = file
         .projectors
         .iter()
@@ -210,11 +213,7 @@ fn play_movie(dir: &Path, port: Option<&str>, timeout_ms: u64) -> Result<()> {
         track.changes.len(),
         dir.display()
     );
-    let mut link = port.map(|port| {
-        let mut config = link::LinkConfig::new(port);
-        config.timeout = Duration::from_millis(timeout_ms);
-        link::LedLink::new(config)
-    });
+    let mut link = open_link(port, timeout_ms)?;
     let frame = std::cell::Cell::new(track.frames.start);
     let playback = movie::play(
         &track,
@@ -250,24 +249,42 @@ fn play_movie(dir: &Path, port: Option<&str>, timeout_ms: u64) -> Result<()> {
     for (frame, why) in &playback.dropped {
         println!("  frame {frame}: dropped ({why})");
     }
+    if !playback.dropped.is_empty() {
+        anyhow::bail!(
+            "{} of the movie's {} LED changes were not delivered (listed above): the coating did not follow its schedule",
+            playback.dropped.len(),
+            track.changes.len()
+        );
+    }
     Ok(())
 }
 
-/// Sends one frame to `port`, or prints it in hex when `port` is `None` (a dry run).
-fn send_frame(values: &[f64], port: Option<&str>, timeout_ms: u64) -> Result<()> {
-    let duties = hardware::duties(values);
+/// The link to the LED array on `port`, opened now so that a port that cannot be opened is
+/// named before any work; `None` for a dry run.
+fn open_link(port: Option<&str>, timeout_ms: u64) -> Result<Option<link::LedLink>> {
     let Some(port) = port else {
-        println!("{}", protocol::hex(&protocol::encode_frame(1, &duties)?));
-        return Ok(());
+        return Ok(None);
     };
     let mut config = link::LinkConfig::new(port);
     config.timeout = Duration::from_millis(timeout_ms);
-    let mut led_link = link::LedLink::new(config);
-    let sequence = led_link.send(&duties)?;
+    let mut link = link::LedLink::new(config);
+    link.connect()?;
+    Ok(Some(link))
+}
+
+/// Sends one frame on `link`, or prints it in hex without one (a dry run).
+fn send_frame(values: &[f64], link: Option<&mut link::LedLink>) -> Result<()> {
+    let duties = hardware::duties(values);
+    let Some(link) = link else {
+        println!("{}", protocol::hex(&protocol::encode_frame(1, &duties)?));
+        return Ok(());
+    };
+    let sequence = link.send(&duties)?;
     println!(
-        "frame {sequence} with {} LEDs acknowledged by {port} ({} retries)",
+        "frame {sequence} with {} LEDs acknowledged by {} ({} retries)",
         duties.len(),
-        led_link.stats.retries
+        link.config().port,
+        link.stats.retries
     );
     Ok(())
 }

@@ -395,8 +395,10 @@ fn movie(args: MovieArgs) -> Result<()> {
         &inputs,
     )?;
     output.refuse_own_path(&args.frames, "--frames")?;
+    refuse_too_large_movie(&args.out, &installation, shown.len(), options.images)?;
     if let Some(state) = &args.state {
         output.refuse_own_path(state, "--state")?;
+        interreflect::output::check_writable(state, "--state")?;
     }
     let started = Instant::now();
     let simulator = Simulator::new(prepare(installation)?);
@@ -425,10 +427,11 @@ fn movie(args: MovieArgs) -> Result<()> {
         (&source.name(), resumed, total_ms),
         &output,
     )?;
-    output.commit()?;
+    // The state goes first: a run whose state could not be saved leaves no outputs either.
     if let Some(path) = &args.state {
         result.state.save(path)?;
     }
+    output.commit()?;
     let n = result.records.len().max(1) as f64;
     let mean =
         |f: &dyn Fn(&movie::FrameRecord) -> f64| result.records.iter().map(f).sum::<f64>() / n;
@@ -446,6 +449,31 @@ fn movie(args: MovieArgs) -> Result<()> {
         total_ms / 1e3,
         args.out.display()
     );
+    Ok(())
+}
+
+/// Refuses, before any work, a movie whose outputs would not fit on the disk holding `out`.
+fn refuse_too_large_movie(
+    out: &Path,
+    installation: &Installation,
+    frames: usize,
+    images: bool,
+) -> Result<()> {
+    let Some(free) = interreflect::output::free_space(out) else {
+        return Ok(());
+    };
+    let needed = movie::outputs::estimated_bytes(installation, frames, images);
+    if needed > free {
+        let gb = |bytes: u64| bytes as f64 / 1e9;
+        bail!(
+            "{frames} frames would write about {:.1} GB into {} (reflectance.npy and radiosity.npy{}), and {:.1} GB are free there; render fewer frames (--frames-range, a lower --fps){}",
+            gb(needed),
+            out.display(),
+            if images { ", the frames' images" } else { "" },
+            gb(free),
+            if images { ", or add --no-images" } else { "" }
+        );
+    }
     Ok(())
 }
 

@@ -164,30 +164,7 @@ fn check_screenshot_path(path: &Path) -> Result<()> {
             path.display()
         );
     }
-    let parent = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    if !parent.is_dir() {
-        bail!(
-            "--screenshot {}: the folder {} does not exist",
-            path.display(),
-            parent.display()
-        );
-    }
-    // The surest test of writability is to write.
-    let probe = parent.join(format!(".interreflect-probe-{}", std::process::id()));
-    match std::fs::write(&probe, b"") {
-        Ok(()) => {
-            let _ = std::fs::remove_file(&probe);
-            Ok(())
-        }
-        Err(error) => bail!(
-            "--screenshot {}: cannot write into {}: {error}",
-            path.display(),
-            parent.display()
-        ),
-    }
+    interreflect::output::check_writable(path, "--screenshot")
 }
 
 /// The projector windows asked for, each naming its projector: an unnamed one is the

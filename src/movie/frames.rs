@@ -12,6 +12,7 @@ use std::io::BufReader;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use crate::simulate::target::check_size;
 use crate::simulate::{TargetImage, check_target, image_files, load_target, resample};
 
 /// The most output frames a movie may have: about 9 hours at 30 fps. A frame count beyond
@@ -56,11 +57,30 @@ pub struct FrameSource {
 enum Shown {
     /// One file per output frame.
     Files(Vec<PathBuf>),
-    /// Each output frame shows one of `images`.
+    /// Each output frame shows one of `images` (an animation's distinct frames, or a held
+    /// still).
     Timed {
-        images: Vec<Rgb32FImage>,
+        images: Vec<Held>,
         frames: Vec<usize>,
     },
+}
+
+/// An image a movie holds for its frames.
+enum Held {
+    /// An animation's frame composed onto its canvas, as decoded.
+    Animation(RgbaImage),
+    /// A still at the precision it was read with (a 16-bit still keeps its levels).
+    Still(Rgb32FImage),
+}
+
+impl Held {
+    /// The image as RGB on the 0–1 scale (an animation's frame composed over black).
+    fn pixels(&self) -> Rgb32FImage {
+        match self {
+            Held::Animation(image) => over_black(image),
+            Held::Still(image) => image.clone(),
+        }
+    }
 }
 
 impl FrameSource {
@@ -68,6 +88,12 @@ impl FrameSource {
     /// an animation) for that many seconds. Refuses what cannot be a movie.
     pub fn open(source: &Path, fps: f64, duration: Option<f64>) -> Result<Self> {
         let path = source.to_path_buf();
+        if !source.exists() {
+            bail!(
+                "{}: no such file or folder (a movie's frames are a folder of images, an animated GIF or APNG, or one image held for --duration)",
+                source.display()
+            );
+        }
         if source.is_dir() {
             if duration.is_some() {
                 bail!(
@@ -78,8 +104,10 @@ impl FrameSource {
             let shown = Shown::Files(frame_files(source)?);
             return Ok(Self { path, shown });
         }
-        let timed = match animation(source)? {
-            Some(timed) => timed,
+        let (images, timed) = match animation(source)? {
+            Some(Animation { images, shown }) => {
+                (images.into_iter().map(Held::Animation).collect(), shown)
+            }
             None => {
                 let image = load_target(source)?;
                 let Some(duration) = duration else {
@@ -88,7 +116,7 @@ impl FrameSource {
                         source.display()
                     );
                 };
-                vec![(image.pixels, duration)]
+                (vec![Held::Still(image.pixels)], vec![(0, duration)])
             }
         };
         let total: f64 = timed.iter().map(|(_, seconds)| seconds).sum();
@@ -110,10 +138,9 @@ impl FrameSource {
             .map(|k| {
                 // The middle of output frame k, in the (looped) animation's time.
                 let t = ((k as f64 + 0.5) / fps) % total;
-                starts.partition_point(|&s| s <= t).saturating_sub(1)
+                timed[starts.partition_point(|&s| s <= t).saturating_sub(1)].0
             })
             .collect();
-        let images = timed.into_iter().map(|(image, _)| image).collect();
         Ok(Self {
             path,
             shown: Shown::Timed { images, frames },
@@ -179,19 +206,11 @@ impl FrameSource {
                     index.content.push(content);
                 }
             }
-            Shown::Timed { images, frames } => {
+            Shown::Timed { frames, .. } => {
+                // The images are distinct already: they were told apart as they were decoded.
                 let mut of_image: HashMap<usize, usize> = HashMap::new();
                 for frame in window {
-                    let image = frames[frame];
-                    let content = *of_image.entry(image).or_insert_with(|| {
-                        let pixels = images[image].as_raw();
-                        let bits: Vec<u8> = pixels.iter().flat_map(|v| v.to_le_bytes()).collect();
-                        let candidates = seen.entry(fingerprint(&bits)).or_default();
-                        let shown = |c: usize| &images[frames[index.first_shown[c]]];
-                        if let Some(&c) = candidates.iter().find(|&&c| shown(c) == &images[image]) {
-                            return c;
-                        }
-                        candidates.push(index.first_shown.len());
+                    let content = *of_image.entry(frames[frame]).or_insert_with(|| {
                         index.first_shown.push(frame);
                         index.first_shown.len() - 1
                     });
@@ -213,7 +232,7 @@ impl FrameSource {
             Shown::Files(files) => load_target(&files[frame])?,
             Shown::Timed { images, frames } => TargetImage {
                 name: format!("{}#{}", self.path.display(), frames[frame]),
-                pixels: images[frames[frame]].clone(),
+                pixels: images[frames[frame]].pixels(),
             },
         })
     }
@@ -248,9 +267,10 @@ fn fingerprint(bytes: &[u8]) -> u64 {
     std::hash::Hasher::finish(&hasher)
 }
 
-/// Whether `source` is a single still image (not a folder, GIF or APNG animation).
+/// Whether `source` is a single still image (not a folder, GIF or APNG animation). Reads
+/// only the file's header.
 pub fn is_still(source: &Path) -> Result<bool> {
-    Ok(!source.is_dir() && animation(source)?.is_none())
+    Ok(!source.is_dir() && animation_format(source)?.is_none())
 }
 
 /// The frames of a folder: its PNG and JPEG files, sorted by name.
@@ -269,57 +289,122 @@ fn frame_files(folder: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// The frames of an animated GIF or APNG with the seconds each is shown; `None` for a
-/// still image.
-fn animation(path: &Path) -> Result<Option<Vec<(Rgb32FImage, f64)>>> {
+/// The most bytes an animation's distinct frames may take as decoded (8-bit RGBA at the
+/// animation's canvas size): 4 GiB, 500 distinct frames of 1920 x 1080. A movie longer than
+/// that is read from a folder of frames, one frame at a time.
+pub const MAX_ANIMATION_BYTES: u64 = 4 << 30;
+
+/// How an animation is stored.
+enum AnimationFormat {
+    Gif,
+    Apng,
+}
+
+/// Whether `path` is an animated GIF or APNG, from its name and header.
+fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
     let extension = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    let open = || {
-        std::fs::File::open(path)
-            .map(BufReader::new)
-            .with_context(|| format!("{}: cannot open the frames", path.display()))
-    };
-    let decoded: Vec<image::Frame> = match extension.as_str() {
-        "gif" => image::codecs::gif::GifDecoder::new(open()?)
-            .and_then(|d| d.into_frames().collect_frames())
-            .with_context(|| format!("{}: not a readable GIF", path.display()))?,
+    Ok(match extension.as_str() {
+        "gif" => Some(AnimationFormat::Gif),
         "png" | "apng" => {
-            let decoder = image::codecs::png::PngDecoder::new(open()?)
+            let decoder = image::codecs::png::PngDecoder::new(open_frames(path)?)
                 .with_context(|| format!("{}: not a readable PNG", path.display()))?;
-            if !decoder.is_apng().unwrap_or(false) {
-                return Ok(None);
-            }
             decoder
-                .apng()
-                .and_then(|d| d.into_frames().collect_frames())
-                .with_context(|| format!("{}: not a readable APNG", path.display()))?
+                .is_apng()
+                .unwrap_or(false)
+                .then_some(AnimationFormat::Apng)
         }
-        _ => return Ok(None),
-    };
-    if decoded.is_empty() {
-        bail!("{}: the animation has no frames", path.display());
-    }
-    let frames: Vec<(Rgb32FImage, f64)> = decoded
-        .into_iter()
-        .map(|frame| {
-            let (numerator, denominator) = frame.delay().numer_denom_ms();
-            let seconds = f64::from(numerator) / f64::from(denominator.max(1)) / 1e3;
-            (rgb(frame.into_buffer()), seconds)
-        })
-        .collect();
-    // Browsers show a frame without a delay for 0.1 s; so do we.
-    Ok(Some(
-        frames
-            .into_iter()
-            .map(|(image, seconds)| (image, if seconds > 0.0 { seconds } else { 0.1 }))
-            .collect(),
-    ))
+        _ => None,
+    })
 }
 
-/// RGBA composed over black, as a 0–255 float RGB image.
-fn rgb(image: RgbaImage) -> Rgb32FImage {
+fn open_frames(path: &Path) -> Result<BufReader<std::fs::File>> {
+    std::fs::File::open(path)
+        .map(BufReader::new)
+        .with_context(|| format!("{}: cannot open the frames", path.display()))
+}
+
+/// An animation as decoded.
+struct Animation {
+    /// Its distinct frames, composed onto its canvas.
+    images: Vec<RgbaImage>,
+    /// Per frame in order, which of `images` it is and the seconds it is shown.
+    shown: Vec<(usize, f64)>,
+}
+
+/// The animated GIF or APNG at `path`; `None` for a still image. The canvas size is
+/// checked from the header before anything is decoded, and frames are decoded one at a
+/// time, equal ones kept once.
+fn animation(path: &Path) -> Result<Option<Animation>> {
+    use image::ImageDecoder;
+    let not_readable = || match path.extension() {
+        Some(e) if e.eq_ignore_ascii_case("gif") => "not a readable GIF",
+        _ => "not a readable APNG",
+    };
+    let decoded: image::Frames = match animation_format(path)? {
+        None => return Ok(None),
+        Some(AnimationFormat::Gif) => {
+            let decoder = image::codecs::gif::GifDecoder::new(open_frames(path)?)
+                .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+            let (width, height) = decoder.dimensions();
+            check_size(path, width, height)?;
+            decoder.into_frames()
+        }
+        Some(AnimationFormat::Apng) => {
+            let decoder = image::codecs::png::PngDecoder::new(open_frames(path)?)
+                .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+            let (width, height) = decoder.dimensions();
+            check_size(path, width, height)?;
+            decoder
+                .apng()
+                .with_context(|| format!("{}: {}", path.display(), not_readable()))?
+                .into_frames()
+        }
+    };
+    let mut images: Vec<RgbaImage> = Vec::new();
+    let mut by_fingerprint: HashMap<u64, Vec<usize>> = HashMap::new();
+    let mut held: u64 = 0;
+    let mut shown = Vec::new();
+    for frame in decoded {
+        let frame = frame.with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+        let (numerator, denominator) = frame.delay().numer_denom_ms();
+        let seconds = f64::from(numerator) / f64::from(denominator.max(1)) / 1e3;
+        // Browsers show a frame without a delay for 0.1 s; so do we.
+        let seconds = if seconds > 0.0 { seconds } else { 0.1 };
+        let buffer = frame.into_buffer();
+        let candidates = by_fingerprint.entry(fingerprint(&buffer)).or_default();
+        let image = match candidates.iter().find(|&&i| images[i] == buffer) {
+            Some(&i) => i,
+            None => {
+                held += buffer.len() as u64;
+                if held > MAX_ANIMATION_BYTES {
+                    bail!(
+                        "{}: the animation's distinct frames take more than {} GiB decoded ({} frames of {} x {} so far); write its frames into a folder (for example `ffmpeg -i {} frames/%05d.png`) and pass the folder, which is read one frame at a time",
+                        path.display(),
+                        MAX_ANIMATION_BYTES >> 30,
+                        images.len() + 1,
+                        buffer.width(),
+                        buffer.height(),
+                        path.display()
+                    );
+                }
+                candidates.push(images.len());
+                images.push(buffer);
+                images.len() - 1
+            }
+        };
+        shown.push((image, seconds));
+    }
+    if shown.is_empty() {
+        bail!("{}: the animation has no frames", path.display());
+    }
+    Ok(Some(Animation { images, shown }))
+}
+
+/// An RGBA image composed over black, as RGB on the 0–1 scale.
+fn over_black(image: &RgbaImage) -> Rgb32FImage {
     let (w, h) = image.dimensions();
     Rgb32FImage::from_fn(w, h, |x, y| {
         let p = image.get_pixel(x, y).0;

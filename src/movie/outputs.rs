@@ -69,6 +69,26 @@ pub fn planned_files(
     files
 }
 
+/// About how many bytes a movie of `frames` frames writes: `reflectance.npy` and
+/// `radiosity.npy` exactly (a row of `f32` per patch and channel each), and with `images`
+/// every frame's perceived and projector PNGs at a quarter of their raw size (what PNG
+/// gives on natural images; flat content compresses far better).
+pub fn estimated_bytes(installation: &Installation, frames: usize, images: bool) -> u64 {
+    let frames = frames as u64;
+    let arrays = 2 * frames * installation.patches.len() as u64 * 3 * 4;
+    if !images {
+        return arrays;
+    }
+    let pixels = |(w, h): (u32, u32)| u64::from(w) * u64::from(h);
+    let per_frame = pixels(installation.viewer.resolution)
+        + installation
+            .projectors
+            .iter()
+            .map(|p| pixels(p.resolution))
+            .sum::<u64>();
+    arrays + frames * per_frame * 3 / 4
+}
+
 /// A `.npy` file written frame by frame.
 type NpyStream = npyz::NpyWriter<f32, std::io::BufWriter<std::fs::File>>;
 

@@ -109,13 +109,31 @@ impl ScreenState {
         let installation = &simulator.transport.installation;
         let n = installation.patches.len();
         let leds = simulator.transport.led_weights.leds();
-        if self.patches != n || self.patch_reflectance.iter().any(|c| c.len() != n) {
+        if self.scene != installation.name {
+            bail!(
+                "{} is of the scene `{}`, this run's is `{}`",
+                self.named(),
+                self.scene,
+                installation.name
+            );
+        }
+        if self.patches != n {
             bail!(
                 "{} is for {} patches, the scene has {n}",
                 self.named(),
                 self.patches
             );
         }
+        for (c, channel) in self.patch_reflectance.iter().enumerate() {
+            if channel.len() != n {
+                bail!(
+                    "{}: field `patch_reflectance[{c}]` holds {} values, one per patch ({n}) expected",
+                    self.named(),
+                    channel.len()
+                );
+            }
+        }
+        self.check_values(&installation.material)?;
         if self.drive.len() != leds || self.plan.iter().any(|p| p.len() != leds) {
             bail!(
                 "{} drives {} LEDs, the scene has {leds}",
@@ -132,6 +150,77 @@ impl ScreenState {
                 self.named(),
                 self.next_frame
             );
+        }
+        Ok(())
+    }
+
+    /// Refuses a reflectance the coating cannot have or a drive outside `0..=1`: a state
+    /// edited by hand or of another coating.
+    fn check_values(&self, material: &PhcMaterial) -> Result<()> {
+        // The coating's reflectance stays between its bounds; rounding may cross them.
+        let slack = 1e-9;
+        let within = |c: usize, r: f64| {
+            r >= material.r_min[c] * (1.0 - slack) && r <= material.r_max[c] * (1.0 + slack)
+        };
+        let channels = self.patch_reflectance.iter().enumerate();
+        for (c, channel) in channels {
+            if let Some((x, r)) = channel.iter().enumerate().find(|&(_, &r)| !within(c, r)) {
+                bail!(
+                    "{}: field `patch_reflectance[{c}][{x}]`: {r} is outside the coating's range {}..={} for that channel",
+                    self.named(),
+                    material.r_min[c],
+                    material.r_max[c]
+                );
+            }
+        }
+        for (k, node) in self.coating.iter().enumerate() {
+            if let Some(c) = (0..3).find(|&c| !within(c, node[c])) {
+                bail!(
+                    "{}: field `coating[{k}][{c}]`: {} is outside the coating's range {}..={} for that channel",
+                    self.named(),
+                    node[c],
+                    material.r_min[c],
+                    material.r_max[c]
+                );
+            }
+        }
+        for (c, channel) in self.radiosity.iter().flatten().enumerate() {
+            if channel.len() != self.patches {
+                bail!(
+                    "{}: field `radiosity[{c}]` holds {} values, one per patch ({}) expected",
+                    self.named(),
+                    channel.len(),
+                    self.patches
+                );
+            }
+            if let Some((x, b)) = channel
+                .iter()
+                .enumerate()
+                .find(|&(_, &b)| !(b.is_finite() && b >= 0.0))
+            {
+                bail!(
+                    "{}: field `radiosity[{c}][{x}]`: {b} is not a radiosity (finite, at least 0)",
+                    self.named()
+                );
+            }
+        }
+        let drives = std::iter::once(("drive".to_string(), &self.drive)).chain(
+            self.plan
+                .iter()
+                .enumerate()
+                .map(|(j, p)| (format!("plan[{j}]"), p)),
+        );
+        for (field, values) in drives {
+            if let Some((k, v)) = values
+                .iter()
+                .enumerate()
+                .find(|&(_, &v)| !(0.0..=1.0).contains(&v))
+            {
+                bail!(
+                    "{}: field `{field}[{k}]`: {v} is outside 0..=1",
+                    self.named()
+                );
+            }
         }
         Ok(())
     }
@@ -158,5 +247,60 @@ impl ScreenState {
             );
         }
         Ok(coating)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn values_the_coating_cannot_have_are_named_with_their_field() {
+        let material = PhcMaterial {
+            r_max: [0.8; 3],
+            r_min: [0.4; 3],
+            sensitivity: 1.0,
+            recovery_rate: 0.1,
+        };
+        let good = ScreenState {
+            format: FORMAT.into(),
+            patches: 2,
+            patch_reflectance: [vec![0.8, 0.4], vec![0.6, 0.6], vec![0.5, 0.7]],
+            coating: vec![[0.8, 0.6, 0.4]],
+            drive: vec![0.0, 1.0],
+            plan: vec![vec![0.5, 0.5]],
+            radiosity: Some([vec![0.0, 2.0], vec![1.0, 1.0], vec![1.0, 1.0]]),
+            source: Some(PathBuf::from("state.json")),
+            ..ScreenState::default()
+        };
+        assert!(good.check_values(&material).is_ok());
+        let refused = |edit: &dyn Fn(&mut ScreenState), needle: &str| {
+            let mut state = good.clone();
+            edit(&mut state);
+            let message = format!("{:#}", state.check_values(&material).unwrap_err());
+            assert!(
+                message.contains("state.json") && message.contains(needle),
+                "{message}"
+            );
+        };
+        refused(
+            &|s| s.patch_reflectance[2][1] = 5.0,
+            "`patch_reflectance[2][1]`: 5 is outside",
+        );
+        refused(
+            &|s| s.patch_reflectance[0][0] = 0.3,
+            "`patch_reflectance[0][0]`: 0.3",
+        );
+        refused(&|s| s.coating[0][1] = f64::NAN, "`coating[0][1]`: NaN");
+        refused(&|s| s.drive[1] = 1.5, "`drive[1]`: 1.5 is outside 0..=1");
+        refused(&|s| s.plan[0][0] = -0.1, "`plan[0][0]`");
+        refused(
+            &|s| s.radiosity.as_mut().unwrap()[1][0] = f64::INFINITY,
+            "`radiosity[1][0]`: inf",
+        );
+        refused(
+            &|s| s.radiosity.as_mut().unwrap()[0].pop().map(drop).unwrap(),
+            "`radiosity[0]` holds 1 values",
+        );
     }
 }

@@ -597,6 +597,8 @@ pub fn load(path: &Path) -> Result<SceneFile, SceneError> {
 
 /// Parses scene text; `origin` names it in errors.
 pub fn parse(text: &str, origin: &str) -> Result<SceneFile, SceneError> {
+    // Editors on Windows may begin a UTF-8 file with a byte-order mark.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     ron::from_str(text).map_err(|e| SceneError::Parse {
         path: origin.to_string(),
         line: e.span.start.line,

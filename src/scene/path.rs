@@ -83,6 +83,20 @@ impl FromStr for FieldPath {
     }
 }
 
+impl FieldPath {
+    /// Whether setting this field sets `other` too: they are one field, or `other` lies
+    /// inside this one (`material.r_min` holds `material.r_min[0]`).
+    pub fn holds(&self, other: &FieldPath) -> bool {
+        other.steps.starts_with(&self.steps)
+    }
+
+    /// Whether the two name one field or one holds the other: given one value together,
+    /// they set a part of the scene twice.
+    pub fn overlaps(&self, other: &FieldPath) -> bool {
+        self.holds(other) || other.holds(self)
+    }
+}
+
 impl fmt::Display for FieldPath {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.text)
@@ -293,6 +307,20 @@ fn describe(value: &Value) -> &'static str {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn paths_overlap_when_one_holds_the_other() {
+        let path = |t: &str| t.parse::<FieldPath>().unwrap();
+        assert!(path("material.r_min").overlaps(&path("material.r_min[0]")));
+        assert!(path("material.r_min[0]").overlaps(&path("material.r_min")));
+        assert!(path("material.r_min").overlaps(&path("material.r_min")));
+        assert!(!path("material.r_min").overlaps(&path("material.r_max")));
+        assert!(!path("material.r_min[0]").overlaps(&path("material.r_min[1]")));
+        assert!(!path("leds[0].depth").overlaps(&path("leds[1].depth")));
+        assert!(path("leds[0].layout").holds(&path("leds[0].layout.count")));
+        assert!(!path("leds[0].layout.count").holds(&path("leds[0].layout")));
+    }
+
     use super::*;
     use crate::scene::{LedLayoutDef, ShapeDef, default_scene};
 

@@ -86,20 +86,30 @@ fn jpeg_is_complete(bytes: &[u8]) -> bool {
 /// The PNG and JPEG files of a folder, sorted by name (possibly none). Hidden files are
 /// left out: `._frame.png` is the metadata macOS writes beside a copied `frame.png`.
 pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
-    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(folder)
-        .with_context(|| format!("{}: cannot list the folder", folder.display()))?
-        .filter_map(|entry| entry.ok().map(|e| e.path()))
-        .filter(|path| {
-            path.is_file()
-                && !path
-                    .file_name()
-                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
-                && path.extension().is_some_and(|e| {
-                    let e = e.to_string_lossy().to_ascii_lowercase();
-                    e == "png" || e == "jpg" || e == "jpeg"
-                })
-        })
-        .collect();
+    let listing = || format!("{}: cannot list the folder", folder.display());
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(folder).with_context(listing)? {
+        let path = entry.with_context(listing)?.path();
+        let hidden = path
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with('.'));
+        let image = path.extension().is_some_and(|e| {
+            let e = e.to_string_lossy().to_ascii_lowercase();
+            e == "png" || e == "jpg" || e == "jpeg"
+        });
+        if hidden || !image {
+            continue;
+        }
+        // An image's name that leads to nothing readable (a broken or looping link) is a
+        // missing frame or target, not a file to pass over.
+        let metadata = std::fs::metadata(&path)
+            .with_context(|| format!("{}: cannot read this image", path.display()))?;
+        if metadata.is_file() {
+            files.push(path);
+        } else if !metadata.is_dir() {
+            bail!("{}: not a regular file", path.display());
+        }
+    }
     files.sort();
     Ok(files)
 }
@@ -128,7 +138,7 @@ pub fn stem(path: &Path) -> String {
 }
 
 /// Refuses an empty image or one over [`MAX_TARGET_PIXELS`], saying how large it is.
-fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
+pub(crate) fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
     if width == 0 || height == 0 {
         bail!(
             "{}: the image is empty ({width} x {height})",

@@ -38,6 +38,8 @@ pub use spec::{Point, Sampling, Spec};
 
 /// The folder of finished points inside a study's output directory.
 pub const POINTS: &str = "points";
+/// The file that marks a folder of points as a study's own, whatever its points hold.
+const POINTS_MARKER: &str = ".interreflect-study";
 
 /// Which points a run computes: every `count`-th from `index`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -270,8 +272,24 @@ const KEPT_OPERATORS: usize = 2;
 /// Runs `shard` of the study `spec` into `out` (checked and locked first). Points already
 /// in `out/points/` from a stopped run of the same study are taken as they are.
 pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
+    let mine: Vec<usize> = (0..spec.points.len()).filter(|&p| shard.holds(p)).collect();
+    if mine.is_empty() {
+        bail!(
+            "--shard {}/{}: the study has {} points, so this shard holds none; run at most {} shards",
+            shard.index,
+            shard.count,
+            spec.points.len(),
+            spec.points.len()
+        );
+    }
     let mut inputs: Vec<&Path> = vec![spec.origin.as_path(), spec.scene_path.as_path()];
     inputs.extend(spec.targets.iter().map(PathBuf::as_path));
+    // The plots are images: written beside the targets, they would be targets next time.
+    let here = Path::new(".");
+    inputs.extend(spec.targets.iter().map(|t| match t.parent() {
+        Some(folder) if !folder.as_os_str().is_empty() => folder,
+        _ => here,
+    }));
     let mut record = empty_record(spec, fingerprint(spec)?, shard);
     let dir = OutputDir::create(out, &outputs::planned_files(&record), &inputs)?;
     let targets = spec
@@ -279,10 +297,8 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         .iter()
         .map(|t| load_target(t))
         .collect::<Result<Vec<_>>>()?;
-    let points_dir = out.join(POINTS);
-    std::fs::create_dir_all(&points_dir)
-        .with_context(|| format!("cannot create {}", points_dir.display()))?;
-    let mine: Vec<usize> = (0..spec.points.len()).filter(|&p| shard.holds(p)).collect();
+    let points_dir = points_folder(out)?;
+    let point_file = |index: usize| points_dir.join(format!("{index:05}.json"));
     let per_point = targets.len() * spec.methods.len();
     let bar = ProgressBar::new((mine.len() * per_point) as u64).with_style(
         ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed} (eta {eta})")
@@ -290,7 +306,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
     );
     let mut runner = PointRunner::default();
     for &index in &mine {
-        let point_file = points_dir.join(format!("{index:05}.json"));
+        let point_file = point_file(index);
         if let Some(rows) = finished(&point_file, &record.fingerprint, per_point) {
             record.rows.extend(rows);
             record.points_resumed += 1;
@@ -401,6 +417,26 @@ impl PointRunner {
 }
 
 /// The rows of a point a stopped run finished, when they are this study's and complete.
+/// The folder of finished points in `out`, made with its marker when it is new. Refuses
+/// a folder of that name that no study made: the points would replace its files.
+fn points_folder(out: &Path) -> Result<PathBuf> {
+    let folder = out.join(POINTS);
+    let marker = folder.join(POINTS_MARKER);
+    if folder.exists() {
+        if !marker.is_file() {
+            bail!(
+                "{} exists and was not made by a study (it has no {POINTS_MARKER}); move it away or choose another output directory",
+                folder.display()
+            );
+        }
+        return Ok(folder);
+    }
+    std::fs::create_dir_all(&folder)
+        .and_then(|()| std::fs::write(&marker, b""))
+        .with_context(|| format!("cannot create {}", marker.display()))?;
+    Ok(folder)
+}
+
 fn finished(path: &Path, fingerprint: &str, rows: usize) -> Option<Vec<Row>> {
     let text = std::fs::read_to_string(path).ok()?;
     let file: PointFile = serde_json::from_str(&text).ok()?;

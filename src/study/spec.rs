@@ -171,7 +171,8 @@ pub fn load(path: &Path) -> Result<Spec> {
     // `path: "x"` rather than `path: Some("x")`: optional fields read as written.
     let options =
         ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
-    let file: SpecFile = options.from_str(&text).map_err(|e| {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let file: SpecFile = options.from_str(text).map_err(|e| {
         anyhow::anyhow!(
             "{origin}:{}:{}: {}",
             e.span.start.line,
@@ -204,9 +205,15 @@ impl Spec {
                         parameter.name
                     );
                 }
-                if let Some(path) = parameter.paths.iter().find(|p| earlier.paths.contains(p)) {
+                // A later parameter may set a field inside an earlier one's (a layout's
+                // `count` after the layout), not one that holds it: that would undo it.
+                let undone = parameter
+                    .paths
+                    .iter()
+                    .find_map(|p| earlier.paths.iter().find(|e| p.holds(e)).map(|e| (p, e)));
+                if let Some((path, theirs)) = undone {
                     bail!(
-                        "{name}: parameters[{i}].path: `{path}` is varied by an earlier parameter (`{}`) too",
+                        "{name}: parameters[{i}].path: `{path}` is varied by an earlier parameter (`{}`, through `{theirs}`) too",
                         earlier.name
                     );
                 }
@@ -349,7 +356,12 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
                 .map_err(|e| anyhow::anyhow!("{spec}: {field}.path: {e}"))?;
             Ok(path)
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<FieldPath>>>()?;
+    for (k, path) in paths.iter().enumerate() {
+        if let Some(earlier) = paths[..k].iter().find(|p| p.overlaps(path)) {
+            bail!("{spec}: {field}.paths[{k}]: `{path}` sets `{earlier}` again");
+        }
+    }
     let values = match (&def.values, &def.range) {
         (Some(_), Some(_)) => bail!("{spec}: {field}: give `values` or `range`, not both"),
         (None, None) => bail!("{spec}: {field}: gives neither `values` nor `range`"),
@@ -361,6 +373,13 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
                 bail!(
                     "{spec}: {field}.values[{k}]: `{}` is not a finite number",
                     ron::to_string(&list[k]).unwrap_or_else(|_| "?".into())
+                );
+            }
+            if let Some((k, earlier)) = (1..list.len())
+                .find_map(|k| list[..k].iter().position(|v| *v == list[k]).map(|e| (k, e)))
+            {
+                bail!(
+                    "{spec}: {field}.values[{k}]: repeats values[{earlier}]; every point would be simulated twice"
                 );
             }
             Values::List(
@@ -380,6 +399,13 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
             }
             if !(range.from.is_finite() && range.to.is_finite()) {
                 bail!("{spec}: {field}.range: from and to must be finite numbers");
+            }
+            if range.from == range.to && range.steps > 1 {
+                bail!(
+                    "{spec}: {field}.range: from and to are both {}, so its {} steps are one value; give `steps: 1` or two different ends",
+                    range.from,
+                    range.steps
+                );
             }
             Values::Range(*range)
         }

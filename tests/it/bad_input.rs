@@ -361,6 +361,101 @@ fn inputs_are_never_overwritten() {
     );
 }
 
+/// `movie SCENE --frames FRAMES --fps 5 --out OUT` with `extra` options.
+fn movie(scene: &Path, frames: &Path, out: &Path, extra: &[&str]) -> (Output, Duration) {
+    let mut args = vec![
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--fps",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    run(&args)
+}
+
+#[test]
+fn a_folder_a_run_reads_is_never_written_into() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    // A movie of an earlier movie's perceived frames, into that movie's folder: its
+    // frames would be replaced by the ones made from them.
+    let frames = dir.path().join("movie/perceived");
+    std::fs::create_dir_all(&frames).unwrap();
+    let first = frames.join("00000.png");
+    std::fs::copy(target(), &first).unwrap();
+    let before = std::fs::read(&first).unwrap();
+    let earlier = dir.path().join("movie");
+    let (output, took) = movie(&scene, &frames, &earlier, &[]);
+    refused(&output, &["perceived", "a folder this run reads"]);
+    assert_eq!(std::fs::read(&first).unwrap(), before);
+    assert!(took < Duration::from_secs(10));
+    // `place-leds` into its folder of training images.
+    let images = dir.path().join("training");
+    std::fs::create_dir(&images).unwrap();
+    std::fs::copy(target(), images.join("camera.png")).unwrap();
+    let (output, _) = run(&[
+        "place-leds",
+        scene.to_str().unwrap(),
+        "--targets",
+        images.to_str().unwrap(),
+        "--count",
+        "10",
+        "--out",
+        images.to_str().unwrap(),
+    ]);
+    refused(&output, &["training", "a folder this run reads"]);
+    assert_eq!(visible_files(&images), ["camera.png"]);
+}
+
+#[test]
+fn frames_that_cannot_be_read_are_named_not_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    std::fs::copy(target(), frames.join("000.png")).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("moved-away.png"), frames.join("001.png")).unwrap();
+    let out = dir.path().join("out");
+    let (output, _) = movie(&scene, &frames, &out, &[]);
+    refused(&output, &["001.png", "cannot read"]);
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_animation_too_large_to_hold_is_refused_from_its_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let path = dir.path().join("wide.gif");
+    let mut encoder = image::codecs::gif::GifEncoder::new(std::fs::File::create(&path).unwrap());
+    let frame = image::RgbaImage::from_pixel(8, 6, image::Rgba([9, 9, 9, 255]));
+    encoder.encode_frame(image::Frame::new(frame)).unwrap();
+    drop(encoder);
+    // The logical screen, which every frame is composed onto: 65535 x 65535 (16 GiB).
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[6..10].copy_from_slice(&[0xFF; 4]);
+    std::fs::write(&path, bytes).unwrap();
+    let out = dir.path().join("out");
+    let (output, took) = movie(&scene, &path, &out, &[]);
+    refused(&output, &["wide.gif", "too large", "65535 x 65535"]);
+    assert!(took < Duration::from_secs(10));
+}
+
+#[test]
+fn a_movie_state_that_cannot_be_saved_is_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let state = dir.path().join("no-such-folder/state.json");
+    let extra = ["--duration", "1", "--state", state.to_str().unwrap()];
+    let (output, _) = movie(&scene, &target(), &out, &extra);
+    refused(&output, &["--state", "no-such-folder", "does not exist"]);
+    assert!(!out.exists(), "nothing written");
+}
+
 #[test]
 fn names_that_become_file_names_must_be_unique_and_safe() {
     let dir = tempfile::tempdir().unwrap();
@@ -430,22 +525,31 @@ fn a_design_study_the_scene_refuses_is_named_before_the_window_opens() {
 }
 
 #[test]
-fn hardware_run_without_a_port_is_refused_before_any_work() {
+fn hardware_run_without_a_usable_port_is_refused_before_any_work() {
     let dir = tempfile::tempdir().unwrap();
     let scene = scene_file(&dir, "small.ron", &small_corner_text());
     let out = dir.path().join("hw");
-    let (output, took) = run(&[
-        "hardware",
-        "run",
-        scene.to_str().unwrap(),
-        "--target",
-        target().to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    refused(&output, &["--port is required"]);
-    assert!(!out.exists(), "nothing written");
-    assert!(took < Duration::from_secs(10));
+    let port = dir.path().join("ttyNONE");
+    let image = target();
+    for (extra, needle) in [
+        (vec![], "--port is required"),
+        (vec!["--port", port.to_str().unwrap()], "ttyNONE"),
+    ] {
+        let mut args = vec![
+            "hardware",
+            "run",
+            scene.to_str().unwrap(),
+            "--target",
+            image.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let (output, took) = run(&args);
+        refused(&output, &[needle]);
+        assert!(!out.exists(), "nothing written");
+        assert!(took < Duration::from_secs(10));
+    }
 }
 
 #[test]

@@ -115,6 +115,12 @@ pub struct Device {
 /// Starts a fake device behind a stable path (a symlink to the pty, as udev's by-id links).
 pub fn start(link: &std::path::Path, expected: usize, answers: Vec<Answer>) -> Device {
     let (master, slave) = TTYPort::pair().expect("a pseudo-terminal pair");
+    // `pair` opens the master without close-on-exec: every process a test running beside
+    // this one spawns would hold it open, and an unplugged device would never hang up.
+    // SAFETY: `master` owns the descriptor and outlives this borrow.
+    let fd =
+        unsafe { std::os::fd::BorrowedFd::borrow_raw(std::os::fd::AsRawFd::as_raw_fd(&master)) };
+    rustix::io::fcntl_setfd(fd, rustix::io::FdFlags::CLOEXEC).expect("close-on-exec");
     let name = slave.name().expect("pty name");
     drop(slave);
     let _ = std::fs::remove_file(link);

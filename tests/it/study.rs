@@ -361,6 +361,38 @@ fn bad_specs_are_refused_whole_before_any_work() {
             vec!["parameters[0]", "give `path` or `paths`, not both"],
         ),
         (
+            // `material` holds `material.r_min`: the later would undo the earlier.
+            good.replace(
+                "paths: [\"leds[0].layout.count\", \"leds[1].layout.count\"]",
+                "paths: [\"leds[0].layout.count\", \"material\"]",
+            ),
+            vec![
+                "parameters[1].path",
+                "`material` is varied by an earlier parameter (`material.r_min`, through `material.r_min`)",
+            ],
+        ),
+        (
+            good.replace(
+                "paths: [\"leds[0].layout.count\", \"leds[1].layout.count\"]",
+                "paths: [\"leds[0].layout.count\", \"leds[0].layout.count\"]",
+            ),
+            vec![
+                "parameters[1].paths[1]",
+                "sets `leds[0].layout.count` again",
+            ],
+        ),
+        (
+            good.replace("values: [0.2, 0.4,", "values: [0.2, 0.2,"),
+            vec!["parameters[0].values[1]", "repeats values[0]"],
+        ),
+        (
+            good.replace("from: 10, to: 100,", "from: 10, to: 10,"),
+            vec![
+                "parameters[1].range",
+                "are both 10, so its 4 steps are one value",
+            ],
+        ),
+        (
             // JSON, which points are stored in, has no NaN: it would become `null`.
             good.replace("values: [0.2, 0.4,", "values: [0.2, NaN,"),
             vec!["parameters[0].values[1]", "`NaN` is not a finite number"],
@@ -403,6 +435,38 @@ fn bad_specs_are_refused_whole_before_any_work() {
         }
         assert!(!out.exists(), "case {k}: the output directory was made");
     }
+}
+
+#[test]
+fn a_folder_of_points_no_study_made_is_left_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = study_spec(&dir);
+    let out = dir.path().join("out");
+    let notes = out.join("points/00001.json");
+    std::fs::create_dir_all(notes.parent().unwrap()).unwrap();
+    std::fs::write(&notes, "my notes").unwrap();
+    let (ok, _, stderr) = interreflect(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && stderr.contains("was not made by a study"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read_to_string(&notes).unwrap(), "my notes");
+    // A shard that would hold no point is refused, not written empty.
+    let (ok, _, stderr) = interreflect(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--shard",
+        "12/13",
+        "--out",
+        dir.path().join("empty").to_str().unwrap(),
+    ]);
+    assert!(!ok && stderr.contains("this shard holds none"), "{stderr}");
+    assert!(!dir.path().join("empty").exists());
 }
 
 #[test]
