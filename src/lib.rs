@@ -13,6 +13,7 @@ pub use interreflect_model as model;
 pub mod bench;
 pub mod export;
 pub mod hardware;
+pub mod input;
 pub mod movie;
 pub mod output;
 pub mod pipeline;

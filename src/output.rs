@@ -99,6 +99,20 @@ impl OutputDir {
         Ok(output)
     }
 
+    /// Refuses `path` (named by the option `what`) when it is the output directory `out`
+    /// itself, before the directory is prepared: the run would read its own outputs.
+    pub fn refuse_output_dir(path: &Path, out: &Path, what: &str) -> Result<()> {
+        if let (Some(path_resolved), Some(out)) = (resolve(path), resolve(out))
+            && path_resolved == out
+        {
+            bail!(
+                "{what} {} is the output directory; choose another path",
+                path.display()
+            );
+        }
+        Ok(())
+    }
+
     /// Refuses a path the run writes or reads beside this directory (a movie's state file,
     /// its folder of frames) when it is the directory itself or one of the files the run
     /// writes into it: the run would read its own outputs, or replace one with the other.
@@ -389,7 +403,7 @@ fn is_plain_name(name: &str) -> bool {
 
 /// Where `path` is, with its folders' links resolved: its nearest existing ancestor
 /// resolved, and the rest of the path (which may name folders not made yet) after it.
-fn resolve(path: &Path) -> Option<PathBuf> {
+pub(crate) fn resolve(path: &Path) -> Option<PathBuf> {
     let absolute = std::env::current_dir().ok()?.join(path);
     // The nearest ancestor that exists, resolved, and the rest of the path after it.
     absolute.ancestors().find_map(|ancestor| {
@@ -441,12 +455,16 @@ pub fn check_writable(path: &Path, what: &str) -> Result<()> {
     Ok(())
 }
 
-/// The bytes free for an unprivileged user on the file system that holds `path` (an
-/// existing file or folder); `None` where that cannot be asked.
+/// The bytes free for an unprivileged user on the file system that holds `path` (or would
+/// hold it: its nearest existing folder is asked); `None` where that cannot be asked.
 pub fn free_space(path: &Path) -> Option<u64> {
     #[cfg(unix)]
     {
-        let stats = rustix::fs::statvfs(path).ok()?;
+        let existing = resolve(path)?
+            .ancestors()
+            .find(|p| p.exists())?
+            .to_path_buf();
+        let stats = rustix::fs::statvfs(&existing).ok()?;
         Some(stats.f_bavail.saturating_mul(stats.f_frsize))
     }
     #[cfg(not(unix))]

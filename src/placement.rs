@@ -124,6 +124,16 @@ pub fn run(
             .context("--validate")?
             .unwrap_or_default(),
     );
+    OutputDir::refuse_output_dir(training, out, "--targets")?;
+    if let Some(validation) = validation {
+        OutputDir::refuse_output_dir(validation, out, "--validate")?;
+        if std::fs::canonicalize(validation).ok() == std::fs::canonicalize(training).ok() {
+            bail!(
+                "--validate {} is --targets too: validation images are images the placement never sees",
+                validation.display()
+            );
+        }
+    }
     let mut folders = vec![training];
     folders.extend(validation);
     let dir = output_dir(out, origin, options, &images, &folders)?;

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use interreflect::model::optimisation::Method;
+use interreflect::model::optimisation::{Method, MethodKind};
 use interreflect::model::progress::Progress;
 use interreflect::model::temporal::{LookaheadOptions, Planner};
 use interreflect::output::OutputDir;
@@ -223,6 +223,18 @@ fn simulate_to(
             split.sweeps
         );
     }
+    if !s.converged {
+        let how = match s.method {
+            MethodKind::Proposed => {
+                "raise --iterations, or --epsilon / --relative-tolerance to stop sooner"
+            }
+            _ => "its iteration cap is fixed",
+        };
+        eprintln!(
+            "warning: {} did not converge: it stopped at its iteration cap ({} iteration(s) in all) while the MSE was still changing; the best iterate is kept (iteration {}, MSE {:.2}); {how}",
+            s.method, s.iterations, s.best_iteration, s.mse
+        );
+    }
     // The bound issue 13 holds the images to: what they deliver within 10 % (+1) of what
     // the method reports.
     if (simulation.delivered_mse - s.mse).abs() > 0.1 * s.mse + 1.0 {
@@ -389,13 +401,14 @@ fn movie(args: MovieArgs) -> Result<()> {
     };
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
+    OutputDir::refuse_output_dir(&args.frames, &args.out, "--frames")?;
+    refuse_too_large_movie(&args.out, &installation, shown.len(), options.images)?;
     let output = OutputDir::create(
         &args.out,
         &movie::outputs::planned_files(&installation, &shown, options.images),
         &inputs,
     )?;
     output.refuse_own_path(&args.frames, "--frames")?;
-    refuse_too_large_movie(&args.out, &installation, shown.len(), options.images)?;
     if let Some(state) = &args.state {
         output.refuse_own_path(state, "--state")?;
         interreflect::output::check_writable(state, "--state")?;

@@ -197,7 +197,10 @@ fn apply(operator: &dyn LightTransport, vectors: &Applied) -> Vec<f32> {
 
 /// Reads `--apply`'s `.npy`: a vector of N or an N x C array, float32 or float64, finite.
 fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    // The largest it can be: 1024 float64 columns, and a header.
+    let limit = (patches as u64 * 1024 * 8).saturating_add(1 << 20);
+    let bytes = crate::input::read_bytes(path, limit)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
@@ -247,6 +250,17 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
             path.display(),
             bad / columns,
             bad % columns
+        );
+    }
+    // F's rows sum to at most 1, so `|F v| <= max |v|`: within float32's range, every
+    // value of `applied.npy` (float32) is too.
+    if let Some(bad) = data.iter().position(|v| v.abs() > f64::from(f32::MAX)) {
+        anyhow::bail!(
+            "{}: row {}, column {}: {:e} is beyond float32's range (applied.npy is float32); scale the vectors down",
+            path.display(),
+            bad / columns,
+            bad % columns,
+            data[bad]
         );
     }
     Ok(Applied { columns, data })
@@ -322,7 +336,8 @@ fn write_npy_f32_rows<R: AsRef<[f32]>>(
 
 /// Reads a 2-D float32 `.npy` array: `(rows, columns, data)`.
 pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bytes = crate::input::read_bytes(path, u64::MAX)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
@@ -346,4 +361,42 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
 pub fn write_form_factors(path: &Path, form_factors: &Operator) -> Result<()> {
     let n = form_factors.n();
     write_npy_f32(path, n, n, &form_factors.to_dense())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn npy(path: &Path, values: &[f64]) {
+        let mut writer = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&[values.len() as u64])
+            .writer(std::io::BufWriter::new(
+                std::fs::File::create(path).unwrap(),
+            ))
+            .begin_nd()
+            .unwrap();
+        writer.extend(values.iter().copied()).unwrap();
+        writer.finish().unwrap();
+    }
+
+    #[test]
+    fn vectors_that_float32_cannot_carry_are_refused_with_their_row() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.npy");
+        npy(&path, &[1.0, -3.0e38, 2.0]);
+        assert_eq!(read_vectors(&path, 3).unwrap().data, [1.0, -3.0e38, 2.0]);
+        npy(&path, &[1.0, 2.0, 1e308]);
+        let message = format!("{:#}", read_vectors(&path, 3).unwrap_err());
+        assert!(
+            message.contains("row 2, column 0") && message.contains("float32's range"),
+            "{message}"
+        );
+        npy(&path, &[1.0, f64::NAN, 2.0]);
+        let message = format!("{:#}", read_vectors(&path, 3).unwrap_err());
+        assert!(
+            message.contains("row 1, column 0 is not a finite"),
+            "{message}"
+        );
+    }
 }

@@ -16,8 +16,8 @@ use std::path::Path;
 
 /// Reads the drive values of `leds.csv` (`index,screen,x,y,z,value`), in index order.
 pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::input::read_text(path, crate::input::MAX_LEDS_CSV_BYTES)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     // Spreadsheets save CSV with a byte-order mark.
     let mut lines = text
         .strip_prefix('\u{feff}')

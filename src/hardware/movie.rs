@@ -26,7 +26,7 @@ impl MovieTrack {
     pub fn read(dir: &Path) -> Result<Self> {
         let report_path = dir.join("report.json");
         let report: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&report_path).with_context(|| {
+            serde_json::from_str(&crate::input::read_text(&report_path, crate::input::MAX_REPORT_BYTES).with_context(|| {
                 format!(
                     "{}: cannot read the movie's report (is {} an `interreflect movie` output?)",
                     report_path.display(),
@@ -54,7 +54,8 @@ impl MovieTrack {
                 )
             })?;
         let csv_path = dir.join("leds.csv");
-        let text = std::fs::read_to_string(&csv_path)
+        // A movie's schedule is as long as the movie: only its kind of file is checked.
+        let text = crate::input::read_text(&csv_path, u64::MAX)
             .with_context(|| format!("cannot read {}", csv_path.display()))?;
         let mut lines = text.lines().enumerate();
         match lines.next() {

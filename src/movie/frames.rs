@@ -183,7 +183,7 @@ impl FrameSource {
         match &self.shown {
             Shown::Files(files) => {
                 let read = |path: &Path| {
-                    std::fs::read(path)
+                    crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
                         .with_context(|| format!("{}: cannot read the frame", path.display()))
                 };
                 for frame in window {
@@ -321,7 +321,8 @@ fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
 }
 
 fn open_frames(path: &Path) -> Result<BufReader<std::fs::File>> {
-    std::fs::File::open(path)
+    crate::input::check_regular(path, u64::MAX)
+        .and_then(|_| std::fs::File::open(path))
         .map(BufReader::new)
         .with_context(|| format!("{}: cannot open the frames", path.display()))
 }

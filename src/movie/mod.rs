@@ -118,6 +118,14 @@ pub struct MovieOptions {
     pub images: bool,
 }
 
+impl MovieOptions {
+    /// What makes two pieces of a movie one movie besides the scene and the frame rate:
+    /// the planner with its settings, and the method.
+    fn settings(&self) -> String {
+        format!("{:?}, method {}", self.planner, self.method.name())
+    }
+}
+
 /// One rendered frame's figures.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct FrameRecord {
@@ -245,7 +253,7 @@ pub fn run(
         );
     }
     if let Some(state) = &resume {
-        state.check(simulator, options.fps, range.start)?;
+        state.check(simulator, (options.fps, &options.settings()), range.start)?;
     }
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
@@ -337,6 +345,7 @@ pub fn run(
         &screen.drive,
         planner.plan(),
         screen.warm.as_ref(),
+        &options.settings(),
     );
     Ok(movie)
 }
@@ -686,7 +695,8 @@ fn frames_needed(
         Some(state) => state.next_frame,
         None => range.start - warmup_frames,
     };
-    let end = (range.end.saturating_sub(1) + options.planner.frames_ahead(options.fps)).min(total);
+    let ahead = options.planner.frames_ahead(options.fps);
+    let end = range.end.saturating_sub(1).saturating_add(ahead).min(total);
     // A state from elsewhere in the movie is refused by the run, not here.
     first.min(end)..end
 }

@@ -319,6 +319,8 @@ pub fn write_movie(
         method: options.method.name(),
         ideal_method: options.method.ideal_method().name(),
         start: match options.start {
+            // A resumed piece starts from the state's screen, whatever --start says.
+            _ if resumed => "state",
             super::Start::Fresh => "fresh",
             super::Start::Steady => "steady",
         },

@@ -21,6 +21,14 @@ pub struct ScreenState {
     pub format: String,
     /// The scene's name.
     pub scene: String,
+    /// A digest of what the scene builds (screens, projectors, viewer, coating, LEDs,
+    /// occluders): a piece of another version of the scene is refused, whatever its name.
+    /// Empty in a state written before it was kept.
+    #[serde(default)]
+    pub scene_digest: String,
+    /// The run's planner and method: pieces planned differently are not one movie.
+    #[serde(default)]
+    pub settings: String,
     /// Its patch count.
     pub patches: usize,
     /// The movie's frame rate.
@@ -56,11 +64,15 @@ impl ScreenState {
         drive: &[f64],
         (plan, plan_start): (&[Vec<f64>], usize),
         radiosity: Option<&RgbField>,
+        settings: &str,
     ) -> Self {
         let channels = |f: &RgbField| std::array::from_fn(|c| f[c].to_vec());
+        let installation = &simulator.transport.installation;
         Self {
             format: FORMAT.into(),
-            scene: simulator.transport.installation.name.clone(),
+            scene: installation.name.clone(),
+            scene_digest: scene_digest(installation),
+            settings: settings.into(),
             patches: reflectance.len(),
             fps,
             next_frame,
@@ -76,7 +88,7 @@ impl ScreenState {
 
     /// Reads a state file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::input::read_text(path, crate::input::MAX_STATE_BYTES)
             .with_context(|| format!("{}: cannot read the movie state", path.display()))?;
         let mut state: Self = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a movie state written by --state", path.display()))?;
@@ -104,8 +116,14 @@ impl ScreenState {
         crate::output::write_atomically(path, serde_json::to_string(self)?.as_bytes())
     }
 
-    /// Refuses a state of another scene, frame rate or place in the movie.
-    pub fn check(&self, simulator: &Simulator, fps: f64, first_frame: usize) -> Result<()> {
+    /// Refuses a state of another scene, frame rate, planner or method, or of another
+    /// place in the movie.
+    pub fn check(
+        &self,
+        simulator: &Simulator,
+        (fps, settings): (f64, &str),
+        first_frame: usize,
+    ) -> Result<()> {
         let installation = &simulator.transport.installation;
         let n = installation.patches.len();
         let leds = simulator.transport.led_weights.leds();
@@ -115,6 +133,20 @@ impl ScreenState {
                 self.named(),
                 self.scene,
                 installation.name
+            );
+        }
+        if !self.scene_digest.is_empty() && self.scene_digest != scene_digest(installation) {
+            bail!(
+                "{} is of another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",
+                self.named(),
+                self.scene
+            );
+        }
+        if !self.settings.is_empty() && self.settings != settings {
+            bail!(
+                "{} was made with {}, this run has {settings}",
+                self.named(),
+                self.settings
             );
         }
         if self.patches != n {
@@ -248,6 +280,24 @@ impl ScreenState {
         }
         Ok(coating)
     }
+}
+
+/// A digest of what `installation` builds that a piece's screen depends on, from the
+/// exact (shortest round-trip) text of its parts; not its name or where it was read from.
+fn scene_digest(installation: &crate::scene::Installation) -> String {
+    let parts = format!(
+        "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+        installation.screens,
+        installation.projectors,
+        installation.viewer,
+        installation.material,
+        installation.led_arrays,
+        installation.occluders,
+        installation.white_scale,
+        installation.blend,
+    );
+    let crc = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
+    format!("{:016x}", crc.checksum(parts.as_bytes()))
 }
 
 #[cfg(test)]

@@ -588,9 +588,11 @@ pub enum SceneError {
 
 /// Reads and parses a scene file.
 pub fn load(path: &Path) -> Result<SceneFile, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|cause| SceneError::Io {
-        path: path.display().to_string(),
-        cause,
+    let text = crate::input::read_text(path, crate::input::MAX_SCENE_BYTES).map_err(|cause| {
+        SceneError::Io {
+            path: path.display().to_string(),
+            cause,
+        }
     })?;
     parse(&text, &path.display().to_string())
 }

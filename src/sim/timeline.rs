@@ -77,7 +77,7 @@ impl MovieTimeline {
     pub fn load(dir: &Path) -> Result<Self> {
         let track = MovieTrack::read(dir)?;
         let report: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(dir.join("report.json"))
+            &crate::input::read_text(&dir.join("report.json"), crate::input::MAX_REPORT_BYTES)
                 .with_context(|| format!("cannot read {}", dir.join("report.json").display()))?,
         )?;
         let mse: Vec<f64> = report["frames"]
@@ -160,7 +160,8 @@ impl MovieTimeline {
 
 /// A float32 `.npy` of shape `frames x N x 3`: the data and N.
 fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let bytes = crate::input::read_bytes(path, u64::MAX)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = npyz::NpyFile::new(&bytes[..])
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();

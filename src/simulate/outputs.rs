@@ -88,6 +88,8 @@ struct Report<'a> {
     delivery: DeliverySummary,
     iterations: usize,
     best_iteration: usize,
+    /// Whether the method's iteration met its stopping test before its cap.
+    converged: bool,
     mse_history: &'a [f64],
     timings_ms: &'a Timings,
     solver: SolverSummary<'a>,
@@ -382,6 +384,7 @@ fn report<'a>(
         },
         iterations: solution.iterations,
         best_iteration: solution.best_iteration,
+        converged: solution.converged,
         mse_history: &solution.mse_history,
         timings_ms: &solution.timings_ms,
         solver: SolverSummary {

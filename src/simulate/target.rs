@@ -28,7 +28,7 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     check_target(path)?;
     let mut reader = open_target(path)?;
     if reader.format() == Some(image::ImageFormat::Jpeg) {
-        let bytes = std::fs::read(path)
+        let bytes = crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
             .with_context(|| format!("{}: cannot read the target image", path.display()))?;
         if !jpeg_is_complete(&bytes) {
             bail!(
@@ -65,6 +65,9 @@ pub fn check_target(path: &Path) -> Result<()> {
 }
 
 fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
+    // Opening a pipe would wait for a writer; a device would be read without end.
+    crate::input::check_regular(path, u64::MAX)
+        .with_context(|| format!("{}: cannot open the target image", path.display()))?;
     image::ImageReader::open(path)
         .with_context(|| format!("{}: cannot open the target image", path.display()))?
         .with_guessed_format()
@@ -124,6 +127,8 @@ pub fn images_at(source: &Path) -> Result<Vec<std::path::PathBuf>> {
         Ok(files)
     } else if source.is_file() {
         Ok(vec![source.to_path_buf()])
+    } else if !source.exists() {
+        bail!("{}: no such file or folder", source.display())
     } else {
         bail!("{} is neither an image nor a folder", source.display())
     }

@@ -256,7 +256,7 @@ fn fingerprint(spec: &Spec) -> Result<String> {
     }
     for target in &spec.targets {
         digest.update(stem(target).as_bytes());
-        let bytes = std::fs::read(target)
+        let bytes = crate::input::read_bytes(target, crate::input::MAX_IMAGE_BYTES)
             .with_context(|| format!("{}: cannot read the target", target.display()))?;
         digest.update(&crc.checksum(&bytes).to_le_bytes());
     }
@@ -511,6 +511,18 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
     let planned = outputs::planned_files(&merged);
     let inputs: Vec<PathBuf> = dirs.iter().map(|d| d.join(outputs::STUDY_JSON)).collect();
     let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+    // A shard's folder is a study's own (its points resume it): the merge goes elsewhere.
+    let inside = |dir: &Path| match (dir.canonicalize(), crate::output::resolve(out)) {
+        (Ok(dir), Some(out)) => out.starts_with(dir),
+        _ => false,
+    };
+    if let Some(shard) = dirs.iter().find(|d| inside(d)) {
+        bail!(
+            "study merge: --out {} is inside the shard {}; choose a folder outside every shard",
+            out.display(),
+            shard.display()
+        );
+    }
     let dir = OutputDir::create(out, &planned, &input_refs)?;
     outputs::write(&dir, &merged)?;
     dir.commit()?;

@@ -166,7 +166,7 @@ pub struct Spec {
 /// value is refused here, with the point and the field, before any simulation runs.
 pub fn load(path: &Path) -> Result<Spec> {
     let origin = path.display().to_string();
-    let text = std::fs::read_to_string(path)
+    let text = crate::input::read_text(path, crate::input::MAX_SPEC_BYTES)
         .with_context(|| format!("{origin}: cannot read the study"))?;
     // `path: "x"` rather than `path: Some("x")`: optional fields read as written.
     let options =

@@ -407,7 +407,10 @@ fn a_folder_a_run_reads_is_never_written_into() {
         "--out",
         images.to_str().unwrap(),
     ]);
-    refused(&output, &["training", "a folder this run reads"]);
+    refused(
+        &output,
+        &["--targets", "training", "is the output directory"],
+    );
     assert_eq!(visible_files(&images), ["camera.png"]);
 }
 
@@ -454,6 +457,55 @@ fn a_movie_state_that_cannot_be_saved_is_refused_before_any_work() {
     let (output, _) = movie(&scene, &target(), &out, &extra);
     refused(&output, &["--state", "no-such-folder", "does not exist"]);
     assert!(!out.exists(), "nothing written");
+}
+
+#[test]
+fn a_piece_of_another_scene_or_plan_is_refused_and_a_long_horizon_ends_with_the_movie() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    for k in 0..3 {
+        std::fs::copy(target(), frames.join(format!("{k}.png"))).unwrap();
+    }
+    let state = dir.path().join("state.json");
+    let first = [
+        "--no-images",
+        "--frames-range",
+        "0..2",
+        "--state",
+        state.to_str().unwrap(),
+    ];
+    let (output, _) = movie(&scene, &frames, &dir.path().join("a"), &first);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let saved = std::fs::read(&state).unwrap();
+    // The same name, another coating.
+    let text = small_corner_text();
+    let changed = text.replacen("sensitivity: 4.0", "sensitivity: 400.0", 1);
+    assert_ne!(changed, text);
+    let other = scene_file(&dir, "other.ron", &changed);
+    let next = [
+        "--no-images",
+        "--frames-range",
+        "2..3",
+        "--state",
+        state.to_str().unwrap(),
+    ];
+    let (output, _) = movie(&other, &frames, &dir.path().join("b"), &next);
+    refused(&output, &["state.json", "another version of the scene"]);
+    let mut planned = next.to_vec();
+    planned.extend(["--planner", "lookahead"]);
+    let (output, _) = movie(&scene, &frames, &dir.path().join("c"), &planned);
+    refused(&output, &["state.json", "was made with Greedy"]);
+    assert_eq!(std::fs::read(&state).unwrap(), saved, "the state is kept");
+    // A horizon far past the movie's end plans to its end.
+    let (output, _) = movie(
+        &scene,
+        &frames,
+        &dir.path().join("d"),
+        &["--no-images", "--planner", "lookahead", "--horizon", "1e20"],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
 }
 
 #[test]
@@ -605,6 +657,23 @@ fn a_huge_target_is_called_too_large_with_its_size() {
             && message.contains("20000 x 20000"),
         "{message}"
     );
+}
+
+#[test]
+fn a_method_stopped_at_its_iteration_cap_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let (output, _) = simulate(&scene, &out, &["--iterations", "1", "--epsilon", "0"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("proposed did not converge"),
+        "{}",
+        stderr(&output)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["converged"], false);
 }
 
 #[test]

@@ -45,5 +45,5 @@ fn single(
         led_values,
         uv,
     };
-    Ok(record.finish(problem, method, kept, 0))
+    Ok(record.finish(problem, method, kept, (0, true)))
 }

@@ -62,7 +62,7 @@ pub fn compensate_frame(
         uv: uv.to_vec(),
     };
     let best = record.mse_history.len() - 1;
-    Ok(record.finish(problem, method, kept, best))
+    Ok(record.finish(problem, method, kept, (best, true)))
 }
 
 /// How a frame's per-patch MSE responds to the screen's reflectance near `solution` (a

@@ -265,12 +265,15 @@ pub fn refine(
     let mut reports = start.solver_reports.clone();
     let mut timings = start.timings_ms.clone();
     let began = Instant::now();
+    // Stopped by its own test: no step lowers the objective, or one lowers it too little.
+    let mut converged = false;
     for _ in 0..options.max_iterations {
         if progress.is_cancelled() {
             return Err(MethodError::Cancelled);
         }
         let iteration_start = Instant::now();
         let Some((trial, evaluated)) = descend(problem, options, None, &point, &current)? else {
+            converged = true;
             break;
         };
         let decrease =
@@ -281,6 +284,7 @@ pub fn refine(
         reports.push(current.report.clone());
         timings.per_iteration.push(ms(iteration_start));
         if decrease < options.relative_tolerance {
+            converged = true;
             break;
         }
     }
@@ -310,6 +314,7 @@ pub fn refine(
         iterations: history.len() - 1,
         mse_history: history,
         best_iteration,
+        converged,
         solver_reports: reports,
         timings_ms: timings,
     })
@@ -461,6 +466,35 @@ mod tests {
                 max_iterations: 2000,
             },
         }
+    }
+
+    #[test]
+    fn a_method_stopped_at_its_cap_says_it_did_not_converge() {
+        use crate::optimisation::proposed::{ProposedOptions, proposed};
+        let s = setup();
+        let p = problem(&s);
+        let none = Progress::new();
+        let converged = |options: ProposedOptions| proposed(&p, &options, &none).unwrap().converged;
+        assert!(
+            converged(ProposedOptions::default()),
+            "the paper's epsilon of 1.0"
+        );
+        let capped = ProposedOptions {
+            max_iterations: 2,
+            epsilon: 0.0,
+            ..ProposedOptions::default()
+        };
+        assert!(!converged(capped));
+        let start = proposed(&p, &ProposedOptions::default(), &none).unwrap();
+        let joint = |max_iterations| {
+            let options = JointOptions {
+                max_iterations,
+                ..JointOptions::default()
+            };
+            refine(&p, &start, &options, &none).unwrap().converged
+        };
+        assert!(!joint(1), "one step, still falling");
+        assert!(joint(10_000), "stopped by its tolerance");
     }
 
     #[test]

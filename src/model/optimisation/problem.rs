@@ -173,6 +173,10 @@ pub struct Solution {
     pub iterations: usize,
     /// Which iteration the kept solution comes from.
     pub best_iteration: usize,
+    /// Whether the method's iteration met its stopping test before its iteration cap
+    /// (`true` for a method without one): `false` says the MSE was still changing when it
+    /// stopped, and the kept iterate is the best of those it ran.
+    pub converged: bool,
     /// Reports of the forward solve of every iteration.
     pub solver_reports: Vec<SolveReport>,
     /// Time spent.
@@ -260,7 +264,7 @@ impl Record {
         problem: &Problem,
         method: MethodKind,
         kept: Candidate,
-        best_iteration: usize,
+        (best_iteration, converged): (usize, bool),
     ) -> Solution {
         let split = problem.blend.split_light(&kept.evaluation.light);
         let mut timings = self.timings;
@@ -280,6 +284,7 @@ impl Record {
             iterations: self.mse_history.len().saturating_sub(1),
             mse_history: self.mse_history,
             best_iteration,
+            converged,
             solver_reports: self.reports,
             timings_ms: timings,
         }

@@ -131,6 +131,7 @@ pub fn proposed(
     let fitter_start = Instant::now();
     let fitter = led_fit::LedFitter::new(problem.led_weights);
     record.timings.led_fit += ms(fitter_start);
+    let mut converged = false;
     for iteration in 1..=options.max_iterations {
         if progress.is_cancelled() {
             return Err(MethodError::Cancelled);
@@ -170,7 +171,7 @@ pub fn proposed(
                 uv: fit.illuminance,
             });
         }
-        let converged = change < options.epsilon
+        converged = change < options.epsilon
             || options
                 .relative_tolerance
                 .is_some_and(|tol| change < tol * previous_mse);
@@ -194,7 +195,7 @@ pub fn proposed(
             }
         }
     };
-    Ok(record.finish(problem, MethodKind::Proposed, kept, best.0))
+    Ok(record.finish(problem, MethodKind::Proposed, kept, (best.0, converged)))
 }
 
 /// The reflectance the update rule asks for, clamped to what the coating can show.

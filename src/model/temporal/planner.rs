@@ -301,7 +301,7 @@ fn horizon_intervals(
     frame: usize,
     interval: usize,
 ) -> Vec<Range<usize>> {
-    let end = (frame + options.frames_ahead(fps)).min(end);
+    let end = frame.saturating_add(options.frames_ahead(fps)).min(end);
     (frame..end)
         .step_by(interval)
         .map(|start| start..(start + interval).min(end))

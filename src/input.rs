@@ -1,0 +1,100 @@
+//! Reading the user's files: only regular files (a FIFO waits for a writer that may never
+//! come, a device such as `/dev/zero` never ends), and no larger than a file of that kind
+//! can sensibly be, so that a wrong path is an error, not a machine out of memory.
+
+use std::io::{Error, ErrorKind, Read};
+use std::path::Path;
+
+/// The largest scene file read: far above any scene (an explicit layout of 100,000 LEDs
+/// is about 10 MB).
+pub const MAX_SCENE_BYTES: u64 = 256 << 20;
+/// The largest study spec read.
+pub const MAX_SPEC_BYTES: u64 = 64 << 20;
+/// The largest `leds.csv` of one frame read (65,535 LEDs take about 5 MB).
+pub const MAX_LEDS_CSV_BYTES: u64 = 64 << 20;
+/// The largest image file read whole (a JPEG checked for its end, a frame hashed): 8192 x
+/// 8192 pixels of 16-bit RGBA, uncompressed.
+pub const MAX_IMAGE_BYTES: u64 = 8192 * 8192 * 8 + (1 << 20);
+/// The largest movie state read: a million patches with every field take about 300 MB.
+pub const MAX_STATE_BYTES: u64 = 4 << 30;
+/// The largest report (`report.json`) read.
+pub const MAX_REPORT_BYTES: u64 = 1 << 30;
+
+/// Refuses `path` unless it is a regular file of at most `limit` bytes; returns its size.
+pub fn check_regular(path: &Path, limit: u64) -> std::io::Result<u64> {
+    let metadata = std::fs::metadata(path)?;
+    if !metadata.is_file() {
+        let kind = if metadata.is_dir() {
+            "a folder"
+        } else {
+            "a pipe, socket or device"
+        };
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            format!("not a regular file ({kind})"),
+        ));
+    }
+    if metadata.len() > limit {
+        return Err(too_large(metadata.len(), limit));
+    }
+    Ok(metadata.len())
+}
+
+/// The bytes of the regular file `path`, of at most `limit` bytes.
+pub fn read_bytes(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    let size = check_regular(path, limit)?;
+    let mut bytes = Vec::with_capacity(size as usize);
+    // Read at most one byte past the limit: a file that grows meanwhile is caught too.
+    std::fs::File::open(path)?
+        .take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(too_large(bytes.len() as u64, limit));
+    }
+    Ok(bytes)
+}
+
+/// The text of the regular file `path` (UTF-8), of at most `limit` bytes.
+pub fn read_text(path: &Path, limit: u64) -> std::io::Result<String> {
+    String::from_utf8(read_bytes(path, limit)?)
+        .map_err(|_| Error::new(ErrorKind::InvalidData, "not UTF-8 text"))
+}
+
+fn too_large(size: u64, limit: u64) -> Error {
+    Error::new(
+        ErrorKind::InvalidData,
+        format!(
+            "{} MB, more than the {} MB such a file can be (is it the right file?)",
+            size.div_ceil(1_000_000),
+            limit / 1_000_000
+        ),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_regular_files_within_the_limit_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("scene.ron");
+        std::fs::write(&file, "Scene()").unwrap();
+        assert_eq!(read_text(&file, 7).unwrap(), "Scene()");
+        let error = read_text(&file, 6).unwrap_err().to_string();
+        assert!(error.contains("more than"), "{error}");
+        let error = read_text(dir.path(), 1 << 20).unwrap_err().to_string();
+        assert!(error.contains("a folder"), "{error}");
+        let error = read_bytes(Path::new("/dev/zero"), 1 << 20)
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("device"), "{error}");
+        std::fs::write(&file, [0xFF, 0xFE]).unwrap();
+        assert!(
+            read_text(&file, 10)
+                .unwrap_err()
+                .to_string()
+                .contains("UTF-8")
+        );
+    }
+}
