@@ -394,6 +394,8 @@ fn pieces_of_a_movie_match_one_whole_run() {
         "10",
         "--duration",
         "6",
+        "--planner",
+        "lookahead",
         "--frames-range",
         "10..20",
         "--state",

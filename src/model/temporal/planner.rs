@@ -44,11 +44,30 @@ pub struct Ideal {
 }
 
 impl Ideal {
-    /// The change of a frame's MSE when the screen has `r` instead of the ideal's
-    /// reflectance on patch `x`, channel `c`, and its derivative in `r`.
-    fn excess(&self, c: usize, x: usize, r: f64) -> (f64, f64) {
-        let e = r - self.reflectance[c][x];
-        let (g, h) = (self.gradient[c][x], self.curvature[c][x]);
+    /// The frame's MSE model on patch `x`, channel `c`.
+    fn at(&self, c: usize, x: usize) -> PatchModel {
+        PatchModel {
+            reflectance: self.reflectance[c][x],
+            gradient: self.gradient[c][x],
+            curvature: self.curvature[c][x],
+        }
+    }
+}
+
+/// An ideal's second-order model of a frame's MSE on one patch and channel.
+#[derive(Clone, Copy)]
+struct PatchModel {
+    reflectance: f64,
+    gradient: f64,
+    curvature: f64,
+}
+
+impl PatchModel {
+    /// The change of the frame's MSE when the screen has `r` instead of the ideal's
+    /// reflectance, and its derivative in `r`.
+    fn excess(self, r: f64) -> (f64, f64) {
+        let e = r - self.reflectance;
+        let (g, h) = (self.gradient, self.curvature);
         (g * e + 0.5 * h * e * e, g + h * e)
     }
 }
@@ -337,6 +356,35 @@ struct Horizon {
     offsets: Vec<usize>,
 }
 
+/// Per interval of a horizon, its samples in runs that show one content, with the
+/// content's ideal: each ideal is looked up once per plan, not once per sample, patch and
+/// channel, and its model once per run on a patch.
+struct SampledIdeals<'a> {
+    runs: Vec<Vec<(&'a Ideal, Range<usize>)>>,
+}
+
+impl<'a> SampledIdeals<'a> {
+    fn new(schedule: &Schedule<'a>, horizon: &Horizon) -> Self {
+        let ideals = schedule.ideals;
+        let runs = horizon
+            .sampled
+            .iter()
+            .map(|samples| {
+                let mut runs: Vec<(&'a Ideal, Range<usize>)> = Vec::new();
+                for (s, &(k, _, _)) in samples.iter().enumerate() {
+                    let ideal = ideals.ideal(k);
+                    match runs.last_mut() {
+                        Some((last, range)) if std::ptr::eq(*last, ideal) => range.end = s + 1,
+                        _ => runs.push((ideal, s..s + 1)),
+                    }
+                }
+                runs
+            })
+            .collect();
+        Self { runs }
+    }
+}
+
 impl Horizon {
     fn new(intervals: Vec<Range<usize>>, fps: f64) -> Self {
         let dt = 1.0 / fps;
@@ -417,7 +465,7 @@ fn by_uv(material: &PhcMaterial, (r0, f, slope): (f64, f64, f64), t: f64, e: f64
 /// the forward pass and the back-propagation run patch by patch, in parallel.
 fn evaluate(
     schedule: &Schedule,
-    horizon: &Horizon,
+    (horizon, ideals): (&Horizon, &SampledIdeals),
     start: &RgbField,
     plan: &[Vec<f64>],
     derivatives: bool,
@@ -443,8 +491,12 @@ fn evaluate(
                     for j in 0..m {
                         let f = material.reflectance(c, uvs[j][x]);
                         let (decays, end) = horizon.interval(table, j);
-                        for (&(k, weight, _), &e) in horizon.sampled[j].iter().zip(decays) {
-                            cost += weight * schedule.ideal(k).excess(c, x, f + (r - f) * e).0;
+                        for (ideal, samples) in &ideals.runs[j] {
+                            let model = ideal.at(c, x);
+                            for s in samples.clone() {
+                                let (_, weight, _) = horizon.sampled[j][s];
+                                cost += weight * model.excess(f + (r - f) * decays[s]).0;
+                            }
                         }
                         starts.push(r);
                         r = f + (r - f) * end;
@@ -461,13 +513,17 @@ fn evaluate(
                         let (decays, end) = horizon.interval(table, j);
                         dl[j] += adjoint * by_uv(material, at, horizon.durations[j], end);
                         let mut before = adjoint * end;
-                        for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
-                            let ideal = schedule.ideal(k);
-                            let g = weight * ideal.excess(c, x, f + (starts[j] - f) * e).1;
-                            let by_l = by_uv(material, at, t, e);
-                            before += g * e;
-                            dl[j] += g * by_l;
-                            gauss_newton[j] += weight * ideal.curvature[c][x] * by_l * by_l;
+                        for (ideal, samples) in &ideals.runs[j] {
+                            let model = ideal.at(c, x);
+                            for s in samples.clone() {
+                                let (_, weight, t) = horizon.sampled[j][s];
+                                let e = decays[s];
+                                let g = weight * model.excess(f + (starts[j] - f) * e).1;
+                                let by_l = by_uv(material, at, t, e);
+                                before += g * e;
+                                dl[j] += g * by_l;
+                                gauss_newton[j] += weight * model.curvature * by_l * by_l;
+                            }
                         }
                         adjoint = before;
                     }
@@ -514,7 +570,7 @@ fn evaluate(
 /// frames, the reflectance's first-order change carried from interval to interval.
 fn curvature_along(
     schedule: &Schedule,
-    horizon: &Horizon,
+    (horizon, ideals): (&Horizon, &SampledIdeals),
     start: &RgbField,
     uvs: &[Vec<f64>],
     direction: &[Vec<f64>],
@@ -538,9 +594,14 @@ fn curvature_along(
                     let f = material.reflectance(c, l);
                     let at = (r, f, material.slope(c, l));
                     let (decays, end) = horizon.interval(table, j);
-                    for (&(k, weight, t), &e) in horizon.sampled[j].iter().zip(decays) {
-                        let change = e * dr + by_uv(material, at, t, e) * dl;
-                        sum += weight * schedule.ideal(k).curvature[c][x] * change * change;
+                    for (ideal, samples) in &ideals.runs[j] {
+                        let curvature = ideal.curvature[c][x];
+                        for s in samples.clone() {
+                            let (_, weight, t) = horizon.sampled[j][s];
+                            let e = decays[s];
+                            let change = e * dr + by_uv(material, at, t, e) * dl;
+                            sum += weight * curvature * change * change;
+                        }
                     }
                     dr = end * dr + by_uv(material, at, horizon.durations[j], end) * dl;
                     r = f + (r - f) * end;
@@ -573,7 +634,9 @@ fn optimise(
     if schedule.led_weights.leds() == 0 {
         return plan;
     }
-    let mut current = evaluate(schedule, &horizon, reflectance, &plan, true);
+    let ideals = SampledIdeals::new(schedule, &horizon);
+    let sampled = (&horizon, &ideals);
+    let mut current = evaluate(schedule, sampled, reflectance, &plan, true);
     for _ in 0..options.max_iterations {
         // Drives held at a bound the gradient pushes against do not move.
         let direction: Vec<Vec<f64>> = plan
@@ -607,7 +670,7 @@ fn optimise(
         if slope >= 0.0 || longest == 0.0 {
             break;
         }
-        let curvature = curvature_along(schedule, &horizon, reflectance, &current.uvs, &direction);
+        let curvature = curvature_along(schedule, sampled, reflectance, &current.uvs, &direction);
         // No step longer than moving some drive across its whole range.
         let mut step = if curvature > 0.0 {
             (-slope / curvature).min(1.0 / longest)
@@ -627,7 +690,7 @@ fn optimise(
                         .collect()
                 })
                 .collect();
-            let cost = evaluate(schedule, &horizon, reflectance, &trial, false).cost;
+            let cost = evaluate(schedule, sampled, reflectance, &trial, false).cost;
             if cost < current.cost {
                 accepted = Some((trial, cost));
                 break;
@@ -639,7 +702,7 @@ fn optimise(
         };
         let decrease = (current.cost - cost) / current.cost.abs().max(1e-12);
         plan = trial;
-        current = evaluate(schedule, &horizon, reflectance, &plan, true);
+        current = evaluate(schedule, sampled, reflectance, &plan, true);
         if decrease < 1e-4 {
             break;
         }
@@ -774,7 +837,11 @@ mod tests {
         let schedule = schedule_of(&material, &weights, &frames, 10.0);
         let (horizon, start, plan) = probe(&schedule);
         assert_eq!(horizon.len(), 8);
-        let at = evaluate(&schedule, &horizon, &start, &plan, true);
+        // The cut at frame 17 falls inside interval 3: its samples are two runs.
+        let ideals = SampledIdeals::new(&schedule, &horizon);
+        assert_eq!(ideals.runs[3].len(), 2);
+        let sampled = (&horizon, &ideals);
+        let at = evaluate(&schedule, sampled, &start, &plan, true);
         let h = 1e-6;
         for j in [0, 3, 7] {
             for k in 0..2 {
@@ -782,8 +849,8 @@ mod tests {
                 plus[j][k] += h;
                 let mut minus = plan.clone();
                 minus[j][k] -= h;
-                let numeric = (evaluate(&schedule, &horizon, &start, &plus, false).cost
-                    - evaluate(&schedule, &horizon, &start, &minus, false).cost)
+                let numeric = (evaluate(&schedule, sampled, &start, &plus, false).cost
+                    - evaluate(&schedule, sampled, &start, &minus, false).cost)
                     / (2.0 * h);
                 let analytic = at.gradient[j][k];
                 assert!(
@@ -841,7 +908,8 @@ mod tests {
             })
             .sum();
         let uvs: Vec<Vec<f64>> = plan.iter().map(|d| weights.illuminance(d)).collect();
-        let analytic = curvature_along(&schedule, &horizon, &start, &uvs, &direction);
+        let ideals = SampledIdeals::new(&schedule, &horizon);
+        let analytic = curvature_along(&schedule, (&horizon, &ideals), &start, &uvs, &direction);
         assert!(
             (numeric - analytic).abs() <= 1e-6 * numeric,
             "{analytic} vs {numeric}"
