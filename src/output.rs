@@ -232,6 +232,11 @@ impl OutputDir {
             .chain(&self.previous)
             .map(|name| self.dir.join(name))
             .collect();
+        // The folders it writes into (the directory, its folders of frames), resolved once:
+        // a movie plans a file per frame, but writes into a few folders.
+        let folders: BTreeSet<&Path> = replaced.iter().filter_map(|p| p.parent()).collect();
+        let folders: Vec<(&Path, Option<PathBuf>)> =
+            folders.into_iter().map(|f| (f, resolve(f))).collect();
         for input in inputs {
             let Ok(input) = input.canonicalize() else {
                 continue;
@@ -239,9 +244,10 @@ impl OutputDir {
             // A folder is read whole (a movie's frames, a folder of targets): a file written
             // into it would be read as one of them next time, or replace one now.
             if input.is_dir()
-                && let Some(path) = replaced
+                && let Some((folder, _)) = folders
                     .iter()
-                    .find(|p| resolve(p).is_some_and(|p| p.parent() == Some(input.as_path())))
+                    .find(|(_, resolved)| resolved.as_deref() == Some(input.as_path()))
+                && let Some(path) = replaced.iter().find(|p| p.parent() == Some(*folder))
             {
                 bail!(
                     "{} is a folder this run reads its inputs from, and it would write {} into it; choose another output directory",
