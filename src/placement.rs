@@ -116,6 +116,21 @@ pub fn run(
     out: &Path,
 ) -> Result<PlaceReport> {
     let arrays = checked_arrays(scene, origin, options)?;
+    // The paths first: refused, they cost no image decoded.
+    OutputDir::refuse_output_dir(training, out, "--targets")?;
+    if let Some(validation) = validation {
+        OutputDir::refuse_output_dir(validation, out, "--validate")?;
+        let same = match (validation.canonicalize(), training.canonicalize()) {
+            (Ok(v), Ok(t)) => v == t,
+            _ => false,
+        };
+        if same {
+            bail!(
+                "--validate {} is --targets too: validation images are images the placement never sees",
+                validation.display()
+            );
+        }
+    }
     let images = (
         images(training).context("--targets")?,
         validation
@@ -124,16 +139,6 @@ pub fn run(
             .context("--validate")?
             .unwrap_or_default(),
     );
-    OutputDir::refuse_output_dir(training, out, "--targets")?;
-    if let Some(validation) = validation {
-        OutputDir::refuse_output_dir(validation, out, "--validate")?;
-        if std::fs::canonicalize(validation).ok() == std::fs::canonicalize(training).ok() {
-            bail!(
-                "--validate {} is --targets too: validation images are images the placement never sees",
-                validation.display()
-            );
-        }
-    }
     let mut folders = vec![training];
     folders.extend(validation);
     let dir = output_dir(out, origin, options, &images, &folders)?;

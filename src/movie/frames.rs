@@ -177,11 +177,11 @@ impl FrameSource {
             content: Vec::with_capacity(window.len()),
             first_shown: Vec::new(),
         };
-        // Contents by a hash of what identifies them; a hit is compared in full, so two
-        // different frames are never taken for one.
-        let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
         match &self.shown {
             Shown::Files(files) => {
+                // Contents by a hash of their bytes; a hit is compared in full, so two
+                // different frames are never taken for one.
+                let mut seen: HashMap<u64, Vec<usize>> = HashMap::new();
                 let read = |path: &Path| {
                     crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
                         .with_context(|| format!("{}: cannot read the frame", path.display()))
