@@ -1,6 +1,7 @@
-//! Reading the user's files: only regular files (a FIFO waits for a writer that may never
-//! come, a device such as `/dev/zero` never ends), and no larger than a file of that kind
-//! can sensibly be, so that a wrong path is an error, not a machine out of memory.
+//! Reading the user's input. Files: only regular ones (a FIFO waits for a writer that may
+//! never come, a device such as `/dev/zero` never ends), and no larger than a file of that
+//! kind can sensibly be, so that a wrong path is an error, not a machine out of memory.
+//! Numbers: echoed in messages in a form that can be read ([`shown`]).
 
 use std::io::{Error, ErrorKind, Read};
 use std::path::Path;
@@ -71,6 +72,17 @@ fn too_large(size: u64, limit: u64) -> Error {
     )
 }
 
+/// A number as a message echoes it: in plain decimals at everyday magnitudes, in
+/// scientific notation beyond them (`1e308`, not 309 digits; `1e-12`, not 13 zeros).
+pub fn shown(value: f64) -> String {
+    let magnitude = value.abs();
+    if magnitude == 0.0 || (1e-4..1e9).contains(&magnitude) || !value.is_finite() {
+        format!("{value}")
+    } else {
+        format!("{value:e}")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -96,5 +108,18 @@ mod tests {
                 .to_string()
                 .contains("UTF-8")
         );
+    }
+
+    #[test]
+    fn numbers_are_echoed_readably_at_any_magnitude() {
+        assert_eq!(shown(30.0), "30");
+        assert_eq!(shown(0.25), "0.25");
+        assert_eq!(shown(-2.5), "-2.5");
+        assert_eq!(shown(0.0), "0");
+        assert_eq!(shown(1e308), "1e308");
+        assert_eq!(shown(-1.5e20), "-1.5e20");
+        assert_eq!(shown(1e-12), "1e-12");
+        assert_eq!(shown(123_456_789.0), "123456789");
+        assert_eq!(shown(f64::INFINITY), "inf");
     }
 }

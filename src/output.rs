@@ -409,7 +409,7 @@ fn is_plain_name(name: &str) -> bool {
 
 /// Where `path` is, with its folders' links resolved: its nearest existing ancestor
 /// resolved, and the rest of the path (which may name folders not made yet) after it.
-pub(crate) fn resolve(path: &Path) -> Option<PathBuf> {
+pub fn resolve(path: &Path) -> Option<PathBuf> {
     let absolute = std::env::current_dir().ok()?.join(path);
     // The nearest ancestor that exists, resolved, and the rest of the path after it.
     absolute.ancestors().find_map(|ancestor| {
@@ -425,6 +425,27 @@ pub(crate) fn resolve(path: &Path) -> Option<PathBuf> {
         }
         Some(resolved)
     })
+}
+
+/// Refuses, before any work, an output file (`what` names the option) that is one of the
+/// run's `inputs` or lies in an input folder: writing it would replace what the run reads.
+pub fn refuse_input(path: &Path, inputs: &[&Path], what: &str) -> Result<()> {
+    let Some(output) = resolve(path) else {
+        return Ok(());
+    };
+    for input in inputs {
+        let Some(read) = resolve(input) else {
+            continue;
+        };
+        if output == read || (input.is_dir() && output.starts_with(&read)) {
+            bail!(
+                "{what} {} would replace {}, an input of this run; choose another file",
+                path.display(),
+                input.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Refuses, before any work, a file path (`what` names the option) that a run can not

@@ -156,11 +156,12 @@ pub fn summary(transport: &SceneTransport) -> Result<String> {
         inst.projectors.len()
     )?;
     if inst.projectors.len() > 1 {
+        let reaching: Vec<usize> = (0..n).map(|x| transport.blend.reaching(x)).collect();
         for (p, projector) in inst.projectors.iter().enumerate() {
             let gains = &transport.gains()[p];
             let reached = (0..n).filter(|&x| gains[x] > 0.0).count();
             let shared = (0..n)
-                .filter(|&x| gains[x] > 0.0 && transport.blend.reaching(x) > 1)
+                .filter(|&x| gains[x] > 0.0 && reaching[x] > 1)
                 .count();
             writeln!(
                 text,

@@ -28,7 +28,7 @@ use crate::output::OutputDir;
 use crate::pipeline::SceneTransport;
 use crate::scene::{LedLayoutDef, LedSpreadDef, SceneFile};
 use crate::simulate::{Simulator, TargetImage, images_at, load_target, stem};
-use crate::study::outputs::{legend, marked_line, mse_chart};
+use crate::study::outputs::{finite_peak, legend, marked_line, mse_chart};
 
 /// What to place and how.
 #[derive(Clone, Debug)]
@@ -452,11 +452,13 @@ fn plot(path: &Path, report: &PlaceReport) -> Result<()> {
             c.placed_validation_mse
         }),
     ];
-    let peak = report
-        .counts
-        .iter()
-        .flat_map(|c| series.iter().filter_map(move |(_, _, f)| f(c)))
-        .fold(1e-9, f64::max);
+    let peak = finite_peak(
+        report
+            .counts
+            .iter()
+            .flat_map(|c| series.iter().filter_map(move |(_, _, f)| f(c))),
+        1e-9,
+    );
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
     let caption = format!(
         "{}: mean {} MSE against LEDs per array",

@@ -524,7 +524,10 @@ fn positive(text: &str) -> Result<f64, String> {
     if value > 0.0 {
         Ok(value)
     } else {
-        Err(format!("must be positive, got {value}"))
+        Err(format!(
+            "must be positive, got {}",
+            interreflect::input::shown(value)
+        ))
     }
 }
 
@@ -533,7 +536,10 @@ fn non_negative(text: &str) -> Result<f64, String> {
     if value >= 0.0 {
         Ok(value)
     } else {
-        Err(format!("must not be negative, got {value}"))
+        Err(format!(
+            "must not be negative, got {}",
+            interreflect::input::shown(value)
+        ))
     }
 }
 

@@ -520,8 +520,10 @@ fn movie_frames(args: &MovieArgs, total: usize) -> Result<Option<std::ops::Range
     if args.warmup > before {
         // The first piece of a job array gets the same --warmup as the others.
         eprintln!(
-            "--warmup {} s: the movie has {before} s before frame {}; simulating those",
-            args.warmup, shown.start
+            "--warmup {} s: the movie has {} s before frame {}; simulating those",
+            interreflect::input::shown(args.warmup),
+            interreflect::input::shown(before),
+            shown.start
         );
     }
     Ok(range)

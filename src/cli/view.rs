@@ -24,11 +24,32 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     let (mut file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
     file.override_operator(arguments.operator);
     file.build(&origin)?;
-    for path in [&arguments.screenshot, &arguments.projector_screenshot]
-        .into_iter()
-        .flatten()
+    let inputs: Vec<&Path> = [
+        arguments.scene.as_deref(),
+        arguments.target.as_deref(),
+        arguments.movie.as_deref(),
+        arguments.live.as_deref(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for (path, what) in [
+        (&arguments.screenshot, "--screenshot"),
+        (&arguments.projector_screenshot, "--projector-screenshot"),
+    ] {
+        if let Some(path) = path {
+            check_screenshot_path(path)?;
+            interreflect::output::refuse_input(path, &inputs, what)?;
+        }
+    }
+    if let (Some(screenshot), Some(projector)) =
+        (&arguments.screenshot, &arguments.projector_screenshot)
+        && interreflect::output::resolve(screenshot) == interreflect::output::resolve(projector)
     {
-        check_screenshot_path(path)?;
+        bail!(
+            "--projector-screenshot {} is the --screenshot file too; give each its own file",
+            projector.display()
+        );
     }
     if arguments.projector_screenshot.is_some() && arguments.projector_window.is_empty() {
         bail!("--projector-screenshot needs --projector-window");
@@ -37,7 +58,27 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     let movie = match &arguments.movie {
         Some(dir) => {
             let timeline = MovieTimeline::load(dir)?;
-            let patches = file.build(&origin)?.patches.len();
+            let installation = file.build(&origin)?;
+            if let Some(name) = &timeline.scene
+                && *name != installation.name
+            {
+                bail!(
+                    "{}: the movie was made for the scene `{name}`, this is `{}`",
+                    dir.display(),
+                    installation.name
+                );
+            }
+            let leds = installation.led_count();
+            if let Some((frame, drive)) = timeline.track.changes.first()
+                && drive.len() != leds
+            {
+                bail!(
+                    "{}: the movie drives {} LEDs (from frame {frame}), the scene has {leds}: it was made for another scene",
+                    dir.display(),
+                    drive.len()
+                );
+            }
+            let patches = installation.patches.len();
             if timeline.patches != patches {
                 bail!(
                     "{}: the movie has {} patches per frame, the scene {patches}: it was made for another scene",

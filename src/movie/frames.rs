@@ -12,6 +12,7 @@ use std::io::BufReader;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+use crate::input::shown;
 use crate::simulate::target::check_size;
 use crate::simulate::{TargetImage, check_target, image_files, load_target, resample};
 
@@ -124,8 +125,11 @@ impl FrameSource {
         let count = (length * fps).round();
         if !(count >= 1.0 && count <= MAX_FRAMES as f64) {
             bail!(
-                "{}: {length} s at {fps} fps is {count} frames; between 1 and {MAX_FRAMES} are possible",
-                source.display()
+                "{}: {} s at {} fps is {} frames; between 1 and {MAX_FRAMES} are possible",
+                source.display(),
+                shown(length),
+                shown(fps),
+                shown(count)
             );
         }
         let mut starts = Vec::with_capacity(timed.len());

@@ -367,10 +367,12 @@ fn plot(path: &Path, records: &[FrameRecord], options: &MovieOptions) -> Result<
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, crate::reproduce::FONT);
     let first = records.first().map_or(0.0, |r| r.time_s);
     let last = records.last().map_or(1.0, |r| r.time_s).max(first + 1e-6);
-    let peak = records
-        .iter()
-        .flat_map(|r| [r.mse, r.projection_mse, r.instant_mse])
-        .fold(1.0, f64::max);
+    let peak = crate::study::outputs::finite_peak(
+        records
+            .iter()
+            .flat_map(|r| [r.mse, r.projection_mse, r.instant_mse]),
+        1.0,
+    );
     let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let mut chart = ChartBuilder::on(&root)
@@ -408,7 +410,12 @@ fn plot(path: &Path, records: &[FrameRecord], options: &MovieOptions) -> Result<
     for (label, colour, value) in series {
         chart
             .draw_series(LineSeries::new(
-                records.iter().map(|r| (r.time_s, value(r))),
+                crate::study::outputs::drawable(
+                    &records
+                        .iter()
+                        .map(|r| (r.time_s, value(r)))
+                        .collect::<Vec<_>>(),
+                ),
                 colour.stroke_width(2),
             ))
             .map_err(|e| anyhow!("{e}"))?

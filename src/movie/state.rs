@@ -174,7 +174,12 @@ impl ScreenState {
             );
         }
         if self.fps != fps {
-            bail!("{} is at {} fps, this run at {fps}", self.named(), self.fps);
+            bail!(
+                "{} is at {} fps, this run at {}",
+                self.named(),
+                crate::input::shown(self.fps),
+                crate::input::shown(fps)
+            );
         }
         if self.next_frame != first_frame {
             bail!(

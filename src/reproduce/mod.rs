@@ -447,11 +447,8 @@ fn write_history_plot(
         .map(|row| row[2].solution.mse_history.as_slice())
         .collect();
     let longest = histories.iter().map(|h| h.len()).max().unwrap_or(1).max(2);
-    let peak = histories
-        .iter()
-        .flat_map(|h| h.iter())
-        .cloned()
-        .fold(1.0, f64::max);
+    let peak =
+        crate::study::outputs::finite_peak(histories.iter().flat_map(|h| h.iter()).copied(), 1.0);
     let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut chart = ChartBuilder::on(&root)
@@ -475,7 +472,11 @@ fn write_history_plot(
         let colour = Palette99::pick(k).to_rgba();
         chart
             .draw_series(LineSeries::new(
-                history.iter().copied().enumerate(),
+                history
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_finite()),
                 colour.stroke_width(2),
             ))
             .map_err(|e| anyhow::anyhow!("{e}"))?

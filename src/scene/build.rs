@@ -139,7 +139,15 @@ impl Checker<'_> {
     }
 
     fn positive(&self, field: String, value: f64) -> Result<(), SceneError> {
-        if value.is_finite() && value > 0.0 {
+        if value.is_finite() && value > MAX_METRES {
+            Err(self.fail(
+                field,
+                format!(
+                    "must be at most {MAX_METRES:e} metres, got {}",
+                    crate::input::shown(value)
+                ),
+            ))
+        } else if value.is_finite() && value > 0.0 {
             Ok(())
         } else {
             Err(self.fail(
@@ -181,7 +189,16 @@ impl Checker<'_> {
     }
 
     fn point(&self, field: String, p: [f64; 3]) -> Result<DVec3, SceneError> {
-        self.finite(field, &p)?;
+        self.finite(field.clone(), &p)?;
+        if p.iter().any(|v| v.abs() > MAX_METRES) {
+            return Err(self.fail(
+                field,
+                format!(
+                    "must lie within {MAX_METRES:e} m of the origin on each axis, got [{}]",
+                    p.map(crate::input::shown).join(", ")
+                ),
+            ));
+        }
         Ok(DVec3::from_array(p))
     }
 
@@ -402,10 +419,13 @@ fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError>
             ));
         }
     }
-    if !(m.sensitivity.is_finite() && m.sensitivity >= 0.0) {
+    if !(m.sensitivity.is_finite() && (0.0..=MAX_SENSITIVITY).contains(&m.sensitivity)) {
         return Err(check.fail(
             "material.sensitivity",
-            format!("must be a non-negative number, got {}", m.sensitivity),
+            format!(
+                "must be a number in [0, {MAX_SENSITIVITY:e}], got {}",
+                crate::input::shown(m.sensitivity)
+            ),
         ));
     }
     if let Some(t) = m.switching_time_s
@@ -593,10 +613,36 @@ fn power(
     })
 }
 
-/// A projector's brightness must be a positive, finite number.
+/// The range of the brightness and light scales a scene may give (a projector's power or
+/// lumens, the white scale, an LED's peak): far wider than any installation needs, and
+/// narrow enough that their squares and products, which the optimisation forms, stay
+/// finite and normal in double precision.
+const SCALE_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e12;
+
+/// The largest coordinate or length in a scene, in metres: a thousand kilometres, far
+/// beyond any installation and well inside the range of the single-precision rays that
+/// test the occluders (a mesh vertex at 1e39 m overflowed them).
+const MAX_METRES: f64 = 1e6;
+
+/// The largest coating sensitivity: a quarter of a million times the paper's coating (4).
+/// Far beyond it the reflectance's derivative in the drive underflows, and the LEDs would
+/// stay off without a word.
+const MAX_SENSITIVITY: f64 = 1e6;
+
+/// A projector's brightness (or another light scale) must lie in [`SCALE_RANGE`].
 fn brightness(check: &Checker, field: String, value: f64) -> Result<(), SceneError> {
-    if value.is_finite() && value > 0.0 {
+    if SCALE_RANGE.contains(&value) {
         Ok(())
+    } else if value.is_finite() && value > 0.0 {
+        Err(check.fail(
+            field,
+            format!(
+                "must lie between {:e} and {:e}, got {}",
+                SCALE_RANGE.start(),
+                SCALE_RANGE.end(),
+                crate::input::shown(value)
+            ),
+        ))
     } else {
         Err(check.fail(field, format!("must be positive, got {value}")))
     }
@@ -605,12 +651,7 @@ fn brightness(check: &Checker, field: String, value: f64) -> Result<(), SceneErr
 /// The spread of an LED array.
 fn led_spread(check: &Checker, field: &str, def: &LedArrayDef) -> Result<LedSpread, SceneError> {
     check.positive(format!("{field}.depth"), def.depth)?;
-    if !(def.peak.is_finite() && def.peak > 0.0) {
-        return Err(check.fail(
-            format!("{field}.peak"),
-            format!("must be positive, got {}", def.peak),
-        ));
-    }
+    brightness(check, format!("{field}.peak"), def.peak)?;
     match def.spread {
         LedSpreadDef::Gaussian { sigma } => {
             check.positive(format!("{field}.spread.sigma"), sigma)?;
@@ -950,6 +991,18 @@ impl SceneFile {
             .enumerate()
             .map(|(i, def)| occluder(check, i, def))
             .collect::<Result<Vec<_>, _>>()?;
+        // The perceived image is of the screens alone: an eye inside a box would see none.
+        if let Some(i) = occluders.iter().position(|o| match o {
+            Occluder::Box { min, max } => {
+                viewer.position.cmpgt(*min).all() && viewer.position.cmplt(*max).all()
+            }
+            Occluder::Mesh { .. } => false,
+        }) {
+            return Err(check.fail(
+                "viewer.position",
+                format!("lies inside occluders[{i}], a box, which would hide every screen from it"),
+            ));
+        }
         if self.projectors.is_empty() {
             return Err(check.fail("projectors", "a scene needs at least one projector"));
         }
@@ -1053,10 +1106,8 @@ impl SceneFile {
         if self.solver.max_iterations == 0 {
             return Err(check.fail("solver.max_iterations", "must be at least 1"));
         }
-        if let Some(s) = self.white_scale
-            && !(s.is_finite() && s > 0.0)
-        {
-            return Err(check.fail("white_scale", format!("must be positive, got {s}")));
+        if let Some(s) = self.white_scale {
+            brightness(check, "white_scale".into(), s)?;
         }
         Ok(())
     }

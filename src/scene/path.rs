@@ -121,6 +121,28 @@ impl SceneFile {
         Ok(slot(&mut data, path, false)?.clone())
     }
 
+    /// Checks that `path` names a field a study can set: one the scene has, or an optional
+    /// one it leaves out (`projectors[0].lumens` where the scene gives `power`; the
+    /// scene's own check then says whether the value fits with the rest).
+    pub fn settable(&self, path: &FieldPath) -> Result<(), PathError> {
+        let missing = match self.field(path) {
+            Ok(_) => return Ok(()),
+            Err(error) => error,
+        };
+        // A field the scene leaves out and takes as empty or as a number (an optional
+        // number is written bare, `lumens: 6000`).
+        for probe in [Value::Null, Value::from(1.0)] {
+            let mut data = self.as_data();
+            if let Ok(place) = slot(&mut data, path, true) {
+                *place = probe;
+                if serde_json::from_value::<SceneFile>(data).is_ok() {
+                    return Ok(());
+                }
+            }
+        }
+        Err(missing)
+    }
+
     /// The scene with each path set to its value, in order.
     pub fn with_fields<'a>(
         &self,
@@ -386,6 +408,10 @@ mod tests {
             .with_fields([(&path("projectors[0].lumens"), &Value::from(3000.0))])
             .unwrap();
         assert_eq!(changed.projectors[0].lumens, Some(3000.0));
+        scene.settable(&path("projectors[0].lumens")).unwrap();
+        scene.settable(&path("white_scale")).unwrap();
+        let error = scene.settable(&path("leds[0].layout.pich")).unwrap_err();
+        assert!(error.message.contains("no field `pich`"), "{error}");
     }
 
     #[test]

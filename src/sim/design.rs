@@ -33,6 +33,10 @@ impl Plugin for DesignPlugin {
     }
 }
 
+/// The most values a Design panel study takes (each is a whole simulation, and every
+/// point's scene is checked before the window opens).
+const MAX_DESIGN_STEPS: u32 = 1000;
+
 /// A one-field study to run: `steps` values of `path` from `from` to `to`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StudyRequest {
@@ -80,14 +84,22 @@ impl StudyRequest {
     /// values or a value the scene refuses is an error naming the point and the field.
     pub fn points(&self, scene: &SceneFile) -> Result<Vec<DesignPoint>, String> {
         let path: FieldPath = self.path.parse().map_err(|e| format!("{e}"))?;
-        scene.field(&path).map_err(|e| e.to_string())?;
+        scene.settable(&path).map_err(|e| e.to_string())?;
         if self.steps < 2 {
             return Err("a study needs at least 2 values".into());
+        }
+        if self.steps > MAX_DESIGN_STEPS {
+            return Err(format!(
+                "{} values are more than the {MAX_DESIGN_STEPS} a Design panel study runs; `interreflect study` runs larger ones",
+                self.steps
+            ));
         }
         let mut points = Vec::new();
         for k in 0..self.steps {
             let t = f64::from(k) / f64::from(self.steps - 1);
-            let value = self.from + (self.to - self.from) * t;
+            // Not `from + (to - from) t`: the width of a range near the largest floats
+            // overflows.
+            let value = self.from * (1.0 - t) + self.to * t;
             let json = serde_json::Number::from_f64(value)
                 .map(serde_json::Value::Number)
                 .ok_or("the values must be finite")?;

@@ -57,6 +57,8 @@ pub struct MovieTimeline {
     pub dir: PathBuf,
     /// Its frame rate and frames, and its LED schedule.
     pub track: MovieTrack,
+    /// The name of the scene the movie was made for (`report.json`'s `scene`).
+    pub scene: Option<String>,
     /// Patches per frame in the arrays.
     pub patches: usize,
     /// Per frame, patch and channel: the reflectance.
@@ -95,6 +97,7 @@ impl MovieTimeline {
         }
         Ok(Self {
             dir: dir.to_path_buf(),
+            scene: report["scene"].as_str().map(str::to_string),
             track,
             patches,
             reflectance,
@@ -218,6 +221,7 @@ mod tests {
         let frames = 4;
         let mut timeline = MovieTimeline {
             dir: PathBuf::new(),
+            scene: None,
             track: MovieTrack {
                 fps: 10.0,
                 frames: 20..24,

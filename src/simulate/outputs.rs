@@ -458,6 +458,7 @@ pub fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<Pr
     };
     let fluxes: Vec<f64> = (0..installation.projectors.len()).map(flux).collect();
     let total: f64 = fluxes.iter().sum();
+    let reaching: Vec<usize> = (0..n).map(|x| blend.reaching(x)).collect();
     installation
         .projectors
         .iter()
@@ -474,7 +475,7 @@ pub fn projector_summaries(simulator: &Simulator, solution: &Solution) -> Vec<Pr
                 name: projector.name.clone(),
                 image: projector_file(&projector.name),
                 patches_reached: reached.len(),
-                overlap_patches: reached.iter().filter(|&&x| blend.reaching(x) > 1).count(),
+                overlap_patches: reached.iter().filter(|&&x| reaching[x] > 1).count(),
                 share_of_light: if total > 0.0 { fluxes[p] / total } else { 0.0 },
                 clipped_fraction: clipped as f64 / (3 * reached.len()).max(1) as f64,
             }

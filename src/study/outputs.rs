@@ -200,10 +200,11 @@ impl Axis {
     }
 
     fn range(&self, record: &Record, parameter: usize) -> (f64, f64) {
+        // Values near the largest floats would make the axis' width overflow.
         let positions = record
             .points
             .iter()
-            .map(|p| self.position(&p.values[parameter]));
+            .map(|p| self.position(&p.values[parameter]).clamp(-1e300, 1e300));
         let (lo, hi) = positions.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
             (lo.min(x), hi.max(x))
         });
@@ -245,10 +246,10 @@ fn plot_parameter(path: &Path, record: &Record, parameter: usize) -> Result<()> 
         .iter()
         .map(|m| (m.clone(), mean_mse(record, m)))
         .collect();
-    let peak = per_method
-        .iter()
-        .flat_map(|(_, m)| m.values().copied())
-        .fold(1e-9, f64::max);
+    let peak = finite_peak(
+        per_method.iter().flat_map(|(_, m)| m.values().copied()),
+        1e-9,
+    );
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
     let caption = format!(
         "{}: MSE against {}",
@@ -272,10 +273,12 @@ fn plot_parameter(path: &Path, record: &Record, parameter: usize) -> Result<()> 
     for (m, (method, means)) in per_method.iter().enumerate() {
         let colour = COLOURS[m % COLOURS.len()];
         let mut by_value: BTreeMap<u64, (f64, f64, usize)> = BTreeMap::new();
-        let scatter: Vec<(f64, f64)> = means
-            .iter()
-            .map(|(&p, &mse)| (axis.position(&record.points[p].values[parameter]), mse))
-            .collect();
+        let scatter: Vec<(f64, f64)> = drawable(
+            &means
+                .iter()
+                .map(|(&p, &mse)| (axis.position(&record.points[p].values[parameter]), mse))
+                .collect::<Vec<_>>(),
+        );
         for &(x, mse) in &scatter {
             let entry = by_value.entry(x.to_bits()).or_insert((x, 0.0, 0));
             entry.1 += mse;
@@ -326,6 +329,7 @@ fn heatmap(path: &Path, record: &Record, x: usize, y: usize) -> Result<()> {
         .collect();
     let (lo, hi) = cells
         .iter()
+        .filter(|(_, v)| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (_, v)| {
             (lo.min(*v), hi.max(*v))
         });
@@ -360,7 +364,11 @@ fn heatmap(path: &Path, record: &Record, x: usize, y: usize) -> Result<()> {
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     let shade = |v: f64| {
-        let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+        let t = if hi > lo {
+            ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
         let c = crate::simulate::pseudo_colour(&[[255.0 * t; 3]])[0];
         RGBColor(c[0] as u8, c[1] as u8, c[2] as u8)
     };
@@ -398,6 +406,26 @@ fn category(labels: &[String], x: f64) -> String {
 pub(crate) type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
+/// The largest finite value of `values`, at least `floor` and at most 1e300: an MSE that
+/// overflowed is left out of a chart's scale (plotters' axis labels never finish on an
+/// infinite range), and the headroom drawn above the peak stays finite.
+pub(crate) fn finite_peak(values: impl IntoIterator<Item = f64>, floor: f64) -> f64 {
+    values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold(floor, f64::max)
+        .min(1e300)
+}
+
+/// The points of `points` a chart can draw (both coordinates finite).
+pub(crate) fn drawable(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .copied()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect()
+}
+
 /// `root` cleared to white with an MSE chart on it: `caption`, x over `x`, y from 0 to a
 /// little above `peak`.
 pub(crate) fn mse_chart<'a, 'b>(
@@ -424,12 +452,16 @@ pub(crate) fn marked_line<'b>(
     points: &[(f64, f64)],
 ) -> Result<()> {
     chart
-        .draw_series(LineSeries::new(points.to_vec(), colour.stroke_width(2)))
+        .draw_series(LineSeries::new(drawable(points), colour.stroke_width(2)))
         .map_err(|e| anyhow!("{e}"))?
         .label(label)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
     chart
-        .draw_series(points.iter().map(|&p| Circle::new(p, 4, colour.filled())))
+        .draw_series(
+            drawable(points)
+                .into_iter()
+                .map(|p| Circle::new(p, 4, colour.filled())),
+        )
         .map_err(|e| anyhow!("{e}"))?;
     Ok(())
 }
@@ -444,4 +476,41 @@ pub(crate) fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<()> {
         .label_font(("sans-serif", 14))
         .draw()
         .map_err(|e| anyhow!("{e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An MSE that overflowed stays out of a chart's scale and its lines (plotters' axis
+    /// labels never finished on an infinite range: a study of such points hung).
+    #[test]
+    fn a_chart_leaves_out_what_is_not_finite() {
+        assert_eq!(finite_peak([3.0, f64::INFINITY, f64::NAN, 5.0], 1e-9), 5.0);
+        assert_eq!(finite_peak([f64::INFINITY], 1.0), 1.0);
+        assert_eq!(finite_peak([f64::MAX], 1.0), 1e300);
+        assert_eq!(
+            drawable(&[
+                (0.0, 1.0),
+                (1.0, f64::INFINITY),
+                (f64::NAN, 2.0),
+                (2.0, 3.0)
+            ]),
+            [(0.0, 1.0), (2.0, 3.0)]
+        );
+        let _ =
+            plotters::style::register_font("sans-serif", FontStyle::Normal, crate::reproduce::FONT);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("chart.png");
+        let points = [(0.0, 1.0), (1.0, f64::INFINITY), (2.0, 3.0)];
+        let peak = finite_peak(points.iter().map(|p| p.1), 1e-9);
+        {
+            let root = BitMapBackend::new(&path, (300, 200)).into_drawing_area();
+            let mut chart = mse_chart(&root, "test", 0.0..2.0, peak).unwrap();
+            chart.configure_mesh().draw().unwrap();
+            marked_line(&mut chart, "line", COLOURS[0], &points).unwrap();
+            root.present().unwrap();
+        }
+        assert!(path.is_file());
+    }
 }

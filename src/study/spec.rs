@@ -352,7 +352,7 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
                 .parse()
                 .map_err(|e| anyhow::anyhow!("{spec}: {field}.path: {e}"))?;
             scene
-                .field(&path)
+                .settable(&path)
                 .map_err(|e| anyhow::anyhow!("{spec}: {field}.path: {e}"))?;
             Ok(path)
         })
@@ -458,7 +458,9 @@ impl RangeDef {
             self.from
         } else {
             let last = f64::from(self.steps - 1);
-            let v = (self.from * (last - f64::from(k)) + self.to * f64::from(k)) / last;
+            // Each end weighted first: the sum of the products of a range near the largest
+            // floats would overflow.
+            let v = self.from * ((last - f64::from(k)) / last) + self.to * (f64::from(k) / last);
             // Twelve significant digits: 0.005, not 0.004999999999999999, in every column.
             format!("{v:.11e}").parse().unwrap_or(v)
         }
@@ -525,23 +527,46 @@ fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Ve
                     "{spec}: points: Random(count: {count}) is more than the {MAX_POINTS} points one study runs"
                 );
             }
+            let distinct = parameters
+                .iter()
+                .try_fold(1usize, |t, p| t.checked_mul(p.values.len()));
+            if let Some(distinct) = distinct
+                && count as usize > distinct
+            {
+                bail!(
+                    "{spec}: points: Random(count: {count}) is more than the {distinct} different points the parameters' values make; use fewer, or Grid"
+                );
+            }
+            // Each point is drawn once: a draw that repeats an earlier one is drawn again.
             let mut generator = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
-            Ok((0..count)
-                .map(|_| {
+            let mut drawn = std::collections::HashSet::new();
+            let mut points = Vec::with_capacity(count as usize);
+            while points.len() < count as usize {
+                let choice: Vec<usize> = parameters
+                    .iter()
+                    .map(|p| generator.random_range(0..p.values.len()))
+                    .collect();
+                if !drawn.insert(choice.clone()) {
+                    continue;
+                }
+                points.push(
                     parameters
                         .iter()
-                        .map(|p| match &p.values {
-                            Values::List(list) => {
-                                list[generator.random_range(0..list.len())].clone()
-                            }
-                            Values::Range(r) => number(r.value(generator.random_range(0..r.steps))),
+                        .zip(choice)
+                        .map(|(p, k)| match &p.values {
+                            Values::List(list) => list[k].clone(),
+                            Values::Range(r) => number(r.value(k as u32)),
                         })
-                        .collect()
-                })
-                .collect())
+                        .collect(),
+                );
+            }
+            Ok(points)
         }
     }
 }
+
+/// From how many points the check of their scenes shows its progress.
+const SHOWN_CHECK: usize = 1000;
 
 /// Each point's scene, built and validated; the first failure names the point and field.
 fn validated_scenes(
@@ -551,6 +576,17 @@ fn validated_scenes(
     points: &[Point],
 ) -> Result<Vec<SceneFile>> {
     use rayon::prelude::*;
+    // Checking a large study's points takes a while before anything else shows.
+    let bar = if points.len() >= SHOWN_CHECK {
+        indicatif::ProgressBar::new(points.len() as u64).with_style(
+            indicatif::ProgressStyle::with_template(
+                "checking every point's scene {bar:40} {pos}/{len} {elapsed} (eta {eta})",
+            )
+            .expect("valid template"),
+        )
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     let results: Vec<Result<SceneFile>> = points
         .par_iter()
         .map(|point| {
@@ -565,7 +601,9 @@ fn validated_scenes(
             scene.build(&origin)?;
             Ok(scene)
         })
+        .inspect(|_| bar.inc(1))
         .collect();
+    bar.finish_and_clear();
     let refused = results.iter().filter(|r| r.is_err()).count();
     let mut scenes = Vec::with_capacity(results.len());
     for result in results {
@@ -633,17 +671,35 @@ mod tests {
     }
 
     #[test]
-    fn random_points_are_drawn_from_the_values_and_repeat_with_the_seed() {
-        let parameters = [range(2.0, 30.0, 5)];
+    fn random_points_are_drawn_from_the_values_once_each_and_repeat_with_the_seed() {
+        let parameters = [range(2.0, 30.0, 5), range(0.0, 1.0, 11)];
         let sampling = Sampling::Random { count: 50, seed: 7 };
         let a = points("s", &parameters, sampling).unwrap();
         assert_eq!(a, points("s", &parameters, sampling).unwrap());
-        // Drawn from the range's five values (2, 9, 16, 23, 30), every one of them.
+        // Drawn from the first range's five values (2, 9, 16, 23, 30), every one of them.
         let drawn: std::collections::BTreeSet<i64> =
             a.iter().map(|p| p[0].as_i64().unwrap()).collect();
         assert_eq!(drawn, [2, 9, 16, 23, 30].into_iter().collect());
+        // 50 of the 55 combinations, none twice.
+        let distinct: std::collections::BTreeSet<String> =
+            a.iter().map(|p| format!("{p:?}")).collect();
+        assert_eq!(distinct.len(), 50);
         let other = points("s", &parameters, Sampling::Random { count: 50, seed: 8 }).unwrap();
         assert_ne!(a, other);
+        let error = points("s", &parameters, Sampling::Random { count: 56, seed: 7 }).unwrap_err();
+        assert!(
+            error
+                .to_string()
+                .contains("more than the 55 different points"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn a_range_near_the_largest_floats_has_finite_values() {
+        let values = points("s", &[range(-1.7e308, 1.7e308, 3)], Sampling::Grid).unwrap();
+        let values: Vec<f64> = values.iter().map(|p| p[0].as_f64().unwrap()).collect();
+        assert_eq!(values, [-1.7e308, 0.0, 1.7e308]);
     }
 
     /// A grid too large to run is refused before a point is built, its size named, even

@@ -710,3 +710,148 @@ fn an_os_error_is_printed_once() {
     assert!(!cause.is_empty());
     assert_eq!(message.matches(&cause).count(), 1, "{message}");
 }
+
+/// Light scales and coordinates so extreme that the numbers overflow (an MSE of `inf`, a
+/// NaN gradient, a vertex beyond single precision) are refused by field, not run.
+#[test]
+fn scales_and_coordinates_beyond_any_installation_are_refused_by_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let occluder = |vertex: &str| {
+        format!(
+            "    occluders: [Mesh(vertices: [{vertex}, (0.01, 0.0, 0.2), (0.0, 0.01, 0.2)], triangles: [(0, 1, 2)])],\n)"
+        )
+    };
+    let with_occluder = |text: String, vertex: &str| {
+        let end = text.rfind(')').unwrap();
+        format!("{}{}", &text[..end], occluder(vertex))
+    };
+    let cases = [
+        (
+            "white.ron",
+            corner_text().replace("    leds: [", "    white_scale: Some(1e-300),\n    leds: ["),
+            vec![
+                "white.ron",
+                "white_scale",
+                "between 1e-9 and 1e12",
+                "1e-300",
+            ],
+        ),
+        (
+            "power.ron",
+            corner_text().replace("power: 1.0,", "power: 1e300,"),
+            vec!["projectors[0].power", "1e300"],
+        ),
+        (
+            "peak.ron",
+            corner_text().replacen("depth: 0.01,", "depth: 0.01,\n            peak: 1e300,", 1),
+            vec!["leds[0].peak", "1e300"],
+        ),
+        (
+            "sensitivity.ron",
+            corner_text().replace("sensitivity: 4.0,", "sensitivity: 1e300,"),
+            vec!["material.sensitivity", "1e300"],
+        ),
+        (
+            "far.ron",
+            corner_text().replace(
+                "position: (0.0, 0.05, 0.45),",
+                "position: (0.0, 0.05, 1e200),",
+            ),
+            vec!["projectors[0].position", "within 1e6 m", "1e200"],
+        ),
+        (
+            "vertex.ron",
+            with_occluder(corner_text(), "(1e39, 0.0, 0.2)"),
+            vec!["occluders[0].vertices[0]", "within 1e6 m", "1e39"],
+        ),
+        (
+            "boxed.ron",
+            corner_text().replace(
+                "    leds: [",
+                "    occluders: [Box(min: (-0.1, -0.1, 0.4), max: (0.1, 0.2, 0.6))],\n    leds: [",
+            ),
+            vec!["viewer.position", "inside occluders[0]"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        assert_ne!(text, corner_text(), "{name}");
+        let path = scene_file(&dir, name, &text);
+        let (output, _) = run(&["check", path.to_str().unwrap()]);
+        refused(&output, &needles);
+    }
+    // At the ends of the ranges the scene is taken.
+    let path = scene_file(
+        &dir,
+        "edge.ron",
+        &with_occluder(
+            corner_text().replace("power: 1.0,", "power: 1e12,"),
+            "(1e6, 0.0, 0.2)",
+        ),
+    );
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", stderr(&output));
+}
+
+/// The viewer's screenshot never replaces what the run reads, nor the other screenshot,
+/// and a movie of another scene with as many patches is not played on this one.
+#[test]
+fn the_viewer_refuses_to_replace_its_inputs_or_play_another_scenes_movie() {
+    let dir = tempfile::tempdir().unwrap();
+    let own = dir.path().join("target.png");
+    std::fs::copy(target(), &own).unwrap();
+    let before = std::fs::read(&own).unwrap();
+    let own_text = own.to_str().unwrap();
+    let (output, _) = run(&["view", "--target", own_text, "--screenshot", own_text]);
+    refused(&output, &["--screenshot", "an input of this run"]);
+    assert_eq!(std::fs::read(&own).unwrap(), before);
+    let shot = dir.path().join("shot.png");
+    let (output, _) = run(&[
+        "view",
+        "--screenshot",
+        shot.to_str().unwrap(),
+        "--projector-window",
+        "windowed",
+        "--projector-screenshot",
+        dir.path().join("./shot.png").to_str().unwrap(),
+    ]);
+    refused(
+        &output,
+        &["--projector-screenshot", "is the --screenshot file too"],
+    );
+
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let movie_dir = dir.path().join("movie");
+    let (output, _) = movie(
+        &scene,
+        &target(),
+        &movie_dir,
+        &["--duration", "0.4", "--no-images"],
+    );
+    assert!(output.status.success(), "{}", stderr(&output));
+    let renamed = scene_file(
+        &dir,
+        "renamed.ron",
+        &small_corner_text().replacen("name: \"corner\"", "name: \"other\"", 1),
+    );
+    let (output, _) = run(&[
+        "view",
+        renamed.to_str().unwrap(),
+        "--movie",
+        movie_dir.to_str().unwrap(),
+    ]);
+    refused(&output, &["made for the scene `corner`", "`other`"]);
+}
+
+#[test]
+fn a_design_study_of_more_values_than_the_panel_runs_is_refused() {
+    let (output, took) = run(&[
+        "view",
+        "--design-study",
+        "material.r_min=0.2..0.6:1000000000",
+    ]);
+    refused(
+        &output,
+        &["--design-study", "1000000000 values", "interreflect study"],
+    );
+    assert!(took < Duration::from_secs(30));
+}

@@ -371,8 +371,9 @@ fn moved(
         .map(|(&(a, k, s, t), g)| {
             let surface = arrays[a].leds[k].surface;
             let (length_u, length_v) = patches.surfaces[surface].surface.extent();
+            // A derivative that overflowed moves nothing (the round then finds no step).
             let keep = |x: f64, length: f64, g: f64| {
-                if (x <= 0.0 && g > 0.0) || (x >= length && g < 0.0) {
+                if !g.is_finite() || (x <= 0.0 && g > 0.0) || (x >= length && g < 0.0) {
                     0.0
                 } else {
                     g
@@ -400,10 +401,13 @@ fn moved(
         .spreads
         .iter()
         .flatten()
+        .filter(|g| g.is_finite())
         .fold(0.0f64, |m, g| m.max(g.abs()))
         .max(f64::MIN_POSITIVE);
     for (array, g) in out.iter_mut().zip(&gradient.spreads) {
-        if let (Some(g), led::LedSpread::Gaussian { sigma }) = (g, array.spread) {
+        if let (Some(g), led::LedSpread::Gaussian { sigma }) = (g, array.spread)
+            && g.is_finite()
+        {
             let step = radius / spacing * g / steepest;
             array.spread = led::LedSpread::Gaussian {
                 sigma: sigma * (-step).exp(),

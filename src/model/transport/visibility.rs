@@ -217,11 +217,18 @@ impl OcclusionScene {
                 Occluder::Mesh { .. } => None,
             })
             .collect();
-        // Boxes are tested exactly (the slab method); only meshes go into the BVH.
+        // Boxes are tested exactly (the slab method); only meshes go into the BVH, each
+        // triangle once: the BVH build slows quadratically on copies it cannot split.
+        let mut seen = std::collections::HashSet::new();
         let triangles: Vec<Triangle> = occluders
             .iter()
             .filter(|o| matches!(o, Occluder::Mesh { .. }))
             .flat_map(Occluder::triangles)
+            .filter(|triangle| {
+                let mut key = triangle.map(|v| v.to_array().map(f64::to_bits));
+                key.sort_unstable();
+                seen.insert(key)
+            })
             .map(|[a, b, c]| Triangle {
                 v0: to_vec3a(a),
                 v1: to_vec3a(b),
@@ -417,5 +424,26 @@ mod tests {
     #[test]
     fn empty_occluder_list_builds_nothing() {
         assert!(OcclusionScene::build(&[]).is_none());
+    }
+
+    /// Copies of one triangle (in any vertex order) go into the BVH once: its build slows
+    /// quadratically on copies it cannot split (20,000 took 11 s).
+    #[test]
+    fn a_mesh_triangle_repeated_is_traced_once() {
+        let vertices = vec![
+            DVec3::new(-0.1, -0.1, 0.0),
+            DVec3::new(0.1, -0.1, 0.0),
+            DVec3::new(0.0, 0.1, 0.0),
+        ];
+        let mut triangles = vec![[0, 1, 2]; 5000];
+        triangles.push([2, 0, 1]);
+        let scene = OcclusionScene::build(&[Occluder::Mesh {
+            vertices,
+            triangles,
+        }])
+        .unwrap();
+        assert_eq!(scene.triangles.len(), 1);
+        assert!(scene.blocked(DVec3::new(0.0, 0.0, -1.0), DVec3::new(0.0, 0.0, 1.0)));
+        assert!(!scene.blocked(DVec3::new(1.0, 0.0, -1.0), DVec3::new(1.0, 0.0, 1.0)));
     }
 }
