@@ -152,7 +152,10 @@ impl Checker<'_> {
         } else {
             Err(self.fail(
                 field,
-                format!("must be a positive number of metres, got {value}"),
+                format!(
+                    "must be a positive number of metres, got {}",
+                    crate::input::shown(value)
+                ),
             ))
         }
     }
@@ -168,7 +171,10 @@ impl Checker<'_> {
         if value.is_finite() && value > lo && value <= hi {
             Ok(())
         } else {
-            Err(self.fail(field, format!("must be {what}, got {value}")))
+            Err(self.fail(
+                field,
+                format!("must be {what}, got {}", crate::input::shown(value)),
+            ))
         }
     }
 
@@ -298,7 +304,10 @@ fn shape(check: &Checker, field: &str, def: &ShapeDef) -> Result<ScreenShape, Sc
             if !(patches_per_metre.is_finite() && patches_per_metre > 0.0) {
                 return Err(check.fail(
                     f("patches_per_metre"),
-                    format!("must be positive, got {patches_per_metre}"),
+                    format!(
+                        "must be positive, got {}",
+                        crate::input::shown(patches_per_metre)
+                    ),
                 ));
             }
             ScreenShape::Cave {
@@ -409,13 +418,19 @@ fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError>
         if !(hi > 0.0 && hi < 1.0) {
             return Err(check.fail(
                 format!("material.r_max[{c}]"),
-                format!("reflectance must lie in (0, 1), got {hi}"),
+                format!(
+                    "reflectance must lie in (0, 1), got {}",
+                    crate::input::shown(hi)
+                ),
             ));
         }
         if !(lo > 0.0 && lo <= hi) {
             return Err(check.fail(
                 format!("material.r_min[{c}]"),
-                format!("reflectance must lie in (0, r_max = {hi}], got {lo}"),
+                format!(
+                    "reflectance must lie in (0, r_max = {hi}], got {}",
+                    crate::input::shown(lo)
+                ),
             ));
         }
     }
@@ -433,7 +448,7 @@ fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError>
     {
         return Err(check.fail(
             "material.switching_time_s",
-            format!("must be positive, got {t}"),
+            format!("must be positive, got {}", crate::input::shown(t)),
         ));
     }
     Ok(PhcMaterial {
@@ -492,7 +507,10 @@ fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorM
     if !(def.black_level >= 0.0 && def.black_level < 1.0) {
         return Err(check.fail(
             format!("{field}.black_level"),
-            format!("must lie in [0, 1), got {}", def.black_level),
+            format!(
+                "must lie in [0, 1), got {}",
+                crate::input::shown(def.black_level)
+            ),
         ));
     }
     check.within(
@@ -564,7 +582,10 @@ fn lens(check: &Checker, field: &str, def: &ProjectorDef) -> Result<f64, SceneEr
         if !(shift.is_finite() && shift.abs() <= 2.0) {
             return Err(check.fail(
                 format!("{field}.lens_shift"),
-                format!("the {axis} shift must be in [-2, 2] image sizes, got {shift}"),
+                format!(
+                    "the {axis} shift must be in [-2, 2] image sizes, got {}",
+                    crate::input::shown(shift)
+                ),
             ));
         }
     }
@@ -644,7 +665,10 @@ fn brightness(check: &Checker, field: String, value: f64) -> Result<(), SceneErr
             ),
         ))
     } else {
-        Err(check.fail(field, format!("must be positive, got {value}")))
+        Err(check.fail(
+            field,
+            format!("must be positive, got {}", crate::input::shown(value)),
+        ))
     }
 }
 
@@ -661,7 +685,10 @@ fn led_spread(check: &Checker, field: &str, def: &LedArrayDef) -> Result<LedSpre
             if !(exponent.is_finite() && exponent >= 0.0) {
                 return Err(check.fail(
                     format!("{field}.spread.exponent"),
-                    format!("must be non-negative, got {exponent}"),
+                    format!(
+                        "must be non-negative, got {}",
+                        crate::input::shown(exponent)
+                    ),
                 ));
             }
             Ok(LedSpread::PointSource { exponent })
@@ -1073,7 +1100,10 @@ impl SceneFile {
                 if !(tolerance > 0.0 && tolerance <= 0.01) {
                     return Err(check.fail(
                         "solver.operator.tolerance",
-                        format!("must lie in (0, 0.01], got {tolerance}"),
+                        format!(
+                            "must lie in (0, 0.01], got {}",
+                            crate::input::shown(tolerance)
+                        ),
                     ));
                 }
                 OperatorChoice::Compressed { tolerance }
@@ -1088,7 +1118,10 @@ impl SceneFile {
                 if !(misregistration_px > 0.0 && misregistration_px <= 100.0) {
                     return Err(check.fail(
                         "blend.misregistration_px",
-                        format!("must lie in (0, 100] pixels, got {misregistration_px}"),
+                        format!(
+                            "must lie in (0, 100] pixels, got {}",
+                            crate::input::shown(misregistration_px)
+                        ),
                     ));
                 }
                 BlendMode::Optimal { misregistration_px }
@@ -1100,7 +1133,10 @@ impl SceneFile {
         if !(self.solver.tolerance > 0.0 && self.solver.tolerance < 1.0) {
             return Err(check.fail(
                 "solver.tolerance",
-                format!("must lie in (0, 1), got {}", self.solver.tolerance),
+                format!(
+                    "must lie in (0, 1), got {}",
+                    crate::input::shown(self.solver.tolerance)
+                ),
             ));
         }
         if self.solver.max_iterations == 0 {

@@ -298,7 +298,10 @@ fn shaped_like(old: &Value, value: &Value) -> Result<Value, String> {
                     Value::from(f as i64)
                 })
             } else {
-                Err(format!("must be a whole number, got {f}"))
+                Err(format!(
+                    "must be a whole number, got {}",
+                    crate::input::shown(f)
+                ))
             }
         }
         (Value::Array(items), Value::Number(_)) if items.iter().all(Value::is_number) => items

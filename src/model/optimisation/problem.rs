@@ -185,7 +185,8 @@ pub struct Solution {
 
 /// A setting of a method that cannot work: refused before any work starts.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{option} must be {expected}, got {value}")]
+// Debug, not Display: 1e308 reads `1e308`, not 309 digits.
+#[error("{option} must be {expected}, got {value:?}")]
 pub struct InvalidOption {
     /// The setting's name as the command line spells it (`phi`, `epsilon`, ...).
     pub option: &'static str,
