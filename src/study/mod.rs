@@ -162,6 +162,56 @@ pub struct Record {
 }
 
 impl Record {
+    /// Refuses a record that does not hold together (a `study.json` edited by hand or cut
+    /// short): a point without a value per parameter, or out of its place; rows of a point
+    /// the study does not have, out of order, or of a target or method it does not run.
+    pub fn check(&self) -> Result<()> {
+        for (k, point) in self.points.iter().enumerate() {
+            if point.index != k {
+                bail!("points[{k}] has index {}, not {k}", point.index);
+            }
+            if point.values.len() != self.parameters.len() {
+                bail!(
+                    "points[{k}] has {} values for the {} parameters",
+                    point.values.len(),
+                    self.parameters.len()
+                );
+            }
+        }
+        let per_point = self.targets.len() * self.methods.len();
+        let mut previous = None;
+        for (k, row) in self.rows.iter().enumerate() {
+            if row.point >= self.points.len() {
+                bail!(
+                    "rows[{k}] is of point {}, but the study has {} points",
+                    row.point,
+                    self.points.len()
+                );
+            }
+            if previous.is_some_and(|p| row.point < p) {
+                bail!(
+                    "rows[{k}] (point {}) comes after a later point's rows",
+                    row.point
+                );
+            }
+            previous = Some(row.point);
+            if !self.targets.contains(&row.target) || !self.methods.contains(&row.method) {
+                bail!(
+                    "rows[{k}] is of target `{}` and method `{}`, which the study does not run",
+                    row.target,
+                    row.method
+                );
+            }
+        }
+        for point in self.computed_points() {
+            let rows = self.rows.iter().filter(|r| r.point == point).count();
+            if rows != per_point {
+                bail!("point {point} has {rows} rows, not one per target and method ({per_point})");
+            }
+        }
+        Ok(())
+    }
+
     /// The points this record has rows for.
     pub fn computed_points(&self) -> Vec<usize> {
         let mut points: Vec<usize> = self.rows.iter().map(|r| r.point).collect();
@@ -438,7 +488,7 @@ fn points_folder(out: &Path) -> Result<PathBuf> {
 }
 
 fn finished(path: &Path, fingerprint: &str, rows: usize) -> Option<Vec<Row>> {
-    let text = std::fs::read_to_string(path).ok()?;
+    let text = crate::input::read_text(path, crate::input::MAX_REPORT_BYTES).ok()?;
     let file: PointFile = serde_json::from_str(&text).ok()?;
     (file.fingerprint == fingerprint && file.rows.len() == rows).then_some(file.rows)
 }
@@ -454,11 +504,16 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
         .iter()
         .map(|dir| {
             let path = dir.join(outputs::STUDY_JSON);
-            let text = std::fs::read_to_string(&path).with_context(|| {
-                format!("{}: cannot read (is it a study's output?)", path.display())
-            })?;
-            serde_json::from_str::<Record>(&text)
-                .with_context(|| format!("{}: not a study record", path.display()))
+            let text = crate::input::read_text(&path, crate::input::MAX_REPORT_BYTES)
+                .with_context(|| {
+                    format!("{}: cannot read (is it a study's output?)", path.display())
+                })?;
+            let record = serde_json::from_str::<Record>(&text)
+                .with_context(|| format!("{}: not a study record", path.display()))?;
+            record
+                .check()
+                .with_context(|| format!("{}: not a study record", path.display()))?;
+            Ok(record)
         })
         .collect::<Result<Vec<_>>>()?;
     let first = &records[0];
@@ -472,6 +527,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
     };
     let mut owner: Vec<Option<usize>> = vec![None; first.points.len()];
     for (d, record) in records.iter().enumerate() {
+        if record.fingerprint == first.fingerprint
+            && (record.points != first.points
+                || record.targets != first.targets
+                || record.methods != first.methods)
+        {
+            bail!(
+                "{} has the fingerprint of {} but other points, targets or methods: was its study.json edited?",
+                dirs[d].display(),
+                dirs[0].display()
+            );
+        }
         if record.fingerprint != first.fingerprint {
             bail!(
                 "{} is a different study from {} (fingerprint {} against {}): its scenes, targets or methods differ",

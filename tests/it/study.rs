@@ -151,6 +151,53 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         "/tmp/never",
     ]);
     assert!(!ok && stderr.contains("point 0 is in both"), "{stderr}");
+    // A shard's study.json edited by hand is refused by what does not hold together.
+    let edited = dir.path().join("edited");
+    for (k, shard) in shards.iter().enumerate() {
+        let copy = edited.join(format!("shard_{k}"));
+        std::fs::create_dir_all(&copy).unwrap();
+        std::fs::copy(Path::new(shard).join("study.json"), copy.join("study.json")).unwrap();
+    }
+    let edit = |change: &dyn Fn(&mut serde_json::Value)| {
+        let path = edited.join("shard_0/study.json");
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        change(&mut json);
+        std::fs::write(&path, json.to_string()).unwrap();
+        let dirs: Vec<String> = (0..3)
+            .map(|k| {
+                edited
+                    .join(format!("shard_{k}"))
+                    .to_str()
+                    .unwrap()
+                    .to_string()
+            })
+            .collect();
+        interreflect(&[
+            "study",
+            "merge",
+            &dirs[0],
+            &dirs[1],
+            &dirs[2],
+            "--out",
+            dir.path().join("never").to_str().unwrap(),
+        ])
+    };
+    let (ok, _, stderr) = edit(&|json| json["rows"][1]["point"] = 999_999.into());
+    assert!(
+        !ok && stderr.contains("shard_0/study.json")
+            && stderr.contains("rows[1] is of point 999999"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = edit(&|json| {
+        json["rows"][1]["point"] = 0.into();
+        json["points"][0]["values"] = serde_json::json!([]);
+    });
+    assert!(
+        !ok && stderr.contains("points[0] has 0 values for the 2 parameters"),
+        "{stderr}"
+    );
+    assert!(!dir.path().join("never").exists());
 
     // A stopped study resumes: points it had finished are taken as written (even a
     // corrupted one is recomputed), the rest computed, the rows the same.

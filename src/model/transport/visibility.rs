@@ -217,22 +217,24 @@ impl OcclusionScene {
                 Occluder::Mesh { .. } => None,
             })
             .collect();
-        // Boxes are tested exactly (the slab method); only meshes go into the BVH, each
-        // triangle once: the BVH build slows quadratically on copies it cannot split.
+        // Boxes are tested exactly (the slab method); only meshes go into the BVH, in the
+        // single precision it traces: each triangle once, and none that has no area there
+        // (it blocks no ray). The BVH build slows quadratically on copies it cannot split.
         let mut seen = std::collections::HashSet::new();
         let triangles: Vec<Triangle> = occluders
             .iter()
             .filter(|o| matches!(o, Occluder::Mesh { .. }))
             .flat_map(Occluder::triangles)
-            .filter(|triangle| {
-                let mut key = triangle.map(|v| v.to_array().map(f64::to_bits));
-                key.sort_unstable();
-                seen.insert(key)
-            })
             .map(|[a, b, c]| Triangle {
                 v0: to_vec3a(a),
                 v1: to_vec3a(b),
                 v2: to_vec3a(c),
+            })
+            .filter(|t| (t.v1 - t.v0).cross(t.v2 - t.v0).length_squared() > 0.0)
+            .filter(|t| {
+                let mut key = [t.v0, t.v1, t.v2].map(|v| v.to_array().map(f32::to_bits));
+                key.sort_unstable();
+                seen.insert(key)
             })
             .collect();
         let bvh = (!triangles.is_empty()).then(|| {
@@ -426,17 +428,22 @@ mod tests {
         assert!(OcclusionScene::build(&[]).is_none());
     }
 
-    /// Copies of one triangle (in any vertex order) go into the BVH once: its build slows
+    /// Copies of one triangle (in any vertex order, or equal only in single precision) go
+    /// into the BVH once, and triangles without area there not at all: its build slows
     /// quadratically on copies it cannot split (20,000 took 11 s).
     #[test]
     fn a_mesh_triangle_repeated_is_traced_once() {
-        let vertices = vec![
+        let mut vertices = vec![
             DVec3::new(-0.1, -0.1, 0.0),
             DVec3::new(0.1, -0.1, 0.0),
             DVec3::new(0.0, 0.1, 0.0),
         ];
+        // The first corner again, a nanometre off (the same in single precision), and a
+        // triangle of a nanometre.
+        vertices.push(DVec3::new(-0.1 + 1e-9, -0.1, 0.0));
+        vertices.push(DVec3::new(1e-9, 0.0, 0.0));
         let mut triangles = vec![[0, 1, 2]; 5000];
-        triangles.push([2, 0, 1]);
+        triangles.extend([[2, 0, 1], [3, 1, 2], [2, 4, 2], [0, 3, 4]]);
         let scene = OcclusionScene::build(&[Occluder::Mesh {
             vertices,
             triangles,
