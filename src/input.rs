@@ -83,6 +83,19 @@ pub fn shown(value: f64) -> String {
     }
 }
 
+/// Text as a message echoes it: whole when short, else its first 60 characters and its
+/// length (a 50 MB string in a spec made a 150 MB message).
+pub fn excerpt(text: &str) -> String {
+    const SHOWN: usize = 60;
+    let count = text.chars().count();
+    if count <= SHOWN + 20 {
+        text.to_string()
+    } else {
+        let head: String = text.chars().take(SHOWN).collect();
+        format!("{head}... ({count} characters)")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -108,6 +121,15 @@ mod tests {
                 .to_string()
                 .contains("UTF-8")
         );
+    }
+
+    #[test]
+    fn long_text_is_echoed_as_its_start_and_length() {
+        assert_eq!(excerpt("corner"), "corner");
+        let long = "x".repeat(1_000_000);
+        let shown = excerpt(&long);
+        assert!(shown.starts_with("xxxx") && shown.ends_with("... (1000000 characters)"));
+        assert!(shown.len() < 100);
     }
 
     #[test]

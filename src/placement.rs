@@ -165,6 +165,7 @@ pub fn run(
             previous.as_ref().map(|p| &p.transport),
         );
         let simulator = Simulator::reusing(transport, previous.as_ref());
+        simulator.check_white_scale()?;
         let (entry, placement) = place_count(&simulator, count, &arrays, &images, options, &bar)?;
         report.counts.push(entry);
         placed_scenes.push((count, placed_scene(scene, &arrays, &placement)));

@@ -509,6 +509,12 @@ fn movie_frames(args: &MovieArgs, total: usize) -> Result<Option<std::ops::Range
         range.end = total;
     }
     let shown = range.clone().unwrap_or(0..total);
+    if shown.start >= total {
+        bail!(
+            "--frames-range starts at frame {}, but the movie has {total} frames (0..{total})",
+            shown.start
+        );
+    }
     if shown.start >= shown.end || shown.end > total {
         bail!(
             "--frames-range {}..{}: the movie has {total} frames (0..{total})",

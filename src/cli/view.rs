@@ -68,6 +68,15 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
                     installation.name
                 );
             }
+            if let Some(digest) = &timeline.scene_digest
+                && *digest != interreflect::movie::state::scene_digest(&installation)
+            {
+                bail!(
+                    "{}: the movie was made for another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",
+                    dir.display(),
+                    installation.name
+                );
+            }
             let leds = installation.led_count();
             if let Some((frame, drive)) = timeline.track.changes.first()
                 && drive.len() != leds

@@ -240,6 +240,7 @@ pub fn run(
     progress: &dyn Fn(usize, usize),
     emit: &mut dyn FnMut(RenderedFrame) -> Result<()>,
 ) -> Result<Movie> {
+    simulator.check_white_scale()?;
     let installation = &simulator.transport.installation;
     let material = &installation.material;
     let led_weights = &simulator.transport.led_weights;

@@ -237,6 +237,9 @@ impl<'a> FrameWriter<'a> {
 #[derive(Serialize)]
 struct Report<'a> {
     scene: &'a str,
+    /// What the scene builds (see `state::scene_digest`): the viewer plays the movie only
+    /// on the scene it was made for.
+    scene_digest: String,
     frames_source: &'a str,
     fps: f64,
     planner: &'static str,
@@ -311,6 +314,7 @@ pub fn write_movie(
     };
     let report = Report {
         scene: &installation.name,
+        scene_digest: super::state::scene_digest(installation),
         frames_source: source,
         fps: options.fps,
         planner: options.planner.name(),

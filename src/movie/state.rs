@@ -289,7 +289,7 @@ impl ScreenState {
 
 /// A digest of what `installation` builds that a piece's screen depends on, from the
 /// exact (shortest round-trip) text of its parts; not its name or where it was read from.
-fn scene_digest(installation: &crate::scene::Installation) -> String {
+pub fn scene_digest(installation: &crate::scene::Installation) -> String {
     let parts = format!(
         "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
         installation.screens,

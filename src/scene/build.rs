@@ -194,6 +194,37 @@ impl Checker<'_> {
         }
     }
 
+    /// An image size: at least 1 x 1, at most [`MAX_PIXELS_ACROSS`] on a side.
+    fn resolution(&self, field: String, (width, height): (u32, u32)) -> Result<(), SceneError> {
+        if width == 0 || height == 0 {
+            return Err(self.fail(field, "must be at least 1 x 1 pixels"));
+        }
+        if width.max(height) > MAX_PIXELS_ACROSS {
+            return Err(self.fail(
+                field,
+                format!(
+                    "must be at most {MAX_PIXELS_ACROSS} pixels on a side, got {width} x {height}"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Yaw, pitch and roll in degrees: finite, and within a million degrees.
+    fn angles(&self, field: String, angles: [f64; 3]) -> Result<DVec3, SceneError> {
+        self.finite(field.clone(), &angles)?;
+        if angles.iter().any(|a| a.abs() > 1e6) {
+            return Err(self.fail(
+                field,
+                format!(
+                    "must lie within 1e6 degrees either way, got [{}]",
+                    angles.map(crate::input::shown).join(", ")
+                ),
+            ));
+        }
+        Ok(DVec3::from_array(angles))
+    }
+
     fn point(&self, field: String, p: [f64; 3]) -> Result<DVec3, SceneError> {
         self.finite(field.clone(), &p)?;
         if p.iter().any(|v| v.abs() > MAX_METRES) {
@@ -256,7 +287,10 @@ impl Checker<'_> {
             None
         };
         match problem {
-            Some(problem) => Err(self.fail(field, format!("`{name}` {problem}"))),
+            Some(problem) => Err(self.fail(
+                field,
+                format!("`{}` {problem}", crate::input::excerpt(name)),
+            )),
             None => Ok(()),
         }
     }
@@ -462,9 +496,7 @@ fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError>
 
 fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
     let (position, target, up) = check.orientation("viewer", v.position, v.look_at, v.up)?;
-    if v.resolution.0 == 0 || v.resolution.1 == 0 {
-        return Err(check.fail("viewer.resolution", "must be at least 1 x 1 pixels"));
-    }
+    check.resolution("viewer.resolution".into(), v.resolution)?;
     let projection = match v.projection {
         ProjectionDef::Orthographic { height } => {
             check.positive("viewer.projection.height".into(), height)?;
@@ -496,12 +528,7 @@ fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
 fn projector(check: &Checker, i: usize, def: &ProjectorDef) -> Result<ProjectorModel, SceneError> {
     let field = format!("projectors[{i}]");
     let (position, target, up) = check.orientation(&field, def.position, def.look_at, def.up)?;
-    if def.resolution.0 == 0 || def.resolution.1 == 0 {
-        return Err(check.fail(
-            format!("{field}.resolution"),
-            "must be at least 1 x 1 pixels",
-        ));
-    }
+    check.resolution(format!("{field}.resolution"), def.resolution)?;
     let fov_y = lens(check, &field, def)?;
     check.within(format!("{field}.gamma"), def.gamma, 0.0, 10.0, "in (0, 10]")?;
     if !(def.black_level >= 0.0 && def.black_level < 1.0) {
@@ -639,6 +666,10 @@ fn power(
 /// narrow enough that their squares and products, which the optimisation forms, stay
 /// finite and normal in double precision.
 const SCALE_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e12;
+
+/// The widest image a projector or the viewer may have, in pixels on a side: four times
+/// a 16K image (larger ones run out of memory anyway, which the estimate then says).
+const MAX_PIXELS_ACROSS: u32 = 65536;
 
 /// The largest coordinate or length in a scene, in metres: a thousand kilometres, far
 /// beyond any installation and well inside the range of the single-precision rays that
@@ -998,7 +1029,7 @@ impl SceneFile {
             let field = format!("screens[{i}]");
             check.name(format!("{field}.name"), &def.name, &mut names)?;
             let position = check.point(format!("{field}.position"), def.position)?;
-            let rotation = check.point(format!("{field}.rotation_deg"), def.rotation_deg)?;
+            let rotation = check.angles(format!("{field}.rotation_deg"), def.rotation_deg)?;
             screens.push(PlacedScreen {
                 name: def.name.clone(),
                 shape: shape(check, &format!("{field}.shape"), &def.shape)?,

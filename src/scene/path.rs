@@ -270,7 +270,14 @@ fn variant_value(field: &str, text: &str) -> Result<Value, String> {
     fn parse<T: serde::de::DeserializeOwned + serde::Serialize>(
         text: &str,
     ) -> Result<Value, String> {
-        let value: T = ron::from_str(text).map_err(|e| format!("`{text}`: {e}"))?;
+        let value: T = ron::from_str(text).map_err(|e| {
+            // The parser's message quotes the text it met.
+            format!(
+                "`{}`: {}",
+                crate::input::excerpt(text),
+                crate::input::excerpt(&e.to_string())
+            )
+        })?;
         Ok(serde_json::to_value(value).expect("plain data"))
     }
     match field {

@@ -59,6 +59,8 @@ pub struct MovieTimeline {
     pub track: MovieTrack,
     /// The name of the scene the movie was made for (`report.json`'s `scene`).
     pub scene: Option<String>,
+    /// The digest of what that scene builds (`scene_digest`; movies before it have none).
+    pub scene_digest: Option<String>,
     /// Patches per frame in the arrays.
     pub patches: usize,
     /// Per frame, patch and channel: the reflectance.
@@ -98,6 +100,7 @@ impl MovieTimeline {
         Ok(Self {
             dir: dir.to_path_buf(),
             scene: report["scene"].as_str().map(str::to_string),
+            scene_digest: report["scene_digest"].as_str().map(str::to_string),
             track,
             patches,
             reflectance,
@@ -222,6 +225,7 @@ mod tests {
         let mut timeline = MovieTimeline {
             dir: PathBuf::new(),
             scene: None,
+            scene_digest: None,
             track: MovieTrack {
                 fps: 10.0,
                 frames: 20..24,

@@ -30,6 +30,7 @@ use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
 use crate::model::optimisation::{self, Method, Problem, Solution, median_positive};
 use crate::model::progress::Progress;
 use crate::pipeline::SceneTransport;
+use crate::scene::Installation;
 
 pub use images::{difference_image, pseudo_colour};
 pub use outputs::{ProjectorSummary, planned_files, save, write_outputs};
@@ -38,14 +39,25 @@ pub use target::{
     target_radiosity,
 };
 
-/// The white scale: the scene's, or `r_max * median G` over lit patches.
+/// The white scale: the scene's, or [`reachable_white`].
 pub fn white_scale(transport: &SceneTransport, gain: &[f64]) -> f64 {
     let installation = &transport.installation;
-    installation.white_scale.unwrap_or_else(|| {
-        let r = installation.material.r_max;
-        (r[0] + r[1] + r[2]) / 3.0 * median_positive(gain)
-    })
+    installation
+        .white_scale
+        .unwrap_or_else(|| reachable_white(installation, gain))
 }
+
+/// The white the projectors can show: `r_max * median G` over lit patches.
+pub fn reachable_white(installation: &Installation, gain: &[f64]) -> f64 {
+    let r = installation.material.r_max;
+    (r[0] + r[1] + r[2]) / 3.0 * median_positive(gain)
+}
+
+/// How far a scene's white scale may be from the white the projectors can show (`r_max *
+/// median G`): a target a million times darker sits under the projectors' black level,
+/// one a million times brighter is out of their reach, and neither is compensation; the
+/// MSE on the 0–255 scale of such a white reaches 1e40.
+const WHITE_SCALE_REACH: f64 = 1e6;
 
 /// A scene ready for simulations: its light transport plus the viewer's and projectors'
 /// ray hits (computed once, reused for every image).
@@ -153,6 +165,27 @@ impl Simulator {
         )
     }
 
+    /// Refuses a scene `white_scale` more than [`WHITE_SCALE_REACH`] times away from the
+    /// white its projectors can show, naming both.
+    pub fn check_white_scale(&self) -> Result<()> {
+        let installation = &self.transport.installation;
+        let Some(given) = installation.white_scale else {
+            return Ok(());
+        };
+        let reachable = reachable_white(installation, &self.gain);
+        let ratio = given / reachable;
+        if !(1.0 / WHITE_SCALE_REACH..=WHITE_SCALE_REACH).contains(&ratio) {
+            anyhow::bail!(
+                "scene `{}`: white_scale {} is {} times the white its projectors show (r_max x median irradiance = {}); give one within a million times of it, or leave it out",
+                installation.name,
+                crate::input::shown(given),
+                crate::input::shown(ratio),
+                crate::input::shown(reachable)
+            );
+        }
+        Ok(())
+    }
+
     /// Runs `method` for a target image.
     pub fn simulate(
         &self,
@@ -204,6 +237,7 @@ impl Simulator {
         method: &Method,
         progress: &Progress,
     ) -> Result<Simulation> {
+        self.check_white_scale()?;
         let installation = &self.transport.installation;
         let problem = self.problem(&target);
         let solution = optimisation::solve(&problem, method, progress)?;

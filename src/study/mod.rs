@@ -178,6 +178,13 @@ impl Record {
                 );
             }
         }
+        if !self.methods.contains(&self.objective) {
+            bail!(
+                "objective `{}` is not among the methods ({})",
+                self.objective,
+                self.methods.join(", ")
+            );
+        }
         let per_point = self.targets.len() * self.methods.len();
         let mut previous = None;
         for (k, row) in self.rows.iter().enumerate() {
@@ -195,6 +202,12 @@ impl Record {
                 );
             }
             previous = Some(row.point);
+            if [row.mse, row.image_mse, row.delivered_mse, row.time_s]
+                .iter()
+                .any(|v| *v < 0.0)
+            {
+                bail!("rows[{k}] holds a negative MSE or time");
+            }
             if !self.targets.contains(&row.target) || !self.methods.contains(&row.method) {
                 bail!(
                     "rows[{k}] is of target `{}` and method `{}`, which the study does not run",
@@ -203,10 +216,14 @@ impl Record {
                 );
             }
         }
-        for point in self.computed_points() {
-            let rows = self.rows.iter().filter(|r| r.point == point).count();
-            if rows != per_point {
-                bail!("point {point} has {rows} rows, not one per target and method ({per_point})");
+        // The rows are in point order (checked above).
+        for rows in self.rows.chunk_by(|a, b| a.point == b.point) {
+            if rows.len() != per_point {
+                bail!(
+                    "point {} has {} rows, not one per target and method ({per_point})",
+                    rows[0].point,
+                    rows.len()
+                );
             }
         }
         Ok(())
@@ -242,18 +259,18 @@ impl Record {
     /// The best computed point: the lowest mean MSE of the objective method over the
     /// targets.
     fn find_best(&mut self) {
+        // Rows come point by point.
         self.best = self
-            .computed_points()
-            .into_iter()
-            .filter_map(|point| {
-                let mse: Vec<f64> = self
-                    .rows
+            .rows
+            .chunk_by(|a, b| a.point == b.point)
+            .filter_map(|rows| {
+                let mse: Vec<f64> = rows
                     .iter()
-                    .filter(|r| r.point == point && r.method == self.objective)
+                    .filter(|r| r.method == self.objective)
                     .map(|r| r.mse)
                     .collect();
                 (!mse.is_empty()).then(|| Best {
-                    point,
+                    point: rows[0].point,
                     mean_mse: mse.iter().sum::<f64>() / mse.len() as f64,
                 })
             })
@@ -567,13 +584,29 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
             missing[0]
         );
     }
+    // Each shard's rows by point (they come point by point), so the merge is linear.
+    let by_point: Vec<std::collections::HashMap<usize, &[Row]>> = records
+        .iter()
+        .map(|record| {
+            record
+                .rows
+                .chunk_by(|a, b| a.point == b.point)
+                .map(|rows| (rows[0].point, rows))
+                .collect()
+        })
+        .collect();
     for (point, d) in owner.iter().enumerate() {
         let d = d.expect("checked");
-        merged
-            .rows
-            .extend(records[d].rows.iter().filter(|r| r.point == point).cloned());
+        merged.rows.extend_from_slice(by_point[d][&point]);
     }
     merged.find_best();
+    if let Some(best) = &merged.best {
+        // Its scene becomes best.ron: one a hand-edited record made invalid is refused.
+        merged
+            .scene_of(best.point)
+            .and_then(|scene| Ok(scene.build(&format!("point {}", best.point))?))
+            .context("study merge: the best point's scene is refused (was a study.json edited?)")?;
+    }
     let planned = outputs::planned_files(&merged);
     let inputs: Vec<PathBuf> = dirs.iter().map(|d| d.join(outputs::STUDY_JSON)).collect();
     let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();

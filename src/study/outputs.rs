@@ -7,7 +7,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use serde_json::Value;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use super::Record;
@@ -44,6 +44,8 @@ pub fn plot_names(names: &[String]) -> Vec<String> {
                 .filter(|s| !s.is_empty())
                 .collect::<Vec<_>>()
                 .join("_");
+            // A file name has room for a few hundred bytes; a parameter's name may not.
+            let slug: String = slug.chars().take(64).collect();
             let slug = if slug.is_empty() {
                 "parameter".to_string()
             } else {
@@ -173,29 +175,41 @@ fn mean_mse(record: &Record, method: &str) -> BTreeMap<usize, f64> {
 struct Axis {
     numeric: bool,
     labels: Vec<String>,
+    /// Each label's rank.
+    ranks: HashMap<String, usize>,
 }
 
 impl Axis {
     fn of(record: &Record, parameter: usize) -> Self {
         let mut labels: Vec<String> = Vec::new();
+        let mut ranks = HashMap::new();
         let mut numeric = true;
         for point in &record.points {
             let value = &point.values[parameter];
             numeric &= value.is_number();
             let label = format_value(value);
-            if !labels.contains(&label) {
+            if !ranks.contains_key(&label) {
+                ranks.insert(label.clone(), labels.len());
                 labels.push(label);
             }
         }
-        Self { numeric, labels }
+        Self {
+            numeric,
+            labels,
+            ranks,
+        }
+    }
+
+    /// The rank of `value` among the distinct values.
+    fn rank(&self, value: &Value) -> usize {
+        self.ranks.get(&format_value(value)).copied().unwrap_or(0)
     }
 
     fn position(&self, value: &Value) -> f64 {
         if self.numeric {
             value.as_f64().unwrap_or(0.0)
         } else {
-            let label = format_value(value);
-            self.labels.iter().position(|l| *l == label).unwrap_or(0) as f64
+            self.rank(value) as f64
         }
     }
 
@@ -309,16 +323,10 @@ fn heatmap(path: &Path, record: &Record, x: usize, y: usize) -> Result<()> {
     let (ax, ay) = (Axis::of(record, x), Axis::of(record, y));
     let means = mean_mse(record, &record.objective);
     let mut cells: BTreeMap<(usize, usize), (f64, usize)> = BTreeMap::new();
-    let rank = |axis: &Axis, v: &Value| {
-        axis.labels
-            .iter()
-            .position(|l| *l == format_value(v))
-            .unwrap_or(0)
-    };
     for (&p, &mse) in &means {
         let values = &record.points[p].values;
         let entry = cells
-            .entry((rank(&ax, &values[x]), rank(&ay, &values[y])))
+            .entry((ax.rank(&values[x]), ay.rank(&values[y])))
             .or_default();
         entry.0 += mse;
         entry.1 += 1;

@@ -224,7 +224,7 @@ impl Spec {
                 .map_err(|e| {
                     anyhow::anyhow!(
                         "{name}: parameters[{i}] = {} (its first value): {e}",
-                        format_value(&first)
+                        crate::input::excerpt(&format_value(&first))
                     )
                 })?;
             parameters.push(parameter);
@@ -301,7 +301,13 @@ pub fn describe_values(record: &super::Record, index: usize) -> String {
 fn named_values<'a>(names: impl Iterator<Item = &'a str>, values: &[Value]) -> String {
     names
         .zip(values)
-        .map(|(name, v)| format!("{name} = {}", format_value(v)))
+        .map(|(name, v)| {
+            format!(
+                "{} = {}",
+                crate::input::excerpt(name),
+                crate::input::excerpt(&format_value(v))
+            )
+        })
         .collect::<Vec<_>>()
         .join(", ")
 }

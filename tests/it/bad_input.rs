@@ -145,10 +145,10 @@ fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
             ),
             vec!["leds[0].layout", "LED fit for 163260 LEDs", "GiB"],
         ),
-        // A 10^10-pixel viewer.
+        // A 3.6 x 10^9-pixel viewer.
         (
-            corner_text().replace("resolution: (396, 400)", "resolution: (100000, 100000)"),
-            vec!["viewer.resolution", "100000 x 100000", "GiB"],
+            corner_text().replace("resolution: (396, 400)", "resolution: (60000, 60000)"),
+            vec!["viewer.resolution", "60000 x 60000", "GiB"],
         ),
         // 65536 x 65536 LEDs: counted without overflow (not "120 UV LEDs").
         (
@@ -765,6 +765,19 @@ fn scales_and_coordinates_beyond_any_installation_are_refused_by_field() {
             vec!["occluders[0].vertices[0]", "within 1e6 m", "1e39"],
         ),
         (
+            "turned.ron",
+            corner_text().replace(
+                "shape: Corner(",
+                "rotation_deg: (0.0, 1e17, 0.0),\n            shape: Corner(",
+            ),
+            vec!["rotation_deg", "within 1e6 degrees", "1e17"],
+        ),
+        (
+            "wide.ron",
+            corner_text().replace("resolution: (1024, 768)", "resolution: (4294967295, 1)"),
+            vec!["projectors[0].resolution", "at most 65536 pixels on a side"],
+        ),
+        (
             "boxed.ron",
             corner_text().replace(
                 "    leds: [",
@@ -779,6 +792,28 @@ fn scales_and_coordinates_beyond_any_installation_are_refused_by_field() {
         let (output, _) = run(&["check", path.to_str().unwrap()]);
         refused(&output, &needles);
     }
+    // A name a million characters long is quoted by its start and length.
+    let long = "n".repeat(1_000_000);
+    let path = scene_file(
+        &dir,
+        "long.ron",
+        &corner_text().replacen("name: \"front\"", &format!("name: \"{long}\""), 1),
+    );
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    let message = refused(&output, &["projectors[0].name", "(1000000 characters)"]);
+    assert!(message.len() < 1000, "{} bytes", message.len());
+    // A white scale a billion times below what the projectors show is no compensation.
+    let path = scene_file(
+        &dir,
+        "dark.ron",
+        &small_corner_text().replace("    leds: [", "    white_scale: Some(1e-9),\n    leds: ["),
+    );
+    let (output, _) = simulate(&path, &dir.path().join("dark"), &[]);
+    refused(
+        &output,
+        &["white_scale 1e-9", "times the white its projectors show"],
+    );
+    assert!(!dir.path().join("dark").exists());
     // At the ends of the ranges the scene is taken.
     let path = scene_file(
         &dir,
@@ -840,6 +875,31 @@ fn the_viewer_refuses_to_replace_its_inputs_or_play_another_scenes_movie() {
         movie_dir.to_str().unwrap(),
     ]);
     refused(&output, &["made for the scene `corner`", "`other`"]);
+    let changed = scene_file(
+        &dir,
+        "changed.ron",
+        &small_corner_text().replace("sensitivity: 4.0", "sensitivity: 5.0"),
+    );
+    let (output, _) = run(&[
+        "view",
+        changed.to_str().unwrap(),
+        "--movie",
+        movie_dir.to_str().unwrap(),
+    ]);
+    refused(&output, &["another version of the scene `corner`"]);
+}
+
+/// A closed pipe ends a command quietly, as it ends other Unix tools.
+#[test]
+fn output_into_a_closed_pipe_is_not_a_panic() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/corner.ron");
+    let output = Command::new("sh")
+        .arg("-c")
+        .arg(format!("'{BINARY}' check '{}' | true", scene.display()))
+        .output()
+        .unwrap();
+    let message = stderr(&output);
+    assert!(!message.contains("panicked"), "{message}");
 }
 
 #[test]

@@ -197,6 +197,14 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         !ok && stderr.contains("points[0] has 0 values for the 2 parameters"),
         "{stderr}"
     );
+    let (ok, _, stderr) = edit(&|json| {
+        json["points"][0]["values"] = serde_json::json!([0.2, 10]);
+        json["objective"] = "nonexistent".into();
+    });
+    assert!(
+        !ok && stderr.contains("objective `nonexistent` is not among the methods"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("never").exists());
 
     // A stopped study resumes: points it had finished are taken as written (even a
