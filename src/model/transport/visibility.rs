@@ -203,8 +203,7 @@ impl std::fmt::Debug for OcclusionScene {
 impl OcclusionScene {
     /// Builds the BVH; `None` when there is nothing to occlude.
     pub fn build(occluders: &[Occluder]) -> Option<Self> {
-        let exact: Vec<[DVec3; 3]> = occluders.iter().flat_map(Occluder::triangles).collect();
-        if exact.is_empty() {
+        if occluders.iter().all(|o| o.triangles().is_empty()) {
             return None;
         }
         let boxes: Vec<Aabb> = occluders
@@ -217,25 +216,41 @@ impl OcclusionScene {
                 Occluder::Mesh { .. } => None,
             })
             .collect();
-        // Boxes are tested exactly (the slab method); only meshes go into the BVH, in the
-        // single precision it traces: each triangle once, and none that has no area there
-        // (it blocks no ray). The BVH build slows quadratically on copies it cannot split.
+        // Boxes are tested exactly (the slab method); only meshes go into the BVH, snapped
+        // to a micrometre and in the single precision it traces: each triangle once, and
+        // none that has no area there (it blocks no ray). The BVH build slows
+        // quadratically on triangles it cannot tell apart (40,000 copies of one, each
+        // 1e-12 m from the last, took 16 s).
         let mut seen = std::collections::HashSet::new();
-        let triangles: Vec<Triangle> = occluders
+        let mesh: Vec<[DVec3; 3]> = occluders
             .iter()
             .filter(|o| matches!(o, Occluder::Mesh { .. }))
             .flat_map(Occluder::triangles)
-            .map(|[a, b, c]| Triangle {
+            .map(|t| t.map(snapped))
+            .filter(|t| {
+                let [a, b, c] = t.map(to_vec3a);
+                (b - a).cross(c - a).length_squared() > 0.0
+            })
+            .filter(|t| {
+                let mut key = t.map(|v| to_vec3a(v).to_array().map(f32::to_bits));
+                key.sort_unstable();
+                seen.insert(key)
+            })
+            .collect();
+        let triangles: Vec<Triangle> = mesh
+            .iter()
+            .map(|&[a, b, c]| Triangle {
                 v0: to_vec3a(a),
                 v1: to_vec3a(b),
                 v2: to_vec3a(c),
             })
-            .filter(|t| (t.v1 - t.v0).cross(t.v2 - t.v0).length_squared() > 0.0)
-            .filter(|t| {
-                let mut key = [t.v0, t.v1, t.v2].map(|v| v.to_array().map(f32::to_bits));
-                key.sort_unstable();
-                seen.insert(key)
-            })
+            .collect();
+        // The shaft test sees the triangles the rays see.
+        let exact: Vec<[DVec3; 3]> = occluders
+            .iter()
+            .filter(|o| matches!(o, Occluder::Box { .. }))
+            .flat_map(Occluder::triangles)
+            .chain(mesh)
             .collect();
         let bvh = (!triangles.is_empty()).then(|| {
             build_cwbvh_from_tris(
@@ -356,6 +371,16 @@ fn segment_meets_box(a: DVec3, d: DVec3, near: f64, far: f64, o: &Aabb) -> bool 
     true
 }
 
+/// The grid mesh vertices are snapped to, steps per metre: a micrometre moves no shadow a
+/// patch can see.
+const MESH_STEPS_PER_METRE: f64 = 1e6;
+
+/// `v` on the grid; dividing the whole number of steps keeps a vertex given in
+/// micrometres or coarser exactly as written.
+fn snapped(v: DVec3) -> DVec3 {
+    (v * MESH_STEPS_PER_METRE).round() / MESH_STEPS_PER_METRE
+}
+
 fn to_vec3a(v: DVec3) -> glam::Vec3A {
     glam::Vec3A::new(v.x as f32, v.y as f32, v.z as f32)
 }
@@ -428,9 +453,9 @@ mod tests {
         assert!(OcclusionScene::build(&[]).is_none());
     }
 
-    /// Copies of one triangle (in any vertex order, or equal only in single precision) go
-    /// into the BVH once, and triangles without area there not at all: its build slows
-    /// quadratically on copies it cannot split (20,000 took 11 s).
+    /// Copies of one triangle (in any vertex order, or equal within a micrometre) go into
+    /// the BVH once, and triangles without area not at all: its build slows quadratically
+    /// on triangles it cannot tell apart (20,000 copies took 11 s).
     #[test]
     fn a_mesh_triangle_repeated_is_traced_once() {
         let mut vertices = vec![
@@ -438,18 +463,28 @@ mod tests {
             DVec3::new(0.1, -0.1, 0.0),
             DVec3::new(0.0, 0.1, 0.0),
         ];
-        // The first corner again, a nanometre off (the same in single precision), and a
-        // triangle of a nanometre.
+        // The first corner again, a nanometre off, and a triangle of a nanometre; then
+        // copies 1e-12 m apart near the origin (distinct even in single precision).
         vertices.push(DVec3::new(-0.1 + 1e-9, -0.1, 0.0));
         vertices.push(DVec3::new(1e-9, 0.0, 0.0));
         let mut triangles = vec![[0, 1, 2]; 5000];
         triangles.extend([[2, 0, 1], [3, 1, 2], [2, 4, 2], [0, 3, 4]]);
+        for k in 0..100u32 {
+            let shift = DVec3::new(f64::from(k) * 1e-12, 0.0, 0.0);
+            let first = vertices.len() as u32;
+            vertices.extend([
+                DVec3::new(0.0, 0.2, 0.0) + shift,
+                DVec3::new(0.001, 0.2, 0.0) + shift,
+                DVec3::new(0.0, 0.201, 0.0) + shift,
+            ]);
+            triangles.push([first, first + 1, first + 2]);
+        }
         let scene = OcclusionScene::build(&[Occluder::Mesh {
             vertices,
             triangles,
         }])
         .unwrap();
-        assert_eq!(scene.triangles.len(), 1);
+        assert_eq!(scene.triangles.len(), 2);
         assert!(scene.blocked(DVec3::new(0.0, 0.0, -1.0), DVec3::new(0.0, 0.0, 1.0)));
         assert!(!scene.blocked(DVec3::new(1.0, 0.0, -1.0), DVec3::new(1.0, 0.0, 1.0)));
     }
