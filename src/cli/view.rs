@@ -7,7 +7,7 @@ use std::path::Path;
 use super::args::ViewArgs;
 use interreflect::hardware::projector_output::WindowRequest;
 use interreflect::reproduce;
-use interreflect::scene;
+use interreflect::scene::{self, Installation};
 use interreflect::sim::design::StudyRequest;
 use interreflect::sim::timeline::MovieTimeline;
 use interreflect::simulate;
@@ -23,91 +23,15 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     };
     let (mut file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
     file.override_operator(arguments.operator);
-    file.build(&origin)?;
-    let inputs: Vec<&Path> = [
-        arguments.scene.as_deref(),
-        arguments.target.as_deref(),
-        arguments.movie.as_deref(),
-        arguments.live.as_deref(),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    for (path, what) in [
-        (&arguments.screenshot, "--screenshot"),
-        (&arguments.projector_screenshot, "--projector-screenshot"),
-    ] {
-        if let Some(path) = path {
-            check_screenshot_path(path)?;
-            interreflect::output::refuse_input(path, &inputs, what)?;
-        }
-    }
-    if let (Some(screenshot), Some(projector)) =
-        (&arguments.screenshot, &arguments.projector_screenshot)
-        && interreflect::output::resolve(screenshot) == interreflect::output::resolve(projector)
-    {
-        bail!(
-            "--projector-screenshot {} is the --screenshot file too; give each its own file",
-            projector.display()
-        );
-    }
-    if arguments.projector_screenshot.is_some() && arguments.projector_window.is_empty() {
-        bail!("--projector-screenshot needs --projector-window");
-    }
+    let installation = file.build(&origin)?;
+    check_screenshots(&arguments)?;
     let windows = projector_windows(&file, &arguments.projector_window)?;
-    let movie = match &arguments.movie {
-        Some(dir) => {
-            let timeline = MovieTimeline::load(dir)?;
-            let installation = file.build(&origin)?;
-            if let Some(name) = &timeline.scene
-                && *name != installation.name
-            {
-                bail!(
-                    "{}: the movie was made for the scene `{name}`, this is `{}`",
-                    dir.display(),
-                    installation.name
-                );
-            }
-            if let Some(digest) = &timeline.scene_digest
-                && *digest != interreflect::movie::state::scene_digest(&installation)
-            {
-                bail!(
-                    "{}: the movie was made for another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",
-                    dir.display(),
-                    installation.name
-                );
-            }
-            let leds = installation.led_count();
-            if let Some((frame, drive)) = timeline.track.changes.first()
-                && drive.len() != leds
-            {
-                bail!(
-                    "{}: the movie drives {} LEDs (from frame {frame}), the scene has {leds}: it was made for another scene",
-                    dir.display(),
-                    drive.len()
-                );
-            }
-            let patches = installation.patches.len();
-            if timeline.patches != patches {
-                bail!(
-                    "{}: the movie has {} patches per frame, the scene {patches}: it was made for another scene",
-                    dir.display(),
-                    timeline.patches
-                );
-            }
-            if let Some(frame) = arguments.movie_frame
-                && !timeline.frames().contains(&frame)
-            {
-                bail!(
-                    "--movie-frame {frame}: the movie has frames {}..{}",
-                    timeline.frames().start,
-                    timeline.frames().end
-                );
-            }
-            Some((timeline, arguments.movie_frame))
-        }
-        None => None,
-    };
+    let movie = arguments
+        .movie
+        .as_deref()
+        .map(|dir| movie_for(dir, &installation, arguments.movie_frame))
+        .transpose()?;
+    drop(installation);
     let live = match &arguments.live {
         Some(source) => {
             // A still is shown for ten seconds, then again.
@@ -157,6 +81,98 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
             }),
         design_study,
     })
+}
+
+/// Refuses screenshot paths that cannot be written, that are one of the run's inputs, or
+/// that are one file for both screenshots (or a projector screenshot without its window),
+/// before the window opens.
+fn check_screenshots(arguments: &ViewArgs) -> Result<()> {
+    if arguments.projector_screenshot.is_some() && arguments.projector_window.is_empty() {
+        bail!("--projector-screenshot needs --projector-window");
+    }
+    let inputs: Vec<&Path> = [
+        arguments.scene.as_deref(),
+        arguments.target.as_deref(),
+        arguments.movie.as_deref(),
+        arguments.live.as_deref(),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    for (path, what) in [
+        (&arguments.screenshot, "--screenshot"),
+        (&arguments.projector_screenshot, "--projector-screenshot"),
+    ] {
+        if let Some(path) = path {
+            check_screenshot_path(path)?;
+            interreflect::output::refuse_input(path, &inputs, what)?;
+        }
+    }
+    if let (Some(screenshot), Some(projector)) =
+        (&arguments.screenshot, &arguments.projector_screenshot)
+        && interreflect::output::resolve(screenshot) == interreflect::output::resolve(projector)
+    {
+        bail!(
+            "--projector-screenshot {} is the --screenshot file too; give each its own file",
+            projector.display()
+        );
+    }
+    Ok(())
+}
+
+/// The movie in `dir`, checked to be one of `installation`'s scene, to start at `frame`.
+fn movie_for(
+    dir: &Path,
+    installation: &Installation,
+    frame: Option<usize>,
+) -> Result<(MovieTimeline, Option<usize>)> {
+    let timeline = MovieTimeline::load(dir)?;
+    if let Some(name) = &timeline.scene
+        && *name != installation.name
+    {
+        bail!(
+            "{}: the movie was made for the scene `{name}`, this is `{}`",
+            dir.display(),
+            installation.name
+        );
+    }
+    if let Some(digest) = &timeline.scene_digest
+        && *digest != interreflect::movie::state::scene_digest(installation)
+    {
+        bail!(
+            "{}: the movie was made for another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",
+            dir.display(),
+            installation.name
+        );
+    }
+    let leds = installation.led_count();
+    if let Some((first, drive)) = timeline.track.changes.first()
+        && drive.len() != leds
+    {
+        bail!(
+            "{}: the movie drives {} LEDs (from frame {first}), the scene has {leds}: it was made for another scene",
+            dir.display(),
+            drive.len()
+        );
+    }
+    let patches = installation.patches.len();
+    if timeline.patches != patches {
+        bail!(
+            "{}: the movie has {} patches per frame, the scene {patches}: it was made for another scene",
+            dir.display(),
+            timeline.patches
+        );
+    }
+    if let Some(frame) = frame
+        && !timeline.frames().contains(&frame)
+    {
+        bail!(
+            "--movie-frame {frame}: the movie has frames {}..{}",
+            timeline.frames().start,
+            timeline.frames().end
+        );
+    }
+    Ok((timeline, frame))
 }
 
 /// Runs the viewer until it is closed (or its screenshot is taken).

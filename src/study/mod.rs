@@ -510,15 +510,9 @@ fn finished(path: &Path, fingerprint: &str, rows: usize) -> Option<Vec<Row>> {
     (file.fingerprint == fingerprint && file.rows.len() == rows).then_some(file.rows)
 }
 
-/// Joins the shards in `dirs` (each a `study --shard` output) into `out`: the rows of every
-/// point in study order, as one unsharded run writes them. Refuses shards of different
-/// studies, a point computed twice, and a point no shard computed.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
-    if dirs.is_empty() {
-        bail!("study merge: name the shards' output directories");
-    }
-    let records = dirs
-        .iter()
+/// Each shard's `study.json`, read and checked to hold together.
+fn read_records(dirs: &[PathBuf]) -> Result<Vec<Record>> {
+    dirs.iter()
         .map(|dir| {
             let path = dir.join(outputs::STUDY_JSON);
             let text = crate::input::read_text(&path, crate::input::MAX_REPORT_BYTES)
@@ -532,7 +526,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
                 .with_context(|| format!("{}: not a study record", path.display()))?;
             Ok(record)
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect()
+}
+
+/// Joins the shards in `dirs` (each a `study --shard` output) into `out`: the rows of every
+/// point in study order, as one unsharded run writes them. Refuses shards of different
+/// studies, a point computed twice, and a point no shard computed.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
+    if dirs.is_empty() {
+        bail!("study merge: name the shards' output directories");
+    }
+    let records = read_records(dirs)?;
     let first = &records[0];
     let mut merged = Record {
         shards: None,
