@@ -212,31 +212,32 @@ impl Checker<'_> {
 
     /// Yaw, pitch and roll in degrees: finite, and within a million degrees.
     fn angles(&self, field: String, angles: [f64; 3]) -> Result<DVec3, SceneError> {
-        self.finite(field.clone(), &angles)?;
-        if angles.iter().any(|a| a.abs() > 1e6) {
-            return Err(self.fail(
-                field,
-                format!(
-                    "must lie within 1e6 degrees either way, got [{}]",
-                    angles.map(crate::input::shown).join(", ")
-                ),
-            ));
-        }
-        Ok(DVec3::from_array(angles))
+        self.bounded(field, angles, 1e6, "degrees either way")
     }
 
     fn point(&self, field: String, p: [f64; 3]) -> Result<DVec3, SceneError> {
-        self.finite(field.clone(), &p)?;
-        if p.iter().any(|v| v.abs() > MAX_METRES) {
+        self.bounded(field, p, MAX_METRES, "m of the origin on each axis")
+    }
+
+    /// Three finite numbers of magnitude at most `bound` (`unit` says of what).
+    fn bounded(
+        &self,
+        field: String,
+        values: [f64; 3],
+        bound: f64,
+        unit: &str,
+    ) -> Result<DVec3, SceneError> {
+        self.finite(field.clone(), &values)?;
+        if values.iter().any(|v| v.abs() > bound) {
             return Err(self.fail(
                 field,
                 format!(
-                    "must lie within {MAX_METRES:e} m of the origin on each axis, got [{}]",
-                    p.map(crate::input::shown).join(", ")
+                    "must lie within {bound:e} {unit}, got [{}]",
+                    values.map(crate::input::shown).join(", ")
                 ),
             ));
         }
-        Ok(DVec3::from_array(p))
+        Ok(DVec3::from_array(values))
     }
 
     fn orientation(
