@@ -1,7 +1,8 @@
 //! Criterion benchmarks of the hot steps at the paper's 84 x 60 patches and at 168 x 120:
 //! form factors, one forward RGB solve, one reverse RGB step; and the LEDs' UV field (the
 //! coating between patch centres) on the dense-LED scenes, by buckets and by the scan over
-//! every LED that it replaced.
+//! every LED that it replaced; and the LED fit, by sparse Cholesky on the CAVE's dense
+//! honeycombs and matrix-free on the corner behind 2 x 10,030 LEDs with 6 mm spots.
 //!
 //! `cargo bench --bench radiosity`; `interreflect bench SCENE --json` gives the same figures
 //! for any scene.
@@ -13,6 +14,8 @@ use std::time::Duration;
 
 use interreflect::model::RgbField;
 use interreflect::model::devices::UvField;
+use interreflect::model::optimisation::LedFitOptions;
+use interreflect::model::optimisation::led_fit::LedFitter;
 use interreflect::model::progress::Progress;
 use interreflect::model::transport::radiosity::{self, SolverOptions};
 use interreflect::pipeline::SceneTransport;
@@ -130,5 +133,42 @@ fn uv_field_benches(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, radiosity_benches, uv_field_benches);
+/// One LED fit from every LED off to a banded reflectance, on the scene's own weights.
+fn led_fit_benches(c: &mut Criterion) {
+    let mut wide = scene::default_scene();
+    for array in &mut wide.leds {
+        array.layout = scene::LedLayoutDef::Honeycomb {
+            pitch: 0.0008,
+            columns: 85,
+            rows: 118,
+            offset: (0.0, 0.0),
+        };
+    }
+    let cave = scene::load(std::path::Path::new("scenes/cave-dense-leds.ron")).unwrap();
+    for (name, file) in [("cave-dense-leds", cave), ("corner-20060-wide-leds", wide)] {
+        let installation = file.build(name).unwrap();
+        let weights = installation.led_influence();
+        let material = &installation.material;
+        let wanted = RgbField::from_fn(weights.patches(), |c, x| {
+            let band = ((x % 97) as f64 / 97.0 * 9.0).sin().abs();
+            material.r_max[c] - (material.r_max[c] - material.r_min[c]) * 0.6 * band
+        });
+        let fitter = LedFitter::new(&weights);
+        let mut group = c.benchmark_group(format!("led_fit_{name}"));
+        group.sample_size(10);
+        group.bench_function(fitter.solver(), |b| {
+            b.iter(|| {
+                black_box(fitter.fit(material, &wanted, None, None, &LedFitOptions::default()))
+            })
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(
+    benches,
+    radiosity_benches,
+    uv_field_benches,
+    led_fit_benches
+);
 criterion_main!(benches);

@@ -173,7 +173,7 @@ fn play(
             let target = target_radiosity(
                 &installation.patches,
                 simulator.viewer(),
-                &simulator.viewer_hits,
+                &simulator.target_hits,
                 &image,
                 simulator.white,
                 TargetSampling::Area,

@@ -713,7 +713,7 @@ fn solve_content(
     let target = target_radiosity(
         &installation.patches,
         simulator.viewer(),
-        &simulator.viewer_hits,
+        &simulator.target_hits,
         image,
         simulator.white,
         TargetSampling::Area,

@@ -226,7 +226,9 @@ impl MemoryEstimate {
         let fit = if k < led_fit::SPARSE_FROM_LEDS as u64 {
             2 * u128::from(k) * u128::from(k) * 8
         } else {
-            fit
+            // Beyond that the fit solves matrix-free, in a few vectors (the estimate does
+            // not tell which it will do, so it keeps the larger).
+            fit.min(u128::from(led_fit::MOST_FORMED_BYTES))
         };
         vec![
             Part {
@@ -363,6 +365,14 @@ mod tests {
             let parts = MemoryEstimate::led_parts(&[wall(576)], &[leds(1000, spread)]);
             assert_eq!(parts[0].bytes, 2 * k * k * 8, "{spread:?}: the dense bound");
             assert_eq!(parts[1].bytes, k * n * 8, "{spread:?}");
+            // Twenty-five thousand: the fit never forms and factorises more than its limits
+            // allow (it solves matrix-free instead).
+            let parts = MemoryEstimate::led_parts(&[wall(576)], &[leds(25_000, spread)]);
+            assert_eq!(
+                parts[0].bytes,
+                u128::from(led_fit::MOST_FORMED_BYTES),
+                "{spread:?}"
+            );
         }
         // Below the sparse factorisation's threshold the fit is dense whatever the spots.
         let parts = MemoryEstimate::led_parts(

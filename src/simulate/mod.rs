@@ -16,6 +16,7 @@ pub mod outputs;
 pub mod target;
 
 use anyhow::Result;
+use rayon::prelude::*;
 
 use std::time::Instant;
 
@@ -59,6 +60,29 @@ pub fn reachable_white(installation: &Installation, gain: &[f64]) -> f64 {
 /// MSE on the 0–255 scale of such a white reaches 1e40.
 const WHITE_SCALE_REACH: f64 = 1e6;
 
+/// The viewer's `hits` less those an occluder (a visitor, furniture) hides from the eye:
+/// the segment from the pixel's ray origin to the screen point passes through one. The
+/// perceived and target images are black there, as where no screen is seen, and the image
+/// metrics leave those pixels out; the 3D view draws the occluder itself. The content shown
+/// is not changed (targets are mapped through the occluders).
+fn unoccluded(installation: &Installation, hits: Vec<Option<Hit>>) -> Vec<Option<Hit>> {
+    let Some(occlusion) = installation.occlusion.as_ref() else {
+        return hits;
+    };
+    let viewer = &installation.viewer;
+    let width = viewer.resolution.0 as usize;
+    let surfaces = &installation.patches.surfaces;
+    hits.into_par_iter()
+        .enumerate()
+        .map(|(i, hit)| {
+            let hit = hit?;
+            let (origin, _) = viewer.ray((i % width) as f64 + 0.5, (i / width) as f64 + 0.5);
+            let point = surfaces[hit.surface as usize].surface.point(hit.u, hit.v);
+            (!occlusion.blocked(origin, point.position)).then_some(hit)
+        })
+        .collect()
+}
+
 /// A scene ready for simulations: its light transport plus the viewer's and projectors'
 /// ray hits (computed once, reused for every image).
 pub struct Simulator {
@@ -68,8 +92,13 @@ pub struct Simulator {
     pub gain: Vec<f64>,
     /// The white scale `s`.
     pub white: f64,
-    /// What each viewer pixel sees.
+    /// The screen point each viewer pixel sees: `None` where it sees no screen, or an
+    /// occluder stands in front of it. The images are rendered from these.
     pub viewer_hits: Vec<Option<Hit>>,
+    /// The screen point under each viewer pixel, through the occluders: targets are mapped
+    /// onto the screen from these, so a visitor who hides part of the screen from the eye
+    /// does not change the content shown there.
+    pub target_hits: Vec<Option<Hit>>,
     /// What each pixel of each projector lights.
     pub projector_hits: Vec<Vec<Option<Hit>>>,
     /// Where each projector pixel's light lands and how it divides among the patches.
@@ -85,19 +114,28 @@ impl Simulator {
     }
 
     /// Like [`new`](Self::new), but takes from `previous` whatever the change between the
-    /// two scenes left valid: the camera hits when the screens and that camera are
-    /// unchanged (the LED influence is reused by [`SceneTransport::reusing`]).
+    /// two scenes left valid: the camera hits when the screens and that camera (and, for
+    /// the viewer, the occluders) are unchanged (the LED influence is reused by
+    /// [`SceneTransport::reusing`]).
     pub fn reusing(transport: SceneTransport, previous: Option<&Simulator>) -> Self {
         let installation = &transport.installation;
         let same_geometry =
             previous.filter(|p| p.transport.installation.screens == installation.screens);
         let caster = std::sync::OnceLock::new();
         let caster = || caster.get_or_init(|| ScreenRaycaster::new(&installation.patches));
-        let viewer_hits = match same_geometry {
+        let (target_hits, viewer_hits) = match same_geometry {
             Some(p) if p.transport.installation.viewer == installation.viewer => {
-                p.viewer_hits.clone()
+                let seen = if p.transport.installation.occluders == installation.occluders {
+                    p.viewer_hits.clone()
+                } else {
+                    unoccluded(installation, p.target_hits.clone())
+                };
+                (p.target_hits.clone(), seen)
             }
-            _ => caster().hits(&installation.viewer),
+            _ => {
+                let hits = caster().hits(&installation.viewer);
+                (hits.clone(), unoccluded(installation, hits))
+            }
         };
         let mut projector_hits = Vec::new();
         let mut footprints = Vec::new();
@@ -138,6 +176,7 @@ impl Simulator {
             gain,
             white,
             viewer_hits,
+            target_hits,
             projector_hits,
             footprints,
             sampling: TargetSampling::default(),
@@ -205,7 +244,7 @@ impl Simulator {
         let radiosity = target_radiosity(
             &self.transport.installation.patches,
             viewer,
-            &self.viewer_hits,
+            &self.target_hits,
             &image,
             self.white,
             self.sampling,

@@ -546,3 +546,72 @@ fn simulate_warns_when_the_images_cannot_deliver_the_solution() {
         "{stderr}"
     );
 }
+
+/// A visitor between the viewer and the screen, out of the projector's beam (the viewer
+/// stands behind the projector), hides the screen from the eye and nothing else: the
+/// solution and the light are the same, and the perceived and target images are black
+/// exactly over the visitor's silhouette (the orthographic viewer looks along -z), as
+/// where no screen is seen, and those pixels leave the image metrics.
+#[test]
+fn a_visitor_in_front_of_the_viewer_hides_the_screen_behind_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = crate::small_corner_text();
+    let visitor =
+        "    occluders: [Box(min: (-0.02, 0.03, 0.47), max: (0.01, 0.06, 0.48))],\n    leds: [";
+    let hidden = text.replacen("    leds: [", visitor, 1);
+    assert_ne!(hidden, text);
+    let target = root().join("assets/targets/camera.png");
+    let run = |name: &str, text: &str| {
+        let scene = dir.path().join(format!("{name}.ron"));
+        std::fs::write(&scene, text).unwrap();
+        let out = dir.path().join(name);
+        simulate_scene(&scene, &target, "proposed", &out);
+        out
+    };
+    let (open, occluded) = (run("open", &text), run("occluded", &hidden));
+    assert_eq!(
+        std::fs::read(open.join("radiosity.npy")).unwrap(),
+        std::fs::read(occluded.join("radiosity.npy")).unwrap(),
+        "the visitor stands out of the projector's beam"
+    );
+    // The viewer: orthographic, 0.1 m high, centred on (0, 0.05), 396 x 400 pixels.
+    let (width, height) = (396u32, 400u32);
+    let metres = |px: u32, py: u32| {
+        let half = 0.05;
+        let x = (2.0 * (f64::from(px) + 0.5) / f64::from(width) - 1.0) * half * f64::from(width)
+            / f64::from(height);
+        let y = 0.05 + (1.0 - 2.0 * (f64::from(py) + 0.5) / f64::from(height)) * half;
+        (x, y)
+    };
+    for file in ["perceived.png", "target.png"] {
+        let a = image::open(open.join(file)).unwrap().to_rgb8();
+        let b = image::open(occluded.join(file)).unwrap().to_rgb8();
+        assert_eq!(a.dimensions(), (width, height));
+        let (mut behind, mut blacked) = (0, 0);
+        for (px, py, pixel) in b.enumerate_pixels() {
+            let (x, y) = metres(px, py);
+            // A margin of a pixel around the silhouette's edges.
+            let margin = 0.1 / f64::from(height);
+            let inside = (-0.02 + margin..0.01 - margin).contains(&x)
+                && (0.03 + margin..0.06 - margin).contains(&y);
+            let outside = !(-0.02 - margin..0.01 + margin).contains(&x)
+                || !(0.03 - margin..0.06 + margin).contains(&y);
+            if inside {
+                behind += 1;
+                if pixel.0 == [0, 0, 0] {
+                    blacked += 1;
+                }
+            } else if outside {
+                assert_eq!(pixel, a.get_pixel(px, py), "{file}: pixel ({px}, {py})");
+            }
+        }
+        assert!(behind > 5000, "{behind} pixels behind the visitor");
+        assert_eq!(
+            blacked, behind,
+            "{file}: pixels behind the visitor that show the screen"
+        );
+    }
+    let (open, occluded) = (report(&open), report(&occluded));
+    assert_eq!(open["mse"], occluded["mse"]);
+    assert_ne!(open["image_mse"], occluded["image_mse"]);
+}

@@ -4,16 +4,24 @@
 //!
 //! Bound-constrained Levenberg–Marquardt: Gauss–Newton steps on the variables that are free
 //! (not held at a bound by the gradient), projected onto the box, with the damping raised
-//! on a rejected step and lowered on an accepted one. Each step is one Cholesky
-//! factorisation of the K x K normal matrix: dense for a few hundred LEDs, sparse for more
-//! (an LED couples only to the LEDs whose spots overlap its own).
+//! on a rejected step and lowered on an accepted one. Each step solves the K x K damped
+//! normal equations: by a dense Cholesky factorisation for a few hundred LEDs, a sparse one
+//! for more (an LED couples only to the LEDs whose spots overlap its own), and by
+//! preconditioned conjugate gradients on the operator `W diag(d) W^T`, never formed, where
+//! the spots overlap so widely that forming or factorising the matrix would cost more time
+//! or memory than a few hundred products with `W`.
 
 use std::sync::Arc;
 
+use faer::dyn_stack::StackReq;
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::matrix_free::conjugate_gradient::{
+    CgError, CgParams, conjugate_gradient, conjugate_gradient_scratch,
+};
+use faer::matrix_free::{InitialGuessStatus, LinOp};
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, factorize_symbolic_cholesky};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{Conj, Par, Side};
+use faer::{ColRef, Conj, MatMut, MatRef, Par, Side};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -132,6 +140,24 @@ impl Iterate {
 /// would be most of the fit's time. Below it the dense one takes milliseconds.
 pub const SPARSE_FROM_LEDS: usize = 400;
 
+/// From this much work forming the normal matrix, `sum_x c_x^2` multiply-adds for `c_x`
+/// LEDs modelled at patch x (about a second a step on two cores, and at most about 2 GiB
+/// of couplings), a fit of [`SPARSE_FROM_LEDS`] or more LEDs solves its steps without
+/// forming it ([`Factorisation::MatrixFree`]). Twenty thousand LEDs with spots as wide as
+/// their wall would need 10^11.
+pub const MOST_FORMING_WORK: u64 = 1 << 28;
+
+/// The largest sparse Cholesky factor, in entries, a step may hold (1 GiB of values and as
+/// much of row indices). A factor that would fill in beyond it sends the fit to
+/// [`Factorisation::MatrixFree`] instead.
+pub const MOST_FACTOR_ENTRIES: usize = 1 << 27;
+
+/// The most memory the fit's formed normal matrix and factor take before it solves
+/// without them (about 7 GiB): at most half [`MOST_FORMING_WORK`] couplings, each an index
+/// in the model, a value in the normal equations, an index and a value in the step's
+/// matrix and a value in its copy per damping; and the factor's values and row indices.
+pub const MOST_FORMED_BYTES: u64 = (MOST_FORMING_WORK / 2) * 40 + MOST_FACTOR_ENTRIES as u64 * 16;
+
 /// How each Levenberg–Marquardt step solves its damped normal equations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Factorisation {
@@ -139,7 +165,23 @@ enum Factorisation {
     Dense,
     /// Supernodal sparse Cholesky (faer, in its approximate minimum degree order).
     Sparse,
+    /// Jacobi-preconditioned conjugate gradients (faer's) on the damped normal operator,
+    /// applied through the sparse model: memory linear in the model, whatever the overlap.
+    MatrixFree,
 }
+
+/// The relative residual at which a matrix-free step counts as solved: small systems (the
+/// last free LEDs of a fit) are solved as exactly as a factorisation would, so the fit
+/// ends where the formed ones do (`every_solver_takes_the_same_steps`).
+const MATRIX_FREE_TOLERANCE: f64 = 1e-10;
+
+/// The most conjugate-gradient iterations of one matrix-free step: a truncated Newton
+/// step. Conjugate gradients from zero lower the damped quadratic model at every
+/// iteration, first along the directions that lower it most, and the cost test judges the
+/// step; as LEDs settle at their bounds the free system shrinks and is solved to the
+/// tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
+/// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit.
+const MATRIX_FREE_ITERATIONS: usize = 50;
 
 /// [`fit`] with a non-negative importance per patch and channel multiplying each squared
 /// error: `min_v sum_x sum_c i_cx (r~_cx - f_c(l_x))^2`.
@@ -164,27 +206,52 @@ pub struct LedFitter<'a> {
     weights: &'a LedWeights,
     model: SparseModel,
     factorisation: Factorisation,
+    /// [`MOST_FACTOR_ENTRIES`], but for tests.
+    most_factor_entries: usize,
 }
 
 impl<'a> LedFitter<'a> {
     /// A fitter for `weights`.
     pub fn new(weights: &'a LedWeights) -> Self {
-        let factorisation = if weights.leds() >= SPARSE_FROM_LEDS {
-            Factorisation::Sparse
-        } else {
+        let model = SparseModel::new(weights, MODELLED_WEIGHT * weights.largest());
+        let factorisation = if weights.leds() < SPARSE_FROM_LEDS {
             Factorisation::Dense
+        } else if model.forming_work() > MOST_FORMING_WORK {
+            Factorisation::MatrixFree
+        } else {
+            Factorisation::Sparse
         };
-        Self::with_factorisation(weights, factorisation)
+        Self::from_model(weights, model, factorisation)
     }
 
+    #[cfg(test)]
     fn with_factorisation(weights: &'a LedWeights, factorisation: Factorisation) -> Self {
-        // Each LED lights a small part of the screen: the Gauss–Newton model is assembled
-        // from the non-negligible weights of each patch. Costs and the displayed pattern
-        // always use every weight.
+        let model = SparseModel::new(weights, MODELLED_WEIGHT * weights.largest());
+        Self::from_model(weights, model, factorisation)
+    }
+
+    fn from_model(
+        weights: &'a LedWeights,
+        mut model: SparseModel,
+        factorisation: Factorisation,
+    ) -> Self {
+        if factorisation != Factorisation::MatrixFree {
+            model.couple();
+        }
         Self {
             weights,
-            model: SparseModel::new(weights, MODELLED_WEIGHT * weights.largest()),
+            model,
             factorisation,
+            most_factor_entries: MOST_FACTOR_ENTRIES,
+        }
+    }
+
+    /// How this fitter's steps are solved, by name (for reports and tests).
+    pub fn solver(&self) -> &'static str {
+        match self.factorisation {
+            Factorisation::Dense => "dense Cholesky",
+            Factorisation::Sparse => "sparse Cholesky",
+            Factorisation::MatrixFree => "matrix-free conjugate gradients",
         }
     }
 
@@ -197,7 +264,10 @@ impl<'a> LedFitter<'a> {
         initial: Option<&[f64]>,
         options: &LedFitOptions,
     ) -> LedFit {
-        let (weights, model, factorisation) = (self.weights, &self.model, self.factorisation);
+        let (weights, model) = (self.weights, &self.model);
+        // A sparse analysis that fails or would fill in too much sends the rest of this
+        // fit to the matrix-free steps.
+        let mut factorisation = self.factorisation;
         let k = weights.leds();
         let values: Vec<f64> = match initial {
             Some(v) => v.iter().map(|x| x.clamp(0.0, 1.0)).collect(),
@@ -225,9 +295,15 @@ impl<'a> LedFitter<'a> {
             if free.is_empty() {
                 break;
             }
-            let Some(system) = StepSystem::new(model, &normal, free, factorisation, &mut analysed)
-            else {
-                break;
+            let limit = self.most_factor_entries;
+            let system = match StepSystem::new(model, &normal, factorisation, limit, &mut analysed)
+            {
+                Some(system) => system,
+                None => {
+                    factorisation = Factorisation::MatrixFree;
+                    StepSystem::new(model, &normal, factorisation, limit, &mut analysed)
+                        .expect("a matrix-free system always exists")
+                }
             };
             let mut accepted = false;
             for _ in 0..30 {
@@ -272,7 +348,8 @@ struct SparseModel {
     lights: Vec<Vec<(usize, f64, usize)>>,
     /// Per LED i: the LEDs `j >= i` it shares a lit patch with, ascending, i itself first
     /// (column i of the normal matrix's upper triangle; the diagonal is always there,
-    /// because the damping goes there).
+    /// because the damping goes there). Empty until [`couple`](Self::couple), and for
+    /// matrix-free fits never worked out.
     coupled: Vec<Vec<usize>>,
 }
 
@@ -303,7 +380,29 @@ impl SparseModel {
                     .collect()
             })
             .collect();
-        let coupled = lights
+        Self {
+            lit_from,
+            lit_by,
+            lights,
+            coupled: Vec::new(),
+        }
+    }
+
+    /// The multiply-adds of forming the normal matrix once, `sum_x c_x^2` for the `c_x`
+    /// LEDs modelled at patch x; also twice the most couplings it can have.
+    fn forming_work(&self) -> u64 {
+        self.lit_from
+            .windows(2)
+            .map(|pair| (pair[1] - pair[0]) as u64)
+            .fold(0u64, |sum, c| sum.saturating_add(c.saturating_mul(c)))
+    }
+
+    /// Works out [`coupled`](Self::coupled), which a formed normal matrix needs.
+    fn couple(&mut self) {
+        let k = self.lights.len();
+        let (lit_from, lit_by) = (&self.lit_from, &self.lit_by);
+        self.coupled = self
+            .lights
             .par_iter()
             .enumerate()
             .map_init(
@@ -324,12 +423,6 @@ impl SparseModel {
                 },
             )
             .collect();
-        Self {
-            lit_from,
-            lit_by,
-            lights,
-            coupled,
-        }
     }
 
     /// The Gauss–Newton model at `current`: `J^T res`, and the columns of
@@ -364,6 +457,20 @@ impl SparseModel {
                 .map(|row| row.iter().fold(0.0, |sum, &(x, w, _)| sum + w * g[x])),
         );
         let is_free: Vec<bool> = (0..k).map(|i| free(i, jt_res[i])).collect();
+        let free: Vec<usize> = (0..k).filter(|&i| is_free[i]).collect();
+        if self.coupled.is_empty() {
+            let diagonal = free
+                .par_iter()
+                .map(|&i| self.lights[i].iter().map(|&(x, w, _)| d[x] * w * w).sum())
+                .collect();
+            return NormalEquations {
+                upper: Vec::new(),
+                diagonal,
+                slopes: d,
+                jt_res,
+                free,
+            };
+        }
         // Column i of the upper triangle, Gustavson's way: LED i's patches, and at each
         // the LEDs j >= i lit there. Each entry sums over the patches in ascending order.
         // A pinned LED's column is not needed (its rows are dropped from the system too).
@@ -390,21 +497,29 @@ impl SparseModel {
                         .collect()
                 },
             )
-            .collect();
-        let free = (0..k).filter(|&i| is_free[i]).collect();
+            .collect::<Vec<Vec<f64>>>();
+        // Each column starts at its diagonal.
+        let diagonal = free.iter().map(|&i| upper[i][0]).collect();
         NormalEquations {
             upper,
+            diagonal,
+            slopes: d,
             jt_res,
             free,
         }
     }
 }
 
-/// `J^T J` (its upper triangle, by column, for the free LEDs) and `J^T res` at one iterate.
+/// `J^T J` (its upper triangle, by column, for the free LEDs, when the model is coupled),
+/// what it is made of, and `J^T res` at one iterate.
 struct NormalEquations {
     /// Per free LED i: the values of `J^T J` at [`SparseModel::coupled`]`[i]`; empty for
-    /// the others.
+    /// the others, and all empty when the model is not coupled.
     upper: Vec<Vec<f64>>,
+    /// The diagonal of `J^T J` on the free LEDs, in `free`'s order.
+    diagonal: Vec<f64>,
+    /// Per patch, `d_x = sum_c i_cx f_c'(l_x)^2`: `J^T J = W diag(d) W^T`.
+    slopes: Vec<f64>,
     jt_res: DVector<f64>,
     /// The free LEDs, ascending.
     free: Vec<usize>,
@@ -412,12 +527,13 @@ struct NormalEquations {
 
 /// One iteration's damped normal equations on its free variables, ready to be solved for
 /// any damping: `(A + damping (diag(A) + 1e-12)) step = -J^T res`.
-enum StepSystem {
+enum StepSystem<'a> {
     Dense {
         matrix: DMatrix<f64>,
         rhs: DVector<f64>,
     },
     Sparse(Box<SparseSystem>),
+    MatrixFree(MatrixFreeSystem<'a>),
 }
 
 /// [`StepSystem::Sparse`]: the lower triangle of the free variables' matrix (in `free`'s
@@ -429,15 +545,27 @@ struct SparseSystem {
     rhs: faer::Mat<f64>,
 }
 
-impl StepSystem {
-    /// The system of one iteration, `None` when the sparse analysis runs out of memory.
+/// [`StepSystem::MatrixFree`]: the model and this iteration's slopes the operator is
+/// applied from.
+struct MatrixFreeSystem<'a> {
+    model: &'a SparseModel,
+    normal: &'a NormalEquations,
+    /// Per LED, its place in `normal.free`, or `usize::MAX` when it is pinned.
+    index_of: Vec<usize>,
+    rhs: faer::Mat<f64>,
+}
+
+impl<'a> StepSystem<'a> {
+    /// The system of one iteration, `None` when the sparse analysis fails or its factor
+    /// would hold more than `most_factor_entries` (a matrix-free one always exists).
     fn new(
-        model: &SparseModel,
-        normal: &NormalEquations,
-        free: &[usize],
+        model: &'a SparseModel,
+        normal: &'a NormalEquations,
         factorisation: Factorisation,
+        most_factor_entries: usize,
         analysed: &mut Option<(Vec<usize>, Arc<SymbolicCholesky<usize>>)>,
     ) -> Option<Self> {
+        let free = &normal.free;
         let column = |i: usize| {
             model.coupled[i]
                 .iter()
@@ -445,10 +573,11 @@ impl StepSystem {
                 .zip(normal.upper[i].iter().copied())
         };
         let m = free.len();
-        let mut index_of = vec![usize::MAX; normal.upper.len()];
+        let mut index_of = vec![usize::MAX; model.lights.len()];
         for (p, &i) in free.iter().enumerate() {
             index_of[i] = p;
         }
+        let rhs = || faer::Mat::from_fn(m, 1, |p, _| -normal.jt_res[free[p]]);
         match factorisation {
             Factorisation::Dense => {
                 let mut matrix = DMatrix::zeros(m, m);
@@ -483,7 +612,7 @@ impl StepSystem {
                 column_starts.push(rows.len());
                 let pattern = SymbolicSparseColMat::new_checked(m, m, column_starts, None, rows);
                 let symbolic = match analysed.take() {
-                    Some((previous, symbolic)) if previous == free => symbolic,
+                    Some((previous, symbolic)) if previous == *free => symbolic,
                     _ => Arc::new(
                         factorize_symbolic_cholesky(
                             pattern.as_ref(),
@@ -494,15 +623,23 @@ impl StepSystem {
                         .ok()?,
                     ),
                 };
+                if symbolic.len_val() > most_factor_entries {
+                    return None;
+                }
                 *analysed = Some((free.to_vec(), symbolic.clone()));
-                let rhs = faer::Mat::from_fn(m, 1, |p, _| -normal.jt_res[free[p]]);
                 Some(StepSystem::Sparse(Box::new(SparseSystem {
                     pattern,
                     values,
                     symbolic,
-                    rhs,
+                    rhs: rhs(),
                 })))
             }
+            Factorisation::MatrixFree => Some(StepSystem::MatrixFree(MatrixFreeSystem {
+                model,
+                normal,
+                index_of,
+                rhs: rhs(),
+            })),
         }
     }
 
@@ -554,7 +691,138 @@ impl StepSystem {
                 );
                 Some(DVector::from_fn(solution.nrows(), |p, _| solution[(p, 0)]))
             }
+            StepSystem::MatrixFree(system) => system.step(damping),
         }
+    }
+}
+
+impl MatrixFreeSystem<'_> {
+    fn step(&self, damping: f64) -> Option<DVector<f64>> {
+        let operator = DampedNormal {
+            system: self,
+            shift: self
+                .normal
+                .diagonal
+                .iter()
+                .map(|a| damping * (a + 1e-12))
+                .collect(),
+        };
+        let inverse: Vec<f64> = self
+            .normal
+            .diagonal
+            .iter()
+            .zip(&operator.shift)
+            .map(|(a, shift)| 1.0 / (a + shift))
+            .collect();
+        let jacobi = ColRef::from_slice(&inverse).as_diagonal();
+        let m = inverse.len();
+        let mut solution = faer::Mat::<f64>::zeros(m, 1);
+        let mut workspace =
+            MemBuffer::try_new(conjugate_gradient_scratch(jacobi, &operator, 1, Par::Seq)).ok()?;
+        let params = CgParams {
+            // Not `Zero`: faer 0.24 then leaves the first residual unset (it must be the
+            // right-hand side); from the zero start it costs one more product.
+            initial_guess: InitialGuessStatus::MaybeNonZero,
+            rel_tolerance: MATRIX_FREE_TOLERANCE,
+            max_iters: MATRIX_FREE_ITERATIONS,
+            ..Default::default()
+        };
+        let result = conjugate_gradient(
+            solution.as_mut(),
+            jacobi,
+            &operator,
+            self.rhs.as_ref(),
+            params,
+            |_| {},
+            Par::Seq,
+            MemStack::new(&mut workspace),
+        );
+        match result {
+            // Conjugate gradients from zero lower the quadratic model at every iteration:
+            // an unconverged iterate is still a step the cost test can take.
+            Ok(_) | Err(CgError::NoConvergence { .. }) => {}
+            Err(_) => return None,
+        }
+        Some(DVector::from_fn(m, |p, _| solution[(p, 0)]))
+    }
+}
+
+/// The damped normal matrix of one iteration as an operator on the free LEDs,
+/// `s -> W_F diag(d) W_F^T s + shift * s`, applied by patch then by LED (both in
+/// parallel, without races) and never formed.
+struct DampedNormal<'a> {
+    system: &'a MatrixFreeSystem<'a>,
+    /// Per free LED, `damping (diag(A) + 1e-12)`.
+    shift: Vec<f64>,
+}
+
+impl std::fmt::Debug for DampedNormal<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DampedNormal")
+            .field("free", &self.shift.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl LinOp<f64> for DampedNormal<'_> {
+    fn apply_scratch(&self, _rhs_ncols: usize, _par: Par) -> StackReq {
+        StackReq::EMPTY
+    }
+
+    fn nrows(&self) -> usize {
+        self.shift.len()
+    }
+
+    fn ncols(&self) -> usize {
+        self.shift.len()
+    }
+
+    fn apply(&self, mut out: MatMut<'_, f64>, rhs: MatRef<'_, f64>, _par: Par, _: &mut MemStack) {
+        let MatrixFreeSystem {
+            model,
+            normal,
+            index_of,
+            ..
+        } = self.system;
+        let m = self.shift.len();
+        for column in 0..rhs.ncols() {
+            let s: Vec<f64> = (0..m).map(|p| rhs[(p, column)]).collect();
+            let lit: Vec<f64> = (0..model.lit_from.len() - 1)
+                .into_par_iter()
+                .map(|x| {
+                    let by = &model.lit_by[model.lit_from[x]..model.lit_from[x + 1]];
+                    let sum: f64 = by
+                        .iter()
+                        .filter(|&&(led, _)| index_of[led] != usize::MAX)
+                        .map(|&(led, w)| w * s[index_of[led]])
+                        .sum();
+                    normal.slopes[x] * sum
+                })
+                .collect();
+            let product: Vec<f64> = normal
+                .free
+                .par_iter()
+                .enumerate()
+                .map(|(p, &i)| {
+                    let sum: f64 = model.lights[i].iter().map(|&(x, w, _)| w * lit[x]).sum();
+                    sum + self.shift[p] * s[p]
+                })
+                .collect();
+            for (p, value) in product.into_iter().enumerate() {
+                out[(p, column)] = value;
+            }
+        }
+    }
+
+    fn conj_apply(
+        &self,
+        out: MatMut<'_, f64>,
+        rhs: MatRef<'_, f64>,
+        par: Par,
+        stack: &mut MemStack,
+    ) {
+        // Real and symmetric.
+        self.apply(out, rhs, par, stack);
     }
 }
 
@@ -613,6 +881,44 @@ mod tests {
         }
     }
 
+    /// Checks by central differences of `cost` alone that `values` is a stationary point
+    /// of the box problem in each of `leds`, to `tolerance` in the slope: (interior, at a
+    /// bound) counts.
+    fn check_stationary(
+        cost: &dyn Fn(&[f64]) -> f64,
+        values: &[f64],
+        leds: impl Iterator<Item = usize>,
+        tolerance: f64,
+        what: &str,
+    ) -> (usize, usize) {
+        let (mut interior, mut at_bounds) = (0, 0);
+        for led in leds {
+            let (h, v) = (1e-6, values[led]);
+            let (lo, hi) = ((v - h).max(0.0), (v + h).min(1.0));
+            let at = |value: f64| {
+                let mut values = values.to_vec();
+                values[led] = value;
+                cost(&values)
+            };
+            let slope = (at(hi) - at(lo)) / (hi - lo);
+            let what = format!("{what}: LED {led} at {v}: slope {slope}");
+            if v <= 0.0 {
+                at_bounds += 1;
+                assert!(
+                    slope >= -tolerance,
+                    "{what}: off but its cost falls when lit"
+                );
+            } else if v >= 1.0 {
+                at_bounds += 1;
+                assert!(slope <= tolerance, "{what}: at full but wants more");
+            } else {
+                interior += 1;
+                assert!(slope.abs() <= tolerance, "{what}");
+            }
+        }
+        (interior, at_bounds)
+    }
+
     /// Forty overlapping LEDs on a line of 400 patches, listed out of their order along
     /// the line: enough couplings for the normal matrix to matter, and an order the sparse
     /// factorisation must rearrange. Dark bands the LEDs cannot all reach, beside parts that
@@ -641,35 +947,15 @@ mod tests {
     fn many_coupled_leds_reach_a_stationary_point_of_the_box_problem() {
         let m = material();
         let (w, wanted) = coupled_line();
-        for factorisation in [Factorisation::Dense, Factorisation::Sparse] {
+        for factorisation in SOLVERS {
             let options = LedFitOptions::default();
             let fit = LedFitter::with_factorisation(&w, factorisation)
                 .fit(&m, &wanted, None, None, &options);
             let cost = |v: &[f64]| cost_of(&display(&m, &w, v).1, &wanted, None);
             assert!((cost(&fit.values) - fit.cost).abs() <= 1e-12 * fit.cost.max(1e-300));
-            let (mut interior, mut at_bounds) = (0, 0);
-            for led in 0..w.leds() {
-                let h = 1e-6;
-                let v = fit.values[led];
-                let (lo, hi) = ((v - h).max(0.0), (v + h).min(1.0));
-                let at = |value: f64| {
-                    let mut values = fit.values.clone();
-                    values[led] = value;
-                    cost(&values)
-                };
-                let slope = (at(hi) - at(lo)) / (hi - lo);
-                let what = format!("{factorisation:?}: LED {led} at {v}: slope {slope}");
-                if v <= 0.0 {
-                    at_bounds += 1;
-                    assert!(slope >= -1e-6, "{what}: off but its cost falls when lit");
-                } else if v >= 1.0 {
-                    at_bounds += 1;
-                    assert!(slope <= 1e-6, "{what}: at full but wants more");
-                } else {
-                    interior += 1;
-                    assert!(slope.abs() <= 1e-6, "{what}");
-                }
-            }
+            let what = format!("{factorisation:?}");
+            let (interior, at_bounds) =
+                check_stationary(&cost, &fit.values, 0..w.leds(), 1e-6, &what);
             assert!(
                 interior > 0 && at_bounds > 0,
                 "{factorisation:?}: {interior} interior, {at_bounds} at bounds"
@@ -677,15 +963,22 @@ mod tests {
         }
     }
 
-    /// Both factorisations solve the same damped systems, so the fits agree to rounding.
+    const SOLVERS: [Factorisation; 3] = [
+        Factorisation::Dense,
+        Factorisation::Sparse,
+        Factorisation::MatrixFree,
+    ];
+
+    /// Every solver solves the same damped systems, so the fits agree to rounding (the
+    /// matrix-free one to its tolerance).
     #[test]
-    fn sparse_and_dense_steps_agree() {
+    fn every_solver_takes_the_same_steps() {
         let m = material();
         let (w, wanted) = coupled_line();
         let importance = RgbField::from_fn(w.patches(), |c, x| 1.0 + ((x + c) % 5) as f64);
         let start: Vec<f64> = (0..w.leds()).map(|k| (k % 3) as f64 * 0.5).collect();
         let options = LedFitOptions::default();
-        let fits = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
+        let fits = SOLVERS.map(|factorisation| {
             LedFitter::with_factorisation(&w, factorisation).fit(
                 &m,
                 &wanted,
@@ -694,21 +987,29 @@ mod tests {
                 &options,
             )
         });
-        let [dense, sparse] = &fits;
+        let dense = &fits[0];
         assert!(dense.iterations > 2, "{} iterations", dense.iterations);
-        assert!((dense.cost - sparse.cost).abs() <= 1e-9 * dense.cost);
-        for (a, b) in dense.values.iter().zip(&sparse.values) {
-            assert!((a - b).abs() <= 1e-6, "{a} vs {b}");
+        for (factorisation, other) in SOLVERS.iter().zip(&fits).skip(1) {
+            assert!(
+                (dense.cost - other.cost).abs() <= 1e-9 * dense.cost,
+                "{factorisation:?}: cost {} vs dense {}",
+                other.cost,
+                dense.cost
+            );
+            for (a, b) in dense.values.iter().zip(&other.values) {
+                assert!((a - b).abs() <= 1e-6, "{factorisation:?}: {b} vs dense {a}");
+            }
         }
         // And one step from the start, before iterations could drift apart.
-        let model = SparseModel::new(&w, MODELLED_WEIGHT * w.largest());
+        let mut model = SparseModel::new(&w, MODELLED_WEIGHT * w.largest());
+        model.couple();
         let current = Iterate::of(start, &m, &w, &wanted, Some(&importance));
         let normal =
             model.normal_equations(&m, &current, &wanted, Some(&importance), &|k, _| k % 4 != 1);
         let free: Vec<usize> = (0..w.leds()).filter(|k| k % 4 != 1).collect();
         assert_eq!(normal.free, free);
-        let steps = [Factorisation::Dense, Factorisation::Sparse].map(|factorisation| {
-            StepSystem::new(&model, &normal, &free, factorisation, &mut None)
+        let steps = SOLVERS.map(|factorisation| {
+            StepSystem::new(&model, &normal, factorisation, usize::MAX, &mut None)
                 .unwrap()
                 .step(1e-3)
                 .unwrap()
@@ -716,6 +1017,62 @@ mod tests {
         let scale = steps[0].amax();
         assert!(scale > 0.0);
         assert!((&steps[0] - &steps[1]).amax() <= 1e-10 * scale);
+        assert!((&steps[0] - &steps[2]).amax() <= 1e-7 * scale);
+    }
+
+    /// LEDs whose spots each cover the whole screen: forming their normal matrix would
+    /// take `K^2 N` work, so the fitter solves without it, and still reaches a stationary
+    /// point of the box problem (judged, on a sample of LEDs, by central differences of
+    /// the cost alone).
+    #[test]
+    fn wide_spots_are_fitted_without_forming_the_normal_matrix() {
+        let (m, n, k) = (material(), 2000, SPARSE_FROM_LEDS + 20);
+        let w: Vec<f32> = (0..k * n)
+            .map(|at| {
+                let (led, x) = (at / n, at % n);
+                let centre = (led as f64 + 0.5) / k as f64;
+                let p = x as f64 / n as f64;
+                (0.2 + (-(p - centre).powi(2) / (2.0 * 0.05f64.powi(2))).exp()) as f32
+            })
+            .collect();
+        let w = LedWeights::new(k, n, w);
+        let wanted = RgbField::from_fn(n, |c, x| {
+            let p = x as f64 / n as f64;
+            m.r_max[c] - (m.r_max[c] - m.r_min[c]) * 0.6 * (p * 9.0).sin().abs()
+        });
+        let fitter = LedFitter::new(&w);
+        assert!(fitter.model.forming_work() > MOST_FORMING_WORK);
+        assert_eq!(fitter.solver(), "matrix-free conjugate gradients");
+        assert!(
+            fitter.model.coupled.is_empty(),
+            "the couplings were worked out"
+        );
+        let fit = fitter.fit(&m, &wanted, None, None, &LedFitOptions::default());
+        let cost = |v: &[f64]| cost_of(&display(&m, &w, v).1, &wanted, None);
+        let off = cost(&vec![0.0; k]);
+        assert!(
+            fit.cost < 0.5 * off,
+            "{} of {off} with every LED off",
+            fit.cost
+        );
+        let tolerance = 1e-4 * fit.cost / k as f64;
+        check_stationary(&cost, &fit.values, (0..k).step_by(11), tolerance, "wide");
+    }
+
+    /// A sparse factor that would fill in beyond its limit sends the fit to matrix-free
+    /// steps, which reach the same fit, instead of stopping where it started.
+    #[test]
+    fn a_factor_over_its_limit_falls_back_to_matrix_free_steps() {
+        let m = material();
+        let (w, wanted) = coupled_line();
+        let options = LedFitOptions::default();
+        let mut limited = LedFitter::with_factorisation(&w, Factorisation::Sparse);
+        limited.most_factor_entries = 10;
+        let limited = limited.fit(&m, &wanted, None, None, &options);
+        let free = LedFitter::with_factorisation(&w, Factorisation::MatrixFree)
+            .fit(&m, &wanted, None, None, &options);
+        assert!(limited.iterations > 2, "{} iterations", limited.iterations);
+        assert_eq!(limited, free);
     }
 
     #[test]
