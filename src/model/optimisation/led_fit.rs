@@ -180,7 +180,9 @@ const MATRIX_FREE_TOLERANCE: f64 = 1e-10;
 /// iteration, first along the directions that lower it most, and the cost test judges the
 /// step; as LEDs settle at their bounds the free system shrinks and is solved to the
 /// tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
-/// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit.
+/// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit. A
+/// `proposed` run on the corner behind 2 x 2,520 such LEDs: 106 s with 20 (most fits then
+/// ran to their iteration limit), 136 s with 50, 250 s with 100, MSE 7.95 each.
 const MATRIX_FREE_ITERATIONS: usize = 50;
 
 /// [`fit`] with a non-negative importance per patch and channel multiplying each squared
@@ -787,15 +789,17 @@ impl LinOp<f64> for DampedNormal<'_> {
         let m = self.shift.len();
         for column in 0..rhs.ncols() {
             let s: Vec<f64> = (0..m).map(|p| rhs[(p, column)]).collect();
+            // Every LED's entry, zero where it is pinned: the sum by patch then needs no
+            // branch (a test per weight, free or not, took four fifths of the product).
+            let every: Vec<f64> = index_of
+                .iter()
+                .map(|&p| if p == usize::MAX { 0.0 } else { s[p] })
+                .collect();
             let lit: Vec<f64> = (0..model.lit_from.len() - 1)
                 .into_par_iter()
                 .map(|x| {
                     let by = &model.lit_by[model.lit_from[x]..model.lit_from[x + 1]];
-                    let sum: f64 = by
-                        .iter()
-                        .filter(|&&(led, _)| index_of[led] != usize::MAX)
-                        .map(|&(led, w)| w * s[index_of[led]])
-                        .sum();
+                    let sum: f64 = by.iter().map(|&(led, w)| w * every[led]).sum();
                     normal.slopes[x] * sum
                 })
                 .collect();
