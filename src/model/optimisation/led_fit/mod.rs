@@ -166,21 +166,6 @@ enum Factorisation {
     MatrixFree,
 }
 
-/// The relative residual at which a matrix-free step counts as solved: small systems (the
-/// last free LEDs of a fit) are solved as exactly as a factorisation would, so the fit
-/// ends where the formed ones do (`every_solver_takes_the_same_steps`).
-const MATRIX_FREE_TOLERANCE: f64 = 1e-10;
-
-/// The most conjugate-gradient iterations of one matrix-free step: a truncated Newton
-/// step. Conjugate gradients from zero lower the damped quadratic model at every
-/// iteration, first along the directions that lower it most, and the cost test judges the
-/// step; as LEDs settle at their bounds the free system shrinks and is solved to the
-/// tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
-/// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit. A
-/// `proposed` run on the corner behind 2 x 2,520 such LEDs: 106 s with 20 (most fits then
-/// ran to their iteration limit), 136 s with 50, 250 s with 100, MSE 7.95 each.
-const MATRIX_FREE_ITERATIONS: usize = 50;
-
 /// [`fit`] with a non-negative importance per patch and channel multiplying each squared
 /// error: `min_v sum_x sum_c i_cx (r~_cx - f_c(l_x))^2`.
 pub fn fit_weighted(
@@ -211,7 +196,7 @@ pub struct LedFitter<'a> {
 impl<'a> LedFitter<'a> {
     /// A fitter for `weights`.
     pub fn new(weights: &'a LedWeights) -> Self {
-        let model = SparseModel::new(weights, MODELLED_WEIGHT * weights.largest());
+        let model = SparseModel::of(weights);
         let factorisation = if weights.leds() < SPARSE_FROM_LEDS {
             Factorisation::Dense
         } else if model.forming_work() > MOST_FORMING_WORK {
@@ -224,8 +209,7 @@ impl<'a> LedFitter<'a> {
 
     #[cfg(test)]
     fn with_factorisation(weights: &'a LedWeights, factorisation: Factorisation) -> Self {
-        let model = SparseModel::new(weights, MODELLED_WEIGHT * weights.largest());
-        Self::from_model(weights, model, factorisation)
+        Self::from_model(weights, SparseModel::of(weights), factorisation)
     }
 
     fn from_model(
@@ -286,9 +270,15 @@ impl<'a> LedFitter<'a> {
             let values = &current.values;
             let pinned =
                 |i: usize, g: f64| (values[i] <= 0.0 && g > 0.0) || (values[i] >= 1.0 && g < 0.0);
-            let normal = model.normal_equations(material, &current, wanted, importance, &|i, g| {
-                !pinned(i, g)
-            });
+            let formed = factorisation != Factorisation::MatrixFree;
+            let normal = model.normal_equations(
+                material,
+                &current,
+                wanted,
+                importance,
+                &|i, g| !pinned(i, g),
+                formed,
+            );
             let free = &normal.free;
             if free.is_empty() {
                 break;
@@ -352,6 +342,11 @@ struct SparseModel {
 }
 
 impl SparseModel {
+    /// The model of `weights` above [`MODELLED_WEIGHT`] of the largest.
+    fn of(weights: &LedWeights) -> Self {
+        Self::new(weights, MODELLED_WEIGHT * weights.largest())
+    }
+
     fn new(weights: &LedWeights, cutoff: f32) -> Self {
         let (k, n) = (weights.leds(), weights.patches());
         let above = |led: usize| weights.row(led).filter(move |(_, w)| w.abs() > cutoff);
@@ -425,7 +420,9 @@ impl SparseModel {
 
     /// The Gauss–Newton model at `current`: `J^T res`, and the columns of
     /// `J^T J = W diag(d) W^T` (per-channel slopes times `W^T`) of the LEDs `free` keeps
-    /// (given each LED and its gradient): a step moves only those.
+    /// (given each LED and its gradient): a step moves only those. The columns are formed
+    /// only when `formed` (a matrix-free step needs only `d` and the diagonal; a fit that
+    /// fell back to it stops forming them).
     fn normal_equations(
         &self,
         material: &PhcMaterial,
@@ -433,6 +430,7 @@ impl SparseModel {
         wanted: &RgbField,
         importance: Option<&RgbField>,
         free: &(dyn Fn(usize, f64) -> bool + Sync),
+        formed: bool,
     ) -> NormalEquations {
         let k = self.lights.len();
         let (d, g): (Vec<f64>, Vec<f64>) = (0..self.lit_from.len() - 1)
@@ -456,7 +454,7 @@ impl SparseModel {
         );
         let is_free: Vec<bool> = (0..k).map(|i| free(i, jt_res[i])).collect();
         let free: Vec<usize> = (0..k).filter(|&i| is_free[i]).collect();
-        if self.coupled.is_empty() {
+        if !formed {
             let diagonal = free
                 .par_iter()
                 .map(|&i| self.lights[i].iter().map(|&(x, w, _)| d[x] * w * w).sum())

@@ -15,9 +15,22 @@ use faer::{ColRef, Conj, MatMut, MatRef, Par, Side};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-use super::{
-    Factorisation, MATRIX_FREE_ITERATIONS, MATRIX_FREE_TOLERANCE, NormalEquations, SparseModel,
-};
+use super::{Factorisation, NormalEquations, SparseModel};
+
+/// The relative residual at which a matrix-free step counts as solved: small systems (the
+/// last free LEDs of a fit) are solved as exactly as a factorisation would, so the fit
+/// ends where the formed ones do (`every_solver_takes_the_same_steps`).
+const MATRIX_FREE_TOLERANCE: f64 = 1e-10;
+
+/// The most conjugate-gradient iterations of one matrix-free step: a truncated Newton
+/// step. Conjugate gradients from zero lower the damped quadratic model at every
+/// iteration, first along the directions that lower it most, and the cost test judges the
+/// step; as LEDs settle at their bounds the free system shrinks and is solved to the
+/// tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
+/// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit. A
+/// `proposed` run on the corner behind 2 x 2,520 such LEDs: 106 s with 20 (most fits then
+/// ran to their iteration limit), 136 s with 50, 250 s with 100, MSE 7.95 each.
+const MATRIX_FREE_ITERATIONS: usize = 50;
 
 /// One iteration's damped normal equations on its free variables, ready to be solved for
 /// any damping: `(A + damping (diag(A) + 1e-12)) step = -J^T res`.

@@ -170,11 +170,17 @@ fn every_solver_takes_the_same_steps() {
         }
     }
     // And one step from the start, before iterations could drift apart.
-    let mut model = SparseModel::new(&w, MODELLED_WEIGHT * w.largest());
+    let mut model = SparseModel::of(&w);
     model.couple();
     let current = Iterate::of(start, &m, &w, &wanted, Some(&importance));
-    let normal =
-        model.normal_equations(&m, &current, &wanted, Some(&importance), &|k, _| k % 4 != 1);
+    let normal = model.normal_equations(
+        &m,
+        &current,
+        &wanted,
+        Some(&importance),
+        &|k, _| k % 4 != 1,
+        true,
+    );
     let free: Vec<usize> = (0..w.leds()).filter(|k| k % 4 != 1).collect();
     assert_eq!(normal.free, free);
     let steps = SOLVERS.map(|factorisation| {
