@@ -1,7 +1,7 @@
 //! The memory a scene will need, estimated from its declared counts before anything is
 //! allocated, so that a scene too large for the machine is refused with what it needs
-//! instead of aborting half way through (an LED fit of 160,000 LEDs alone would ask for
-//! 200 GB).
+//! instead of aborting half way through (160,000 LEDs whose spots reach the whole wall of
+//! the corner ask for about 15 GB).
 
 use super::SceneError;
 use super::build::Checker;
@@ -226,9 +226,10 @@ impl MemoryEstimate {
         let fit = if k < led_fit::SPARSE_FROM_LEDS as u64 {
             2 * u128::from(k) * u128::from(k) * 8
         } else {
-            // Beyond that the fit solves matrix-free, in a few vectors (the estimate does
+            // Beyond that the fit solves matrix-free, in a Krylov basis (the estimate does
             // not tell which it will do, so it keeps the larger).
             fit.min(u128::from(led_fit::MOST_FORMED_BYTES))
+                .max(u128::from(k) * u128::from(led_fit::MATRIX_FREE_BYTES_PER_LED))
         };
         vec![
             Part {
@@ -249,8 +250,8 @@ impl MemoryEstimate {
                 what: "LED fit's sparse model".into(),
                 field,
                 // Each entry by patch (an LED and a weight) and by LED (a patch, a weight and
-                // where it is by patch).
-                bytes: modelled * 40,
+                // where it is by patch), 32 bits each.
+                bytes: modelled * 20,
             },
         ]
     }
@@ -342,7 +343,7 @@ mod tests {
             influence < k * n * 8 / 4 && influence >= k * 80 * 8,
             "{influence}"
         );
-        assert!(model < k * n * 40 / 4, "{model}");
+        assert!(model < k * n * 20 / 4, "{model}");
         // Four times the patches, about four times the weights: the spots cover as much
         // (a little less in the estimate, whose margin of two patches around a 16 cm reach
         // is wider on the coarser wall).

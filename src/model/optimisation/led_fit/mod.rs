@@ -154,6 +154,10 @@ pub const MOST_FACTOR_ENTRIES: usize = 1 << 27;
 /// matrix and a value in its copy per damping; and the factor's values and row indices.
 pub const MOST_FORMED_BYTES: u64 = (MOST_FORMING_WORK / 2) * 40 + MOST_FACTOR_ENTRIES as u64 * 16;
 
+/// The memory per LED of a matrix-free step: its Krylov basis (one vector per iteration
+/// and the next direction) and the scaling, one `f64` each.
+pub const MATRIX_FREE_BYTES_PER_LED: u64 = (step::MATRIX_FREE_ITERATIONS as u64 + 2) * 8;
+
 /// How each Levenberg–Marquardt step solves its damped normal equations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Factorisation {
@@ -284,15 +288,15 @@ impl<'a> LedFitter<'a> {
                 break;
             }
             let limit = self.most_factor_entries;
-            let system = match StepSystem::new(model, &normal, factorisation, limit, &mut analysed)
-            {
-                Some(system) => system,
-                None => {
-                    factorisation = Factorisation::MatrixFree;
-                    StepSystem::new(model, &normal, factorisation, limit, &mut analysed)
-                        .expect("a matrix-free system always exists")
-                }
-            };
+            let mut system =
+                match StepSystem::new(model, &normal, factorisation, limit, &mut analysed) {
+                    Some(system) => system,
+                    None => {
+                        factorisation = Factorisation::MatrixFree;
+                        StepSystem::new(model, &normal, factorisation, limit, &mut analysed)
+                            .expect("a matrix-free system always exists")
+                    }
+                };
             let mut accepted = false;
             for _ in 0..30 {
                 let Some(step) = system.step(damping) else {
@@ -331,9 +335,10 @@ impl<'a> LedFitter<'a> {
 struct SparseModel {
     /// Per patch x, `lit_by[lit_from[x]..lit_from[x + 1]]`: `(LED, w_kx)`, LEDs ascending.
     lit_from: Vec<usize>,
-    lit_by: Vec<(usize, f64)>,
-    /// Per LED k: `(patch x, w_kx, where (k, w_kx) is in lit_by)`, patches ascending.
-    lights: Vec<Vec<(usize, f64, usize)>>,
+    lit_by: Vec<(u32, f32)>,
+    /// Per LED k: `(patch x, w_kx, where (k, w_kx) is in lit_by from lit_from[x])`, patches
+    /// ascending.
+    lights: Vec<Vec<(u32, f32, u32)>>,
     /// Per LED i: the LEDs `j >= i` it shares a lit patch with, ascending, i itself first
     /// (column i of the normal matrix's upper triangle; the diagonal is always there,
     /// because the damping goes there). Empty until [`couple`](Self::couple), and for
@@ -349,6 +354,10 @@ impl SparseModel {
 
     fn new(weights: &LedWeights, cutoff: f32) -> Self {
         let (k, n) = (weights.leds(), weights.patches());
+        // The weights are single precision: so is the model, exactly, in half the memory
+        // (matrix-free steps are bound by reading it). Its indices are 32-bit: the memory
+        // check refuses a scene with 2^32 LEDs or patches long before this.
+        let index = |i: usize| u32::try_from(i).expect("fewer than 2^32 LEDs and patches");
         let above = |led: usize| weights.row(led).filter(move |(_, w)| w.abs() > cutoff);
         let mut lit_from = vec![0; n + 1];
         for led in 0..k {
@@ -361,14 +370,14 @@ impl SparseModel {
         }
         let mut next = lit_from.clone();
         let mut lit_by = vec![(0, 0.0); lit_from[n]];
-        let lights: Vec<Vec<(usize, f64, usize)>> = (0..k)
+        let lights: Vec<Vec<(u32, f32, u32)>> = (0..k)
             .map(|led| {
                 above(led)
                     .map(|(x, w)| {
-                        let (at, w) = (next[x], f64::from(w));
+                        let at = next[x];
                         next[x] += 1;
-                        lit_by[at] = (led, w);
-                        (x, w, at)
+                        lit_by[at] = (index(led), w);
+                        (index(x), w, index(at - lit_from[x]))
                     })
                     .collect()
             })
@@ -404,7 +413,9 @@ impl SparseModel {
                     let mut column = vec![i];
                     seen_by[i] = i;
                     for &(x, _, at) in row {
-                        for &(j, _) in &lit_by[at..lit_from[x + 1]] {
+                        let x = x as usize;
+                        for &(j, _) in &lit_by[lit_from[x] + at as usize..lit_from[x + 1]] {
+                            let j = j as usize;
                             if seen_by[j] != i {
                                 seen_by[j] = i;
                                 column.push(j);
@@ -448,16 +459,22 @@ impl SparseModel {
             .unzip();
         let jt_res = DVector::from_iterator(
             k,
-            self.lights
-                .iter()
-                .map(|row| row.iter().fold(0.0, |sum, &(x, w, _)| sum + w * g[x])),
+            self.lights.iter().map(|row| {
+                row.iter()
+                    .fold(0.0, |sum, &(x, w, _)| sum + f64::from(w) * g[x as usize])
+            }),
         );
         let is_free: Vec<bool> = (0..k).map(|i| free(i, jt_res[i])).collect();
         let free: Vec<usize> = (0..k).filter(|&i| is_free[i]).collect();
         if !formed {
             let diagonal = free
                 .par_iter()
-                .map(|&i| self.lights[i].iter().map(|&(x, w, _)| d[x] * w * w).sum())
+                .map(|&i| {
+                    self.lights[i]
+                        .iter()
+                        .map(|&(x, w, _)| d[x as usize] * f64::from(w) * f64::from(w))
+                        .sum()
+                })
                 .collect();
             return NormalEquations {
                 upper: Vec::new(),
@@ -482,9 +499,11 @@ impl SparseModel {
                         return Vec::new();
                     }
                     for &(x, wi, at) in row {
-                        let dwi = d[x] * wi;
-                        for &(j, wj) in &self.lit_by[at..self.lit_from[x + 1]] {
-                            work[j] += dwi * wj;
+                        let x = x as usize;
+                        let dwi = d[x] * f64::from(wi);
+                        let from = self.lit_from[x] + at as usize;
+                        for &(j, wj) in &self.lit_by[from..self.lit_from[x + 1]] {
+                            work[j as usize] += dwi * f64::from(wj);
                         }
                     }
                     column

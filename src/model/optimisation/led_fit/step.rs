@@ -1,17 +1,14 @@
 //! The Levenberg–Marquardt step of the LED fit: its damped normal equations on the free
 //! LEDs, solved by a dense or a sparse Cholesky factorisation of the formed matrix, or
-//! matrix-free by conjugate gradients on the operator it is made of.
+//! matrix-free by conjugate gradients on the operator it is made of, from one Krylov basis
+//! for every damping the step tries.
 
 use std::sync::Arc;
 
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::matrix_free::conjugate_gradient::{
-    CgError, CgParams, conjugate_gradient, conjugate_gradient_scratch,
-};
-use faer::matrix_free::{InitialGuessStatus, LinOp};
+use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::cholesky::{SymbolicCholesky, factorize_symbolic_cholesky};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{ColRef, Conj, MatMut, MatRef, Par, Side};
+use faer::{Conj, Par, Side};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
@@ -22,15 +19,16 @@ use super::{Factorisation, NormalEquations, SparseModel};
 /// ends where the formed ones do (`every_solver_takes_the_same_steps`).
 const MATRIX_FREE_TOLERANCE: f64 = 1e-10;
 
-/// The most conjugate-gradient iterations of one matrix-free step: a truncated Newton
-/// step. Conjugate gradients from zero lower the damped quadratic model at every
-/// iteration, first along the directions that lower it most, and the cost test judges the
-/// step; as LEDs settle at their bounds the free system shrinks and is solved to the
-/// tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
+/// The most conjugate-gradient iterations (Lanczos steps) of one matrix-free step: a
+/// truncated Newton step. Conjugate gradients from zero lower the damped quadratic model
+/// at every iteration, first along the directions that lower it most, and the cost test
+/// judges the step; as LEDs settle at their bounds the free system shrinks and is solved
+/// to the tolerance. On 10,030 LEDs with 6 mm spots behind one wall of the corner (42 x 60
 /// patches) a fit took 81 s with 500, 6.2 s with 50, to the same cost in every digit. A
 /// `proposed` run on the corner behind 2 x 2,520 such LEDs: 106 s with 20 (most fits then
-/// ran to their iteration limit), 136 s with 50, 250 s with 100, MSE 7.95 each.
-const MATRIX_FREE_ITERATIONS: usize = 50;
+/// ran to their iteration limit), 136 s with 50, 250 s with 100, MSE 7.95 each (faer's
+/// conjugate gradients, before [`Krylov`]).
+pub(super) const MATRIX_FREE_ITERATIONS: usize = 50;
 
 /// One iteration's damped normal equations on its free variables, ready to be solved for
 /// any damping: `(A + damping (diag(A) + 1e-12)) step = -J^T res`.
@@ -53,13 +51,16 @@ pub(super) struct SparseSystem {
 }
 
 /// [`StepSystem::MatrixFree`]: the model and this iteration's slopes the operator is
-/// applied from.
+/// applied from, and the Krylov basis every damping tried shares.
 pub(super) struct MatrixFreeSystem<'a> {
     model: &'a SparseModel,
     normal: &'a NormalEquations,
     /// Per LED, its place in `normal.free`, or `usize::MAX` when it is pinned.
     index_of: Vec<usize>,
-    rhs: faer::Mat<f64>,
+    /// `-J^T res` on the free LEDs.
+    rhs: Vec<f64>,
+    /// Built by the first step asked for.
+    krylov: Option<Krylov>,
 }
 
 impl<'a> StepSystem<'a> {
@@ -145,14 +146,15 @@ impl<'a> StepSystem<'a> {
                 model,
                 normal,
                 index_of,
-                rhs: rhs(),
+                rhs: free.iter().map(|&i| -normal.jt_res[i]).collect(),
+                krylov: None,
             })),
         }
     }
 
     /// The Levenberg–Marquardt step on the free variables (in `free`'s order), `None` when
     /// the damped matrix is not positive definite.
-    pub(super) fn step(&self, damping: f64) -> Option<DVector<f64>> {
+    pub(super) fn step(&mut self, damping: f64) -> Option<DVector<f64>> {
         match self {
             StepSystem::Dense { matrix, rhs } => {
                 let mut a = matrix.clone();
@@ -204,133 +206,220 @@ impl<'a> StepSystem<'a> {
 }
 
 impl MatrixFreeSystem<'_> {
-    fn step(&self, damping: f64) -> Option<DVector<f64>> {
-        let operator = DampedNormal {
-            system: self,
-            shift: self
-                .normal
-                .diagonal
-                .iter()
-                .map(|a| damping * (a + 1e-12))
-                .collect(),
+    /// The truncated conjugate-gradient step for `damping`, from this iteration's Krylov
+    /// basis, extended only as far as this damping needs.
+    fn step(&mut self, damping: f64) -> Option<DVector<f64>> {
+        let mut krylov = match self.krylov.take() {
+            Some(krylov) => krylov,
+            None => Krylov::start(&self.normal.diagonal, self.rhs.as_slice()),
         };
-        let inverse: Vec<f64> = self
-            .normal
-            .diagonal
-            .iter()
-            .zip(&operator.shift)
-            .map(|(a, shift)| 1.0 / (a + shift))
-            .collect();
-        let jacobi = ColRef::from_slice(&inverse).as_diagonal();
-        let m = inverse.len();
-        let mut solution = faer::Mat::<f64>::zeros(m, 1);
-        let mut workspace =
-            MemBuffer::try_new(conjugate_gradient_scratch(jacobi, &operator, 1, Par::Seq)).ok()?;
-        let params = CgParams {
-            // Not `Zero`: faer 0.24 then leaves the first residual unset (it must be the
-            // right-hand side); from the zero start it costs one more product.
-            initial_guess: InitialGuessStatus::MaybeNonZero,
-            rel_tolerance: MATRIX_FREE_TOLERANCE,
-            max_iters: MATRIX_FREE_ITERATIONS,
-            ..Default::default()
+        let step = loop {
+            let Some(coefficients) = krylov.coefficients(damping) else {
+                break None;
+            };
+            let steps = krylov.alpha.len();
+            if krylov.exhausted
+                || steps >= MATRIX_FREE_ITERATIONS
+                || krylov.residual(&coefficients) <= MATRIX_FREE_TOLERANCE * krylov.rhs_norm
+            {
+                break Some(krylov.solution(&coefficients));
+            }
+            if !krylov.extend(|q| self.normal_product(q)) {
+                break None;
+            }
         };
-        let result = conjugate_gradient(
-            solution.as_mut(),
-            jacobi,
-            &operator,
-            self.rhs.as_ref(),
-            params,
-            |_| {},
-            Par::Seq,
-            MemStack::new(&mut workspace),
-        );
-        match result {
-            // Conjugate gradients from zero lower the quadratic model at every iteration:
-            // an unconverged iterate is still a step the cost test can take.
-            Ok(_) | Err(CgError::NoConvergence { .. }) => {}
-            Err(_) => return None,
-        }
-        Some(DVector::from_fn(m, |p, _| solution[(p, 0)]))
-    }
-}
-
-/// The damped normal matrix of one iteration as an operator on the free LEDs,
-/// `s -> W_F diag(d) W_F^T s + shift * s`, applied by patch then by LED (both in
-/// parallel, without races) and never formed.
-struct DampedNormal<'a> {
-    system: &'a MatrixFreeSystem<'a>,
-    /// Per free LED, `damping (diag(A) + 1e-12)`.
-    shift: Vec<f64>,
-}
-
-impl std::fmt::Debug for DampedNormal<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("DampedNormal")
-            .field("free", &self.shift.len())
-            .finish_non_exhaustive()
-    }
-}
-
-impl LinOp<f64> for DampedNormal<'_> {
-    fn apply_scratch(&self, _rhs_ncols: usize, _par: Par) -> StackReq {
-        StackReq::EMPTY
+        self.krylov = Some(krylov);
+        step
     }
 
-    fn nrows(&self) -> usize {
-        self.shift.len()
-    }
-
-    fn ncols(&self) -> usize {
-        self.shift.len()
-    }
-
-    fn apply(&self, mut out: MatMut<'_, f64>, rhs: MatRef<'_, f64>, _par: Par, _: &mut MemStack) {
+    /// `W_F diag(d) W_F^T s` on the free LEDs, applied by patch then by LED (both in
+    /// parallel, without races), never formed.
+    fn normal_product(&self, s: &[f64]) -> Vec<f64> {
         let MatrixFreeSystem {
             model,
             normal,
             index_of,
             ..
-        } = self.system;
-        let m = self.shift.len();
-        for column in 0..rhs.ncols() {
-            let s: Vec<f64> = (0..m).map(|p| rhs[(p, column)]).collect();
-            // Every LED's entry, zero where it is pinned: the sum by patch then needs no
-            // branch (a test per weight, free or not, took four fifths of the product).
-            let every: Vec<f64> = index_of
-                .iter()
-                .map(|&p| if p == usize::MAX { 0.0 } else { s[p] })
-                .collect();
-            let lit: Vec<f64> = (0..model.lit_from.len() - 1)
-                .into_par_iter()
-                .map(|x| {
-                    let by = &model.lit_by[model.lit_from[x]..model.lit_from[x + 1]];
-                    let sum: f64 = by.iter().map(|&(led, w)| w * every[led]).sum();
-                    normal.slopes[x] * sum
-                })
-                .collect();
-            let product: Vec<f64> = normal
-                .free
-                .par_iter()
-                .enumerate()
-                .map(|(p, &i)| {
-                    let sum: f64 = model.lights[i].iter().map(|&(x, w, _)| w * lit[x]).sum();
-                    sum + self.shift[p] * s[p]
-                })
-                .collect();
-            for (p, value) in product.into_iter().enumerate() {
-                out[(p, column)] = value;
-            }
+        } = self;
+        // Every LED's entry, zero where it is pinned: the sum by patch then needs no
+        // branch (a test per weight, free or not, took four fifths of the product).
+        let every: Vec<f64> = index_of
+            .iter()
+            .map(|&p| if p == usize::MAX { 0.0 } else { s[p] })
+            .collect();
+        let lit: Vec<f64> = (0..model.lit_from.len() - 1)
+            .into_par_iter()
+            .map(|x| {
+                let by = &model.lit_by[model.lit_from[x]..model.lit_from[x + 1]];
+                let sum: f64 = by
+                    .iter()
+                    .map(|&(led, w)| f64::from(w) * every[led as usize])
+                    .sum();
+                normal.slopes[x] * sum
+            })
+            .collect();
+        normal
+            .free
+            .par_iter()
+            .map(|&i| {
+                model.lights[i]
+                    .iter()
+                    .map(|&(x, w, _)| f64::from(w) * lit[x as usize])
+                    .sum()
+            })
+            .collect()
+    }
+}
+
+/// The Krylov basis of one iteration's normal matrix `A`, shared by every damping the
+/// cost test tries (multi-shift conjugate gradients).
+///
+/// With `D = diag(A) + 1e-12` and `S = D^(-1/2)`, the damped system
+/// `(A + damping D) step = b` is `(S A S + damping I) y = S b`, `step = S y`: one Krylov
+/// space serves every damping. Lanczos builds its orthonormal basis `Q` and tridiagonal
+/// `T` once; the Jacobi-preconditioned conjugate-gradient iterate after `m` steps for any
+/// damping is `S Q_m (T_m + damping I)^(-1) |S b| e_1`, a tridiagonal solve. A step the
+/// cost test rejects then costs no product (faer's conjugate gradients started over for
+/// each damping: on 10,030 LEDs of one wall most iterations tried two to eight). The
+/// basis is reorthogonalised in full, so it stays a basis where plain conjugate gradients
+/// lose orthogonality; it holds at most [`MATRIX_FREE_ITERATIONS`] + 1 vectors.
+struct Krylov {
+    /// `S`, per free LED.
+    scale: Vec<f64>,
+    /// `q_1 .. q_(m+1)`: the last is the next direction (absent once exhausted).
+    basis: Vec<Vec<f64>>,
+    /// The diagonal of `T_m`.
+    alpha: Vec<f64>,
+    /// `beta[j]` couples `q_(j+1)` and `q_(j+2)`: the off-diagonal of `T_m`, and last the
+    /// coupling to the next direction.
+    beta: Vec<f64>,
+    /// `|S b|`.
+    start_norm: f64,
+    /// `|b|`, which the tolerance is relative to.
+    rhs_norm: f64,
+    /// The basis spans an invariant subspace: the solution in it is exact.
+    exhausted: bool,
+}
+
+impl Krylov {
+    fn start(diagonal: &[f64], rhs: &[f64]) -> Self {
+        let scale: Vec<f64> = diagonal.iter().map(|a| 1.0 / (a + 1e-12).sqrt()).collect();
+        let scaled: Vec<f64> = rhs.iter().zip(&scale).map(|(b, s)| b * s).collect();
+        let start_norm = norm(&scaled);
+        let exhausted = start_norm == 0.0;
+        Self {
+            basis: if exhausted {
+                Vec::new()
+            } else {
+                vec![scaled.iter().map(|v| v / start_norm).collect()]
+            },
+            scale,
+            alpha: Vec::new(),
+            beta: Vec::new(),
+            start_norm,
+            rhs_norm: norm(rhs),
+            exhausted,
         }
     }
 
-    fn conj_apply(
-        &self,
-        out: MatMut<'_, f64>,
-        rhs: MatRef<'_, f64>,
-        par: Par,
-        stack: &mut MemStack,
-    ) {
-        // Real and symmetric.
-        self.apply(out, rhs, par, stack);
+    /// One Lanczos step with `product(q) = A q`; false when it gives no finite direction.
+    fn extend(&mut self, product: impl Fn(&[f64]) -> Vec<f64>) -> bool {
+        let q = self
+            .basis
+            .last()
+            .expect("an unexhausted basis has a next direction");
+        let scaled: Vec<f64> = q.iter().zip(&self.scale).map(|(v, s)| v * s).collect();
+        let mut w: Vec<f64> = product(&scaled)
+            .iter()
+            .zip(&self.scale)
+            .map(|(v, s)| v * s)
+            .collect();
+        let alpha = dot(q, &w);
+        // Twice (Gram–Schmidt's "twice is enough"), against the whole basis.
+        for _ in 0..2 {
+            for q in &self.basis {
+                let along = dot(q, &w);
+                w.iter_mut().zip(q).for_each(|(w, q)| *w -= along * q);
+            }
+        }
+        let beta = norm(&w);
+        if !(alpha.is_finite() && beta.is_finite()) {
+            return false;
+        }
+        self.alpha.push(alpha);
+        self.beta.push(beta);
+        // Relative to the largest Ritz value so far (the scaled matrix is of order one).
+        let size = self.alpha.iter().fold(alpha.abs(), |m, a| m.max(a.abs()));
+        if beta <= 1e-14 * size {
+            self.exhausted = true;
+        } else {
+            w.iter_mut().for_each(|v| *v /= beta);
+            self.basis.push(w);
+        }
+        true
     }
+
+    /// `(T_m + damping I)^(-1) |S b| e_1` by the Thomas algorithm (the matrix is
+    /// positive definite, so it needs no pivoting); `None` when it is not.
+    fn coefficients(&self, damping: f64) -> Option<Vec<f64>> {
+        let m = self.alpha.len();
+        let mut diagonal = Vec::with_capacity(m);
+        let mut value = Vec::with_capacity(m);
+        for j in 0..m {
+            let (mut d, mut v) = (
+                self.alpha[j] + damping,
+                if j == 0 { self.start_norm } else { 0.0 },
+            );
+            if j > 0 {
+                let factor = self.beta[j - 1] / diagonal[j - 1];
+                d -= factor * self.beta[j - 1];
+                v -= factor * value[j - 1];
+            }
+            if !(d > 0.0 && d.is_finite()) {
+                return None;
+            }
+            diagonal.push(d);
+            value.push(v);
+        }
+        let mut z = vec![0.0; m];
+        for j in (0..m).rev() {
+            let next = if j + 1 < m {
+                self.beta[j] * z[j + 1]
+            } else {
+                0.0
+            };
+            z[j] = (value[j] - next) / diagonal[j];
+        }
+        Some(z)
+    }
+
+    /// `|b - (A + damping D) step|` of the step with these coefficients:
+    /// `beta_m |z_m| |S^(-1) q_(m+1)|`, no product needed.
+    fn residual(&self, z: &[f64]) -> f64 {
+        match (z.last(), self.beta.last(), self.basis.last()) {
+            (Some(z), Some(beta), Some(next)) if !self.exhausted => {
+                let unscaled = next.iter().zip(&self.scale).map(|(q, s)| (q / s).powi(2));
+                beta * z.abs() * unscaled.sum::<f64>().sqrt()
+            }
+            (None, ..) => self.rhs_norm,
+            _ => 0.0,
+        }
+    }
+
+    /// `S Q_m z`.
+    fn solution(&self, z: &[f64]) -> DVector<f64> {
+        let mut y = vec![0.0; self.scale.len()];
+        for (q, &c) in self.basis.iter().zip(z) {
+            y.iter_mut().zip(q).for_each(|(y, q)| *y += c * q);
+        }
+        DVector::from_iterator(y.len(), y.iter().zip(&self.scale).map(|(y, s)| y * s))
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
+}
+
+fn norm(a: &[f64]) -> f64 {
+    dot(a, a).sqrt()
 }

@@ -139,7 +139,7 @@ const SOLVERS: [Factorisation; 3] = [
 ];
 
 /// Every solver solves the same damped systems, so the fits agree to rounding (the
-/// matrix-free one to its tolerance).
+/// matrix-free one to its tolerance, which its Krylov basis of the 30 free LEDs reaches).
 #[test]
 fn every_solver_takes_the_same_steps() {
     let m = material();
@@ -192,7 +192,7 @@ fn every_solver_takes_the_same_steps() {
     let scale = steps[0].amax();
     assert!(scale > 0.0);
     assert!((&steps[0] - &steps[1]).amax() <= 1e-10 * scale);
-    assert!((&steps[0] - &steps[2]).amax() <= 1e-7 * scale);
+    assert!((&steps[0] - &steps[2]).amax() <= 1e-10 * scale);
 }
 
 /// LEDs whose spots each cover the whole screen: forming their normal matrix would
