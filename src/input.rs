@@ -96,9 +96,82 @@ pub fn excerpt(text: &str) -> String {
     }
 }
 
+/// Opens `.npy` bytes, refusing a header whose shape counts more elements than can be
+/// counted (npyz multiplies the shape out unchecked, which panics or wraps) or than the
+/// bytes could hold.
+pub fn npy_file(bytes: &[u8]) -> anyhow::Result<npyz::NpyFile<&[u8]>> {
+    if let Some(shape) = npy_shape(bytes) {
+        let elements = shape
+            .iter()
+            .try_fold(1u64, |product, &d| product.checked_mul(d));
+        match elements {
+            Some(elements) if elements <= bytes.len() as u64 => {}
+            _ => anyhow::bail!(
+                "its header's shape {shape:?} is more values than the file's {} bytes hold",
+                bytes.len()
+            ),
+        }
+    }
+    Ok(npyz::NpyFile::new(bytes)?)
+}
+
+/// The `shape` of a `.npy` header, `None` when there is no readable one (npyz then says
+/// what is wrong).
+fn npy_shape(bytes: &[u8]) -> Option<Vec<u64>> {
+    let rest = bytes.strip_prefix(b"\x93NUMPY")?;
+    let (&major, rest) = rest.split_first()?;
+    let (_minor, rest) = rest.split_first()?;
+    let (length, rest) = if major == 1 {
+        let (length, rest) = rest.split_at_checked(2)?;
+        (
+            usize::from(u16::from_le_bytes([length[0], length[1]])),
+            rest,
+        )
+    } else {
+        let (length, rest) = rest.split_at_checked(4)?;
+        (u32::from_le_bytes(length.try_into().ok()?) as usize, rest)
+    };
+    let header = std::str::from_utf8(rest.get(..length)?).ok()?;
+    let after = &header[header.find("'shape'")? + "'shape'".len()..];
+    let inside = &after[after.find('(')? + 1..];
+    let inside = &inside[..inside.find(')')?];
+    inside
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.trim_end_matches('L').parse().ok())
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_npy_header_with_an_overflowing_shape_is_refused() {
+        let header = |shape: &str| {
+            let mut dict =
+                format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+            while (10 + dict.len() + 1) % 64 != 0 {
+                dict.push(' ');
+            }
+            dict.push('\n');
+            let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+            bytes.extend((dict.len() as u16).to_le_bytes());
+            bytes.extend(dict.as_bytes());
+            bytes.extend([0u8; 64]);
+            bytes
+        };
+        let error = npy_file(&header("(160, 4611686018427387904)"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(error.contains("[160, 4611686018427387904]"), "{error}");
+        assert!(npy_file(&header("(18446744073709551615, 2)")).is_err());
+        assert!(npy_file(&header("(1000,)")).is_err());
+        let fine = header("(4, 4)");
+        assert_eq!(npy_file(&fine).unwrap().shape(), &[4, 4]);
+    }
 
     #[test]
     fn only_regular_files_within_the_limit_are_read() {

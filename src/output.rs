@@ -3,10 +3,12 @@
 //!
 //! A run writes into a hidden staging folder inside its output directory and moves the
 //! files into place only when every one of them was written (a rename within one file
-//! system, so each file appears whole or not at all). The directory holds a manifest of
-//! the run that wrote it: the next run into the same directory replaces those files and
-//! removes the ones it does not write again (a projector renamed since), and refuses to
-//! touch a file no run wrote. A lock file (`flock`, released by the kernel when a process
+//! system, so each file appears whole or not at all); the files it replaces or removes are
+//! moved aside first, so that a move that fails part way puts them back. The directory
+//! holds a manifest of the command that wrote it and its files: the next run of the same
+//! command into the directory replaces those files and removes the ones it does not write
+//! again (a projector renamed since), another command may replace them but not remove
+//! them, and no run touches a file no run wrote. A lock file (`flock`, released by the kernel when a process
 //! dies) keeps a second run out while one is writing. Everything is checked in
 //! [`OutputDir::create`], before the run does any work.
 
@@ -15,8 +17,11 @@ use std::collections::BTreeSet;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-/// The manifest: the files the last complete run wrote, one name per line.
+/// The manifest: the command of the last complete run (a first line `# command NAME`) and
+/// the files it wrote, one name per line.
 const MANIFEST: &str = ".interreflect-run";
+/// The manifest's line that names the command.
+const COMMAND_LINE: &str = "# command ";
 /// The lock file.
 const LOCK: &str = ".interreflect-lock";
 /// How long a held lock is tried again before the directory is called busy: far longer
@@ -29,6 +34,10 @@ const STAGING: &str = ".interreflect-staging-";
 #[derive(Debug)]
 pub struct OutputDir {
     dir: PathBuf,
+    /// The command writing it (`simulate`, `study`, ...).
+    command: String,
+    /// The command of the run that wrote the directory before, if the manifest says.
+    previous_command: Option<String>,
     staging: PathBuf,
     /// In the order they are moved into place: the last one marks a complete run.
     planned: Vec<String>,
@@ -40,13 +49,19 @@ pub struct OutputDir {
 }
 
 impl OutputDir {
-    /// Prepares `dir` for a run that will write the files `planned` (names, no folders) and
-    /// reads `inputs` (files, or folders it reads whole). Refuses, naming the problem, when
-    /// `dir` is not a directory, when another run is writing it, when an input is one of
-    /// the files the run would replace or a folder it would write into, or when a planned
-    /// file exists that no earlier run wrote. The files are moved into
-    /// place in the order planned, so the last (a report) appears only with all the others.
-    pub fn create<S: AsRef<str>>(dir: &Path, planned: &[S], inputs: &[&Path]) -> Result<Self> {
+    /// Prepares `dir` for a run of `command` that will write the files `planned` (names, no
+    /// folders) and reads `inputs` (files, or folders it reads whole). Refuses, naming the
+    /// problem, when `dir` is not a directory, when another run is writing it, when an
+    /// input is one of the files the run would replace or a folder it would write into,
+    /// when a planned file exists that no earlier run wrote, or when the run would remove
+    /// files another command wrote. The files are moved into place in the order planned,
+    /// so the last (a report) appears only with all the others.
+    pub fn create<S: AsRef<str>>(
+        command: &str,
+        dir: &Path,
+        planned: &[S],
+        inputs: &[&Path],
+    ) -> Result<Self> {
         let mut unique = BTreeSet::new();
         let planned: Vec<String> = planned
             .iter()
@@ -76,17 +91,20 @@ impl OutputDir {
                 return Err(error);
             }
         };
+        let (previous_command, previous) = read_manifest(dir)?;
         let mut output = Self {
             dir: dir.to_path_buf(),
+            command: command.to_string(),
+            previous_command,
             staging: PathBuf::new(),
             planned,
-            previous: read_manifest(dir)?,
+            previous,
             created_dir,
             committed: false,
             lock,
         };
         output.refuse_overwrites(inputs)?;
-        output.announce_stale_files();
+        output.announce_stale_files()?;
         output.remove_stale_staging();
         output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
         std::fs::create_dir(&output.staging).with_context(|| {
@@ -176,7 +194,9 @@ impl OutputDir {
     }
 
     /// Moves every planned file into place, removes the files of the earlier run that this
-    /// one did not write again, and records this run's files. Returns the final paths.
+    /// one did not write again, and records this run's files. Returns the final paths. When
+    /// a move fails, every file is put back where it was and the earlier run's files are
+    /// as they were.
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
         for name in &self.planned {
             let staged = self.staging.join(name);
@@ -184,44 +204,103 @@ impl OutputDir {
                 bail!("internal error: {} was planned but not written", name);
             }
         }
-        // The old manifest goes first: an interruption from here on leaves no claim that
-        // the directory holds one complete run.
         let manifest = self.dir.join(MANIFEST);
-        if manifest.exists() {
-            std::fs::remove_file(&manifest)
-                .with_context(|| format!("cannot replace {}", manifest.display()))?;
-        }
-        for stale in self.previous.iter().filter(|p| !self.planned.contains(p)) {
-            let path = self.dir.join(stale);
-            if path.is_file() {
-                std::fs::remove_file(&path).with_context(|| {
-                    format!("cannot remove {} of the earlier run", path.display())
-                })?;
-                // A folder of frames the earlier run wrote goes when it is empty.
-                if stale.contains('/')
-                    && let Some(folder) = path.parent()
-                {
-                    let _ = std::fs::remove_dir(folder);
+        let earlier = match std::fs::read(&manifest) {
+            Ok(bytes) => Some(bytes),
+            Err(error) if error.kind() == std::io::ErrorKind::NotFound => None,
+            Err(error) => {
+                return Err(error).with_context(|| format!("cannot read {}", manifest.display()));
+            }
+        };
+        let mut moves = Vec::new();
+        let written = match self.move_into_place(&mut moves) {
+            Ok(written) => written,
+            Err(error) => {
+                for (from, to) in moves.iter().rev() {
+                    let _ = std::fs::rename(to, from);
                 }
+                let _ = match &earlier {
+                    Some(bytes) => write_atomically(&manifest, bytes),
+                    None => std::fs::remove_file(&manifest).map_err(Into::into),
+                };
+                return Err(error.context(format!(
+                    "the run's results were not written; {} is as it was",
+                    self.dir.display()
+                )));
+            }
+        };
+        self.committed = true;
+        // A folder of frames the earlier run wrote goes when it is empty.
+        for stale in self.previous.iter().filter(|p| !self.planned.contains(p)) {
+            if stale.contains('/')
+                && let Some(folder) = self.dir.join(stale).parent()
+            {
+                let _ = std::fs::remove_dir(folder);
+            }
+        }
+        // With the earlier run's files moved aside in it.
+        let _ = std::fs::remove_dir_all(&self.staging);
+        Ok(written)
+    }
+
+    /// [`commit`](Self::commit)'s moves, each recorded in `moves` as it is made so that a
+    /// failure can undo them.
+    fn move_into_place(&self, moves: &mut Vec<(PathBuf, PathBuf)>) -> Result<Vec<PathBuf>> {
+        let manifest = self.dir.join(MANIFEST);
+        // First the manifest claims every file the directory may hold from here on, so
+        // that an interruption leaves them replaceable by the next run.
+        let claimed: BTreeSet<&String> = self.previous.iter().chain(&self.planned).collect();
+        write_atomically(&manifest, self.manifest_text(claimed).as_bytes())?;
+        let mut rename = |from: PathBuf, to: PathBuf, what: &str| -> Result<()> {
+            if let Some(folder) = to.parent() {
+                std::fs::create_dir_all(folder)
+                    .with_context(|| format!("cannot create {}", folder.display()))?;
+            }
+            std::fs::rename(&from, &to).with_context(|| format!("cannot move {what}"))?;
+            moves.push((from, to));
+            Ok(())
+        };
+        // Aside (in the staging folder, under a hidden name no planned file has) go the
+        // files this run replaces and those of the earlier run it does not write again.
+        let aside = self.staging.join(".replaced");
+        for name in self.previous.iter().chain(&self.planned) {
+            let path = self.dir.join(name);
+            let Ok(metadata) = path.symlink_metadata() else {
+                continue;
+            };
+            if metadata.is_dir() {
+                if self.planned.contains(name) {
+                    bail!(
+                        "cannot move {} into place: a folder is there",
+                        path.display()
+                    );
+                }
+                continue;
+            }
+            if aside.join(name).symlink_metadata().is_err() {
+                let what = format!("{} of the earlier run aside", path.display());
+                rename(path, aside.join(name), &what)?;
             }
         }
         let mut written = Vec::new();
         for name in &self.planned {
             let target = self.dir.join(name);
-            if let Some(folder) = target.parent() {
-                std::fs::create_dir_all(folder)
-                    .with_context(|| format!("cannot create {}", folder.display()))?;
-            }
-            std::fs::rename(self.staging.join(name), &target)
-                .with_context(|| format!("cannot move {} into place", target.display()))?;
+            let what = format!("{} into place", target.display());
+            rename(self.staging.join(name), target.clone(), &what)?;
             written.push(target);
         }
-        let list: String = self.planned.iter().map(|n| format!("{n}\n")).collect();
-        write_atomically(&manifest, list.as_bytes())?;
-        self.committed = true;
-        // Only the empty folders of frames are left in it.
-        let _ = std::fs::remove_dir_all(&self.staging);
+        write_atomically(&manifest, self.manifest_text(&self.planned).as_bytes())?;
         Ok(written)
+    }
+
+    /// The manifest of this run's command and `files`.
+    fn manifest_text<'a>(&self, files: impl IntoIterator<Item = &'a String>) -> String {
+        let mut text = format!("{COMMAND_LINE}{}\n", self.command);
+        for name in files {
+            text.push_str(name);
+            text.push('\n');
+        }
+        text
     }
 
     /// Refuses to replace an input or a file no earlier run wrote.
@@ -277,28 +356,40 @@ impl OutputDir {
         Ok(())
     }
 
-    /// Says, before any work, which files of the earlier run (perhaps another command's)
-    /// this run will remove at its end because it does not write them again.
-    fn announce_stale_files(&self) {
+    /// Says, before any work, which files of the earlier run of this command this run will
+    /// remove at its end because it does not write them again; refuses to remove another
+    /// command's (a movie run into a study's folder would take its `study.csv` away).
+    fn announce_stale_files(&self) -> Result<()> {
         let stale: Vec<&String> = self
             .previous
             .iter()
             .filter(|name| !self.planned.contains(name) && self.dir.join(name).is_file())
             .collect();
         if stale.is_empty() {
-            return;
+            return Ok(());
         }
         let shown: Vec<&str> = stale.iter().take(5).map(|s| s.as_str()).collect();
         let more = match stale.len() - shown.len() {
             0 => String::new(),
             n => format!(" and {n} more"),
         };
+        if let Some(other) = &self.previous_command
+            && *other != self.command
+        {
+            bail!(
+                "{} holds the results of an earlier `{other}` run ({}{more}), which this `{}` run would remove; choose another output directory, or remove them first",
+                self.dir.display(),
+                shown.join(", "),
+                self.command
+            );
+        }
         eprintln!(
             "{} holds {} file(s) of an earlier run that this one does not write ({}{more}); they are removed when this run completes",
             self.dir.display(),
             stale.len(),
             shown.join(", ")
         );
+        Ok(())
     }
 
     /// Removes staging folders left by runs that were killed (none is running: we hold the
@@ -382,17 +473,24 @@ fn lock(dir: &Path) -> Result<Lock> {
     }
 }
 
-fn read_manifest(dir: &Path) -> Result<BTreeSet<String>> {
+fn read_manifest(dir: &Path) -> Result<(Option<String>, BTreeSet<String>)> {
     let path = dir.join(MANIFEST);
     match std::fs::read_to_string(&path) {
-        Ok(text) => Ok(text
-            .lines()
-            .map(str::trim)
-            // Only plain names: a tampered manifest must not reach outside the directory.
-            .filter(|n| is_plain_name(n))
-            .map(String::from)
-            .collect()),
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok(BTreeSet::new()),
+        Ok(text) => {
+            let command = text
+                .lines()
+                .find_map(|line| line.strip_prefix(COMMAND_LINE))
+                .map(|c| c.trim().to_string());
+            let files = text
+                .lines()
+                .map(str::trim)
+                // Only plain names: a tampered manifest must not reach outside the directory.
+                .filter(|n| !n.starts_with('#') && is_plain_name(n))
+                .map(String::from)
+                .collect();
+            Ok((command, files))
+        }
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok((None, BTreeSet::new())),
         Err(error) => Err(error).with_context(|| format!("cannot read {}", path.display())),
     }
 }
@@ -538,11 +636,91 @@ pub fn write_file_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()
 mod tests {
     use super::*;
 
+    fn write_all(run: &OutputDir, names: &[&str], text: &str) {
+        for name in names {
+            run.write(name, |p| std::fs::write(p, text).map_err(Into::into))
+                .unwrap();
+        }
+    }
+
+    #[test]
+    fn a_move_that_fails_puts_the_earlier_run_back() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let first = OutputDir::create("test", &dir, &["a.txt", "report.json"], &[]).unwrap();
+        write_all(&first, &["a.txt", "report.json"], "1");
+        first.commit().unwrap();
+        let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
+        let planned = ["a.txt", "frames/0.png", "report.json"];
+        let second = OutputDir::create("test", &dir, &planned, &[]).unwrap();
+        write_all(&second, &planned, "2");
+        // A file where the run's folder of frames goes: the second move fails.
+        std::fs::write(dir.join("frames"), "in the way").unwrap();
+        let error = format!("{:#}", second.commit().unwrap_err());
+        assert!(error.contains("is as it was"), "{error}");
+        for name in ["a.txt", "report.json"] {
+            assert_eq!(
+                std::fs::read_to_string(dir.join(name)).unwrap(),
+                "1",
+                "{name}"
+            );
+        }
+        assert_eq!(std::fs::read(dir.join(MANIFEST)).unwrap(), manifest);
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, [LOCK, MANIFEST, "a.txt", "frames", "report.json"]);
+        // With the obstacle gone, a run replaces the earlier one.
+        std::fs::remove_file(dir.join("frames")).unwrap();
+        let third = OutputDir::create("test", &dir, &planned, &[]).unwrap();
+        write_all(&third, &planned, "3");
+        third.commit().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join("frames/0.png")).unwrap(),
+            "3"
+        );
+    }
+
+    #[test]
+    fn another_command_may_replace_an_earlier_runs_files_but_not_remove_them() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let study = OutputDir::create("study", &dir, &["study.csv", "study.json"], &[]).unwrap();
+        write_all(&study, &["study.csv", "study.json"], "study");
+        study.commit().unwrap();
+        let error = OutputDir::create("movie", &dir, &["report.json"], &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("earlier `study` run (study.csv, study.json)"),
+            "{error}"
+        );
+        assert!(error.contains("this `movie` run would remove"), "{error}");
+        assert!(dir.join("study.csv").is_file() && dir.join("study.json").is_file());
+        // The same command removes its own leftovers; another one that writes every file
+        // again leaves nothing behind to lose.
+        let again = OutputDir::create("study", &dir, &["study.csv"], &[]).unwrap();
+        drop(again);
+        let replacing =
+            OutputDir::create("merge", &dir, &["study.csv", "study.json"], &[]).unwrap();
+        write_all(&replacing, &["study.csv", "study.json"], "merged");
+        replacing.commit().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join("study.csv")).unwrap(),
+            "merged"
+        );
+        let (command, files) = read_manifest(&dir).unwrap();
+        assert_eq!(command.as_deref(), Some("merge"));
+        assert_eq!(files.len(), 2);
+    }
+
     #[test]
     fn a_committed_run_replaces_the_previous_one_and_removes_its_leftovers() {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("out");
-        let first = OutputDir::create(&dir, &["a.txt", "old.txt"], &[]).unwrap();
+        let first = OutputDir::create("test", &dir, &["a.txt", "old.txt"], &[]).unwrap();
         for name in ["a.txt", "old.txt"] {
             first
                 .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
@@ -550,7 +728,7 @@ mod tests {
         }
         first.commit().unwrap();
         std::fs::write(dir.join("mine.txt"), "user's").unwrap();
-        let second = OutputDir::create(&dir, &["a.txt", "b.txt"], &[]).unwrap();
+        let second = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
         for name in ["a.txt", "b.txt"] {
             second
                 .write(name, |p| std::fs::write(p, "2").map_err(Into::into))
@@ -572,7 +750,8 @@ mod tests {
     #[test]
     fn files_in_one_folder_level_are_written_and_replaced() {
         let root = tempfile::tempdir().unwrap();
-        let first = OutputDir::create(root.path(), &["frames/0.png", "frames/1.png"], &[]).unwrap();
+        let first =
+            OutputDir::create("test", root.path(), &["frames/0.png", "frames/1.png"], &[]).unwrap();
         for name in ["frames/0.png", "frames/1.png"] {
             first
                 .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
@@ -580,7 +759,7 @@ mod tests {
         }
         first.commit().unwrap();
         assert!(root.path().join("frames/1.png").is_file());
-        let second = OutputDir::create(root.path(), &["frames/0.png"], &[]).unwrap();
+        let second = OutputDir::create("test", root.path(), &["frames/0.png"], &[]).unwrap();
         second
             .write("frames/0.png", |p| {
                 std::fs::write(p, "2").map_err(Into::into)
@@ -594,8 +773,8 @@ mod tests {
             .filter(|n| n.starts_with(STAGING))
             .collect();
         assert!(left.is_empty(), "staging left behind: {left:?}");
-        assert!(OutputDir::create(root.path(), &["../x.png"], &[]).is_err());
-        assert!(OutputDir::create(root.path(), &["a/b/c.png"], &[]).is_err());
+        assert!(OutputDir::create("test", root.path(), &["../x.png"], &[]).is_err());
+        assert!(OutputDir::create("test", root.path(), &["a/b/c.png"], &[]).is_err());
     }
 
     #[test]
@@ -603,7 +782,7 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("new");
         {
-            let run = OutputDir::create(&dir, &["a.txt"], &[]).unwrap();
+            let run = OutputDir::create("test", &dir, &["a.txt"], &[]).unwrap();
             run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))
                 .unwrap();
         }
@@ -616,7 +795,7 @@ mod tests {
         let folder = root.path().join("photos");
         std::fs::create_dir(&folder).unwrap();
         std::fs::write(folder.join("a.txt"), "user's").unwrap();
-        assert!(OutputDir::create(&folder, &["a.txt"], &[&folder.join("a.txt")]).is_err());
+        assert!(OutputDir::create("test", &folder, &["a.txt"], &[&folder.join("a.txt")]).is_err());
         let left: Vec<_> = std::fs::read_dir(&folder)
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
@@ -627,8 +806,8 @@ mod tests {
     #[test]
     fn a_second_run_is_refused_while_the_first_writes() {
         let root = tempfile::tempdir().unwrap();
-        let _first = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap();
-        let error = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap_err();
+        let _first = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap();
+        let error = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap_err();
         assert!(
             error.to_string().contains("another interreflect run"),
             "{error}"
@@ -652,7 +831,7 @@ mod tests {
             })
             .collect();
         let outcome = (0..300).try_for_each(|_| {
-            let run = OutputDir::create(root.path(), &["a.txt"], &[])?;
+            let run = OutputDir::create("test", root.path(), &["a.txt"], &[])?;
             run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))?;
             run.commit().map(drop)
         });
@@ -668,9 +847,9 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         let input = root.path().join("a.txt");
         std::fs::write(&input, "the user's").unwrap();
-        let error = OutputDir::create(root.path(), &["a.txt"], &[&input]).unwrap_err();
+        let error = OutputDir::create("test", root.path(), &["a.txt"], &[&input]).unwrap_err();
         assert!(error.to_string().contains("is an input"), "{error}");
-        let error = OutputDir::create(root.path(), &["a.txt"], &[]).unwrap_err();
+        let error = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap_err();
         assert!(error.to_string().contains("not written by"), "{error}");
         assert_eq!(std::fs::read_to_string(&input).unwrap(), "the user's");
     }
@@ -682,17 +861,18 @@ mod tests {
         let dir = root.path().join("out");
         let frames = dir.join("perceived");
         std::fs::create_dir_all(&frames).unwrap();
-        let error = OutputDir::create(&dir, &["perceived/00000.png"], &[&frames]).unwrap_err();
+        let error =
+            OutputDir::create("test", &dir, &["perceived/00000.png"], &[&frames]).unwrap_err();
         assert!(
             format!("{error:#}").contains("a folder this run reads"),
             "{error:#}"
         );
-        let error = OutputDir::create(&dir, &["report.json"], &[&dir]).unwrap_err();
+        let error = OutputDir::create("test", &dir, &["report.json"], &[&dir]).unwrap_err();
         assert!(format!("{error:#}").contains("out"), "{error:#}");
         // A folder beside the outputs, or above them, is not written into.
         let elsewhere = root.path().join("frames");
         std::fs::create_dir(&elsewhere).unwrap();
-        let out = OutputDir::create(&dir, &["report.json"], &[&elsewhere, root.path()]);
+        let out = OutputDir::create("test", &dir, &["report.json"], &[&elsewhere, root.path()]);
         assert!(out.is_ok(), "{:#}", out.unwrap_err());
     }
 
@@ -700,7 +880,8 @@ mod tests {
     fn a_path_on_the_runs_own_outputs_is_refused() {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("out");
-        let output = OutputDir::create(&dir, &["report.json", "frames/000.png"], &[]).unwrap();
+        let output =
+            OutputDir::create("test", &dir, &["report.json", "frames/000.png"], &[]).unwrap();
         for (path, problem) in [
             (dir.join("report.json"), "one of the files this run writes"),
             (

@@ -131,6 +131,26 @@ pub fn run(
             );
         }
     }
+    // Outputs beside a target given as a file would be read as targets by a run on its
+    // folder (the plot of MSE against the count was).
+    for (source, what) in
+        std::iter::once((training, "--targets")).chain(validation.map(|v| (v, "--validate")))
+    {
+        if source.is_file()
+            && let Some(folder) = source.parent()
+        {
+            let folder = if folder.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                folder
+            };
+            OutputDir::refuse_output_dir(
+                folder,
+                out,
+                &format!("the folder of {what} {}:", source.display()),
+            )?;
+        }
+    }
     let images = (
         images(training).context("--targets")?,
         validation
@@ -139,6 +159,25 @@ pub fn run(
             .context("--validate")?
             .unwrap_or_default(),
     );
+    // An image in both sets (by path or by its pixels) is not one the placement never saw.
+    for unseen in &images.1 {
+        if let Some(seen) = images.0.iter().find(|seen| {
+            let same_file = match (
+                Path::new(&seen.name).canonicalize(),
+                Path::new(&unseen.name).canonicalize(),
+            ) {
+                (Ok(a), Ok(b)) => a == b,
+                _ => false,
+            };
+            same_file || seen.pixels == unseen.pixels
+        }) {
+            bail!(
+                "--validate's {} is --targets' {}: validation images are images the placement never sees",
+                unseen.name,
+                seen.name
+            );
+        }
+    }
     let mut folders = vec![training];
     folders.extend(validation);
     let dir = output_dir(out, origin, options, &images, &folders)?;
@@ -220,7 +259,7 @@ fn output_dir(
     inputs.push(PathBuf::from(origin));
     inputs.extend(image_sources.iter().map(|p| p.to_path_buf()));
     let input_refs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
-    OutputDir::create(out, &planned, &input_refs)
+    OutputDir::create("place-leds", out, &planned, &input_refs)
 }
 
 /// Searches one count's layout from `simulator`'s honeycomb, and scores both layouts on

@@ -56,7 +56,7 @@ pub fn run(command: HardwareCommand) -> Result<()> {
                 (Some(_), None, _) if show.is_some() => {
                     anyhow::bail!("hardware run --movie DIR --show needs the movie's SCENE")
                 }
-                (Some(movie), _, _) => play_movie(&movie, port, timeout_ms),
+                (Some(movie), scene, _) => play_movie(&movie, scene.as_deref(), port, timeout_ms),
                 (None, Some(scene), Some(target)) => {
                     drive(&scene, &target, port, &out, timeout_ms, show)
                 }
@@ -110,7 +110,7 @@ fn drive(
     }
     // A port that cannot be opened is found before any work (or output).
     let mut link = open_link(port, timeout_ms)?;
-    let prepared = SimulationRun::prepare(scene, target, out, (None, None))?;
+    let prepared = SimulationRun::prepare("hardware run", scene, target, out, (None, None))?;
     let (file, origin, image) = (
         prepared.file.clone(),
         prepared.origin.clone(),
@@ -203,9 +203,21 @@ fn installation_view(
 }
 
 /// Plays the LED schedule of the movie in `dir` on `port` (or prints each frame in hex
-/// with its time, a dry run), paced by the movie's frame rate.
-fn play_movie(dir: &Path, port: Option<&str>, timeout_ms: u64) -> Result<()> {
+/// with its time, a dry run), paced by the movie's frame rate; refused when `scene` is not
+/// the scene the movie was made for.
+fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: u64) -> Result<()> {
     let track = movie::MovieTrack::read(dir)?;
+    if let (Some(scene), Some(digest)) = (scene, &track.scene_digest) {
+        let installation = super::load(Some(scene))?;
+        if interreflect::movie::state::scene_digest(&installation) != *digest {
+            anyhow::bail!(
+                "the movie in {} was made for another scene than {} (its report's scene_digest differs): its LED schedule would drive the wrong LEDs",
+                dir.display(),
+                scene.display()
+            );
+        }
+    }
+    let mut link = open_link(port, timeout_ms)?;
     println!(
         "playing {} frames at {} fps, {} LED changes; the projector frames are in {}/projector*/ (play them from the same clock)",
         track.frames.len(),
@@ -213,7 +225,6 @@ fn play_movie(dir: &Path, port: Option<&str>, timeout_ms: u64) -> Result<()> {
         track.changes.len(),
         dir.display()
     );
-    let mut link = open_link(port, timeout_ms)?;
     let frame = std::cell::Cell::new(track.frames.start);
     let playback = movie::play(
         &track,

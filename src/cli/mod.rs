@@ -130,7 +130,7 @@ fn export_scene(
     let plan = export::ExportPlan::new(installation.patches.len(), memory, apply)?;
     let files = plan.files();
     let inputs: Vec<&Path> = std::iter::once(scene).chain(apply).collect();
-    let output = OutputDir::create(out, &files, &inputs)?;
+    let output = OutputDir::create("export", out, &files, &inputs)?;
     if let Some(path) = mpcdi {
         output.refuse_own_path(path, "--mpcdi")?;
         export::mpcdi::check_folder(path)?;
@@ -162,9 +162,11 @@ struct SimulationRun {
 }
 
 impl SimulationRun {
-    /// Checks everything a simulation of `scene` for `target` into `out` needs, with the
-    /// operator `--operator` and the blend `--blend` name (the scene's when `None`).
+    /// Checks everything a simulation by `command` of `scene` for `target` into `out`
+    /// needs, with the operator `--operator` and the blend `--blend` name (the scene's when
+    /// `None`).
     fn prepare(
+        command: &str,
         scene: &Path,
         target: &Path,
         out: &Path,
@@ -176,6 +178,7 @@ impl SimulationRun {
         file.override_blend(blend);
         let installation = file.build(&origin)?;
         let output = OutputDir::create(
+            command,
             out,
             &simulate::planned_files(&installation),
             &[scene, target],
@@ -213,7 +216,8 @@ fn simulate_to(
 ) -> Result<()> {
     method.validate()?;
     let (simulator, simulation, _) =
-        SimulationRun::prepare(scene, target, out, (operator, blend))?.run(method, sampling)?;
+        SimulationRun::prepare("simulate", scene, target, out, (operator, blend))?
+            .run(method, sampling)?;
     let s = &simulation.solution;
     if let Some(split) = s.split
         && !split.converged
@@ -404,6 +408,7 @@ fn movie(args: MovieArgs) -> Result<()> {
     OutputDir::refuse_output_dir(&args.frames, &args.out, "--frames")?;
     refuse_too_large_movie(&args.out, &installation, shown.len(), options.images)?;
     let output = OutputDir::create(
+        "movie",
         &args.out,
         &movie::outputs::planned_files(&installation, &shown, options.images),
         &inputs,

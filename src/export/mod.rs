@@ -201,7 +201,7 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
     let limit = (patches as u64 * 1024 * 8).saturating_add(1 << 20);
     let bytes = crate::input::read_bytes(path, limit)
         .with_context(|| format!("cannot read {}", path.display()))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
+    let npy = crate::input::npy_file(&bytes)
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
     let fortran = npy.order() == npyz::Order::Fortran;
@@ -338,7 +338,7 @@ fn write_npy_f32_rows<R: AsRef<[f32]>>(
 pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     let bytes = crate::input::read_bytes(path, u64::MAX)
         .with_context(|| format!("cannot read {}", path.display()))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
+    let npy = crate::input::npy_file(&bytes)
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
     anyhow::ensure!(

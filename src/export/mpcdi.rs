@@ -79,6 +79,9 @@ impl Frustum {
     }
 }
 
+/// The archive comment that marks an MPCDI file as ours, and so replaceable by a later run.
+const WRITTEN_BY: &str = "written by interreflect";
+
 /// Writes the MPCDI file of `transport`'s installation to `path` (through a temporary
 /// file beside it, renamed into place when complete). An existing file is replaced only
 /// when it is an MPCDI archive itself.
@@ -110,6 +113,7 @@ pub fn write_mpcdi(transport: &SceneTransport, path: &Path) -> Result<()> {
                 zip.write_all(&grey_png(region.resolution, map)?)?;
             }
         }
+        zip.set_comment(WRITTEN_BY)?;
         zip.finish()?;
     }
     // A temporary file is private to its owner; the MPCDI file is for the media server too.
@@ -140,13 +144,19 @@ pub fn check_replaceable(path: &Path) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
-    let is_mpcdi = std::fs::File::open(path)
+    let archive = std::fs::File::open(path)
         .ok()
-        .and_then(|f| zip::ZipArchive::new(f).ok())
-        .is_some_and(|mut archive| archive.by_name("mpcdi.xml").is_ok());
+        .and_then(|f| zip::ZipArchive::new(f).ok());
+    let Some(archive) = archive.filter(|a| a.index_for_name("mpcdi.xml").is_some()) else {
+        anyhow::bail!(
+            "{} exists and is not an MPCDI file: not replaced (choose another name)",
+            path.display()
+        );
+    };
+    // Another tool's file is an installation's calibration, which no run may replace.
     anyhow::ensure!(
-        is_mpcdi,
-        "{} exists and is not an MPCDI file: not replaced (choose another name)",
+        archive.comment().starts_with(WRITTEN_BY.as_bytes()),
+        "{} is an MPCDI file interreflect did not write: not replaced (choose another name)",
         path.display()
     );
     Ok(())
@@ -414,6 +424,31 @@ fn write_fileset<W: Write>(xml: &mut Writer<W>, region: &Region) -> std::io::Res
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_an_mpcdi_file_interreflect_wrote_is_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let archive = |name: &str, comment: Option<&str>| {
+            let path = dir.path().join(name);
+            let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+            zip.start_file("mpcdi.xml", zip::write::SimpleFileOptions::default())
+                .unwrap();
+            zip.write_all(b"<MPCDI profile=\"3d\"/>").unwrap();
+            if let Some(comment) = comment {
+                zip.set_comment(comment).unwrap();
+            }
+            zip.finish().unwrap();
+            path
+        };
+        let calibration = archive("calibration.mpcdi", None);
+        let error = check_replaceable(&calibration).unwrap_err().to_string();
+        assert!(error.contains("interreflect did not write"), "{error}");
+        let other = archive("other.mpcdi", Some("made by a media server"));
+        assert!(check_replaceable(&other).is_err());
+        let ours = archive("ours.mpcdi", Some(WRITTEN_BY));
+        check_replaceable(&ours).unwrap();
+        check_replaceable(&dir.path().join("new.mpcdi")).unwrap();
+    }
 
     #[test]
     fn the_frustum_of_a_shifted_lens_is_asymmetric() {

@@ -18,6 +18,8 @@ pub struct MovieTrack {
     pub frames: Range<usize>,
     /// `(frame, drive)`: from that frame on, the LEDs hold `drive` (every LED).
     pub changes: Vec<(usize, Vec<f64>)>,
+    /// What the scene the movie was made for builds (`report.json`'s `scene_digest`).
+    pub scene_digest: Option<String>,
 }
 
 impl MovieTrack {
@@ -102,7 +104,19 @@ impl MovieTrack {
             rows.push((frame, index, value));
         }
         rows.sort_by_key(|r| r.0);
-        let leds = rows.iter().map(|r| r.1 + 1).max().unwrap_or(0);
+        // The count the report gives (a file cut short must not play as a smaller
+        // array); a movie made before reports said it, the LEDs the file sets.
+        let leds = match report["leds"].as_u64() {
+            Some(leds) => leds as usize,
+            None => rows.iter().map(|r| r.1 + 1).max().unwrap_or(0),
+        };
+        if let Some(&(_, index, _)) = rows.iter().find(|r| r.1 >= leds) {
+            bail!(
+                "{}: LED {index} is set, but {} says the movie has {leds} LEDs",
+                csv_path.display(),
+                report_path.display()
+            );
+        }
         let first: Vec<&(usize, usize, f64)> = rows.iter().filter(|r| r.0 == range.start).collect();
         if leds == 0 || first.len() != leds {
             bail!(
@@ -125,6 +139,7 @@ impl MovieTrack {
             fps,
             frames: range,
             changes,
+            scene_digest: report["scene_digest"].as_str().map(String::from),
         })
     }
 }
@@ -205,6 +220,7 @@ mod tests {
 
     fn track() -> MovieTrack {
         MovieTrack {
+            scene_digest: None,
             fps: 100.0,
             frames: 10..20,
             changes: vec![
@@ -213,6 +229,46 @@ mod tests {
                 (14, vec![1.0, 0.0]),
             ],
         }
+    }
+
+    #[test]
+    fn a_schedule_cut_short_or_for_more_leds_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let report = r#"{"fps": 10.0, "frames_range": [0, 2], "leds": 3}"#;
+        std::fs::write(dir.path().join("report.json"), report).unwrap();
+        let schedule = |rows: &[&str]| {
+            let mut text = String::from("time_s,index,screen,x,y,z,value\n");
+            for row in rows {
+                text.push_str(row);
+                text.push('\n');
+            }
+            std::fs::write(dir.path().join("leds.csv"), text).unwrap();
+            MovieTrack::read(dir.path()).map_err(|e| format!("{e:#}"))
+        };
+        let row = |t: f64, k: usize, v: f64| format!("{t},{k},wall,0,0,0,{v}");
+        let whole = [
+            row(0.0, 0, 0.5),
+            row(0.0, 1, 0.0),
+            row(0.0, 2, 1.0),
+            row(0.1, 1, 0.25),
+        ];
+        let whole: Vec<&str> = whole.iter().map(String::as_str).collect();
+        let track = schedule(&whole).unwrap();
+        assert_eq!(
+            track.changes,
+            [(0, vec![0.5, 0.0, 1.0]), (1, vec![0.5, 0.25, 1.0])]
+        );
+        // Cut after two of the first frame's rows: a smaller array it must not play as.
+        let error = schedule(&whole[..2]).unwrap_err();
+        assert!(
+            error.contains("must set every LED (found 2 of 3)"),
+            "{error}"
+        );
+        let error = schedule(&[whole[0], whole[1], whole[2], "0.1,3,wall,0,0,0,1"]).unwrap_err();
+        assert!(
+            error.contains("LED 3 is set") && error.contains("3 LEDs"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -240,6 +240,8 @@ struct Report<'a> {
     /// What the scene builds (see `state::scene_digest`): the viewer plays the movie only
     /// on the scene it was made for.
     scene_digest: String,
+    /// The scene's LED count: every LED the first frame of `leds.csv` sets.
+    leds: usize,
     frames_source: &'a str,
     fps: f64,
     planner: &'static str,
@@ -315,6 +317,7 @@ pub fn write_movie(
     let report = Report {
         scene: &installation.name,
         scene_digest: super::state::scene_digest(installation),
+        leds: installation.led_count(),
         frames_source: source,
         fps: options.fps,
         planner: options.planner.name(),

@@ -183,7 +183,7 @@ pub fn planned_files() -> Vec<String> {
 /// Runs the study, writing pictures and `reproduce.json` into `out` (checked and locked
 /// before anything runs).
 pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
-    let out = OutputDir::create(out, &planned_files(), &[])?;
+    let out = OutputDir::create("reproduce", out, &planned_files(), &[])?;
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     let images = IMAGES
         .iter()

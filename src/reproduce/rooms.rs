@@ -84,7 +84,7 @@ pub fn planned_files() -> Vec<String> {
 
 /// Runs the rooms study into `out` (checked and locked before anything runs).
 pub fn run(out: &Path) -> Result<RoomStudy> {
-    let out = OutputDir::create(out, &planned_files(), &[])?;
+    let out = OutputDir::create("reproduce", out, &planned_files(), &[])?;
     let _ = plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT);
     let images = IMAGES
         .iter()

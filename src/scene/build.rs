@@ -463,7 +463,8 @@ fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, SceneError>
             return Err(check.fail(
                 format!("material.r_min[{c}]"),
                 format!(
-                    "reflectance must lie in (0, r_max = {hi}], got {}",
+                    "reflectance must lie in (0, r_max = {}], got {}",
+                    crate::input::shown(hi),
                     crate::input::shown(lo)
                 ),
             ));
@@ -972,14 +973,21 @@ impl SceneFile {
                 ));
             }
         }
+        // Seen: in the image, facing the viewer, and not behind an occluder (a viewer
+        // walled in by a mesh would otherwise report a perfect image of no pixels).
+        let viewer = &valid.viewer;
         if !(0..patches.len()).any(|x| {
-            valid
-                .viewer
-                .sees_front(patches.centres[x], patches.normals[x])
+            let centre = patches.centres[x];
+            viewer.sees_front(centre, patches.normals[x])
+                && viewer.project(centre).is_some_and(|(px, py)| {
+                    occlusion
+                        .as_ref()
+                        .is_none_or(|o| !o.blocked(viewer.ray(px, py).0, centre))
+                })
         }) {
             return Err(check.fail(
                 "viewer",
-                "the viewer sees no patch: check its position, look_at and projection (patches must be in its image and face it)",
+                "the viewer sees no patch: check its position, look_at, projection and the occluders (patches must be in its image, face it and not be hidden)",
             ));
         }
         let mut led_arrays = Vec::new();
@@ -1037,7 +1045,10 @@ impl SceneFile {
                 pose: Pose::from_position_ypr_deg(position, rotation),
             });
         }
-        let patch_count: u64 = screens.iter().map(|s| s.shape.patch_count()).sum();
+        let patch_count = screens
+            .iter()
+            .map(|s| s.shape.patch_count())
+            .fold(0, u64::saturating_add);
         let operator = self.operator_choice(check, patch_count)?;
         let occluded = !self.occluders.is_empty();
         MemoryEstimate::check_form_factors(check, operator, (patch_count, occluded), memory)?;

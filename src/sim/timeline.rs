@@ -168,7 +168,7 @@ impl MovieTimeline {
 fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
     let bytes = crate::input::read_bytes(path, u64::MAX)
         .with_context(|| format!("cannot read {}", path.display()))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
+    let npy = crate::input::npy_file(&bytes)
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
     if shape.len() != 3 || shape[0] as usize != frames || shape[2] != 3 {
@@ -227,6 +227,7 @@ mod tests {
             scene: None,
             scene_digest: None,
             track: MovieTrack {
+                scene_digest: None,
                 fps: 10.0,
                 frames: 20..24,
                 changes: vec![(20, vec![0.0]), (22, vec![1.0])],

@@ -219,7 +219,12 @@ fn write_npy_rgb(path: &Path, field: &RgbField, scale: f64) -> Result<()> {
 /// Writes every output of a simulation into `dir` (checked, locked, and moved into place
 /// when complete); returns the files.
 pub fn save(simulator: &Simulator, simulation: &Simulation, dir: &Path) -> Result<Vec<PathBuf>> {
-    let out = OutputDir::create(dir, &planned_files(&simulator.transport.installation), &[])?;
+    let out = OutputDir::create(
+        "simulate",
+        dir,
+        &planned_files(&simulator.transport.installation),
+        &[],
+    )?;
     write_outputs(simulator, simulation, &out)?;
     out.commit()
 }

@@ -75,10 +75,15 @@ impl std::str::FromStr for Shard {
             .trim()
             .parse()
             .map_err(|_| format!("`{n}` is not a shard count"))?;
-        if count == 0 || index >= count {
+        if count == 0 {
+            return Err(format!(
+                "shard {index}/0: N, the number of shards, must be at least 1"
+            ));
+        }
+        if index >= count {
             return Err(format!(
                 "shard {index}/{count}: I must be below N (0/{count} .. {}/{count})",
-                count.max(1) - 1
+                count - 1
             ));
         }
         Ok(Self { index, count })
@@ -340,12 +345,15 @@ const KEPT_OPERATORS: usize = 2;
 /// in `out/points/` from a stopped run of the same study are taken as they are.
 pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
     let mine: Vec<usize> = (0..spec.points.len()).filter(|&p| shard.holds(p)).collect();
-    if mine.is_empty() {
+    // Every shard of too many is refused, not only the empty ones: a cluster's job array
+    // then fails at once, not after the others ran.
+    if shard.count > spec.points.len() {
         bail!(
-            "--shard {}/{}: the study has {} points, so this shard holds none; run at most {} shards",
+            "--shard {}/{}: the study has {} points, so some of {} shards would hold none; run at most {} shards",
             shard.index,
             shard.count,
             spec.points.len(),
+            shard.count,
             spec.points.len()
         );
     }
@@ -358,7 +366,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         _ => here,
     }));
     let mut record = empty_record(spec, fingerprint(spec)?, shard);
-    let dir = OutputDir::create(out, &outputs::planned_files(&record), &inputs)?;
+    let dir = OutputDir::create("study", out, &outputs::planned_files(&record), &inputs)?;
     let targets = spec
         .targets
         .iter()
@@ -374,7 +382,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
     let mut runner = PointRunner::default();
     for &index in &mine {
         let point_file = point_file(index);
-        if let Some(rows) = finished(&point_file, &record.fingerprint, per_point) {
+        if let Some(rows) = finished(&point_file, &record, index) {
             record.rows.extend(rows);
             record.points_resumed += 1;
             bar.inc(per_point as u64);
@@ -504,10 +512,35 @@ fn points_folder(out: &Path) -> Result<PathBuf> {
     Ok(folder)
 }
 
-fn finished(path: &Path, fingerprint: &str, rows: usize) -> Option<Vec<Row>> {
+fn finished(path: &Path, record: &Record, point: usize) -> Option<Vec<Row>> {
     let text = crate::input::read_text(path, crate::input::MAX_REPORT_BYTES).ok()?;
     let file: PointFile = serde_json::from_str(&text).ok()?;
-    (file.fingerprint == fingerprint && file.rows.len() == rows).then_some(file.rows)
+    // Exactly the rows a run of this point writes, in its order, with values a run can
+    // give: a file edited, or copied from another point, is computed again.
+    let expected = record
+        .targets
+        .iter()
+        .flat_map(|t| record.methods.iter().map(move |m| (t, m)));
+    let plausible = |row: &Row| {
+        [row.mse, row.image_mse, row.delivered_mse, row.time_s]
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+            && [row.ssim, row.image_ssim]
+                .iter()
+                .all(|v| (-1.0..=1.0).contains(v))
+    };
+    let matches = file.rows.len() == record.targets.len() * record.methods.len()
+        && file
+            .rows
+            .iter()
+            .zip(expected)
+            .all(|(row, (target, method))| {
+                row.point == point
+                    && row.target == *target
+                    && row.method == *method
+                    && plausible(row)
+            });
+    (file.fingerprint == record.fingerprint && matches).then_some(file.rows)
 }
 
 /// Each shard's `study.json`, read and checked to hold together.
@@ -626,7 +659,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
             shard.display()
         );
     }
-    let dir = OutputDir::create(out, &planned, &input_refs)?;
+    let dir = OutputDir::create("study", out, &planned, &input_refs)?;
     outputs::write(&dir, &merged)?;
     dir.commit()?;
     Ok(merged)

@@ -136,14 +136,20 @@ fn a_nan_setting_given_to_the_app_is_an_error_not_a_hang() {
 fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
     let dir = tempfile::tempdir().unwrap();
     for (text, needles) in [
-        // 163,200 LEDs: the LED fit alone would need hundreds of GB.
+        // 16 million LEDs: their weights and the LED fit's model alone would need
+        // hundreds of GB.
         (
             corner_text().replacen(
                 "Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
-                "Honeycomb(pitch: 0.0002, columns: 340, rows: 480)",
+                "Honeycomb(pitch: 0.00002, columns: 3400, rows: 4800)",
                 1,
             ),
-            vec!["leds[0].layout", "LED fit for 163260 LEDs", "GiB"],
+            vec![
+                "leds[0].layout",
+                "LED fit's sparse model",
+                "16320060 LEDs",
+                "GiB",
+            ],
         ),
         // A 3.6 x 10^9-pixel viewer.
         (
@@ -199,6 +205,30 @@ fn a_viewer_that_sees_no_patch_is_refused() {
     let path = scene_file(&dir, "away.ron", &text);
     let (output, _) = run(&["check", path.to_str().unwrap()]);
     refused(&output, &["away.ron", "viewer", "sees no patch"]);
+    // A sheet between the viewer and every patch hides them all (it reported a perfect
+    // image of no pixels); one beside the view hides none.
+    let sheet = |z: f64, x: f64| {
+        let text = corner_text();
+        let end = text.trim_end().strip_suffix(')').unwrap();
+        format!(
+            "{end}    occluders: [Mesh(vertices: [({}, -1.0, {z}), ({}, -1.0, {z}), ({x}, 2.0, {z})], triangles: [(0, 1, 2)])],\n)\n",
+            x - 1.0,
+            x + 1.0
+        )
+    };
+    let path = scene_file(&dir, "walled-in.ron", &sheet(0.48, 0.0));
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(
+        &output,
+        &["walled-in.ron", "viewer", "sees no patch", "occluders"],
+    );
+    let path = scene_file(&dir, "beside.ron", &sheet(0.48, 5.0));
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
 }
 
 #[test]
@@ -236,14 +266,14 @@ fn a_killed_run_never_leaves_a_file_that_looks_complete() {
 fn a_failing_write_names_the_file_and_leaves_the_directory_as_it_was() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let first = OutputDir::create(&out, &["a.csv", "report.json"], &[]).unwrap();
+    let first = OutputDir::create("test", &out, &["a.csv", "report.json"], &[]).unwrap();
     for name in ["a.csv", "report.json"] {
         first
             .write(name, |p| Ok(std::fs::write(p, "first")?))
             .unwrap();
     }
     first.commit().unwrap();
-    let second = OutputDir::create(&out, &["a.csv", "report.json"], &[]).unwrap();
+    let second = OutputDir::create("test", &out, &["a.csv", "report.json"], &[]).unwrap();
     second
         .write("a.csv", |p| Ok(std::fs::write(p, "second")?))
         .unwrap();
@@ -317,7 +347,7 @@ fn files_of_an_earlier_run_do_not_stay_beside_new_results() {
 fn a_second_run_into_the_same_directory_is_refused_while_the_first_writes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let _first = OutputDir::create(&out, &["report.json"], &[]).unwrap();
+    let _first = OutputDir::create("test", &out, &["report.json"], &[]).unwrap();
     let scene = scene_file(&dir, "small.ron", &small_corner_text());
     let (output, took) = simulate(&scene, &out, &["--method", "direct"]);
     refused(&output, &["being written by another interreflect run"]);

@@ -171,4 +171,33 @@ fn bad_placement_arguments_are_refused_before_any_work() {
     ]);
     assert!(!ok && stderr.contains("no PNG or JPEG"), "{stderr}");
     assert!(!out.exists());
+    // Validation images it was trained on: one of the training folder's files, or a copy.
+    let camera = assets("targets/camera.png");
+    let copies = dir.path().join("copies");
+    std::fs::create_dir(&copies).unwrap();
+    std::fs::copy(&camera, copies.join("photo.png")).unwrap();
+    for validate in [camera.as_str(), copies.to_str().unwrap()] {
+        let stderr = base(&["--count", "10", "--validate", validate]);
+        assert!(
+            stderr.contains("is --targets'") && stderr.contains("camera.png"),
+            "{stderr}"
+        );
+    }
+    // Outputs into the folder of a target given as a file, where a run on the folder
+    // would read its plot as a target.
+    let (ok, _, stderr) = interreflect(&[
+        "place-leds",
+        scene.to_str().unwrap(),
+        "--targets",
+        copies.join("photo.png").to_str().unwrap(),
+        "--count",
+        "10",
+        "--out",
+        copies.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && stderr.contains("is the output directory"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read_dir(&copies).unwrap().count(), 1);
 }

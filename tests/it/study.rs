@@ -214,8 +214,16 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         std::fs::remove_file(points.join(format!("{k:05}.json"))).unwrap();
     }
     std::fs::write(points.join("00002.json"), "{ truncated").unwrap();
+    // Rows that do not belong to their file: point 3's results copied as point 4's, and
+    // point 5's with their point changed to 1 (it gave point 1 two sets of rows).
+    std::fs::copy(points.join("00003.json"), points.join("00004.json")).unwrap();
+    let relabelled = std::fs::read_to_string(points.join("00005.json"))
+        .unwrap()
+        .replace("\"point\":5,", "\"point\":1,");
+    assert!(relabelled.contains("\"point\":1,"), "{relabelled}");
+    std::fs::write(points.join("00005.json"), relabelled).unwrap();
     run_ok(&["study", spec, "--out", whole.to_str().unwrap()]);
-    assert_eq!(record(&whole)["points_resumed"], 5);
+    assert_eq!(record(&whole)["points_resumed"], 3);
     assert_same_rows(&all, &rows(&whole), "resumed");
 }
 
@@ -511,17 +519,23 @@ fn a_folder_of_points_no_study_made_is_left_alone() {
         "{stderr}"
     );
     assert_eq!(std::fs::read_to_string(&notes).unwrap(), "my notes");
-    // A shard that would hold no point is refused, not written empty.
-    let (ok, _, stderr) = interreflect(&[
-        "study",
-        spec.to_str().unwrap(),
-        "--shard",
-        "12/13",
-        "--out",
-        dir.path().join("empty").to_str().unwrap(),
-    ]);
-    assert!(!ok && stderr.contains("this shard holds none"), "{stderr}");
-    assert!(!dir.path().join("empty").exists());
+    // More shards than points: every one is refused (the first too, which would hold a
+    // point), not only those that would be written empty.
+    for shard in ["12/13", "0/13"] {
+        let (ok, _, stderr) = interreflect(&[
+            "study",
+            spec.to_str().unwrap(),
+            "--shard",
+            shard,
+            "--out",
+            dir.path().join("empty").to_str().unwrap(),
+        ]);
+        assert!(
+            !ok && stderr.contains("some of 13 shards would hold none"),
+            "{shard}: {stderr}"
+        );
+        assert!(!dir.path().join("empty").exists());
+    }
 }
 
 #[test]

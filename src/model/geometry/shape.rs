@@ -197,12 +197,13 @@ impl ScreenShape {
         }
     }
 
-    /// Number of patches the shape is split into.
+    /// Number of patches the shape is split into, `u64::MAX` when it is more (the memory
+    /// check then refuses it, where a sum that wrapped would let it through).
     pub fn patch_count(&self) -> u64 {
         self.local_surfaces()
             .iter()
             .map(|s| u64::from(s.columns) * u64::from(s.rows))
-            .sum()
+            .fold(0, u64::saturating_add)
     }
 }
 

@@ -87,7 +87,7 @@ pub enum SolveError {
     },
     /// The tolerance was not reached; the best iterate is kept in `radiosity`.
     #[error(
-        "forward solve did not converge: relative residual {:.3e} (channel {channel}) after {} iterations, tolerance {:.1e}",
+        "forward solve did not converge: relative residual {:.3e} (channel {channel}) after {} iterations, tolerance {:.1e}; the scene's `solver.max_iterations` or `solver.tolerance` sets these",
         report.relative_residual[*channel], report.iterations[*channel], report.tolerance
     )]
     NotConverged {
