@@ -485,8 +485,8 @@ pub struct ProposedArgs {
     /// Stop `proposed` when the MSE changes by less than this (0-255 scale; the paper's 1.0).
     #[arg(long, default_value_t = 1.0, value_parser = non_negative)]
     pub epsilon: f64,
-    /// Also stop when the MSE changes by less than this fraction of itself.
-    #[arg(long, value_parser = non_negative)]
+    /// Also stop when the MSE changes by less than this fraction of itself (below 1).
+    #[arg(long, value_parser = fraction)]
     pub relative_tolerance: Option<f64>,
 }
 
@@ -526,6 +526,19 @@ fn positive(text: &str) -> Result<f64, String> {
     } else {
         Err(format!(
             "must be positive, got {}",
+            interreflect::input::shown(value)
+        ))
+    }
+}
+
+/// A fraction in [0, 1): a change of the MSE by its whole or more is no tolerance.
+fn fraction(text: &str) -> Result<f64, String> {
+    let value = number(text)?;
+    if (0.0..1.0).contains(&value) {
+        Ok(value)
+    } else {
+        Err(format!(
+            "must be a fraction in [0, 1), got {}",
             interreflect::input::shown(value)
         ))
     }

@@ -218,6 +218,7 @@ fn simulate_to(
     let (simulator, simulation, _) =
         SimulationRun::prepare("simulate", scene, target, out, (operator, blend))?
             .run(method, sampling)?;
+    warn_about_the_view(&simulator, target);
     let s = &simulation.solution;
     if let Some(split) = s.split
         && !split.converged
@@ -264,6 +265,35 @@ fn simulate_to(
     );
     Ok(())
 }
+
+/// Warns where the image-level figures mean less than they seem: a target stretched to
+/// the viewer's shape, or a viewer that sees the screen in a few pixels.
+fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &Path) {
+    let (width, height) = simulator.transport.installation.viewer.resolution;
+    if let Ok((w, h)) = image::image_dimensions(target) {
+        let (target_aspect, viewer_aspect) = (
+            f64::from(w) / f64::from(h),
+            f64::from(width) / f64::from(height),
+        );
+        if (target_aspect / viewer_aspect - 1.0).abs() > 0.05 {
+            eprintln!(
+                "warning: the target {} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer the target's aspect ratio, {target_aspect:.3})",
+                target.display()
+            );
+        }
+    }
+    let seen = simulator.viewer_hits.iter().flatten().count();
+    if seen < MOST_PIXELS_WARNED {
+        eprintln!(
+            "warning: the viewer sees the screen in {seen} of its {} pixels: the image MSE and SSIM are of those alone",
+            simulator.viewer_hits.len()
+        );
+    }
+}
+
+/// Fewer viewer pixels on the screen than this (32 x 32) make the image-level figures
+/// noise.
+const MOST_PIXELS_WARNED: usize = 1024;
 
 fn place_leds(args: PlaceLedsArgs) -> Result<()> {
     use interreflect::model::optimisation::placement::PlacementOptions;

@@ -236,8 +236,9 @@ impl ScreenState {
                 .find(|&(_, &b)| !(b.is_finite() && b >= 0.0))
             {
                 bail!(
-                    "{}: field `radiosity[{c}][{x}]`: {b} is not a radiosity (finite, at least 0)",
-                    self.named()
+                    "{}: field `radiosity[{c}][{x}]`: {} is not a radiosity (finite, at least 0)",
+                    self.named(),
+                    crate::input::shown(*b)
                 );
             }
         }

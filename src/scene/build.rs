@@ -1029,6 +1029,16 @@ impl SceneFile {
 
     /// Every check that needs no patches, in file order.
     fn validate(&self, check: &Checker, memory: u64) -> Result<Validated, SceneError> {
+        // Shown on terminals and in reports: an escape sequence would act there.
+        if let Some(c) = self.name.chars().find(|c| c.is_control()) {
+            return Err(check.fail(
+                "name",
+                format!(
+                    "`{}` holds the control character {c:?}; the scene's name is shown in terminals and reports",
+                    crate::input::excerpt(&self.name.escape_debug().to_string())
+                ),
+            ));
+        }
         if self.screens.is_empty() {
             return Err(check.fail("screens", "a scene needs at least one screen"));
         }

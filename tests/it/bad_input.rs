@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use interreflect::output::OutputDir;
 
-use crate::{corner_text, scene_file, small_corner_text};
+use crate::{corner_text, interreflect, scene_file, small_corner_text};
 
 const BINARY: &str = env!("CARGO_BIN_EXE_interreflect");
 
@@ -96,6 +96,7 @@ fn non_finite_or_negative_method_settings_are_refused_at_once() {
         (["--phi=-1", ""], "--phi"),
         (["--epsilon", "NaN"], "--epsilon"),
         (["--relative-tolerance", "NaN"], "--relative-tolerance"),
+        (["--relative-tolerance", "2"], "fraction in [0, 1)"),
     ] {
         let args: Vec<&str> = args.into_iter().filter(|a| !a.is_empty()).collect();
         let (output, took) = simulate(&scene, &out, &args);
@@ -553,6 +554,15 @@ fn names_that_become_file_names_must_be_unique_and_safe() {
         let (output, _) = run(&["check", path.to_str().unwrap()]);
         refused(&output, &["projectors[1].name", needle]);
     }
+    // The scene's own name is no file name, but a terminal would act on an escape in it.
+    let escaped = corner_text().replacen("name: \"corner\"", "name: \"a\u{1b}[31mred\"", 1);
+    assert_ne!(escaped, corner_text());
+    let path = scene_file(&dir, "escape.ron", &escaped);
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(
+        &output,
+        &["escape.ron", "name", "control character '\\u{1b}'"],
+    );
 }
 
 #[test]
@@ -944,4 +954,42 @@ fn a_design_study_of_more_values_than_the_panel_runs_is_refused() {
         &["--design-study", "1000000000 values", "interreflect study"],
     );
     assert!(took < Duration::from_secs(30));
+}
+
+#[test]
+fn a_stretched_target_or_a_screen_seen_in_a_few_pixels_is_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let wide = dir.path().join("wide.png");
+    image::RgbImage::from_fn(64, 16, |x, _| image::Rgb([(x * 4) as u8, 128, 64]))
+        .save(&wide)
+        .unwrap();
+    let simulate = |scene: &str, target: &Path, out: &str| {
+        let scene = scene_file(&dir, &format!("{out}.ron"), scene);
+        interreflect(&[
+            "simulate",
+            scene.to_str().unwrap(),
+            "--target",
+            target.to_str().unwrap(),
+            "--method",
+            "projection",
+            "--out",
+            dir.path().join(out).to_str().unwrap(),
+        ])
+    };
+    let (ok, _, stderr) = simulate(&small_corner_text(), &wide, "stretched");
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("(64 x 16) is stretched to the viewer's 396 x 400"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("pixels: the image MSE"), "{stderr}");
+    let tiny_view = small_corner_text().replace("resolution: (396, 400)", "resolution: (16, 16)");
+    assert_ne!(tiny_view, small_corner_text());
+    let (ok, _, stderr) = simulate(&tiny_view, &target(), "tiny");
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("of its 256 pixels: the image MSE"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("stretched"), "{stderr}");
 }
