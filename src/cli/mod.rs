@@ -275,7 +275,8 @@ fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &P
             f64::from(w) / f64::from(h),
             f64::from(width) / f64::from(height),
         );
-        if (target_aspect / viewer_aspect - 1.0).abs() > 0.05 {
+        // Symmetric: a target 5 % too tall is as stretched as one 5 % too wide.
+        if (target_aspect / viewer_aspect).max(viewer_aspect / target_aspect) > 1.05 {
             eprintln!(
                 "warning: the target {} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer the target's aspect ratio, {target_aspect:.3})",
                 target.display()

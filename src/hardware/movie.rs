@@ -118,6 +118,16 @@ impl MovieTrack {
             );
         }
         let first: Vec<&(usize, usize, f64)> = rows.iter().filter(|r| r.0 == range.start).collect();
+        let mut set = vec![false; leds];
+        for &&(_, index, _) in &first {
+            if std::mem::replace(&mut set[index], true) {
+                bail!(
+                    "{}: the first frame ({}) sets LED {index} twice",
+                    csv_path.display(),
+                    range.start
+                );
+            }
+        }
         if leds == 0 || first.len() != leds {
             bail!(
                 "{}: the first frame ({}) must set every LED (found {} of {leds})",
@@ -264,6 +274,9 @@ mod tests {
             error.contains("must set every LED (found 2 of 3)"),
             "{error}"
         );
+        // Three rows, but LED 0 twice and LED 2 not at all.
+        let error = schedule(&[whole[0], whole[1], whole[0]]).unwrap_err();
+        assert!(error.contains("sets LED 0 twice"), "{error}");
         let error = schedule(&[whole[0], whole[1], whole[2], "0.1,3,wall,0,0,0,1"]).unwrap_err();
         assert!(
             error.contains("LED 3 is set") && error.contains("3 LEDs"),

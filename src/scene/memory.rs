@@ -180,7 +180,10 @@ impl MemoryEstimate {
     /// reaches the patches within its spot and couples to the LEDs whose spots overlap its
     /// own (a point source, or a spot as wide as the surface: all of them).
     fn led_parts(surfaces: &[DeclaredSurface], led_arrays: &[DeclaredLeds]) -> Vec<Part> {
-        let k: u64 = led_arrays.iter().map(|a| a.count).sum();
+        let k = led_arrays
+            .iter()
+            .map(|a| a.count)
+            .fold(0, u64::saturating_add);
         // The array with the most LEDs is the field to change.
         let largest = led_arrays
             .iter()
@@ -200,11 +203,13 @@ impl MemoryEstimate {
                 .find(|s| s.name == array.surface)
                 .unwrap_or(&everything);
             let count = u128::from(array.count);
-            stored += count * u128::from(surface.patches_within(array.spread.reach()));
+            stored = stored
+                .saturating_add(count * u128::from(surface.patches_within(array.spread.reach())));
             let fit_reach = array
                 .spread
                 .reach_above(f64::from(led_fit::MODELLED_WEIGHT));
-            modelled += count * u128::from(surface.patches_within(fit_reach));
+            modelled =
+                modelled.saturating_add(count * u128::from(surface.patches_within(fit_reach)));
             // Two LEDs couple when their spots overlap: feet within twice the reach, on a
             // surface where the LEDs are spread like its patches. Half of them are in the
             // lower triangle, and the factor's fill in faer's minimum degree order grows
@@ -219,9 +224,9 @@ impl MemoryEstimate {
             };
             let per_led = lower * (1.0 + (array.count.max(2) as f64).log2());
             // A factor holds at most the whole lower triangle.
-            let entries = (count as f64 * per_led).min((count * count) as f64);
+            let entries = (count as f64 * per_led).min((count as f64).powi(2));
             // Values and row indices, of the matrix and of its factor.
-            fit += entries as u128 * 16;
+            fit = fit.saturating_add((entries as u128).saturating_mul(16));
         }
         let fit = if k < led_fit::SPARSE_FROM_LEDS as u64 {
             2 * u128::from(k) * u128::from(k) * 8
@@ -244,21 +249,24 @@ impl MemoryEstimate {
                 ),
                 field: field.clone(),
                 // A patch index and a weight per entry.
-                bytes: stored * 8,
+                bytes: stored.saturating_mul(8),
             },
             Part {
                 what: "LED fit's sparse model".into(),
                 field,
                 // Each entry by patch (an LED and a weight) and by LED (a patch, a weight and
                 // where it is by patch), 32 bits each.
-                bytes: modelled * 20,
+                bytes: modelled.saturating_mul(20),
             },
         ]
     }
 
     /// Total bytes.
     pub fn total(&self) -> u128 {
-        self.parts.iter().map(|p| p.bytes).sum()
+        self.parts
+            .iter()
+            .map(|p| p.bytes)
+            .fold(0, u128::saturating_add)
     }
 
     /// About how much is needed, and what needs it: the parts over a hundredth of the
@@ -276,7 +284,7 @@ impl MemoryEstimate {
         let total = self.total();
         self.by_size()
             .iter()
-            .filter(|p| p.bytes * 100 >= total)
+            .filter(|p| p.bytes.saturating_mul(100) >= total)
             .map(|p| format!("{} {}", p.what, gib(p.bytes)))
             .collect()
     }

@@ -278,6 +278,13 @@ impl Simulator {
     ) -> Result<Simulation> {
         self.check_white_scale()?;
         let installation = &self.transport.installation;
+        if self.viewer_hits.iter().all(Option::is_none) {
+            let (w, h) = self.viewer().resolution;
+            anyhow::bail!(
+                "scene `{}`: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
+                installation.name
+            );
+        }
         let problem = self.problem(&target);
         let solution = optimisation::solve(&problem, method, progress)?;
         let scale = 255.0 / self.white;

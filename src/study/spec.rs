@@ -192,6 +192,21 @@ impl Spec {
         if file.parameters.is_empty() {
             bail!("{name}: parameters: lists none; a study varies at least one field");
         }
+        // Names are printed: an escape sequence in one would act on the terminal.
+        let names = std::iter::once(("name".to_string(), &file.name)).chain(
+            file.parameters
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| Some((format!("parameters[{i}].name"), p.name.as_ref()?))),
+        );
+        for (field, text) in names {
+            if let Some(c) = text.chars().find(|c| c.is_control()) {
+                bail!(
+                    "{name}: {field}: `{}` holds the control character {c:?}",
+                    crate::input::excerpt(&text.escape_debug().to_string())
+                );
+            }
+        }
         // Each parameter's paths are checked on the scene as the parameters before it
         // leave it (a layout switched to `Even` has a `count`).
         let mut parameters: Vec<Parameter> = Vec::new();

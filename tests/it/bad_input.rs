@@ -157,6 +157,15 @@ fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
             corner_text().replace("resolution: (396, 400)", "resolution: (60000, 60000)"),
             vec!["viewer.resolution", "60000 x 60000", "GiB"],
         ),
+        // The most LEDs a layout can declare, in both arrays: counted and estimated
+        // without overflow.
+        (
+            corner_text().replace(
+                "Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
+                "Honeycomb(pitch: 0.0115, columns: 4294967295, rows: 4294967295)",
+            ),
+            vec!["leds[", "GiB"],
+        ),
         // 65536 x 65536 LEDs: counted without overflow (not "120 UV LEDs").
         (
             corner_text().replacen("columns: 6, rows: 10", "columns: 65536, rows: 65536", 1),
@@ -992,4 +1001,20 @@ fn a_stretched_target_or_a_screen_seen_in_a_few_pixels_is_warned_about() {
         "{stderr}"
     );
     assert!(!stderr.contains("stretched"), "{stderr}");
+    // As tall as the other was wide: as stretched.
+    let tall = dir.path().join("tall.png");
+    image::RgbImage::from_fn(16, 64, |_, y| image::Rgb([(y * 4) as u8, 128, 64]))
+        .save(&tall)
+        .unwrap();
+    let (ok, _, stderr) = simulate(&small_corner_text(), &tall, "tall");
+    assert!(ok && stderr.contains("(16 x 64) is stretched"), "{stderr}");
+    // A row of pixels whose centres all miss the screen: no image to judge, not a
+    // perfect one.
+    let line = small_corner_text().replace("resolution: (396, 400)", "resolution: (2000, 1)");
+    let (ok, _, stderr) = simulate(&line, &target(), "line");
+    assert!(!ok, "{stderr}");
+    assert!(
+        stderr.contains("no pixel of its 2000 x 1 sees the screen"),
+        "{stderr}"
+    );
 }

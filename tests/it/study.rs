@@ -363,6 +363,11 @@ fn bad_specs_are_refused_whole_before_any_work() {
             vec!["parameters[0].path", "material.r_mni", "no field `r_mni`"],
         ),
         (
+            // A name with an escape sequence, which the terminal would act on.
+            good.replace("name: \"LEDs per wall\"", "name: \"LEDs\u{1b}[2J\""),
+            vec!["parameters[1].name", "control character"],
+        ),
+        (
             // 0.9 is above r_max (0.8): the scene refuses it, naming the point and field.
             good.replace("values: [0.2, 0.4,", "values: [0.2, 0.9,"),
             vec!["point 4", "material.r_min = 0.9", "material.r_min"],
