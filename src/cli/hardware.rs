@@ -117,7 +117,8 @@ fn drive(
         prepared.target.clone(),
     );
     let method = Method::defaults(MethodKind::Proposed);
-    let (_, simulation, _) = prepared.run(method, TargetSampling::default())?;
+    let (simulator, simulation, _) = prepared.run(method, TargetSampling::default())?;
+    super::warn_about_the_view(&simulator, target);
     send_frame(&simulation.solution.led_values, link.as_mut())?;
     drop(link);
     let images: Vec<String> = file

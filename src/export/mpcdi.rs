@@ -155,7 +155,7 @@ pub fn check_replaceable(path: &Path) -> Result<()> {
     };
     // Another tool's file is an installation's calibration, which no run may replace.
     anyhow::ensure!(
-        archive.comment().starts_with(WRITTEN_BY.as_bytes()),
+        archive.comment() == WRITTEN_BY.as_bytes(),
         "{} is an MPCDI file interreflect did not write: not replaced (choose another name)",
         path.display()
     );
@@ -445,6 +445,12 @@ mod tests {
         assert!(error.contains("interreflect did not write"), "{error}");
         let other = archive("other.mpcdi", Some("made by a media server"));
         assert!(check_replaceable(&other).is_err());
+        // Ours once, then edited by a calibration tool that kept our comment in its own.
+        let edited = archive(
+            "edited.mpcdi",
+            Some(&format!("{WRITTEN_BY}; edited by CalibTool")),
+        );
+        assert!(check_replaceable(&edited).is_err());
         let ours = archive("ours.mpcdi", Some(WRITTEN_BY));
         check_replaceable(&ours).unwrap();
         check_replaceable(&dir.path().join("new.mpcdi")).unwrap();
