@@ -104,7 +104,7 @@ impl OutputDir {
             lock,
         };
         output.refuse_overwrites(inputs)?;
-        output.announce_stale_files()?;
+        output.check_stale_files()?;
         output.remove_stale_staging();
         output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
         std::fs::create_dir(&output.staging).with_context(|| {
@@ -359,7 +359,7 @@ impl OutputDir {
     /// Says, before any work, which files of the earlier run of this command this run will
     /// remove at its end because it does not write them again; refuses to remove another
     /// command's (a movie run into a study's folder would take its `study.csv` away).
-    fn announce_stale_files(&self) -> Result<()> {
+    fn check_stale_files(&self) -> Result<()> {
         let stale: Vec<&String> = self
             .previous
             .iter()

@@ -59,51 +59,7 @@ impl MovieTrack {
         // A movie's schedule is as long as the movie: only its kind of file is checked.
         let text = crate::input::read_text(&csv_path, u64::MAX)
             .with_context(|| format!("cannot read {}", csv_path.display()))?;
-        let mut lines = text.lines().enumerate();
-        match lines.next() {
-            Some((_, "time_s,index,screen,x,y,z,value")) => {}
-            Some((_, header)) => bail!(
-                "{}:1: expected the header `time_s,index,screen,x,y,z,value`, found `{header}`",
-                csv_path.display()
-            ),
-            None => bail!("{}: the file is empty", csv_path.display()),
-        }
-        let mut rows: Vec<(usize, usize, f64)> = Vec::new();
-        for (number, line) in lines {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let at = |what: &str| format!("{}:{}: {what}", csv_path.display(), number + 1);
-            let fields: Vec<&str> = line.split(',').collect();
-            if fields.len() != 7 {
-                bail!(at(&format!("expected 7 fields, found {}", fields.len())));
-            }
-            let time: f64 = fields[0]
-                .trim()
-                .parse()
-                .ok()
-                .filter(|t: &f64| t.is_finite() && *t >= 0.0)
-                .with_context(|| at(&format!("time_s `{}` is not a time", fields[0])))?;
-            let index: usize = fields[1]
-                .trim()
-                .parse()
-                .with_context(|| at(&format!("index `{}` is not an LED index", fields[1])))?;
-            let value: f64 = fields[6]
-                .trim()
-                .parse()
-                .ok()
-                .filter(|v: &f64| (0.0..=1.0).contains(v))
-                .with_context(|| at(&format!("value `{}` is not in [0, 1]", fields[6])))?;
-            let frame = (time * fps).round() as usize;
-            if !range.contains(&frame) {
-                bail!(at(&format!(
-                    "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
-                    range.start, range.end
-                )));
-            }
-            rows.push((frame, index, value));
-        }
-        rows.sort_by_key(|r| r.0);
+        let rows = schedule_rows(&csv_path, &text, fps, &range)?;
         // The count the report gives (a file cut short must not play as a smaller
         // array); a movie made before reports said it, the LEDs the file sets.
         let leds = match report["leds"].as_u64() {
@@ -152,6 +108,63 @@ impl MovieTrack {
             scene_digest: report["scene_digest"].as_str().map(String::from),
         })
     }
+}
+
+/// The rows of a movie's `leds.csv` (`time_s,index,screen,x,y,z,value`) as
+/// `(frame, LED, value)` at `fps`, in frame order; each line's problem is named with its
+/// line number.
+fn schedule_rows(
+    csv_path: &Path,
+    text: &str,
+    fps: f64,
+    range: &std::ops::Range<usize>,
+) -> Result<Vec<(usize, usize, f64)>> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, "time_s,index,screen,x,y,z,value")) => {}
+        Some((_, header)) => bail!(
+            "{}:1: expected the header `time_s,index,screen,x,y,z,value`, found `{header}`",
+            csv_path.display()
+        ),
+        None => bail!("{}: the file is empty", csv_path.display()),
+    }
+    let mut rows: Vec<(usize, usize, f64)> = Vec::new();
+    for (number, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let at = |what: &str| format!("{}:{}: {what}", csv_path.display(), number + 1);
+        let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() != 7 {
+            bail!(at(&format!("expected 7 fields, found {}", fields.len())));
+        }
+        let time: f64 = fields[0]
+            .trim()
+            .parse()
+            .ok()
+            .filter(|t: &f64| t.is_finite() && *t >= 0.0)
+            .with_context(|| at(&format!("time_s `{}` is not a time", fields[0])))?;
+        let index: usize = fields[1]
+            .trim()
+            .parse()
+            .with_context(|| at(&format!("index `{}` is not an LED index", fields[1])))?;
+        let value: f64 = fields[6]
+            .trim()
+            .parse()
+            .ok()
+            .filter(|v: &f64| (0.0..=1.0).contains(v))
+            .with_context(|| at(&format!("value `{}` is not in [0, 1]", fields[6])))?;
+        let frame = (time * fps).round() as usize;
+        if !range.contains(&frame) {
+            bail!(at(&format!(
+                "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
+                range.start, range.end
+            )));
+        }
+        rows.push((frame, index, value));
+    }
+    rows.sort_by_key(|r| r.0);
+    Ok(rows)
 }
 
 /// What playing a track did.
