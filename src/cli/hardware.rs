@@ -155,7 +155,7 @@ fn show_movie(scene: &Path, dir: &Path, port: Option<&str>, placement: Placement
     check_display()?;
     let (file, origin) = scene::load_or_default(Some(scene))?;
     let timeline = interreflect::sim::timeline::MovieTimeline::load(dir)?;
-    let patches = file.build(&origin)?.patches.len();
+    let patches = super::build_scene(&file, &origin)?.patches.len();
     if timeline.patches != patches {
         anyhow::bail!(
             "{}: the movie has {} patches per frame, {} has {patches}: it was made for another scene",

@@ -94,7 +94,7 @@ fn summary(scene: Option<&Path>) -> Result<()> {
 
 fn check(scene: &Path) -> Result<()> {
     let (file, origin) = scene::load_or_default(Some(scene))?;
-    let installation = file.build(&origin)?;
+    let installation = build_scene(&file, &origin)?;
     println!("{}: ok", installation.origin);
     for s in &installation.patches.surfaces {
         println!(
@@ -125,7 +125,7 @@ fn export_scene(
     }
     let (mut file, origin) = scene::load_or_default(Some(scene))?;
     file.override_operator(operator);
-    let installation = file.build(&origin)?;
+    let installation = build_scene(&file, &origin)?;
     let memory = scene::memory_available().unwrap_or(u64::MAX);
     let plan = export::ExportPlan::new(installation.patches.len(), memory, apply)?;
     let files = plan.files();
@@ -176,7 +176,7 @@ impl SimulationRun {
         let (mut file, origin) = scene::load_or_default(Some(scene))?;
         file.override_operator(operator);
         file.override_blend(blend);
-        let installation = file.build(&origin)?;
+        let installation = build_scene(&file, &origin)?;
         let output = OutputDir::create(
             command,
             out,
@@ -651,7 +651,16 @@ fn run_bench(
 /// Loads and validates a scene (the embedded corner when `None`).
 fn load(path: Option<&Path>) -> Result<Installation> {
     let (file, origin) = scene::load_or_default(path)?;
-    Ok(file.build(&origin)?)
+    build_scene(&file, &origin)
+}
+
+/// Validates and builds a scene, and shows what its checks found odd but not wrong.
+pub(crate) fn build_scene(file: &SceneFile, origin: &str) -> Result<Installation> {
+    let installation = file.build(origin)?;
+    for warning in &installation.warnings {
+        eprintln!("warning: {origin}: {warning}");
+    }
+    Ok(installation)
 }
 
 /// Runs the pipeline with a progress bar on the terminal.

@@ -23,7 +23,7 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     };
     let (mut file, origin) = scene::load_or_default(arguments.scene.as_deref())?;
     file.override_operator(arguments.operator);
-    let installation = file.build(&origin)?;
+    let installation = super::build_scene(&file, &origin)?;
     check_screenshots(&arguments)?;
     let windows = projector_windows(&file, &arguments.projector_window)?;
     let movie = arguments

@@ -150,6 +150,8 @@ pub struct SimStatus {
     pub scene: Option<SceneFile>,
     /// Why the current entities do not make a valid scene (or why a task failed).
     pub error: Option<String>,
+    /// What the scene's checks found odd but not wrong (see `Installation::warnings`).
+    pub warnings: Vec<String>,
     /// Form-factor computations started.
     pub form_factor_runs: u64,
     /// Lighting-and-optimisation runs started.

@@ -122,7 +122,14 @@ pub(super) fn assemble_scene(
     };
     // Validation is cheap next to the work it guards (patches, gains, LED layouts).
     match scene.build(&settings.origin) {
-        Ok(_) => {
+        Ok(installation) => {
+            // Logged once per change of the list, not on every edit that keeps it.
+            if installation.warnings != status.warnings {
+                for warning in &installation.warnings {
+                    warn!("{}: {warning}", settings.origin);
+                }
+                status.warnings = installation.warnings;
+            }
             status.scene = Some(scene);
             status.error = None;
         }

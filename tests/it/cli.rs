@@ -27,6 +27,20 @@ fn check_accepts_the_shipped_scenes_and_refuses_a_broken_one() {
         err.contains("bad.ron") && err.contains("projectors[0].gamma"),
         "{err}"
     );
+    // Odd but legal: accepted, with a warning that names the file and the surface.
+    let unlit = scene_file(
+        &dir,
+        "unlit.ron",
+        &corner_text().replace("fov_y_deg: 16.0", "fov_y_deg: 16.0, lens_shift: (0.6, 0.0)"),
+    );
+    let (ok, _, err) = interreflect(&["check", unlit.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning: ")
+            && err.contains("unlit.ron")
+            && err.contains("is lit by no projector"),
+        "{err}"
+    );
 }
 
 #[test]

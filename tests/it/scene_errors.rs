@@ -213,3 +213,81 @@ fn patches_too_small_to_compute_form_factors_between_are_refused() {
         "{message}"
     );
 }
+
+/// The corner with a second corner screen, `copy`, at `position` turned by `rotation_deg`.
+fn with_second_corner(position: &str, rotation_deg: &str) -> String {
+    let text = corner_text();
+    let end_of_screens = "        ),\n    ],\n    projectors";
+    assert!(text.contains(end_of_screens));
+    text.replace(
+        end_of_screens,
+        &format!(
+            "        ),\n        Screen(\n            name: \"copy\",\n            position: {position},\n            rotation_deg: {rotation_deg},\n            shape: Corner(wall_width: 0.07, height: 0.1, columns: 84, rows: 60),\n        ),\n    ],\n    projectors"
+        ),
+    )
+}
+
+#[test]
+fn a_screen_lying_on_or_passing_through_another_is_refused_with_both_named() {
+    let message = refusal(&with_second_corner("(0.0, 0.0, 0.0)", "(0.0, 0.0, 0.0)"));
+    assert!(
+        message.contains("screens[1]") && message.contains("lies on screens[0] `corner`"),
+        "{message}"
+    );
+    // Shifted sideways by 2 cm, each wall of the copy cuts through a wall of the original.
+    let message = refusal(&with_second_corner("(0.02, 0.0, 0.0)", "(0.0, 0.0, 0.0)"));
+    assert!(
+        message.contains("screens[1]")
+            && message.contains("and screens[0] `corner` pass through each other"),
+        "{message}"
+    );
+    // A metre behind, it touches nothing: accepted (with the warnings below).
+    let dir = tempfile::tempdir().unwrap();
+    let path = scene_file(
+        &dir,
+        "behind.ron",
+        &with_second_corner("(0.0, 0.0, -1.0)", "(180.0, 0.0, 0.0)"),
+    );
+    scene::load(&path).unwrap().build("behind").unwrap();
+}
+
+#[test]
+fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about() {
+    let build = |text: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = scene_file(&dir, "odd.ron", text);
+        scene::load(&path).unwrap().build("odd").unwrap()
+    };
+    assert!(
+        build(&corner_text()).warnings.is_empty(),
+        "the paper's corner is as meant"
+    );
+    // A metre behind the corner, turned away from the projector and the viewer.
+    let warnings = build(&with_second_corner("(0.0, 0.0, -1.0)", "(180.0, 0.0, 0.0)")).warnings;
+    for surface in ["copy/left", "copy/right"] {
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.contains(&format!("surface `{surface}` is lit by no projector"))),
+            "{warnings:?}"
+        );
+        assert!(
+            warnings
+                .iter()
+                .any(|w| w.contains(&format!("surface `{surface}` faces away from the viewer"))),
+            "{warnings:?}"
+        );
+    }
+    assert!(
+        !warnings.iter().any(|w| w.contains("`corner/")),
+        "{warnings:?}"
+    );
+    // A spread of a hundredth of a patch: an LED reaches a centre only by landing on it.
+    let warnings = build(&corner_text().replace("sigma: 0.006", "sigma: 0.00001")).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("leds[0]:") && w.contains("reach no patch centre")),
+        "{warnings:?}"
+    );
+}

@@ -321,6 +321,9 @@ fn status_bar(
     if let Some(error) = &simulation.status.error {
         ui.colored_label(egui::Color32::from_rgb(255, 110, 90), error);
     }
+    for warning in &simulation.status.warnings {
+        ui.colored_label(egui::Color32::from_rgb(240, 200, 80), warning);
+    }
     if let Some(message) = &state.message {
         ui.label(message);
     }

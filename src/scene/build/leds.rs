@@ -1,0 +1,189 @@
+//! The LED arrays: their spread, the count their layout declares, and the LEDs placed
+//! behind their surface.
+
+use super::Checker;
+use super::devices::brightness;
+use crate::model::devices::led::{self, Led, LedArray, LedSpread};
+use crate::model::geometry::PatchTable;
+use crate::scene::{LedArrayDef, LedLayoutDef, LedSpreadDef, SceneError};
+
+/// The spread of an LED array.
+pub(super) fn led_spread(
+    check: &Checker,
+    field: &str,
+    def: &LedArrayDef,
+) -> Result<LedSpread, SceneError> {
+    check.positive(format!("{field}.depth"), def.depth)?;
+    brightness(check, format!("{field}.peak"), def.peak)?;
+    match def.spread {
+        LedSpreadDef::Gaussian { sigma } => {
+            check.positive(format!("{field}.spread.sigma"), sigma)?;
+            Ok(LedSpread::Gaussian { sigma })
+        }
+        LedSpreadDef::PointSource { exponent } => {
+            if !(exponent.is_finite() && exponent >= 0.0) {
+                return Err(check.fail(
+                    format!("{field}.spread.exponent"),
+                    format!(
+                        "must be non-negative, got {}",
+                        crate::input::shown(exponent)
+                    ),
+                ));
+            }
+            Ok(LedSpread::PointSource { exponent })
+        }
+    }
+}
+
+/// The number of LEDs a layout declares, checked for sense but not yet placed.
+pub(super) fn declared_leds(
+    check: &Checker,
+    field: &str,
+    layout: &LedLayoutDef,
+) -> Result<u64, SceneError> {
+    match layout {
+        LedLayoutDef::Honeycomb {
+            pitch,
+            columns,
+            rows,
+            offset,
+        } => {
+            check.positive(format!("{field}.layout.pitch"), *pitch)?;
+            check.finite(format!("{field}.layout.offset"), &[offset.0, offset.1])?;
+            if *columns == 0 || *rows == 0 {
+                return Err(check.fail(
+                    format!("{field}.layout"),
+                    "needs at least one column and one row",
+                ));
+            }
+            Ok(u64::from(*columns) * u64::from(*rows))
+        }
+        LedLayoutDef::Even { count } => {
+            if *count == 0 {
+                return Err(check.fail(format!("{field}.layout.count"), "must be at least 1 LED"));
+            }
+            Ok(u64::from(*count))
+        }
+        LedLayoutDef::Explicit { positions } => {
+            if positions.is_empty() {
+                return Err(check.fail(format!("{field}.layout.positions"), "lists no LED"));
+            }
+            for (k, &(s, t)) in positions.iter().enumerate() {
+                check.finite(format!("{field}.layout.positions[{k}]"), &[s, t])?;
+            }
+            Ok(positions.len() as u64)
+        }
+    }
+}
+
+/// Places the LEDs of one array behind surface `surface_index`.
+pub(super) fn place_leds(
+    check: &Checker,
+    field: &str,
+    def: &LedArrayDef,
+    patches: &PatchTable,
+    surface_index: usize,
+) -> Result<Vec<Led>, SceneError> {
+    let (length_u, length_v) = patches.surfaces[surface_index].surface.extent();
+    match &def.layout {
+        LedLayoutDef::Honeycomb {
+            pitch,
+            columns,
+            rows,
+            offset,
+        } => {
+            let leds = led::honeycomb(
+                patches,
+                surface_index,
+                *pitch,
+                *columns,
+                *rows,
+                *offset,
+                def.depth,
+            );
+            let wanted = u64::from(*columns) * u64::from(*rows);
+            let outside = wanted - leds.len() as u64;
+            if outside > 0 {
+                return Err(check.fail(
+                    format!("{field}.layout"),
+                    format!(
+                        "{outside} of the {wanted} LEDs fall outside `{}` ({length_u:.4} x {length_v:.4} m): LEDs must be behind the screen; reduce pitch, columns or rows",
+                        def.surface
+                    ),
+                ));
+            }
+            Ok(leds)
+        }
+        LedLayoutDef::Even { count } => Ok(led::even_positions(length_u, length_v, *count)
+            .into_iter()
+            .filter_map(|(s, t)| led::led_at(patches, surface_index, s, t, def.depth))
+            .collect()),
+        LedLayoutDef::Explicit { positions } => positions
+            .iter()
+            .enumerate()
+            .map(|(k, &(s, t))| {
+                led::led_at(patches, surface_index, s, t, def.depth).ok_or_else(|| {
+                    check.fail(
+                        format!("{field}.layout.positions[{k}]"),
+                        format!(
+                            "({s}, {t}) is not behind `{}`, whose surface spans (0..{length_u:.4}, 0..{length_v:.4}) m",
+                            def.surface
+                        ),
+                    )
+                })
+            })
+            .collect(),
+    }
+}
+
+/// The index of the surface called `name`, or an error listing the surfaces there are.
+pub(super) fn surface_named(
+    check: &Checker,
+    field: &str,
+    patches: &PatchTable,
+    name: &str,
+) -> Result<usize, SceneError> {
+    patches
+        .surfaces
+        .iter()
+        .position(|s| s.name == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = patches.surfaces.iter().map(|s| s.name.as_str()).collect();
+            check.fail(
+                format!("{field}.surface"),
+                format!(
+                    "no surface called `{name}`; the scene has: {}",
+                    known.join(", ")
+                ),
+            )
+        })
+}
+
+/// How many of an array's LEDs reach no patch centre of their surface (every centre lies
+/// beyond their spread's reach): they would change nothing. The nearest centre to an LED is
+/// that of the patch in front of it or of one of its grid neighbours.
+pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> usize {
+    let reach = array.spread.reach();
+    array
+        .leds
+        .iter()
+        .filter(|led| {
+            let grid = &patches.surfaces[led.surface];
+            let (length_u, length_v) = grid.surface.extent();
+            let (s, t) = led.coordinates;
+            let front = patches.patch_at(led.surface, s / length_u, t / length_v);
+            let (i, j) = patches.grid[front];
+            let (i, j) = (i64::from(i), i64::from(j));
+            let near = (j - 1..=j + 1)
+                .flat_map(|j| (i - 1..=i + 1).map(move |i| (i, j)))
+                .filter(|&(i, j)| {
+                    (0..i64::from(grid.columns)).contains(&i)
+                        && (0..i64::from(grid.rows)).contains(&j)
+                })
+                .map(|(i, j)| grid.first_patch + (j * i64::from(grid.columns) + i) as usize);
+            !near
+                .into_iter()
+                .any(|x| patches.centres[x].distance(led.foot) <= reach)
+        })
+        .count()
+}

@@ -1,0 +1,473 @@
+//! Validation of a parsed scene and its conversion into the model's types.
+//!
+//! Every value is checked before any heavy work starts, in file order, and the first
+//! problem is reported with the file and the field path (`screens[0].shape.wall_width`).
+//! The cheap checks come first; the memory the scene will need is estimated from the
+//! declared counts before any patch or LED is generated, so an absurd scene is refused
+//! without allocating it.
+//!
+//! The checks are grouped by what they check: [`checker`] holds the field-level checks
+//! every part shares (numbers, points, names), [`shapes`] the screens and their patches,
+//! [`devices`] the coating, viewer, projectors and occluders, [`leds`] the LED arrays.
+//! This module runs them in order and builds the [`Installation`].
+
+mod checker;
+mod devices;
+mod leds;
+mod shapes;
+
+pub(super) use checker::Checker;
+
+use std::collections::HashSet;
+
+use self::devices::{brightness, material, occluder, projector, viewer};
+use self::leds::{declared_leds, led_spread, leds_reaching_no_patch, place_leds, surface_named};
+use self::shapes::{check_patch_sizes, check_screens_apart, shape};
+use super::memory::{DeclaredLeds, MemoryEstimate};
+use super::{BlendDef, OperatorDef, SceneError, SceneFile};
+use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
+use crate::model::devices::{BlendMode, PhcMaterial, ProjectorModel};
+use crate::model::geometry::{PatchTable, PlacedScreen, Pose};
+use crate::model::imaging::Camera;
+use crate::model::progress::{Cancelled, Progress};
+use crate::model::transport::radiosity::SolverOptions;
+use crate::model::transport::visibility::{Occluder, OcclusionScene};
+use crate::model::transport::{Operator, OperatorChoice};
+
+/// A validated scene in the model's terms: everything the pipeline needs, patches built.
+#[derive(Debug)]
+pub struct Installation {
+    /// The scene's name.
+    pub name: String,
+    /// Where it came from (file path or the embedded default).
+    pub origin: String,
+    /// Screens in world coordinates.
+    pub screens: Vec<PlacedScreen>,
+    /// All patches.
+    pub patches: PatchTable,
+    /// Projectors.
+    pub projectors: Vec<ProjectorModel>,
+    /// The viewer camera the target is defined for.
+    pub viewer: Camera,
+    /// The photochromic coating.
+    pub material: PhcMaterial,
+    /// LED arrays, one per scene entry.
+    pub led_arrays: Vec<LedArray>,
+    /// Which scene entry and surface each array belongs to.
+    pub led_info: Vec<LedArrayInfo>,
+    /// Occluders.
+    pub occluders: Vec<Occluder>,
+    /// BVH of the occluders (`None` without occluders).
+    pub occlusion: Option<OcclusionScene>,
+    /// Forward-solver settings.
+    pub solver: SolverOptions,
+    /// How the form factors are stored (the scene's choice, or the default for its size).
+    pub operator: OperatorChoice,
+    /// The scene's white scale `s`, when it sets one.
+    pub white_scale: Option<f64>,
+    /// How a patch's light is split among the projectors.
+    pub blend: BlendMode,
+    /// What the checks found odd but not wrong (a surface no projector lights, LEDs that
+    /// reach no patch), one sentence each: the commands show them as warnings.
+    pub warnings: Vec<String>,
+}
+
+/// Where an LED array sits.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LedArrayInfo {
+    /// Surface name.
+    pub surface: String,
+    /// Surface index in the patch table.
+    pub surface_index: usize,
+}
+
+impl Installation {
+    /// Form factors of all patches, with occluders, stored as the scene chooses.
+    pub fn form_factors(&self, progress: &Progress) -> Result<Operator, Cancelled> {
+        Operator::build(
+            &self.patches,
+            self.occlusion.as_ref(),
+            self.operator,
+            progress,
+        )
+    }
+
+    /// `G_x` of every patch for each projector.
+    pub fn gains(&self) -> Vec<Vec<f64>> {
+        self.projectors
+            .iter()
+            .map(|p| p.gains(&self.patches, self.occlusion.as_ref()))
+            .collect()
+    }
+
+    /// Total number of LEDs.
+    pub fn led_count(&self) -> usize {
+        self.led_arrays.iter().map(|a| a.leds.len()).sum()
+    }
+
+    /// The influence `w_kx` of all LEDs, arrays in scene order.
+    pub fn led_influence(&self) -> LedWeights {
+        LedWeights::stacked(
+            self.patches.len(),
+            self.led_arrays
+                .iter()
+                .map(|array| led::influence(&self.patches, array)),
+        )
+    }
+
+    /// Every LED with the surface name of its array, in index order.
+    pub fn leds(&self) -> impl Iterator<Item = (&Led, &str)> {
+        self.led_arrays
+            .iter()
+            .zip(&self.led_info)
+            .flat_map(|(array, info)| array.leds.iter().map(|led| (led, info.surface.as_str())))
+    }
+}
+
+/// Bytes of memory this machine can still hand out (`MemAvailable`), where known.
+pub fn memory_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Budget used when the available memory cannot be read.
+const FALLBACK_MEMORY: u64 = 8 << 30;
+
+/// The range of the brightness and light scales a scene may give (a projector's power or
+/// lumens, the white scale, an LED's peak): far wider than any installation needs, and
+/// narrow enough that their squares and products, which the optimisation forms, stay
+/// finite and normal in double precision.
+pub(super) const SCALE_RANGE: std::ops::RangeInclusive<f64> = 1e-9..=1e12;
+
+/// The widest image a projector or the viewer may have, in pixels on a side: four times
+/// a 16K image (larger ones run out of memory anyway, which the estimate then says).
+pub(super) const MAX_PIXELS_ACROSS: u32 = 65536;
+
+/// The largest coordinate or length in a scene, in metres: a thousand kilometres, far
+/// beyond any installation and well inside the range of the single-precision rays that
+/// test the occluders (a mesh vertex at 1e39 m overflowed them).
+pub(super) const MAX_METRES: f64 = 1e6;
+
+/// The largest coating sensitivity: a quarter of a million times the paper's coating (4).
+/// Far beyond it the reflectance's derivative in the drive underflows, and the LEDs would
+/// stay off without a word.
+pub(super) const MAX_SENSITIVITY: f64 = 1e6;
+
+/// The surfaces that no projector lights, and those that face away from the viewer while
+/// lying in its image: legal, but their patches take part in the per-patch figures.
+fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -> Vec<String> {
+    let (width, height) = viewer.resolution;
+    let in_image = |x: usize| {
+        viewer.project(patches.centres[x]).is_some_and(|(px, py)| {
+            (0.0..=f64::from(width)).contains(&px) && (0.0..=f64::from(height)).contains(&py)
+        })
+    };
+    let mut warnings = Vec::new();
+    for grid in &patches.surfaces {
+        let range = grid.patch_range();
+        if range.clone().all(|x| gains.iter().all(|g| g[x] == 0.0)) {
+            warnings.push(format!(
+                "surface `{}` is lit by no projector (it faces away from them, lies outside their images or is occluded): it stays dark, yet its {} patches count in the per-patch MSE",
+                grid.name,
+                range.len()
+            ));
+        }
+        if range.clone().any(in_image)
+            && !range
+                .clone()
+                .any(|x| viewer.sees_front(patches.centres[x], patches.normals[x]))
+        {
+            warnings.push(format!(
+                "surface `{}` faces away from the viewer, yet lies in its image: the target is mapped onto it through whatever is in front, though no one sees it (turn the screen round with rotation_deg if its front was meant for the audience)",
+                grid.name
+            ));
+        }
+    }
+    warnings
+}
+
+/// What validation produced before the patches exist.
+struct Validated {
+    screens: Vec<PlacedScreen>,
+    projectors: Vec<ProjectorModel>,
+    viewer: Camera,
+    material: PhcMaterial,
+    occluders: Vec<Occluder>,
+    spreads: Vec<LedSpread>,
+    led_counts: Vec<u64>,
+    operator: OperatorChoice,
+    blend: BlendMode,
+}
+
+impl SceneFile {
+    /// Validates the scene and builds its patches, projectors, LEDs and occluders. `origin`
+    /// names the file in errors.
+    pub fn build(&self, origin: &str) -> Result<Installation, SceneError> {
+        self.build_with_memory(origin, memory_available().unwrap_or(FALLBACK_MEMORY))
+    }
+
+    /// [`build`](Self::build) against a given memory budget in bytes.
+    pub fn build_with_memory(&self, origin: &str, memory: u64) -> Result<Installation, SceneError> {
+        let check = Checker { path: origin };
+        let valid = self.validate(&check, memory)?;
+        self.memory_estimate(&valid).check(&check, memory)?;
+
+        let patches = PatchTable::build(&valid.screens);
+        check_patch_sizes(&check, &patches)?;
+        check_screens_apart(&check, &patches)?;
+        let occlusion = OcclusionScene::build(&valid.occluders);
+        let mut gains = Vec::new();
+        for (i, projector) in valid.projectors.iter().enumerate() {
+            let gain = projector.gains(&patches, occlusion.as_ref());
+            if gain.iter().all(|&g| g == 0.0) {
+                return Err(check.fail(
+                    format!("projectors[{i}]"),
+                    format!(
+                        "projector `{}` sees no patch: check its position, look_at and fov_y_deg (patches must be inside its frustum, facing it and unoccluded)",
+                        projector.name
+                    ),
+                ));
+            }
+            gains.push(gain);
+        }
+        // Seen: in the image, facing the viewer, and not behind an occluder (a viewer
+        // walled in by a mesh would otherwise report a perfect image of no pixels).
+        let viewer = &valid.viewer;
+        if !(0..patches.len()).any(|x| {
+            let centre = patches.centres[x];
+            viewer.sees_front(centre, patches.normals[x])
+                && viewer.project(centre).is_some_and(|(px, py)| {
+                    occlusion
+                        .as_ref()
+                        .is_none_or(|o| !o.blocked(viewer.ray(px, py).0, centre))
+                })
+        }) {
+            return Err(check.fail(
+                "viewer",
+                "the viewer sees no patch: check its position, look_at, projection and the occluders (patches must be in its image, face it and not be hidden)",
+            ));
+        }
+        let mut warnings = surface_warnings(&patches, &gains, viewer);
+        let mut led_arrays = Vec::new();
+        let mut led_info = Vec::new();
+        for (i, (def, spread)) in self.leds.iter().zip(valid.spreads).enumerate() {
+            let field = format!("leds[{i}]");
+            let surface_index = surface_named(&check, &field, &patches, &def.surface)?;
+            let array = LedArray {
+                leds: place_leds(&check, &field, def, &patches, surface_index)?,
+                spread,
+                peak: def.peak,
+            };
+            let idle = leds_reaching_no_patch(&patches, &array);
+            if idle > 0 {
+                warnings.push(format!(
+                    "{field}: {idle} of its {} LEDs reach no patch centre of `{}` (their spread is narrow against the patches), so they change nothing; widen the spread or cut the surface into finer patches",
+                    array.leds.len(),
+                    def.surface
+                ));
+            }
+            led_arrays.push(array);
+            led_info.push(LedArrayInfo {
+                surface: def.surface.clone(),
+                surface_index,
+            });
+        }
+        Ok(Installation {
+            name: self.name.clone(),
+            origin: origin.to_string(),
+            screens: valid.screens,
+            patches,
+            projectors: valid.projectors,
+            viewer: valid.viewer,
+            material: valid.material,
+            led_arrays,
+            led_info,
+            occluders: valid.occluders,
+            occlusion,
+            solver: SolverOptions {
+                tolerance: self.solver.tolerance,
+                max_iterations: self.solver.max_iterations,
+            },
+            operator: valid.operator,
+            white_scale: self.white_scale,
+            blend: valid.blend,
+            warnings,
+        })
+    }
+
+    /// Every check that needs no patches, in file order.
+    fn validate(&self, check: &Checker, memory: u64) -> Result<Validated, SceneError> {
+        // Shown on terminals and in reports: an escape sequence would act there.
+        if let Some(c) = self.name.chars().find(|c| c.is_control()) {
+            return Err(check.fail(
+                "name",
+                format!(
+                    "`{}` holds the control character {c:?}; the scene's name is shown in terminals and reports",
+                    crate::input::excerpt(&self.name.escape_debug().to_string())
+                ),
+            ));
+        }
+        if self.screens.is_empty() {
+            return Err(check.fail("screens", "a scene needs at least one screen"));
+        }
+        let mut names = HashSet::new();
+        let mut screens = Vec::new();
+        for (i, def) in self.screens.iter().enumerate() {
+            let field = format!("screens[{i}]");
+            check.name(format!("{field}.name"), &def.name, &mut names)?;
+            let position = check.point(format!("{field}.position"), def.position)?;
+            let rotation = check.angles(format!("{field}.rotation_deg"), def.rotation_deg)?;
+            screens.push(PlacedScreen {
+                name: def.name.clone(),
+                shape: shape(check, &format!("{field}.shape"), &def.shape)?,
+                pose: Pose::from_position_ypr_deg(position, rotation),
+            });
+        }
+        let patch_count = screens
+            .iter()
+            .map(|s| s.shape.patch_count())
+            .fold(0, u64::saturating_add);
+        let operator = self.operator_choice(check, patch_count)?;
+        let occluded = !self.occluders.is_empty();
+        MemoryEstimate::check_form_factors(check, operator, (patch_count, occluded), memory)?;
+        let material = material(check, &self.material)?;
+        let viewer = viewer(check, &self.viewer)?;
+        self.check_solver(check)?;
+        let occluders = self
+            .occluders
+            .iter()
+            .enumerate()
+            .map(|(i, def)| occluder(check, i, def))
+            .collect::<Result<Vec<_>, _>>()?;
+        // The perceived image is of the screens alone: an eye inside a box would see none.
+        if let Some(i) = occluders.iter().position(|o| match o {
+            Occluder::Box { min, max } => {
+                viewer.position.cmpgt(*min).all() && viewer.position.cmplt(*max).all()
+            }
+            Occluder::Mesh { .. } => false,
+        }) {
+            return Err(check.fail(
+                "viewer.position",
+                format!("lies inside occluders[{i}], a box, which would hide every screen from it"),
+            ));
+        }
+        if self.projectors.is_empty() {
+            return Err(check.fail("projectors", "a scene needs at least one projector"));
+        }
+        let mut names = HashSet::new();
+        let mut projectors = Vec::new();
+        for (i, def) in self.projectors.iter().enumerate() {
+            check.name(format!("projectors[{i}].name"), &def.name, &mut names)?;
+            projectors.push(projector(check, i, def)?);
+        }
+        let mut spreads = Vec::new();
+        let mut led_counts = Vec::new();
+        for (i, def) in self.leds.iter().enumerate() {
+            let field = format!("leds[{i}]");
+            spreads.push(led_spread(check, &field, def)?);
+            led_counts.push(declared_leds(check, &field, &def.layout)?);
+        }
+        let blend = self.blend_mode(check)?;
+        Ok(Validated {
+            blend,
+            operator,
+            screens,
+            projectors,
+            viewer,
+            material,
+            occluders,
+            spreads,
+            led_counts,
+        })
+    }
+
+    /// What the scene is estimated to need in memory, built and run: about how much, and
+    /// what needs it (the parts over a hundredth of the total, largest first). Checked by
+    /// [`build`](Self::build), which refuses a scene that needs more than the machine has.
+    pub fn estimated_memory(&self, origin: &str) -> Result<String, SceneError> {
+        let valid = self.validate(&Checker { path: origin }, u64::MAX)?;
+        Ok(self.memory_estimate(&valid).summary())
+    }
+
+    fn memory_estimate(&self, valid: &Validated) -> MemoryEstimate {
+        let led_arrays: Vec<DeclaredLeds> = self
+            .leds
+            .iter()
+            .zip(&valid.led_counts)
+            .zip(&valid.spreads)
+            .map(|((def, &count), &spread)| DeclaredLeds {
+                surface: def.surface.as_str(),
+                count,
+                spread,
+            })
+            .collect();
+        MemoryEstimate::of(
+            (valid.operator, !valid.occluders.is_empty()),
+            &valid.screens,
+            &led_arrays,
+            &valid.viewer,
+            &valid.projectors,
+        )
+    }
+
+    /// The operator the scene asks for, `Auto` resolved by its patch count.
+    fn operator_choice(&self, check: &Checker, patches: u64) -> Result<OperatorChoice, SceneError> {
+        Ok(match self.solver.operator {
+            OperatorDef::Auto => {
+                OperatorChoice::automatic(usize::try_from(patches).unwrap_or(usize::MAX))
+            }
+            OperatorDef::Dense => OperatorChoice::Dense,
+            OperatorDef::Compressed { tolerance } => {
+                if !(tolerance > 0.0 && tolerance <= 0.01) {
+                    return Err(check.fail(
+                        "solver.operator.tolerance",
+                        format!(
+                            "must lie in (0, 0.01], got {}",
+                            crate::input::shown(tolerance)
+                        ),
+                    ));
+                }
+                OperatorChoice::Compressed { tolerance }
+            }
+        })
+    }
+
+    fn blend_mode(&self, check: &Checker) -> Result<BlendMode, SceneError> {
+        Ok(match self.blend {
+            BlendDef::Feathered => BlendMode::Feathered,
+            BlendDef::Optimal { misregistration_px } => {
+                if !(misregistration_px > 0.0 && misregistration_px <= 100.0) {
+                    return Err(check.fail(
+                        "blend.misregistration_px",
+                        format!(
+                            "must lie in (0, 100] pixels, got {}",
+                            crate::input::shown(misregistration_px)
+                        ),
+                    ));
+                }
+                BlendMode::Optimal { misregistration_px }
+            }
+        })
+    }
+
+    fn check_solver(&self, check: &Checker) -> Result<(), SceneError> {
+        if !(self.solver.tolerance > 0.0 && self.solver.tolerance < 1.0) {
+            return Err(check.fail(
+                "solver.tolerance",
+                format!(
+                    "must lie in (0, 1), got {}",
+                    crate::input::shown(self.solver.tolerance)
+                ),
+            ));
+        }
+        if self.solver.max_iterations == 0 {
+            return Err(check.fail("solver.max_iterations", "must be at least 1"));
+        }
+        if let Some(s) = self.white_scale {
+            brightness(check, "white_scale".into(), s)?;
+        }
+        Ok(())
+    }
+}

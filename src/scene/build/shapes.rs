@@ -1,0 +1,225 @@
+//! The screens' shapes, and the patches they are cut into.
+
+use super::Checker;
+use crate::model::geometry::overlap::{OverlapKind, first_overlap};
+use crate::model::geometry::{CaveFaces, PatchTable, ScreenShape};
+use crate::scene::{CaveFace, SceneError, ShapeDef};
+
+pub(super) fn shape(
+    check: &Checker,
+    field: &str,
+    def: &ShapeDef,
+) -> Result<ScreenShape, SceneError> {
+    let f = |name: &str| format!("{field}.{name}");
+    let grid = |columns, rows| {
+        check.count(f("columns"), columns)?;
+        check.count(f("rows"), rows)
+    };
+    Ok(match *def {
+        ShapeDef::Corner {
+            wall_width,
+            height,
+            columns,
+            rows,
+        } => {
+            check.positive(f("wall_width"), wall_width)?;
+            check.positive(f("height"), height)?;
+            grid(columns, rows)?;
+            if columns % 2 != 0 {
+                return Err(check.fail(
+                    f("columns"),
+                    format!("counts patches across both walls and must be even, got {columns}"),
+                ));
+            }
+            ScreenShape::Corner {
+                wall_width,
+                height,
+                columns,
+                rows,
+            }
+        }
+        ShapeDef::Cave {
+            width,
+            height,
+            depth,
+            ref faces,
+            patches_per_metre,
+        } => {
+            check.positive(f("width"), width)?;
+            check.positive(f("height"), height)?;
+            check.positive(f("depth"), depth)?;
+            if !(patches_per_metre.is_finite() && patches_per_metre > 0.0) {
+                return Err(check.fail(
+                    f("patches_per_metre"),
+                    format!(
+                        "must be positive, got {}",
+                        crate::input::shown(patches_per_metre)
+                    ),
+                ));
+            }
+            ScreenShape::Cave {
+                width,
+                height,
+                depth,
+                faces: cave_faces(check, field, faces)?,
+                patches_per_metre,
+            }
+        }
+        ShapeDef::Cylinder {
+            radius,
+            height,
+            angle_deg,
+            columns,
+            rows,
+        } => {
+            check.positive(f("radius"), radius)?;
+            check.positive(f("height"), height)?;
+            check.within(
+                f("angle_deg"),
+                angle_deg,
+                0.0,
+                360.0,
+                "an angle in (0, 360] degrees",
+            )?;
+            grid(columns, rows)?;
+            ScreenShape::Cylinder {
+                radius,
+                height,
+                angle: angle_deg.to_radians(),
+                columns,
+                rows,
+            }
+        }
+        ShapeDef::Dome {
+            radius,
+            cap_angle_deg,
+            columns,
+            rows,
+        } => {
+            check.positive(f("radius"), radius)?;
+            check.within(
+                f("cap_angle_deg"),
+                cap_angle_deg,
+                0.0,
+                180.0,
+                "an angle in (0, 180] degrees",
+            )?;
+            grid(columns, rows)?;
+            ScreenShape::Dome {
+                radius,
+                cap_angle: cap_angle_deg.to_radians(),
+                columns,
+                rows,
+            }
+        }
+        ShapeDef::Sphere {
+            radius,
+            columns,
+            rows,
+        } => {
+            check.positive(f("radius"), radius)?;
+            grid(columns, rows)?;
+            ScreenShape::Sphere {
+                radius,
+                columns,
+                rows,
+            }
+        }
+    })
+}
+
+fn cave_faces(check: &Checker, field: &str, faces: &[CaveFace]) -> Result<CaveFaces, SceneError> {
+    if faces.is_empty() {
+        return Err(check.fail(format!("{field}.faces"), "a CAVE needs at least one face"));
+    }
+    let mut set = CaveFaces {
+        front: false,
+        left: false,
+        right: false,
+        floor: false,
+        ceiling: false,
+    };
+    for (i, face) in faces.iter().enumerate() {
+        let slot = match face {
+            CaveFace::Front => &mut set.front,
+            CaveFace::Left => &mut set.left,
+            CaveFace::Right => &mut set.right,
+            CaveFace::Floor => &mut set.floor,
+            CaveFace::Ceiling => &mut set.ceiling,
+        };
+        if *slot {
+            return Err(check.fail(
+                format!("{field}.faces[{i}]"),
+                format!("{face:?} is listed twice"),
+            ));
+        }
+        *slot = true;
+    }
+    Ok(set)
+}
+
+/// The smallest a patch may be across, as a fraction of its distance from the origin.
+/// Below it the differences of nearby points' coordinates, which the form factors between
+/// neighbouring patches are computed from, have lost most of their digits.
+const MIN_RELATIVE_PATCH_SIZE: f64 = 1e-6;
+
+/// Refuses a screen whose smallest patch is below [`MIN_RELATIVE_PATCH_SIZE`].
+pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
+    for surface in &patches.surfaces {
+        let first = surface.first_patch;
+        let count = surface.columns as usize * surface.rows as usize;
+        let Some((x, size)) = (first..first + count)
+            .map(|x| (x, patches.areas[x].sqrt()))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            continue;
+        };
+        let distance = patches.centres[x].length();
+        let large_enough = size > 0.0 && size >= MIN_RELATIVE_PATCH_SIZE * distance.max(size);
+        if !large_enough {
+            return Err(check.fail(
+                format!("screens[{}].shape", surface.screen),
+                format!(
+                    "`{}` has patches {}, {distance:.3} m from the origin: too small for the form factors between them to be computed (at least {MIN_RELATIVE_PATCH_SIZE:e} of that distance across); make the screen larger or its patches fewer",
+                    surface.name,
+                    if size > 0.0 {
+                        format!("{size:.3e} m across")
+                    } else {
+                        "of no area".into()
+                    }
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses two screens in one place: one lying on the other, or passing through it (see
+/// [`first_overlap`] for what counts; screens that only touch are fine).
+pub(super) fn check_screens_apart(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
+    let Some(overlap) = first_overlap(patches) else {
+        return Ok(());
+    };
+    let screen = |x: usize| {
+        let grid = patches.surface(x);
+        let name = grid.name.split('/').next().unwrap_or(&grid.name);
+        (grid.screen, name.to_string())
+    };
+    let (mut first, mut second) = (screen(overlap.patch), screen(overlap.other));
+    // The later screen is named as the one at fault: it is the one more likely added last.
+    if second.0 < first.0 {
+        std::mem::swap(&mut first, &mut second);
+    }
+    let ((a, a_name), (b, b_name)) = (first, second);
+    let at = patches.centres[overlap.other];
+    let at = format!("({:.3}, {:.3}, {:.3}) m", at.x, at.y, at.z);
+    let message = match overlap.kind {
+        OverlapKind::Coincident => format!(
+            "`{b_name}` lies on screens[{a}] `{a_name}` near {at}, facing the same way: both would take the projectors' light and both be seen; move or remove one"
+        ),
+        OverlapKind::Crossing => format!(
+            "`{b_name}` and screens[{a}] `{a_name}` pass through each other near {at}: screens do not block light in the model, so light would cross where they cut; shorten or move one so that they only touch"
+        ),
+    };
+    Err(check.fail(format!("screens[{b}]"), message))
+}
