@@ -84,16 +84,44 @@ pub fn shown(value: f64) -> String {
 }
 
 /// Text as a message echoes it: whole when short, else its first 60 characters and its
-/// length (a 50 MB string in a spec made a 150 MB message).
+/// length (a 50 MB string in a spec made a 150 MB message), with every character that a
+/// terminal would act on or not show escaped (`\u{1b}`, `\u{202e}`).
 pub fn excerpt(text: &str) -> String {
     const SHOWN: usize = 60;
     let count = text.chars().count();
+    let shown = |c: char| {
+        if is_hidden(c) {
+            c.escape_debug().to_string()
+        } else {
+            c.to_string()
+        }
+    };
     if count <= SHOWN + 20 {
-        text.to_string()
+        text.chars().map(shown).collect()
     } else {
-        let head: String = text.chars().take(SHOWN).collect();
+        let head: String = text.chars().take(SHOWN).map(shown).collect();
         format!("{head}... ({count} characters)")
     }
+}
+
+/// Whether `c` is a control character (which a terminal acts on) or an invisible
+/// formatting one: zero-width spaces and joiners, the bidirectional marks, embeddings,
+/// overrides and isolates (which reorder the text around them), the soft hyphen and the
+/// byte-order mark. A name holding one reads as another name.
+pub fn is_hidden(c: char) -> bool {
+    c.is_control()
+        || matches!(
+            c,
+            '\u{ad}'
+                | '\u{61c}'
+                | '\u{180e}'
+                | '\u{200b}'..='\u{200f}'
+                | '\u{202a}'..='\u{202e}'
+                | '\u{2060}'..='\u{2064}'
+                | '\u{2066}'..='\u{206f}'
+                | '\u{feff}'
+                | '\u{fff9}'..='\u{fffb}'
+        )
 }
 
 /// Opens `.npy` bytes, refusing a header whose shape counts more elements than can be
@@ -146,6 +174,19 @@ fn npy_shape(bytes: &[u8]) -> Option<Vec<u64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn quoted_text_shows_control_and_invisible_characters_escaped() {
+        assert_eq!(excerpt("wall 1"), "wall 1");
+        assert_eq!(excerpt("a\u{1b}[2Jb"), "a\\u{1b}[2Jb");
+        assert_eq!(excerpt("ab\u{202e}cd\u{200b}"), "ab\\u{202e}cd\\u{200b}");
+        let long = "\u{7}".repeat(100);
+        assert!(
+            excerpt(&long).starts_with("\\u{7}\\u{7}")
+                && excerpt(&long).ends_with("(100 characters)")
+        );
+        assert!(!is_hidden('é') && !is_hidden('-') && is_hidden('\u{2066}'));
+    }
 
     #[test]
     fn an_npy_header_with_an_overflowing_shape_is_refused() {

@@ -470,39 +470,68 @@ pub enum HardwareCommand {
     },
 }
 
-/// Settings of the `proposed` method.
+/// Settings of the `proposed` method. Left out, each takes the method's default (shown in
+/// its help); given with another method, they are ignored with a warning.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ProposedArgs {
-    /// Reflectance update of `proposed`: eq15 (multiplicative) or eq16 (additive).
-    #[arg(long, value_enum, default_value_t = UpdateRule::Eq15)]
-    pub rule: UpdateRule,
-    /// Step size phi of `proposed` (positive).
-    #[arg(long, default_value_t = 1.0, value_parser = positive)]
-    pub phi: f64,
-    /// Iteration limit M of `proposed`.
-    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=100_000))]
-    pub iterations: u64,
-    /// Stop `proposed` when the MSE changes by less than this (0-255 scale; the paper's 1.0).
-    #[arg(long, default_value_t = 1.0, value_parser = non_negative)]
-    pub epsilon: f64,
+    /// Reflectance update of `proposed`: eq15 (multiplicative, the default) or eq16
+    /// (additive).
+    #[arg(long, value_enum)]
+    pub rule: Option<UpdateRule>,
+    /// Step size phi of `proposed` (positive; default 1).
+    #[arg(long, value_parser = positive)]
+    pub phi: Option<f64>,
+    /// Iteration limit M of `proposed` (default 30).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub iterations: Option<u64>,
+    /// Stop `proposed` when the MSE changes by less than this (0-255 scale; default the
+    /// paper's 1.0).
+    #[arg(long, value_parser = non_negative)]
+    pub epsilon: Option<f64>,
     /// Also stop when the MSE changes by less than this fraction of itself (below 1).
     #[arg(long, value_parser = fraction)]
     pub relative_tolerance: Option<f64>,
 }
 
 impl ProposedArgs {
-    /// The method of `kind`, with these settings when it is `proposed`.
+    /// The method of `kind`, with these settings when it is `proposed`; with another
+    /// method, a warning names the settings it ignores.
     pub fn method(&self, kind: MethodKind) -> Method {
         match Method::defaults(kind) {
             Method::Proposed(mut options) => {
-                options.rule = self.rule;
-                options.phi = self.phi;
-                options.max_iterations = self.iterations as usize;
-                options.epsilon = self.epsilon;
+                options.rule = self.rule.unwrap_or(options.rule);
+                options.phi = self.phi.unwrap_or(options.phi);
+                options.max_iterations = self
+                    .iterations
+                    .map_or(options.max_iterations, |m| m as usize);
+                options.epsilon = self.epsilon.unwrap_or(options.epsilon);
                 options.relative_tolerance = self.relative_tolerance;
                 Method::Proposed(options)
             }
-            other => other,
+            other => {
+                let given: Vec<&str> = [
+                    ("--rule", self.rule.is_some()),
+                    ("--phi", self.phi.is_some()),
+                    ("--iterations", self.iterations.is_some()),
+                    ("--epsilon", self.epsilon.is_some()),
+                    ("--relative-tolerance", self.relative_tolerance.is_some()),
+                ]
+                .into_iter()
+                .filter_map(|(flag, set)| set.then_some(flag))
+                .collect();
+                if !given.is_empty() {
+                    eprintln!(
+                        "warning: {} {} of `proposed`, not of `{kind}`: ignored",
+                        given.join(", "),
+                        if given.len() == 1 {
+                            "is a setting"
+                        } else {
+                            "are settings"
+                        },
+                    );
+                }
+                other
+            }
         }
     }
 }

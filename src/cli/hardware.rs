@@ -208,15 +208,39 @@ fn installation_view(
 /// the scene the movie was made for.
 fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: u64) -> Result<()> {
     let track = movie::MovieTrack::read(dir)?;
-    if let (Some(scene), Some(digest)) = (scene, &track.scene_digest) {
-        let installation = super::load(Some(scene))?;
-        if interreflect::movie::state::scene_digest(&installation) != *digest {
-            anyhow::bail!(
-                "the movie in {} was made for another scene than {} (its report's scene_digest differs): its LED schedule would drive the wrong LEDs",
+    match (scene, &track.scene_digest) {
+        (Some(scene), Some(digest)) => {
+            let installation = super::load(Some(scene))?;
+            if interreflect::movie::state::scene_digest(&installation) != *digest {
+                anyhow::bail!(
+                    "the movie in {} was made for another scene than {} (its report's scene_digest differs): its LED schedule would drive the wrong LEDs",
+                    dir.display(),
+                    scene.display()
+                );
+            }
+        }
+        (Some(scene), None) => {
+            // A movie from before the digest: its LED count is all there is to compare.
+            let installation = super::load(Some(scene))?;
+            let leds = track.changes.first().map_or(0, |(_, drive)| drive.len());
+            if leds != installation.led_count() {
+                anyhow::bail!(
+                    "the movie in {} drives {leds} LEDs, {} has {}: it was made for another scene",
+                    dir.display(),
+                    scene.display(),
+                    installation.led_count()
+                );
+            }
+            eprintln!(
+                "warning: the movie in {} has no scene_digest in its report (it predates it): only its LED count is checked against {}",
                 dir.display(),
                 scene.display()
             );
         }
+        (None, _) => eprintln!(
+            "warning: no scene named: the movie's LED schedule is played without a check that it was made for the LEDs on {} (name the scene: hardware run SCENE --movie DIR)",
+            port.unwrap_or("the dry run")
+        ),
     }
     let mut link = open_link(port, timeout_ms)?;
     println!(

@@ -269,25 +269,33 @@ fn simulate_to(
 /// Warns where the image-level figures mean less than they seem: a target stretched to
 /// the viewer's shape, or a viewer that sees the screen in a few pixels.
 fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &Path) {
-    let (width, height) = simulator.transport.installation.viewer.resolution;
-    if let Ok((w, h)) = image::image_dimensions(target) {
-        let (target_aspect, viewer_aspect) = (
-            f64::from(w) / f64::from(h),
-            f64::from(width) / f64::from(height),
+    if let Ok(size) = image::image_dimensions(target) {
+        warn_if_stretched(
+            &target.display().to_string(),
+            size,
+            simulator.transport.installation.viewer.resolution,
         );
-        // Symmetric: a target 5 % too tall is as stretched as one 5 % too wide.
-        if (target_aspect / viewer_aspect).max(viewer_aspect / target_aspect) > 1.05 {
-            eprintln!(
-                "warning: the target {} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer the target's aspect ratio, {target_aspect:.3})",
-                target.display()
-            );
-        }
     }
     let seen = simulator.viewer_hits.iter().flatten().count();
     if seen < MOST_PIXELS_WARNED {
         eprintln!(
             "warning: the viewer sees the screen in {seen} of its {} pixels: the image MSE and SSIM are of those alone",
             simulator.viewer_hits.len()
+        );
+    }
+}
+
+/// Warns when the image `name` of `(w, h)` pixels is stretched by more than 5 % to fill a
+/// viewer of `(width, height)`.
+fn warn_if_stretched(name: &str, (w, h): (u32, u32), (width, height): (u32, u32)) {
+    let (target_aspect, viewer_aspect) = (
+        f64::from(w) / f64::from(h),
+        f64::from(width) / f64::from(height),
+    );
+    // Symmetric: a target 5 % too tall is as stretched as one 5 % too wide.
+    if (target_aspect / viewer_aspect).max(viewer_aspect / target_aspect) > 1.05 {
+        eprintln!(
+            "warning: the target {name} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer the target's aspect ratio, {target_aspect:.3})"
         );
     }
 }
@@ -367,6 +375,17 @@ fn study(args: StudyArgs) -> Result<()> {
                 bail!("study needs a spec and --out (clap requires both)");
             };
             let spec = study::spec::load(&spec)?;
+            let mut viewers: Vec<(u32, u32)> =
+                spec.scenes.iter().map(|s| s.viewer.resolution).collect();
+            viewers.sort_unstable();
+            viewers.dedup();
+            for target in &spec.targets {
+                if let Ok(size) = image::image_dimensions(target) {
+                    for &viewer in &viewers {
+                        warn_if_stretched(&target.display().to_string(), size, viewer);
+                    }
+                }
+            }
             let shard = args.shard.unwrap_or(Shard::ALL);
             let started = Instant::now();
             let record = study::run(&spec, &out, shard)?;
@@ -415,6 +434,11 @@ fn movie(args: MovieArgs) -> Result<()> {
     };
     let installation = load(Some(&args.scene))?;
     let source = movie::FrameSource::open(&args.frames, args.fps, args.duration)?;
+    warn_if_stretched(
+        &format!("frames of {}", args.frames.display()),
+        source.size_of(0)?,
+        installation.viewer.resolution,
+    );
     let total = source.len();
     let range = movie_frames(&args, total)?;
     let shown = range.clone().unwrap_or(0..total);

@@ -78,7 +78,9 @@ impl Held {
     /// The image as RGB on the 0–1 scale (an animation's frame composed over black).
     fn pixels(&self) -> Rgb32FImage {
         match self {
-            Held::Animation(image) => over_black(image),
+            Held::Animation(image) => {
+                crate::simulate::target::over_black(&image::DynamicImage::ImageRgba8(image.clone()))
+            }
             Held::Still(image) => image.clone(),
         }
     }
@@ -223,6 +225,18 @@ impl FrameSource {
             }
         }
         Ok(index)
+    }
+
+    /// The size of output frame `frame`'s image as read (from a file's header).
+    pub fn size_of(&self, frame: usize) -> Result<(u32, u32)> {
+        Ok(match &self.shown {
+            Shown::Files(files) => image::image_dimensions(&files[frame])
+                .with_context(|| format!("{}: cannot read its size", files[frame].display()))?,
+            Shown::Timed { images, frames } => match &images[frames[frame]] {
+                Held::Animation(image) => image.dimensions(),
+                Held::Still(image) => image.dimensions(),
+            },
+        })
     }
 
     /// Output frame `frame` (within `0..len()`), resampled to `width x height`.
@@ -406,16 +420,6 @@ fn animation(path: &Path) -> Result<Option<Animation>> {
         bail!("{}: the animation has no frames", path.display());
     }
     Ok(Some(Animation { images, shown }))
-}
-
-/// An RGBA image composed over black, as RGB on the 0–1 scale.
-fn over_black(image: &RgbaImage) -> Rgb32FImage {
-    let (w, h) = image.dimensions();
-    Rgb32FImage::from_fn(w, h, |x, y| {
-        let p = image.get_pixel(x, y).0;
-        let a = f32::from(p[3]) / 255.0;
-        image::Rgb([0, 1, 2].map(|c| f32::from(p[c]) / 255.0 * a))
-    })
 }
 
 #[cfg(test)]

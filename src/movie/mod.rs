@@ -588,6 +588,19 @@ fn show_frame(
     })
 }
 
+/// An upper bound of any patch's radiosity: `B = E + r F B` with every row of `F` summing
+/// to at most 1 gives `max B <= max E / (1 - max r)`, `E` at full white and `r = r_max`.
+/// A little slack covers the rounding of a saved solve.
+fn reachable_radiosity(simulator: &Simulator) -> f64 {
+    let transport = &simulator.transport;
+    let r_max = transport.installation.material.r_max;
+    let reflectance = r_max.iter().copied().fold(0.0, f64::max);
+    let emission = (0..transport.installation.patches.len())
+        .map(|x| reflectance * transport.blend.irradiance(x, 1.0))
+        .fold(0.0, f64::max);
+    (1.0 + 1e-6) * emission / (1.0 - reflectance).max(1e-12)
+}
+
 /// The screen before the first frame: the LED drive, its UV between patch centres, the
 /// patches' and the coating's reflectance, and the radiosity that starts the next solve —
 /// from a saved state, or fresh, or at the steady state of the first frame's `ideal`.
@@ -599,6 +612,7 @@ fn initial_screen(
 ) -> Result<Screen> {
     let material = &simulator.transport.installation.material;
     if let Some(state) = resume {
+        state.check_radiosity_bound(reachable_radiosity(simulator))?;
         let uv_field = simulator.uv_field(&state.drive);
         let coating = state.coating(material, &uv_field)?;
         return Ok(Screen {

@@ -268,6 +268,22 @@ impl ScreenState {
         RgbField::from_channels(self.patch_reflectance.clone())
     }
 
+    /// Refuses a saved radiosity above `bound`, the most any patch can reach on this
+    /// screen: such a start would overflow the solve it begins, far from the file.
+    pub fn check_radiosity_bound(&self, bound: f64) -> Result<()> {
+        for (c, channel) in self.radiosity.iter().flatten().enumerate() {
+            if let Some((x, b)) = channel.iter().enumerate().find(|&(_, &b)| b > bound) {
+                bail!(
+                    "{}: field `radiosity[{c}][{x}]`: {} is more than any patch of this screen can reach ({}, every projector at full white and the light inter-reflected without loss)",
+                    self.named(),
+                    crate::input::shown(*b),
+                    crate::input::shown(bound)
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// The last radiosity, when there was a frame.
     pub fn warm_radiosity(&self) -> Option<RgbField> {
         self.radiosity.clone().map(RgbField::from_channels)
@@ -357,6 +373,16 @@ mod tests {
         refused(
             &|s| s.radiosity.as_mut().unwrap()[0].pop().map(drop).unwrap(),
             "`radiosity[0]` holds 1 values",
+        );
+        // Finite, but beyond what the screen can reach: refused before it starts a solve.
+        assert!(good.check_radiosity_bound(2.0).is_ok());
+        let mut huge = good.clone();
+        huge.radiosity.as_mut().unwrap()[2][1] = 1e308;
+        let message = format!("{:#}", huge.check_radiosity_bound(2.0).unwrap_err());
+        assert!(
+            message.contains("state.json")
+                && message.contains("`radiosity[2][1]`: 1e308 is more than any patch"),
+            "{message}"
         );
     }
 }

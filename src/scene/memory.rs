@@ -93,6 +93,12 @@ impl MemoryEstimate {
     ) -> Result<(), SceneError> {
         let needed = operator.estimated_bytes(patches, occluded);
         if needed > u128::from(memory) {
+            // The count saturates where the declared sizes overflow it.
+            let patches = if patches == u64::MAX {
+                "more than 1.8e19".to_string()
+            } else {
+                patches.to_string()
+            };
             let what = match operator {
                 OperatorChoice::Dense => {
                     format!("a {patches} x {patches} dense form-factor matrix")

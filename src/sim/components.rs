@@ -148,6 +148,8 @@ pub struct CompareMethods(pub bool);
 pub struct SimStatus {
     /// The assembled scene, when valid.
     pub scene: Option<SceneFile>,
+    /// Where that scene came from (its file, or the embedded default): messages name it.
+    pub origin: String,
     /// Why the current entities do not make a valid scene (or why a task failed).
     pub error: Option<String>,
     /// What the scene's checks found odd but not wrong (see `Installation::warnings`).

@@ -131,6 +131,7 @@ pub(super) fn assemble_scene(
                 status.warnings = installation.warnings;
             }
             status.scene = Some(scene);
+            status.origin.clone_from(&settings.origin);
             status.error = None;
         }
         Err(error) => status.error = Some(error.to_string()),

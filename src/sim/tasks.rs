@@ -130,8 +130,9 @@ pub(super) fn run_form_factors(
         }
         Polled::Idle => {}
     }
+    let origin = status.origin.clone();
     let (task, progress) = KeyedTask::spawn(key, move |progress| {
-        let installation = scene.build(&scene.name)?;
+        let installation = scene.build(&origin)?;
         Ok(installation.form_factors(&progress)?)
     });
     status.form_factor_runs += 1;
@@ -205,8 +206,9 @@ pub(super) fn run_solve(
     let (chosen, with_comparison, sampling) = (key.method, key.compare, key.sampling);
     // How long the operator in use took to build (it may be older than this solve).
     let form_factor_time = status.last_form_factor_time.unwrap_or_default();
+    let origin = status.origin.clone();
     let (task, progress) = KeyedTask::spawn(key, move |progress| {
-        let installation = scene.build(&scene.name)?;
+        let installation = scene.build(&origin)?;
         let previous = previous.as_deref();
         let mut transport =
             SceneTransport::reusing(installation, form_factors, previous.map(|s| &s.transport));

@@ -215,8 +215,8 @@ impl Simulator {
         let ratio = given / reachable;
         if !(1.0 / WHITE_SCALE_REACH..=WHITE_SCALE_REACH).contains(&ratio) {
             anyhow::bail!(
-                "scene `{}`: white_scale {} is {} times the white its projectors show (r_max x median irradiance = {}); give one within a million times of it, or leave it out",
-                installation.name,
+                "{}: white_scale: {} is {} times the white its projectors show (r_max x median irradiance = {}); give one within a million times of it, or leave it out",
+                installation.origin,
                 crate::input::shown(given),
                 crate::input::shown(ratio),
                 crate::input::shown(reachable)
@@ -281,8 +281,8 @@ impl Simulator {
         if self.viewer_hits.iter().all(Option::is_none) {
             let (w, h) = self.viewer().resolution;
             anyhow::bail!(
-                "scene `{}`: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
-                installation.name
+                "{}: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
+                installation.origin
             );
         }
         let problem = self.problem(&target);

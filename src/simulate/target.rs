@@ -48,7 +48,20 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     })?;
     Ok(TargetImage {
         name: path.display().to_string(),
-        pixels: decoded.to_rgb32f(),
+        pixels: over_black(&decoded),
+    })
+}
+
+/// The image's colours, with any transparency laid over black: where a target is
+/// transparent the projector is to show nothing, not the colour the file keeps there.
+pub(crate) fn over_black(image: &image::DynamicImage) -> Rgb32FImage {
+    if !image.color().has_alpha() {
+        return image.to_rgb32f();
+    }
+    let rgba = image.to_rgba32f();
+    Rgb32FImage::from_fn(rgba.width(), rgba.height(), |x, y| {
+        let [r, g, b, a] = rgba.get_pixel(x, y).0;
+        image::Rgb([r * a, g * a, b * a])
     })
 }
 
@@ -233,6 +246,22 @@ fn point_samples(patches: &PatchTable, camera: &Camera, image: &[[f64; 3]]) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn transparent_pixels_are_black_and_opaque_ones_keep_their_colour() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("half.png");
+        image::RgbaImage::from_fn(3, 1, |x, _| {
+            image::Rgba([255, 128, 0, [255, 0, 51][x as usize]])
+        })
+        .save(&path)
+        .unwrap();
+        let target = load_target(&path).unwrap();
+        let pixel = |x| target.pixels.get_pixel(x, 0).0;
+        assert_eq!(pixel(0), [1.0, 128.0 / 255.0, 0.0]);
+        assert_eq!(pixel(1), [0.0, 0.0, 0.0]);
+        assert!((pixel(2)[0] - 0.2).abs() < 1e-6, "{:?}", pixel(2));
+    }
 
     #[test]
     fn a_folders_images_are_its_visible_png_and_jpeg_files_by_name() {

@@ -410,11 +410,22 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         };
         write_atomically(&point_file, serde_json::to_string(&file)?.as_bytes())?;
         record.rows.extend(file.rows);
+        // Without a terminal (a cluster job's log) the bar is not drawn: a line per point
+        // says how far the study is.
+        if bar.is_hidden() {
+            eprintln!(
+                "point {index} done ({} of {} in this run, {:.0} s so far): {described}",
+                bar.position() / per_point.max(1) as u64,
+                mine.len(),
+                bar.elapsed().as_secs_f64()
+            );
+        }
     }
     record.operators_built = runner.operators_built;
     bar.finish_and_clear();
     record.find_best();
     outputs::write(&dir, &record)?;
+    remove_other_studies_points(out, &record.fingerprint)?;
     dir.commit()?;
     Ok(record)
 }
@@ -510,6 +521,45 @@ fn points_folder(out: &Path) -> Result<PathBuf> {
         .and_then(|()| std::fs::write(&marker, b""))
         .with_context(|| format!("cannot create {}", marker.display()))?;
     Ok(folder)
+}
+
+/// Removes from `out/points/` the point files of another study than `fingerprint` (or
+/// that no study could read): what a study replaced in `out` leaves there, which would
+/// otherwise sit beside results it has nothing to do with. Run when the new results are
+/// complete, before they are committed; returns how many went.
+fn remove_other_studies_points(out: &Path, fingerprint: &str) -> Result<usize> {
+    #[derive(Deserialize)]
+    struct Owner {
+        fingerprint: String,
+    }
+    let folder = out.join(POINTS);
+    if !folder.join(POINTS_MARKER).is_file() {
+        return Ok(0);
+    }
+    let mut removed = 0;
+    for entry in
+        std::fs::read_dir(&folder).with_context(|| format!("cannot read {}", folder.display()))?
+    {
+        let path = entry?.path();
+        if path.extension().is_none_or(|e| e != "json") || !path.is_file() {
+            continue;
+        }
+        let owner = crate::input::read_text(&path, crate::input::MAX_REPORT_BYTES)
+            .ok()
+            .and_then(|text| serde_json::from_str::<Owner>(&text).ok());
+        if owner.is_none_or(|o| o.fingerprint != fingerprint) {
+            std::fs::remove_file(&path)
+                .with_context(|| format!("cannot remove {}", path.display()))?;
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        eprintln!(
+            "removed {removed} point file(s) of another study from {}",
+            folder.display()
+        );
+    }
+    Ok(removed)
 }
 
 fn finished(path: &Path, record: &Record, point: usize) -> Option<Vec<Row>> {
@@ -661,6 +711,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
     }
     let dir = OutputDir::create("study", out, &planned, &input_refs)?;
     outputs::write(&dir, &merged)?;
+    remove_other_studies_points(out, &merged.fingerprint)?;
     dir.commit()?;
     Ok(merged)
 }

@@ -200,9 +200,9 @@ impl Spec {
                 .filter_map(|(i, p)| Some((format!("parameters[{i}].name"), p.name.as_ref()?))),
         );
         for (field, text) in names {
-            if let Some(c) = text.chars().find(|c| c.is_control()) {
+            if let Some(c) = text.chars().find(|&c| crate::input::is_hidden(c)) {
                 bail!(
-                    "{name}: {field}: `{}` holds the control character {c:?}",
+                    "{name}: {field}: `{}` holds the control or invisible character {c:?}",
                     crate::input::excerpt(&text.escape_debug().to_string())
                 );
             }

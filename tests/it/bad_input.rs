@@ -166,6 +166,13 @@ fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
             ),
             vec!["leds[", "GiB"],
         ),
+        // A CAVE at 10^12 patches per metre: more patches than a count holds, said so.
+        (
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cave.ron"))
+                .unwrap()
+                .replace("patches_per_metre: 34.0", "patches_per_metre: 1e12"),
+            vec!["screens:", "more than 1.8e19 patches need", "GiB"],
+        ),
         // 65536 x 65536 LEDs: counted without overflow (not "120 UV LEDs").
         (
             corner_text().replacen("columns: 6, rows: 10", "columns: 65536, rows: 65536", 1),
@@ -570,8 +577,15 @@ fn names_that_become_file_names_must_be_unique_and_safe() {
     let (output, _) = run(&["check", path.to_str().unwrap()]);
     refused(
         &output,
-        &["escape.ron", "name", "control character '\\u{1b}'"],
+        &["escape.ron", "name", "invisible character '\\u{1b}'"],
     );
+    // A right-to-left override makes the name read backwards: refused too, and quoted
+    // escaped.
+    let reversed = corner_text().replacen("name: \"corner\"", "name: \"ab\u{202e}cd\"", 1);
+    let path = scene_file(&dir, "reversed.ron", &reversed);
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    let message = refused(&output, &["reversed.ron", "name", "'\\u{202e}'"]);
+    assert!(!message.contains('\u{202e}'), "{message}");
 }
 
 #[test]
@@ -860,7 +874,10 @@ fn scales_and_coordinates_beyond_any_installation_are_refused_by_field() {
     let (output, _) = simulate(&path, &dir.path().join("dark"), &[]);
     refused(
         &output,
-        &["white_scale 1e-9", "times the white its projectors show"],
+        &[
+            "dark.ron: white_scale: 1e-9",
+            "times the white its projectors show",
+        ],
     );
     assert!(!dir.path().join("dark").exists());
     // At the ends of the ranges the scene is taken.
@@ -1008,6 +1025,26 @@ fn a_stretched_target_or_a_screen_seen_in_a_few_pixels_is_warned_about() {
         .unwrap();
     let (ok, _, stderr) = simulate(&small_corner_text(), &tall, "tall");
     assert!(ok && stderr.contains("(16 x 64) is stretched"), "{stderr}");
+    // A movie of it is as stretched.
+    let scene = scene_file(&dir, "movie.ron", &small_corner_text());
+    let (ok, _, stderr) = interreflect(&[
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        wide.to_str().unwrap(),
+        "--duration",
+        "0.1",
+        "--fps",
+        "10",
+        "--no-images",
+        "--out",
+        dir.path().join("movie").to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stderr.contains("wide.png (64 x 16) is stretched to the viewer's 396 x 400"),
+        "{stderr}"
+    );
     // A row of pixels whose centres all miss the screen: no image to judge, not a
     // perfect one.
     let line = small_corner_text().replace("resolution: (396, 400)", "resolution: (2000, 1)");

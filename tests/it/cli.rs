@@ -107,3 +107,47 @@ fn a_walk_start_must_be_three_numbers() {
         "the look-at point is required too: {err}"
     );
 }
+
+#[test]
+fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let target = format!("{}/assets/targets/camera.png", env!("CARGO_MANIFEST_DIR"));
+    let out = dir.path().join("out");
+    let (ok, _, err) = interreflect(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "--target",
+        &target,
+        "--method",
+        "projection",
+        "--iterations",
+        "5",
+        "--phi",
+        "0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains(
+            "warning: --phi, --iterations are settings of `proposed`, not of `projection`: ignored"
+        ),
+        "{err}"
+    );
+    // With `proposed` they are its settings: no warning.
+    let (ok, _, err) = interreflect(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "--target",
+        &target,
+        "--method",
+        "proposed",
+        "--iterations",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(!err.contains("ignored"), "{err}");
+}

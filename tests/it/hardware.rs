@@ -437,4 +437,37 @@ fn a_movie_schedule_is_played_in_step_and_a_lost_change_reported_late() {
     let duties = |drive: &[f64]| interreflect::hardware::duties(drive);
     assert_eq!(received[4].duties, duties(&track.changes[0].1));
     assert_eq!(received[5].duties, duties(&track.changes[1].1));
+    assert!(stderr.contains("warning: no scene named"), "{stderr}");
+
+    // A movie whose report predates `scene_digest`: the LED count is compared, and a scene
+    // with other LEDs is refused (dry runs: no port).
+    let report = out.join("report.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    json.as_object_mut().unwrap().remove("scene_digest");
+    std::fs::write(&report, json.to_string()).unwrap();
+    let dry_run = |scene: &std::path::Path| {
+        crate::interreflect(&[
+            "hardware",
+            "run",
+            scene.to_str().unwrap(),
+            "--movie",
+            out.to_str().unwrap(),
+            "--dry-run",
+        ])
+    };
+    let (ok, _, stderr) = dry_run(&scene);
+    assert!(ok, "{stderr}");
+    assert!(stderr.contains("only its LED count is checked"), "{stderr}");
+    let fewer = crate::scene_file(
+        &dir,
+        "fewer.ron",
+        &crate::small_corner_text().replacen("columns: 6, rows: 10", "columns: 3, rows: 10", 1),
+    );
+    let (ok, _, stderr) = dry_run(&fewer);
+    assert!(!ok, "played for another scene");
+    assert!(
+        stderr.contains(&format!("drives {leds} LEDs")) && stderr.contains("fewer.ron has 90"),
+        "{stderr}"
+    );
 }

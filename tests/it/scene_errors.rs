@@ -282,6 +282,18 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
         !warnings.iter().any(|w| w.contains("`corner/")),
         "{warnings:?}"
     );
+    // A forward solve stopped at a tenth of its residual.
+    let loose = corner_text().replace(
+        "    leds: [",
+        "    solver: Solver(tolerance: 0.1),\n    leds: [",
+    );
+    let warnings = build(&loose).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("solver.tolerance: 0.1 is loose")),
+        "{warnings:?}"
+    );
     // A spread of a hundredth of a patch: an LED reaches a centre only by landing on it.
     let warnings = build(&corner_text().replace("sigma: 0.006", "sigma: 0.00001")).warnings;
     assert!(

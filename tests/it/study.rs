@@ -81,7 +81,14 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
     let spec = study_spec(&dir);
     let spec = spec.to_str().unwrap();
     let whole = dir.path().join("whole");
-    run_ok(&["study", spec, "--out", whole.to_str().unwrap()]);
+    let (ok, _, stderr) = interreflect(&["study", spec, "--out", whole.to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    // No terminal here: a line per point shows the progress instead of the bar.
+    assert!(
+        stderr.contains("point 0 done (1 of 12 in this run")
+            && stderr.contains("point 11 done (12 of 12 in this run"),
+        "{stderr}"
+    );
     let all = rows(&whole);
     assert_eq!(all.len(), 1 + 12 * 2, "12 points x 1 target x 2 methods");
     // Only the material and the LEDs change: one form factor operator for all 12 points.
@@ -130,6 +137,25 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
     run_ok(&args);
     assert_same_rows(&all, &rows(&merged), "merged shards");
     assert_eq!(record(&merged)["best"], record(&whole)["best"]);
+    // Merged again into the same folder, which by then holds the points of another study
+    // and one of this study: the other study's go, this study's stays.
+    let points = merged.join("points");
+    std::fs::create_dir_all(&points).unwrap();
+    std::fs::copy(
+        whole.join("points/.interreflect-study"),
+        points.join(".interreflect-study"),
+    )
+    .unwrap();
+    std::fs::copy(whole.join("points/00001.json"), points.join("00001.json")).unwrap();
+    std::fs::write(
+        points.join("00002.json"),
+        r#"{"fingerprint":"0123456789abcdef","rows":[]}"#,
+    )
+    .unwrap();
+    run_ok(&args);
+    assert!(points.join("00001.json").is_file());
+    assert!(!points.join("00002.json").exists());
+    assert_same_rows(&all, &rows(&merged), "merged again");
     // A shard missing or given twice is refused.
     let (ok, _, stderr) = interreflect(&[
         "study",
@@ -365,7 +391,7 @@ fn bad_specs_are_refused_whole_before_any_work() {
         (
             // A name with an escape sequence, which the terminal would act on.
             good.replace("name: \"LEDs per wall\"", "name: \"LEDs\u{1b}[2J\""),
-            vec!["parameters[1].name", "control character"],
+            vec!["parameters[1].name", "control or invisible character"],
         ),
         (
             // 0.9 is above r_max (0.8): the scene refuses it, naming the point and field.

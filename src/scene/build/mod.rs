@@ -132,6 +132,10 @@ pub fn memory_available() -> Option<u64> {
     Some(kib * 1024)
 }
 
+/// A forward-solver tolerance above which the solved radiosity may differ from the exact
+/// one by a level of 255 or so (the error is about the tolerance over `1 - r`).
+const LOOSE_SOLVER_TOLERANCE: f64 = 1e-3;
+
 /// Budget used when the available memory cannot be read.
 const FALLBACK_MEMORY: u64 = 8 << 30;
 
@@ -250,6 +254,15 @@ impl SceneFile {
             ));
         }
         let mut warnings = surface_warnings(&patches, &gains, viewer);
+        if self.solver.tolerance > LOOSE_SOLVER_TOLERANCE {
+            let r = valid.material.r_max.iter().copied().fold(0.0, f64::max);
+            warnings.push(format!(
+                "solver.tolerance: {} is loose: a solve stopped there may leave the radiosity off by about {:.2} % ({} levels of 255 at white), enough to move the MSE; the default is 1e-6",
+                crate::input::shown(self.solver.tolerance),
+                100.0 * self.solver.tolerance / (1.0 - r),
+                crate::input::shown(255.0 * self.solver.tolerance / (1.0 - r)),
+            ));
+        }
         let mut led_arrays = Vec::new();
         let mut led_info = Vec::new();
         for (i, (def, spread)) in self.leds.iter().zip(valid.spreads).enumerate() {
@@ -299,12 +312,13 @@ impl SceneFile {
 
     /// Every check that needs no patches, in file order.
     fn validate(&self, check: &Checker, memory: u64) -> Result<Validated, SceneError> {
-        // Shown on terminals and in reports: an escape sequence would act there.
-        if let Some(c) = self.name.chars().find(|c| c.is_control()) {
+        // Shown on terminals and in reports: an escape sequence would act there, and an
+        // invisible character make it read as another name.
+        if let Some(c) = self.name.chars().find(|&c| crate::input::is_hidden(c)) {
             return Err(check.fail(
                 "name",
                 format!(
-                    "`{}` holds the control character {c:?}; the scene's name is shown in terminals and reports",
+                    "`{}` holds the control or invisible character {c:?}; the scene's name is shown in terminals and reports",
                     crate::input::excerpt(&self.name.escape_debug().to_string())
                 ),
             ));
