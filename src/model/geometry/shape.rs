@@ -23,6 +23,15 @@ pub struct CaveFaces {
 }
 
 impl CaveFaces {
+    /// The front face alone: a flat wall.
+    pub const FRONT: Self = Self {
+        front: true,
+        left: false,
+        right: false,
+        floor: false,
+        ceiling: false,
+    };
+
     /// All five faces.
     pub const ALL: Self = Self {
         front: true,
