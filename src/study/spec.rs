@@ -608,7 +608,7 @@ fn validated_scenes(
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let results: Vec<Result<SceneFile>> = points
+    let results: Vec<Result<(SceneFile, Vec<String>)>> = points
         .par_iter()
         .map(|point| {
             let assignments = parameters
@@ -619,17 +619,27 @@ fn validated_scenes(
                 .with_fields(assignments)
                 .map_err(|e| anyhow::anyhow!("{spec}: {}: {e}", describe(parameters, point)))?;
             let origin = format!("{spec}, {}", describe(parameters, point));
-            scene.build(&origin)?;
-            Ok(scene)
+            let warnings = scene.build(&origin)?.warnings;
+            Ok((scene, warnings))
         })
         .inspect(|_| bar.inc(1))
         .collect();
     bar.finish_and_clear();
     let refused = results.iter().filter(|r| r.is_err()).count();
     let mut scenes = Vec::with_capacity(results.len());
-    for result in results {
+    // Each odd thing once, with the points it is found at, not once per point.
+    let mut warned: Vec<(String, Vec<usize>)> = Vec::new();
+    for (k, result) in results.into_iter().enumerate() {
         match result {
-            Ok(scene) => scenes.push(scene),
+            Ok((scene, warnings)) => {
+                scenes.push(scene);
+                for warning in warnings {
+                    match warned.iter_mut().find(|(w, _)| *w == warning) {
+                        Some((_, at)) => at.push(k),
+                        None => warned.push((warning, vec![k])),
+                    }
+                }
+            }
             Err(error) if refused > 1 => {
                 return Err(error.context(format!(
                     "{spec}: {refused} of the {} points are refused; the first",
@@ -638,6 +648,21 @@ fn validated_scenes(
             }
             Err(error) => return Err(error),
         }
+    }
+    for (warning, at) in warned {
+        let at = if at.len() == points.len() {
+            format!("every point ({})", at.len())
+        } else {
+            let shown: Vec<String> = at.iter().take(5).map(ToString::to_string).collect();
+            let more = if at.len() > 5 { ", ..." } else { "" };
+            format!(
+                "{} of {} points ({}{more})",
+                at.len(),
+                points.len(),
+                shown.join(", ")
+            )
+        };
+        eprintln!("warning: {spec}: at {at}: {warning}");
     }
     Ok(scenes)
 }

@@ -586,3 +586,37 @@ fn the_shipped_studies_are_valid() {
     let quick = interreflect::study::spec::load(&folder.join("quick.ron")).unwrap();
     assert!(quick.points.len() >= 12);
 }
+
+#[test]
+fn what_is_odd_at_some_points_is_warned_about_once_naming_them() {
+    let dir = tempfile::tempdir().unwrap();
+    scene_file(&dir, "corner.ron", &small_corner_text());
+    let target = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png");
+    let spec = scene_file(
+        &dir,
+        "loose.ron",
+        &format!(
+            r#"Study(
+    name: "loose",
+    scene: "corner.ron",
+    parameters: [Parameter(path: "solver.tolerance", values: [1e-6, 0.01, 0.02])],
+    targets: ["{}"],
+    methods: ["projection"],
+)"#,
+            target.display()
+        ),
+    );
+    let out = dir.path().join("out");
+    let (ok, _, stderr) = interreflect(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    for (point, tolerance) in [(1, "0.01"), (2, "0.02")] {
+        let line = format!("at 1 of 3 points ({point}): solver.tolerance: {tolerance} is loose");
+        assert_eq!(stderr.matches(&line).count(), 1, "{line} in: {stderr}");
+    }
+    assert!(!stderr.contains("1e-6 is loose"), "{stderr}");
+}
