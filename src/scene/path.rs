@@ -160,6 +160,7 @@ impl SceneFile {
             };
             *place = shaped_like(place, &value)
                 .map_err(|message| PathError::new(&path.text, message))?;
+            drop_alternative(&mut data, path)?;
             last = Some(path.text.clone());
         }
         serde_json::from_value(data).map_err(|e| {
@@ -169,6 +170,31 @@ impl SceneFile {
             )
         })
     }
+}
+
+/// Fields of which a scene gives one or the other: a projector's brightness and its lens.
+const ALTERNATIVES: [(&str, &str); 2] = [("power", "lumens"), ("fov_y_deg", "throw_ratio")];
+
+/// Removes the alternative of the field `path` has just set (a study that sets
+/// `projectors[0].lumens` on a scene giving `power` means the lumens instead).
+fn drop_alternative(data: &mut Value, path: &FieldPath) -> Result<(), PathError> {
+    let Some((Step::Field(name), parent)) = path.steps.split_last() else {
+        return Ok(());
+    };
+    let Some(other) = ALTERNATIVES
+        .iter()
+        .find_map(|&(a, b)| (name == a).then_some(b).or((name == b).then_some(a)))
+    else {
+        return Ok(());
+    };
+    let parent = FieldPath {
+        text: path.text.clone(),
+        steps: parent.to_vec(),
+    };
+    if let Value::Object(fields) = slot(data, &parent, false)? {
+        fields.remove(other);
+    }
+    Ok(())
 }
 
 /// The value `path` names in `data`. With `create`, a last field that the scene leaves out
@@ -422,6 +448,25 @@ mod tests {
         scene.settable(&path("white_scale")).unwrap();
         let error = scene.settable(&path("leds[0].layout.pich")).unwrap_err();
         assert!(error.message.contains("no field `pich`"), "{error}");
+    }
+
+    #[test]
+    fn setting_one_of_two_alternatives_replaces_the_other() {
+        let scene = default_scene();
+        assert!(scene.projectors[0].power.is_some() && scene.projectors[0].fov_y_deg.is_some());
+        let changed = scene
+            .with_fields([
+                (&path("projectors[0].lumens"), &Value::from(2000.0)),
+                (&path("projectors[0].throw_ratio"), &Value::from(1.5)),
+            ])
+            .unwrap();
+        let projector = &changed.projectors[0];
+        assert_eq!((projector.lumens, projector.power), (Some(2000.0), None));
+        assert_eq!(
+            (projector.throw_ratio, projector.fov_y_deg),
+            (Some(1.5), None)
+        );
+        changed.build("lumens").unwrap();
     }
 
     #[test]
