@@ -104,23 +104,31 @@ pub fn excerpt(text: &str) -> String {
     }
 }
 
-/// Whether `c` is a control character (which a terminal acts on) or an invisible
-/// formatting one: zero-width spaces and joiners, the bidirectional marks, embeddings,
-/// overrides and isolates (which reorder the text around them), the soft hyphen and the
-/// byte-order mark. A name holding one reads as another name.
+/// Whether `c` is a control character (which a terminal acts on) or one that shows as
+/// nothing: zero-width spaces and joiners, the bidirectional marks, embeddings, overrides
+/// and isolates (which reorder the text around them), line and paragraph separators,
+/// variation selectors and tags, the Hangul and Khmer fillers, the soft hyphen, the
+/// combining grapheme joiner and the byte-order mark. A name holding one reads as another
+/// name.
 pub fn is_hidden(c: char) -> bool {
     c.is_control()
         || matches!(
             c,
             '\u{ad}'
+                | '\u{34f}'
                 | '\u{61c}'
-                | '\u{180e}'
+                | '\u{115f}'..='\u{1160}'
+                | '\u{17b4}'..='\u{17b5}'
+                | '\u{180b}'..='\u{180f}'
                 | '\u{200b}'..='\u{200f}'
-                | '\u{202a}'..='\u{202e}'
-                | '\u{2060}'..='\u{2064}'
-                | '\u{2066}'..='\u{206f}'
+                | '\u{2028}'..='\u{202e}'
+                | '\u{2060}'..='\u{206f}'
+                | '\u{3164}'
+                | '\u{fe00}'..='\u{fe0f}'
                 | '\u{feff}'
-                | '\u{fff9}'..='\u{fffb}'
+                | '\u{ffa0}'
+                | '\u{fff0}'..='\u{fffb}'
+                | '\u{e0000}'..='\u{e0fff}'
         )
 }
 
@@ -185,7 +193,17 @@ mod tests {
             excerpt(&long).starts_with("\\u{7}\\u{7}")
                 && excerpt(&long).ends_with("(100 characters)")
         );
-        assert!(!is_hidden('é') && !is_hidden('-') && is_hidden('\u{2066}'));
+        assert!(!is_hidden('é') && !is_hidden('-') && !is_hidden('한'));
+        for c in [
+            '\u{2066}',
+            '\u{3164}',
+            '\u{e0041}',
+            '\u{fe0f}',
+            '\u{2028}',
+            '\u{34f}',
+        ] {
+            assert!(is_hidden(c), "{c:?}");
+        }
     }
 
     #[test]

@@ -586,6 +586,12 @@ fn names_that_become_file_names_must_be_unique_and_safe() {
     let (output, _) = run(&["check", path.to_str().unwrap()]);
     let message = refused(&output, &["reversed.ron", "name", "'\\u{202e}'"]);
     assert!(!message.contains('\u{202e}'), "{message}");
+    // The description is shown in the viewer: an escape there is refused too.
+    let described = corner_text().replacen("description: \"", "description: \"\u{1b}[2J", 1);
+    assert_ne!(described, corner_text());
+    let path = scene_file(&dir, "described.ron", &described);
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(&output, &["described.ron", "description", "'\\u{1b}'"]);
 }
 
 #[test]

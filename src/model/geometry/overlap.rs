@@ -7,14 +7,28 @@
 //! and not moved, a wall made too long), so [`first_overlap`] finds them before any work.
 //!
 //! Screens that only touch are fine: walls meeting along an edge, a partition standing on
-//! a floor, and two screens back to back (a thin wall seen from both sides).
+//! a floor, two screens back to back (a thin wall seen from both sides), curved screens
+//! touching along a line or at a point, parallel screens apart.
+//!
+//! How: every pair of patches of different screens near enough to meet is found through
+//! hash grids of patch centres, one per size class (a coarse wall beside a fine floor is
+//! not searched at the coarse wall's scale). For a pair, points of one patch (its centre,
+//! its edges' midpoints, and its neighbours' centres) are measured against the other's
+//! actual surface, not its tangent plane, so that curvature alone never looks like
+//! contact:
+//! * the patch lies on the other when all its points are within a hundredth of the
+//!   patches' size (at most a millimetre) of the other's surface, with the same normals
+//!   there, and one of them inside the other patch;
+//! * it passes through when a segment between two of its points crosses the other's
+//!   surface strictly (both ends off it) inside the other patch, and strictly inside the
+//!   other's surface where the patch is on its boundary.
 
 use std::collections::HashMap;
 
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::PatchTable;
+use super::{PatchTable, Surface};
 
 /// How two screens overlap.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,16 +50,19 @@ pub struct Overlap {
     pub other: usize,
 }
 
-/// Within this fraction of the larger patch's radius of each other's plane, two patches
-/// facing the same way count as lying on each other (a curved patch's centre lies off its
-/// neighbour's tangent plane by far less at any patch size the form factors accept).
-const COINCIDENT_DISTANCE: f64 = 0.1;
+/// A patch lies on another when all its points are within this fraction of the smaller
+/// patch's radius of the other's surface ...
+const COINCIDENT_FRACTION: f64 = 0.01;
 
-/// Normals closer than this (cosine) count as facing the same way.
-const SAME_FACING: f64 = 0.99;
+/// ... and within this many metres, whatever the patch size (a coarse preview of a wall
+/// with a panel a few centimetres in front is two screens, not one).
+const COINCIDENT_GAP: f64 = 1e-3;
 
-/// A point within this fraction of a patch's radius of its plane, or of its edge, is
-/// treated as on it: touching is not crossing.
+/// Normals closer than this (cosine) at every point count as the same surface's.
+const SAME_NORMAL: f64 = 0.99999;
+
+/// A point within this fraction of a patch's radius of its surface is on it: touching is
+/// not crossing.
 const TOUCHING: f64 = 1e-6;
 
 /// The first overlap of two screens found, or `None` when no two screens overlap. Patches
@@ -56,20 +73,26 @@ pub fn first_overlap(patches: &PatchTable) -> Option<Overlap> {
     if n == 0 || (0..n).all(|x| screen_of(x) == screen_of(0)) {
         return None;
     }
-    let largest = (0..n)
-        .into_par_iter()
-        .map(|x| patches.radius(x))
-        .reduce(|| 0.0, f64::max);
-    // Every pair tested below lies within a patch diameter plus a neighbour's step, which
-    // is at most three radii of the largest patch: one cell either way covers it.
-    let cell_size = 3.0 * largest;
-    if !(cell_size > 0.0 && cell_size.is_finite()) {
+    let radii: Vec<f64> = (0..n).into_par_iter().map(|x| patches.radius(x)).collect();
+    let smallest = radii
+        .iter()
+        .copied()
+        .filter(|&r| r > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    if !smallest.is_finite() {
         return None;
     }
-    let cell = |p: DVec3| (p / cell_size).floor().as_i64vec3().to_array();
-    let mut grid: HashMap<[i64; 3], Cell> = HashMap::new();
+    // Size class L holds the patches of radius up to `smallest * 2^L`; its grid's cells are
+    // six such radii across, so that every patch within reach of another (centres at most
+    // three radii of both apart) is in one of the 27 cells around it.
+    let level = |r: f64| (r / smallest).log2().ceil().max(0.0) as usize;
+    let levels = radii.iter().map(|&r| level(r)).max().unwrap_or(0) + 1;
+    let cell_size = |l: usize| 6.0 * smallest * 2f64.powi(l as i32);
+    let cell = |p: DVec3, l: usize| (p / cell_size(l)).floor().as_i64vec3().to_array();
+    let mut grids: Vec<HashMap<[i64; 3], Cell>> = vec![HashMap::new(); levels];
     for (x, &c) in patches.centres.iter().enumerate() {
-        let entry = grid.entry(cell(c)).or_insert_with(|| Cell {
+        let l = level(radii[x]);
+        let entry = grids[l].entry(cell(c, l)).or_insert_with(|| Cell {
             patches: Vec::new(),
             screen: Some(screen_of(x)),
         });
@@ -78,145 +101,222 @@ pub fn first_overlap(patches: &PatchTable) -> Option<Overlap> {
             entry.screen = None;
         }
     }
-    let around = |y: usize| {
-        let [cx, cy, cz] = cell(patches.centres[y]);
+    let around = |p: DVec3, l: usize| {
+        let [cx, cy, cz] = cell(p, l);
         (-1..=1).flat_map(move |dx| {
             (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| [cx + dx, cy + dy, cz + dz]))
         })
     };
+    // Each pair is met from its smaller patch (the larger one's class or above), and tested
+    // both ways round.
     (0..n).into_par_iter().find_map_first(|y| {
-        // Most patches have only their own screen nearby.
-        if around(y).all(|key| {
-            grid.get(&key)
-                .is_none_or(|c| c.screen == Some(screen_of(y)))
-        }) {
-            return None;
-        }
-        let neighbours = grid_neighbours(patches, y);
-        around(y)
-            .filter_map(|key| grid.get(&key))
-            .flat_map(|c| c.patches.iter().map(|&x| x as usize))
-            .filter(|&x| screen_of(x) != screen_of(y))
-            .find_map(|x| {
-                let kind = PatchFrame::of(patches, x).overlap(patches, y, &neighbours)?;
-                Some(Overlap {
-                    kind,
-                    patch: x,
-                    other: y,
+        let centre = patches.centres[y];
+        let own = std::cell::OnceCell::new();
+        (level(radii[y])..levels).find_map(|l| {
+            let grid = &grids[l];
+            if around(centre, l).all(|key| {
+                grid.get(&key)
+                    .is_none_or(|c| c.screen == Some(screen_of(y)))
+            }) {
+                return None;
+            }
+            around(centre, l)
+                .filter_map(|key| grid.get(&key))
+                .flat_map(|c| c.patches.iter().map(|&x| x as usize))
+                .filter(|&x| {
+                    // A patch's points lie within two radii of its centre (its neighbours'
+                    // centres), the other's surface within one.
+                    let (rx, ry) = (radii[x], radii[y]);
+                    screen_of(x) != screen_of(y)
+                        && centre.distance(patches.centres[x]) <= 1.01 * (rx + ry + rx.max(ry))
                 })
-            })
+                .find_map(|x| {
+                    let found = |patch, other, kind| Overlap { kind, patch, other };
+                    let probe = Probe::of(patches, x);
+                    let own = own.get_or_init(|| Probe::of(patches, y));
+                    probe
+                        .overlap(own)
+                        .map(|kind| found(x, y, kind))
+                        .or_else(|| own.overlap(&probe).map(|kind| found(y, x, kind)))
+                })
+        })
     })
 }
 
-/// The patches whose centres fall in one cell of the search grid, and their screen when
+/// The patches whose centres fall in one cell of a search grid, and their screen when
 /// they all share one.
+#[derive(Clone)]
 struct Cell {
     patches: Vec<u32>,
     screen: Option<usize>,
 }
 
-/// The centres of patch `y`'s grid neighbours along +u and +v on its surface.
-fn grid_neighbours(patches: &PatchTable, y: usize) -> Vec<DVec3> {
-    let grid = patches.surface(y);
-    let (i, j) = patches.grid[y];
-    let mut out = Vec::with_capacity(2);
-    if i + 1 < grid.columns {
-        out.push(patches.centres[y + 1]);
-    }
-    if j + 1 < grid.rows {
-        out.push(patches.centres[y + grid.columns as usize]);
-    }
-    out
-}
-
-/// A patch in its tangent plane: its centre, normal, radius and its corners in plane
-/// coordinates, for point-in-patch tests.
-struct PatchFrame {
+/// What the tests need of one patch: its surface and cell, its tangent plane and how far
+/// the patch bulges from it, and the points that stand for it.
+struct Probe<'a> {
+    surface: &'a Surface,
+    cell: [f64; 4],
+    /// Which of the cell's sides (u0, u1, v0, v1) lie on the surface's boundary.
+    outer: [bool; 4],
     centre: DVec3,
     normal: DVec3,
-    tangent: DVec3,
-    bitangent: DVec3,
     radius: f64,
-    corners: [[f64; 2]; 4],
-    /// Which of the edges (from corner k to k + 1) lie on the surface's boundary.
-    outer: [bool; 4],
+    /// The largest distance of a corner from the tangent plane at the centre.
+    bulge: f64,
+    /// The centre, then the midpoints of the sides u0, u1, v0, v1, with their normals.
+    points: [(DVec3, DVec3); 5],
+    /// The centres of the grid neighbours along +u and +v, where there are any.
+    neighbours: Vec<DVec3>,
 }
 
-impl PatchFrame {
-    fn of(patches: &PatchTable, x: usize) -> Self {
+impl<'a> Probe<'a> {
+    fn of(patches: &'a PatchTable, x: usize) -> Self {
+        let grid = patches.surface(x);
+        let surface = &grid.surface;
+        let cell = patches.cells[x];
+        let [u0, u1, v0, v1] = cell;
+        let (um, vm) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+        let at = |u, v| {
+            let p = surface.point(u, v);
+            (p.position, p.normal)
+        };
+        let (i, j) = patches.grid[x];
         let centre = patches.centres[x];
         let normal = patches.normals[x];
         let corners = patches.corners(x);
-        let tangent = (corners[1] - corners[0])
-            .reject_from(normal)
-            .try_normalize()
-            .unwrap_or_else(|| normal.any_orthonormal_vector());
-        let bitangent = normal.cross(tangent);
-        let radius = corners
-            .iter()
-            .map(|p| p.distance(centre))
-            .fold(0.0, f64::max);
-        let frame = |p: DVec3| [(p - centre).dot(tangent), (p - centre).dot(bitangent)];
-        let grid = patches.surface(x);
-        let (i, j) = patches.grid[x];
+        let mut neighbours = Vec::with_capacity(2);
+        if i + 1 < grid.columns {
+            neighbours.push(patches.centres[x + 1]);
+        }
+        if j + 1 < grid.rows {
+            neighbours.push(patches.centres[x + grid.columns as usize]);
+        }
         Self {
-            outer: [j == 0, i + 1 == grid.columns, j + 1 == grid.rows, i == 0],
+            surface,
+            cell,
+            outer: [i == 0, i + 1 == grid.columns, j == 0, j + 1 == grid.rows],
             centre,
             normal,
-            tangent,
-            bitangent,
-            radius,
-            corners: corners.map(frame),
+            radius: corners
+                .iter()
+                .map(|p| p.distance(centre))
+                .fold(0.0, f64::max),
+            bulge: corners
+                .iter()
+                .map(|p| (*p - centre).dot(normal).abs())
+                .fold(0.0, f64::max),
+            points: [at(um, vm), at(u0, vm), at(u1, vm), at(um, v0), at(um, v1)],
+            neighbours,
         }
     }
 
-    /// Signed distance of `p` from the patch's tangent plane.
+    /// How `other` overlaps this patch, if it does.
+    fn overlap(&self, other: &Probe) -> Option<OverlapKind> {
+        if self.lies_on_me(other) {
+            return Some(OverlapKind::Coincident);
+        }
+        self.crossed_by(other).then_some(OverlapKind::Crossing)
+    }
+
+    /// Whether every point of `other` lies on this patch's surface, with the same normal,
+    /// and one of them in this patch (strictly inside the surface: screens side by side in
+    /// one plane only touch).
+    fn lies_on_me(&self, other: &Probe) -> bool {
+        // Cheap first: patches of one surface near each other face nearly the same way.
+        if other.normal.dot(self.normal) < 0.9 {
+            return false;
+        }
+        let gap = (COINCIDENT_FRACTION * self.radius.min(other.radius)).min(COINCIDENT_GAP);
+        // And far off the tangent plane is far off the surface near it.
+        let reach = 10.0 * self.bulge + gap;
+        if other
+            .points
+            .iter()
+            .any(|(p, _)| self.height(*p).abs() > reach)
+        {
+            return false;
+        }
+        let mut inside = false;
+        for &(p, normal) in &other.points {
+            let nearest = self.nearest(p);
+            if nearest.point.distance(p) > gap || nearest.normal.dot(normal) < SAME_NORMAL {
+                return false;
+            }
+            inside |= self.contains(nearest.uv, true);
+        }
+        inside
+    }
+
+    /// Whether a segment between two points of `other` crosses this patch's surface inside
+    /// the patch, with both ends strictly off it.
+    fn crossed_by(&self, other: &Probe) -> bool {
+        let [(centre, _), (u0, _), (u1, _), (v0, _), (v1, _)] = other.points;
+        let touching = TOUCHING * self.radius;
+        let reach = 10.0 * self.bulge + touching;
+        let segments = other
+            .neighbours
+            .iter()
+            .map(|&next| (centre, next))
+            .chain([(u0, u1), (v0, v1)]);
+        for (a, b) in segments {
+            let (ha, hb) = (self.height(a), self.height(b));
+            if (ha > reach && hb > reach) || (ha < -reach && hb < -reach) {
+                continue;
+            }
+            let (sa, sb) = (self.signed_distance(a), self.signed_distance(b));
+            if !((sa > touching && sb < -touching) || (sa < -touching && sb > touching)) {
+                continue;
+            }
+            let through = a + (b - a) * (sa / (sa - sb));
+            if self.contains(self.nearest(through).uv, true) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Signed distance of `p` from the tangent plane at the centre.
     fn height(&self, p: DVec3) -> f64 {
         (p - self.centre).dot(self.normal)
     }
 
-    /// Whether `p`, projected onto the plane, lies inside the patch: at least `margin`
-    /// (metres) inside its edges on the surface's boundary, and no more than `margin` outside
-    /// its other edges (where the neighbouring patch of the surface takes over).
-    fn contains(&self, p: DVec3, margin: f64) -> bool {
-        let q = [
-            (p - self.centre).dot(self.tangent),
-            (p - self.centre).dot(self.bitangent),
-        ];
-        (0..4).all(|k| {
-            let a = self.corners[k];
-            let b = self.corners[(k + 1) % 4];
-            let edge = [b[0] - a[0], b[1] - a[1]];
-            let length = edge[0].hypot(edge[1]);
-            // Counter-clockwise corners: the inside is on the left of every edge.
-            let inside = if self.outer[k] { margin } else { -margin };
-            length == 0.0 || (edge[0] * (q[1] - a[1]) - edge[1] * (q[0] - a[0])) / length >= inside
-        })
+    /// Signed distance of `p` from the surface (positive in front), near this patch.
+    fn signed_distance(&self, p: DVec3) -> f64 {
+        let nearest = self.nearest(p);
+        (p - nearest.point).dot(nearest.normal)
     }
 
-    /// How patch `y` (with the centres of its grid neighbours) overlaps this patch, if it
-    /// does.
-    fn overlap(&self, patches: &PatchTable, y: usize, neighbours: &[DVec3]) -> Option<OverlapKind> {
-        let centre = patches.centres[y];
-        let touching = TOUCHING * self.radius;
-        let same_facing = patches.normals[y].dot(self.normal) > SAME_FACING;
-        let near = COINCIDENT_DISTANCE * self.radius.max(patches.radius(y));
-        if same_facing && self.height(centre).abs() < near && self.contains(centre, -touching) {
-            return Some(OverlapKind::Coincident);
-        }
-        // A screen passes through this patch where the segment between two neighbouring
-        // centres of it crosses the plane inside the patch, and strictly inside the
-        // surface. A screen that only reaches the patch (a partition standing on a floor)
-        // has all its centres on one side, and a floor seen from the partition is crossed
-        // only on the partition's outer edge.
-        let h0 = self.height(centre);
-        neighbours.iter().find_map(|&next| {
-            let h1 = self.height(next);
-            let crosses = (h0 > touching && h1 < -touching) || (h0 < -touching && h1 > touching);
-            let through = centre + (next - centre) * (h0 / (h0 - h1));
-            (crosses && self.contains(through, touching)).then_some(OverlapKind::Crossing)
-        })
+    /// Whether the surface coordinates `uv` lie in this patch's cell. With `strictly`, a
+    /// point on a side that is the surface's boundary is outside (screens meeting there
+    /// only touch); other sides are shared with a neighbour, and count as inside.
+    fn contains(&self, (u, v): (f64, f64), strictly: bool) -> bool {
+        let [u0, u1, v0, v1] = self.cell;
+        let (du, dv) = (1e-6 * (u1 - u0), 1e-6 * (v1 - v0));
+        let margin = |outer: bool, d: f64| if strictly && outer { d } else { -d };
+        u - u0 >= margin(self.outer[0], du)
+            && u1 - u >= margin(self.outer[1], du)
+            && v - v0 >= margin(self.outer[2], dv)
+            && v1 - v >= margin(self.outer[3], dv)
     }
+
+    /// The point of the surface (continued past its edges) nearest to `p`.
+    fn nearest(&self, p: DVec3) -> Nearest {
+        let [u0, u1, ..] = self.cell;
+        let uv = self.surface.nearest_coordinates(p, 0.5 * (u0 + u1));
+        let point = self.surface.point(uv.0, uv.1);
+        Nearest {
+            uv,
+            point: point.position,
+            normal: point.normal,
+        }
+    }
+}
+
+/// A surface point nearest to a given one.
+struct Nearest {
+    uv: (f64, f64),
+    point: DVec3,
+    normal: DVec3,
 }
 
 #[cfg(test)]
@@ -240,6 +340,33 @@ mod tests {
                 patches_per_metre: per_metre,
             },
             pose: Pose::from_position_ypr_deg(centre - face_centre, ypr),
+        }
+    }
+
+    fn placed(shape: ScreenShape, position: DVec3, ypr: DVec3) -> PlacedScreen {
+        PlacedScreen {
+            name: format!("{shape:?} at {position}"),
+            shape,
+            pose: Pose::from_position_ypr_deg(position, ypr),
+        }
+    }
+
+    fn dome(radius: f64, cap_deg: f64, columns: u32, rows: u32) -> ScreenShape {
+        ScreenShape::Dome {
+            radius,
+            cap_angle: cap_deg.to_radians(),
+            columns,
+            rows,
+        }
+    }
+
+    fn cylinder(columns: u32) -> ScreenShape {
+        ScreenShape::Cylinder {
+            radius: 1.0,
+            height: 1.0,
+            angle: 90f64.to_radians(),
+            columns,
+            rows: 10,
         }
     }
 
@@ -305,5 +432,114 @@ mod tests {
         // radius: that counts as lying on it).
         let front = wall(2.0, 2.0, 4.0, DVec3::new(0.0, 0.0, 0.1), DVec3::ZERO);
         assert_eq!(overlap(&[floor, front]), None);
+    }
+
+    #[test]
+    fn curved_copies_and_curved_screens_that_cut_each_other_are_found() {
+        let at = |x: f64, ypr: DVec3, shape: ScreenShape| placed(shape, DVec3::X * x, ypr);
+        let half = dome(1.0, 90.0, 24, 12);
+        assert_eq!(
+            overlap(&[
+                at(0.0, DVec3::ZERO, half.clone()),
+                at(0.0, DVec3::ZERO, half.clone())
+            ]),
+            Some(OverlapKind::Coincident)
+        );
+        // A smaller cap inside the hemisphere, cut differently.
+        assert_eq!(
+            overlap(&[
+                at(0.0, DVec3::ZERO, half.clone()),
+                at(0.0, DVec3::ZERO, dome(1.0, 60.0, 50, 20))
+            ]),
+            Some(OverlapKind::Coincident)
+        );
+        let sphere = ScreenShape::Sphere {
+            radius: 1.0,
+            columns: 24,
+            rows: 12,
+        };
+        // Turned about its pole by half a column: every patch centre on a seam.
+        assert_eq!(
+            overlap(&[
+                at(0.0, DVec3::ZERO, sphere.clone()),
+                at(0.0, DVec3::new(0.0, 0.0, 7.5), sphere.clone())
+            ]),
+            Some(OverlapKind::Coincident)
+        );
+        assert_eq!(
+            overlap(&[
+                at(0.0, DVec3::ZERO, half.clone()),
+                at(0.6, DVec3::ZERO, half.clone())
+            ]),
+            Some(OverlapKind::Crossing)
+        );
+        assert_eq!(
+            overlap(&[
+                at(0.0, DVec3::ZERO, sphere),
+                at(0.5, DVec3::new(40.0, 0.0, 0.0), half)
+            ]),
+            Some(OverlapKind::Crossing)
+        );
+        // Two walls of one patch each, in an X.
+        let coarse = |yaw: f64| wall(1.0, 1.0, 1.0, DVec3::ZERO, DVec3::new(yaw, 0.0, 0.0));
+        assert_eq!(
+            overlap(&[coarse(45.0), coarse(-45.0)]),
+            Some(OverlapKind::Crossing)
+        );
+    }
+
+    #[test]
+    fn curved_screens_touching_along_a_line_or_at_a_point_do_not_overlap() {
+        // Two cylinder sections back to back, touching along x = 0, z = -1, at column
+        // counts that put a patch centre on the line and that do not.
+        for columns in [25, 30, 44, 45] {
+            let a = placed(cylinder(30), DVec3::ZERO, DVec3::ZERO);
+            let b = placed(
+                cylinder(columns),
+                DVec3::new(0.0, 0.0, -2.0),
+                DVec3::new(180.0, 0.0, 0.0),
+            );
+            assert_eq!(overlap(&[a, b]), None, "{columns} columns");
+        }
+        // A dome's pole resting on a wall that faces the same way as the dome's inside.
+        let floor = wall(4.0, 4.0, 10.0, DVec3::ZERO, DVec3::ZERO);
+        let bowl = placed(
+            dome(1.0, 60.0, 24, 10),
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::ZERO,
+        );
+        assert_eq!(overlap(&[floor.clone(), bowl]), None);
+        // A sphere resting on it.
+        let ball = ScreenShape::Sphere {
+            radius: 1.0,
+            columns: 24,
+            rows: 12,
+        };
+        let ball = placed(ball, DVec3::new(0.0, 0.0, 1.0), DVec3::new(0.0, 90.0, 0.0));
+        assert_eq!(overlap(&[floor.clone(), ball.clone()]), None);
+        // A small wall touching a sphere at its pole, where its coordinates degenerate.
+        let pole = ScreenShape::Sphere {
+            radius: 1.0,
+            columns: 24,
+            rows: 12,
+        };
+        let pole = placed(pole, DVec3::ZERO, DVec3::ZERO);
+        let tangent = wall(0.5, 0.5, 20.0, DVec3::new(0.0, 0.0, -1.0), DVec3::ZERO);
+        assert_eq!(overlap(&[pole, tangent]), None);
+        // A ramp at 5 degrees, its lower edge on it.
+        let tilt = DVec3::new(0.0, 5.0, 0.0);
+        let ramp = wall(1.0, 1.0, 10.0, DVec3::ZERO, tilt);
+        let lowest = PatchTable::build(&[ramp])
+            .centres
+            .iter()
+            .map(|c| c.z)
+            .fold(f64::INFINITY, f64::min);
+        let drop = 0.05 * 5f64.to_radians().sin();
+        let ramp = wall(1.0, 1.0, 10.0, DVec3::Z * (drop - lowest), tilt);
+        assert_eq!(overlap(&[floor, ramp]), None);
+        // A coarse wall (2 m patches) with a fine panel 10 cm in front of it.
+        let coarse = wall(4.0, 3.0, 0.5, DVec3::ZERO, DVec3::ZERO);
+        let panel = wall(1.0, 1.0, 10.0, DVec3::new(0.5, 0.2, 0.1), DVec3::ZERO);
+        assert_eq!(overlap(&[coarse, panel]), None);
     }
 }

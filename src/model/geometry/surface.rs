@@ -126,6 +126,64 @@ impl Surface {
         }
     }
 
+    /// The coordinates `(u, v)` of the point of the surface, continued past its edges
+    /// (the whole plane, cylinder or sphere), nearest to `p`. An angle is taken in the
+    /// turn nearest to `u_near` (a point just past `u = 0` on a full circle is near 0, not
+    /// near 1). Exact: the surfaces are a plane, a cylinder and a sphere.
+    pub fn nearest_coordinates(&self, p: DVec3, u_near: f64) -> (f64, f64) {
+        // `fraction` of a turn `span`, moved by whole turns to lie nearest `u_near`.
+        let unwrap = |angle: f64, start: f64, span: f64| {
+            let u = (angle - start) / span;
+            let turn = TAU / span.abs();
+            u + ((u_near - u) / turn).round() * turn
+        };
+        match *self {
+            Surface::Rectangle {
+                origin,
+                edge_u,
+                edge_v,
+            } => {
+                let d = p - origin;
+                let (a, b, c) = (edge_u.dot(edge_u), edge_u.dot(edge_v), edge_v.dot(edge_v));
+                let (gu, gv) = (edge_u.dot(d), edge_v.dot(d));
+                let det = a * c - b * b;
+                ((c * gu - b * gv) / det, (a * gv - b * gu) / det)
+            }
+            Surface::Cylinder {
+                base,
+                axis,
+                reference,
+                side,
+                height,
+                phi_start,
+                phi_span,
+                ..
+            } => {
+                let d = p - base;
+                let along = d.dot(axis);
+                let phi = d.dot(side).atan2(d.dot(reference));
+                (unwrap(phi, phi_start, phi_span), along / height)
+            }
+            Surface::Sphere {
+                centre,
+                pole,
+                reference,
+                side,
+                theta_start,
+                theta_end,
+                ..
+            } => {
+                let d = (p - centre).normalize_or(pole);
+                let theta = d.dot(pole).clamp(-1.0, 1.0).acos();
+                let phi = d.dot(side).atan2(d.dot(reference));
+                (
+                    unwrap(phi, 0.0, TAU),
+                    (theta - theta_start) / (theta_end - theta_start),
+                )
+            }
+        }
+    }
+
     /// Area element |dP/du x dP/dv| at (u, v).
     pub fn area_density(&self, _u: f64, v: f64) -> f64 {
         match *self {
@@ -243,6 +301,61 @@ impl Surface {
                 theta_start,
                 theta_end,
             },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::ScreenShape;
+
+    fn surfaces() -> Vec<Surface> {
+        let shapes = [
+            ScreenShape::Corner {
+                wall_width: 1.0,
+                height: 2.0,
+                columns: 2,
+                rows: 1,
+            },
+            ScreenShape::Cylinder {
+                radius: 1.5,
+                height: 2.0,
+                angle: 2.0,
+                columns: 1,
+                rows: 1,
+            },
+            ScreenShape::Sphere {
+                radius: 2.0,
+                columns: 1,
+                rows: 1,
+            },
+        ];
+        let pose =
+            Pose::from_position_ypr_deg(DVec3::new(0.3, -1.0, 2.0), DVec3::new(20.0, -35.0, 70.0));
+        shapes
+            .into_iter()
+            .flat_map(|shape| shape.local_surfaces())
+            .map(|local| local.surface.transformed(&pose))
+            .collect()
+    }
+
+    #[test]
+    fn the_nearest_point_of_a_surface_is_found_exactly_on_it_and_off_it() {
+        for surface in surfaces() {
+            for (u, v) in [(0.5, 0.5), (0.1, 0.9), (0.97, 0.02), (-0.2, 1.3)] {
+                let on = surface.point(u, v);
+                // Off the surface along its normal: the same point is the nearest.
+                for offset in [0.0, 0.05, -0.03] {
+                    let p = on.position + on.normal * offset;
+                    let (nu, nv) = surface.nearest_coordinates(p, u);
+                    let found = surface.point(nu, nv).position;
+                    assert!(
+                        found.distance(on.position) < 1e-9,
+                        "{surface:?} at ({u}, {v}) {offset}: ({nu}, {nv})"
+                    );
+                }
+            }
         }
     }
 }

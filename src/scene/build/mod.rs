@@ -163,10 +163,14 @@ pub(super) const MAX_SENSITIVITY: f64 = 1e6;
 /// lying in its image: legal, but their patches take part in the per-patch figures.
 fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -> Vec<String> {
     let (width, height) = viewer.resolution;
+    // In front of the lens too: an orthographic projection maps points behind it as well.
     let in_image = |x: usize| {
-        viewer.project(patches.centres[x]).is_some_and(|(px, py)| {
-            (0.0..=f64::from(width)).contains(&px) && (0.0..=f64::from(height)).contains(&py)
-        })
+        let centre = patches.centres[x];
+        let ahead = (viewer.rotation.inverse() * (centre - viewer.position)).z < 0.0;
+        ahead
+            && viewer.project(centre).is_some_and(|(px, py)| {
+                (0.0..=f64::from(width)).contains(&px) && (0.0..=f64::from(height)).contains(&py)
+            })
     };
     let mut warnings = Vec::new();
     for grid in &patches.surfaces {
@@ -257,10 +261,11 @@ impl SceneFile {
         if self.solver.tolerance > LOOSE_SOLVER_TOLERANCE {
             let r = valid.material.r_max.iter().copied().fold(0.0, f64::max);
             warnings.push(format!(
-                "solver.tolerance: {} is loose: a solve stopped there may leave the radiosity off by about {:.2} % ({} levels of 255 at white), enough to move the MSE; the default is 1e-6",
+                "solver.tolerance: {} is loose: a forward solve stopped there may leave the radiosity off by up to {} % of its value (the residual over 1 - r_max), enough to move the MSE; the default is 1e-6",
                 crate::input::shown(self.solver.tolerance),
-                100.0 * self.solver.tolerance / (1.0 - r),
-                crate::input::shown(255.0 * self.solver.tolerance / (1.0 - r)),
+                crate::input::shown(
+                    (1000.0 * self.solver.tolerance / (1.0 - r)).round() / 10.0
+                ),
             ));
         }
         let mut led_arrays = Vec::new();
@@ -320,6 +325,20 @@ impl SceneFile {
                 format!(
                     "`{}` holds the control or invisible character {c:?}; the scene's name is shown in terminals and reports",
                     crate::input::excerpt(&self.name.escape_debug().to_string())
+                ),
+            ));
+        }
+        // Shown in the viewer's panel: lines are fine, what acts on or hides in text is not.
+        if let Some(c) = self
+            .description
+            .chars()
+            .find(|&c| c != '\n' && c != '\t' && crate::input::is_hidden(c))
+        {
+            return Err(check.fail(
+                "description",
+                format!(
+                    "`{}` holds the control or invisible character {c:?}",
+                    crate::input::excerpt(&self.description)
                 ),
             ));
         }
