@@ -89,18 +89,21 @@ pub fn shown(value: f64) -> String {
 pub fn excerpt(text: &str) -> String {
     const SHOWN: usize = 60;
     let count = text.chars().count();
-    let shown = |c: char| {
-        if is_hidden(c) {
-            c.escape_debug().to_string()
-        } else {
-            c.to_string()
-        }
-    };
     if count <= SHOWN + 20 {
-        text.chars().map(shown).collect()
+        text.chars().map(shown_char).collect()
     } else {
-        let head: String = text.chars().take(SHOWN).map(shown).collect();
+        let head: String = text.chars().take(SHOWN).map(shown_char).collect();
         format!("{head}... ({count} characters)")
+    }
+}
+
+/// `c` as a message shows it: itself, or `\u{...}` when it is [hidden](is_hidden) (its
+/// Debug form would show some, such as the Hangul filler, as they are).
+pub fn shown_char(c: char) -> String {
+    if is_hidden(c) {
+        format!("\\u{{{:x}}}", u32::from(c))
+    } else {
+        c.to_string()
     }
 }
 
@@ -194,6 +197,7 @@ mod tests {
                 && excerpt(&long).ends_with("(100 characters)")
         );
         assert!(!is_hidden('é') && !is_hidden('-') && !is_hidden('한'));
+        assert_eq!(excerpt("a\u{3164}b"), "a\\u{3164}b");
         for c in [
             '\u{2066}',
             '\u{3164}',

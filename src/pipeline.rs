@@ -58,7 +58,7 @@ impl SceneTransport {
         };
         let blend = Blend::new(
             &installation.projectors,
-            installation.gains(),
+            installation.gains.clone(),
             &installation.patches,
         )
         .with_mode(

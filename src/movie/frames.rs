@@ -78,9 +78,7 @@ impl Held {
     /// The image as RGB on the 0–1 scale (an animation's frame composed over black).
     fn pixels(&self) -> Rgb32FImage {
         match self {
-            Held::Animation(image) => {
-                crate::simulate::target::over_black(&image::DynamicImage::ImageRgba8(image.clone()))
-            }
+            Held::Animation(image) => crate::simulate::target::rgba8_over_black(image),
             Held::Still(image) => image.clone(),
         }
     }

@@ -588,9 +588,9 @@ fn show_frame(
     })
 }
 
-/// An upper bound of any patch's radiosity: `B = E + r F B` with every row of `F` summing
-/// to at most 1 gives `max B <= max E / (1 - max r)`, `E` at full white and `r = r_max`.
-/// A little slack covers the rounding of a saved solve.
+/// An upper bound of any patch's radiosity: `B = r (G + F B)` with every row of `F`
+/// summing to at most 1 gives `max B <= max (r G) / (1 - max r)`, `G` the irradiance at
+/// full white and `r = r_max`. A little slack covers the rounding of a saved solve.
 fn reachable_radiosity(simulator: &Simulator) -> f64 {
     let transport = &simulator.transport;
     let r_max = transport.installation.material.r_max;

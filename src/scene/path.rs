@@ -150,6 +150,7 @@ impl SceneFile {
     ) -> Result<SceneFile, PathError> {
         let mut data = self.as_data();
         let mut last = None;
+        let mut set: Vec<&FieldPath> = Vec::new();
         for (path, value) in assignments {
             let place = slot(&mut data, path, true)?;
             let value = match (value, path.steps.last()) {
@@ -160,7 +161,8 @@ impl SceneFile {
             };
             *place = shaped_like(place, &value)
                 .map_err(|message| PathError::new(&path.text, message))?;
-            drop_alternative(&mut data, path)?;
+            drop_alternative(&mut data, path, &set)?;
+            set.push(path);
             last = Some(path.text.clone());
         }
         serde_json::from_value(data).map_err(|e| {
@@ -172,13 +174,18 @@ impl SceneFile {
     }
 }
 
-/// Fields of which a scene gives one or the other: a projector's brightness and its lens.
+/// Fields of which a projector gives one or the other: its brightness and its lens.
 const ALTERNATIVES: [(&str, &str); 2] = [("power", "lumens"), ("fov_y_deg", "throw_ratio")];
 
-/// Removes the alternative of the field `path` has just set (a study that sets
-/// `projectors[0].lumens` on a scene giving `power` means the lumens instead).
-fn drop_alternative(data: &mut Value, path: &FieldPath) -> Result<(), PathError> {
-    let Some((Step::Field(name), parent)) = path.steps.split_last() else {
+/// Removes, from a projector, the alternative of the field `path` has just set (a study
+/// that sets `projectors[0].lumens` on a scene giving `power` means the lumens instead);
+/// refused when the same assignments (`set`) gave the alternative too.
+fn drop_alternative(
+    data: &mut Value,
+    path: &FieldPath,
+    set: &[&FieldPath],
+) -> Result<(), PathError> {
+    let [Step::Field(list), Step::Index(_), Step::Field(name)] = path.steps.as_slice() else {
         return Ok(());
     };
     let Some(other) = ALTERNATIVES
@@ -187,6 +194,21 @@ fn drop_alternative(data: &mut Value, path: &FieldPath) -> Result<(), PathError>
     else {
         return Ok(());
     };
+    if list != "projectors" {
+        return Ok(());
+    }
+    let parent = &path.steps[..2];
+    if let Some(both) = set.iter().find(|p| {
+        p.steps.len() == 3 && p.steps[..2] == *parent && p.steps[2] == Step::Field(other.into())
+    }) {
+        return Err(PathError::new(
+            &path.text,
+            format!(
+                "is set with `{}`: a projector takes one or the other",
+                both.text
+            ),
+        ));
+    }
     let parent = FieldPath {
         text: path.text.clone(),
         steps: parent.to_vec(),
@@ -467,6 +489,17 @@ mod tests {
             (Some(1.5), None)
         );
         changed.build("lumens").unwrap();
+        // Both of a pair at once is no choice.
+        let error = scene
+            .with_fields([
+                (&path("projectors[0].power"), &Value::from(2.0)),
+                (&path("projectors[0].lumens"), &Value::from(2000.0)),
+            ])
+            .unwrap_err();
+        assert!(
+            error.message.contains("is set with `projectors[0].power`"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -134,6 +134,10 @@ pub(super) fn assemble_scene(
             status.origin.clone_from(&settings.origin);
             status.error = None;
         }
-        Err(error) => status.error = Some(error.to_string()),
+        Err(error) => {
+            status.error = Some(error.to_string());
+            // They were the last valid scene's.
+            status.warnings.clear();
+        }
     }
 }

@@ -58,10 +58,22 @@ pub(crate) fn over_black(image: &image::DynamicImage) -> Rgb32FImage {
     if !image.color().has_alpha() {
         return image.to_rgb32f();
     }
+    if let Some(rgba) = image.as_rgba8() {
+        return rgba8_over_black(rgba);
+    }
     let rgba = image.to_rgba32f();
     Rgb32FImage::from_fn(rgba.width(), rgba.height(), |x, y| {
         let [r, g, b, a] = rgba.get_pixel(x, y).0;
         image::Rgb([r * a, g * a, b * a])
+    })
+}
+
+/// An 8-bit RGBA image laid over black, as RGB on the 0–1 scale (an animation's frames).
+pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
+    Rgb32FImage::from_fn(image.width(), image.height(), |x, y| {
+        let p = image.get_pixel(x, y).0;
+        let a = f32::from(p[3]) / 255.0;
+        image::Rgb([0, 1, 2].map(|c| f32::from(p[c]) / 255.0 * a))
     })
 }
 

@@ -380,7 +380,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
             .expect("template"),
     );
     let mut runner = PointRunner::default();
-    for &index in &mine {
+    for (done, &index) in mine.iter().enumerate() {
         let point_file = point_file(index);
         if let Some(rows) = finished(&point_file, &record, index) {
             record.rows.extend(rows);
@@ -415,7 +415,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         if bar.is_hidden() {
             eprintln!(
                 "point {index} done ({} of {} in this run, {:.0} s so far): {described}",
-                bar.position() / per_point.max(1) as u64,
+                done + 1,
                 mine.len(),
                 bar.elapsed().as_secs_f64()
             );

@@ -202,8 +202,9 @@ impl Spec {
         for (field, text) in names {
             if let Some(c) = text.chars().find(|&c| crate::input::is_hidden(c)) {
                 bail!(
-                    "{name}: {field}: `{}` holds the control or invisible character {c:?}",
-                    crate::input::excerpt(&text.escape_debug().to_string())
+                    "{name}: {field}: `{}` holds the control or invisible character '{}'",
+                    crate::input::excerpt(text),
+                    crate::input::shown_char(c)
                 );
             }
         }
@@ -635,8 +636,8 @@ fn validated_scenes(
                 scenes.push(scene);
                 for warning in warnings {
                     match warned.iter_mut().find(|(w, _)| *w == warning) {
-                        Some((_, at)) => at.push(k),
-                        None => warned.push((warning, vec![k])),
+                        Some((_, at)) => at.push(points[k].index),
+                        None => warned.push((warning, vec![points[k].index])),
                     }
                 }
             }

@@ -101,45 +101,59 @@ pub fn first_overlap(patches: &PatchTable) -> Option<Overlap> {
             entry.screen = None;
         }
     }
-    let around = |p: DVec3, l: usize| {
+    // The 27 cells around a point (saturating: a key at the end of the range is its own
+    // neighbour rather than an overflow).
+    let around = |p: DVec3, l: usize| -> [[i64; 3]; 27] {
         let [cx, cy, cz] = cell(p, l);
-        (-1..=1).flat_map(move |dx| {
-            (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| [cx + dx, cy + dy, cz + dz]))
+        std::array::from_fn(|k| {
+            let d = [k as i64 / 9 - 1, (k as i64 / 3) % 3 - 1, k as i64 % 3 - 1];
+            [
+                cx.saturating_add(d[0]),
+                cy.saturating_add(d[1]),
+                cz.saturating_add(d[2]),
+            ]
         })
     };
-    // Each pair is met from its smaller patch (the larger one's class or above), and tested
-    // both ways round.
+    // Each pair is met from its smaller patch (the larger one's class or above; within a
+    // class from the lower index), and tested both ways round.
     (0..n).into_par_iter().find_map_first(|y| {
         let centre = patches.centres[y];
         let own = std::cell::OnceCell::new();
-        (level(radii[y])..levels).find_map(|l| {
-            let grid = &grids[l];
-            if around(centre, l).all(|key| {
-                grid.get(&key)
-                    .is_none_or(|c| c.screen == Some(screen_of(y)))
-            }) {
-                return None;
-            }
-            around(centre, l)
-                .filter_map(|key| grid.get(&key))
-                .flat_map(|c| c.patches.iter().map(|&x| x as usize))
-                .filter(|&x| {
-                    // A patch's points lie within two radii of its centre (its neighbours'
-                    // centres), the other's surface within one.
-                    let (rx, ry) = (radii[x], radii[y]);
-                    screen_of(x) != screen_of(y)
-                        && centre.distance(patches.centres[x]) <= 1.01 * (rx + ry + rx.max(ry))
-                })
-                .find_map(|x| {
-                    let found = |patch, other, kind| Overlap { kind, patch, other };
-                    let probe = Probe::of(patches, x);
-                    let own = own.get_or_init(|| Probe::of(patches, y));
-                    probe
-                        .overlap(own)
-                        .map(|kind| found(x, y, kind))
-                        .or_else(|| own.overlap(&probe).map(|kind| found(y, x, kind)))
-                })
-        })
+        let level_y = level(radii[y]);
+        (level_y..levels)
+            .filter(|&l| !grids[l].is_empty())
+            .find_map(|l| {
+                let cells = around(centre, l).map(|key| grids[l].get(&key));
+                // Most patches have only their own screen nearby.
+                if cells
+                    .iter()
+                    .flatten()
+                    .all(|c| c.screen == Some(screen_of(y)))
+                {
+                    return None;
+                }
+                cells
+                    .iter()
+                    .flatten()
+                    .flat_map(|c| c.patches.iter().map(|&x| x as usize))
+                    .filter(|&x| {
+                        // A patch's points lie within two radii of its centre (its
+                        // neighbours' centres), the other's surface within one.
+                        let (rx, ry) = (radii[x], radii[y]);
+                        (l > level_y || x > y)
+                            && screen_of(x) != screen_of(y)
+                            && centre.distance(patches.centres[x]) <= 1.01 * (rx + ry + rx.max(ry))
+                    })
+                    .find_map(|x| {
+                        let found = |patch, other, kind| Overlap { kind, patch, other };
+                        let probe = Probe::of(patches, x, radii[x]);
+                        let own = own.get_or_init(|| Probe::of(patches, y, radii[y]));
+                        probe
+                            .overlap(own)
+                            .map(|kind| found(x, y, kind))
+                            .or_else(|| own.overlap(&probe).map(|kind| found(y, x, kind)))
+                    })
+            })
     })
 }
 
@@ -166,11 +180,12 @@ struct Probe<'a> {
     /// The centre, then the midpoints of the sides u0, u1, v0, v1, with their normals.
     points: [(DVec3, DVec3); 5],
     /// The centres of the grid neighbours along +u and +v, where there are any.
-    neighbours: Vec<DVec3>,
+    neighbours: [Option<DVec3>; 2],
 }
 
 impl<'a> Probe<'a> {
-    fn of(patches: &'a PatchTable, x: usize) -> Self {
+    /// Patch `x`, whose [radius](PatchTable::radius) is `radius`.
+    fn of(patches: &'a PatchTable, x: usize, radius: f64) -> Self {
         let grid = patches.surface(x);
         let surface = &grid.surface;
         let cell = patches.cells[x];
@@ -183,30 +198,34 @@ impl<'a> Probe<'a> {
         let (i, j) = patches.grid[x];
         let centre = patches.centres[x];
         let normal = patches.normals[x];
-        let corners = patches.corners(x);
-        let mut neighbours = Vec::with_capacity(2);
-        if i + 1 < grid.columns {
-            neighbours.push(patches.centres[x + 1]);
-        }
-        if j + 1 < grid.rows {
-            neighbours.push(patches.centres[x + grid.columns as usize]);
-        }
+        // The seam of a full turn (a sphere, a closed cylinder) is no edge of the surface.
+        let closed = match *surface {
+            Surface::Sphere { .. } => true,
+            Surface::Cylinder { phi_span, .. } => phi_span.abs() >= std::f64::consts::TAU - 1e-9,
+            Surface::Rectangle { .. } => false,
+        };
         Self {
             surface,
             cell,
-            outer: [i == 0, i + 1 == grid.columns, j == 0, j + 1 == grid.rows],
+            outer: [
+                i == 0 && !closed,
+                i + 1 == grid.columns && !closed,
+                j == 0,
+                j + 1 == grid.rows,
+            ],
             centre,
             normal,
-            radius: corners
-                .iter()
-                .map(|p| p.distance(centre))
-                .fold(0.0, f64::max),
-            bulge: corners
+            radius,
+            bulge: patches
+                .corners(x)
                 .iter()
                 .map(|p| (*p - centre).dot(normal).abs())
                 .fold(0.0, f64::max),
             points: [at(um, vm), at(u0, vm), at(u1, vm), at(um, v0), at(um, v1)],
-            neighbours,
+            neighbours: [
+                (i + 1 < grid.columns).then(|| patches.centres[x + 1]),
+                (j + 1 < grid.rows).then(|| patches.centres[x + grid.columns as usize]),
+            ],
         }
     }
 
@@ -256,6 +275,7 @@ impl<'a> Probe<'a> {
         let segments = other
             .neighbours
             .iter()
+            .flatten()
             .map(|&next| (centre, next))
             .chain([(u0, u1), (v0, v1)]);
         for (a, b) in segments {
@@ -428,8 +448,8 @@ mod tests {
         // Back to back: a thin wall seen from both sides.
         let back = wall(2.0, 2.0, 4.0, DVec3::ZERO, DVec3::new(180.0, 0.0, 0.0));
         assert_eq!(overlap(&[floor.clone(), back]), None);
-        // Parallel, 10 cm in front (a centimetre is within a tenth of these patches'
-        // radius: that counts as lying on it).
+        // Parallel, 10 cm in front: far beyond a hundredth of the patches' size (and a
+        // millimetre).
         let front = wall(2.0, 2.0, 4.0, DVec3::new(0.0, 0.0, 0.1), DVec3::ZERO);
         assert_eq!(overlap(&[floor, front]), None);
     }

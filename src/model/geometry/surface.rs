@@ -131,7 +131,8 @@ impl Surface {
     /// turn nearest to `u_near` (a point just past `u = 0` on a full circle is near 0, not
     /// near 1). Exact: the surfaces are a plane, a cylinder and a sphere.
     pub fn nearest_coordinates(&self, p: DVec3, u_near: f64) -> (f64, f64) {
-        // `fraction` of a turn `span`, moved by whole turns to lie nearest `u_near`.
+        // The u of an angle, moved by whole turns to lie nearest `u_near` (atan2 gives
+        // one turn only, which may be the far side of the seam).
         let unwrap = |angle: f64, start: f64, span: f64| {
             let u = (angle - start) / span;
             let turn = TAU / span.abs();

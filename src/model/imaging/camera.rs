@@ -105,15 +105,19 @@ impl Camera {
     /// Whether the camera sees the front of a surface point: in front of the lens, inside
     /// the image, and with its normal facing the camera (occluders not considered).
     pub fn sees_front(&self, point: DVec3, normal: DVec3) -> bool {
-        let local = self.rotation.inverse() * (point - self.position);
-        if local.z >= 0.0 {
-            return false;
-        }
         let toward_eye = match self.projection {
             Projection::Orthographic { .. } => self.rotation * DVec3::Z,
             Projection::Perspective { .. } => self.position - point,
         };
-        if normal.dot(toward_eye) <= 0.0 {
+        normal.dot(toward_eye) > 0.0 && self.in_image(point)
+    }
+
+    /// Whether a point is in front of the lens and inside the image (occluders and the
+    /// way its surface faces not considered). In front too for an orthographic camera,
+    /// whose projection maps points behind it as well.
+    pub fn in_image(&self, point: DVec3) -> bool {
+        let local = self.rotation.inverse() * (point - self.position);
+        if local.z >= 0.0 {
             return false;
         }
         let (w, h) = self.resolution;

@@ -67,8 +67,12 @@ pub struct Installation {
     pub white_scale: Option<f64>,
     /// How a patch's light is split among the projectors.
     pub blend: BlendMode,
-    /// What the checks found odd but not wrong (a surface no projector lights, LEDs that
-    /// reach no patch), one sentence each: the commands show them as warnings.
+    /// `G_x` of every patch for each projector, in scene order (computed by the checks,
+    /// which refuse a projector that lights no patch, and kept for the pipeline).
+    pub gains: Vec<Vec<f64>>,
+    /// What the checks found odd but not wrong (a surface no projector lights or facing
+    /// away from the viewer inside its image, LEDs that reach no patch, a loose solver
+    /// tolerance), one sentence each: the commands show them as warnings.
     pub warnings: Vec<String>,
 }
 
@@ -90,14 +94,6 @@ impl Installation {
             self.operator,
             progress,
         )
-    }
-
-    /// `G_x` of every patch for each projector.
-    pub fn gains(&self) -> Vec<Vec<f64>> {
-        self.projectors
-            .iter()
-            .map(|p| p.gains(&self.patches, self.occlusion.as_ref()))
-            .collect()
     }
 
     /// Total number of LEDs.
@@ -162,16 +158,6 @@ pub(super) const MAX_SENSITIVITY: f64 = 1e6;
 /// The surfaces that no projector lights, and those that face away from the viewer while
 /// lying in its image: legal, but their patches take part in the per-patch figures.
 fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -> Vec<String> {
-    let (width, height) = viewer.resolution;
-    // In front of the lens too: an orthographic projection maps points behind it as well.
-    let in_image = |x: usize| {
-        let centre = patches.centres[x];
-        let ahead = (viewer.rotation.inverse() * (centre - viewer.position)).z < 0.0;
-        ahead
-            && viewer.project(centre).is_some_and(|(px, py)| {
-                (0.0..=f64::from(width)).contains(&px) && (0.0..=f64::from(height)).contains(&py)
-            })
-    };
     let mut warnings = Vec::new();
     for grid in &patches.surfaces {
         let range = grid.patch_range();
@@ -182,7 +168,7 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
                 range.len()
             ));
         }
-        if range.clone().any(in_image)
+        if range.clone().any(|x| viewer.in_image(patches.centres[x]))
             && !range
                 .clone()
                 .any(|x| viewer.sees_front(patches.centres[x], patches.normals[x]))
@@ -207,6 +193,8 @@ struct Validated {
     led_counts: Vec<u64>,
     operator: OperatorChoice,
     blend: BlendMode,
+    /// What the field checks found odd but not wrong.
+    warnings: Vec<String>,
 }
 
 impl SceneFile {
@@ -224,7 +212,7 @@ impl SceneFile {
 
         let patches = PatchTable::build(&valid.screens);
         check_patch_sizes(&check, &patches)?;
-        check_screens_apart(&check, &patches)?;
+        check_screens_apart(&check, &valid.screens, &patches)?;
         let occlusion = OcclusionScene::build(&valid.occluders);
         let mut gains = Vec::new();
         for (i, projector) in valid.projectors.iter().enumerate() {
@@ -258,16 +246,7 @@ impl SceneFile {
             ));
         }
         let mut warnings = surface_warnings(&patches, &gains, viewer);
-        if self.solver.tolerance > LOOSE_SOLVER_TOLERANCE {
-            let r = valid.material.r_max.iter().copied().fold(0.0, f64::max);
-            warnings.push(format!(
-                "solver.tolerance: {} is loose: a forward solve stopped there may leave the radiosity off by up to {} % of its value (the residual over 1 - r_max), enough to move the MSE; the default is 1e-6",
-                crate::input::shown(self.solver.tolerance),
-                crate::input::shown(
-                    (1000.0 * self.solver.tolerance / (1.0 - r)).round() / 10.0
-                ),
-            ));
-        }
+        warnings.extend(valid.warnings);
         let mut led_arrays = Vec::new();
         let mut led_info = Vec::new();
         for (i, (def, spread)) in self.leds.iter().zip(valid.spreads).enumerate() {
@@ -311,6 +290,7 @@ impl SceneFile {
             operator: valid.operator,
             white_scale: self.white_scale,
             blend: valid.blend,
+            gains,
             warnings,
         })
     }
@@ -323,8 +303,9 @@ impl SceneFile {
             return Err(check.fail(
                 "name",
                 format!(
-                    "`{}` holds the control or invisible character {c:?}; the scene's name is shown in terminals and reports",
-                    crate::input::excerpt(&self.name.escape_debug().to_string())
+                    "`{}` holds the control or invisible character '{}'; the scene's name is shown in terminals and reports",
+                    crate::input::excerpt(&self.name),
+                    crate::input::shown_char(c)
                 ),
             ));
         }
@@ -337,8 +318,9 @@ impl SceneFile {
             return Err(check.fail(
                 "description",
                 format!(
-                    "`{}` holds the control or invisible character {c:?}",
-                    crate::input::excerpt(&self.description)
+                    "`{}` holds the control or invisible character '{}'",
+                    crate::input::excerpt(&self.description),
+                    crate::input::shown_char(c)
                 ),
             ));
         }
@@ -367,7 +349,7 @@ impl SceneFile {
         MemoryEstimate::check_form_factors(check, operator, (patch_count, occluded), memory)?;
         let material = material(check, &self.material)?;
         let viewer = viewer(check, &self.viewer)?;
-        self.check_solver(check)?;
+        let warnings = self.check_solver(check)?.into_iter().collect();
         let occluders = self
             .occluders
             .iter()
@@ -404,6 +386,7 @@ impl SceneFile {
         }
         let blend = self.blend_mode(check)?;
         Ok(Validated {
+            warnings,
             blend,
             operator,
             screens,
@@ -485,7 +468,8 @@ impl SceneFile {
         })
     }
 
-    fn check_solver(&self, check: &Checker) -> Result<(), SceneError> {
+    /// The solver's settings; a loose tolerance is allowed, with a warning.
+    fn check_solver(&self, check: &Checker) -> Result<Option<String>, SceneError> {
         if !(self.solver.tolerance > 0.0 && self.solver.tolerance < 1.0) {
             return Err(check.fail(
                 "solver.tolerance",
@@ -501,6 +485,13 @@ impl SceneFile {
         if let Some(s) = self.white_scale {
             brightness(check, "white_scale".into(), s)?;
         }
-        Ok(())
+        let r = self.material.r_max.iter().copied().fold(0.0, f64::max);
+        Ok((self.solver.tolerance > LOOSE_SOLVER_TOLERANCE).then(|| {
+            format!(
+                "solver.tolerance: {} is loose: a forward solve stopped there may leave the radiosity off by up to {} % of its value (the residual over 1 - r_max), enough to move the MSE; the default is 1e-6",
+                crate::input::shown(self.solver.tolerance),
+                crate::input::shown((1000.0 * self.solver.tolerance / (1.0 - r)).round() / 10.0),
+            )
+        }))
     }
 }

@@ -2,7 +2,7 @@
 
 use super::Checker;
 use crate::model::geometry::overlap::{OverlapKind, first_overlap};
-use crate::model::geometry::{CaveFaces, PatchTable, ScreenShape};
+use crate::model::geometry::{CaveFaces, PatchTable, PlacedScreen, ScreenShape};
 use crate::scene::{CaveFace, SceneError, ShapeDef};
 
 pub(super) fn shape(
@@ -196,14 +196,17 @@ pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result
 
 /// Refuses two screens in one place: one lying on the other, or passing through it (see
 /// [`first_overlap`] for what counts; screens that only touch are fine).
-pub(super) fn check_screens_apart(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
+pub(super) fn check_screens_apart(
+    check: &Checker,
+    screens: &[PlacedScreen],
+    patches: &PatchTable,
+) -> Result<(), SceneError> {
     let Some(overlap) = first_overlap(patches) else {
         return Ok(());
     };
     let screen = |x: usize| {
-        let grid = patches.surface(x);
-        let name = grid.name.split('/').next().unwrap_or(&grid.name);
-        (grid.screen, name.to_string())
+        let index = patches.surface(x).screen;
+        (index, screens[index].name.as_str())
     };
     let (mut first, mut second) = (screen(overlap.patch), screen(overlap.other));
     // The later screen is named as the one at fault: it is the one more likely added last.
