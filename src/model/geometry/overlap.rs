@@ -83,11 +83,12 @@ pub fn first_overlap(patches: &PatchTable) -> Option<Overlap> {
         return None;
     }
     // Size class L holds the patches of radius up to `smallest * 2^L`; its grid's cells are
-    // six such radii across, so that every patch within reach of another (centres at most
-    // three radii of both apart) is in one of the 27 cells around it.
+    // a little over three such radii across, so that every patch of the class within reach
+    // of a smaller one (centres at most 1.01 (r_x + r_y + max(r_x, r_y)) apart, below)
+    // is in one of the 27 cells around it.
     let level = |r: f64| (r / smallest).log2().ceil().max(0.0) as usize;
     let levels = radii.iter().map(|&r| level(r)).max().unwrap_or(0) + 1;
-    let cell_size = |l: usize| 6.0 * smallest * 2f64.powi(l as i32);
+    let cell_size = |l: usize| 3.05 * smallest * 2f64.powi(l as i32);
     let cell = |p: DVec3, l: usize| (p / cell_size(l)).floor().as_i64vec3().to_array();
     let mut grids: Vec<HashMap<[i64; 3], Cell>> = vec![HashMap::new(); levels];
     for (x, &c) in patches.centres.iter().enumerate() {
