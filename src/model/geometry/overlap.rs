@@ -170,6 +170,9 @@ struct Cell {
 /// the patch bulges from it, and the points that stand for it.
 struct Probe<'a> {
     surface: &'a Surface,
+    /// The other surfaces of the patch's screen (a corner's other wall, a CAVE's other
+    /// faces), which continue it past its surface's edges.
+    siblings: Vec<&'a Surface>,
     cell: [f64; 4],
     /// Which of the cell's sides (u0, u1, v0, v1) lie on the surface's boundary.
     outer: [bool; 4],
@@ -205,8 +208,18 @@ impl<'a> Probe<'a> {
             Surface::Cylinder { phi_span, .. } => phi_span.abs() >= std::f64::consts::TAU - 1e-9,
             Surface::Rectangle { .. } => false,
         };
+        let siblings = patches
+            .surfaces
+            .iter()
+            .enumerate()
+            .filter(|&(k, other)| {
+                other.screen == grid.screen && k != patches.surface_of[x] as usize
+            })
+            .map(|(_, other)| &other.surface)
+            .collect();
         Self {
             surface,
+            siblings,
             cell,
             outer: [
                 i == 0 && !closed,
@@ -289,11 +302,25 @@ impl<'a> Probe<'a> {
                 continue;
             }
             let through = a + (b - a) * (sa / (sa - sb));
-            if self.contains(self.nearest(through).uv, true) {
+            let uv = self.nearest(through).uv;
+            // On the surface's edge, the screen may go on (a corner's fold): crossed there
+            // too, unless the edge is the screen's own.
+            if self.contains(uv, true) || (self.contains(uv, false) && self.continues_at(through)) {
                 return true;
             }
         }
         false
+    }
+
+    /// Whether another surface of this patch's screen holds `p` (within touching distance,
+    /// its edges included).
+    fn continues_at(&self, p: DVec3) -> bool {
+        let touching = 10.0 * TOUCHING * self.radius;
+        self.siblings.iter().any(|surface| {
+            let (u, v) = surface.nearest_coordinates(p, 0.5);
+            let inside = |t: f64| (-1e-9..=1.0 + 1e-9).contains(&t);
+            inside(u) && inside(v) && surface.point(u, v).position.distance(p) <= touching
+        })
     }
 
     /// Signed distance of `p` from the tangent plane at the centre.
@@ -501,6 +528,37 @@ mod tests {
             ]),
             Some(OverlapKind::Crossing)
         );
+        // A partition through the fold of a corner: the sheet goes on across the fold.
+        let corner = placed(
+            ScreenShape::Corner {
+                wall_width: 0.07,
+                height: 0.1,
+                columns: 84,
+                rows: 60,
+            },
+            DVec3::ZERO,
+            DVec3::ZERO,
+        );
+        let through_fold = wall(
+            0.05,
+            0.1,
+            200.0,
+            DVec3::new(0.0, 0.05, -0.005),
+            DVec3::new(90.0, 0.0, 0.0),
+        );
+        assert_eq!(
+            overlap(&[corner.clone(), through_fold]),
+            Some(OverlapKind::Crossing)
+        );
+        // Behind the fold, touching it: fine.
+        let behind_fold = wall(
+            0.03,
+            0.1,
+            200.0,
+            DVec3::new(0.0, 0.05, -0.015),
+            DVec3::new(90.0, 0.0, 0.0),
+        );
+        assert_eq!(overlap(&[corner, behind_fold]), None);
         // Two walls of one patch each, in an X.
         let coarse = |yaw: f64| wall(1.0, 1.0, 1.0, DVec3::ZERO, DVec3::new(yaw, 0.0, 0.0));
         assert_eq!(
