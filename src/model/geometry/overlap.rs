@@ -170,9 +170,11 @@ struct Cell {
 /// the patch bulges from it, and the points that stand for it.
 struct Probe<'a> {
     surface: &'a Surface,
-    /// The other surfaces of the patch's screen (a corner's other wall, a CAVE's other
-    /// faces), which continue it past its surface's edges.
-    siblings: Vec<&'a Surface>,
+    /// The table, for the other surfaces of the patch's screen (a corner's other wall, a
+    /// CAVE's other faces), which continue it past its surface's edges.
+    patches: &'a PatchTable,
+    /// The index of the patch's surface.
+    surface_index: usize,
     cell: [f64; 4],
     /// Which of the cell's sides (u0, u1, v0, v1) lie on the surface's boundary.
     outer: [bool; 4],
@@ -208,18 +210,10 @@ impl<'a> Probe<'a> {
             Surface::Cylinder { phi_span, .. } => phi_span.abs() >= std::f64::consts::TAU - 1e-9,
             Surface::Rectangle { .. } => false,
         };
-        let siblings = patches
-            .surfaces
-            .iter()
-            .enumerate()
-            .filter(|&(k, other)| {
-                other.screen == grid.screen && k != patches.surface_of[x] as usize
-            })
-            .map(|(_, other)| &other.surface)
-            .collect();
         Self {
             surface,
-            siblings,
+            patches,
+            surface_index: patches.surface_of[x] as usize,
             cell,
             outer: [
                 i == 0 && !closed,
@@ -316,7 +310,16 @@ impl<'a> Probe<'a> {
     /// its edges included).
     fn continues_at(&self, p: DVec3) -> bool {
         let touching = 10.0 * TOUCHING * self.radius;
-        self.siblings.iter().any(|surface| {
+        let screen = self.patches.surfaces[self.surface_index].screen;
+        // Looked up only here, on an edge crossing: a probe is built for every candidate.
+        let siblings = self
+            .patches
+            .surfaces
+            .iter()
+            .enumerate()
+            .filter(|&(k, other)| other.screen == screen && k != self.surface_index);
+        siblings.into_iter().any(|(_, grid)| {
+            let surface = &grid.surface;
             let (u, v) = surface.nearest_coordinates(p, 0.5);
             let inside = |t: f64| (-1e-9..=1.0 + 1e-9).contains(&t);
             inside(u) && inside(v) && surface.point(u, v).position.distance(p) <= touching
@@ -405,6 +408,15 @@ mod tests {
             cap_angle: cap_deg.to_radians(),
             columns,
             rows,
+        }
+    }
+
+    /// A unit sphere of 24 x 12 patches.
+    fn ball() -> ScreenShape {
+        ScreenShape::Sphere {
+            radius: 1.0,
+            columns: 24,
+            rows: 12,
         }
     }
 
@@ -501,11 +513,7 @@ mod tests {
             ]),
             Some(OverlapKind::Coincident)
         );
-        let sphere = ScreenShape::Sphere {
-            radius: 1.0,
-            columns: 24,
-            rows: 12,
-        };
+        let sphere = ball();
         // Turned about its pole by half a column: every patch centre on a seam.
         assert_eq!(
             overlap(&[
@@ -589,20 +597,14 @@ mod tests {
         );
         assert_eq!(overlap(&[floor.clone(), bowl]), None);
         // A sphere resting on it.
-        let ball = ScreenShape::Sphere {
-            radius: 1.0,
-            columns: 24,
-            rows: 12,
-        };
-        let ball = placed(ball, DVec3::new(0.0, 0.0, 1.0), DVec3::new(0.0, 90.0, 0.0));
-        assert_eq!(overlap(&[floor.clone(), ball.clone()]), None);
+        let resting = placed(
+            ball(),
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::new(0.0, 90.0, 0.0),
+        );
+        assert_eq!(overlap(&[floor.clone(), resting]), None);
         // A small wall touching a sphere at its pole, where its coordinates degenerate.
-        let pole = ScreenShape::Sphere {
-            radius: 1.0,
-            columns: 24,
-            rows: 12,
-        };
-        let pole = placed(pole, DVec3::ZERO, DVec3::ZERO);
+        let pole = placed(ball(), DVec3::ZERO, DVec3::ZERO);
         let tangent = wall(0.5, 0.5, 20.0, DVec3::new(0.0, 0.0, -1.0), DVec3::ZERO);
         assert_eq!(overlap(&[pole, tangent]), None);
         // A ramp at 5 degrees, its lower edge on it.
