@@ -20,6 +20,8 @@ use std::path::{Path, PathBuf};
 /// The manifest: the command of the last complete run (a first line `# command NAME`) and
 /// the files it wrote, one name per line.
 const MANIFEST: &str = ".interreflect-run";
+/// The largest manifest read: a movie of a million frames lists about 20 MB of names.
+const MAX_MANIFEST_BYTES: u64 = 256 << 20;
 /// The manifest's line that names the command.
 const COMMAND_LINE: &str = "# command ";
 /// The lock file.
@@ -475,7 +477,7 @@ fn lock(dir: &Path) -> Result<Lock> {
 
 fn read_manifest(dir: &Path) -> Result<(Option<String>, BTreeSet<String>)> {
     let path = dir.join(MANIFEST);
-    match std::fs::read_to_string(&path) {
+    match crate::input::read_text(&path, MAX_MANIFEST_BYTES) {
         Ok(text) => {
             let command = text
                 .lines()
@@ -535,9 +537,16 @@ pub fn refuse_input(path: &Path, inputs: &[&Path], what: &str) -> Result<()> {
         let Some(read) = resolve(input) else {
             continue;
         };
-        if output == read || (input.is_dir() && output.starts_with(&read)) {
+        if output == read {
             bail!(
                 "{what} {} would replace {}, an input of this run; choose another file",
+                path.display(),
+                input.display()
+            );
+        }
+        if input.is_dir() && output.starts_with(&read) {
+            bail!(
+                "{what} {} lies in {}, a folder this run reads whole (it would be read as part of it); choose a file outside it",
                 path.display(),
                 input.display()
             );

@@ -265,8 +265,8 @@ pub enum StudyCommand {
 pub struct MovieArgs {
     /// Scene file (RON).
     pub scene: PathBuf,
-    /// The frames: a folder of PNG/JPEG files (sorted by name), an animated GIF or APNG,
-    /// or a single image (with --duration).
+    /// The frames: a folder of PNG/JPEG files (sorted by name, numbers by value), an
+    /// animated GIF or APNG, or a single image (with --duration).
     #[arg(long)]
     pub frames: PathBuf,
     /// Frames per second of the output.

@@ -271,7 +271,7 @@ fn simulate_to(
 fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &Path) {
     if let Ok(size) = image::image_dimensions(target) {
         warn_if_stretched(
-            &target.display().to_string(),
+            &format!("the target {}", target.display()),
             size,
             simulator.transport.installation.viewer.resolution,
         );
@@ -285,17 +285,23 @@ fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &P
     }
 }
 
-/// Warns when the image `name` of `(w, h)` pixels is stretched by more than 5 % to fill a
-/// viewer of `(width, height)`.
-fn warn_if_stretched(name: &str, (w, h): (u32, u32), (width, height): (u32, u32)) {
+/// Warns when `image` (what the message calls it: "the target X", "frame 3 of X") of
+/// `(w, h)` pixels is stretched by more than 5 % to fill a viewer of `(width, height)`.
+fn warn_if_stretched(image: &str, (w, h): (u32, u32), (width, height): (u32, u32)) {
     let (target_aspect, viewer_aspect) = (
         f64::from(w) / f64::from(h),
         f64::from(width) / f64::from(height),
     );
     // Symmetric: a target 5 % too tall is as stretched as one 5 % too wide.
     if (target_aspect / viewer_aspect).max(viewer_aspect / target_aspect) > 1.05 {
+        // Three significant digits, however thin the image (1 x 8192 is 0.000122).
+        let aspect = if target_aspect >= 0.1 {
+            format!("{target_aspect:.3}")
+        } else {
+            format!("{target_aspect:.2e}")
+        };
         eprintln!(
-            "warning: the target {name} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer the target's aspect ratio, {target_aspect:.3})"
+            "warning: {image} ({w} x {h}) is stretched to the viewer's {width} x {height}: the screen shows it out of proportion (give the viewer its aspect ratio, {aspect})"
         );
     }
 }
@@ -382,7 +388,11 @@ fn study(args: StudyArgs) -> Result<()> {
             for target in &spec.targets {
                 if let Ok(size) = image::image_dimensions(target) {
                     for &viewer in &viewers {
-                        warn_if_stretched(&target.display().to_string(), size, viewer);
+                        warn_if_stretched(
+                            &format!("the target {}", target.display()),
+                            size,
+                            viewer,
+                        );
                     }
                 }
             }
@@ -428,20 +438,32 @@ fn movie(args: MovieArgs) -> Result<()> {
             "--horizon is how far the lookahead planner plans; the greedy planner ignores it"
         );
     }
+    if let Some(state) = &args.state {
+        interreflect::output::refuse_input(state, &[&args.scene, &args.frames], "--state")?;
+    }
     let resume = match &args.state {
         Some(path) if path.exists() => Some(movie::ScreenState::load(path)?),
         _ => None,
     };
     let installation = load(Some(&args.scene))?;
     let source = movie::FrameSource::open(&args.frames, args.fps, args.duration)?;
-    warn_if_stretched(
-        &format!("frames of {}", args.frames.display()),
-        source.size_of(0)?,
-        installation.viewer.resolution,
-    );
     let total = source.len();
     let range = movie_frames(&args, total)?;
     let shown = range.clone().unwrap_or(0..total);
+    // Each size once: a folder's frames need not all share the first one's.
+    let mut sizes = std::collections::BTreeSet::new();
+    let still = movie::frames::is_still(&args.frames)?;
+    for frame in shown.clone() {
+        let size = source.size_of(frame)?;
+        if sizes.insert(size) {
+            let image = if still {
+                format!("the still {}", args.frames.display())
+            } else {
+                format!("frame {frame} of {}", args.frames.display())
+            };
+            warn_if_stretched(&image, size, installation.viewer.resolution);
+        }
+    }
     let planner = match args.planner {
         PlannerKind::Greedy => Planner::Greedy,
         PlannerKind::Lookahead => Planner::Lookahead(LookaheadOptions::for_material(

@@ -144,6 +144,12 @@ pub fn check_replaceable(path: &Path) -> Result<()> {
     if !path.exists() {
         return Ok(());
     }
+    // Opening a pipe would wait for a writer that may never come.
+    anyhow::ensure!(
+        path.metadata().is_ok_and(|m| m.is_file()),
+        "{} exists and is not a regular file (a pipe, socket or device): not replaced (choose another name)",
+        path.display()
+    );
     let archive = std::fs::File::open(path)
         .ok()
         .and_then(|f| zip::ZipArchive::new(f).ok());

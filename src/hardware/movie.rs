@@ -110,9 +110,14 @@ impl MovieTrack {
     }
 }
 
+/// How far from a frame, in frames, a `leds.csv` time may lie (the written times are
+/// exact to the last digit; a hundredth of a frame allows times rounded to milliseconds
+/// at up to 20 fps, and to microseconds at any rate).
+const FRAME_TIME_SLACK: f64 = 0.01;
+
 /// The rows of a movie's `leds.csv` (`time_s,index,screen,x,y,z,value`) as
-/// `(frame, LED, value)` at `fps`, in frame order; each line's problem is named with its
-/// line number.
+/// `(frame, LED, value)` at `fps`, in frame order (as the file must list them); each line's
+/// problem is named with its line number.
 fn schedule_rows(
     csv_path: &Path,
     text: &str,
@@ -129,6 +134,7 @@ fn schedule_rows(
         None => bail!("{}: the file is empty", csv_path.display()),
     }
     let mut rows: Vec<(usize, usize, f64)> = Vec::new();
+    let mut latest = 0.0f64;
     for (number, line) in lines {
         if line.trim().is_empty() {
             continue;
@@ -154,7 +160,22 @@ fn schedule_rows(
             .ok()
             .filter(|v: &f64| (0.0..=1.0).contains(v))
             .with_context(|| at(&format!("value `{}` is not in [0, 1]", fields[6])))?;
-        let frame = (time * fps).round() as usize;
+        // A movie writes every change at its frame's time, in order: another time is a
+        // schedule edited by hand or made for another frame rate.
+        let at_fps = time * fps;
+        if (at_fps - at_fps.round()).abs() > FRAME_TIME_SLACK {
+            bail!(at(&format!(
+                "time_s {time} is not a frame's time at {} fps (it falls at frame {at_fps:.2}); was the schedule made for another frame rate?",
+                crate::input::shown(fps)
+            )));
+        }
+        if time < latest {
+            bail!(at(&format!(
+                "time_s {time} comes before the {latest} s of a line above: the changes must be in time order"
+            )));
+        }
+        latest = time;
+        let frame = at_fps.round() as usize;
         if !range.contains(&frame) {
             bail!(at(&format!(
                 "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
@@ -163,7 +184,6 @@ fn schedule_rows(
         }
         rows.push((frame, index, value));
     }
-    rows.sort_by_key(|r| r.0);
     Ok(rows)
 }
 
@@ -295,6 +315,21 @@ mod tests {
             error.contains("LED 3 is set") && error.contains("3 LEDs"),
             "{error}"
         );
+        // A change between frames (made for another frame rate), or one listed after a
+        // later one (edited by hand): named with its line, not played at some frame.
+        let error = schedule(&[whole[0], whole[1], whole[2], "0.05,1,wall,0,0,0,1"]).unwrap_err();
+        assert!(
+            error.contains("leds.csv:5: time_s 0.05 is not a frame's time at 10 fps"),
+            "{error}"
+        );
+        let error = schedule(&[whole[0], whole[1], whole[3], whole[2]]).unwrap_err();
+        assert!(
+            error.contains("leds.csv:5: time_s 0 comes before the 0.1 s of a line above"),
+            "{error}"
+        );
+        // Times rounded to the millisecond still fall on their frames.
+        let rounded = schedule(&[whole[0], whole[1], whole[2], "0.1001,1,wall,0,0,0,0.25"]);
+        assert_eq!(rounded.unwrap().changes, track.changes);
     }
 
     #[test]

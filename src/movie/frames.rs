@@ -1,9 +1,9 @@
-//! A movie's frames: a folder of PNG/JPEG files (sorted by name, one per frame), an
-//! animated GIF or APNG (each frame held for its delay, sampled at the movie's rate), or one
-//! still held for `--duration` seconds. Frames are resampled to the viewer's resolution as
-//! they are read, and identical frames share one content (a held still is one content). A
-//! run indexes its frames first (which content each shows), decoding and holding none,
-//! and decodes a frame when it needs its pixels.
+//! A movie's frames: a folder of PNG/JPEG files (sorted by name, numbers by value, one per
+//! frame), an animated GIF or APNG (each frame held for its delay, sampled at the movie's
+//! rate), or one still held for `--duration` seconds. Frames are resampled to the viewer's
+//! resolution as they are read, and identical frames share one content (a held still is
+//! one content). A run indexes its frames first (which content each shows), decoding and
+//! holding none, and decodes a frame when it needs its pixels.
 
 use anyhow::{Context, Result, bail};
 use image::{AnimationDecoder, Rgb32FImage, RgbaImage};
@@ -127,7 +127,8 @@ impl FrameSource {
             bail!(
                 "{}: {} s at {} fps is {} frames; between 1 and {MAX_FRAMES} are possible",
                 source.display(),
-                shown(length),
+                // Summed delays (0.2 + 0.2 + 0.2) to the microsecond, not 0.6000000000000001.
+                shown((length * 1e6).round() / 1e6),
                 shown(fps),
                 shown(count)
             );

@@ -144,9 +144,10 @@ impl ScreenState {
         }
         if !self.settings.is_empty() && self.settings != settings {
             bail!(
-                "{} was made with {}, this run has {settings}",
+                "{} was made with {}; this run has {}",
                 self.named(),
-                self.settings
+                readable_settings(&self.settings),
+                readable_settings(settings)
             );
         }
         if self.patches != n {
@@ -322,8 +323,55 @@ pub fn scene_digest(installation: &crate::scene::Installation) -> String {
     format!("{:016x}", crc.checksum(parts.as_bytes()))
 }
 
+/// A state's planner settings (kept as the planner's debug form, which every saved state
+/// compares) as a message shows them: `the lookahead planner (horizon_s 8, ...)`.
+fn readable_settings(settings: &str) -> String {
+    const LOOKAHEAD: &str = "Lookahead(LookaheadOptions { ";
+    let settings = settings.replace("Greedy", "the greedy planner");
+    let Some(start) = settings.find(LOOKAHEAD) else {
+        return settings;
+    };
+    let fields_start = start + LOOKAHEAD.len();
+    let Some(length) = settings[fields_start..].find(" })") else {
+        return settings;
+    };
+    let fields: Vec<String> = settings[fields_start..fields_start + length]
+        .split(", ")
+        .map(|field| match field.split_once(": ") {
+            Some((name, value)) => {
+                let value = value.strip_suffix(".0").unwrap_or(value);
+                match name.strip_suffix("_s") {
+                    Some(name) => format!("{} {value} s", name.replace('_', " ")),
+                    None => format!("{} {value}", name.replace('_', " ")),
+                }
+            }
+            None => field.to_string(),
+        })
+        .collect();
+    format!(
+        "{}the lookahead planner ({}){}",
+        &settings[..start],
+        fields.join(", "),
+        &settings[fields_start + length + 3..]
+    )
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn planner_settings_read_as_words() {
+        assert_eq!(
+            super::readable_settings(
+                "Lookahead(LookaheadOptions { horizon_s: 8.0, control_interval_s: 0.5, max_iterations: 30 }), method projection"
+            ),
+            "the lookahead planner (horizon 8 s, control interval 0.5 s, max iterations 30), method projection"
+        );
+        assert_eq!(
+            super::readable_settings("Greedy, method proposed"),
+            "the greedy planner, method proposed"
+        );
+    }
+
     use super::*;
 
     #[test]

@@ -40,9 +40,10 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     // The size is checked above; the decoder's own allocation limit would refuse large
     // images with a less useful message.
     reader.no_limits();
-    let decoded = reader.decode().with_context(|| {
-        format!(
-            "{}: not a readable image (PNG or JPEG expected)",
+    // The decoder's message already holds its cause: as a context it would be said twice.
+    let decoded = reader.decode().map_err(|error| {
+        anyhow::anyhow!(
+            "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()
         )
     })?;
@@ -80,9 +81,9 @@ pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
 /// Checks from its header that `path` is an image of a size we accept, without decoding
 /// it: what a movie's index asks of every frame before the run starts.
 pub fn check_target(path: &Path) -> Result<()> {
-    let (width, height) = open_target(path)?.into_dimensions().with_context(|| {
-        format!(
-            "{}: not a readable image (PNG or JPEG expected)",
+    let (width, height) = open_target(path)?.into_dimensions().map_err(|error| {
+        anyhow::anyhow!(
+            "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()
         )
     })?;
@@ -138,8 +139,42 @@ pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
             bail!("{}: not a regular file", path.display());
         }
     }
-    files.sort();
+    files.sort_by(|a, b| natural_order(a, b));
     Ok(files)
+}
+
+/// File names in the order a person numbers them: runs of digits compare by value, so
+/// `frame2.png` comes before `frame10.png` (padded names keep their plain order); names
+/// equal so are ordered as plain text.
+fn natural_order(a: &Path, b: &Path) -> std::cmp::Ordering {
+    let (a, b) = (a.to_string_lossy(), b.to_string_lossy());
+    let chunks = |s: &str| -> Vec<(bool, String)> {
+        let mut chunks: Vec<(bool, String)> = Vec::new();
+        for c in s.chars() {
+            let digit = c.is_ascii_digit();
+            match chunks.last_mut() {
+                Some((d, chunk)) if *d == digit => chunk.push(c),
+                _ => chunks.push((digit, c.to_string())),
+            }
+        }
+        chunks
+    };
+    let by_value = |x: &str, y: &str| {
+        let (x, y) = (x.trim_start_matches('0'), y.trim_start_matches('0'));
+        x.len().cmp(&y.len()).then_with(|| x.cmp(y))
+    };
+    let (ca, cb) = (chunks(&a), chunks(&b));
+    for ((da, xa), (db, xb)) in ca.iter().zip(&cb) {
+        let order = if *da && *db {
+            by_value(xa, xb)
+        } else {
+            xa.cmp(xb)
+        };
+        if order.is_ne() {
+            return order;
+        }
+    }
+    ca.len().cmp(&cb.len()).then_with(|| a.cmp(&b))
 }
 
 /// The images `source` names: a folder's PNG and JPEG files (at least one), or the file.
@@ -258,6 +293,34 @@ fn point_samples(patches: &PatchTable, camera: &Camera, image: &[[f64; 3]]) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn numbered_names_sort_by_their_numbers() {
+        let mut names: Vec<&Path> = [
+            "f/frame10.png",
+            "f/frame2.png",
+            "f/frame1.png",
+            "f/frame02.png",
+            "f/a.png",
+            "f/frame1b.png",
+        ]
+        .into_iter()
+        .map(Path::new)
+        .collect();
+        names.sort_by(|a, b| natural_order(a, b));
+        let sorted: Vec<&str> = names.iter().map(|p| p.to_str().unwrap()).collect();
+        assert_eq!(
+            sorted,
+            [
+                "f/a.png",
+                "f/frame1.png",
+                "f/frame1b.png",
+                "f/frame02.png",
+                "f/frame2.png",
+                "f/frame10.png"
+            ]
+        );
+    }
 
     #[test]
     fn transparent_pixels_are_black_and_opaque_ones_keep_their_colour() {

@@ -710,6 +710,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
         );
     }
     let dir = OutputDir::create("study", out, &planned, &input_refs)?;
+    // The points as an unsharded run leaves them, so that a run of the study into the
+    // merged folder resumes every point instead of computing it again.
+    let points_dir = points_folder(out)?;
+    for rows in merged.rows.chunk_by(|a, b| a.point == b.point) {
+        let file = PointFile {
+            fingerprint: merged.fingerprint.clone(),
+            rows: rows.to_vec(),
+        };
+        let path = points_dir.join(format!("{:05}.json", rows[0].point));
+        write_atomically(&path, serde_json::to_string(&file)?.as_bytes())?;
+    }
     outputs::write(&dir, &merged)?;
     remove_other_studies_points(out, &merged.fingerprint)?;
     dir.commit()?;

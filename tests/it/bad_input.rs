@@ -543,7 +543,7 @@ fn a_piece_of_another_scene_or_plan_is_refused_and_a_long_horizon_ends_with_the_
     let mut planned = next.to_vec();
     planned.extend(["--planner", "lookahead"]);
     let (output, _) = movie(&scene, &frames, &dir.path().join("c"), &planned);
-    refused(&output, &["state.json", "was made with Greedy"]);
+    refused(&output, &["state.json", "was made with the greedy planner"]);
     assert_eq!(std::fs::read(&state).unwrap(), saved, "the state is kept");
     // A horizon far past the movie's end plans to its end.
     let (output, _) = movie(
@@ -1051,13 +1051,23 @@ fn a_stretched_target_or_a_screen_seen_in_a_few_pixels_is_warned_about() {
         stderr.contains("wide.png (64 x 16) is stretched to the viewer's 396 x 400"),
         "{stderr}"
     );
-    // A row of pixels whose centres all miss the screen: no image to judge, not a
-    // perfect one.
-    let line = small_corner_text().replace("resolution: (396, 400)", "resolution: (2000, 1)");
+    // Pixels whose centres all miss the screen (12 x 12 pixels over 100 m, the screen
+    // between the middle four): no image to judge, not a perfect one.
+    let coarse = small_corner_text()
+        .replace("Orthographic(height: 0.1)", "Orthographic(height: 100.0)")
+        .replace("resolution: (396, 400)", "resolution: (12, 12)");
+    let (ok, _, stderr) = simulate(&coarse, &target(), "coarse");
+    assert!(!ok, "{stderr}");
+    assert!(
+        stderr.contains("no pixel of its 12 x 12 sees the screen"),
+        "{stderr}"
+    );
+    // A row of pixels has no SSIM: refused, not judged perfect.
+    let line = small_corner_text().replace("resolution: (396, 400)", "resolution: (2000, 10)");
     let (ok, _, stderr) = simulate(&line, &target(), "line");
     assert!(!ok, "{stderr}");
     assert!(
-        stderr.contains("no pixel of its 2000 x 1 sees the screen"),
+        stderr.contains("viewer.resolution: must be at least 11 x 11 pixels"),
         "{stderr}"
     );
 }

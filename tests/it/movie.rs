@@ -267,12 +267,7 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
         &[("camera.png", 8000), ("chelsea.png", 8000)],
     );
     let mean = |planner: &str| {
-        let report = movie(
-            &scene,
-            &frames,
-            &dir.path().join(planner),
-            &["--fps", "5", "--planner", planner, "--no-images"],
-        );
+        let report = planned_movie(&scene, &frames, &dir, planner);
         (
             report["mean_mse"].as_f64().unwrap(),
             report["mean_projection_mse"].as_f64().unwrap(),
@@ -285,6 +280,46 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
     );
     assert!(lookahead < greedy, "{lookahead} vs {greedy}");
     assert!(greedy < projection, "{greedy} vs {projection}");
+}
+
+/// The report of a movie of `frames` at 5 fps under `planner`, written to `dir/planner`.
+fn planned_movie(
+    scene: &Path,
+    frames: &Path,
+    dir: &tempfile::TempDir,
+    planner: &str,
+) -> serde_json::Value {
+    movie(
+        scene,
+        frames,
+        &dir.path().join(planner),
+        &["--fps", "5", "--planner", planner, "--no-images"],
+    )
+}
+
+/// A short movie whose second content the projector compensates at any reflectance
+/// (`ihc`): planning ahead must not give up the first content's coating for it. (Its model
+/// of the second content's error once grew as if the projector kept its light: 3.38
+/// against greedy's 1.78.)
+#[test]
+fn planning_ahead_gives_nothing_up_for_content_the_projector_compensates() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(4.0, (14, 10)));
+    let frames = gif(
+        dir.path(),
+        "cut.gif",
+        &[("camera.png", 1000), ("ihc.png", 1000)],
+    );
+    let mean = |planner: &str| {
+        planned_movie(&scene, &frames, &dir, planner)["mean_mse"]
+            .as_f64()
+            .unwrap()
+    };
+    let (greedy, lookahead) = (mean("greedy"), mean("lookahead"));
+    assert!(
+        lookahead <= greedy,
+        "lookahead {lookahead} vs greedy {greedy}"
+    );
 }
 
 /// Criterion 6: a piece rendered on its own after a warm-up of five switching times is
@@ -517,8 +552,9 @@ fn live_playback_keeps_up_or_counts_what_it_drops() {
     );
 }
 
-/// A state file or a folder of frames on the run's own outputs is refused before any work:
-/// the state would replace the report, the frames would take in the last run's plot.
+/// A state file or a folder of frames on the run's own outputs, or a state file among the
+/// frames, is refused before any work: the state would replace the report, the frames
+/// would take in the last run's plot, or the state would become a frame.
 #[test]
 fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
     let dir = tempfile::tempdir().unwrap();
@@ -528,6 +564,7 @@ fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
     std::fs::create_dir(&frames).unwrap();
     std::fs::copy(target("camera.png"), frames.join("000.png")).unwrap();
     let state = out.join("report.json");
+    let among_frames = frames.join("999.png");
     let cases = [
         (
             vec![
@@ -543,6 +580,17 @@ fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
             vec!["--frames", out.to_str().unwrap()],
             "--frames",
             "is the output directory",
+        ),
+        // The next movie of that folder would read the state as a frame.
+        (
+            vec![
+                "--frames",
+                frames.to_str().unwrap(),
+                "--state",
+                among_frames.to_str().unwrap(),
+            ],
+            "--state",
+            "a folder this run reads whole",
         ),
     ];
     for (extra, what, problem) in cases {
@@ -563,5 +611,9 @@ fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
             "{args:?}: {stderr}"
         );
         assert!(!state.exists(), "{args:?} wrote {}", state.display());
+        assert!(
+            !among_frames.exists(),
+            "{args:?} wrote a state among the frames"
+        );
     }
 }

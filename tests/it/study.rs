@@ -75,6 +75,20 @@ fn run_ok(args: &[&str]) -> String {
     stdout
 }
 
+/// Copies the files of `from` and of its folders one level down into `to`.
+fn copy_folder(from: &Path, to: &Path) {
+    for entry in std::fs::read_dir(from).unwrap() {
+        let path = entry.unwrap().path();
+        let target = to.join(path.file_name().unwrap());
+        if path.is_dir() {
+            copy_folder(&path, &target);
+        } else {
+            std::fs::create_dir_all(to).unwrap();
+            std::fs::copy(&path, &target).unwrap();
+        }
+    }
+}
+
 #[test]
 fn shards_merge_to_the_unsharded_study_row_for_row() {
     let dir = tempfile::tempdir().unwrap();
@@ -137,24 +151,40 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
     run_ok(&args);
     assert_same_rows(&all, &rows(&merged), "merged shards");
     assert_eq!(record(&merged)["best"], record(&whole)["best"]);
-    // Merged again into the same folder, which by then holds the points of another study
-    // and one of this study: the other study's go, this study's stays.
+    // The merged folder holds the points as the unsharded run does: a run of the study
+    // into it resumes every point.
     let points = merged.join("points");
-    std::fs::create_dir_all(&points).unwrap();
-    std::fs::copy(
-        whole.join("points/.interreflect-study"),
-        points.join(".interreflect-study"),
-    )
-    .unwrap();
-    std::fs::copy(whole.join("points/00001.json"), points.join("00001.json")).unwrap();
+    let point_file = |folder: &Path, point: usize| -> serde_json::Value {
+        let path = folder.join(format!("points/{point:05}.json"));
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    for point in 0..12 {
+        let (mine, theirs) = (point_file(&merged, point), point_file(&whole, point));
+        assert_eq!(mine["fingerprint"], theirs["fingerprint"], "point {point}");
+        let rows = mine["rows"].as_array().unwrap();
+        assert_eq!(rows.len(), theirs["rows"].as_array().unwrap().len());
+        assert!(rows.iter().all(|r| r["point"] == point), "point {point}");
+    }
+    let resumed = dir.path().join("resumed");
+    copy_folder(&merged, &resumed);
+    run_ok(&["study", spec, "--out", resumed.to_str().unwrap()]);
+    assert_eq!(record(&resumed)["points_resumed"], 12);
+    assert_same_rows(&all, &rows(&resumed), "resumed from the merge");
+    // Merged again into the same folder, which by then holds a point file of another
+    // study: it goes, this study's stay.
     std::fs::write(
         points.join("00002.json"),
         r#"{"fingerprint":"0123456789abcdef","rows":[]}"#,
     )
     .unwrap();
+    std::fs::write(
+        points.join("00099.json"),
+        r#"{"fingerprint":"0123456789abcdef","rows":[]}"#,
+    )
+    .unwrap();
     run_ok(&args);
-    assert!(points.join("00001.json").is_file());
-    assert!(!points.join("00002.json").exists());
+    assert!(points.join("00002.json").is_file());
+    assert!(!points.join("00099.json").exists());
     assert_same_rows(&all, &rows(&merged), "merged again");
     // A shard missing or given twice is refused.
     let (ok, _, stderr) = interreflect(&[

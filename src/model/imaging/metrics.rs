@@ -112,7 +112,16 @@ fn filter(plane: &Plane, kernel: &[f64]) -> Vec<f64> {
     out
 }
 
-/// Mean SSIM of two same-sized single-channel images with the given data range.
+/// SSIM's Gaussian window: sigma 1.5 pixels, truncated at 3.5 sigma.
+const SSIM_SIGMA: f64 = 1.5;
+const SSIM_TRUNCATE: f64 = 3.5;
+
+/// The smallest image side SSIM is defined on: its window (11 pixels) must fit whole.
+pub const SSIM_MIN_SIDE: usize = 2 * (SSIM_TRUNCATE * SSIM_SIGMA + 0.5) as usize + 1;
+
+/// Mean SSIM of two same-sized single-channel images with the given data range; NaN when
+/// a side is shorter than [`SSIM_MIN_SIDE`] (the window fits nowhere, so SSIM says nothing;
+/// scenes refuse such viewers).
 ///
 /// # Panics
 /// If the sizes differ.
@@ -122,7 +131,7 @@ pub fn ssim_plane(a: &Plane, b: &Plane, data_range: f64) -> f64 {
         (b.width, b.height),
         "SSIM needs equal sizes"
     );
-    let kernel = gaussian_kernel(1.5, 3.5);
+    let kernel = gaussian_kernel(SSIM_SIGMA, SSIM_TRUNCATE);
     let product = |p: &Plane, q: &Plane| Plane {
         width: p.width,
         height: p.height,
@@ -150,7 +159,11 @@ pub fn ssim_plane(a: &Plane, b: &Plane, data_range: f64) -> f64 {
             count += 1;
         }
     }
-    if count == 0 { 1.0 } else { sum / count as f64 }
+    if count == 0 {
+        f64::NAN
+    } else {
+        sum / count as f64
+    }
 }
 
 /// Mean SSIM over the three channels of two RGB images (`[r, g, b]` per pixel, row-major),
@@ -221,6 +234,24 @@ mod tests {
     /// Reference values from scikit-image 0.26 `structural_similarity(x, y,
     /// gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=255)` on the
     /// same crops and distortions.
+    #[test]
+    fn ssim_is_undefined_where_its_window_does_not_fit() {
+        let plane = |w: usize, h: usize| Plane {
+            width: w,
+            height: h,
+            data: (0..w * h).map(|i| (i % 7) as f64 * 30.0).collect(),
+        };
+        assert_eq!(SSIM_MIN_SIDE, 11);
+        let (short, fits) = (plane(40, 10), plane(40, 11));
+        let darker = |p: &Plane| Plane {
+            data: p.data.iter().map(|v| v * 0.5).collect(),
+            ..p.clone()
+        };
+        assert!(ssim_plane(&short, &darker(&short), 255.0).is_nan());
+        let s = ssim_plane(&fits, &darker(&fits), 255.0);
+        assert!(s.is_finite() && s < 1.0, "{s}");
+    }
+
     #[test]
     fn ssim_matches_scikit_image() {
         let camera = load("camera.png").to_luma8();

@@ -3,6 +3,7 @@
 use super::{Checker, MAX_SENSITIVITY, SCALE_RANGE};
 use crate::model::devices::{Intensity, PhcMaterial, ProjectorModel};
 use crate::model::geometry::Pose;
+use crate::model::imaging::metrics::SSIM_MIN_SIDE;
 use crate::model::imaging::{Camera, Projection};
 use crate::model::transport::visibility::Occluder;
 use crate::scene::{
@@ -62,6 +63,16 @@ pub(super) fn material(check: &Checker, m: &MaterialDef) -> Result<PhcMaterial, 
 pub(super) fn viewer(check: &Checker, v: &ViewerDef) -> Result<Camera, SceneError> {
     let (position, target, up) = check.orientation("viewer", v.position, v.look_at, v.up)?;
     check.resolution("viewer.resolution".into(), v.resolution)?;
+    let side = SSIM_MIN_SIDE as u32;
+    if v.resolution.0.min(v.resolution.1) < side {
+        return Err(check.fail(
+            "viewer.resolution",
+            format!(
+                "must be at least {side} x {side} pixels (SSIM's window is {side} pixels across, so a smaller image has no SSIM), got {} x {}",
+                v.resolution.0, v.resolution.1
+            ),
+        ));
+    }
     let projection = match v.projection {
         ProjectionDef::Orthographic { height } => {
             check.positive("viewer.projection.height".into(), height)?;
