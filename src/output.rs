@@ -5,15 +5,16 @@
 //! files into place only when every one of them was written (a rename within one file
 //! system, so each file appears whole or not at all); the files it replaces or removes are
 //! moved aside first, so that a move that fails part way puts them back. The directory
-//! holds a manifest of the command that wrote it and its files: the next run of the same
-//! command into the directory replaces those files and removes the ones it does not write
-//! again (a projector renamed since), another command may replace them but not remove
-//! them, and no run touches a file no run wrote. A lock file (`flock`, released by the kernel when a process
+//! holds a manifest of the command that wrote it and its files, each with a fingerprint of
+//! its contents: the next run of the same command into the directory replaces those files
+//! and removes the ones it does not write again (a projector renamed since) unless they
+//! changed since, another command may replace them but not remove them, and no run touches
+//! a file no run wrote. A lock file (`flock`, released by the kernel when a process
 //! dies) keeps a second run out while one is writing. Everything is checked in
 //! [`OutputDir::create`], before the run does any work.
 
 use anyhow::{Context, Result, bail};
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -24,6 +25,9 @@ const MANIFEST: &str = ".interreflect-run";
 const MAX_MANIFEST_BYTES: u64 = 256 << 20;
 /// The manifest's line that names the command.
 const COMMAND_LINE: &str = "# command ";
+/// The manifest's line that says its files carry fingerprints (`name<TAB>size<TAB>crc`);
+/// in a manifest without it (written before fingerprints) every name counts as written.
+const FINGERPRINTS_LINE: &str = "# fingerprints: size, CRC-32 of the first and last 4 KiB";
 /// The lock file.
 const LOCK: &str = ".interreflect-lock";
 /// How long a held lock is tried again before the directory is called busy: far longer
@@ -43,7 +47,11 @@ pub struct OutputDir {
     staging: PathBuf,
     /// In the order they are moved into place: the last one marks a complete run.
     planned: Vec<String>,
+    /// The same names, to look one up (a movie plans a file per frame).
+    planned_names: BTreeSet<String>,
     previous: BTreeSet<String>,
+    /// What the earlier run's files held when it wrote them, where its manifest says.
+    previous_fingerprints: BTreeMap<String, Fingerprint>,
     created_dir: bool,
     committed: bool,
     // Held for the lifetime of the run; the kernel releases the lock if the process dies.
@@ -64,11 +72,11 @@ impl OutputDir {
         planned: &[S],
         inputs: &[&Path],
     ) -> Result<Self> {
-        let mut unique = BTreeSet::new();
+        let mut planned_names = BTreeSet::new();
         let planned: Vec<String> = planned
             .iter()
             .map(|s| s.as_ref().to_string())
-            .filter(|s| unique.insert(s.clone()))
+            .filter(|s| planned_names.insert(s.clone()))
             .collect();
         for name in &planned {
             if !is_plain_name(name) {
@@ -93,14 +101,20 @@ impl OutputDir {
                 return Err(error);
             }
         };
-        let (previous_command, previous) = read_manifest(dir)?;
+        let Manifest {
+            command: previous_command,
+            files: previous,
+            fingerprints: previous_fingerprints,
+        } = read_manifest(dir)?;
         let mut output = Self {
             dir: dir.to_path_buf(),
             command: command.to_string(),
             previous_command,
             staging: PathBuf::new(),
             planned,
+            planned_names,
             previous,
+            previous_fingerprints,
             created_dir,
             committed: false,
             lock,
@@ -150,11 +164,8 @@ impl OutputDir {
             return Ok(());
         };
         let relative = relative.to_string_lossy();
-        let ours = self
-            .planned
-            .iter()
-            .chain(&self.previous)
-            .any(|name| *name == relative)
+        let ours = self.planned_names.contains(relative.as_ref())
+            || self.previous.contains(relative.as_ref())
             || [MANIFEST, LOCK].contains(&relative.as_ref());
         if ours {
             bail!(
@@ -177,7 +188,7 @@ impl OutputDir {
     /// If `name` was not planned in [`create`](Self::create).
     pub fn staged(&self, name: &str) -> PathBuf {
         assert!(
-            self.planned.iter().any(|p| p == name),
+            self.planned_names.contains(name),
             "`{name}` was not planned for {}",
             self.dir.display()
         );
@@ -200,11 +211,15 @@ impl OutputDir {
     /// a move fails, every file is put back where it was and the earlier run's files are
     /// as they were.
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
+        let mut fingerprints = BTreeMap::new();
         for name in &self.planned {
             let staged = self.staging.join(name);
             if !staged.is_file() {
                 bail!("internal error: {} was planned but not written", name);
             }
+            let fingerprint = Fingerprint::of(&staged)
+                .with_context(|| format!("cannot read back {}", staged.display()))?;
+            fingerprints.insert(name.clone(), fingerprint);
         }
         let manifest = self.dir.join(MANIFEST);
         let earlier = match std::fs::read(&manifest) {
@@ -215,7 +230,7 @@ impl OutputDir {
             }
         };
         let mut moves = Vec::new();
-        let written = match self.move_into_place(&mut moves) {
+        let written = match self.move_into_place(&fingerprints, &mut moves) {
             Ok(written) => written,
             Err(error) => {
                 for (from, to) in moves.iter().rev() {
@@ -233,7 +248,11 @@ impl OutputDir {
         };
         self.committed = true;
         // A folder of frames the earlier run wrote goes when it is empty.
-        for stale in self.previous.iter().filter(|p| !self.planned.contains(p)) {
+        for stale in self
+            .previous
+            .iter()
+            .filter(|p| !self.planned_names.contains(*p))
+        {
             if stale.contains('/')
                 && let Some(folder) = self.dir.join(stale).parent()
             {
@@ -246,13 +265,23 @@ impl OutputDir {
     }
 
     /// [`commit`](Self::commit)'s moves, each recorded in `moves` as it is made so that a
-    /// failure can undo them.
-    fn move_into_place(&self, moves: &mut Vec<(PathBuf, PathBuf)>) -> Result<Vec<PathBuf>> {
+    /// failure can undo them; `written` holds the planned files' fingerprints.
+    fn move_into_place(
+        &self,
+        written: &BTreeMap<String, Fingerprint>,
+        moves: &mut Vec<(PathBuf, PathBuf)>,
+    ) -> Result<Vec<PathBuf>> {
         let manifest = self.dir.join(MANIFEST);
         // First the manifest claims every file the directory may hold from here on, so
         // that an interruption leaves them replaceable by the next run.
-        let claimed: BTreeSet<&String> = self.previous.iter().chain(&self.planned).collect();
-        write_atomically(&manifest, self.manifest_text(claimed).as_bytes())?;
+        let mut claimed = written.clone();
+        for name in self.previous.iter().filter(|n| !written.contains_key(*n)) {
+            let recorded = self.previous_fingerprints.get(name).copied();
+            if let Some(fingerprint) = recorded.or_else(|| Fingerprint::of(&self.dir.join(name))) {
+                claimed.insert(name.clone(), fingerprint);
+            }
+        }
+        write_atomically(&manifest, self.manifest_text(&claimed).as_bytes())?;
         let mut rename = |from: PathBuf, to: PathBuf, what: &str| -> Result<()> {
             if let Some(folder) = to.parent() {
                 std::fs::create_dir_all(folder)
@@ -270,8 +299,12 @@ impl OutputDir {
             let Ok(metadata) = path.symlink_metadata() else {
                 continue;
             };
+            // An earlier run's file changed since is someone's work now: it stays.
+            if !self.planned_names.contains(name) && self.changed_since(name) {
+                continue;
+            }
             if metadata.is_dir() {
-                if self.planned.contains(name) {
+                if self.planned_names.contains(name) {
                     bail!(
                         "cannot move {} into place: a folder is there",
                         path.display()
@@ -284,25 +317,33 @@ impl OutputDir {
                 rename(path, aside.join(name), &what)?;
             }
         }
-        let mut written = Vec::new();
+        let mut placed = Vec::new();
         for name in &self.planned {
             let target = self.dir.join(name);
             let what = format!("{} into place", target.display());
             rename(self.staging.join(name), target.clone(), &what)?;
-            written.push(target);
+            placed.push(target);
         }
-        write_atomically(&manifest, self.manifest_text(&self.planned).as_bytes())?;
-        Ok(written)
+        write_atomically(&manifest, self.manifest_text(written).as_bytes())?;
+        Ok(placed)
     }
 
     /// The manifest of this run's command and `files`.
-    fn manifest_text<'a>(&self, files: impl IntoIterator<Item = &'a String>) -> String {
-        let mut text = format!("{COMMAND_LINE}{}\n", self.command);
-        for name in files {
-            text.push_str(name);
-            text.push('\n');
+    fn manifest_text(&self, files: &BTreeMap<String, Fingerprint>) -> String {
+        let mut text = format!("{COMMAND_LINE}{}\n{FINGERPRINTS_LINE}\n", self.command);
+        for (name, Fingerprint { size, crc }) in files {
+            text.push_str(&format!("{name}\t{size}\t{crc:08x}\n"));
         }
         text
+    }
+
+    /// Whether the earlier run's file `name` no longer holds what that run wrote (edited,
+    /// replaced, or named in the manifest by hand). Unknown for a manifest without
+    /// fingerprints, whose files count as unchanged.
+    fn changed_since(&self, name: &str) -> bool {
+        self.previous_fingerprints
+            .get(name)
+            .is_some_and(|recorded| Fingerprint::of(&self.dir.join(name)) != Some(*recorded))
     }
 
     /// Refuses to replace an input or a file no earlier run wrote.
@@ -346,6 +387,29 @@ impl OutputDir {
                 );
             }
         }
+        // What stands where the run puts a file or a folder of frames would stop it at its
+        // end, after all the work.
+        let mut folders_checked = BTreeSet::new();
+        for name in &self.planned {
+            if let Some((folder, _)) = name.split_once('/')
+                && folders_checked.insert(folder)
+            {
+                let folder = self.dir.join(folder);
+                if folder.symlink_metadata().is_ok() && !folder.is_dir() {
+                    bail!(
+                        "{} is a file where this run writes a folder of its outputs; move it away or choose another output directory",
+                        folder.display()
+                    );
+                }
+            }
+            let path = self.dir.join(name);
+            if path.is_dir() {
+                bail!(
+                    "{} is a folder where this run writes a file; move it away or choose another output directory",
+                    path.display()
+                );
+            }
+        }
         for name in self.planned.iter().filter(|p| !self.previous.contains(*p)) {
             let path = self.dir.join(name);
             if path.exists() {
@@ -362,11 +426,24 @@ impl OutputDir {
     /// remove at its end because it does not write them again; refuses to remove another
     /// command's (a movie run into a study's folder would take its `study.csv` away).
     fn check_stale_files(&self) -> Result<()> {
-        let stale: Vec<&String> = self
+        let (stale, changed): (Vec<&String>, Vec<&String>) = self
             .previous
             .iter()
-            .filter(|name| !self.planned.contains(name) && self.dir.join(name).is_file())
-            .collect();
+            .filter(|name| !self.planned_names.contains(*name) && self.dir.join(name).is_file())
+            .partition(|name| !self.changed_since(name));
+        if !changed.is_empty() {
+            let shown: Vec<&str> = changed.iter().take(5).map(|s| s.as_str()).collect();
+            eprintln!(
+                "{} holds {} file(s) that an earlier run wrote and that changed since ({}{}); they are kept",
+                self.dir.display(),
+                changed.len(),
+                shown.join(", "),
+                match changed.len() - shown.len() {
+                    0 => String::new(),
+                    n => format!(" and {n} more"),
+                }
+            );
+        }
         if stale.is_empty() {
             return Ok(());
         }
@@ -475,25 +552,91 @@ fn lock(dir: &Path) -> Result<Lock> {
     }
 }
 
-fn read_manifest(dir: &Path) -> Result<(Option<String>, BTreeSet<String>)> {
+/// What an output directory's manifest says.
+#[derive(Debug, Default)]
+struct Manifest {
+    /// The command of the run that wrote it.
+    command: Option<String>,
+    /// The files that run wrote.
+    files: BTreeSet<String>,
+    /// What each of them held then (none in a manifest written before fingerprints).
+    fingerprints: BTreeMap<String, Fingerprint>,
+}
+
+fn read_manifest(dir: &Path) -> Result<Manifest> {
     let path = dir.join(MANIFEST);
-    match crate::input::read_text(&path, MAX_MANIFEST_BYTES) {
-        Ok(text) => {
-            let command = text
-                .lines()
-                .find_map(|line| line.strip_prefix(COMMAND_LINE))
-                .map(|c| c.trim().to_string());
-            let files = text
-                .lines()
-                .map(str::trim)
-                // Only plain names: a tampered manifest must not reach outside the directory.
-                .filter(|n| !n.starts_with('#') && is_plain_name(n))
-                .map(String::from)
-                .collect();
-            Ok((command, files))
+    let text = match crate::input::read_text(&path, MAX_MANIFEST_BYTES) {
+        Ok(text) => text,
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(Manifest::default());
         }
-        Err(error) if error.kind() == std::io::ErrorKind::NotFound => Ok((None, BTreeSet::new())),
-        Err(error) => Err(error).with_context(|| format!("cannot read {}", path.display())),
+        Err(error) => {
+            return Err(error).with_context(|| format!("cannot read {}", path.display()));
+        }
+    };
+    let mut manifest = Manifest {
+        command: text
+            .lines()
+            .find_map(|line| line.strip_prefix(COMMAND_LINE))
+            .map(|c| c.trim().to_string()),
+        ..Manifest::default()
+    };
+    let fingerprinted = text.lines().any(|line| line.trim() == FINGERPRINTS_LINE);
+    for line in text.lines().filter(|line| !line.starts_with('#')) {
+        let mut fields = line.split('\t');
+        let name = fields.next().unwrap_or_default().trim();
+        // Only plain names: a tampered manifest must not reach outside the directory.
+        if !is_plain_name(name) {
+            continue;
+        }
+        if fingerprinted {
+            // A name without its fingerprint was not written by a run.
+            let (Some(size), Some(crc)) = (fields.next(), fields.next()) else {
+                continue;
+            };
+            let (Ok(size), Ok(crc)) = (size.parse(), u32::from_str_radix(crc.trim(), 16)) else {
+                continue;
+            };
+            manifest
+                .fingerprints
+                .insert(name.to_string(), Fingerprint { size, crc });
+        }
+        manifest.files.insert(name.to_string());
+    }
+    Ok(manifest)
+}
+
+/// What a run's file held, cheaply told apart from anything else put under its name: its
+/// size and a CRC-32 of its first and last 4 KiB (a copy of the folder keeps it, an edit
+/// or another file almost never does).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Fingerprint {
+    size: u64,
+    crc: u32,
+}
+
+impl Fingerprint {
+    /// How much of each end of a file is read.
+    const END: u64 = 4096;
+
+    /// The fingerprint of the regular file at `path`; `None` where there is none to read.
+    fn of(path: &Path) -> Option<Self> {
+        use std::io::{Read, Seek, SeekFrom};
+        let metadata = path.symlink_metadata().ok()?;
+        if !metadata.is_file() {
+            return None;
+        }
+        let size = metadata.len();
+        let mut file = File::open(path).ok()?;
+        let mut bytes = Vec::with_capacity((2 * Self::END).min(size) as usize);
+        (&mut file).take(Self::END).read_to_end(&mut bytes).ok()?;
+        if size > Self::END {
+            file.seek(SeekFrom::Start((size - Self::END).max(Self::END)))
+                .ok()?;
+            file.take(Self::END).read_to_end(&mut bytes).ok()?;
+        }
+        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&bytes);
+        Some(Self { size, crc })
     }
 }
 
@@ -720,9 +863,9 @@ mod tests {
             std::fs::read_to_string(dir.join("study.csv")).unwrap(),
             "merged"
         );
-        let (command, files) = read_manifest(&dir).unwrap();
-        assert_eq!(command.as_deref(), Some("merge"));
-        assert_eq!(files.len(), 2);
+        let manifest = read_manifest(&dir).unwrap();
+        assert_eq!(manifest.command.as_deref(), Some("merge"));
+        assert_eq!(manifest.files.len(), 2);
     }
 
     #[test]
@@ -754,6 +897,71 @@ mod tests {
             std::fs::read_to_string(dir.join("mine.txt")).unwrap(),
             "user's"
         );
+    }
+
+    /// A file the earlier run wrote but someone changed since, or a name added to the
+    /// manifest by hand, is not the run's to remove; a copy of the folder still is.
+    #[test]
+    fn an_earlier_runs_file_that_changed_since_is_kept() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let first = OutputDir::create("test", &dir, &["a.txt", "b.txt", "c.txt"], &[]).unwrap();
+        write_all(&first, &["a.txt", "b.txt", "c.txt"], "run's");
+        first.commit().unwrap();
+        std::fs::write(dir.join("b.txt"), "edited").unwrap();
+        std::fs::write(dir.join("notes.txt"), "user's").unwrap();
+        let mut manifest = std::fs::read_to_string(dir.join(MANIFEST)).unwrap();
+        manifest.push_str("notes.txt\n");
+        std::fs::write(dir.join(MANIFEST), manifest).unwrap();
+        // The folder copied: c.txt has new times but the same contents.
+        let copy = root.path().join("copy");
+        std::fs::create_dir(&copy).unwrap();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let entry = entry.unwrap();
+            std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
+        }
+        for folder in [&dir, &copy] {
+            let second = OutputDir::create("test", folder, &["a.txt"], &[]).unwrap();
+            write_all(&second, &["a.txt"], "again");
+            second.commit().unwrap();
+            assert_eq!(
+                std::fs::read_to_string(folder.join("b.txt")).unwrap(),
+                "edited"
+            );
+            assert_eq!(
+                std::fs::read_to_string(folder.join("notes.txt")).unwrap(),
+                "user's"
+            );
+            assert!(!folder.join("c.txt").exists(), "{}", folder.display());
+            let manifest = read_manifest(folder).unwrap();
+            assert_eq!(Vec::from_iter(manifest.files), ["a.txt"]);
+            // Kept, they are no run's: a run that writes them now is refused.
+            let error = OutputDir::create("test", folder, &["b.txt"], &[]).unwrap_err();
+            assert!(error.to_string().contains("not written by"), "{error}");
+        }
+    }
+
+    #[test]
+    fn fingerprints_tell_a_files_ends_and_size_apart() {
+        let root = tempfile::tempdir().unwrap();
+        let path = root.path().join("f");
+        let mut bytes = vec![7u8; 20_000];
+        std::fs::write(&path, &bytes).unwrap();
+        let whole = Fingerprint::of(&path).unwrap();
+        assert_eq!(whole.size, 20_000);
+        // Past the ends read, a change is not seen; at either end, or in the size, it is.
+        bytes[10_000] = 8;
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(Fingerprint::of(&path), Some(whole));
+        for at in [0, 19_999] {
+            let mut changed = vec![7u8; 20_000];
+            changed[at] = 8;
+            std::fs::write(&path, &changed).unwrap();
+            assert_ne!(Fingerprint::of(&path), Some(whole), "byte {at}");
+        }
+        std::fs::write(&path, vec![7u8; 20_001]).unwrap();
+        assert_ne!(Fingerprint::of(&path), Some(whole));
+        assert_eq!(Fingerprint::of(root.path()), None);
     }
 
     #[test]
@@ -849,6 +1057,27 @@ mod tests {
             spawner.join().unwrap();
         }
         outcome.unwrap();
+    }
+
+    #[test]
+    fn a_file_or_folder_in_the_way_is_refused_before_any_work() {
+        let root = tempfile::tempdir().unwrap();
+        std::fs::write(root.path().join("perceived"), "a file").unwrap();
+        std::fs::create_dir(root.path().join("report.json")).unwrap();
+        let error = OutputDir::create("test", root.path(), &["perceived/00000.png"], &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("perceived is a file where this run writes a folder"),
+            "{error}"
+        );
+        let error = OutputDir::create("test", root.path(), &["report.json"], &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("report.json is a folder where this run writes a file"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -182,6 +182,12 @@ pub fn run(
     folders.extend(validation);
     let dir = output_dir(out, origin, options, &images, &folders)?;
 
+    let bar = ProgressBar::new((options.counts.len() * options.search.rounds) as u64).with_style(
+        ProgressStyle::with_template("{msg:44} {bar:30} {pos}/{len} {elapsed}").expect("template"),
+    );
+    // Rounds of a dense array take minutes: the time shows the run is alive between them.
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    bar.set_message("form factors");
     let first = with_even(scene, &arrays, options.counts[0]).build(origin)?;
     let form_factors = Arc::new(first.form_factors(&Progress::new())?);
     let mut previous: Option<Simulator> = None;
@@ -192,9 +198,6 @@ pub fn run(
         arrays: arrays.clone(),
         counts: Vec::new(),
     };
-    let bar = ProgressBar::new((options.counts.len() * options.search.rounds) as u64).with_style(
-        ProgressStyle::with_template("{msg:44} {bar:30} {pos}/{len} {elapsed}").expect("template"),
-    );
     let mut placed_scenes = Vec::new();
     for &count in &options.counts {
         let installation = with_even(scene, &arrays, count).build(origin)?;

@@ -49,8 +49,8 @@ pub enum Command {
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
-        /// Vectors to apply F to: a `.npy` of N values or N x C (float32 or float64), one
-        /// row per patch in patches.csv order.
+        /// Vectors to apply F to: a `.npy` of N values or N x C (float32 or float64, C at
+        /// most 1024), one row per patch in patches.csv order.
         #[arg(long)]
         apply: Option<PathBuf>,
         #[arg(long, value_enum)]

@@ -194,13 +194,36 @@ impl SimulationRun {
     /// Runs `method` through the simulation plugin, targets mapped as `sampling` says, and
     /// writes the outputs.
     fn run(self, method: Method, sampling: TargetSampling) -> Result<Finished> {
-        let (simulator, simulation) = interreflect::sim::headless::simulate_sampled(
+        let bar = ProgressBar::new(1000).with_style(
+            ProgressStyle::with_template("{msg:32} {bar:40} {percent:>3}% {elapsed}")
+                .expect("valid template"),
+        );
+        // A dense LED array's fits take minutes an iteration: the time shows it is alive.
+        bar.enable_steady_tick(Duration::from_millis(250));
+        let shown = |status: &interreflect::sim::SimStatus| {
+            if let Some(progress) = &status.form_factor_progress {
+                bar.set_message("form factors");
+                bar.set_position((progress.fraction() * 1000.0) as u64);
+            } else if let Some(progress) = &status.solve_progress {
+                let (done, total) = progress.counts();
+                bar.set_message(format!(
+                    "{}: step {} of at most {total}",
+                    method.name(),
+                    (done + 1).min(total)
+                ));
+                bar.set_position((progress.fraction() * 1000.0) as u64);
+            }
+        };
+        let solved = interreflect::sim::headless::simulate_sampled(
             self.file,
             &self.origin,
             self.target,
             method,
             sampling,
-        )?;
+            shown,
+        );
+        bar.finish_and_clear();
+        let (simulator, simulation) = solved?;
         simulate::write_outputs(&simulator, &simulation, &self.output)?;
         let written = self.output.commit()?;
         Ok((simulator, simulation, written))

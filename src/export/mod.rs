@@ -199,8 +199,12 @@ fn apply(operator: &dyn LightTransport, vectors: &Applied) -> Vec<f32> {
 fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
     // The largest it can be: 1024 float64 columns, and a header.
     let limit = (patches as u64 * 1024 * 8).saturating_add(1 << 20);
-    let bytes = crate::input::read_bytes(path, limit)
-        .with_context(|| format!("cannot read {}", path.display()))?;
+    let bytes = crate::input::read_bytes(path, limit).with_context(|| {
+        format!(
+            "cannot read {} (at most 1024 vectors are applied at once: N x C, C <= 1024)",
+            path.display()
+        )
+    })?;
     let npy = crate::input::npy_file(&bytes)
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
     let shape = npy.shape().to_vec();

@@ -63,6 +63,21 @@ pub enum LinkError {
         /// Tries made.
         attempts: usize,
     },
+    /// Every reply that came answered another frame: something else speaks on the port,
+    /// or the device counts its frames out of step with the host.
+    #[error(
+        "{port} answered frame {answered}, not frame {sequence}, to each of {attempts} tries: is another program using the port, or does the device's firmware not echo the frame's sequence number?"
+    )]
+    OutOfStep {
+        /// The port.
+        port: String,
+        /// Sequence number of the frame.
+        sequence: u8,
+        /// The sequence number of the last reply that came.
+        answered: u8,
+        /// Tries made.
+        attempts: usize,
+    },
     /// No reply to any try.
     #[error(
         "no reply from {port} to frame {sequence} after {attempts} tries of {timeout_ms} ms each"
@@ -181,6 +196,8 @@ impl LedLink {
         let frame = protocol::encode_frame(sequence, duties)?;
         let attempts = 1 + self.config.resends;
         let mut naks = 0;
+        // The tries answered only for other frames, and the last such answer's number.
+        let (mut out_of_step, mut answered) = (0, 0);
         for attempt in 0..attempts {
             if attempt > 0 {
                 self.stats.retries += 1;
@@ -192,7 +209,13 @@ impl LedLink {
             if let Err(source) = written {
                 return Err(self.io_error(source));
             }
-            match self.await_reply(sequence)? {
+            let mut stray = None;
+            let reply = self.await_reply(sequence, &mut stray)?;
+            if let (None, Some(other)) = (&reply, stray) {
+                out_of_step += 1;
+                answered = other;
+            }
+            match reply {
                 Some(Reply::Ack(_)) => {
                     self.stats.acknowledged += 1;
                     return Ok(sequence);
@@ -206,6 +229,13 @@ impl LedLink {
         }
         if naks == attempts {
             Err(LinkError::Rejected { sequence, attempts })
+        } else if out_of_step == attempts {
+            Err(LinkError::OutOfStep {
+                port: self.config.port.clone(),
+                sequence,
+                answered,
+                attempts,
+            })
         } else {
             Err(LinkError::NoReply {
                 port: self.config.port.clone(),
@@ -217,8 +247,13 @@ impl LedLink {
     }
 
     /// Reads until the reply to `sequence` arrives or the timeout passes. Replies to other
-    /// sequence numbers (late answers to earlier tries) are skipped.
-    fn await_reply(&mut self, sequence: u8) -> Result<Option<Reply>, LinkError> {
+    /// sequence numbers (late answers to earlier tries) are skipped, the last one's number
+    /// kept in `stray`.
+    fn await_reply(
+        &mut self,
+        sequence: u8,
+        stray: &mut Option<u8>,
+    ) -> Result<Option<Reply>, LinkError> {
         let deadline = Instant::now() + self.config.timeout;
         let mut pending: Vec<u8> = Vec::new();
         let mut buffer = [0u8; 64];
@@ -240,7 +275,7 @@ impl LedLink {
                 let (reply, used) = protocol::parse_reply(&pending);
                 pending.drain(..used);
                 match reply {
-                    Some(Reply::Ack(s) | Reply::Nak(s)) if s != sequence => continue,
+                    Some(Reply::Ack(s) | Reply::Nak(s)) if s != sequence => *stray = Some(s),
                     Some(reply) => return Ok(Some(reply)),
                     None => break,
                 }

@@ -115,6 +115,10 @@ impl MovieTrack {
 /// at up to 20 fps, and to microseconds at any rate).
 const FRAME_TIME_SLACK: f64 = 0.01;
 
+/// How far apart, in seconds, two `leds.csv` times may be and still be one (times written
+/// rounded to microseconds).
+const SAME_TIME: f64 = 1e-6;
+
 /// The rows of a movie's `leds.csv` (`time_s,index,screen,x,y,z,value`) as
 /// `(frame, LED, value)` at `fps`, in frame order (as the file must list them); each line's
 /// problem is named with its line number.
@@ -174,8 +178,16 @@ fn schedule_rows(
                 "time_s {time} comes before the {latest} s of a line above: the changes must be in time order"
             )));
         }
-        latest = time;
         let frame = at_fps.round() as usize;
+        // A movie writes a frame's changes at one time: two times that fall in one frame
+        // mean a frame rate far from the schedule's (a frame lasting hours at 1e-6 fps).
+        if rows.last().is_some_and(|last| last.0 == frame) && time - latest > SAME_TIME {
+            bail!(at(&format!(
+                "time_s {time} and the {latest} s of a line above are both frame {frame} at {} fps; was the schedule made for another frame rate?",
+                crate::input::shown(fps)
+            )));
+        }
+        latest = time;
         if !range.contains(&frame) {
             bail!(at(&format!(
                 "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
@@ -330,6 +342,14 @@ mod tests {
         // Times rounded to the millisecond still fall on their frames.
         let rounded = schedule(&[whole[0], whole[1], whole[2], "0.1001,1,wall,0,0,0,0.25"]);
         assert_eq!(rounded.unwrap().changes, track.changes);
+        // A report whose frame rate makes both times one frame (a frame of 11.6 days).
+        let slow = r#"{"fps": 1e-6, "frames_range": [0, 2], "leds": 3}"#;
+        std::fs::write(dir.path().join("report.json"), slow).unwrap();
+        let error = schedule(&whole).unwrap_err();
+        assert!(
+            error.contains("leds.csv:5: time_s 0.1 and the 0 s of a line above are both frame 0"),
+            "{error}"
+        );
     }
 
     #[test]

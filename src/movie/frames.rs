@@ -105,7 +105,11 @@ impl FrameSource {
             let shown = Shown::Files(frame_files(source)?);
             return Ok(Self { path, shown });
         }
-        let (images, timed) = match animation(source)? {
+        // Played once, an animation longer than the most frames is refused as it is read.
+        let longest = duration
+            .is_none()
+            .then_some((MAX_FRAMES as f64 + 0.5) / fps);
+        let (images, timed) = match animation(source, longest)? {
             Some(Animation { images, shown }) => {
                 (images.into_iter().map(Held::Animation).collect(), shown)
             }
@@ -354,8 +358,9 @@ struct Animation {
 
 /// The animated GIF or APNG at `path`; `None` for a still image. The canvas size is
 /// checked from the header before anything is decoded, and frames are decoded one at a
-/// time, equal ones kept once.
-fn animation(path: &Path) -> Result<Option<Animation>> {
+/// time, equal ones kept once. Decoding stops with an error at the frame that takes the
+/// animation past `longest` seconds, or past [`MAX_FRAMES`] frames of its own.
+fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
     use image::ImageDecoder;
     let not_readable = || match path.extension() {
         Some(e) if e.eq_ignore_ascii_case("gif") => "not a readable GIF",
@@ -385,12 +390,30 @@ fn animation(path: &Path) -> Result<Option<Animation>> {
     let mut by_fingerprint: HashMap<u64, Vec<usize>> = HashMap::new();
     let mut held: u64 = 0;
     let mut shown = Vec::new();
+    let mut total = 0.0;
     for frame in decoded {
+        if shown.len() == MAX_FRAMES {
+            bail!(
+                "{}: the animation has more than {MAX_FRAMES} frames; at most {MAX_FRAMES} are possible",
+                path.display()
+            );
+        }
         let frame = frame.with_context(|| format!("{}: {}", path.display(), not_readable()))?;
         let (numerator, denominator) = frame.delay().numer_denom_ms();
         let seconds = f64::from(numerator) / f64::from(denominator.max(1)) / 1e3;
         // Browsers show a frame without a delay for 0.1 s; so do we.
         let seconds = if seconds > 0.0 { seconds } else { 0.1 };
+        total += seconds;
+        if let Some(longest) = longest
+            && total > longest
+        {
+            bail!(
+                "{}: the animation runs longer than {} s (its first {} frames), more than {MAX_FRAMES} frames at this --fps; give a lower --fps, or a --duration to play part of it",
+                path.display(),
+                crate::input::shown((longest * 1e3).floor() / 1e3),
+                shown.len() + 1
+            );
+        }
         let buffer = frame.into_buffer();
         let candidates = by_fingerprint.entry(fingerprint(&buffer)).or_default();
         let image = match candidates.iter().find(|&&i| images[i] == buffer) {
@@ -512,6 +535,19 @@ mod tests {
         assert_eq!(
             (index.content, index.first_shown),
             (vec![0, 1, 0], vec![0, 1])
+        );
+        // At 4 million fps its 0.3 s are 1.2 million frames: refused at the third frame,
+        // before the rest of a longer file would be decoded.
+        let error = FrameSource::open(&path, 4e6, None).err().unwrap();
+        let error = format!("{error:#}");
+        assert!(
+            error.contains("runs longer than 0.25 s (its first 3 frames)"),
+            "{error}"
+        );
+        // Played in part, it is read whole.
+        assert_eq!(
+            FrameSource::open(&path, 4e6, Some(0.1)).unwrap().len(),
+            400_000
         );
     }
 

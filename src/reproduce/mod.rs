@@ -194,6 +194,8 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
     let bar = ProgressBar::new(total).with_style(
         ProgressStyle::with_template("{msg:28} {bar:40} {pos}/{len} {elapsed}").expect("template"),
     );
+    // A screen's form factors and each run take seconds to minutes without a step between.
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
     let mut runs = Vec::new();
     let mut summary = Vec::new();
     for (screen, text, paper) in SCREENS {

@@ -93,6 +93,8 @@ pub fn run(out: &Path) -> Result<RoomStudy> {
     let bar = ProgressBar::new((ROOMS.len() * IMAGES.len() * METHODS.len()) as u64).with_style(
         ProgressStyle::with_template("{msg:32} {bar:40} {pos}/{len} {elapsed}").expect("template"),
     );
+    // A room's operator takes minutes to build without a step between.
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
     let (mut runs, mut rows, mut setup_s) = (Vec::new(), Vec::new(), Vec::new());
     for (room, text) in ROOMS {
         bar.set_message(format!("{room}: light transport"));

@@ -47,11 +47,22 @@ pub fn run_until_solved(
     app: &mut App,
     timeout: Duration,
 ) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
+    run_watched(app, Some(timeout), |_| {})
+}
+
+/// Updates `app` until the simulation is idle with a solution, or fails, or `timeout`
+/// (if any) passes; `watch` sees the status after every update (a progress bar does).
+pub fn run_watched(
+    app: &mut App,
+    timeout: Option<Duration>,
+    mut watch: impl FnMut(&SimStatus),
+) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
     let start = Instant::now();
     let solutions_before = app.world().resource::<SimStatus>().solutions;
     loop {
         app.update();
         let status = app.world().resource::<SimStatus>();
+        watch(status);
         if let Some(error) = &status.error {
             bail!("{error}");
         }
@@ -61,7 +72,9 @@ pub fn run_until_solved(
                 return Ok((simulator.clone(), simulation.clone()));
             }
         }
-        if start.elapsed() > timeout {
+        if let Some(timeout) = timeout
+            && start.elapsed() > timeout
+        {
             bail!(
                 "the simulation did not finish within {} s",
                 timeout.as_secs()
@@ -78,19 +91,29 @@ pub fn simulate(
     target: TargetImage,
     method: Method,
 ) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
-    simulate_sampled(scene, origin, target, method, TargetSampling::default())
+    simulate_sampled(
+        scene,
+        origin,
+        target,
+        method,
+        TargetSampling::default(),
+        |_| {},
+    )
 }
 
-/// [`simulate`] with targets mapped onto the patches as `sampling` says.
+/// [`simulate`] with targets mapped onto the patches as `sampling` says, `watch` seeing
+/// the status as it runs. It runs as long as the simulation takes (a dense LED array's
+/// fits take many minutes): only a failure stops it.
 pub fn simulate_sampled(
     scene: SceneFile,
     origin: &str,
     target: TargetImage,
     method: Method,
     sampling: TargetSampling,
+    watch: impl FnMut(&SimStatus),
 ) -> Result<(Arc<Simulator>, Arc<Simulation>)> {
     let mut app = app();
     app.insert_resource(super::SamplingChoice(sampling));
     load(&mut app, scene, origin, target, method);
-    run_until_solved(&mut app, Duration::from_secs(3600))
+    run_watched(&mut app, None, watch)
 }

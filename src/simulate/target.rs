@@ -27,6 +27,12 @@ pub struct TargetImage {
 pub fn load_target(path: &Path) -> Result<TargetImage> {
     check_target(path)?;
     let mut reader = open_target(path)?;
+    if reader.format() == Some(image::ImageFormat::Png) && is_apng(path) {
+        bail!(
+            "{}: an animated PNG (APNG); a target is one image (play an animation with `movie --frames`, or save the frame you want as a PNG)",
+            path.display()
+        );
+    }
     if reader.format() == Some(image::ImageFormat::Jpeg) {
         let bytes = crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
             .with_context(|| format!("{}: cannot read the target image", path.display()))?;
@@ -94,10 +100,39 @@ fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std:
     // Opening a pipe would wait for a writer; a device would be read without end.
     crate::input::check_regular(path, u64::MAX)
         .with_context(|| format!("{}: cannot open the target image", path.display()))?;
-    image::ImageReader::open(path)
+    let reader = image::ImageReader::open(path)
         .with_context(|| format!("{}: cannot open the target image", path.display()))?
         .with_guessed_format()
-        .with_context(|| format!("{}: cannot read the target image", path.display()))
+        .with_context(|| format!("{}: cannot read the target image", path.display()))?;
+    match reader.format() {
+        // Without a known format the decoder says what is wrong.
+        None | Some(image::ImageFormat::Png | image::ImageFormat::Jpeg) => Ok(reader),
+        // The decoder reads a GIF, for a movie's frames; as a target it would silently be
+        // its first frame.
+        Some(image::ImageFormat::Gif) => bail!(
+            "{}: a GIF; a target is a PNG or JPEG image (an animated GIF plays with `movie --frames`)",
+            path.display()
+        ),
+        Some(format) => bail!(
+            "{}: a {} image; a target is a PNG or JPEG image",
+            path.display(),
+            format
+                .extensions_str()
+                .first()
+                .map_or("other", |e| e)
+                .to_uppercase()
+        ),
+    }
+}
+
+/// Whether the PNG at `path` is an animation (an APNG, whose default image is all an
+/// image decoder shows); a PNG whose header cannot be read is left to the decoder.
+fn is_apng(path: &Path) -> bool {
+    std::fs::File::open(path)
+        .ok()
+        .and_then(|file| image::codecs::png::PngDecoder::new(std::io::BufReader::new(file)).ok())
+        .and_then(|decoder| decoder.is_apng().ok())
+        .unwrap_or(false)
 }
 
 /// Whether a JPEG's data reaches the end-of-image marker after its last scan. A file cut
@@ -336,6 +371,44 @@ mod tests {
         assert_eq!(pixel(0), [1.0, 128.0 / 255.0, 0.0]);
         assert_eq!(pixel(1), [0.0, 0.0, 0.0]);
         assert!((pixel(2)[0] - 0.2).abs() < 1e-6, "{:?}", pixel(2));
+    }
+
+    #[test]
+    fn an_animation_or_a_gif_is_no_target() {
+        let dir = tempfile::tempdir().unwrap();
+        let frame = image::RgbaImage::from_pixel(4, 3, image::Rgba([90, 90, 90, 255]));
+        // A GIF, even one named as a PNG: the decoder would show its first frame.
+        let gif = dir.path().join("clip.png");
+        let mut encoder = image::codecs::gif::GifEncoder::new(std::fs::File::create(&gif).unwrap());
+        encoder
+            .encode_frame(image::Frame::new(frame.clone()))
+            .unwrap();
+        drop(encoder);
+        let error = format!("{:#}", load_target(&gif).unwrap_err());
+        assert!(
+            error.contains("clip.png: a GIF; a target is a PNG or JPEG"),
+            "{error}"
+        );
+        // An APNG: a PNG with an animation control chunk after its header.
+        let png = dir.path().join("still.png");
+        frame.save(&png).unwrap();
+        assert!(load_target(&png).is_ok());
+        let mut bytes = std::fs::read(&png).unwrap();
+        let header_end = 8 + 8 + 13 + 4;
+        let mut chunk = b"acTL".to_vec();
+        chunk.extend_from_slice(&[0, 0, 0, 1, 0, 0, 0, 0]);
+        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&chunk);
+        let mut actl = 8u32.to_be_bytes().to_vec();
+        actl.extend_from_slice(&chunk);
+        actl.extend_from_slice(&crc.to_be_bytes());
+        bytes.splice(header_end..header_end, actl);
+        let apng = dir.path().join("moving.png");
+        std::fs::write(&apng, bytes).unwrap();
+        let error = format!("{:#}", load_target(&apng).unwrap_err());
+        assert!(
+            error.contains("moving.png: an animated PNG (APNG)"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -379,6 +379,8 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed} (eta {eta})")
             .expect("template"),
     );
+    // A point of a large scene takes minutes without a step between.
+    bar.enable_steady_tick(std::time::Duration::from_millis(250));
     let mut runner = PointRunner::default();
     for (done, &index) in mine.iter().enumerate() {
         let point_file = point_file(index);

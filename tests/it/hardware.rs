@@ -16,6 +16,8 @@ pub enum Answer {
     Ack,
     Nak,
     Silence,
+    /// An ACK for another frame than the one received.
+    OtherFrame,
 }
 
 fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
@@ -97,6 +99,7 @@ fn fake_device(
             Answer::Ack => Some([protocol::ACK, sequence]),
             Answer::Nak => Some([protocol::NAK, sequence]),
             Answer::Silence => None,
+            Answer::OtherFrame => Some([protocol::ACK, sequence.wrapping_add(100)]),
         };
         if let Some(reply) = reply {
             master.write_all(&reply).unwrap();
@@ -233,6 +236,32 @@ fn a_silent_device_gives_a_clear_error_after_the_retries() {
     );
     assert_eq!(link.stats.timeouts, 4);
     assert_eq!(device.unplug().len(), 4, "the first try and three resends");
+}
+
+#[test]
+fn replies_for_other_frames_are_named_as_such_not_as_silence() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(&dir.path().join("ttyLED"), 2, vec![Answer::OtherFrame; 10]);
+    let mut link = LedLink::new(config(&device.path));
+    let error = link.send(&[5, 6]).unwrap_err();
+    let message = error.to_string();
+    assert!(
+        matches!(
+            error,
+            LinkError::OutOfStep {
+                sequence: 1,
+                answered: 101,
+                attempts: 4,
+                ..
+            }
+        ),
+        "{message}"
+    );
+    assert!(
+        message.contains("answered frame 101, not frame 1"),
+        "{message}"
+    );
+    device.unplug();
 }
 
 #[test]

@@ -78,6 +78,36 @@ fn non_positive_sizes_are_refused() {
     assert!(message.contains("screens[0].shape.rows"), "{message}");
 }
 
+/// A curved patch of half a turn or more has no quad to see (`check` accepted a whole
+/// cylinder in one column that `simulate` then found invisible).
+#[test]
+fn curved_patches_of_half_a_turn_are_refused() {
+    let cylinder = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/cylinder.ron"),
+    )
+    .unwrap();
+    let around = |angle: &str, columns: u32| {
+        cylinder.replace(
+            "angle_deg: 120.0, columns: 84",
+            &format!("angle_deg: {angle}, columns: {columns}"),
+        )
+    };
+    let message = refusal(&around("360.0", 1));
+    assert!(
+        message.contains("screens[0].shape.columns")
+            && message.contains("1 patch(es) across 360 degrees span 360 degrees each")
+            && message.contains("at least 3"),
+        "{message}"
+    );
+    assert!(refusal(&around("360.0", 2)).contains("at least 3"));
+    let dir = tempfile::tempdir().unwrap();
+    for (angle, columns) in [("360.0", 3), ("120.0", 1)] {
+        let path = scene_file(&dir, "ok.ron", &around(angle, columns));
+        let built = scene::load(&path).unwrap().build("ok");
+        assert!(built.is_ok(), "{angle} in {columns}: {:?}", built.err());
+    }
+}
+
 #[test]
 fn reflectance_outside_the_unit_interval_is_refused() {
     let message =
