@@ -136,16 +136,23 @@ pub fn run(
     for (source, what) in
         std::iter::once((training, "--targets")).chain(validation.map(|v| (v, "--validate")))
     {
-        if source.is_file()
-            && let Some(folder) = source.parent()
-        {
+        if !source.is_file() {
+            continue;
+        }
+        // The folder it is named in, and the one it lies in behind a link.
+        let named = source.parent().map(Path::to_path_buf);
+        let lies = source
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf));
+        for folder in [named, lies].into_iter().flatten() {
             let folder = if folder.as_os_str().is_empty() {
-                Path::new(".")
+                PathBuf::from(".")
             } else {
                 folder
             };
             OutputDir::refuse_output_dir(
-                folder,
+                &folder,
                 out,
                 &format!("the folder of {what} {}:", source.display()),
             )?;

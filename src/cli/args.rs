@@ -278,9 +278,10 @@ pub struct MovieArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// The screen before the first frame.
-    #[arg(long, value_enum, default_value_t = Start::Fresh)]
-    pub start: Start,
+    /// The screen before the first frame [default: fresh; a saved --state gives it
+    /// exactly].
+    #[arg(long, value_enum)]
+    pub start: Option<Start>,
     /// How the LED drive is chosen.
     #[arg(long, value_enum, default_value_t = PlannerKind::Greedy)]
     pub planner: PlannerKind,
@@ -381,6 +382,10 @@ pub struct ViewArgs {
     /// `_NAME` is added before the extension for each).
     #[arg(long)]
     pub projector_screenshot: Option<PathBuf>,
+    /// Let the screenshots replace files already there (without it, an existing file is
+    /// refused: a screenshot never replaces a file unasked).
+    #[arg(long)]
+    pub overwrite: bool,
     /// Serial port of the LED driver: every new solution is sent to it.
     #[arg(long)]
     pub port: Option<String>,

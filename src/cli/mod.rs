@@ -95,6 +95,7 @@ fn summary(scene: Option<&Path>) -> Result<()> {
 fn check(scene: &Path) -> Result<()> {
     let (file, origin) = scene::load_or_default(Some(scene))?;
     let installation = build_scene(&file, &origin)?;
+    interreflect::simulate::check_views(&installation)?;
     println!("{}: ok", installation.origin);
     for s in &installation.patches.surfaces {
         println!(
@@ -177,6 +178,7 @@ impl SimulationRun {
         file.override_operator(operator);
         file.override_blend(blend);
         let installation = build_scene(&file, &origin)?;
+        simulate::check_views(&installation)?;
         let output = OutputDir::create(
             command,
             out,
@@ -450,10 +452,19 @@ fn study(args: StudyArgs) -> Result<()> {
 }
 
 fn movie(args: MovieArgs) -> Result<()> {
-    if args.warmup > 0.0 && args.state.as_deref().is_some_and(Path::exists) {
-        bail!(
-            "--warmup and a saved --state both say where the screen starts; the state is exact, so leave --warmup out"
-        );
+    if args.state.as_deref().is_some_and(Path::exists) {
+        if args.warmup > 0.0 {
+            bail!(
+                "--warmup and a saved --state both say where the screen starts; the state is exact, so leave --warmup out"
+            );
+        }
+        if let Some(start) = args.start {
+            bail!(
+                "--start {} and a saved --state both say where the screen starts; the state is exact, so leave --start out",
+                clap::ValueEnum::to_possible_value(&start)
+                    .map_or_else(String::new, |v| v.get_name().to_string())
+            );
+        }
     }
     if args.horizon.is_some() && args.planner == PlannerKind::Greedy {
         // Not refused: a script may pass one set of options to both planners.
@@ -469,6 +480,7 @@ fn movie(args: MovieArgs) -> Result<()> {
         _ => None,
     };
     let installation = load(Some(&args.scene))?;
+    simulate::check_views(&installation)?;
     let source = movie::FrameSource::open(&args.frames, args.fps, args.duration)?;
     let total = source.len();
     let range = movie_frames(&args, total)?;
@@ -489,14 +501,23 @@ fn movie(args: MovieArgs) -> Result<()> {
     }
     let planner = match args.planner {
         PlannerKind::Greedy => Planner::Greedy,
-        PlannerKind::Lookahead => Planner::Lookahead(LookaheadOptions::for_material(
-            &installation.material,
-            args.horizon,
-        )),
+        PlannerKind::Lookahead => {
+            let options = LookaheadOptions::for_material(&installation.material, args.horizon);
+            // The plan covers whole control intervals: a shorter horizon would be planned
+            // as one interval while the report said otherwise.
+            if options.horizon_s < options.control_interval_s {
+                bail!(
+                    "--horizon {} s is shorter than one control interval of the plan ({} s, an eighth of the coating's switching time); give at least that",
+                    interreflect::input::shown(options.horizon_s),
+                    interreflect::input::shown(options.control_interval_s)
+                );
+            }
+            Planner::Lookahead(options)
+        }
     };
     let options = movie::MovieOptions {
         fps: args.fps,
-        start: args.start,
+        start: args.start.unwrap_or(movie::Start::Fresh),
         planner,
         method: args.method,
         range,

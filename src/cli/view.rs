@@ -26,6 +26,9 @@ pub fn view(arguments: ViewArgs) -> Result<()> {
     let installation = super::build_scene(&file, &origin)?;
     check_screenshots(&arguments)?;
     let windows = projector_windows(&file, &arguments.projector_window)?;
+    if !arguments.overwrite {
+        refuse_existing_screenshots(&arguments, &windows)?;
+    }
     let movie = arguments
         .movie
         .as_deref()
@@ -116,6 +119,36 @@ fn check_screenshots(arguments: &ViewArgs) -> Result<()> {
             "--projector-screenshot {} is the --screenshot file too; give each its own file",
             projector.display()
         );
+    }
+    Ok(())
+}
+
+/// Refuses screenshot files already there (the main one, and each projector window's as
+/// the viewer names it): a user's image of the same name would be lost.
+fn refuse_existing_screenshots(arguments: &ViewArgs, windows: &[WindowRequest]) -> Result<()> {
+    let mut files: Vec<(std::path::PathBuf, &str)> = Vec::new();
+    if let Some(path) = &arguments.screenshot {
+        files.push((path.clone(), "--screenshot"));
+    }
+    if let Some(path) = &arguments.projector_screenshot {
+        match windows {
+            [_, _, ..] => files.extend(windows.iter().filter_map(|w| {
+                let name = w.projector.as_deref()?;
+                Some((
+                    interreflect::view::with_suffix(path, name),
+                    "--projector-screenshot",
+                ))
+            })),
+            _ => files.push((path.clone(), "--projector-screenshot")),
+        }
+    }
+    for (path, what) in files {
+        if path.symlink_metadata().is_ok() {
+            bail!(
+                "{what}: {} exists; pass --overwrite to replace it, or name another file",
+                path.display()
+            );
+        }
     }
     Ok(())
 }

@@ -164,18 +164,29 @@ fn schedule_rows(
             .ok()
             .filter(|v: &f64| (0.0..=1.0).contains(v))
             .with_context(|| at(&format!("value `{}` is not in [0, 1]", fields[6])))?;
+        let shown_time = crate::input::shown(time);
+        let at_fps = time * fps;
+        // Compared as numbers first: a time of 1e308 is no frame index.
+        if !(at_fps.round() >= range.start as f64 && at_fps.round() < range.end as f64) {
+            bail!(at(&format!(
+                "time_s {shown_time} is frame {}, outside the movie's frames {}..{}",
+                crate::input::shown(at_fps.round()),
+                range.start,
+                range.end
+            )));
+        }
         // A movie writes every change at its frame's time, in order: another time is a
         // schedule edited by hand or made for another frame rate.
-        let at_fps = time * fps;
         if (at_fps - at_fps.round()).abs() > FRAME_TIME_SLACK {
             bail!(at(&format!(
-                "time_s {time} is not a frame's time at {} fps (it falls at frame {at_fps:.2}); was the schedule made for another frame rate?",
+                "time_s {shown_time} is not a frame's time at {} fps (it falls at frame {at_fps:.2}); was the schedule made for another frame rate?",
                 crate::input::shown(fps)
             )));
         }
         if time < latest {
             bail!(at(&format!(
-                "time_s {time} comes before the {latest} s of a line above: the changes must be in time order"
+                "time_s {shown_time} comes before the {} s of a line above: the changes must be in time order",
+                crate::input::shown(latest)
             )));
         }
         let frame = at_fps.round() as usize;
@@ -183,17 +194,12 @@ fn schedule_rows(
         // mean a frame rate far from the schedule's (a frame lasting hours at 1e-6 fps).
         if rows.last().is_some_and(|last| last.0 == frame) && time - latest > SAME_TIME {
             bail!(at(&format!(
-                "time_s {time} and the {latest} s of a line above are both frame {frame} at {} fps; was the schedule made for another frame rate?",
+                "time_s {shown_time} and the {} s of a line above are both frame {frame} at {} fps; was the schedule made for another frame rate?",
+                crate::input::shown(latest),
                 crate::input::shown(fps)
             )));
         }
         latest = time;
-        if !range.contains(&frame) {
-            bail!(at(&format!(
-                "time_s {time} is frame {frame}, outside the movie's frames {}..{}",
-                range.start, range.end
-            )));
-        }
         rows.push((frame, index, value));
     }
     Ok(rows)

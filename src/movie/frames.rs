@@ -128,13 +128,24 @@ impl FrameSource {
         let length = duration.unwrap_or(total);
         let count = (length * fps).round();
         if !(count >= 1.0 && count <= MAX_FRAMES as f64) {
-            bail!(
-                "{}: {} s at {} fps is {} frames; between 1 and {MAX_FRAMES} are possible",
-                source.display(),
-                // Summed delays (0.2 + 0.2 + 0.2) to the microsecond, not 0.6000000000000001.
-                shown((length * 1e6).round() / 1e6),
-                shown(fps),
+            // Summed delays (0.2 + 0.2 + 0.2) to the microsecond, not 0.6000000000000001;
+            // a length given as 1e308 or 1e-9 as it was given.
+            let rounded = (length * 1e6).round() / 1e6;
+            let seconds = if rounded.is_finite() && rounded != 0.0 {
+                rounded
+            } else {
+                length
+            };
+            let frames = if count.is_finite() {
                 shown(count)
+            } else {
+                format!("more than {MAX_FRAMES}")
+            };
+            bail!(
+                "{}: {} s at {} fps is {frames} frames; between 1 and {MAX_FRAMES} are possible",
+                source.display(),
+                shown(seconds),
+                shown(fps),
             );
         }
         let mut starts = Vec::with_capacity(timed.len());

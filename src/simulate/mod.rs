@@ -60,6 +60,75 @@ pub fn reachable_white(installation: &Installation, gain: &[f64]) -> f64 {
 /// MSE on the 0–255 scale of such a white reaches 1e40.
 const WHITE_SCALE_REACH: f64 = 1e6;
 
+/// Refuses a scene `white_scale` more than [`WHITE_SCALE_REACH`] times away from the white
+/// its projectors can show (`gain`: `G_x`, all projectors summed), naming both.
+fn check_white_scale(installation: &Installation, gain: &[f64]) -> Result<()> {
+    let Some(given) = installation.white_scale else {
+        return Ok(());
+    };
+    let reachable = reachable_white(installation, gain);
+    let ratio = given / reachable;
+    if !(1.0 / WHITE_SCALE_REACH..=WHITE_SCALE_REACH).contains(&ratio) {
+        anyhow::bail!(
+            "{}: white_scale: {} is {} times the white its projectors show (r_max x median irradiance = {}); give one within a million times of it, or leave it out",
+            installation.origin,
+            crate::input::shown(given),
+            crate::input::shown(ratio),
+            crate::input::shown(reachable)
+        );
+    }
+    Ok(())
+}
+
+/// Refuses a viewer none of whose pixels (`hits`) sees the screen: there is no image to
+/// judge.
+fn check_seen(installation: &Installation, hits: &[Option<Hit>]) -> Result<()> {
+    if hits.iter().all(Option::is_none) {
+        let (w, h) = installation.viewer.resolution;
+        anyhow::bail!(
+            "{}: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
+            installation.origin
+        );
+    }
+    Ok(())
+}
+
+/// Refuses what leaves a scene no simulation to run, as every simulation would, without
+/// its light transport (what `check` asks): a white scale out of the projectors' reach,
+/// and a viewer that sees no screen.
+pub fn check_views(installation: &Installation) -> Result<()> {
+    let gain: Vec<f64> = (0..installation.patches.len())
+        .map(|x| installation.gains.iter().map(|g| g[x]).sum())
+        .collect();
+    check_white_scale(installation, &gain)?;
+    let caster = ScreenRaycaster::new(&installation.patches);
+    check_seen(
+        installation,
+        &unoccluded(installation, caster.hits(&installation.viewer)),
+    )?;
+    // A frustum that holds patches can still have every pixel's ray miss the screen (a
+    // projector of one pixel aimed past it): its images would deliver nothing.
+    for (i, projector) in installation.projectors.iter().enumerate() {
+        let camera = Camera::of_projector(projector);
+        let (w, h) = camera.resolution;
+        let lights = (0..u64::from(w) * u64::from(h)).into_par_iter().any(|k| {
+            let (px, py) = (
+                (k % u64::from(w)) as f64 + 0.5,
+                (k / u64::from(w)) as f64 + 0.5,
+            );
+            caster.hit_at(&camera, px, py).is_some()
+        });
+        if !lights {
+            anyhow::bail!(
+                "{}: projectors[{i}] (`{}`): none of its {w} x {h} pixels' rays meets the screen, so its images would deliver nothing; aim it at the screen or give it more pixels",
+                installation.origin,
+                crate::input::excerpt(&projector.name)
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The viewer's `hits` less those an occluder (a visitor, furniture) hides from the eye:
 /// the segment from the pixel's ray origin to the screen point passes through one. The
 /// perceived and target images are black there, as where no screen is seen, and the image
@@ -207,22 +276,7 @@ impl Simulator {
     /// Refuses a scene `white_scale` more than [`WHITE_SCALE_REACH`] times away from the
     /// white its projectors can show, naming both.
     pub fn check_white_scale(&self) -> Result<()> {
-        let installation = &self.transport.installation;
-        let Some(given) = installation.white_scale else {
-            return Ok(());
-        };
-        let reachable = reachable_white(installation, &self.gain);
-        let ratio = given / reachable;
-        if !(1.0 / WHITE_SCALE_REACH..=WHITE_SCALE_REACH).contains(&ratio) {
-            anyhow::bail!(
-                "{}: white_scale: {} is {} times the white its projectors show (r_max x median irradiance = {}); give one within a million times of it, or leave it out",
-                installation.origin,
-                crate::input::shown(given),
-                crate::input::shown(ratio),
-                crate::input::shown(reachable)
-            );
-        }
-        Ok(())
+        check_white_scale(&self.transport.installation, &self.gain)
     }
 
     /// Runs `method` for a target image.
@@ -278,13 +332,7 @@ impl Simulator {
     ) -> Result<Simulation> {
         self.check_white_scale()?;
         let installation = &self.transport.installation;
-        if self.viewer_hits.iter().all(Option::is_none) {
-            let (w, h) = self.viewer().resolution;
-            anyhow::bail!(
-                "{}: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
-                installation.origin
-            );
-        }
+        check_seen(installation, &self.viewer_hits)?;
         let problem = self.problem(&target);
         let solution = optimisation::solve(&problem, method, progress)?;
         let scale = 255.0 / self.white;

@@ -553,6 +553,23 @@ fn a_piece_of_another_scene_or_plan_is_refused_and_a_long_horizon_ends_with_the_
         &["--no-images", "--planner", "lookahead", "--horizon", "1e20"],
     );
     assert!(output.status.success(), "{}", stderr(&output));
+    // One shorter than a control interval would be planned as one, reported as given.
+    let (output, _) = movie(
+        &scene,
+        &frames,
+        &dir.path().join("e"),
+        &[
+            "--no-images",
+            "--planner",
+            "lookahead",
+            "--horizon",
+            "1e-12",
+        ],
+    );
+    refused(
+        &output,
+        &["--horizon 1e-12 s is shorter than one control interval"],
+    );
 }
 
 #[test]
@@ -886,6 +903,31 @@ fn scales_and_coordinates_beyond_any_installation_are_refused_by_field() {
         ],
     );
     assert!(!dir.path().join("dark").exists());
+    // `check` refuses it too, and a viewer that sees no screen, as every simulation would.
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(&output, &["dark.ron: white_scale: 1e-9"]);
+    let path = scene_file(
+        &dir,
+        "far.ron",
+        &small_corner_text().replace("Orthographic(height: 0.1)", "Orthographic(height: 1e6)"),
+    );
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(&output, &["far.ron: viewer: no pixel of its"]);
+    // A projector of one pixel whose ray passes beside the screen, its frustum over it.
+    let path = scene_file(
+        &dir,
+        "beside.ron",
+        &small_corner_text()
+            .replace("look_at: (0.0, 0.05, 0.0),\n            fov_y_deg: 16.0,\n            resolution: (1024, 768)", "look_at: (0.3, 0.05, 0.0),\n            fov_y_deg: 120.0,\n            resolution: (1, 1)"),
+    );
+    let (output, _) = run(&["check", path.to_str().unwrap()]);
+    refused(
+        &output,
+        &["beside.ron: projectors[0]", "1 x 1 pixels' rays meets"],
+    );
+    let (output, _) = simulate(&path, &dir.path().join("beside"), &[]);
+    refused(&output, &["beside.ron: projectors[0]"]);
+    assert!(!dir.path().join("beside").exists());
     // At the ends of the ranges the scene is taken.
     let path = scene_file(
         &dir,
@@ -925,6 +967,25 @@ fn the_viewer_refuses_to_replace_its_inputs_or_play_another_scenes_movie() {
         &output,
         &["--projector-screenshot", "is the --screenshot file too"],
     );
+    // A picture of the user's under the screenshot's name is kept unless --overwrite asks.
+    let picture = dir.path().join("picture.png");
+    std::fs::copy(target(), &picture).unwrap();
+    let (output, _) = run(&["view", "--screenshot", picture.to_str().unwrap()]);
+    refused(
+        &output,
+        &["--screenshot", "picture.png exists", "--overwrite"],
+    );
+    let (output, _) = run(&[
+        "view",
+        "--projector-window",
+        "windowed",
+        "--projector-screenshot",
+        picture.to_str().unwrap(),
+        "--screenshot",
+        shot.to_str().unwrap(),
+    ]);
+    refused(&output, &["--projector-screenshot", "picture.png exists"]);
+    assert_eq!(std::fs::read(&picture).unwrap(), before);
 
     let scene = scene_file(&dir, "small.ron", &small_corner_text());
     let movie_dir = dir.path().join("movie");

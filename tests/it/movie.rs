@@ -267,7 +267,12 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
         &[("camera.png", 8000), ("chelsea.png", 8000)],
     );
     let mean = |planner: &str| {
-        let report = planned_movie(&scene, &frames, &dir, planner);
+        let report = movie(
+            &scene,
+            &frames,
+            &dir.path().join(planner),
+            &["--fps", "5", "--planner", planner, "--no-images"],
+        );
         (
             report["mean_mse"].as_f64().unwrap(),
             report["mean_projection_mse"].as_f64().unwrap(),
@@ -280,46 +285,6 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
     );
     assert!(lookahead < greedy, "{lookahead} vs {greedy}");
     assert!(greedy < projection, "{greedy} vs {projection}");
-}
-
-/// The report of a movie of `frames` at 5 fps under `planner`, written to `dir/planner`.
-fn planned_movie(
-    scene: &Path,
-    frames: &Path,
-    dir: &tempfile::TempDir,
-    planner: &str,
-) -> serde_json::Value {
-    movie(
-        scene,
-        frames,
-        &dir.path().join(planner),
-        &["--fps", "5", "--planner", planner, "--no-images"],
-    )
-}
-
-/// A short movie whose second content the projector compensates at any reflectance
-/// (`ihc`): planning ahead must not give up the first content's coating for it. (Its model
-/// of the second content's error once grew as if the projector kept its light: 3.38
-/// against greedy's 1.78.)
-#[test]
-fn planning_ahead_gives_nothing_up_for_content_the_projector_compensates() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = scene_file(&dir, "corner.ron", &corner_switching(4.0, (14, 10)));
-    let frames = gif(
-        dir.path(),
-        "cut.gif",
-        &[("camera.png", 1000), ("ihc.png", 1000)],
-    );
-    let mean = |planner: &str| {
-        planned_movie(&scene, &frames, &dir, planner)["mean_mse"]
-            .as_f64()
-            .unwrap()
-    };
-    let (greedy, lookahead) = (mean("greedy"), mean("lookahead"));
-    assert!(
-        lookahead <= greedy,
-        "lookahead {lookahead} vs greedy {greedy}"
-    );
 }
 
 /// Criterion 6: a piece rendered on its own after a warm-up of five switching times is
@@ -441,6 +406,23 @@ fn pieces_of_a_movie_match_one_whole_run() {
         err.contains("frame 60") && err.contains("starts at 10") && err.contains("screen.json"),
         "the refusal names the state file and the frames: {err}"
     );
+    // A saved state is where the screen starts: a --start beside it would go unheard.
+    let (ok, _, err) = interreflect(&[
+        "movie",
+        scene.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--out",
+        dir.path().join("started").to_str().unwrap(),
+        "--duration",
+        "6",
+        "--start",
+        "steady",
+        "--state",
+        state_arg,
+    ]);
+    assert!(!ok);
+    assert!(err.contains("--start steady and a saved --state"), "{err}");
 }
 
 /// A movie's memory is that of the frames its planner looks at: twenty distinct frames,

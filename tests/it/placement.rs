@@ -184,20 +184,26 @@ fn bad_placement_arguments_are_refused_before_any_work() {
         );
     }
     // Outputs into the folder of a target given as a file, where a run on the folder
-    // would read its plot as a target.
-    let (ok, _, stderr) = interreflect(&[
-        "place-leds",
-        scene.to_str().unwrap(),
-        "--targets",
-        copies.join("photo.png").to_str().unwrap(),
-        "--count",
-        "10",
-        "--out",
-        copies.to_str().unwrap(),
-    ]);
-    assert!(
-        !ok && stderr.contains("is the output directory"),
-        "{stderr}"
-    );
-    assert_eq!(std::fs::read_dir(&copies).unwrap().count(), 1);
+    // would read its plot as a target; the same image through a link elsewhere too: its
+    // folder is where it lies.
+    let link = dir.path().join("link.png");
+    std::os::unix::fs::symlink(copies.join("photo.png"), &link).unwrap();
+    for photo in [copies.join("photo.png"), link] {
+        let (ok, _, stderr) = interreflect(&[
+            "place-leds",
+            scene.to_str().unwrap(),
+            "--targets",
+            photo.to_str().unwrap(),
+            "--count",
+            "10",
+            "--out",
+            copies.to_str().unwrap(),
+        ]);
+        assert!(
+            !ok && stderr.contains("is the output directory"),
+            "{}: {stderr}",
+            photo.display()
+        );
+        assert_eq!(std::fs::read_dir(&copies).unwrap().count(), 1);
+    }
 }

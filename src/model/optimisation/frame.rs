@@ -65,49 +65,6 @@ pub fn compensate_frame(
     Ok(record.finish(problem, method, kept, (best, true)))
 }
 
-/// The reflectances over which the projector alone keeps each patch's light where
-/// `solution` has it: per patch and channel, the lowest and the highest `r` for which the
-/// direct irradiance that `projection` compensation needs, `B~ / r - (F B~)`, is one the
-/// projector can give. Near `solution` the frame's error does not grow inside that range
-/// (the compensation absorbs the change); outside it the light clips. A patch whose light
-/// is already clipped, and every patch under least-squares compensation (whose light is
-/// shared among its neighbours), has the range of its own reflectance alone.
-pub fn compensated_range(
-    problem: &Problem,
-    solution: &Solution,
-    compensation: &FrameCompensation,
-) -> [RgbField; 2] {
-    let n = problem.n();
-    let r = &solution.reflectance;
-    let FrameCompensation::Projection = compensation else {
-        return [r.clone(), r.clone()];
-    };
-    let ft = problem.transport.product(problem.target);
-    let bound = |c: usize, x: usize, q: f64| {
-        let light = problem.blend.irradiance(x, q) + ft[c][x];
-        if light > 0.0 {
-            problem.target[c][x] / light
-        } else {
-            f64::INFINITY
-        }
-    };
-    let unclipped = |c: usize, x: usize| {
-        let q = solution.light[c][x];
-        q > 0.0 && q < 1.0
-    };
-    let range = |q: f64, pick: fn(f64, f64) -> f64| {
-        RgbField::from_fn(n, |c, x| {
-            if unclipped(c, x) {
-                pick(bound(c, x, q), r[c][x])
-            } else {
-                r[c][x]
-            }
-        })
-    };
-    // Full light allows the darkest coating, the projector's black the brightest.
-    [range(1.0, f64::min), range(0.0, f64::max)]
-}
-
 /// How a frame's per-patch MSE responds to the screen's reflectance near `solution` (a
 /// frame compensated by `compensation`): the gradient `dMSE/dr` per patch and channel, and
 /// a curvature, for planning the reflectance of frames to come.

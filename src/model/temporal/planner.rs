@@ -39,14 +39,8 @@ pub struct Ideal {
     pub led_values: Vec<f64>,
     /// `dMSE/dr` per patch and channel at `reflectance`.
     pub gradient: RgbField,
-    /// The curvature `d2 MSE / dr2` per patch and channel (Gauss–Newton, non-negative),
-    /// where the projector no longer compensates.
+    /// The curvature `d2 MSE / dr2` per patch and channel (Gauss–Newton, non-negative).
     pub curvature: RgbField,
-    /// The lowest and the highest reflectance per patch and channel at which the projector
-    /// alone still gives the patch its light
-    /// ([`compensated_range`](crate::optimisation::compensated_range)): between them the
-    /// error does not grow, beyond them it grows with `curvature`.
-    pub compensated: [RgbField; 2],
 }
 
 impl Ideal {
@@ -56,7 +50,6 @@ impl Ideal {
             reflectance: self.reflectance[c][x],
             gradient: self.gradient[c][x],
             curvature: self.curvature[c][x],
-            compensated: (self.compensated[0][c][x], self.compensated[1][c][x]),
         }
     }
 }
@@ -67,37 +60,15 @@ struct PatchModel {
     reflectance: f64,
     gradient: f64,
     curvature: f64,
-    compensated: (f64, f64),
 }
 
 impl PatchModel {
-    /// How far `r` lies outside the compensated range (negative below it).
-    fn beyond(self, r: f64) -> f64 {
-        let (low, high) = self.compensated;
-        if r < low {
-            r - low
-        } else if r > high {
-            r - high
-        } else {
-            0.0
-        }
-    }
-
     /// The change of the frame's MSE when the screen has `r` instead of the ideal's
     /// reflectance, and its derivative in `r`.
     fn excess(self, r: f64) -> (f64, f64) {
-        let (e, d) = (r - self.reflectance, self.beyond(r));
+        let e = r - self.reflectance;
         let (g, h) = (self.gradient, self.curvature);
-        (g * e + 0.5 * h * d * d, g + h * d)
-    }
-
-    /// The Gauss–Newton curvature at `r`: none inside the compensated range.
-    fn curvature_at(self, r: f64) -> f64 {
-        if self.beyond(r) == 0.0 {
-            0.0
-        } else {
-            self.curvature
-        }
+        (g * e + 0.5 * h * e * e, g + h * e)
     }
 }
 
@@ -547,12 +518,11 @@ fn evaluate(
                             for s in samples.clone() {
                                 let (_, weight, t) = horizon.sampled[j][s];
                                 let e = decays[s];
-                                let r = f + (starts[j] - f) * e;
-                                let g = weight * model.excess(r).1;
+                                let g = weight * model.excess(f + (starts[j] - f) * e).1;
                                 let by_l = by_uv(material, at, t, e);
                                 before += g * e;
                                 dl[j] += g * by_l;
-                                gauss_newton[j] += weight * model.curvature_at(r) * by_l * by_l;
+                                gauss_newton[j] += weight * model.curvature * by_l * by_l;
                             }
                         }
                         adjoint = before;
@@ -625,11 +595,10 @@ fn curvature_along(
                     let at = (r, f, material.slope(c, l));
                     let (decays, end) = horizon.interval(table, j);
                     for (ideal, samples) in &ideals.runs[j] {
-                        let model = ideal.at(c, x);
+                        let curvature = ideal.curvature[c][x];
                         for s in samples.clone() {
                             let (_, weight, t) = horizon.sampled[j][s];
                             let e = decays[s];
-                            let curvature = model.curvature_at(f + (r - f) * e);
                             let change = e * dr + by_uv(material, at, t, e) * dl;
                             sum += weight * curvature * change * change;
                         }
@@ -760,7 +729,6 @@ mod tests {
             let l = weights.illuminance(&drive);
             let reflectance = RgbField::from_fn(2, |c, x| material.reflectance(c, l[x]));
             Ideal {
-                compensated: [reflectance.clone(), reflectance.clone()],
                 reflectance,
                 led_values: drive,
                 gradient: RgbField::zeros(2),
@@ -846,49 +814,6 @@ mod tests {
             evolve_patches(&material, &mut r, &l, 0.1);
         }
         assert!(early > 0.05, "drive of LED 1 before the cut: {early}");
-    }
-
-    /// Content A wants patch 0 dark; content B, after the cut, is compensated by the
-    /// projector at any reflectance between `r_min` and `r_max`. The lookahead keeps A's
-    /// drive up to the cut (B loses nothing by it), where a B that wanted its own
-    /// reflectance exactly would have it let patch 0 recover beforehand.
-    #[test]
-    fn lookahead_spends_nothing_on_a_content_the_projector_compensates_anyway() {
-        let (material, weights, mut ideals) = setup();
-        let content: Vec<usize> = (0..160).map(|k| usize::from(k >= 80)).collect();
-        let lookahead = Planner::Lookahead(LookaheadOptions::for_material(&material, None));
-        let drive_before_cut = |ideals: &[Ideal]| {
-            let frames = table(ideals, &content);
-            let schedule = schedule_of(&material, &weights, &frames, 10.0);
-            let mut state = PlannerState::new(lookahead);
-            let mut r = RgbField::filled(2, material.r_max);
-            let mut least = f64::INFINITY;
-            for k in 0..80 {
-                let drive = state.drive(&schedule, k, &r);
-                if k >= 60 {
-                    least = least.min(drive[0]);
-                }
-                let l = weights.illuminance(&drive);
-                evolve_patches(&material, &mut r, &l, 0.1);
-            }
-            least
-        };
-        ideals[1].reflectance = RgbField::filled(2, material.r_max);
-        ideals[1].led_values = vec![0.0, 0.0];
-        let wanting = drive_before_cut(&ideals);
-        assert!(
-            wanting < 0.4,
-            "drive of LED 0 before a demanding cut: {wanting}"
-        );
-        ideals[1].compensated = [
-            RgbField::filled(2, material.r_min),
-            RgbField::filled(2, material.r_max),
-        ];
-        let indifferent = drive_before_cut(&ideals);
-        assert!(
-            indifferent > 0.49,
-            "drive of LED 0 before a cut to content compensated anyway: {indifferent}"
-        );
     }
 
     /// Where the derivative tests probe: a horizon of 4 s in intervals of 5 frames, a start
