@@ -243,12 +243,34 @@ fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: 
         ),
     }
     let mut link = open_link(port, timeout_ms)?;
+    let projector_frames: Vec<String> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .filter(|e| e.path().is_dir())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|name| name.starts_with("projector"))
+                .collect()
+        })
+        .unwrap_or_default();
+    let frames_note = if projector_frames.is_empty() {
+        eprintln!(
+            "warning: {} holds no projector frames (a movie made with --no-images, or its projector folders moved): only the LEDs play",
+            dir.display()
+        );
+        String::new()
+    } else {
+        format!(
+            "; the projector frames are in {}/{} (play them from the same clock)",
+            dir.display(),
+            projector_frames.join(", ")
+        )
+    };
     println!(
-        "playing {} frames at {} fps, {} LED changes; the projector frames are in {}/projector*/ (play them from the same clock)",
+        "playing {} frames at {} fps, {} LED changes{frames_note}",
         track.frames.len(),
         track.fps,
         track.changes.len(),
-        dir.display()
     );
     let frame = std::cell::Cell::new(track.frames.start);
     let playback = movie::play(

@@ -202,7 +202,16 @@ impl SimulationRun {
         );
         // A dense LED array's fits take minutes an iteration: the time shows it is alive.
         bar.enable_steady_tick(Duration::from_millis(250));
+        let piped = PipedProgress::new();
         let shown = |status: &interreflect::sim::SimStatus| {
+            piped.tick(|| {
+                format!(
+                    "{}: {} % ({} s so far)",
+                    bar.message(),
+                    bar.position() / 10,
+                    bar.elapsed().as_secs()
+                )
+            });
             if let Some(progress) = &status.form_factor_progress {
                 bar.set_message("form factors");
                 bar.set_position((progress.fraction() * 1000.0) as u64);
@@ -545,6 +554,7 @@ fn movie(args: MovieArgs) -> Result<()> {
         ProgressStyle::with_template("frames {bar:40} {pos}/{len} {elapsed} (eta {eta})")
             .expect("valid template"),
     );
+    let piped = PipedProgress::new();
     let mut writer =
         movie::outputs::FrameWriter::new(&output, &simulator.transport.installation, shown.len())?;
     let resumed = resume.is_some();
@@ -553,7 +563,16 @@ fn movie(args: MovieArgs) -> Result<()> {
         &source,
         &options,
         resume,
-        &|done, _| bar.set_position(done as u64),
+        &|done, _| {
+            bar.set_position(done as u64);
+            piped.tick(|| {
+                format!(
+                    "frame {done} of {} ({} s so far)",
+                    shown.len(),
+                    bar.elapsed().as_secs()
+                )
+            });
+        },
         &mut |frame| writer.write(frame),
     )?;
     bar.finish_and_clear();
@@ -753,6 +772,37 @@ pub(crate) fn build_scene(file: &SceneFile, origin: &str) -> Result<Installation
     Ok(installation)
 }
 
+/// How often a run whose standard error is no terminal (a cluster job's log, where the
+/// progress bars are hidden) says how far it is.
+const PIPED_PROGRESS_EVERY: Duration = Duration::from_secs(30);
+
+/// A line now and then on a standard error that is no terminal, where the bar is hidden.
+struct PipedProgress {
+    /// When the last line was printed (or the run started); `None` on a terminal.
+    last: Option<std::sync::Mutex<Instant>>,
+}
+
+impl PipedProgress {
+    fn new() -> Self {
+        use std::io::IsTerminal;
+        Self {
+            last: (!std::io::stderr().is_terminal()).then(|| std::sync::Mutex::new(Instant::now())),
+        }
+    }
+
+    /// Prints `line()` if [`PIPED_PROGRESS_EVERY`] has passed since the last.
+    fn tick(&self, line: impl FnOnce() -> String) {
+        let Some(last) = &self.last else {
+            return;
+        };
+        let mut last = last.lock().unwrap_or_else(|e| e.into_inner());
+        if last.elapsed() >= PIPED_PROGRESS_EVERY {
+            *last = Instant::now();
+            eprintln!("{}", line());
+        }
+    }
+}
+
 /// Runs the pipeline with a progress bar on the terminal.
 fn prepare(installation: Installation) -> Result<SceneTransport> {
     let progress = Progress::new();
@@ -762,8 +812,16 @@ fn prepare(installation: Installation) -> Result<SceneTransport> {
     );
     let transport = std::thread::scope(|scope| {
         let worker = scope.spawn(|| SceneTransport::new(installation, &progress));
+        let piped = PipedProgress::new();
         while !worker.is_finished() {
             bar.set_position((progress.fraction() * 1000.0) as u64);
+            piped.tick(|| {
+                format!(
+                    "form factors: {} % ({} s so far)",
+                    bar.position() / 10,
+                    bar.elapsed().as_secs()
+                )
+            });
             std::thread::sleep(Duration::from_millis(50));
         }
         worker.join().expect("pipeline thread panicked")

@@ -107,7 +107,7 @@ impl MemoryEstimate {
             };
             let advice = match operator {
                 OperatorChoice::Dense => {
-                    "use fewer patches or `solver: Solver(operator: Compressed())`"
+                    "use fewer patches, or the compressed operator (`solver: Solver(operator: Compressed())` in the scene, or `--operator compressed` where a command takes it)"
                 }
                 OperatorChoice::Compressed { .. } => "use fewer patches",
             };
@@ -203,6 +203,9 @@ impl MemoryEstimate {
             area: 0.0,
         };
         let (mut stored, mut modelled, mut fit) = (0u128, 0u128, 0u128);
+        // About the least the fit's forming work `sum_x c_x^2` can be (`c_x` LEDs modelled
+        // at patch x): by Cauchy–Schwarz at least `(sum_x c_x)^2 / N` on each surface.
+        let mut least_work = 0u128;
         for array in led_arrays {
             let surface = surfaces
                 .iter()
@@ -214,8 +217,11 @@ impl MemoryEstimate {
             let fit_reach = array
                 .spread
                 .reach_above(f64::from(led_fit::MODELLED_WEIGHT));
-            modelled =
-                modelled.saturating_add(count * u128::from(surface.patches_within(fit_reach)));
+            let array_modelled = count * u128::from(surface.patches_within(fit_reach));
+            modelled = modelled.saturating_add(array_modelled);
+            least_work = least_work.saturating_add(
+                array_modelled.saturating_mul(array_modelled) / u128::from(surface.patches.max(1)),
+            );
             // Two LEDs couple when their spots overlap: feet within twice the reach, on a
             // surface where the LEDs are spread like its patches. Half of them are in the
             // lower triangle, and the factor's fill in faer's minimum degree order grows
@@ -234,13 +240,20 @@ impl MemoryEstimate {
             // Values and row indices, of the matrix and of its factor.
             fit = fit.saturating_add((entries as u128).saturating_mul(16));
         }
+        let matrix_free = u128::from(k) * u128::from(led_fit::MATRIX_FREE_BYTES_PER_LED);
         let fit = if k < led_fit::SPARSE_FROM_LEDS as u64 {
             2 * u128::from(k) * u128::from(k) * 8
+        } else if least_work > 16 * u128::from(led_fit::MOST_FORMING_WORK) {
+            // Far past the work at which the fit stops forming its matrix, even where the
+            // LEDs crowd no patch more than another: it surely solves matrix-free. (The
+            // margin: `patches_within` counts a rim of patches beyond the reach, and LEDs
+            // near an edge reach fewer.)
+            matrix_free
         } else {
             // Beyond that the fit solves matrix-free, in a Krylov basis (the estimate does
             // not tell which it will do, so it keeps the larger).
             fit.min(u128::from(led_fit::MOST_FORMED_BYTES))
-                .max(u128::from(k) * u128::from(led_fit::MATRIX_FREE_BYTES_PER_LED))
+                .max(matrix_free)
         };
         vec![
             Part {
@@ -380,12 +393,13 @@ mod tests {
             let parts = MemoryEstimate::led_parts(&[wall(576)], &[leds(1000, spread)]);
             assert_eq!(parts[0].bytes, 2 * k * k * 8, "{spread:?}: the dense bound");
             assert_eq!(parts[1].bytes, k * n * 8, "{spread:?}");
-            // Twenty-five thousand: the fit never forms and factorises more than its limits
-            // allow (it solves matrix-free instead).
+            // Twenty-five thousand, every one at every patch: forming the matrix would take
+            // 576 x 25,000^2 multiply-adds, far past the fit's limit, so it surely solves
+            // matrix-free, in a few vectors per LED.
             let parts = MemoryEstimate::led_parts(&[wall(576)], &[leds(25_000, spread)]);
             assert_eq!(
                 parts[0].bytes,
-                u128::from(led_fit::MOST_FORMED_BYTES),
+                25_000 * u128::from(led_fit::MATRIX_FREE_BYTES_PER_LED),
                 "{spread:?}"
             );
         }

@@ -169,7 +169,7 @@ impl Checker<'_> {
             Some("must not start with '.'".to_string())
         } else if let Some(c) = name.chars().find(|&c| !allowed(c)) {
             Some(format!(
-                "may hold only letters, digits, spaces, '-', '_' and '.', not '{}' (names become file names)",
+                "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{}' (names become file names)",
                 crate::input::shown_char(c)
             ))
         } else if !taken.insert(name.to_string()) {
