@@ -10,7 +10,8 @@ use crate::model::RgbField;
 use crate::model::devices::BlendMode;
 use crate::model::imaging::metrics::ssim_rgb;
 use crate::model::optimisation::{
-    self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, reflectance_sensitivity,
+    self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, compensated_range,
+    reflectance_sensitivity,
 };
 use crate::model::progress::Progress;
 use crate::model::temporal::{
@@ -317,6 +318,7 @@ fn movie_figures(
             let (gradient, curvature) =
                 reflectance_sensitivity(problem, &instant, &FrameCompensation::Projection)?;
             Ok(Ideal {
+                compensated: compensated_range(problem, &instant, &FrameCompensation::Projection),
                 reflectance: solution.reflectance,
                 led_values: solution.led_values,
                 gradient,

@@ -38,7 +38,7 @@ use crate::model::delivery::{self, DeliveredLight, DeliveryInputs, ProjectorImag
 use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::optimisation::{
-    self, FrameCompensation, JointOptions, Method, MethodKind, compensate_frame,
+    self, FrameCompensation, JointOptions, Method, MethodKind, compensate_frame, compensated_range,
     reflectance_sensitivity,
 };
 use crate::model::progress::Progress;
@@ -747,8 +747,10 @@ fn solve_content(
     )?;
     let (gradient, curvature) =
         reflectance_sensitivity(&problem, &instant, &method.compensation())?;
+    let compensated = compensated_range(&problem, &instant, &method.compensation());
     Ok(Content {
         ideal: Ideal {
+            compensated,
             reflectance: ideal.reflectance,
             led_values: ideal.led_values,
             gradient,

@@ -267,12 +267,7 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
         &[("camera.png", 8000), ("chelsea.png", 8000)],
     );
     let mean = |planner: &str| {
-        let report = movie(
-            &scene,
-            &frames,
-            &dir.path().join(planner),
-            &["--fps", "5", "--planner", planner, "--no-images"],
-        );
+        let report = planned_movie(&scene, &frames, &dir, planner);
         (
             report["mean_mse"].as_f64().unwrap(),
             report["mean_projection_mse"].as_f64().unwrap(),
@@ -285,6 +280,47 @@ fn planning_ahead_beats_greedy_and_both_beat_projection_only() {
     );
     assert!(lookahead < greedy, "{lookahead} vs {greedy}");
     assert!(greedy < projection, "{greedy} vs {projection}");
+}
+
+/// The report of a movie of `frames` at 5 fps under `planner`, written to `dir/planner`.
+fn planned_movie(
+    scene: &Path,
+    frames: &Path,
+    dir: &tempfile::TempDir,
+    planner: &str,
+) -> serde_json::Value {
+    movie(
+        scene,
+        frames,
+        &dir.path().join(planner),
+        &["--fps", "5", "--planner", planner, "--no-images"],
+    )
+}
+
+/// A short movie whose second content the projector compensates at any reflectance
+/// (`ihc`): planning ahead must not give up the first content's coating for it. Its model
+/// of the second content's error once grew as if the projector kept its light: 3.38
+/// against greedy's 1.77; now 1.81, the few percent that the least curvature kept inside
+/// a compensated range costs (see `temporal::planner`).
+#[test]
+fn planning_ahead_gives_little_up_for_content_the_projector_compensates() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "corner.ron", &corner_switching(4.0, (14, 10)));
+    let frames = gif(
+        dir.path(),
+        "cut.gif",
+        &[("camera.png", 1000), ("ihc.png", 1000)],
+    );
+    let mean = |planner: &str| {
+        planned_movie(&scene, &frames, &dir, planner)["mean_mse"]
+            .as_f64()
+            .unwrap()
+    };
+    let (greedy, lookahead) = (mean("greedy"), mean("lookahead"));
+    assert!(
+        lookahead <= 1.05 * greedy,
+        "lookahead {lookahead} vs greedy {greedy}"
+    );
 }
 
 /// Criterion 6: a piece rendered on its own after a warm-up of five switching times is

@@ -65,6 +65,77 @@ pub fn compensate_frame(
     Ok(record.finish(problem, method, kept, (best, true)))
 }
 
+/// Where a compensated frame's error changes slowly with the reflectance: see
+/// [`compensated_range`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompensatedRange {
+    /// Per patch and channel, the lowest reflectance at which the projector alone still
+    /// gives the patch its light.
+    pub low: RgbField,
+    /// The highest such reflectance.
+    pub high: RgbField,
+    /// The Gauss–Newton curvature `d2 MSE / dr2` between them (non-negative): the
+    /// compensation assumed the neighbours' light at their targets, so a patch keeps the
+    /// part `r ((F B) - (F B~))` of the difference, and that alone grows with `r`.
+    pub curvature: RgbField,
+}
+
+/// The reflectances over which the projector alone keeps each patch's light where
+/// `solution` has it: per patch and channel, the lowest and the highest `r` for which the
+/// direct irradiance that `projection` compensation needs, `B~ / r - (F B~)`, is one the
+/// projector can give, and how the error curves between them. Outside that range the light
+/// clips, and the error grows as [`reflectance_sensitivity`]'s curvature says. A patch
+/// whose light is already clipped, and every patch under least-squares compensation (whose
+/// light is shared among its neighbours), has the range of its own reflectance alone.
+pub fn compensated_range(
+    problem: &Problem,
+    solution: &Solution,
+    compensation: &FrameCompensation,
+) -> CompensatedRange {
+    let n = problem.n();
+    let r = &solution.reflectance;
+    let FrameCompensation::Projection = compensation else {
+        return CompensatedRange {
+            low: r.clone(),
+            high: r.clone(),
+            curvature: RgbField::zeros(n),
+        };
+    };
+    let ft = problem.transport.product(problem.target);
+    let fb = problem.transport.product(&solution.radiosity);
+    let bound = |c: usize, x: usize, q: f64| {
+        let light = problem.blend.irradiance(x, q) + ft[c][x];
+        if light > 0.0 {
+            problem.target[c][x] / light
+        } else {
+            f64::INFINITY
+        }
+    };
+    let unclipped = |c: usize, x: usize| {
+        let q = solution.light[c][x];
+        q > 0.0 && q < 1.0
+    };
+    let range = |q: f64, pick: fn(f64, f64) -> f64| {
+        RgbField::from_fn(n, |c, x| {
+            if unclipped(c, x) {
+                pick(bound(c, x, q), r[c][x])
+            } else {
+                r[c][x]
+            }
+        })
+    };
+    let to_mse = (255.0 / problem.white).powi(2) / (3 * n).max(1) as f64;
+    CompensatedRange {
+        // Full light allows the darkest coating, the projector's black the brightest.
+        low: range(1.0, f64::min),
+        high: range(0.0, f64::max),
+        curvature: RgbField::from_fn(n, |c, x| {
+            let kept = fb[c][x] - ft[c][x];
+            2.0 * to_mse * kept * kept
+        }),
+    }
+}
+
 /// How a frame's per-patch MSE responds to the screen's reflectance near `solution` (a
 /// frame compensated by `compensation`): the gradient `dMSE/dr` per patch and channel, and
 /// a curvature, for planning the reflectance of frames to come.

@@ -18,7 +18,10 @@ pub mod placement;
 pub mod problem;
 pub mod proposed;
 
-pub use frame::{FrameCompensation, compensate_frame, reflectance_sensitivity};
+pub use frame::{
+    CompensatedRange, FrameCompensation, compensate_frame, compensated_range,
+    reflectance_sensitivity,
+};
 pub use joint::JointOptions;
 pub use led_fit::LedFitOptions;
 pub use method::{Method, solve};

@@ -21,7 +21,12 @@
 //! [`reflectance_sensitivity`](crate::optimisation::reflectance_sensitivity)) and a
 //! Gauss–Newton curvature `h`. The gradient matters: a heuristic's ideal is not the best
 //! reflectance for its content, and the planner may keep the screen where the frames come
-//! out better.
+//! out better. The curvature is piecewise: over the reflectances at which the projector
+//! alone still gives a patch its light
+//! ([`compensated_range`](crate::optimisation::compensated_range)) it is the small one of
+//! what the compensation leaves (at least a tenth of the full one, so that the plan's end
+//! does not depend on where the screen came from), beyond them the full one of light that
+//! no longer follows.
 
 use rayon::prelude::*;
 use std::ops::Range;
@@ -29,6 +34,7 @@ use std::time::Instant;
 
 use crate::devices::{LedWeights, PhcMaterial};
 use crate::field::RgbField;
+use crate::optimisation::CompensatedRange;
 
 /// The steady-state solution for one content of the movie.
 #[derive(Clone, Debug)]
@@ -39,8 +45,13 @@ pub struct Ideal {
     pub led_values: Vec<f64>,
     /// `dMSE/dr` per patch and channel at `reflectance`.
     pub gradient: RgbField,
-    /// The curvature `d2 MSE / dr2` per patch and channel (Gauss–Newton, non-negative).
+    /// The curvature `d2 MSE / dr2` per patch and channel (Gauss–Newton, non-negative),
+    /// where the projector no longer compensates.
     pub curvature: RgbField,
+    /// The reflectances per patch and channel at which the projector alone still gives the
+    /// patch its light, and the smaller curvature there
+    /// ([`compensated_range`](crate::optimisation::compensated_range)).
+    pub compensated: CompensatedRange,
 }
 
 impl Ideal {
@@ -50,9 +61,18 @@ impl Ideal {
             reflectance: self.reflectance[c][x],
             gradient: self.gradient[c][x],
             curvature: self.curvature[c][x],
+            compensated: (
+                self.compensated.low[c][x],
+                self.compensated.high[c][x],
+                self.compensated.curvature[c][x],
+            ),
         }
     }
 }
+
+/// The least curvature inside a compensated range, as a fraction of the full one: with
+/// none, reflectances the frame is indifferent to leave the plan's end to its history.
+const COMPENSATED_CURVATURE_FLOOR: f64 = 0.1;
 
 /// An ideal's second-order model of a frame's MSE on one patch and channel.
 #[derive(Clone, Copy)]
@@ -60,15 +80,54 @@ struct PatchModel {
     reflectance: f64,
     gradient: f64,
     curvature: f64,
+    /// The compensated range's ends and the curvature within it.
+    compensated: (f64, f64, f64),
 }
 
 impl PatchModel {
+    /// How far `r` lies outside the compensated range (negative below it).
+    fn beyond(self, r: f64) -> f64 {
+        let (low, high, _) = self.compensated;
+        if r < low {
+            r - low
+        } else if r > high {
+            r - high
+        } else {
+            0.0
+        }
+    }
+
+    /// The curvature inside the compensated range, and what is added beyond it. Inside
+    /// it is at least [`COMPENSATED_CURVATURE_FLOOR`] of the full one.
+    fn curvatures(self) -> (f64, f64) {
+        let inside = self
+            .compensated
+            .2
+            .max(COMPENSATED_CURVATURE_FLOOR * self.curvature);
+        (inside, (self.curvature - inside).max(0.0))
+    }
+
     /// The change of the frame's MSE when the screen has `r` instead of the ideal's
-    /// reflectance, and its derivative in `r`.
+    /// reflectance, and its derivative in `r`: quadratic with the compensated curvature,
+    /// and steeper beyond the range where the light clips.
     fn excess(self, r: f64) -> (f64, f64) {
-        let e = r - self.reflectance;
-        let (g, h) = (self.gradient, self.curvature);
-        (g * e + 0.5 * h * e * e, g + h * e)
+        let (e, d) = (r - self.reflectance, self.beyond(r));
+        let (inside, beyond) = self.curvatures();
+        let g = self.gradient;
+        (
+            g * e + 0.5 * inside * e * e + 0.5 * beyond * d * d,
+            g + inside * e + beyond * d,
+        )
+    }
+
+    /// The Gauss–Newton curvature at `r`.
+    fn curvature_at(self, r: f64) -> f64 {
+        let (inside, beyond) = self.curvatures();
+        if self.beyond(r) == 0.0 {
+            inside
+        } else {
+            inside + beyond
+        }
     }
 }
 
@@ -518,11 +577,12 @@ fn evaluate(
                             for s in samples.clone() {
                                 let (_, weight, t) = horizon.sampled[j][s];
                                 let e = decays[s];
-                                let g = weight * model.excess(f + (starts[j] - f) * e).1;
+                                let r = f + (starts[j] - f) * e;
+                                let g = weight * model.excess(r).1;
                                 let by_l = by_uv(material, at, t, e);
                                 before += g * e;
                                 dl[j] += g * by_l;
-                                gauss_newton[j] += weight * model.curvature * by_l * by_l;
+                                gauss_newton[j] += weight * model.curvature_at(r) * by_l * by_l;
                             }
                         }
                         adjoint = before;
@@ -595,10 +655,11 @@ fn curvature_along(
                     let at = (r, f, material.slope(c, l));
                     let (decays, end) = horizon.interval(table, j);
                     for (ideal, samples) in &ideals.runs[j] {
-                        let curvature = ideal.curvature[c][x];
+                        let model = ideal.at(c, x);
                         for s in samples.clone() {
                             let (_, weight, t) = horizon.sampled[j][s];
                             let e = decays[s];
+                            let curvature = model.curvature_at(f + (r - f) * e);
                             let change = e * dr + by_uv(material, at, t, e) * dl;
                             sum += weight * curvature * change * change;
                         }
@@ -729,6 +790,11 @@ mod tests {
             let l = weights.illuminance(&drive);
             let reflectance = RgbField::from_fn(2, |c, x| material.reflectance(c, l[x]));
             Ideal {
+                compensated: CompensatedRange {
+                    low: reflectance.clone(),
+                    high: reflectance.clone(),
+                    curvature: RgbField::zeros(2),
+                },
                 reflectance,
                 led_values: drive,
                 gradient: RgbField::zeros(2),
@@ -814,6 +880,51 @@ mod tests {
             evolve_patches(&material, &mut r, &l, 0.1);
         }
         assert!(early > 0.05, "drive of LED 1 before the cut: {early}");
+    }
+
+    /// Content A wants patch 0 dark; content B, after the cut, is compensated by the
+    /// projector at any reflectance between `r_min` and `r_max`. The lookahead keeps much
+    /// more of A's drive up to the cut (B loses little by it) than where B wanted its own
+    /// reflectance exactly and patch 0 had to recover beforehand.
+    #[test]
+    fn lookahead_spends_little_on_a_content_the_projector_compensates_anyway() {
+        let (material, weights, mut ideals) = setup();
+        let content: Vec<usize> = (0..160).map(|k| usize::from(k >= 80)).collect();
+        let lookahead = Planner::Lookahead(LookaheadOptions::for_material(&material, None));
+        let drive_before_cut = |ideals: &[Ideal]| {
+            let frames = table(ideals, &content);
+            let schedule = schedule_of(&material, &weights, &frames, 10.0);
+            let mut state = PlannerState::new(lookahead);
+            let mut r = RgbField::filled(2, material.r_max);
+            // The mean drive of the last two seconds before the cut.
+            let mut held = 0.0;
+            for k in 0..80 {
+                let drive = state.drive(&schedule, k, &r);
+                if k >= 60 {
+                    held += drive[0] / 20.0;
+                }
+                let l = weights.illuminance(&drive);
+                evolve_patches(&material, &mut r, &l, 0.1);
+            }
+            held
+        };
+        ideals[1].reflectance = RgbField::filled(2, material.r_max);
+        ideals[1].led_values = vec![0.0, 0.0];
+        let wanting = drive_before_cut(&ideals);
+        assert!(
+            wanting < 0.4,
+            "drive of LED 0 before a demanding cut: {wanting}"
+        );
+        ideals[1].compensated = CompensatedRange {
+            low: RgbField::filled(2, material.r_min),
+            high: RgbField::filled(2, material.r_max),
+            curvature: RgbField::zeros(2),
+        };
+        let indifferent = drive_before_cut(&ideals);
+        assert!(
+            indifferent > wanting + 0.1,
+            "drive of LED 0 before a cut to content compensated anyway: {indifferent}, to one that wants its reflectance: {wanting}"
+        );
     }
 
     /// Where the derivative tests probe: a horizon of 4 s in intervals of 5 frames, a start
