@@ -111,6 +111,13 @@ fn drive(
     // A port that cannot be opened is found before any work (or output).
     let mut link = open_link(port, timeout_ms)?;
     let prepared = SimulationRun::prepare("hardware run", scene, target, out, (None, None))?;
+    // `hardware send` refuses a schedule of no LED; so does this, before the work.
+    if prepared.file.leds.is_empty() {
+        anyhow::bail!(
+            "{}: the scene has no LED array, so there is nothing to drive (`view --projector-window` shows its projector image alone)",
+            prepared.origin
+        );
+    }
     let (file, origin, image) = (
         prepared.file.clone(),
         prepared.origin.clone(),

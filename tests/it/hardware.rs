@@ -500,3 +500,35 @@ fn a_movie_schedule_is_played_in_step_and_a_lost_change_reported_late() {
         "{stderr}"
     );
 }
+
+/// A scene without LEDs gives nothing to drive: refused before the work, as `hardware
+/// send` refuses a schedule of no LED (it sent a frame of none).
+#[test]
+fn a_scene_without_leds_has_nothing_to_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = crate::small_corner_text();
+    let start = text.find("    leds: [").unwrap();
+    let end = start + text[start..].find("\n    ],\n").unwrap() + "\n    ],\n".len();
+    let scene = crate::scene_file(
+        &dir,
+        "dark.ron",
+        &format!("{}    leds: [],\n{}", &text[..start], &text[end..]),
+    );
+    let target = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/targets/camera.png");
+    let out = dir.path().join("out");
+    let (ok, _, stderr) = crate::interreflect(&[
+        "hardware",
+        "run",
+        scene.to_str().unwrap(),
+        "--target",
+        target.to_str().unwrap(),
+        "--dry-run",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && stderr.contains("dark.ron: the scene has no LED array"),
+        "{stderr}"
+    );
+    assert!(!out.exists());
+}
