@@ -460,7 +460,9 @@ fn study(args: StudyArgs) -> Result<()> {
     Ok(())
 }
 
-fn movie(args: MovieArgs) -> Result<()> {
+/// Refuses options that contradict each other (a saved state and another start), and says
+/// which given option the run will not use.
+fn check_movie_options(args: &MovieArgs) -> Result<()> {
     if args.state.as_deref().is_some_and(Path::exists) {
         if args.warmup > 0.0 {
             bail!(
@@ -484,6 +486,34 @@ fn movie(args: MovieArgs) -> Result<()> {
     if let Some(state) = &args.state {
         interreflect::output::refuse_input(state, &[&args.scene, &args.frames], "--state")?;
     }
+    Ok(())
+}
+
+/// The planner `args` ask for, for a coating of `material`.
+fn movie_planner(
+    args: &MovieArgs,
+    material: &interreflect::model::devices::PhcMaterial,
+) -> Result<Planner> {
+    Ok(match args.planner {
+        PlannerKind::Greedy => Planner::Greedy,
+        PlannerKind::Lookahead => {
+            let options = LookaheadOptions::for_material(material, args.horizon);
+            // The plan covers whole control intervals: a shorter horizon would be planned
+            // as one interval while the report said otherwise.
+            if options.horizon_s < options.control_interval_s {
+                bail!(
+                    "--horizon {} s is shorter than one control interval of the plan ({} s, an eighth of the coating's switching time); give at least that",
+                    interreflect::input::shown(options.horizon_s),
+                    interreflect::input::shown(options.control_interval_s)
+                );
+            }
+            Planner::Lookahead(options)
+        }
+    })
+}
+
+fn movie(args: MovieArgs) -> Result<()> {
+    check_movie_options(&args)?;
     let resume = match &args.state {
         Some(path) if path.exists() => Some(movie::ScreenState::load(path)?),
         _ => None,
@@ -508,22 +538,7 @@ fn movie(args: MovieArgs) -> Result<()> {
             warn_if_stretched(&image, size, installation.viewer.resolution);
         }
     }
-    let planner = match args.planner {
-        PlannerKind::Greedy => Planner::Greedy,
-        PlannerKind::Lookahead => {
-            let options = LookaheadOptions::for_material(&installation.material, args.horizon);
-            // The plan covers whole control intervals: a shorter horizon would be planned
-            // as one interval while the report said otherwise.
-            if options.horizon_s < options.control_interval_s {
-                bail!(
-                    "--horizon {} s is shorter than one control interval of the plan ({} s, an eighth of the coating's switching time); give at least that",
-                    interreflect::input::shown(options.horizon_s),
-                    interreflect::input::shown(options.control_interval_s)
-                );
-            }
-            Planner::Lookahead(options)
-        }
-    };
+    let planner = movie_planner(&args, &installation.material)?;
     let options = movie::MovieOptions {
         fps: args.fps,
         start: args.start.unwrap_or(movie::Start::Fresh),

@@ -15,24 +15,6 @@ pub(super) fn shape(
         check.count(f("columns"), columns)?;
         check.count(f("rows"), rows)
     };
-    // A curved patch spanning half a turn or more has its corners in one line or on one
-    // diameter: the quad the viewer and the projectors see of it is empty or flat through
-    // the axis (a whole cylinder in one column renders as nothing).
-    let under_half_turn = |name: &str, degrees: f64, count: u32| {
-        let each = degrees / f64::from(count);
-        if each >= 180.0 {
-            return Err(check.fail(
-                f(name),
-                format!(
-                    "{count} patch(es) across {} degrees span {} degrees each; a curved patch must span less than 180 degrees (at least {} here)",
-                    crate::input::shown(degrees),
-                    crate::input::shown(each),
-                    (degrees / 180.0).floor() as u64 + 1
-                ),
-            ));
-        }
-        Ok(())
-    };
     Ok(match *def {
         ShapeDef::Corner {
             wall_width,
@@ -100,7 +82,7 @@ pub(super) fn shape(
                 "an angle in (0, 360] degrees",
             )?;
             grid(columns, rows)?;
-            under_half_turn("columns", angle_deg, columns)?;
+            under_half_turn(check, f("columns"), angle_deg, columns)?;
             ScreenShape::Cylinder {
                 radius,
                 height,
@@ -124,8 +106,8 @@ pub(super) fn shape(
                 "an angle in (0, 180] degrees",
             )?;
             grid(columns, rows)?;
-            under_half_turn("columns", 360.0, columns)?;
-            under_half_turn("rows", cap_angle_deg, rows)?;
+            under_half_turn(check, f("columns"), 360.0, columns)?;
+            under_half_turn(check, f("rows"), cap_angle_deg, rows)?;
             ScreenShape::Dome {
                 radius,
                 cap_angle: cap_angle_deg.to_radians(),
@@ -140,8 +122,8 @@ pub(super) fn shape(
         } => {
             check.positive(f("radius"), radius)?;
             grid(columns, rows)?;
-            under_half_turn("columns", 360.0, columns)?;
-            under_half_turn("rows", 180.0, rows)?;
+            under_half_turn(check, f("columns"), 360.0, columns)?;
+            under_half_turn(check, f("rows"), 180.0, rows)?;
             ScreenShape::Sphere {
                 radius,
                 columns,
@@ -149,6 +131,31 @@ pub(super) fn shape(
             }
         }
     })
+}
+
+/// Refuses `count` patches across `degrees` of a curve (the field `field`) when each spans
+/// half a turn or more: its corners are then in one line or on one diameter, and the quad
+/// the viewer and the projectors see of it is empty or flat through the axis (a whole
+/// cylinder in one column renders as nothing).
+fn under_half_turn(
+    check: &Checker,
+    field: String,
+    degrees: f64,
+    count: u32,
+) -> Result<(), SceneError> {
+    let each = degrees / f64::from(count);
+    if each >= 180.0 {
+        return Err(check.fail(
+            field,
+            format!(
+                "{count} patch(es) across {} degrees span {} degrees each; a curved patch must span less than 180 degrees (at least {} here)",
+                crate::input::shown(degrees),
+                crate::input::shown(each),
+                (degrees / 180.0).floor() as u64 + 1
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn cave_faces(check: &Checker, field: &str, faces: &[CaveFace]) -> Result<CaveFaces, SceneError> {
