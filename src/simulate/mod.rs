@@ -84,13 +84,18 @@ fn check_white_scale(installation: &Installation, gain: &[f64]) -> Result<()> {
 /// judge.
 fn check_seen(installation: &Installation, hits: &[Option<Hit>]) -> Result<()> {
     if hits.iter().all(Option::is_none) {
-        let (w, h) = installation.viewer.resolution;
-        anyhow::bail!(
-            "{}: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
-            installation.origin
-        );
+        return Err(no_pixel_sees(installation));
     }
     Ok(())
+}
+
+/// That no pixel of the viewer sees the screen.
+fn no_pixel_sees(installation: &Installation) -> anyhow::Error {
+    let (w, h) = installation.viewer.resolution;
+    anyhow::anyhow!(
+        "{}: viewer: no pixel of its {w} x {h} sees the screen (every pixel centre misses it), so there is no image to judge; give the viewer a resolution and projection that cover the screen",
+        installation.origin
+    )
 }
 
 /// Refuses what leaves a scene no simulation to run, as every simulation would, without
@@ -101,24 +106,18 @@ pub fn check_views(installation: &Installation) -> Result<()> {
         .map(|x| installation.gains.iter().map(|g| g[x]).sum())
         .collect();
     check_white_scale(installation, &gain)?;
+    // Rays are cast only until one finds the screen: the simulation casts them all later.
     let caster = ScreenRaycaster::new(&installation.patches);
-    check_seen(
-        installation,
-        &unoccluded(installation, caster.hits(&installation.viewer)),
-    )?;
+    let occlusion = installation.occlusion.as_ref();
+    if !any_pixel_sees(installation, &caster, &installation.viewer, occlusion) {
+        return Err(no_pixel_sees(installation));
+    }
     // A frustum that holds patches can still have every pixel's ray miss the screen (a
     // projector of one pixel aimed past it): its images would deliver nothing.
     for (i, projector) in installation.projectors.iter().enumerate() {
         let camera = Camera::of_projector(projector);
         let (w, h) = camera.resolution;
-        let lights = (0..u64::from(w) * u64::from(h)).into_par_iter().any(|k| {
-            let (px, py) = (
-                (k % u64::from(w)) as f64 + 0.5,
-                (k / u64::from(w)) as f64 + 0.5,
-            );
-            caster.hit_at(&camera, px, py).is_some()
-        });
-        if !lights {
+        if !any_pixel_sees(installation, &caster, &camera, None) {
             anyhow::bail!(
                 "{}: projectors[{i}] (`{}`): none of its {w} x {h} pixels' rays meets the screen, so its images would deliver nothing; aim it at the screen or give it more pixels",
                 installation.origin,
@@ -127,6 +126,29 @@ pub fn check_views(installation: &Installation) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Whether any pixel of `camera` sees the screen, past `occlusion` where one is given (the
+/// viewer's eye); rays are cast, in parallel, until one does.
+fn any_pixel_sees(
+    installation: &Installation,
+    caster: &ScreenRaycaster,
+    camera: &Camera,
+    occlusion: Option<&crate::model::transport::visibility::OcclusionScene>,
+) -> bool {
+    let width = u64::from(camera.resolution.0);
+    let surfaces = &installation.patches.surfaces;
+    (0..width * u64::from(camera.resolution.1))
+        .into_par_iter()
+        .any(|k| {
+            let (px, py) = ((k % width) as f64 + 0.5, (k / width) as f64 + 0.5);
+            caster.hit_at(camera, px, py).is_some_and(|hit| {
+                occlusion.is_none_or(|occlusion| {
+                    let point = surfaces[hit.surface as usize].surface.point(hit.u, hit.v);
+                    !occlusion.blocked(camera.ray(px, py).0, point.position)
+                })
+            })
+        })
 }
 
 /// The viewer's `hits` less those an occluder (a visitor, furniture) hides from the eye:
