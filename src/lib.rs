@@ -18,6 +18,7 @@ pub mod movie;
 pub mod output;
 pub mod pipeline;
 pub mod placement;
+pub mod progress_lines;
 pub mod reproduce;
 pub mod scene;
 pub mod sim;

@@ -194,6 +194,7 @@ pub fn run(
     );
     // Rounds of a dense array take minutes: the time shows the run is alive between them.
     bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    let lines = crate::progress_lines::BarLines::new(&bar);
     bar.set_message("form factors");
     let first = with_even(scene, &arrays, options.counts[0]).build(origin)?;
     let form_factors = Arc::new(first.form_factors(&Progress::new())?);
@@ -221,6 +222,7 @@ pub fn run(
         previous = Some(simulator);
     }
     bar.finish_and_clear();
+    drop(lines);
     write_outputs(dir, &report, &placed_scenes)?;
     Ok(report)
 }

@@ -8,6 +8,7 @@ mod view;
 
 use anyhow::{Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
+use interreflect::progress_lines::PipedProgress;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -274,9 +275,7 @@ fn simulate_to(
             s.method, s.iterations, s.best_iteration, s.mse
         );
     }
-    // The bound issue 13 holds the images to: what they deliver within 10 % (+1) of what
-    // the method reports.
-    if (simulation.delivered_mse - s.mse).abs() > 0.1 * s.mse + 1.0 {
+    if !simulation.delivers_method() {
         eprintln!(
             "warning: the projector images deliver a per-patch MSE of {:.2}, not the {:.2} the method reached: their pixels cannot give every patch the light the solution asks (a projector coarser than the patches, or light clipped at full white; see report.json's delivery)",
             simulation.delivered_mse, s.mse
@@ -785,37 +784,6 @@ pub(crate) fn build_scene(file: &SceneFile, origin: &str) -> Result<Installation
         eprintln!("warning: {origin}: {warning}");
     }
     Ok(installation)
-}
-
-/// How often a run whose standard error is no terminal (a cluster job's log, where the
-/// progress bars are hidden) says how far it is.
-const PIPED_PROGRESS_EVERY: Duration = Duration::from_secs(30);
-
-/// A line now and then on a standard error that is no terminal, where the bar is hidden.
-struct PipedProgress {
-    /// When the last line was printed (or the run started); `None` on a terminal.
-    last: Option<std::sync::Mutex<Instant>>,
-}
-
-impl PipedProgress {
-    fn new() -> Self {
-        use std::io::IsTerminal;
-        Self {
-            last: (!std::io::stderr().is_terminal()).then(|| std::sync::Mutex::new(Instant::now())),
-        }
-    }
-
-    /// Prints `line()` if [`PIPED_PROGRESS_EVERY`] has passed since the last.
-    fn tick(&self, line: impl FnOnce() -> String) {
-        let Some(last) = &self.last else {
-            return;
-        };
-        let mut last = last.lock().unwrap_or_else(|e| e.into_inner());
-        if last.elapsed() >= PIPED_PROGRESS_EVERY {
-            *last = Instant::now();
-            eprintln!("{}", line());
-        }
-    }
 }
 
 /// Runs the pipeline with a progress bar on the terminal.

@@ -196,6 +196,7 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
     );
     // A screen's form factors and each run take seconds to minutes without a step between.
     bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    let lines = crate::progress_lines::BarLines::new(&bar);
     let mut runs = Vec::new();
     let mut summary = Vec::new();
     for (screen, text, paper) in SCREENS {
@@ -235,6 +236,7 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
         })?;
     }
     bar.finish_and_clear();
+    drop(lines);
     let study = Study { runs, summary };
     out.write("reproduce.json", |path| {
         Ok(std::fs::write(path, serde_json::to_string_pretty(&study)?)?)

@@ -95,6 +95,7 @@ pub fn run(out: &Path) -> Result<RoomStudy> {
     );
     // A room's operator takes minutes to build without a step between.
     bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    let lines = crate::progress_lines::BarLines::new(&bar);
     let (mut runs, mut rows, mut setup_s) = (Vec::new(), Vec::new(), Vec::new());
     for (room, text) in ROOMS {
         bar.set_message(format!("{room}: light transport"));
@@ -123,6 +124,7 @@ pub fn run(out: &Path) -> Result<RoomStudy> {
         })?;
     }
     bar.finish_and_clear();
+    drop(lines);
     let study = RoomStudy {
         runs,
         rows,

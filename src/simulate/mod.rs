@@ -535,3 +535,11 @@ pub struct Simulation {
     /// What each projector does in the solution, in scene order.
     pub projectors: Vec<ProjectorSummary>,
 }
+
+impl Simulation {
+    /// Whether the projector images deliver what the method reached: a delivered per-patch
+    /// MSE within 10 % (+1) of the method's, the bound issue 13 holds them to.
+    pub fn delivers_method(&self) -> bool {
+        (self.delivered_mse - self.solution.mse).abs() <= 0.1 * self.solution.mse + 1.0
+    }
+}

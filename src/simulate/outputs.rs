@@ -187,9 +187,14 @@ impl BlendSummary {
 #[derive(Serialize)]
 struct DeliverySummary {
     passes: usize,
+    /// How far the last images are from the light they were composed for.
     disagreement: f64,
-    /// The images and the patch solution agreed to 8-bit precision.
+    /// The last images delivered the light they were composed for, to 8-bit precision.
     agreed: bool,
+    /// How far the delivered emission is from the method's, relative to its largest.
+    departure: f64,
+    /// The delivered per-patch MSE is within 10 % (+1) of the method's `mse`.
+    delivers_method: bool,
     /// The last radiosity solve of the delivered light converged.
     converged: bool,
     milliseconds: f64,
@@ -384,6 +389,8 @@ fn report<'a>(
             passes: simulation.delivery.passes,
             disagreement: simulation.delivery.disagreement,
             agreed: simulation.delivery.agreed(),
+            departure: simulation.delivery.departure,
+            delivers_method: simulation.delivers_method(),
             converged: simulation.delivery.report.converged,
             milliseconds: simulation.delivery_ms,
         },

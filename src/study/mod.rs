@@ -381,6 +381,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
     );
     // A point of a large scene takes minutes without a step between.
     bar.enable_steady_tick(std::time::Duration::from_millis(250));
+    let lines = crate::progress_lines::BarLines::new(&bar);
     let mut runner = PointRunner::default();
     for (done, &index) in mine.iter().enumerate() {
         let point_file = point_file(index);
@@ -425,6 +426,7 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
     }
     record.operators_built = runner.operators_built;
     bar.finish_and_clear();
+    drop(lines);
     record.find_best();
     outputs::write(&dir, &record)?;
     remove_other_studies_points(out, &record.fingerprint)?;

@@ -395,8 +395,16 @@ fn the_projector_image_delivers_the_reported_patch_mse() {
     ];
     for (target, method) in cases {
         let out = simulate(target, method, dir.path());
-        let reported = report(&out)["mse"].as_f64().unwrap();
+        let report = report(&out);
+        let reported = report["mse"].as_f64().unwrap();
         let delivered = delivered_mse(&out);
+        assert_eq!(
+            report["delivery"]["delivers_method"],
+            true,
+            "{method} on {}: {}",
+            target.display(),
+            report["delivery"]
+        );
         eprintln!(
             "{method} on {}: delivered {delivered:.2}, reported {reported:.2}",
             target.display()
@@ -539,6 +547,11 @@ fn simulate_warns_when_the_images_cannot_deliver_the_solution() {
         delivered > 1.1 * reported + 1.0,
         "the coarse projector delivers {delivered:.2} against {reported:.2}"
     );
+    // The report says so itself, however well the last pass agreed with its own images.
+    let delivery = &report["delivery"];
+    assert_eq!(delivery["delivers_method"], false, "{delivery}");
+    let departure = delivery["departure"].as_f64().unwrap();
+    assert!(departure > 0.05, "departure {departure} of {delivery}");
     assert!(
         stderr.contains(&format!(
             "warning: the projector images deliver a per-patch MSE of {delivered:.2}, not the {reported:.2}"

@@ -133,13 +133,20 @@ pub struct Delivery {
     pub report: SolveReport,
     /// Passes of composition run.
     pub passes: usize,
-    /// The last pass's largest change of a patch's emission, relative to the largest.
+    /// The last pass's largest change of a patch's emission, relative to the largest: how
+    /// far the last images are from the light they were composed for.
     pub disagreement: f64,
+    /// The largest difference between a patch's delivered emission and the emission of
+    /// the patch solution delivery started from, relative to that solution's largest: how
+    /// far the images are from what the method promised (clipping that no pixel could
+    /// absorb shows here, not in [`Delivery::disagreement`], which later passes shrink).
+    pub departure: f64,
 }
 
 impl Delivery {
-    /// Whether the images and the patch solution agreed (to 8-bit precision) within the
-    /// passes allowed.
+    /// Whether the last images delivered the light they were composed for (to 8-bit
+    /// precision) within the passes allowed. It does not say the light is the method's:
+    /// see [`Delivery::departure`].
     pub fn agreed(&self) -> bool {
         self.disagreement < AGREEMENT
     }
@@ -160,6 +167,7 @@ pub fn deliver(
     let pixels: Vec<ProjectorPixels> = (0..inputs.scene.projectors.len())
         .map(|p| ProjectorPixels::new(inputs, p, &reached))
         .collect();
+    let promised = emission;
     let mut emission = emission.clone();
     let mut radiosity = radiosity.clone();
     let mut passes = 0;
@@ -177,13 +185,7 @@ pub fn deliver(
             .map(|p| compose(inputs, p, &state, &pixels[p]))
             .collect();
         let delivered = delivered_emission(inputs, &images, reflectance);
-        let peak = emission.values().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-        let disagreement = delivered
-            .values()
-            .zip(emission.values())
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
-            / peak;
+        let disagreement = relative_change(&delivered, &emission);
         let (solved, report) = radiosity::forward(
             inputs.scene.transport,
             reflectance,
@@ -196,6 +198,7 @@ pub fn deliver(
         let stalled = disagreement > STALL * previous;
         previous = disagreement;
         if disagreement < AGREEMENT || stalled || passes == MAX_PASSES {
+            let departure = relative_change(&emission, promised);
             return Ok(Delivery {
                 images,
                 emission,
@@ -203,9 +206,20 @@ pub fn deliver(
                 report,
                 passes,
                 disagreement,
+                departure,
             });
         }
     }
+}
+
+/// The largest change of any value from `from` to `to`, relative to the largest of `from`.
+fn relative_change(to: &RgbField, from: &RgbField) -> f64 {
+    let peak = from.values().fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    to.values()
+        .zip(from.values())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+        / peak
 }
 
 /// The patch solution a pass composes for.
