@@ -7,9 +7,16 @@
 //! method: `lambda_c = K_c^-T 2 (B_c - B~_c)`, which with reciprocal form factors is one
 //! more forward solve (see [`adjoint`]). Then
 //! `dJ/dq = lambda r G (1 - black)`, `dJ/dr = lambda (F B + I)`, `dJ/dl = sum_c dJ/dr f'`,
-//! `dJ/dv = W dJ/dl`. Steps are projected onto the box `[0, 1]`, scaled by a Gauss–Newton
-//! diagonal, with backtracking; it starts from a given solution (`proposed`'s, or
-//! `projection`'s for `projection-qp`) and keeps the best.
+//! `dJ/dv = W dJ/dl`.
+//!
+//! Steps are taken in mixed coordinates (see [`Gradient`]): where a patch's light is inside
+//! its bounds, in its emission `E`, at which `dJ/dr = lambda (F B)`. In `q` a darker
+//! coating needs more projector light to keep a patch's emission, and a diagonally scaled
+//! step cannot see that coupling: it crawled along the valley it makes (on the corner,
+//! `camera` stopped at MSE 5.69 in 40 steps; in emission coordinates 4.04). Steps are
+//! projected onto the box `[0, 1]`, scaled by a Gauss–Newton diagonal, with backtracking;
+//! it starts from a given solution (`proposed`'s, or `projection`'s for `projection-qp`)
+//! and keeps the best.
 
 use std::time::Instant;
 
@@ -158,63 +165,102 @@ pub(crate) fn adjoint(
     Ok(RgbField::from_fn(n, |c, x| areas[x] * (h[c][x] + fw[c][x])))
 }
 
-/// Gradient of the objective at an evaluated point: `(dJ/dq, dJ/dv)`.
+/// Whether the projector light of patch `x`, channel `c`, is strictly inside its bounds:
+/// there it can follow the coating, and a step moves its emission; at a bound a step
+/// moves its input.
+fn follows_coating(point: &Point, c: usize, x: usize) -> bool {
+    let q = point.q[c][x];
+    q > 0.0 && q < 1.0
+}
+
+/// The objective's gradient in mixed coordinates: the emission `E` of every patch and
+/// channel whose projector light is inside its bounds, the light fraction `q` of the rest,
+/// and the LED values `v`.
+///
+/// In `(q, v)` the objective has a narrow valley along which the projector input must
+/// rise as the coating darkens; where the light follows the coating, `(E, v)` makes that
+/// valley a coordinate axis. There `dJ/dE = lambda`, and `dJ/dr` at fixed `E` is
+/// `lambda (F B)`, the inter-reflected light alone; at a bound `dJ/dq = lambda r span`
+/// and `dJ/dr = lambda (F B + D)`. With `r` fixed the two coordinates are the same up to
+/// the scale `r span`, so `projection-qp` and a movie's frames take the same steps in
+/// either.
+pub(crate) struct Gradient {
+    /// `dJ/dE` where the light follows the coating, 0 elsewhere.
+    pub emission: RgbField,
+    /// `dJ/dq` where the light is at a bound, 0 elsewhere.
+    pub light: RgbField,
+    /// `dJ/dv` (empty where the LEDs are not optimised).
+    pub leds: Vec<f64>,
+    /// The Gauss–Newton diagonal of `v`: `B` responds to `v` through the reflectance of
+    /// the patches each LED lights.
+    pub led_diagonal: Vec<f64>,
+}
+
+/// The [`Gradient`] at an evaluated point, by one adjoint solve.
 pub(crate) fn gradient(
     problem: &Problem,
     point: &Point,
     at: &Evaluated,
-) -> Result<(RgbField, Vec<f64>), MethodError> {
+    optimise_leds: bool,
+) -> Result<Gradient, MethodError> {
     let n = problem.n();
     let g = RgbField::from_fn(n, |c, x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]));
     let lambda = adjoint(problem, &at.reflectance, &g)?;
-    let fb = problem.transport.product(&at.radiosity);
-    let dq = RgbField::from_fn(n, |c, x| {
-        lambda[c][x] * at.reflectance[c][x] * problem.blend.span(x)
+    let emission = lambda.map(|c, x, l| if follows_coating(point, c, x) { l } else { 0.0 });
+    let light = lambda.map(|c, x, l| {
+        if follows_coating(point, c, x) {
+            0.0
+        } else {
+            l * at.reflectance[c][x] * problem.blend.span(x)
+        }
     });
-    let dl: Vec<f64> = (0..n)
+    if !optimise_leds {
+        return Ok(Gradient {
+            emission,
+            light,
+            leds: Vec::new(),
+            led_diagonal: Vec::new(),
+        });
+    }
+    let fb = problem.transport.product(&at.radiosity);
+    // What `B` responds to as `r` changes: the inter-reflected light, and the direct light
+    // where the projector keeps its input.
+    let response = RgbField::from_fn(n, |c, x| {
+        if follows_coating(point, c, x) {
+            fb[c][x]
+        } else {
+            fb[c][x] + irradiance(problem, x, point.q[c][x])
+        }
+    });
+    let (dl, dl_scale): (Vec<f64>, Vec<f64>) = (0..n)
         .map(|x| {
-            (0..3)
-                .map(|c| {
-                    let dr = lambda[c][x] * (fb[c][x] + irradiance(problem, x, point.q[c][x]));
-                    dr * problem.material.slope(c, at.uv[x])
-                })
-                .sum()
+            (0..3).fold((0.0, 0.0), |(d, h), c| {
+                let slope = problem.material.slope(c, at.uv[x]);
+                (
+                    d + lambda[c][x] * response[c][x] * slope,
+                    h + (response[c][x] * slope).powi(2),
+                )
+            })
         })
-        .collect();
-    Ok((dq, problem.led_weights.weighted_sums(&dl)))
+        .unzip();
+    Ok(Gradient {
+        emission,
+        light,
+        leds: problem.led_weights.weighted_sums(&dl),
+        led_diagonal: problem
+            .led_weights
+            .squared_weighted_sums(&dl_scale)
+            .into_iter()
+            .map(|s| 2.0 * s + 1e-30)
+            .collect(),
+    })
 }
 
-/// The Gauss–Newton diagonal `(h_q, h_v)` at an evaluated point: B responds to q mostly
-/// through the direct term `r span` (`span = sum_p G_p (1 - b_p)`), to v through the
-/// reflectance of the patches each LED lights.
-fn gauss_newton_diagonal(problem: &Problem, point: &Point, at: &Evaluated) -> (RgbField, Vec<f64>) {
-    let n = problem.n();
-    let hq = RgbField::from_fn(n, |c, x| {
-        2.0 * (at.reflectance[c][x] * problem.blend.span(x)).powi(2) + 1e-30
-    });
-    let fb = problem.transport.product(&at.radiosity);
-    let dl_scale: Vec<f64> = (0..n)
-        .map(|x| {
-            (0..3)
-                .map(|c| {
-                    ((fb[c][x] + irradiance(problem, x, point.q[c][x]))
-                        * problem.material.slope(c, at.uv[x]))
-                    .powi(2)
-                })
-                .sum()
-        })
-        .collect();
-    let hv = problem
-        .led_weights
-        .squared_weighted_sums(&dl_scale)
-        .into_iter()
-        .map(|s| 2.0 * s + 1e-30)
-        .collect();
-    (hq, hv)
-}
-
-/// A projected, diagonally scaled gradient step from `point`, halved until the objective
-/// falls (at most 12 times); `None` when no step lowers it.
+/// A projected gradient step from `point` in mixed coordinates (see [`Gradient`]),
+/// scaled by the Gauss–Newton diagonal (2 for `E`: `B` responds to `E` about one to one;
+/// `2 (r span)^2` for `q`), halved until the objective falls (at most 12 times); `None`
+/// when no step lowers it. Each trial's light is the emission it steps to, for the
+/// coating its LEDs give (or `fixed`).
 fn descend(
     problem: &Problem,
     options: &JointOptions,
@@ -222,22 +268,40 @@ fn descend(
     point: &Point,
     current: &Evaluated,
 ) -> Result<Option<(Point, Evaluated)>, MethodError> {
-    let (dq, dv) = gradient(problem, point, current)?;
-    let (hq, hv) = gauss_newton_diagonal(problem, point, current);
+    let optimise_leds = options.optimise_leds && fixed.is_none();
+    let gradient = gradient(problem, point, current, optimise_leds)?;
     let mut step = 1.0;
     for _ in 0..12 {
-        let trial = Point {
-            q: point
-                .q
-                .map(|c, x, q| (q - step * dq[c][x] / hq[c][x]).clamp(0.0, 1.0)),
-            v: if options.optimise_leds && fixed.is_none() {
-                (0..point.v.len())
-                    .map(|i| (point.v[i] - step * dv[i] / hv[i]).clamp(0.0, 1.0))
-                    .collect()
-            } else {
-                point.v.clone()
-            },
+        let v: Vec<f64> = if optimise_leds {
+            (0..point.v.len())
+                .map(|i| {
+                    (point.v[i] - step * gradient.leds[i] / gradient.led_diagonal[i])
+                        .clamp(0.0, 1.0)
+                })
+                .collect()
+        } else {
+            point.v.clone()
         };
+        let displayed;
+        let reflectance = match fixed {
+            Some(r) => r,
+            None if optimise_leds => {
+                displayed = led_fit::display(problem.material, problem.led_weights, &v).1;
+                &displayed
+            }
+            None => &current.reflectance,
+        };
+        let q = RgbField::from_fn(problem.n(), |c, x| {
+            if follows_coating(point, c, x) {
+                let wanted = current.emission[c][x] - step * 0.5 * gradient.emission[c][x];
+                problem.blend.fraction_for(x, wanted / reflectance[c][x])
+            } else {
+                let direct = current.reflectance[c][x] * problem.blend.span(x);
+                let scale = 2.0 * direct * direct + 1e-30;
+                (point.q[c][x] - step * gradient.light[c][x] / scale).clamp(0.0, 1.0)
+            }
+        });
+        let trial = Point { q, v };
         let evaluated = evaluate_on(problem, fixed, &trial, Some(&current.radiosity))?;
         if evaluated.objective < current.objective {
             return Ok(Some((trial, evaluated)));
@@ -497,47 +561,86 @@ mod tests {
         assert!(joint(10_000), "stopped by its tolerance");
     }
 
+    /// `point` with LED values `v`, the light of every patch that follows the coating
+    /// moved to keep its emission `at.emission`, the rest as it was.
+    fn at_the_same_emission(p: &Problem, point: &Point, at: &Evaluated, v: Vec<f64>) -> Point {
+        let (_, r) = led_fit::display(p.material, p.led_weights, &v);
+        let q = point.q.map(|c, x, q| {
+            if follows_coating(point, c, x) {
+                p.blend.fraction_for(x, at.emission[c][x] / r[c][x])
+            } else {
+                q
+            }
+        });
+        Point { q, v }
+    }
+
     #[test]
     fn adjoint_gradient_matches_finite_differences() {
         let s = setup();
         let p = problem(&s);
         let n = s.gain.len();
         let k = s.weights.leds();
+        // Most light inside its bounds, some at full white and some at black.
         let point = Point {
-            q: RgbField::from_fn(n, |c, x| 0.2 + 0.6 * ((x * 7 + c) % 11) as f64 / 11.0),
+            q: RgbField::from_fn(n, |c, x| match (x * 7 + c) % 13 {
+                0 => 1.0,
+                1 => 0.0,
+                i => 0.2 + 0.6 * i as f64 / 13.0,
+            }),
             v: (0..k)
                 .map(|i| 0.1 + 0.8 * ((i * 5) % 13) as f64 / 13.0)
                 .collect(),
         };
+        let objective = |point: &Point| evaluate(&p, point, None).unwrap().objective;
         let at = evaluate(&p, &point, None).unwrap();
-        let (dq, dv) = gradient(&p, &point, &at).unwrap();
+        let g = gradient(&p, &point, &at, true).unwrap();
+        let close = |analytic: f64, numeric: f64| {
+            (numeric - analytic).abs() <= 1e-4 * numeric.abs().max(1e-12 * at.objective)
+        };
         let h = 1e-6;
+        // Emission where the light follows the coating: the light moved by `h / (r span)`.
         for (c, x) in [(0, 3), (1, 40), (2, 150), (1, 90)] {
-            let mut plus = point.clone();
-            plus.q[c][x] += h;
-            let mut minus = point.clone();
-            minus.q[c][x] -= h;
-            let numeric = (evaluate(&p, &plus, None).unwrap().objective
-                - evaluate(&p, &minus, None).unwrap().objective)
-                / (2.0 * h);
+            assert!(follows_coating(&point, c, x));
+            let dq = h / (at.reflectance[c][x] * p.blend.span(x));
+            let (mut plus, mut minus) = (point.clone(), point.clone());
+            plus.q[c][x] += dq;
+            minus.q[c][x] -= dq;
+            let numeric = (objective(&plus) - objective(&minus)) / (2.0 * h);
+            let analytic = g.emission[c][x];
             assert!(
-                (numeric - dq[c][x]).abs() <= 1e-4 * numeric.abs().max(1e-12 * at.objective),
-                "dq[{c}][{x}]: {} vs {numeric}",
-                dq[c][x]
+                close(analytic, numeric),
+                "dE[{c}][{x}]: {analytic} vs {numeric}"
             );
+            assert_eq!(g.light[c][x], 0.0);
         }
-        for i in [0, 17, 60, 119] {
-            let mut plus = point.clone();
-            plus.v[i] += h;
-            let mut minus = point.clone();
-            minus.v[i] -= h;
-            let numeric = (evaluate(&p, &plus, None).unwrap().objective
-                - evaluate(&p, &minus, None).unwrap().objective)
-                / (2.0 * h);
+        // Light at a bound: one-sided, into the box.
+        for (c, x) in [(0, 0), (0, 2)] {
+            let bound = point.q[c][x];
+            assert!(bound == 0.0 || bound == 1.0, "q[{c}][{x}] = {bound}");
+            let inward = if bound == 0.0 { h } else { -h };
+            let mut moved = point.clone();
+            moved.q[c][x] += inward;
+            let numeric = (objective(&moved) - at.objective) / inward;
+            let analytic = g.light[c][x];
             assert!(
-                (numeric - dv[i]).abs() <= 1e-4 * numeric.abs().max(1e-12 * at.objective),
+                (numeric - analytic).abs() <= 1e-3 * numeric.abs().max(1e-12 * at.objective),
+                "dq[{c}][{x}]: {analytic} vs {numeric}"
+            );
+            assert_eq!(g.emission[c][x], 0.0);
+        }
+        // LED values at the same emission wherever the light follows the coating.
+        for i in [0, 17, 60, 119] {
+            let shifted = |by: f64| {
+                let mut v = point.v.clone();
+                v[i] += by;
+                at_the_same_emission(&p, &point, &at, v)
+            };
+            let numeric = (objective(&shifted(h)) - objective(&shifted(-h))) / (2.0 * h);
+            assert!(
+                close(g.leds[i], numeric),
                 "dv[{i}]: {} vs {numeric}",
-                dv[i]
+                g.leds[i]
             );
         }
     }
