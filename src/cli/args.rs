@@ -87,7 +87,7 @@ pub enum Command {
         #[arg(long, value_enum)]
         blend: Option<BlendKind>,
         #[command(flatten)]
-        proposed: ProposedArgs,
+        proposed: MethodSettings,
     },
     /// Play a movie (a folder of frames, an animated GIF or APNG, or one still held for
     /// --duration) on the screen: the coating evolves by its kinetics under a planned LED
@@ -419,7 +419,7 @@ pub struct ViewArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub design_study: Option<String>,
     #[command(flatten)]
-    pub proposed: ProposedArgs,
+    pub proposed: MethodSettings,
 }
 
 #[derive(Subcommand)]
@@ -475,10 +475,10 @@ pub enum HardwareCommand {
     },
 }
 
-/// Settings of the `proposed` method. Left out, each takes the method's default (shown in
-/// its help); given with another method, they are ignored with a warning.
+/// Settings of the iterative methods. Left out, each takes the method's default (shown in
+/// its help); given with a method it is not a setting of, it is ignored with a warning.
 #[derive(clap::Args, Clone, Debug)]
-pub struct ProposedArgs {
+pub struct MethodSettings {
     /// Reflectance update of `proposed`: eq15 (multiplicative, the default) or eq16
     /// (additive).
     #[arg(long, value_enum)]
@@ -496,13 +496,18 @@ pub struct ProposedArgs {
     /// Also stop when the MSE changes by less than this fraction of itself (below 1).
     #[arg(long, value_parser = fraction)]
     pub relative_tolerance: Option<f64>,
+    /// Gradient steps at most of `joint` (default 40, after `proposed`'s iterations) and
+    /// of `projection-qp` (default 80).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub joint_iterations: Option<u64>,
 }
 
-impl ProposedArgs {
-    /// The method of `kind`, with these settings when it is `proposed`; with another
-    /// method, a warning names the settings it ignores.
+impl MethodSettings {
+    /// The method of `kind` with those of these settings that are its own; a warning names
+    /// the settings it ignores.
     pub fn method(&self, kind: MethodKind) -> Method {
-        match Method::defaults(kind) {
+        let mut ignored: Vec<&str> = Vec::new();
+        let method = match Method::defaults(kind) {
             Method::Proposed(mut options) => {
                 options.rule = self.rule.unwrap_or(options.rule);
                 options.phi = self.phi.unwrap_or(options.phi);
@@ -514,30 +519,48 @@ impl ProposedArgs {
                 Method::Proposed(options)
             }
             other => {
-                let given: Vec<&str> = [
-                    ("--rule", self.rule.is_some()),
-                    ("--phi", self.phi.is_some()),
-                    ("--iterations", self.iterations.is_some()),
-                    ("--epsilon", self.epsilon.is_some()),
-                    ("--relative-tolerance", self.relative_tolerance.is_some()),
-                ]
-                .into_iter()
-                .filter_map(|(flag, set)| set.then_some(flag))
-                .collect();
-                if !given.is_empty() {
-                    eprintln!(
-                        "warning: {} {} of `proposed`, not of `{kind}`: ignored",
-                        given.join(", "),
-                        if given.len() == 1 {
-                            "is a setting"
-                        } else {
-                            "are settings"
-                        },
-                    );
-                }
+                ignored.extend(
+                    [
+                        ("--rule", self.rule.is_some()),
+                        ("--phi", self.phi.is_some()),
+                        ("--iterations", self.iterations.is_some()),
+                        ("--epsilon", self.epsilon.is_some()),
+                        ("--relative-tolerance", self.relative_tolerance.is_some()),
+                    ]
+                    .into_iter()
+                    .filter_map(|(flag, set)| set.then_some(flag)),
+                );
                 other
             }
+        };
+        let steps = self.joint_iterations.map(|m| m as usize);
+        let method = match (method, steps) {
+            (Method::Joint(mut options), Some(steps)) => {
+                options.max_iterations = steps;
+                Method::Joint(options)
+            }
+            (Method::ProjectionQp(mut options), Some(steps)) => {
+                options.max_iterations = steps;
+                Method::ProjectionQp(options)
+            }
+            (other, Some(_)) => {
+                ignored.push("--joint-iterations");
+                other
+            }
+            (other, None) => other,
+        };
+        if !ignored.is_empty() {
+            eprintln!(
+                "warning: {} {} of `{kind}`: ignored",
+                ignored.join(", "),
+                if ignored.len() == 1 {
+                    "is not a setting"
+                } else {
+                    "are not settings"
+                },
+            );
         }
+        method
     }
 }
 

@@ -268,6 +268,7 @@ fn simulate_to(
             MethodKind::Proposed => {
                 "raise --iterations, or --epsilon / --relative-tolerance to stop sooner"
             }
+            MethodKind::Joint | MethodKind::ProjectionQp => "raise --joint-iterations",
             _ => "its iteration cap is fixed",
         };
         eprintln!(

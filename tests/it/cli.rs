@@ -130,9 +130,7 @@ fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
     ]);
     assert!(ok, "{err}");
     assert!(
-        err.contains(
-            "warning: --phi, --iterations are settings of `proposed`, not of `projection`: ignored"
-        ),
+        err.contains("warning: --phi, --iterations are not settings of `projection`: ignored"),
         "{err}"
     );
     // With `proposed` they are its settings: no warning.
@@ -150,4 +148,49 @@ fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
     ]);
     assert!(ok, "{err}");
     assert!(!err.contains("ignored"), "{err}");
+}
+
+#[test]
+fn joint_iterations_cap_the_gradient_steps_of_joint_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let target = format!("{}/assets/targets/camera.png", env!("CARGO_MANIFEST_DIR"));
+    let run = |method: &str, steps: &str, out: &str| {
+        let out = dir.path().join(out);
+        let (ok, _, err) = interreflect(&[
+            "simulate",
+            scene.to_str().unwrap(),
+            "--target",
+            &target,
+            "--method",
+            method,
+            "--joint-iterations",
+            steps,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(ok, "{err}");
+        let report: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+        (report, err)
+    };
+    // `joint` takes `proposed`'s iterations and then at most the steps it is given.
+    let (proposed, err) = run("proposed", "2", "proposed");
+    assert!(
+        err.contains("warning: --joint-iterations is not a setting of `proposed`: ignored"),
+        "{err}"
+    );
+    let before = proposed["iterations"].as_u64().unwrap();
+    let (joint, _) = run("joint", "2", "joint");
+    let iterations = joint["iterations"].as_u64().unwrap();
+    assert!(
+        iterations <= before + 2,
+        "joint ran {iterations} iterations after proposed's {before}"
+    );
+    let (longer, _) = run("joint", "200", "longer");
+    assert!(
+        longer["iterations"].as_u64().unwrap() > before + 2,
+        "{longer}"
+    );
+    assert!(longer["mse"].as_f64().unwrap() <= joint["mse"].as_f64().unwrap());
 }
