@@ -108,86 +108,66 @@ fn a_walk_start_must_be_three_numbers() {
     );
 }
 
-#[test]
-fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+/// `simulate` of the small corner on camera with `method` and `settings`, into `out` under
+/// `dir`: its report and standard error.
+fn simulate_small(
+    dir: &tempfile::TempDir,
+    method: &str,
+    settings: &[&str],
+    out: &str,
+) -> (serde_json::Value, String) {
+    let scene = scene_file(dir, "small.ron", &small_corner_text());
     let target = format!("{}/assets/targets/camera.png", env!("CARGO_MANIFEST_DIR"));
-    let out = dir.path().join("out");
-    let (ok, _, err) = interreflect(&[
+    let out = dir.path().join(out);
+    let mut args = vec![
         "simulate",
         scene.to_str().unwrap(),
         "--target",
         &target,
         "--method",
-        "projection",
-        "--iterations",
-        "5",
-        "--phi",
-        "0.5",
+        method,
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(settings);
+    let (ok, _, err) = interreflect(&args);
     assert!(ok, "{err}");
+    let report = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    (report, err)
+}
+
+#[test]
+fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = ["--iterations", "5", "--phi", "0.5"];
+    let (_, err) = simulate_small(&dir, "projection", &settings, "projection");
     assert!(
         err.contains("warning: --phi, --iterations are not settings of `projection`: ignored"),
         "{err}"
     );
     // With `proposed` they are its settings: no warning.
-    let (ok, _, err) = interreflect(&[
-        "simulate",
-        scene.to_str().unwrap(),
-        "--target",
-        &target,
-        "--method",
-        "proposed",
-        "--iterations",
-        "5",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(ok, "{err}");
+    let (_, err) = simulate_small(&dir, "proposed", &settings, "proposed");
     assert!(!err.contains("ignored"), "{err}");
 }
 
 #[test]
 fn joint_iterations_cap_the_gradient_steps_of_joint_only() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = scene_file(&dir, "small.ron", &small_corner_text());
-    let target = format!("{}/assets/targets/camera.png", env!("CARGO_MANIFEST_DIR"));
-    let run = |method: &str, steps: &str, out: &str| {
-        let out = dir.path().join(out);
-        let (ok, _, err) = interreflect(&[
-            "simulate",
-            scene.to_str().unwrap(),
-            "--target",
-            &target,
-            "--method",
-            method,
-            "--joint-iterations",
-            steps,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(ok, "{err}");
-        let report: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
-        (report, err)
-    };
+    let steps = |n| ["--joint-iterations", n];
     // `joint` takes `proposed`'s iterations and then at most the steps it is given.
-    let (proposed, err) = run("proposed", "2", "proposed");
+    let (proposed, err) = simulate_small(&dir, "proposed", &steps("2"), "proposed");
     assert!(
         err.contains("warning: --joint-iterations is not a setting of `proposed`: ignored"),
         "{err}"
     );
     let before = proposed["iterations"].as_u64().unwrap();
-    let (joint, _) = run("joint", "2", "joint");
+    let (joint, _) = simulate_small(&dir, "joint", &steps("2"), "joint");
     let iterations = joint["iterations"].as_u64().unwrap();
     assert!(
         iterations <= before + 2,
         "joint ran {iterations} iterations after proposed's {before}"
     );
-    let (longer, _) = run("joint", "200", "longer");
+    let (longer, _) = simulate_small(&dir, "joint", &steps("200"), "longer");
     assert!(
         longer["iterations"].as_u64().unwrap() > before + 2,
         "{longer}"
