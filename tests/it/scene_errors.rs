@@ -78,6 +78,24 @@ fn non_positive_sizes_are_refused() {
     assert!(message.contains("screens[0].shape.rows"), "{message}");
 }
 
+#[test]
+fn a_cave_without_a_positive_patch_density_is_refused() {
+    let cave =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cave.ron")).unwrap();
+    assert!(cave.contains("patches_per_metre: 34.0"));
+    for bad in ["0.0", "-2.0", "inf"] {
+        let message = refusal(&cave.replace(
+            "patches_per_metre: 34.0",
+            &format!("patches_per_metre: {bad}"),
+        ));
+        assert!(
+            message.contains("screens[0].shape.patches_per_metre")
+                && message.contains("must be positive"),
+            "{bad}: {message}"
+        );
+    }
+}
+
 /// A curved patch of half a turn or more has no quad to see (`check` accepted a whole
 /// cylinder in one column that `simulate` then found invisible).
 #[test]

@@ -48,15 +48,7 @@ pub(super) fn shape(
             check.positive(f("width"), width)?;
             check.positive(f("height"), height)?;
             check.positive(f("depth"), depth)?;
-            if !(patches_per_metre.is_finite() && patches_per_metre > 0.0) {
-                return Err(check.fail(
-                    f("patches_per_metre"),
-                    format!(
-                        "must be positive, got {}",
-                        crate::input::shown(patches_per_metre)
-                    ),
-                ));
-            }
+            patch_density(check, f("patches_per_metre"), patches_per_metre)?;
             ScreenShape::Cave {
                 width,
                 height,
@@ -131,6 +123,18 @@ pub(super) fn shape(
             }
         }
     })
+}
+
+/// Refuses a density of patches (`field`, per metre) that is not a positive number.
+fn patch_density(check: &Checker, field: String, per_metre: f64) -> Result<(), SceneError> {
+    if per_metre.is_finite() && per_metre > 0.0 {
+        Ok(())
+    } else {
+        Err(check.fail(
+            field,
+            format!("must be positive, got {}", crate::input::shown(per_metre)),
+        ))
+    }
 }
 
 /// Refuses `count` patches across `degrees` of a curve (the field `field`) when each spans
