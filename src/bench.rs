@@ -10,8 +10,7 @@ use crate::model::RgbField;
 use crate::model::devices::BlendMode;
 use crate::model::imaging::metrics::ssim_rgb;
 use crate::model::optimisation::{
-    self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, compensated_range,
-    reflectance_sensitivity,
+    self, FrameCompensation, Method, MethodKind, Problem, compensate_frame, reflectance_model,
 };
 use crate::model::progress::Progress;
 use crate::model::temporal::{
@@ -315,14 +314,13 @@ fn movie_figures(
                 &FrameCompensation::Projection,
                 None,
             )?;
-            let (gradient, curvature) =
-                reflectance_sensitivity(problem, &instant, &FrameCompensation::Projection)?;
+            let model = reflectance_model(problem, &instant, &FrameCompensation::Projection)?;
             Ok(Ideal {
-                compensated: compensated_range(problem, &instant, &FrameCompensation::Projection),
+                compensated: model.compensated,
                 reflectance: solution.reflectance,
                 led_values: solution.led_values,
-                gradient,
-                curvature,
+                gradient: model.gradient,
+                curvature: model.curvature,
             })
         })
         .collect::<Result<Vec<_>>>()?;

@@ -38,8 +38,7 @@ use crate::model::delivery::{self, DeliveredLight, DeliveryInputs, ProjectorImag
 use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::optimisation::{
-    self, FrameCompensation, JointOptions, Method, MethodKind, compensate_frame, compensated_range,
-    reflectance_sensitivity,
+    self, FrameCompensation, JointOptions, Method, MethodKind, compensate_frame, reflectance_model,
 };
 use crate::model::progress::Progress;
 use crate::model::temporal::{self, Ideal, Ideals, Planner, PlannerState, Schedule};
@@ -745,16 +744,14 @@ fn solve_content(
         &method.compensation(),
         None,
     )?;
-    let (gradient, curvature) =
-        reflectance_sensitivity(&problem, &instant, &method.compensation())?;
-    let compensated = compensated_range(&problem, &instant, &method.compensation());
+    let model = reflectance_model(&problem, &instant, &method.compensation())?;
     Ok(Content {
         ideal: Ideal {
-            compensated,
+            compensated: model.compensated,
             reflectance: ideal.reflectance,
             led_values: ideal.led_values,
-            gradient,
-            curvature,
+            gradient: model.gradient,
+            curvature: model.curvature,
         },
         projection_mse: projection.mse,
         instant_mse: instant.mse,

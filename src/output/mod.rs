@@ -598,19 +598,11 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         let dir = root.path().join("out");
         let first = OutputDir::create("test", &dir, &["a.txt", "old.txt"], &[]).unwrap();
-        for name in ["a.txt", "old.txt"] {
-            first
-                .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
-                .unwrap();
-        }
+        write_all(&first, &["a.txt", "old.txt"], "1");
         first.commit().unwrap();
         std::fs::write(dir.join("mine.txt"), "user's").unwrap();
         let second = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
-        for name in ["a.txt", "b.txt"] {
-            second
-                .write(name, |p| std::fs::write(p, "2").map_err(Into::into))
-                .unwrap();
-        }
+        write_all(&second, &["a.txt", "b.txt"], "2");
         // Nothing moves before the commit.
         assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "1");
         assert!(!dir.join("b.txt").exists());
@@ -694,19 +686,11 @@ mod tests {
         let root = tempfile::tempdir().unwrap();
         let first =
             OutputDir::create("test", root.path(), &["frames/0.png", "frames/1.png"], &[]).unwrap();
-        for name in ["frames/0.png", "frames/1.png"] {
-            first
-                .write(name, |p| std::fs::write(p, "1").map_err(Into::into))
-                .unwrap();
-        }
+        write_all(&first, &["frames/0.png", "frames/1.png"], "1");
         first.commit().unwrap();
         assert!(root.path().join("frames/1.png").is_file());
         let second = OutputDir::create("test", root.path(), &["frames/0.png"], &[]).unwrap();
-        second
-            .write("frames/0.png", |p| {
-                std::fs::write(p, "2").map_err(Into::into)
-            })
-            .unwrap();
+        write_all(&second, &["frames/0.png"], "2");
         second.commit().unwrap();
         assert!(!root.path().join("frames/1.png").exists());
         let left: Vec<_> = std::fs::read_dir(root.path())

@@ -30,6 +30,7 @@ use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
 use crate::model::optimisation::{self, Method, Problem, Solution, median_positive};
 use crate::model::progress::Progress;
+use crate::model::transport::visibility::OcclusionScene;
 use crate::pipeline::SceneTransport;
 use crate::scene::Installation;
 
@@ -134,21 +135,31 @@ fn any_pixel_sees(
     installation: &Installation,
     caster: &ScreenRaycaster,
     camera: &Camera,
-    occlusion: Option<&crate::model::transport::visibility::OcclusionScene>,
+    occlusion: Option<&OcclusionScene>,
 ) -> bool {
     let width = u64::from(camera.resolution.0);
-    let surfaces = &installation.patches.surfaces;
     (0..width * u64::from(camera.resolution.1))
         .into_par_iter()
         .any(|k| {
             let (px, py) = ((k % width) as f64 + 0.5, (k / width) as f64 + 0.5);
             caster.hit_at(camera, px, py).is_some_and(|hit| {
                 occlusion.is_none_or(|occlusion| {
-                    let point = surfaces[hit.surface as usize].surface.point(hit.u, hit.v);
-                    !occlusion.blocked(camera.ray(px, py).0, point.position)
+                    seen_past(installation, occlusion, camera.ray(px, py).0, &hit)
                 })
             })
         })
+}
+
+/// Whether the screen point of `hit` is seen from `origin` (a pixel's ray origin): no
+/// occluder stands on the segment between them.
+fn seen_past(
+    installation: &Installation,
+    occlusion: &OcclusionScene,
+    origin: glam::DVec3,
+    hit: &Hit,
+) -> bool {
+    let surface = &installation.patches.surfaces[hit.surface as usize].surface;
+    !occlusion.blocked(origin, surface.point(hit.u, hit.v).position)
 }
 
 /// The viewer's `hits` less those an occluder (a visitor, furniture) hides from the eye:
@@ -162,14 +173,12 @@ fn unoccluded(installation: &Installation, hits: Vec<Option<Hit>>) -> Vec<Option
     };
     let viewer = &installation.viewer;
     let width = viewer.resolution.0 as usize;
-    let surfaces = &installation.patches.surfaces;
     hits.into_par_iter()
         .enumerate()
         .map(|(i, hit)| {
             let hit = hit?;
             let (origin, _) = viewer.ray((i % width) as f64 + 0.5, (i / width) as f64 + 0.5);
-            let point = surfaces[hit.surface as usize].surface.point(hit.u, hit.v);
-            (!occlusion.blocked(origin, point.position)).then_some(hit)
+            seen_past(installation, occlusion, origin, &hit).then_some(hit)
         })
         .collect()
 }

@@ -65,8 +65,20 @@ pub fn compensate_frame(
     Ok(record.finish(problem, method, kept, (best, true)))
 }
 
-/// Where a compensated frame's error changes slowly with the reflectance: see
-/// [`compensated_range`].
+/// How a frame's MSE responds to the screen's reflectance near a solution, for planning
+/// the reflectance of frames to come: see [`reflectance_model`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReflectanceModel {
+    /// `dMSE/dr` per patch and channel.
+    pub gradient: RgbField,
+    /// The Gauss–Newton curvature `d2 MSE / dr2` where the projector no longer
+    /// compensates (non-negative).
+    pub curvature: RgbField,
+    /// Where, and how much more slowly, the error changes while it does.
+    pub compensated: CompensatedRange,
+}
+
+/// Where a compensated frame's error changes slowly with the reflectance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompensatedRange {
     /// Per patch and channel, the lowest reflectance at which the projector alone still
@@ -80,29 +92,69 @@ pub struct CompensatedRange {
     pub curvature: RgbField,
 }
 
-/// The reflectances over which the projector alone keeps each patch's light where
-/// `solution` has it: per patch and channel, the lowest and the highest `r` for which the
-/// direct irradiance that `projection` compensation needs, `B~ / r - (F B~)`, is one the
-/// projector can give, and how the error curves between them. Outside that range the light
-/// clips, and the error grows as [`reflectance_sensitivity`]'s curvature says. A patch
-/// whose light is already clipped, and every patch under least-squares compensation (whose
-/// light is shared among its neighbours), has the range of its own reflectance alone.
-pub fn compensated_range(
+/// The operator products a frame's reflectance model reads, found once for all its parts:
+/// `F B`, and `F B~` under `projection` compensation.
+struct Products {
+    fb: RgbField,
+    ft: Option<RgbField>,
+}
+
+impl Products {
+    fn of(problem: &Problem, solution: &Solution, compensation: &FrameCompensation) -> Self {
+        Self {
+            fb: problem.transport.product(&solution.radiosity),
+            ft: match compensation {
+                FrameCompensation::Projection => Some(problem.transport.product(problem.target)),
+                FrameCompensation::LeastSquares(_) => None,
+            },
+        }
+    }
+}
+
+/// The factor from squared irradiance error summed over patches and channels to the
+/// per-patch MSE on the 0–255 scale.
+fn to_mse(problem: &Problem) -> f64 {
+    (255.0 / problem.white).powi(2) / (3 * problem.n()).max(1) as f64
+}
+
+/// The frame's [`ReflectanceModel`] near `solution`: [`reflectance_sensitivity`]'s
+/// gradient and curvature, and the reflectances over which the projector alone keeps each
+/// patch's light where `solution` has it (per patch and channel, the lowest and the highest
+/// `r` for which the direct irradiance that `projection` compensation needs,
+/// `B~ / r - (F B~)`, is one the projector can give) with how the error curves between
+/// them. Outside that range the light clips, and the error grows with the full curvature.
+/// A patch whose light is already clipped, and every patch under least-squares
+/// compensation (whose light is shared among its neighbours), has the range of its own
+/// reflectance alone.
+pub fn reflectance_model(
     problem: &Problem,
     solution: &Solution,
     compensation: &FrameCompensation,
+) -> Result<ReflectanceModel, MethodError> {
+    let products = Products::of(problem, solution, compensation);
+    let (gradient, curvature) = sensitivity(problem, solution, &products)?;
+    Ok(ReflectanceModel {
+        gradient,
+        curvature,
+        compensated: compensated_range(problem, solution, &products),
+    })
+}
+
+fn compensated_range(
+    problem: &Problem,
+    solution: &Solution,
+    products: &Products,
 ) -> CompensatedRange {
     let n = problem.n();
     let r = &solution.reflectance;
-    let FrameCompensation::Projection = compensation else {
+    let Some(ft) = &products.ft else {
         return CompensatedRange {
             low: r.clone(),
             high: r.clone(),
             curvature: RgbField::zeros(n),
         };
     };
-    let ft = problem.transport.product(problem.target);
-    let fb = problem.transport.product(&solution.radiosity);
+    let fb = &products.fb;
     let bound = |c: usize, x: usize, q: f64| {
         let light = problem.blend.irradiance(x, q) + ft[c][x];
         if light > 0.0 {
@@ -124,7 +176,7 @@ pub fn compensated_range(
             }
         })
     };
-    let to_mse = (255.0 / problem.white).powi(2) / (3 * n).max(1) as f64;
+    let to_mse = to_mse(problem);
     CompensatedRange {
         // Full light allows the darkest coating, the projector's black the brightest.
         low: range(1.0, f64::min),
@@ -150,20 +202,28 @@ pub fn reflectance_sensitivity(
     solution: &Solution,
     compensation: &FrameCompensation,
 ) -> Result<(RgbField, RgbField), MethodError> {
+    sensitivity(
+        problem,
+        solution,
+        &Products::of(problem, solution, compensation),
+    )
+}
+
+fn sensitivity(
+    problem: &Problem,
+    solution: &Solution,
+    products: &Products,
+) -> Result<(RgbField, RgbField), MethodError> {
     let n = problem.n();
     let r = &solution.reflectance;
     let b = &solution.radiosity;
     let residual = RgbField::from_fn(n, |c, x| 2.0 * (b[c][x] - problem.target[c][x]));
     let lambda = joint::adjoint(problem, r, &residual)?;
-    let fb = problem.transport.product(b);
-    let ft = match compensation {
-        FrameCompensation::Projection => Some(problem.transport.product(problem.target)),
-        FrameCompensation::LeastSquares(_) => None,
-    };
-    let to_mse = (255.0 / problem.white).powi(2) / (3 * n).max(1) as f64;
+    let (fb, ft) = (&products.fb, &products.ft);
+    let to_mse = to_mse(problem);
     let response = RgbField::from_fn(n, |c, x| {
         let q = solution.light[c][x];
-        let de = match &ft {
+        let de = match ft {
             Some(ft) if q > 0.0 && q < 1.0 => -ft[c][x],
             _ => problem.blend.irradiance(x, q),
         };

@@ -113,13 +113,24 @@ fn evaluate_on(
     point: &Point,
     warm: Option<&RgbField>,
 ) -> Result<Evaluated, SolveError> {
-    let n = problem.n();
-    let (uv, reflectance) = match fixed {
+    let displayed = match fixed {
         Some(r) => (problem.led_weights.illuminance(&point.v), r.clone()),
         None => led_fit::display(problem.material, problem.led_weights, &point.v),
     };
+    evaluate_displayed(problem, displayed, &point.q, warm)
+}
+
+/// The forward model for light fraction `q` on a screen whose LEDs give the UV illuminance
+/// and reflectance `displayed`.
+fn evaluate_displayed(
+    problem: &Problem,
+    (uv, reflectance): (Vec<f64>, RgbField),
+    q: &RgbField,
+    warm: Option<&RgbField>,
+) -> Result<Evaluated, SolveError> {
+    let n = problem.n();
     let emission = RgbField::from_fn(n, |c, x| {
-        reflectance[c][x] * irradiance(problem, x, point.q[c][x])
+        reflectance[c][x] * irradiance(problem, x, q[c][x])
     });
     let (radiosity, report) = radiosity::forward(
         problem.transport,
@@ -282,15 +293,13 @@ fn descend(
         } else {
             point.v.clone()
         };
-        let displayed;
-        let reflectance = match fixed {
-            Some(r) => r,
-            None if optimise_leds => {
-                displayed = led_fit::display(problem.material, problem.led_weights, &v).1;
-                &displayed
-            }
-            None => &current.reflectance,
+        // The trial's coating: the LEDs' new display, or the one `current` was evaluated on.
+        let displayed = if optimise_leds {
+            led_fit::display(problem.material, problem.led_weights, &v)
+        } else {
+            (current.uv.clone(), current.reflectance.clone())
         };
+        let reflectance = &displayed.1;
         let q = RgbField::from_fn(problem.n(), |c, x| {
             if follows_coating(point, c, x) {
                 let wanted = current.emission[c][x] - step * 0.5 * gradient.emission[c][x];
@@ -301,8 +310,8 @@ fn descend(
                 (point.q[c][x] - step * gradient.light[c][x] / scale).clamp(0.0, 1.0)
             }
         });
+        let evaluated = evaluate_displayed(problem, displayed, &q, Some(&current.radiosity))?;
         let trial = Point { q, v };
-        let evaluated = evaluate_on(problem, fixed, &trial, Some(&current.radiosity))?;
         if evaluated.objective < current.objective {
             return Ok(Some((trial, evaluated)));
         }

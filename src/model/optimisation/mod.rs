@@ -19,7 +19,7 @@ pub mod problem;
 pub mod proposed;
 
 pub use frame::{
-    CompensatedRange, FrameCompensation, compensate_frame, compensated_range,
+    CompensatedRange, FrameCompensation, ReflectanceModel, compensate_frame, reflectance_model,
     reflectance_sensitivity,
 };
 pub use joint::JointOptions;

@@ -22,8 +22,8 @@
 //! Gauss–Newton curvature `h`. The gradient matters: a heuristic's ideal is not the best
 //! reflectance for its content, and the planner may keep the screen where the frames come
 //! out better. The curvature is piecewise: over the reflectances at which the projector
-//! alone still gives a patch its light
-//! ([`compensated_range`](crate::optimisation::compensated_range)) it is the small one of
+//! alone still gives a patch its light (the compensated range of
+//! [`reflectance_model`](crate::optimisation::reflectance_model)) it is the small one of
 //! what the compensation leaves (at least a tenth of the full one, so that the plan's end
 //! does not depend on where the screen came from), beyond them the full one of light that
 //! no longer follows.
@@ -50,22 +50,23 @@ pub struct Ideal {
     pub curvature: RgbField,
     /// The reflectances per patch and channel at which the projector alone still gives the
     /// patch its light, and the smaller curvature there
-    /// ([`compensated_range`](crate::optimisation::compensated_range)).
+    /// ([`reflectance_model`](crate::optimisation::reflectance_model)).
     pub compensated: CompensatedRange,
 }
 
 impl Ideal {
-    /// The frame's MSE model on patch `x`, channel `c`.
+    /// The frame's MSE model on patch `x`, channel `c`. Inside the compensated range the
+    /// curvature is at least [`COMPENSATED_CURVATURE_FLOOR`] of the full one.
     fn at(&self, c: usize, x: usize) -> PatchModel {
+        let full = self.curvature[c][x];
+        let inside = self.compensated.curvature[c][x].max(COMPENSATED_CURVATURE_FLOOR * full);
         PatchModel {
             reflectance: self.reflectance[c][x],
             gradient: self.gradient[c][x],
-            curvature: self.curvature[c][x],
-            compensated: (
-                self.compensated.low[c][x],
-                self.compensated.high[c][x],
-                self.compensated.curvature[c][x],
-            ),
+            low: self.compensated.low[c][x],
+            high: self.compensated.high[c][x],
+            inside,
+            clipped: (full - inside).max(0.0),
         }
     }
 }
@@ -79,32 +80,26 @@ const COMPENSATED_CURVATURE_FLOOR: f64 = 0.1;
 struct PatchModel {
     reflectance: f64,
     gradient: f64,
-    curvature: f64,
-    /// The compensated range's ends and the curvature within it.
-    compensated: (f64, f64, f64),
+    /// The compensated range: the reflectances at which the projector alone still gives
+    /// the patch its light.
+    low: f64,
+    high: f64,
+    /// The curvature inside the compensated range.
+    inside: f64,
+    /// What is added to it beyond the range, where the light clips.
+    clipped: f64,
 }
 
 impl PatchModel {
     /// How far `r` lies outside the compensated range (negative below it).
     fn beyond(self, r: f64) -> f64 {
-        let (low, high, _) = self.compensated;
-        if r < low {
-            r - low
-        } else if r > high {
-            r - high
+        if r < self.low {
+            r - self.low
+        } else if r > self.high {
+            r - self.high
         } else {
             0.0
         }
-    }
-
-    /// The curvature inside the compensated range, and what is added beyond it. Inside
-    /// it is at least [`COMPENSATED_CURVATURE_FLOOR`] of the full one.
-    fn curvatures(self) -> (f64, f64) {
-        let inside = self
-            .compensated
-            .2
-            .max(COMPENSATED_CURVATURE_FLOOR * self.curvature);
-        (inside, (self.curvature - inside).max(0.0))
     }
 
     /// The change of the frame's MSE when the screen has `r` instead of the ideal's
@@ -112,21 +107,19 @@ impl PatchModel {
     /// and steeper beyond the range where the light clips.
     fn excess(self, r: f64) -> (f64, f64) {
         let (e, d) = (r - self.reflectance, self.beyond(r));
-        let (inside, beyond) = self.curvatures();
-        let g = self.gradient;
+        let (g, inside, clipped) = (self.gradient, self.inside, self.clipped);
         (
-            g * e + 0.5 * inside * e * e + 0.5 * beyond * d * d,
-            g + inside * e + beyond * d,
+            g * e + 0.5 * inside * e * e + 0.5 * clipped * d * d,
+            g + inside * e + clipped * d,
         )
     }
 
     /// The Gauss–Newton curvature at `r`.
     fn curvature_at(self, r: f64) -> f64 {
-        let (inside, beyond) = self.curvatures();
         if self.beyond(r) == 0.0 {
-            inside
+            self.inside
         } else {
-            inside + beyond
+            self.inside + self.clipped
         }
     }
 }
