@@ -6,7 +6,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
 use interreflect::hardware::projector_output::{Placement, WindowRequest};
-use interreflect::model::optimisation::{Method, MethodKind, UpdateRule};
+use interreflect::model::optimisation::{JointOptions, Method, MethodKind, Objective, UpdateRule};
 use interreflect::movie::{MovieMethod, Start};
 use interreflect::scene::{BlendKind, OperatorKind};
 use interreflect::simulate::TargetSampling;
@@ -500,6 +500,12 @@ pub struct MethodSettings {
     /// of `projection-qp` (default 80).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub joint_iterations: Option<u64>,
+    /// What `joint` and `projection-qp` minimise: `patches`, the per-patch error as the
+    /// paper measures it (the default), or `image`, the image's error within each patch,
+    /// counting the target's detail finer than the patches that a patch's light leaves no
+    /// headroom for (a lower `image_mse`, a higher per-patch `mse`).
+    #[arg(long, value_enum)]
+    pub objective: Option<Objective>,
 }
 
 impl MethodSettings {
@@ -533,21 +539,20 @@ impl MethodSettings {
                 other
             }
         };
-        let steps = self.joint_iterations.map(|m| m as usize);
-        let method = match (method, steps) {
-            (Method::Joint(mut options), Some(steps)) => {
-                options.max_iterations = steps;
-                Method::Joint(options)
-            }
-            (Method::ProjectionQp(mut options), Some(steps)) => {
-                options.max_iterations = steps;
-                Method::ProjectionQp(options)
-            }
-            (other, Some(_)) => {
-                ignored.push("--joint-iterations");
+        let method = match method {
+            Method::Joint(options) => Method::Joint(self.gradient_options(options)),
+            Method::ProjectionQp(options) => Method::ProjectionQp(self.gradient_options(options)),
+            other => {
+                ignored.extend(
+                    [
+                        ("--joint-iterations", self.joint_iterations.is_some()),
+                        ("--objective", self.objective.is_some()),
+                    ]
+                    .into_iter()
+                    .filter_map(|(flag, set)| set.then_some(flag)),
+                );
                 other
             }
-            (other, None) => other,
         };
         if !ignored.is_empty() {
             eprintln!(
@@ -561,6 +566,15 @@ impl MethodSettings {
             );
         }
         method
+    }
+
+    /// `options` of `joint` or `projection-qp` with these settings' step cap and objective.
+    fn gradient_options(&self, mut options: JointOptions) -> JointOptions {
+        if let Some(steps) = self.joint_iterations {
+            options.max_iterations = steps as usize;
+        }
+        options.objective = self.objective.unwrap_or(options.objective);
+        options
     }
 }
 

@@ -28,7 +28,9 @@ use crate::model::devices::{CoatingField, UvField};
 use crate::model::imaging::Camera;
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
-use crate::model::optimisation::{self, Method, Problem, Solution, median_positive};
+use crate::model::optimisation::{
+    self, Method, Problem, Solution, SubPatchDetail, median_positive,
+};
 use crate::model::progress::Progress;
 use crate::model::transport::visibility::OcclusionScene;
 use crate::pipeline::SceneTransport;
@@ -364,7 +366,11 @@ impl Simulator {
         self.check_white_scale()?;
         let installation = &self.transport.installation;
         check_seen(installation, &self.viewer_hits)?;
-        let problem = self.problem(&target);
+        let detail = self.sub_patch_detail(&target, &image);
+        let problem = Problem {
+            detail: Some(&detail),
+            ..self.problem(&target)
+        };
         let solution = optimisation::solve(&problem, method, progress)?;
         let scale = 255.0 / self.white;
         let (w, h) = self.viewer().resolution;
@@ -433,6 +439,25 @@ impl Simulator {
         })
     }
 
+    /// The detail of the sharp target `image` (0–255, viewer resolution) finer than the
+    /// patch-level target `target`, at every viewer pixel that sees a patch: the image less
+    /// its patch-level interpolation, in radiosity units.
+    fn sub_patch_detail(&self, target: &RgbField, image: &[[f64; 3]]) -> SubPatchDetail {
+        let patches = &self.transport.installation.patches;
+        let smooth = render::shade(patches, &self.viewer_hits, target, [0.0; 3]);
+        let scale = self.white / 255.0;
+        let pixels = self
+            .viewer_hits
+            .iter()
+            .zip(image.iter().zip(&smooth))
+            .filter_map(|(hit, (sharp, smooth))| {
+                let hit = hit.as_ref()?;
+                let patch = patches.patch_at(hit.surface as usize, hit.u, hit.v);
+                Some((patch, std::array::from_fn(|c| sharp[c] * scale - smooth[c])))
+            });
+        SubPatchDetail::new(patches.len(), pixels)
+    }
+
     /// The problem of making the screens show `target`: this scene's light transport,
     /// projectors, coating, LEDs, white scale and solver.
     pub fn problem<'a>(&'a self, target: &'a RgbField) -> Problem<'a> {
@@ -445,6 +470,7 @@ impl Simulator {
             target,
             white: self.white,
             solver: installation.solver,
+            detail: None,
         }
     }
 

@@ -18,7 +18,7 @@ use crate::export::{write_npy_f32, write_npy_f32_shaped};
 use crate::model::RgbField;
 use crate::model::delivery::ProjectorImage;
 use crate::model::devices::BlendMode;
-use crate::model::optimisation::{MethodKind, Solution, Timings};
+use crate::model::optimisation::{MethodKind, Objective, Solution, Timings};
 use crate::model::transport::SolveReport;
 use crate::output::OutputDir;
 use crate::scene::Installation;
@@ -80,6 +80,8 @@ struct Report<'a> {
     scene: &'a str,
     target: &'a str,
     method: MethodKind,
+    /// What the method minimised (`patches` but for `--objective image`).
+    objective: Objective,
     mse: f64,
     ssim: f64,
     image_mse: f64,
@@ -380,6 +382,7 @@ fn report<'a>(
         scene: &installation.name,
         target: &simulation.target_name,
         method: solution.method,
+        objective: solution.objective,
         mse: solution.mse,
         ssim: simulation.ssim,
         image_mse: simulation.image_mse,

@@ -137,6 +137,29 @@ fn simulate_small(
 }
 
 #[test]
+fn the_image_objective_trades_per_patch_error_for_the_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let (patches, _) = simulate_small(&dir, "joint", &[], "patches");
+    let (image, _) = simulate_small(&dir, "joint", &["--objective", "image"], "image");
+    assert_eq!(patches["objective"], "patches");
+    assert_eq!(image["objective"], "image");
+    let of = |report: &serde_json::Value, key: &str| report[key].as_f64().unwrap();
+    assert!(
+        of(&image, "image_mse") < of(&patches, "image_mse"),
+        "image MSE {} vs {}",
+        of(&image, "image_mse"),
+        of(&patches, "image_mse")
+    );
+    assert!(of(&image, "mse") >= of(&patches, "mse"), "{image}");
+    let (proposed, err) = simulate_small(&dir, "proposed", &["--objective", "image"], "p");
+    assert!(
+        err.contains("warning: --objective is not a setting of `proposed`: ignored"),
+        "{err}"
+    );
+    assert_eq!(proposed["objective"], "patches");
+}
+
+#[test]
 fn settings_of_proposed_given_with_another_method_are_named_as_ignored() {
     let dir = tempfile::tempdir().unwrap();
     let settings = ["--iterations", "5", "--phi", "0.5"];

@@ -9,6 +9,11 @@
 //! `dJ/dq = lambda r G (1 - black)`, `dJ/dr = lambda (F B + I)`, `dJ/dl = sum_c dJ/dr f'`,
 //! `dJ/dv = W dJ/dl`.
 //!
+//! Where the problem knows the target's detail finer than the patches, `J` also counts the
+//! detail each patch's headroom cannot carry (see [`detail`](super::detail)), with its
+//! slopes in `E` and `r`: the per-patch error alone rewards a dark coating under a projector
+//! near full white, which leaves the pixels no room for the image's highlights.
+//!
 //! Steps are taken in mixed coordinates (see [`Gradient`]): where a patch's light is inside
 //! its bounds, in its emission `E`, at which `dJ/dr = lambda (F B)`. In `q` a darker
 //! coating needs more projector light to keep a patch's emission, and a diagonally scaled
@@ -20,8 +25,9 @@
 
 use std::time::Instant;
 
+use super::detail::{ClippedDetail, SubPatchDetail};
 use super::led_fit;
-use super::problem::{InvalidOption, MethodError, MethodKind, Problem, Solution, ms};
+use super::problem::{InvalidOption, MethodError, MethodKind, Objective, Problem, Solution, ms};
 use crate::field::RgbField;
 use crate::imaging::metrics::patch_mse;
 use crate::progress::Progress;
@@ -37,6 +43,9 @@ pub struct JointOptions {
     /// Optimise the LED values too (`false`: only the projector input, with the LEDs as
     /// they are — the bound-constrained least squares of `projection-qp`).
     pub optimise_leds: bool,
+    /// What it minimises: the per-patch error, or with the target's detail finer than the
+    /// patches too (where the problem has it).
+    pub objective: Objective,
 }
 
 impl Default for JointOptions {
@@ -45,6 +54,7 @@ impl Default for JointOptions {
             max_iterations: 40,
             relative_tolerance: 1e-4,
             optimise_leds: true,
+            objective: Objective::Patches,
         }
     }
 }
@@ -57,6 +67,7 @@ impl JointOptions {
             max_iterations: 80,
             relative_tolerance: 1e-5,
             optimise_leds: false,
+            objective: Objective::Patches,
         }
     }
 
@@ -139,15 +150,7 @@ fn evaluate_displayed(
         warm,
         &problem.solver,
     )?;
-    let objective = (0..3)
-        .map(|c| {
-            radiosity[c]
-                .iter()
-                .zip(&problem.target[c])
-                .map(|(b, t)| (b - t) * (b - t))
-                .sum::<f64>()
-        })
-        .sum();
+    let objective = objective(problem, &reflectance, &emission, &radiosity);
     Ok(Evaluated {
         uv,
         reflectance,
@@ -156,6 +159,51 @@ fn evaluate_displayed(
         report,
         objective,
     })
+}
+
+/// The objective: the squared error of every patch and channel, plus the detail its
+/// headroom cannot carry where the problem has the target's detail.
+fn objective(
+    problem: &Problem,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    radiosity: &RgbField,
+) -> f64 {
+    let patches: f64 = (0..3)
+        .map(|c| {
+            radiosity[c]
+                .iter()
+                .zip(&problem.target[c])
+                .map(|(b, t)| (b - t) * (b - t))
+                .sum::<f64>()
+        })
+        .sum();
+    let Some(detail) = problem.detail else {
+        return patches;
+    };
+    let clipped: f64 = (0..3)
+        .map(|c| {
+            (0..problem.n())
+                .map(|x| clipped_detail(problem, detail, reflectance, emission, c, x).penalty)
+                .sum::<f64>()
+        })
+        .sum();
+    patches + clipped
+}
+
+/// The detail of patch `x`, channel `c` that its light's headroom cannot carry: a pixel
+/// can add up to `r G1 - E` (full white) and take away up to `E - r G0` (black).
+fn clipped_detail(
+    problem: &Problem,
+    detail: &SubPatchDetail,
+    reflectance: &RgbField,
+    emission: &RgbField,
+    c: usize,
+    x: usize,
+) -> ClippedDetail {
+    let (r, e) = (reflectance[c][x], emission[c][x]);
+    let (white, black) = (irradiance(problem, x, 1.0), irradiance(problem, x, 0.0));
+    detail.clipped(c, x, r * white - e, e - r * black)
 }
 
 /// `lambda = K^-T g` for reciprocal form factors: with `D = diag(A)`, `F^T = D F D^-1`, so
@@ -217,8 +265,31 @@ pub(crate) fn gradient(
     let n = problem.n();
     let g = RgbField::from_fn(n, |c, x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]));
     let lambda = adjoint(problem, &at.reflectance, &g)?;
-    let emission = lambda.map(|c, x, l| if follows_coating(point, c, x) { l } else { 0.0 });
-    let light = lambda.map(|c, x, l| {
+    // The clipped detail's slopes: in `E` at fixed `r`, and in `r` at fixed `E` (through
+    // the headroom `r G1 - E` above and `E - r G0` below).
+    let (detail_emission, detail_reflectance) = match problem.detail {
+        Some(detail) => {
+            let clipped: [Vec<ClippedDetail>; 3] = std::array::from_fn(|c| {
+                (0..n)
+                    .map(|x| clipped_detail(problem, detail, &at.reflectance, &at.emission, c, x))
+                    .collect()
+            });
+            (
+                RgbField::from_fn(n, |c, x| {
+                    clipped[c][x].slope_below - clipped[c][x].slope_above
+                }),
+                RgbField::from_fn(n, |c, x| {
+                    clipped[c][x].slope_above * irradiance(problem, x, 1.0)
+                        - clipped[c][x].slope_below * irradiance(problem, x, 0.0)
+                }),
+            )
+        }
+        None => (RgbField::zeros(n), RgbField::zeros(n)),
+    };
+    // `dJ/dE` at fixed `r`.
+    let by_emission = RgbField::from_fn(n, |c, x| lambda[c][x] + detail_emission[c][x]);
+    let emission = by_emission.map(|c, x, l| if follows_coating(point, c, x) { l } else { 0.0 });
+    let light = by_emission.map(|c, x, l| {
         if follows_coating(point, c, x) {
             0.0
         } else {
@@ -243,12 +314,22 @@ pub(crate) fn gradient(
             fb[c][x] + irradiance(problem, x, point.q[c][x])
         }
     });
+    // `dJ/dr`: through `B`, and through the clipped detail (whose `E` moves with `r` where
+    // the projector keeps its input).
+    let by_reflectance = RgbField::from_fn(n, |c, x| {
+        let through_emission = if follows_coating(point, c, x) {
+            0.0
+        } else {
+            detail_emission[c][x] * irradiance(problem, x, point.q[c][x])
+        };
+        lambda[c][x] * response[c][x] + detail_reflectance[c][x] + through_emission
+    });
     let (dl, dl_scale): (Vec<f64>, Vec<f64>) = (0..n)
         .map(|x| {
             (0..3).fold((0.0, 0.0), |(d, h), c| {
                 let slope = problem.material.slope(c, at.uv[x]);
                 (
-                    d + lambda[c][x] * response[c][x] * slope,
+                    d + by_reflectance[c][x] * slope,
                     h + (response[c][x] * slope).powi(2),
                 )
             })
@@ -329,11 +410,18 @@ pub fn refine(
     progress: &Progress,
 ) -> Result<Solution, MethodError> {
     options.validate()?;
+    let problem = &problem.for_objective(options.objective);
     let mut point = Point {
         q: start.light.clone(),
         v: start.led_values.clone(),
     };
     let mut current = evaluate(problem, &point, Some(&start.radiosity))?;
+    let start_objective = objective(
+        problem,
+        &start.reflectance,
+        &start.emission,
+        &start.radiosity,
+    );
     let mut history = start.mse_history.clone();
     let mut reports = start.solver_reports.clone();
     let mut timings = start.timings_ms.clone();
@@ -363,7 +451,9 @@ pub fn refine(
     }
     timings.total += ms(began);
     let mse = patch_mse(&current.radiosity, problem.target, problem.white);
-    if mse > start.mse {
+    // The steps lower the objective of the start as evaluated here; the start's own fields
+    // may be a little better (a forward solve's tolerance), and then they are kept.
+    if current.objective > start_objective {
         return Ok(start.clone());
     }
     let best_iteration = history.len() - 1;
@@ -374,6 +464,7 @@ pub fn refine(
         } else {
             MethodKind::ProjectionQp
         },
+        objective: options.objective,
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
@@ -405,6 +496,7 @@ pub fn refine_light(
     options: &JointOptions,
 ) -> Result<RefinedLight, MethodError> {
     options.validate()?;
+    let problem = &problem.for_objective(options.objective);
     let fixed = Some(reflectance);
     let mut point = Point {
         q: start.clone(),
@@ -538,6 +630,7 @@ mod tests {
                 tolerance: 1e-12,
                 max_iterations: 2000,
             },
+            detail: None,
         }
     }
 
@@ -587,7 +680,35 @@ mod tests {
     #[test]
     fn adjoint_gradient_matches_finite_differences() {
         let s = setup();
-        let p = problem(&s);
+        let detail = sub_patch_detail(&s);
+        adjoint_gradient_matches_finite_differences_of(&s, &problem(&s));
+        adjoint_gradient_matches_finite_differences_of(
+            &s,
+            &Problem {
+                detail: Some(&detail),
+                ..problem(&s)
+            },
+        );
+    }
+
+    /// Sub-patch detail of up to half the target's white above and below, different on
+    /// every patch: most patches' light leaves too little headroom for some of it.
+    fn sub_patch_detail(s: &Setup) -> SubPatchDetail {
+        let white = 0.8 * median_positive(&s.gain);
+        let n = s.gain.len();
+        let pixels = (0..n).flat_map(|x| {
+            (0..6).map(move |k| {
+                let d = |c: usize| {
+                    let phase = ((x * 11 + k * 7 + c * 3) % 19) as f64 / 19.0;
+                    white * (phase - 0.5)
+                };
+                (x, [d(0), d(1), d(2)])
+            })
+        });
+        SubPatchDetail::new(n, pixels)
+    }
+
+    fn adjoint_gradient_matches_finite_differences_of(s: &Setup, p: &Problem) {
         let n = s.gain.len();
         let k = s.weights.leds();
         // Most light inside its bounds, some at full white and some at black.
@@ -601,9 +722,22 @@ mod tests {
                 .map(|i| 0.1 + 0.8 * ((i * 5) % 13) as f64 / 13.0)
                 .collect(),
         };
-        let objective = |point: &Point| evaluate(&p, point, None).unwrap().objective;
-        let at = evaluate(&p, &point, None).unwrap();
-        let g = gradient(&p, &point, &at, true).unwrap();
+        let objective = |point: &Point| evaluate(p, point, None).unwrap().objective;
+        let at = evaluate(p, &point, None).unwrap();
+        if p.detail.is_some() {
+            let patches_alone = super::objective(
+                &p.for_objective(Objective::Patches),
+                &at.reflectance,
+                &at.emission,
+                &at.radiosity,
+            );
+            assert!(
+                at.objective > 1.05 * patches_alone,
+                "the detail weighs: {} vs {patches_alone}",
+                at.objective
+            );
+        }
+        let g = gradient(p, &point, &at, true).unwrap();
         let close = |analytic: f64, numeric: f64| {
             (numeric - analytic).abs() <= 1e-4 * numeric.abs().max(1e-12 * at.objective)
         };
@@ -643,7 +777,7 @@ mod tests {
             let shifted = |by: f64| {
                 let mut v = point.v.clone();
                 v[i] += by;
-                at_the_same_emission(&p, &point, &at, v)
+                at_the_same_emission(p, &point, &at, v)
             };
             let numeric = (objective(&shifted(h)) - objective(&shifted(-h))) / (2.0 * h);
             assert!(
@@ -670,7 +804,7 @@ mod tests {
             FrameCompensation::LeastSquares(JointOptions {
                 max_iterations: 400,
                 relative_tolerance: 1e-12,
-                optimise_leds: false,
+                ..JointOptions::projection_qp()
             }),
         ] {
             let mse = |r: &RgbField| {
@@ -728,6 +862,52 @@ mod tests {
             qp.mse,
             projection.mse
         );
+    }
+
+    #[test]
+    fn the_image_objective_leaves_the_detail_more_headroom() {
+        let s = setup();
+        let detail = sub_patch_detail(&s);
+        let p = Problem {
+            detail: Some(&detail),
+            ..problem(&s)
+        };
+        let run = |objective| {
+            let options = JointOptions {
+                objective,
+                ..JointOptions::default()
+            };
+            solve(&p, &Method::Joint(options), &Progress::new()).unwrap()
+        };
+        let (patches, image) = (run(Objective::Patches), run(Objective::Image));
+        assert_eq!(
+            (patches.objective, image.objective),
+            (Objective::Patches, Objective::Image)
+        );
+        let with_detail = |s: &Solution| objective(&p, &s.reflectance, &s.emission, &s.radiosity);
+        let clipped = |s: &Solution| {
+            with_detail(s)
+                - objective(
+                    &p.for_objective(Objective::Patches),
+                    &s.reflectance,
+                    &s.emission,
+                    &s.radiosity,
+                )
+        };
+        assert!(
+            with_detail(&image) < with_detail(&patches),
+            "{} vs {}",
+            with_detail(&image),
+            with_detail(&patches)
+        );
+        assert!(
+            clipped(&image) < 0.9 * clipped(&patches),
+            "clipped detail {} vs {}",
+            clipped(&image),
+            clipped(&patches)
+        );
+        // The per-patch error is what the default minimises.
+        assert!(patches.mse <= image.mse, "{} vs {}", patches.mse, image.mse);
     }
 
     #[test]

@@ -5,11 +5,13 @@
 //! * [`proposed`]: the paper's iteration over reflectance and projector input;
 //! * [`joint`]: ours, adjoint gradients over projector input and LED values (and, with the
 //!   LEDs frozen, Sheng et al.'s `projection-qp`);
+//! * [`detail`]: the target's detail finer than the patches, as `joint` weighs it;
 //! * [`frame`]: a movie frame's projector light for the reflectance the screen has;
 //! * [`led_fit`]: the LED drive values that display a wanted reflectance best;
 //! * [`method`]: a method with its settings, and [`solve`], which runs any of them.
 
 pub mod baseline;
+pub mod detail;
 pub mod frame;
 pub mod joint;
 pub mod led_fit;
@@ -18,6 +20,7 @@ pub mod placement;
 pub mod problem;
 pub mod proposed;
 
+pub use detail::SubPatchDetail;
 pub use frame::{
     CompensatedRange, FrameCompensation, ReflectanceModel, compensate_frame, reflectance_model,
     reflectance_sensitivity,
@@ -26,6 +29,6 @@ pub use joint::JointOptions;
 pub use led_fit::LedFitOptions;
 pub use method::{Method, solve};
 pub use problem::{
-    InvalidOption, MethodError, MethodKind, Problem, Solution, Timings, median_positive,
+    InvalidOption, MethodError, MethodKind, Objective, Problem, Solution, Timings, median_positive,
 };
 pub use proposed::{LedWeighting, ProposedOptions, UpdateRule};

@@ -144,6 +144,7 @@ fn method_problem<'a>(
         target,
         white: problem.white,
         solver: problem.solver,
+        detail: None,
     }
 }
 

@@ -5,6 +5,7 @@
 use serde::Serialize;
 use std::time::Instant;
 
+use super::detail::SubPatchDetail;
 use crate::devices::{Blend, LedWeights, PhcMaterial, SplitReport};
 use crate::field::RgbField;
 use crate::imaging::metrics::patch_mse;
@@ -56,6 +57,32 @@ impl std::fmt::Display for MethodKind {
     }
 }
 
+/// What a method minimises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    /// The per-patch squared error, as the paper measures it (every method; `joint`'s
+    /// default).
+    #[default]
+    Patches,
+    /// The image's squared error within each patch (`joint` only): the per-patch error and
+    /// the target's detail finer than the patches that each patch's headroom to white and
+    /// to black cannot carry (see [`detail`](super::detail)). Without a target image (a
+    /// patch-level target) it is the per-patch error.
+    Image,
+}
+
+impl Objective {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Patches => "patches",
+            Objective::Image => "image",
+        }
+    }
+}
+
 /// Everything a method needs.
 #[derive(Clone, Copy, Debug)]
 pub struct Problem<'a> {
@@ -74,12 +101,24 @@ pub struct Problem<'a> {
     pub white: f64,
     /// Forward-solver settings.
     pub solver: SolverOptions,
+    /// The target's detail finer than the patches, where it is known (a target image, not
+    /// a patch-level target): `joint` weighs what each patch's headroom cannot carry.
+    pub detail: Option<&'a SubPatchDetail>,
 }
 
 impl Problem<'_> {
     /// Number of patches.
     pub fn n(&self) -> usize {
         self.blend.n()
+    }
+
+    /// This problem as `objective` sees it: with its sub-patch detail for
+    /// [`Objective::Image`] (where it has any), without for [`Objective::Patches`].
+    pub fn for_objective(&self, objective: Objective) -> Self {
+        Self {
+            detail: self.detail.filter(|_| objective == Objective::Image),
+            ..*self
+        }
     }
 
     /// Emission `E = r D(q)` for the projectors' linear light fraction `q` (of the light
@@ -144,6 +183,8 @@ pub struct Timings {
 pub struct Solution {
     /// The method.
     pub method: MethodKind,
+    /// What it minimised.
+    pub objective: Objective,
     /// Reflectance per patch.
     pub reflectance: RgbField,
     /// LED drive values in [0, 1].
@@ -272,6 +313,7 @@ impl Record {
         timings.total = ms(self.started);
         Solution {
             method,
+            objective: Objective::Patches,
             reflectance: kept.reflectance,
             led_values: kept.led_values,
             uv: kept.uv,

@@ -20,7 +20,7 @@ use std::sync::Arc;
 use super::{CameraMode, FrameTimes, Quantity, ViewSettings};
 use crate::hardware::plugin::Hardware;
 use crate::hardware::projector_output::ProjectorOutputs;
-use crate::model::optimisation::{Method, MethodKind, UpdateRule};
+use crate::model::optimisation::{Method, MethodKind, Objective, UpdateRule};
 use crate::sim::design::{DesignJobs, RequestedStudy};
 use crate::sim::timeline::{LiveMovie, MovieTimeline};
 use crate::sim::{
@@ -408,6 +408,25 @@ fn method_section(ui: &mut egui::Ui, simulation: &mut SimControls) {
         ui.horizontal(|ui| {
             ui.radio_value(&mut options.rule, UpdateRule::Eq15, "Eq. 15");
             ui.radio_value(&mut options.rule, UpdateRule::Eq16, "Eq. 16");
+        });
+    }
+    if let Method::Joint(options) | Method::ProjectionQp(options) = &mut chosen {
+        let mut steps = options.max_iterations as u32;
+        drag_u32(ui, "gradient steps", &mut steps, 1..=2000);
+        options.max_iterations = steps as usize;
+        ui.horizontal(|ui| {
+            ui.label("minimise");
+            ui.radio_value(
+                &mut options.objective,
+                Objective::Patches,
+                "per-patch error",
+            )
+            .on_hover_text("The paper's measure: each patch's mean light");
+            ui.radio_value(&mut options.objective, Objective::Image, "image error")
+                .on_hover_text(
+                    "Also the target's detail finer than the patches that a patch's light \
+                     leaves no headroom for: a sharper image, a higher per-patch MSE",
+                );
         });
     }
     simulation.method.set_if_neq(MethodChoice(chosen));

@@ -1,0 +1,216 @@
+//! The target's detail finer than the patches, as a patch-level objective can weigh it.
+//!
+//! The projector images carry the target's detail on top of each patch's light (see
+//! [`crate::delivery`]): a pixel at a point `y` of patch `x` shows the patch's direct light
+//! plus `d(y) / r`, where `d(y) = T(y) - T~(y)` is the sharp target less its patch-level
+//! interpolation. A pixel can add at most the patch's headroom above, `h+ = r G1 - E` (its
+//! light at full white, less what the patch already emits), and take away at most its
+//! headroom below, `h- = E - r G0` (down to black). Detail beyond the headroom is clipped,
+//! and the image loses it. So a patch-level solution that spends every patch's headroom on
+//! its mean light (a dark coating, the projector near full white) can reach a lower per-patch
+//! MSE and deliver a worse image.
+//!
+//! [`SubPatchDetail`] keeps, per patch and channel, the detail of the viewer pixels that see
+//! the patch, sorted, so that the mean squared clipped detail
+//! `P(h+, h-) = (1/n) sum_y [max(0, d(y) - h+)^2 + max(0, -d(y) - h-)^2]` and its slopes cost
+//! a binary search. Added to the per-patch squared error, it makes the objective the image's
+//! squared error within each patch, to first order.
+
+/// Per patch and channel, the detail above and below the target's patch-level
+/// interpolation at the viewer pixels that see the patch (radiosity units).
+#[derive(Clone, Debug, Default)]
+pub struct SubPatchDetail {
+    /// Detail above the interpolation, per channel.
+    above: [Tails; 3],
+    /// Detail below it (as positive values), per channel.
+    below: [Tails; 3],
+    /// Viewer pixels that see each patch.
+    pixels: Vec<usize>,
+}
+
+/// The clipped detail of one patch and channel at given headroom, with its slopes.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ClippedDetail {
+    /// The mean squared detail the headroom cannot carry, `P`.
+    pub penalty: f64,
+    /// `dP/dh+`.
+    pub slope_above: f64,
+    /// `dP/dh-`.
+    pub slope_below: f64,
+}
+
+/// Positive values per patch, sorted largest first, with running sums of the values and of
+/// their squares (compressed rows: patch `x`'s values are `values[start[x]..start[x + 1]]`).
+#[derive(Clone, Debug, Default)]
+struct Tails {
+    start: Vec<usize>,
+    values: Vec<f64>,
+    /// `sum[i]`: the sum of the first `i` values of the row that holds value `i - 1`,
+    /// counted from that row's start (one entry per value, plus one per row for its 0).
+    sum: Vec<f64>,
+    sum_squares: Vec<f64>,
+}
+
+impl Tails {
+    fn new(n: usize, mut rows: Vec<Vec<f64>>) -> Self {
+        debug_assert_eq!(rows.len(), n);
+        let mut tails = Tails {
+            start: Vec::with_capacity(n + 1),
+            ..Tails::default()
+        };
+        for row in &mut rows {
+            row.sort_unstable_by(|a, b| b.total_cmp(a));
+            tails.start.push(tails.values.len());
+            tails.values.extend_from_slice(row);
+        }
+        tails.start.push(tails.values.len());
+        // Running sums per row, with the row's leading 0 at `start[x] + x`.
+        tails.sum = Vec::with_capacity(tails.values.len() + n);
+        tails.sum_squares = Vec::with_capacity(tails.values.len() + n);
+        for x in 0..n {
+            let (mut s, mut s2) = (0.0, 0.0);
+            tails.sum.push(0.0);
+            tails.sum_squares.push(0.0);
+            for &d in &tails.values[tails.start[x]..tails.start[x + 1]] {
+                s += d;
+                s2 += d * d;
+                tails.sum.push(s);
+                tails.sum_squares.push(s2);
+            }
+        }
+        tails
+    }
+
+    /// `(sum_y max(0, d - h)^2, sum_y max(0, d - h))` over patch `x`'s values.
+    fn excess(&self, x: usize, headroom: f64) -> (f64, f64) {
+        let row = &self.values[self.start[x]..self.start[x + 1]];
+        if row.is_empty() {
+            return (0.0, 0.0);
+        }
+        // Negative headroom (light beyond the bounds) clips no more than the values hold:
+        // the values are the positive detail only.
+        let h = headroom.max(0.0);
+        let k = row.partition_point(|&d| d > h);
+        let base = self.start[x] + x;
+        let (s, s2) = (self.sum[base + k], self.sum_squares[base + k]);
+        let count = k as f64;
+        ((s2 - 2.0 * h * s + count * h * h).max(0.0), s - count * h)
+    }
+}
+
+impl SubPatchDetail {
+    /// Collects the detail `(patch, d)` of every viewer pixel that sees a patch, for `n`
+    /// patches. Non-finite detail is left out.
+    pub fn new(n: usize, pixels: impl IntoIterator<Item = (usize, [f64; 3])>) -> Self {
+        let mut above: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); n]);
+        let mut below: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); n]);
+        let mut count = vec![0; n];
+        for (x, detail) in pixels {
+            if x >= n || !detail.iter().all(|d| d.is_finite()) {
+                continue;
+            }
+            count[x] += 1;
+            for c in 0..3 {
+                if detail[c] > 0.0 {
+                    above[c][x].push(detail[c]);
+                } else if detail[c] < 0.0 {
+                    below[c][x].push(-detail[c]);
+                }
+            }
+        }
+        Self {
+            above: above.map(|rows| Tails::new(n, rows)),
+            below: below.map(|rows| Tails::new(n, rows)),
+            pixels: count,
+        }
+    }
+
+    /// The number of patches.
+    pub fn n(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// The detail of patch `x`, channel `c` that headroom `above` and `below` cannot carry.
+    /// A patch no viewer pixel sees has none.
+    pub fn clipped(&self, c: usize, x: usize, above: f64, below: f64) -> ClippedDetail {
+        let pixels = self.pixels[x];
+        if pixels == 0 {
+            return ClippedDetail::default();
+        }
+        let scale = 1.0 / pixels as f64;
+        let (up, up_linear) = self.above[c].excess(x, above);
+        let (down, down_linear) = self.below[c].excess(x, below);
+        ClippedDetail {
+            penalty: scale * (up + down),
+            slope_above: -2.0 * scale * up_linear,
+            slope_below: -2.0 * scale * down_linear,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The penalty summed pixel by pixel, as its definition reads.
+    fn by_definition(values: &[f64], above: f64, below: f64) -> f64 {
+        values
+            .iter()
+            .map(|&d| (d - above).max(0.0).powi(2) + (-d - below).max(0.0).powi(2))
+            .sum::<f64>()
+            / values.len() as f64
+    }
+
+    #[test]
+    fn the_clipped_detail_is_its_definition_with_its_slopes() {
+        let first = [0.3, -0.2, 0.05, 0.0, 0.7, -0.9, 0.12];
+        let second = [0.4, 0.4, -0.1];
+        let pixels = first
+            .iter()
+            .map(|&d| (0, [d, 2.0 * d, -d]))
+            .chain(second.iter().map(|&d| (2, [d, d, d])));
+        let detail = SubPatchDetail::new(3, pixels);
+        for (above, below) in [
+            (0.0, 0.0),
+            (0.1, 0.25),
+            (0.35, 0.05),
+            (1.0, 1.0),
+            (0.4, 0.1),
+        ] {
+            let clipped = detail.clipped(0, 0, above, below);
+            assert!((clipped.penalty - by_definition(&first, above, below)).abs() < 1e-12);
+            let doubled: Vec<f64> = first.iter().map(|d| 2.0 * d).collect();
+            let green = detail.clipped(1, 0, above, below).penalty;
+            assert!((green - by_definition(&doubled, above, below)).abs() < 1e-12);
+            let flipped: Vec<f64> = first.iter().map(|d| -d).collect();
+            let blue = detail.clipped(2, 0, above, below).penalty;
+            assert!((blue - by_definition(&flipped, above, below)).abs() < 1e-12);
+            let other = detail.clipped(0, 2, above, below).penalty;
+            assert!((other - by_definition(&second, above, below)).abs() < 1e-12);
+            // Slopes against central differences (away from the kinks at the values).
+            let e = 1e-7;
+            let up = (by_definition(&first, above + e, below)
+                - by_definition(&first, above - e, below))
+                / (2.0 * e);
+            let down = (by_definition(&first, above, below + e)
+                - by_definition(&first, above, below - e))
+                / (2.0 * e);
+            assert!((clipped.slope_above - up).abs() < 1e-6, "{above} {below}");
+            assert!((clipped.slope_below - down).abs() < 1e-6, "{above} {below}");
+        }
+        // No pixel sees patch 1: nothing to clip.
+        assert_eq!(detail.clipped(0, 1, 0.0, 0.0), ClippedDetail::default());
+    }
+
+    #[test]
+    fn headroom_beyond_the_largest_detail_clips_nothing() {
+        let detail = SubPatchDetail::new(1, [(0, [0.2, -0.3, 0.0]), (0, [-0.1, 0.3, 0.0])]);
+        for c in 0..3 {
+            let clipped = detail.clipped(c, 0, 0.3, 0.3);
+            assert_eq!(clipped.penalty, 0.0);
+            assert_eq!(clipped.slope_above, 0.0);
+            assert_eq!(clipped.slope_below, 0.0);
+        }
+        assert!(detail.clipped(0, 0, 0.1, 0.0).penalty > 0.0);
+    }
+}
