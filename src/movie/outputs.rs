@@ -30,14 +30,23 @@ const PREVIEW_FRAMES: usize = 40;
 /// The folder of a projector's frames: `projector` with one projector, else
 /// `projector_NAME`.
 fn projector_folder(installation: &Installation, p: usize) -> String {
-    if installation.projectors.len() == 1 {
+    projector_folder_named(
+        &installation.projectors[p].name,
+        installation.projectors.len(),
+    )
+}
+
+/// The folder of the frames of the projector called `name`, of `projectors` in the scene.
+pub fn projector_folder_named(name: &str, projectors: usize) -> String {
+    if projectors == 1 {
         "projector".into()
     } else {
-        format!("projector_{}", installation.projectors[p].name)
+        format!("projector_{name}")
     }
 }
 
-fn frame_file(folder: &str, frame: usize) -> String {
+/// The file of `frame`'s image in `folder`, relative to the movie's output directory.
+pub fn frame_file(folder: &str, frame: usize) -> String {
     format!("{folder}/{frame:05}.png")
 }
 

@@ -18,6 +18,7 @@ use crate::model::RgbField;
 use crate::model::devices::LedWeights;
 use crate::movie::IndexedFrames;
 use crate::movie::live::LivePlayer;
+use crate::movie::outputs;
 use crate::simulate::Simulator;
 use std::sync::Arc;
 
@@ -197,12 +198,8 @@ pub fn projector_frame_file(
     projectors: usize,
     frame: usize,
 ) -> PathBuf {
-    let folder = if projectors == 1 {
-        "projector".to_string()
-    } else {
-        format!("projector_{name}")
-    };
-    timeline.dir.join(folder).join(format!("{frame:05}.png"))
+    let folder = outputs::projector_folder_named(name, projectors);
+    timeline.dir.join(outputs::frame_file(&folder, frame))
 }
 
 /// Moves the timeline on by the real time since the last frame.
