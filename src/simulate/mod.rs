@@ -29,7 +29,7 @@ use crate::model::imaging::Camera;
 use crate::model::imaging::metrics::{patch_mse, ssim_rgb};
 use crate::model::imaging::render::{self, Hit, ScreenRaycaster};
 use crate::model::optimisation::{
-    self, Method, Problem, Solution, SubPatchDetail, median_positive,
+    self, Method, Objective, Problem, Solution, SubPatchDetail, median_positive,
 };
 use crate::model::progress::Progress;
 use crate::model::transport::visibility::OcclusionScene;
@@ -366,9 +366,12 @@ impl Simulator {
         self.check_white_scale()?;
         let installation = &self.transport.installation;
         check_seen(installation, &self.viewer_hits)?;
-        let detail = self.sub_patch_detail(&target, &image);
+        // Only an objective that weighs it needs the detail: it takes about a third as much
+        // memory again as the viewer's images.
+        let detail = (method.objective() == Objective::Image)
+            .then(|| self.sub_patch_detail(&target, &image));
         let problem = Problem {
-            detail: Some(&detail),
+            detail: detail.as_ref(),
             ..self.problem(&target)
         };
         let solution = optimisation::solve(&problem, method, progress)?;

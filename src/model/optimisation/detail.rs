@@ -18,7 +18,7 @@
 
 /// Per patch and channel, the detail above and below the target's patch-level
 /// interpolation at the viewer pixels that see the patch (radiosity units).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct SubPatchDetail {
     /// Detail above the interpolation, per channel.
     above: [Tails; 3],
@@ -41,44 +41,57 @@ pub struct ClippedDetail {
 
 /// Positive values per patch, sorted largest first, with running sums of the values and of
 /// their squares (compressed rows: patch `x`'s values are `values[start[x]..start[x + 1]]`).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 struct Tails {
     start: Vec<usize>,
     values: Vec<f64>,
-    /// `sum[i]`: the sum of the first `i` values of the row that holds value `i - 1`,
-    /// counted from that row's start (one entry per value, plus one per row for its 0).
+    /// `sum[start[x] + x + k]`: the sum of the first `k` values of patch `x`'s row (each
+    /// row's sums begin with its 0, so a row has one more sum than values).
     sum: Vec<f64>,
+    /// The same for the squares of the values.
     sum_squares: Vec<f64>,
 }
 
 impl Tails {
-    fn new(n: usize, mut rows: Vec<Vec<f64>>) -> Self {
-        debug_assert_eq!(rows.len(), n);
-        let mut tails = Tails {
-            start: Vec::with_capacity(n + 1),
-            ..Tails::default()
-        };
-        for row in &mut rows {
-            row.sort_unstable_by(|a, b| b.total_cmp(a));
-            tails.start.push(tails.values.len());
-            tails.values.extend_from_slice(row);
+    /// The positive values of `entries` (patch, value) for `n` patches, in compressed rows
+    /// (a count per patch, then each row filled and sorted: no vector per patch, which on
+    /// a million patches would cost more than the values).
+    fn new(n: usize, entries: impl Iterator<Item = (usize, f64)> + Clone) -> Self {
+        let mut start = vec![0usize; n + 1];
+        for (x, _) in entries.clone() {
+            start[x + 1] += 1;
         }
-        tails.start.push(tails.values.len());
-        // Running sums per row, with the row's leading 0 at `start[x] + x`.
-        tails.sum = Vec::with_capacity(tails.values.len() + n);
-        tails.sum_squares = Vec::with_capacity(tails.values.len() + n);
         for x in 0..n {
+            start[x + 1] += start[x];
+        }
+        let mut next = start.clone();
+        let mut values = vec![0.0; start[n]];
+        for (x, d) in entries {
+            values[next[x]] = d;
+            next[x] += 1;
+        }
+        // Running sums per row, with the row's leading 0 at `start[x] + x`.
+        let mut sum = Vec::with_capacity(values.len() + n);
+        let mut sum_squares = Vec::with_capacity(values.len() + n);
+        for x in 0..n {
+            let row = &mut values[start[x]..start[x + 1]];
+            row.sort_unstable_by(|a, b| b.total_cmp(a));
             let (mut s, mut s2) = (0.0, 0.0);
-            tails.sum.push(0.0);
-            tails.sum_squares.push(0.0);
-            for &d in &tails.values[tails.start[x]..tails.start[x + 1]] {
+            sum.push(0.0);
+            sum_squares.push(0.0);
+            for &d in row.iter() {
                 s += d;
                 s2 += d * d;
-                tails.sum.push(s);
-                tails.sum_squares.push(s2);
+                sum.push(s);
+                sum_squares.push(s2);
             }
         }
-        tails
+        Tails {
+            start,
+            values,
+            sum,
+            sum_squares,
+        }
     }
 
     /// `(sum_y max(0, d - h)^2, sum_y max(0, d - h))` over patch `x`'s values.
@@ -102,25 +115,24 @@ impl SubPatchDetail {
     /// Collects the detail `(patch, d)` of every viewer pixel that sees a patch, for `n`
     /// patches. Non-finite detail is left out.
     pub fn new(n: usize, pixels: impl IntoIterator<Item = (usize, [f64; 3])>) -> Self {
-        let mut above: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); n]);
-        let mut below: [Vec<Vec<f64>>; 3] = std::array::from_fn(|_| vec![Vec::new(); n]);
+        let pixels: Vec<(usize, [f64; 3])> = pixels
+            .into_iter()
+            .filter(|(x, detail)| *x < n && detail.iter().all(|d| d.is_finite()))
+            .collect();
         let mut count = vec![0; n];
-        for (x, detail) in pixels {
-            if x >= n || !detail.iter().all(|d| d.is_finite()) {
-                continue;
-            }
+        for &(x, _) in &pixels {
             count[x] += 1;
-            for c in 0..3 {
-                if detail[c] > 0.0 {
-                    above[c][x].push(detail[c]);
-                } else if detail[c] < 0.0 {
-                    below[c][x].push(-detail[c]);
-                }
-            }
         }
+        let side = |c: usize, sign: f64| {
+            let entries = pixels
+                .iter()
+                .map(move |&(x, d)| (x, sign * d[c]))
+                .filter(|&(_, d)| d > 0.0);
+            Tails::new(n, entries)
+        };
         Self {
-            above: above.map(|rows| Tails::new(n, rows)),
-            below: below.map(|rows| Tails::new(n, rows)),
+            above: std::array::from_fn(|c| side(c, 1.0)),
+            below: std::array::from_fn(|c| side(c, -1.0)),
             pixels: count,
         }
     }

@@ -181,6 +181,7 @@ fn objective(
     let Some(detail) = problem.detail else {
         return patches;
     };
+    debug_assert_eq!(detail.n(), problem.n(), "the detail of another scene");
     let clipped: f64 = (0..3)
         .map(|c| {
             (0..problem.n())

@@ -2,7 +2,7 @@
 
 use super::baseline;
 use super::joint::{self, JointOptions};
-use super::problem::{InvalidOption, MethodError, MethodKind, Problem, Solution};
+use super::problem::{InvalidOption, MethodError, MethodKind, Objective, Problem, Solution};
 use super::proposed::{self, ProposedOptions};
 use crate::progress::Progress;
 
@@ -50,6 +50,14 @@ impl Method {
     /// The method's name.
     pub fn name(&self) -> &'static str {
         self.kind().name()
+    }
+
+    /// What the method minimises.
+    pub fn objective(&self) -> Objective {
+        match self {
+            Method::Joint(options) | Method::ProjectionQp(options) => options.objective,
+            Method::Direct | Method::Projection | Method::Proposed(_) => Objective::Patches,
+        }
     }
 
     /// Refuses settings the method cannot run with.
