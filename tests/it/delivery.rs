@@ -226,21 +226,26 @@ fn exported() -> &'static (tempfile::TempDir, usize, Vec<f32>) {
 /// `simulate` of the corner for `target` with `method`; returns the output directory.
 fn simulate(target: &Path, method: &str, dir: &Path) -> PathBuf {
     let out = dir.join(format!(
-        "{method}-{}",
+        "{}-{}",
+        method.replace(' ', ""),
         target.file_stem().unwrap().to_string_lossy()
     ));
     simulate_scene(&root().join("scenes/corner.ron"), target, method, &out);
     out
 }
 
-/// `simulate` of `scene` for `target` with `method` into `out`; returns its stderr.
+/// `simulate` of `scene` for `target` with `method` (its name, then any settings) into
+/// `out`; returns its stderr.
 fn simulate_scene(scene: &Path, target: &Path, method: &str, out: &Path) -> String {
+    let mut words = method.split_whitespace();
     let output = Command::new(BINARY)
         .arg("simulate")
         .arg(scene)
         .arg("--target")
         .arg(target)
-        .args(["--method", method, "--out"])
+        .args(["--method", words.next().expect("a method")])
+        .args(words)
+        .arg("--out")
         .arg(out)
         .output()
         .unwrap();
@@ -392,6 +397,8 @@ fn the_projector_image_delivers_the_reported_patch_mse() {
         (&unseen, "proposed"),
         (&horse, "proposed"),
         (&horse, "joint"),
+        // Light kept below full white for the detail: the patches still get theirs.
+        (&camera, "joint --objective image"),
     ];
     for (target, method) in cases {
         let out = simulate(target, method, dir.path());

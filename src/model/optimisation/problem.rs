@@ -57,19 +57,20 @@ impl std::fmt::Display for MethodKind {
     }
 }
 
-/// What a method minimises.
+/// What a method minimises (the variants' docs are the command line's help; the detail is
+/// [`detail`](super::detail)'s).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize)]
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Objective {
-    /// The per-patch squared error, as the paper measures it (every method; `joint`'s
+    /// The per-patch squared error, as the paper measures it (every method's, and the
     /// default).
     #[default]
     Patches,
-    /// The image's squared error within each patch (`joint` only): the per-patch error and
-    /// the target's detail finer than the patches that each patch's headroom to white and
-    /// to black cannot carry (see [`detail`](super::detail)). Without a target image (a
-    /// patch-level target) it is the per-patch error.
+    /// The image's squared error within each patch (`joint` and `projection-qp`): the
+    /// per-patch error plus the target's detail finer than the patches that a patch's
+    /// headroom to white and to black cannot carry. For a patch-level target it is the
+    /// per-patch error.
     Image,
 }
 
