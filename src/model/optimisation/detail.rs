@@ -1,11 +1,11 @@
 //! The target's detail finer than the patches, as a patch-level objective can weigh it.
 //!
 //! The projector images carry the target's detail on top of each patch's light (see
-//! [`crate::delivery`]): a pixel at a point `y` of patch `x` shows the patch's direct light
-//! plus `d(y) / r`, where `d(y) = T(y) - T~(y)` is the sharp target less its patch-level
-//! interpolation. A pixel can add at most the patch's headroom above, `h+ = r G1 - E` (its
-//! light at full white, less what the patch already emits), and take away at most its
-//! headroom below, `h- = E - r G0` (down to black). Detail beyond the headroom is clipped,
+//! [`crate::delivery`]): a pixel at a point `y` of patch `x` gets the patch's direct
+//! irradiance plus `d(y) / r`, where `d(y) = T(y) - T~(y)` (radiosity) is the sharp target
+//! less its patch-level interpolation. In radiosity, a pixel can add at most the patch's
+//! headroom above, `h+ = r G1 - E` (its light at full white, less what the patch already
+//! emits), and take away at most its headroom below, `h- = E - r G0` (down to black). Detail beyond the headroom is clipped,
 //! and the image loses it. So a patch-level solution that spends every patch's headroom on
 //! its mean light (a dark coating, the projector near full white) can reach a lower per-patch
 //! MSE and deliver a worse image.
@@ -14,7 +14,11 @@
 //! the patch, sorted, so that the mean squared clipped detail
 //! `P(h+, h-) = (1/n) sum_y [max(0, d(y) - h+)^2 + max(0, -d(y) - h-)^2]` and its slopes cost
 //! a binary search. Added to the per-patch squared error, it makes the objective the image's
-//! squared error within each patch, to first order.
+//! squared error within each patch, but for the light the patch balance moves from the
+//! clipped pixels to the others, so that the patch keeps its mean (which adds at most
+//! `P k / (n - k)`, `k` of the `n` pixels clipped: a term of second order in the clipped
+//! fraction, left out). The balance is also why there is no cross term with the patch's
+//! own error: the clipped light does not change the patch's mean.
 
 /// Per patch and channel, the detail above and below the target's patch-level
 /// interpolation at the viewer pixels that see the patch (radiosity units).
@@ -94,20 +98,23 @@ impl Tails {
         }
     }
 
-    /// `(sum_y max(0, d - h)^2, sum_y max(0, d - h))` over patch `x`'s values.
+    /// `(sum_y max(0, d - h)^2, sum_y max(0, d - h))` over patch `x`'s values: the
+    /// excess and half its slope's magnitude in `h`.
     fn excess(&self, x: usize, headroom: f64) -> (f64, f64) {
         let row = &self.values[self.start[x]..self.start[x + 1]];
         if row.is_empty() {
             return (0.0, 0.0);
         }
-        // Negative headroom (light beyond the bounds) clips no more than the values hold:
-        // the values are the positive detail only.
+        // The values are the positive detail only, so negative headroom (light beyond its
+        // bounds, which the methods' clamped light never has) is taken as none: the excess
+        // there is that at 0, and flat.
         let h = headroom.max(0.0);
         let k = row.partition_point(|&d| d > h);
         let base = self.start[x] + x;
         let (s, s2) = (self.sum[base + k], self.sum_squares[base + k]);
         let count = k as f64;
-        ((s2 - 2.0 * h * s + count * h * h).max(0.0), s - count * h)
+        let linear = if headroom < 0.0 { 0.0 } else { s - count * h };
+        ((s2 - 2.0 * h * s + count * h * h).max(0.0), linear)
     }
 }
 

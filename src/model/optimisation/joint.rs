@@ -243,7 +243,9 @@ fn follows_coating(point: &Point, c: usize, x: usize) -> bool {
 /// `lambda (F B)`, the inter-reflected light alone; at a bound `dJ/dq = lambda r span`
 /// and `dJ/dr = lambda (F B + D)`. With `r` fixed the two coordinates are the same up to
 /// the scale `r span`, so `projection-qp` and a movie's frames take the same steps in
-/// either.
+/// either. Under [`Objective::Image`] the clipped detail `P` adds its own slopes: `dP/dE`
+/// at fixed `r` to `dJ/dE` (and, times `r span`, to `dJ/dq`), and `dP/dr` at fixed `E` to
+/// `dJ/dr` (at a bound also `dP/dE D`, since there `E` moves with `r`).
 pub(crate) struct Gradient {
     /// `dJ/dE` where the light follows the coating, 0 elsewhere.
     pub emission: RgbField,
@@ -455,16 +457,16 @@ pub fn refine(
     // The steps lower the objective of the start as evaluated here; the start's own fields
     // may be a little better (a forward solve's tolerance), and then they are kept.
     if current.objective > start_objective {
-        return Ok(start.clone());
+        return Ok(Solution {
+            method: method_of(options),
+            objective: options.objective,
+            ..start.clone()
+        });
     }
     let best_iteration = history.len() - 1;
     let split = problem.blend.split_light(&point.q);
     Ok(Solution {
-        method: if options.optimise_leds {
-            MethodKind::Joint
-        } else {
-            MethodKind::ProjectionQp
-        },
+        method: method_of(options),
         objective: options.objective,
         reflectance: current.reflectance,
         led_values: point.v,
@@ -483,6 +485,15 @@ pub fn refine(
         solver_reports: reports,
         timings_ms: timings,
     })
+}
+
+/// The method `options` run: `joint`, or `projection-qp` with the LEDs held.
+fn method_of(options: &JointOptions) -> MethodKind {
+    if options.optimise_leds {
+        MethodKind::Joint
+    } else {
+        MethodKind::ProjectionQp
+    }
 }
 
 /// The projector's linear light fraction for a screen whose reflectance is `reflectance`
