@@ -444,7 +444,8 @@ impl Simulator {
 
     /// The detail of the sharp target `image` (0–255, viewer resolution) finer than the
     /// patch-level target `target`, at every viewer pixel that sees a patch: the image less
-    /// its patch-level interpolation, in radiosity units.
+    /// its patch-level interpolation, in radiosity units, with the pixel's interpolation
+    /// taps.
     fn sub_patch_detail(&self, target: &RgbField, image: &[[f64; 3]]) -> SubPatchDetail {
         let patches = &self.transport.installation.patches;
         let smooth = render::shade(patches, &self.viewer_hits, target, [0.0; 3]);
@@ -456,7 +457,12 @@ impl Simulator {
             .filter_map(|(hit, (sharp, smooth))| {
                 let hit = hit.as_ref()?;
                 let patch = patches.patch_at(hit.surface as usize, hit.u, hit.v);
-                Some((patch, std::array::from_fn(|c| sharp[c] * scale - smooth[c])))
+                let taps = render::taps(patches, hit);
+                Some((
+                    patch,
+                    taps,
+                    std::array::from_fn(|c| sharp[c] * scale - smooth[c]),
+                ))
             });
         SubPatchDetail::new(patches.len(), pixels)
     }

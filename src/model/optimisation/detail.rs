@@ -1,168 +1,168 @@
 //! The target's detail finer than the patches, as a patch-level objective can weigh it.
 //!
 //! The projector images carry the target's detail on top of each patch's light (see
-//! [`crate::delivery`]): a pixel at a point `y` of patch `x` gets the patch's direct
-//! irradiance plus `d(y) / r`, where `d(y) = T(y) - T~(y)` (radiosity) is the sharp target
-//! less its patch-level interpolation. In radiosity, a pixel can add at most the patch's
-//! headroom above, `h+ = r G1 - E` (its light at full white, less what the patch already
-//! emits), and take away at most its headroom below, `h- = E - r G0` (down to black). Detail beyond the headroom is clipped,
-//! and the image loses it. So a patch-level solution that spends every patch's headroom on
-//! its mean light (a dark coating, the projector near full white) can reach a lower per-patch
-//! MSE and deliver a worse image.
+//! [`crate::delivery`]): a pixel at a point `y` gets the direct irradiance of the patch
+//! solution there plus `d(y) / r(y)`, where `d(y) = T(y) - T~(y)` (radiosity) is the sharp
+//! target less its patch-level interpolation and `r(y)` the coating's reflectance there.
+//! In radiosity, the pixel can add at most its headroom above, `r(y) (G1(y) - D(y))` (its
+//! light at full white, less the direct irradiance `D` the patch solution puts there), and
+//! take away at most its headroom below, `r(y) (D(y) - G0(y))` (down to black); `r`, `D`,
+//! `G1` and `G0` are interpolated between patch centres, as the images are composed.
+//! Detail beyond the headroom is clipped, and the image loses it. So a patch-level solution
+//! that spends the headroom on its mean light (a dark coating, the projector near full
+//! white) can reach a lower per-patch MSE and deliver a worse image.
 //!
-//! [`SubPatchDetail`] keeps, per patch and channel, the detail of the viewer pixels that see
-//! the patch, sorted, so that the mean squared clipped detail
-//! `P(h+, h-) = (1/n) sum_y [max(0, d(y) - h+)^2 + max(0, -d(y) - h-)^2]` and its slopes cost
-//! a binary search. Added to the per-patch squared error, it makes the objective the image's
-//! squared error within each patch, but for the light the patch balance moves from the
-//! clipped pixels to the others, so that the patch keeps its mean (which adds at most
-//! `P k / (n - k)`, `k` of the `n` pixels clipped: a term of second order in the clipped
-//! fraction, left out). The balance is also why there is no cross term with the patch's
-//! own error: the clipped light does not change the patch's mean.
+//! [`SubPatchDetail`] keeps the detail of every viewer pixel that sees a patch, with the
+//! pixel's interpolation weights, so that the clipped detail
+//! `P = sum_x (1/n_x) sum_{y in x} [max(0, d(y) - h+(y))^2 + max(0, -d(y) - h-(y))^2]`
+//! (the mean over each patch's `n_x` pixels, summed over the patches) and its slopes in
+//! every patch's `r` and `D` cost one pass over the pixels. Added to the per-patch squared
+//! error, it makes the objective the image's squared error within each patch, but for the
+//! light the patch balance moves from the clipped pixels to the others so that the patch
+//! keeps its mean (at most `P k / (n - k)` with `k` of a patch's `n` pixels clipped: of
+//! second order in the clipped fraction, left out). The balance is also why there is no
+//! cross term with the patch's own error: the clipped light does not change its mean.
 
-/// Per patch and channel, the detail above and below the target's patch-level
-/// interpolation at the viewer pixels that see the patch (radiosity units).
+use rayon::prelude::*;
+
+use crate::field::RgbField;
+
+/// The detail of the viewer pixels that see a patch, with each pixel's interpolation
+/// weights (radiosity units).
 #[derive(Clone, Debug)]
 pub struct SubPatchDetail {
-    /// Detail above the interpolation, per channel.
-    above: [Tails; 3],
-    /// Detail below it (as positive values), per channel.
-    below: [Tails; 3],
+    pixels: Vec<DetailPixel>,
     /// Viewer pixels that see each patch.
-    pixels: Vec<usize>,
+    counts: Vec<usize>,
 }
 
-/// The clipped detail of one patch and channel at given headroom, with its slopes.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ClippedDetail {
-    /// The mean squared detail the headroom cannot carry, `P`.
-    pub penalty: f64,
-    /// `dP/dh+`.
-    pub slope_above: f64,
-    /// `dP/dh-`.
-    pub slope_below: f64,
+/// One viewer pixel: the patch it sees, the four patches its point interpolates between
+/// with their weights, and the target's detail there.
+#[derive(Clone, Copy, Debug)]
+struct DetailPixel {
+    patch: u32,
+    taps: [(u32, f32); 4],
+    detail: [f32; 3],
 }
 
-/// Positive values per patch, sorted largest first, with running sums of the values and of
-/// their squares (compressed rows: patch `x`'s values are `values[start[x]..start[x + 1]]`).
+/// The patch solution's fields the clipped detail depends on, per patch and channel.
+#[derive(Clone, Copy)]
+pub struct PatchLight<'a> {
+    /// The coating's reflectance `r`.
+    pub reflectance: &'a RgbField,
+    /// The direct irradiance `D = E / r`.
+    pub irradiance: &'a RgbField,
+    /// The direct irradiance at full white, `G1`, per patch.
+    pub white: &'a [f64],
+    /// The direct irradiance at black, `G0`, per patch.
+    pub black: &'a [f64],
+}
+
+/// The clipped detail at a patch solution, with its slopes.
 #[derive(Clone, Debug)]
-struct Tails {
-    start: Vec<usize>,
-    values: Vec<f64>,
-    /// `sum[start[x] + x + k]`: the sum of the first `k` values of patch `x`'s row (each
-    /// row's sums begin with its 0, so a row has one more sum than values).
-    sum: Vec<f64>,
-    /// The same for the squares of the values.
-    sum_squares: Vec<f64>,
-}
-
-impl Tails {
-    /// The positive values of `entries` (patch, value) for `n` patches, in compressed rows
-    /// (a count per patch, then each row filled and sorted: no vector per patch, which on
-    /// a million patches would cost more than the values).
-    fn new(n: usize, entries: impl Iterator<Item = (usize, f64)> + Clone) -> Self {
-        let mut start = vec![0usize; n + 1];
-        for (x, _) in entries.clone() {
-            start[x + 1] += 1;
-        }
-        for x in 0..n {
-            start[x + 1] += start[x];
-        }
-        let mut next = start.clone();
-        let mut values = vec![0.0; start[n]];
-        for (x, d) in entries {
-            values[next[x]] = d;
-            next[x] += 1;
-        }
-        // Running sums per row, with the row's leading 0 at `start[x] + x`.
-        let mut sum = Vec::with_capacity(values.len() + n);
-        let mut sum_squares = Vec::with_capacity(values.len() + n);
-        for x in 0..n {
-            let row = &mut values[start[x]..start[x + 1]];
-            row.sort_unstable_by(|a, b| b.total_cmp(a));
-            let (mut s, mut s2) = (0.0, 0.0);
-            sum.push(0.0);
-            sum_squares.push(0.0);
-            for &d in row.iter() {
-                s += d;
-                s2 += d * d;
-                sum.push(s);
-                sum_squares.push(s2);
-            }
-        }
-        Tails {
-            start,
-            values,
-            sum,
-            sum_squares,
-        }
-    }
-
-    /// `(sum_y max(0, d - h)^2, sum_y max(0, d - h))` over patch `x`'s values: the
-    /// excess and half its slope's magnitude in `h`.
-    fn excess(&self, x: usize, headroom: f64) -> (f64, f64) {
-        let row = &self.values[self.start[x]..self.start[x + 1]];
-        if row.is_empty() {
-            return (0.0, 0.0);
-        }
-        // The values are the positive detail only, so negative headroom (light beyond its
-        // bounds, which the methods' clamped light never has) is taken as none: the excess
-        // there is that at 0, and flat.
-        let h = headroom.max(0.0);
-        let k = row.partition_point(|&d| d > h);
-        let base = self.start[x] + x;
-        let (s, s2) = (self.sum[base + k], self.sum_squares[base + k]);
-        let count = k as f64;
-        let linear = if headroom < 0.0 { 0.0 } else { s - count * h };
-        ((s2 - 2.0 * h * s + count * h * h).max(0.0), linear)
-    }
+pub struct ClippedDetail {
+    /// `P`.
+    pub penalty: f64,
+    /// `dP/dr` per patch and channel, at fixed `D`.
+    pub by_reflectance: RgbField,
+    /// `dP/dD` per patch and channel, at fixed `r`.
+    pub by_irradiance: RgbField,
 }
 
 impl SubPatchDetail {
-    /// Collects the detail `(patch, d)` of every viewer pixel that sees a patch, for `n`
-    /// patches. Non-finite detail is left out.
-    pub fn new(n: usize, pixels: impl IntoIterator<Item = (usize, [f64; 3])>) -> Self {
-        let pixels: Vec<(usize, [f64; 3])> = pixels
+    /// Collects the detail of every viewer pixel that sees a patch, for `n` patches: the
+    /// patch, the bilinear taps of its point (as [`taps`](crate::imaging::render::taps)
+    /// gives them) and the detail `d`. Non-finite detail is left out.
+    pub fn new(
+        n: usize,
+        pixels: impl IntoIterator<Item = (usize, [(usize, f64); 4], [f64; 3])>,
+    ) -> Self {
+        let pixels: Vec<DetailPixel> = pixels
             .into_iter()
-            .filter(|(x, detail)| *x < n && detail.iter().all(|d| d.is_finite()))
+            .filter(|(x, taps, detail)| {
+                *x < n && taps.iter().all(|&(i, _)| i < n) && detail.iter().all(|d| d.is_finite())
+            })
+            .map(|(x, taps, detail)| DetailPixel {
+                patch: x as u32,
+                taps: taps.map(|(i, w)| (i as u32, w as f32)),
+                detail: detail.map(|d| d as f32),
+            })
             .collect();
-        let mut count = vec![0; n];
-        for &(x, _) in &pixels {
-            count[x] += 1;
+        let mut counts = vec![0; n];
+        for pixel in &pixels {
+            counts[pixel.patch as usize] += 1;
         }
-        let side = |c: usize, sign: f64| {
-            let entries = pixels
-                .iter()
-                .map(move |&(x, d)| (x, sign * d[c]))
-                .filter(|&(_, d)| d > 0.0);
-            Tails::new(n, entries)
-        };
-        Self {
-            above: std::array::from_fn(|c| side(c, 1.0)),
-            below: std::array::from_fn(|c| side(c, -1.0)),
-            pixels: count,
-        }
+        Self { pixels, counts }
     }
 
     /// The number of patches.
     pub fn n(&self) -> usize {
-        self.pixels.len()
+        self.counts.len()
     }
 
-    /// The detail of patch `x`, channel `c` that headroom `above` and `below` cannot carry.
-    /// A patch no viewer pixel sees has none.
-    pub fn clipped(&self, c: usize, x: usize, above: f64, below: f64) -> ClippedDetail {
-        let pixels = self.pixels[x];
-        if pixels == 0 {
-            return ClippedDetail::default();
+    /// The clipped detail `P` at the patch solution `light`; with `slopes`, also its
+    /// slopes (else they are zero).
+    pub fn clipped(&self, light: &PatchLight, slopes: bool) -> ClippedDetail {
+        let n = self.n();
+        let interpolate = |taps: &[(u32, f32); 4], field: &[f64]| -> f64 {
+            taps.iter()
+                .map(|&(i, w)| f64::from(w) * field[i as usize])
+                .sum()
+        };
+        let zeros = || {
+            (
+                0.0,
+                RgbField::zeros(if slopes { n } else { 0 }),
+                RgbField::zeros(if slopes { n } else { 0 }),
+            )
+        };
+        // Summed in fixed chunks, then in their order: the result does not depend on how the
+        // threads split the work.
+        let parts: Vec<(f64, RgbField, RgbField)> = self
+            .pixels
+            .par_chunks(1 << 14)
+            .map(|chunk| {
+                let (mut penalty, mut by_r, mut by_d) = zeros();
+                for pixel in chunk {
+                    let weight = 1.0 / self.counts[pixel.patch as usize] as f64;
+                    let white = interpolate(&pixel.taps, light.white);
+                    let black = interpolate(&pixel.taps, light.black);
+                    for c in 0..3 {
+                        let r = interpolate(&pixel.taps, &light.reflectance[c]);
+                        let d_y = interpolate(&pixel.taps, &light.irradiance[c]);
+                        let detail = f64::from(pixel.detail[c]);
+                        let above = (detail - r * (white - d_y)).max(0.0);
+                        let below = (-detail - r * (d_y - black)).max(0.0);
+                        if above == 0.0 && below == 0.0 {
+                            continue;
+                        }
+                        penalty += weight * (above * above + below * below);
+                        if slopes {
+                            let dr =
+                                -2.0 * weight * (above * (white - d_y) + below * (d_y - black));
+                            let dd = 2.0 * weight * r * (above - below);
+                            for &(i, w) in &pixel.taps {
+                                by_r[c][i as usize] += f64::from(w) * dr;
+                                by_d[c][i as usize] += f64::from(w) * dd;
+                            }
+                        }
+                    }
+                }
+                (penalty, by_r, by_d)
+            })
+            .collect();
+        let (mut penalty, mut by_reflectance, mut by_irradiance) = zeros();
+        for (p, r, d) in parts {
+            penalty += p;
+            if slopes {
+                by_reflectance = by_reflectance.zip_map(&r, |_, _, a, b| a + b);
+                by_irradiance = by_irradiance.zip_map(&d, |_, _, a, b| a + b);
+            }
         }
-        let scale = 1.0 / pixels as f64;
-        let (up, up_linear) = self.above[c].excess(x, above);
-        let (down, down_linear) = self.below[c].excess(x, below);
         ClippedDetail {
-            penalty: scale * (up + down),
-            slope_above: -2.0 * scale * up_linear,
-            slope_below: -2.0 * scale * down_linear,
+            penalty,
+            by_reflectance,
+            by_irradiance,
         }
     }
 }
@@ -171,65 +171,127 @@ impl SubPatchDetail {
 mod tests {
     use super::*;
 
-    /// The penalty summed pixel by pixel, as its definition reads.
-    fn by_definition(values: &[f64], above: f64, below: f64) -> f64 {
-        values
+    /// Three patches in a row; pixels on patches 0 and 2 interpolate towards patch 1.
+    fn setup() -> (SubPatchDetail, Vec<f64>, Vec<f64>) {
+        let values = [0.3, -0.2, 0.05, 0.0, 0.7, -0.9, 0.12];
+        let pixels = values
             .iter()
-            .map(|&d| (d - above).max(0.0).powi(2) + (-d - below).max(0.0).powi(2))
-            .sum::<f64>()
-            / values.len() as f64
+            .enumerate()
+            .map(|(k, &d)| {
+                let w = 0.1 * k as f64;
+                (
+                    0,
+                    [(0, 1.0 - w), (1, w), (0, 0.0), (1, 0.0)],
+                    [d, 2.0 * d, -d],
+                )
+            })
+            .chain(
+                [0.4, 0.4, -0.1]
+                    .iter()
+                    .map(|&d| (2, [(2, 0.8), (1, 0.2), (2, 0.0), (2, 0.0)], [d; 3])),
+            );
+        (
+            SubPatchDetail::new(3, pixels),
+            vec![1.0, 1.2, 0.9],
+            vec![0.01, 0.012, 0.009],
+        )
+    }
+
+    fn light_at<'a>(
+        r: &'a RgbField,
+        d: &'a RgbField,
+        white: &'a [f64],
+        black: &'a [f64],
+    ) -> PatchLight<'a> {
+        PatchLight {
+            reflectance: r,
+            irradiance: d,
+            white,
+            black,
+        }
     }
 
     #[test]
     fn the_clipped_detail_is_its_definition_with_its_slopes() {
-        let first = [0.3, -0.2, 0.05, 0.0, 0.7, -0.9, 0.12];
-        let second = [0.4, 0.4, -0.1];
-        let pixels = first
-            .iter()
-            .map(|&d| (0, [d, 2.0 * d, -d]))
-            .chain(second.iter().map(|&d| (2, [d, d, d])));
-        let detail = SubPatchDetail::new(3, pixels);
-        for (above, below) in [
-            (0.0, 0.0),
-            (0.1, 0.25),
-            (0.35, 0.05),
-            (1.0, 1.0),
-            (0.4, 0.1),
-        ] {
-            let clipped = detail.clipped(0, 0, above, below);
-            assert!((clipped.penalty - by_definition(&first, above, below)).abs() < 1e-12);
-            let doubled: Vec<f64> = first.iter().map(|d| 2.0 * d).collect();
-            let green = detail.clipped(1, 0, above, below).penalty;
-            assert!((green - by_definition(&doubled, above, below)).abs() < 1e-12);
-            let flipped: Vec<f64> = first.iter().map(|d| -d).collect();
-            let blue = detail.clipped(2, 0, above, below).penalty;
-            assert!((blue - by_definition(&flipped, above, below)).abs() < 1e-12);
-            let other = detail.clipped(0, 2, above, below).penalty;
-            assert!((other - by_definition(&second, above, below)).abs() < 1e-12);
-            // Slopes against central differences (away from the kinks at the values).
-            let e = 1e-7;
-            let up = (by_definition(&first, above + e, below)
-                - by_definition(&first, above - e, below))
-                / (2.0 * e);
-            let down = (by_definition(&first, above, below + e)
-                - by_definition(&first, above, below - e))
-                / (2.0 * e);
-            assert!((clipped.slope_above - up).abs() < 1e-6, "{above} {below}");
-            assert!((clipped.slope_below - down).abs() < 1e-6, "{above} {below}");
+        let (detail, white, black) = setup();
+        let r = RgbField::from_fn(3, |c, x| 0.5 + 0.1 * c as f64 + 0.05 * x as f64);
+        let d = RgbField::from_fn(3, |c, x| 0.7 + 0.05 * c as f64 - 0.1 * x as f64);
+        let at = detail.clipped(&light_at(&r, &d, &white, &black), true);
+        // The definition, pixel by pixel: patch 0's first pixel (weight 0 on patch 1) in
+        // channel 0, detail 0.3, headroom above 0.5 (1.0 - 0.7) = 0.15: 0.15 clipped of 7.
+        let first_above = (0.3f64 - 0.5 * (1.0 - 0.7)).max(0.0);
+        assert!(first_above > 0.0);
+        assert!(at.penalty >= first_above * first_above / 7.0);
+        // Slopes against central differences.
+        let h = 1e-7;
+        for c in 0..3 {
+            for x in 0..3 {
+                let moved = |field: &RgbField, by: f64| {
+                    let mut f = field.clone();
+                    f[c][x] += by;
+                    f
+                };
+                let numeric_r = (detail
+                    .clipped(&light_at(&moved(&r, h), &d, &white, &black), false)
+                    .penalty
+                    - detail
+                        .clipped(&light_at(&moved(&r, -h), &d, &white, &black), false)
+                        .penalty)
+                    / (2.0 * h);
+                let numeric_d = (detail
+                    .clipped(&light_at(&r, &moved(&d, h), &white, &black), false)
+                    .penalty
+                    - detail
+                        .clipped(&light_at(&r, &moved(&d, -h), &white, &black), false)
+                        .penalty)
+                    / (2.0 * h);
+                assert!(
+                    (at.by_reflectance[c][x] - numeric_r).abs() < 1e-6,
+                    "dr[{c}][{x}]: {} vs {numeric_r}",
+                    at.by_reflectance[c][x]
+                );
+                assert!(
+                    (at.by_irradiance[c][x] - numeric_d).abs() < 1e-6,
+                    "dD[{c}][{x}]: {} vs {numeric_d}",
+                    at.by_irradiance[c][x]
+                );
+            }
         }
-        // No pixel sees patch 1: nothing to clip.
-        assert_eq!(detail.clipped(0, 1, 0.0, 0.0), ClippedDetail::default());
+        assert!(at.by_irradiance.values().any(|v| v != 0.0));
     }
 
     #[test]
-    fn headroom_beyond_the_largest_detail_clips_nothing() {
-        let detail = SubPatchDetail::new(1, [(0, [0.2, -0.3, 0.0]), (0, [-0.1, 0.3, 0.0])]);
-        for c in 0..3 {
-            let clipped = detail.clipped(c, 0, 0.3, 0.3);
-            assert_eq!(clipped.penalty, 0.0);
-            assert_eq!(clipped.slope_above, 0.0);
-            assert_eq!(clipped.slope_below, 0.0);
-        }
-        assert!(detail.clipped(0, 0, 0.1, 0.0).penalty > 0.0);
+    fn a_pixel_takes_what_the_memory_estimate_counts() {
+        // `scene::memory` counts 48 bytes per viewer pixel for the detail.
+        assert_eq!(std::mem::size_of::<DetailPixel>(), 48);
+    }
+
+    #[test]
+    fn the_clipped_detail_sums_each_patch_s_mean_over_its_pixels() {
+        // One patch, its pixels at its centre: headroom above r (G1 - D), below r (D - G0).
+        let detail = SubPatchDetail::new(
+            1,
+            [0.4, -0.5, 0.1, 0.0].map(|d| (0, [(0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)], [d; 3])),
+        );
+        let r = RgbField::filled(1, [0.5; 3]);
+        let d = RgbField::filled(1, [0.6; 3]);
+        let (white, black) = ([1.0], [0.0]);
+        let at = detail.clipped(&light_at(&r, &d, &white, &black), false);
+        // Above: 0.4 - 0.2 = 0.2; below: 0.5 - 0.3 = 0.2; of four pixels, per channel.
+        let expected = 3.0 * (0.2f64 * 0.2 + 0.2 * 0.2) / 4.0;
+        assert!(
+            (at.penalty - expected).abs() < 1e-6,
+            "{} vs {expected}",
+            at.penalty
+        );
+        // Headroom beyond the largest detail clips nothing.
+        let d = RgbField::filled(1, [0.5; 3]);
+        let r = RgbField::filled(1, [1.2; 3]);
+        assert_eq!(
+            detail
+                .clipped(&light_at(&r, &d, &white, &black), false)
+                .penalty,
+            0.0
+        );
     }
 }

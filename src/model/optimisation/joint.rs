@@ -25,7 +25,7 @@
 
 use std::time::Instant;
 
-use super::detail::{ClippedDetail, SubPatchDetail};
+use super::detail::{ClippedDetail, PatchLight, SubPatchDetail};
 use super::led_fit;
 use super::problem::{InvalidOption, MethodError, MethodKind, Objective, Problem, Solution, ms};
 use crate::field::RgbField;
@@ -181,30 +181,31 @@ fn objective(
     let Some(detail) = problem.detail else {
         return patches;
     };
-    debug_assert_eq!(detail.n(), problem.n(), "the detail of another scene");
-    let clipped: f64 = (0..3)
-        .map(|c| {
-            (0..problem.n())
-                .map(|x| clipped_detail(problem, detail, reflectance, emission, c, x).penalty)
-                .sum::<f64>()
-        })
-        .sum();
-    patches + clipped
+    patches + clipped_detail(problem, detail, reflectance, emission, false).penalty
 }
 
-/// The detail of patch `x`, channel `c` that its light's headroom cannot carry: a pixel
-/// can add up to `r G1 - E` (full white) and take away up to `E - r G0` (black).
+/// The detail that the light's headroom cannot carry (see [`detail`](super::detail)), for
+/// the coating `reflectance` and the emission `emission`; with `slopes`, its slopes in the
+/// reflectance and the direct irradiance `D = E / r`.
 fn clipped_detail(
     problem: &Problem,
     detail: &SubPatchDetail,
     reflectance: &RgbField,
     emission: &RgbField,
-    c: usize,
-    x: usize,
+    slopes: bool,
 ) -> ClippedDetail {
-    let (r, e) = (reflectance[c][x], emission[c][x]);
-    let (white, black) = (irradiance(problem, x, 1.0), irradiance(problem, x, 0.0));
-    detail.clipped(c, x, r * white - e, e - r * black)
+    let n = problem.n();
+    debug_assert_eq!(detail.n(), n, "the detail of another scene");
+    let direct = emission.zip_map(reflectance, |_, _, e, r| if r > 0.0 { e / r } else { 0.0 });
+    let white: Vec<f64> = (0..n).map(|x| irradiance(problem, x, 1.0)).collect();
+    let black: Vec<f64> = (0..n).map(|x| irradiance(problem, x, 0.0)).collect();
+    let light = PatchLight {
+        reflectance,
+        irradiance: &direct,
+        white: &white,
+        black: &black,
+    };
+    detail.clipped(&light, slopes)
 }
 
 /// `lambda = K^-T g` for reciprocal form factors: with `D = diag(A)`, `F^T = D F D^-1`, so
@@ -269,21 +270,22 @@ pub(crate) fn gradient(
     let g = RgbField::from_fn(n, |c, x| 2.0 * (at.radiosity[c][x] - problem.target[c][x]));
     let lambda = adjoint(problem, &at.reflectance, &g)?;
     // The clipped detail's slopes: in `E` at fixed `r`, and in `r` at fixed `E` (through
-    // the headroom `r G1 - E` above and `E - r G0` below).
+    // every pixel's headroom `r (G1 - D)` above and `r (D - G0)` below, `D = E / r`).
     let (detail_emission, detail_reflectance) = match problem.detail {
         Some(detail) => {
-            let clipped: [Vec<ClippedDetail>; 3] = std::array::from_fn(|c| {
-                (0..n)
-                    .map(|x| clipped_detail(problem, detail, &at.reflectance, &at.emission, c, x))
-                    .collect()
-            });
+            let clipped = clipped_detail(problem, detail, &at.reflectance, &at.emission, true);
+            // With `D = E / r`: `dP/dE = dP/dD / r` at fixed `r`, and at fixed `E`
+            // `dP/dr = dP/dr|D - dP/dD D / r`.
+            let by_d = &clipped.by_irradiance;
             (
+                by_d.zip_map(
+                    &at.reflectance,
+                    |_, _, g, r| if r > 0.0 { g / r } else { 0.0 },
+                ),
                 RgbField::from_fn(n, |c, x| {
-                    clipped[c][x].slope_below - clipped[c][x].slope_above
-                }),
-                RgbField::from_fn(n, |c, x| {
-                    clipped[c][x].slope_above * irradiance(problem, x, 1.0)
-                        - clipped[c][x].slope_below * irradiance(problem, x, 0.0)
+                    let r = at.reflectance[c][x];
+                    let direct = if r > 0.0 { at.emission[c][x] / r } else { 0.0 };
+                    clipped.by_reflectance[c][x] - by_d[c][x] * direct / r.max(f64::MIN_POSITIVE)
                 }),
             )
         }
@@ -703,7 +705,7 @@ mod tests {
         );
     }
 
-    /// Sub-patch detail of up to half the target's white above and below, different on
+    /// Sub-patch detail of up to 0.8 of the target's white above and below, different on
     /// every patch: most patches' light leaves too little headroom for some of it.
     fn sub_patch_detail(s: &Setup) -> SubPatchDetail {
         let white = 0.8 * median_positive(&s.gain);
@@ -712,9 +714,12 @@ mod tests {
             (0..6).map(move |k| {
                 let d = |c: usize| {
                     let phase = ((x * 11 + k * 7 + c * 3) % 19) as f64 / 19.0;
-                    white * (phase - 0.5)
+                    1.6 * white * (phase - 0.5)
                 };
-                (x, [d(0), d(1), d(2)])
+                // Part of the way towards the next patch, as a pixel off its patch's centre.
+                let w = k as f64 / 12.0;
+                let taps = [(x, 1.0 - w), ((x + 1) % n, w), (x, 0.0), (x, 0.0)];
+                (x, taps, [d(0), d(1), d(2)])
             })
         });
         SubPatchDetail::new(n, pixels)
