@@ -20,9 +20,9 @@ const PER_PATCH: u64 = 1024;
 /// Bytes per viewer pixel: the ray hit, and the images rendered from it (perceived, target,
 /// difference, intensity, reflectance, UV: three `f64` each), plus the resampled target,
 /// and the target's sub-patch detail that `--objective image` builds (48 bytes: the patch,
-/// four interpolation taps and the detail per channel; while it is built, the target's
-/// interpolation, 24 bytes). The estimate is the most a run takes, so it counts them always.
-const PER_VIEWER_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 8 * 24 + 12 + 48 + 24) as u64;
+/// four interpolation taps and the detail per channel). The estimate is the most a run
+/// takes, so it counts the detail always.
+const PER_VIEWER_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 8 * 24 + 12 + 48) as u64;
 
 /// Bytes per projector pixel: the ray hit and the rendered image.
 const PER_PROJECTOR_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 24 + 3) as u64;

@@ -448,16 +448,16 @@ impl Simulator {
     /// taps.
     fn sub_patch_detail(&self, target: &RgbField, image: &[[f64; 3]]) -> SubPatchDetail {
         let patches = &self.transport.installation.patches;
-        let smooth = render::shade(patches, &self.viewer_hits, target, [0.0; 3]);
         let scale = self.white / 255.0;
         let pixels = self
             .viewer_hits
             .iter()
-            .zip(image.iter().zip(&smooth))
-            .filter_map(|(hit, (sharp, smooth))| {
+            .zip(image)
+            .filter_map(|(hit, sharp)| {
                 let hit = hit.as_ref()?;
                 let patch = patches.patch_at(hit.surface as usize, hit.u, hit.v);
                 let taps = render::taps(patches, hit);
+                let smooth = render::interpolate(&taps, target);
                 Some((
                     patch,
                     taps,

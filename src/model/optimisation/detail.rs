@@ -52,10 +52,10 @@ pub struct PatchLight<'a> {
     pub reflectance: &'a RgbField,
     /// The direct irradiance `D = E / r`.
     pub irradiance: &'a RgbField,
-    /// The direct irradiance at full white, `G1`, per patch.
-    pub white: &'a [f64],
     /// The direct irradiance at black, `G0`, per patch.
     pub black: &'a [f64],
+    /// The irradiance above black the projectors can add, `G1 - G0`, per patch.
+    pub span: &'a [f64],
 }
 
 /// The clipped detail at a patch solution, with its slopes.
@@ -125,8 +125,8 @@ impl SubPatchDetail {
                 let (mut penalty, mut by_r, mut by_d) = zeros();
                 for pixel in chunk {
                     let weight = 1.0 / self.counts[pixel.patch as usize] as f64;
-                    let white = interpolate(&pixel.taps, light.white);
                     let black = interpolate(&pixel.taps, light.black);
+                    let white = black + interpolate(&pixel.taps, light.span);
                     for c in 0..3 {
                         let r = interpolate(&pixel.taps, &light.reflectance[c]);
                         let d_y = interpolate(&pixel.taps, &light.irradiance[c]);
@@ -172,6 +172,7 @@ mod tests {
     use super::*;
 
     /// Three patches in a row; pixels on patches 0 and 2 interpolate towards patch 1.
+    /// Its patches' black irradiance and span.
     fn setup() -> (SubPatchDetail, Vec<f64>, Vec<f64>) {
         let values = [0.3, -0.2, 0.05, 0.0, 0.7, -0.9, 0.12];
         let pixels = values
@@ -192,31 +193,31 @@ mod tests {
             );
         (
             SubPatchDetail::new(3, pixels),
-            vec![1.0, 1.2, 0.9],
             vec![0.01, 0.012, 0.009],
+            vec![0.99, 1.188, 0.891],
         )
     }
 
     fn light_at<'a>(
         r: &'a RgbField,
         d: &'a RgbField,
-        white: &'a [f64],
         black: &'a [f64],
+        span: &'a [f64],
     ) -> PatchLight<'a> {
         PatchLight {
             reflectance: r,
             irradiance: d,
-            white,
             black,
+            span,
         }
     }
 
     #[test]
     fn the_clipped_detail_is_its_definition_with_its_slopes() {
-        let (detail, white, black) = setup();
+        let (detail, black, span) = setup();
         let r = RgbField::from_fn(3, |c, x| 0.5 + 0.1 * c as f64 + 0.05 * x as f64);
         let d = RgbField::from_fn(3, |c, x| 0.7 + 0.05 * c as f64 - 0.1 * x as f64);
-        let at = detail.clipped(&light_at(&r, &d, &white, &black), true);
+        let at = detail.clipped(&light_at(&r, &d, &black, &span), true);
         // The definition, pixel by pixel: patch 0's first pixel (weight 0 on patch 1) in
         // channel 0, detail 0.3, headroom above 0.5 (1.0 - 0.7) = 0.15: 0.15 clipped of 7.
         let first_above = (0.3f64 - 0.5 * (1.0 - 0.7)).max(0.0);
@@ -232,17 +233,17 @@ mod tests {
                     f
                 };
                 let numeric_r = (detail
-                    .clipped(&light_at(&moved(&r, h), &d, &white, &black), false)
+                    .clipped(&light_at(&moved(&r, h), &d, &black, &span), false)
                     .penalty
                     - detail
-                        .clipped(&light_at(&moved(&r, -h), &d, &white, &black), false)
+                        .clipped(&light_at(&moved(&r, -h), &d, &black, &span), false)
                         .penalty)
                     / (2.0 * h);
                 let numeric_d = (detail
-                    .clipped(&light_at(&r, &moved(&d, h), &white, &black), false)
+                    .clipped(&light_at(&r, &moved(&d, h), &black, &span), false)
                     .penalty
                     - detail
-                        .clipped(&light_at(&r, &moved(&d, -h), &white, &black), false)
+                        .clipped(&light_at(&r, &moved(&d, -h), &black, &span), false)
                         .penalty)
                     / (2.0 * h);
                 assert!(
@@ -275,8 +276,8 @@ mod tests {
         );
         let r = RgbField::filled(1, [0.5; 3]);
         let d = RgbField::filled(1, [0.6; 3]);
-        let (white, black) = ([1.0], [0.0]);
-        let at = detail.clipped(&light_at(&r, &d, &white, &black), false);
+        let (black, span) = ([0.0], [1.0]);
+        let at = detail.clipped(&light_at(&r, &d, &black, &span), false);
         // Above: 0.4 - 0.2 = 0.2; below: 0.5 - 0.3 = 0.2; of four pixels, per channel.
         let expected = 3.0 * (0.2f64 * 0.2 + 0.2 * 0.2) / 4.0;
         assert!(
@@ -289,7 +290,7 @@ mod tests {
         let r = RgbField::filled(1, [1.2; 3]);
         assert_eq!(
             detail
-                .clipped(&light_at(&r, &d, &white, &black), false)
+                .clipped(&light_at(&r, &d, &black, &span), false)
                 .penalty,
             0.0
         );

@@ -194,18 +194,21 @@ fn clipped_detail(
     emission: &RgbField,
     slopes: bool,
 ) -> ClippedDetail {
-    let n = problem.n();
-    debug_assert_eq!(detail.n(), n, "the detail of another scene");
-    let direct = emission.zip_map(reflectance, |_, _, e, r| if r > 0.0 { e / r } else { 0.0 });
-    let white: Vec<f64> = (0..n).map(|x| irradiance(problem, x, 1.0)).collect();
-    let black: Vec<f64> = (0..n).map(|x| irradiance(problem, x, 0.0)).collect();
+    debug_assert_eq!(detail.n(), problem.n(), "the detail of another scene");
+    let (black, span) = problem.blend.ranges();
     let light = PatchLight {
         reflectance,
-        irradiance: &direct,
-        white: &white,
-        black: &black,
+        irradiance: &per_reflectance(emission, reflectance),
+        black,
+        span,
     };
     detail.clipped(&light, slopes)
+}
+
+/// `field / r` per patch and channel (0 where the reflectance is 0): the direct irradiance
+/// of an emission, or a slope in `E` of one in `D = E / r`.
+fn per_reflectance(field: &RgbField, reflectance: &RgbField) -> RgbField {
+    field.zip_map(reflectance, |_, _, v, r| if r > 0.0 { v / r } else { 0.0 })
 }
 
 /// `lambda = K^-T g` for reciprocal form factors: with `D = diag(A)`, `F^T = D F D^-1`, so
@@ -275,19 +278,13 @@ pub(crate) fn gradient(
         Some(detail) => {
             let clipped = clipped_detail(problem, detail, &at.reflectance, &at.emission, true);
             // With `D = E / r`: `dP/dE = dP/dD / r` at fixed `r`, and at fixed `E`
-            // `dP/dr = dP/dr|D - dP/dD D / r`.
-            let by_d = &clipped.by_irradiance;
-            (
-                by_d.zip_map(
-                    &at.reflectance,
-                    |_, _, g, r| if r > 0.0 { g / r } else { 0.0 },
-                ),
-                RgbField::from_fn(n, |c, x| {
-                    let r = at.reflectance[c][x];
-                    let direct = if r > 0.0 { at.emission[c][x] / r } else { 0.0 };
-                    clipped.by_reflectance[c][x] - by_d[c][x] * direct / r.max(f64::MIN_POSITIVE)
-                }),
-            )
+            // `dP/dr = dP/dr|D - dP/dE E / r`.
+            let by_emission = per_reflectance(&clipped.by_irradiance, &at.reflectance);
+            let direct = per_reflectance(&at.emission, &at.reflectance);
+            let by_reflectance = RgbField::from_fn(n, |c, x| {
+                clipped.by_reflectance[c][x] - by_emission[c][x] * direct[c][x]
+            });
+            (by_emission, by_reflectance)
         }
         None => (RgbField::zeros(n), RgbField::zeros(n)),
     };

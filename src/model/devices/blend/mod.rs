@@ -235,6 +235,12 @@ impl Blend {
         self.span[x]
     }
 
+    /// Every patch's irradiance with all projectors at black (`floor`) and the light above
+    /// it they can add (`span`).
+    pub fn ranges(&self) -> (&[f64], &[f64]) {
+        (&self.floor, &self.span)
+    }
+
     /// Projector `p`'s irradiance on patch `x` at its linear light fraction `fraction`.
     pub fn projector_light(&self, p: usize, x: usize, fraction: f64) -> f64 {
         self.gains[p][x] * (self.black[p] + (1.0 - self.black[p]) * fraction)
