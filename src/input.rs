@@ -154,6 +154,21 @@ pub fn npy_file(bytes: &[u8]) -> anyhow::Result<npyz::NpyFile<&[u8]>> {
     Ok(npyz::NpyFile::new(bytes)?)
 }
 
+/// The `shape` in the header of the regular `.npy` file at `path`, from its first MiB
+/// alone: `None` when there is no readable header there (reading the file whole then says
+/// what is wrong). Lets a reader refuse an array of the wrong shape as such before it
+/// refuses it for its size.
+pub fn npy_file_shape(path: &Path) -> Option<Vec<u64>> {
+    check_regular(path, u64::MAX).ok()?;
+    let mut prefix = Vec::new();
+    std::fs::File::open(path)
+        .ok()?
+        .take(1 << 20)
+        .read_to_end(&mut prefix)
+        .ok()?;
+    npy_shape(&prefix)
+}
+
 /// The `shape` of a `.npy` header, `None` when there is no readable one (npyz then says
 /// what is wrong).
 fn npy_shape(bytes: &[u8]) -> Option<Vec<u64>> {

@@ -197,6 +197,9 @@ fn apply(operator: &dyn LightTransport, vectors: &Applied) -> Vec<f32> {
 
 /// Reads `--apply`'s `.npy`: a vector of N or an N x C array, float32 or float64, finite.
 fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
+    if let Some(shape) = crate::input::npy_file_shape(path) {
+        columns_of(&shape, patches, path)?;
+    }
     // The largest it can be: 1024 float64 columns, and a header.
     let limit = (patches as u64 * 1024 * 8).saturating_add(1 << 20);
     let bytes = crate::input::read_bytes(path, limit).with_context(|| {
@@ -207,21 +210,8 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
     })?;
     let npy = crate::input::npy_file(&bytes)
         .with_context(|| format!("{}: not a .npy file", path.display()))?;
-    let shape = npy.shape().to_vec();
+    let columns = columns_of(npy.shape(), patches, path)?;
     let fortran = npy.order() == npyz::Order::Fortran;
-    let columns = match shape[..] {
-        [rows] if rows as usize == patches => 1,
-        [rows, columns] if rows as usize == patches && columns > 0 => columns as usize,
-        _ => anyhow::bail!(
-            "{}: expected {patches} values or a {patches} x C array (one row per patch), found shape {shape:?}",
-            path.display()
-        ),
-    };
-    anyhow::ensure!(
-        columns <= 1024,
-        "{}: {columns} columns; at most 1024 vectors are applied at once",
-        path.display()
-    );
     let data: Vec<f64> = match npy.dtype() {
         npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4 => {
             npy.into_vec::<f32>()
@@ -268,6 +258,25 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
         );
     }
     Ok(Applied { columns, data })
+}
+
+/// The number of vectors in an `--apply` array of `shape`: N values, or N x C with
+/// 0 < C <= 1024.
+fn columns_of(shape: &[u64], patches: usize, path: &Path) -> Result<usize> {
+    let columns = match shape[..] {
+        [rows] if rows as usize == patches => 1,
+        [rows, columns] if rows as usize == patches && columns > 0 => columns,
+        _ => anyhow::bail!(
+            "{}: expected {patches} values or a {patches} x C array (one row per patch), found shape {shape:?}",
+            path.display()
+        ),
+    };
+    anyhow::ensure!(
+        columns <= 1024,
+        "{}: {columns} columns; at most 1024 vectors are applied at once",
+        path.display()
+    );
+    Ok(columns as usize)
 }
 
 /// Writes `patches.csv`: `index,screen,i,j,cx,cy,cz,nx,ny,nz,area`.
@@ -402,5 +411,28 @@ mod tests {
             message.contains("row 1, column 0 is not a finite"),
             "{message}"
         );
+    }
+
+    #[test]
+    fn too_many_vectors_are_refused_by_their_count_not_their_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.npy");
+        // 2000 float64 columns of 200 patches: 3.2 MB, more than 1024 columns and a
+        // header can be, so the size alone would refuse it; the header says why.
+        let patches = 200;
+        let mut writer = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&[patches as u64, 2000])
+            .writer(std::io::BufWriter::new(
+                std::fs::File::create(&path).unwrap(),
+            ))
+            .begin_nd()
+            .unwrap();
+        writer
+            .extend(std::iter::repeat_n(0.5f64, patches * 2000))
+            .unwrap();
+        writer.finish().unwrap();
+        let message = format!("{:#}", read_vectors(&path, patches).unwrap_err());
+        assert!(message.contains("2000 columns; at most 1024"), "{message}");
     }
 }
