@@ -501,9 +501,10 @@ pub struct MethodSettings {
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub joint_iterations: Option<u64>,
     /// What `joint` and `projection-qp` minimise: `patches`, the per-patch error as the
-    /// paper measures it (the default), or `image`, the image's error within each patch,
-    /// counting the target's detail finer than the patches that a patch's light leaves no
-    /// headroom for (a lower `image_mse`, a higher per-patch `mse`).
+    /// paper measures it (`projection-qp`'s default), or `image`, the image's error within
+    /// each patch, counting the target's detail finer than the patches that a patch's
+    /// light leaves no headroom for (`joint`'s default: a lower `image_mse`, a slightly
+    /// higher per-patch `mse`).
     #[arg(long, value_enum)]
     pub objective: Option<Objective>,
 }

@@ -13,7 +13,7 @@ use plotters::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 
-use crate::model::optimisation::{Method, MethodKind};
+use crate::model::optimisation::{JointOptions, Method, MethodKind, Objective};
 use crate::model::progress::Progress;
 use crate::output::OutputDir;
 use crate::pipeline::SceneTransport;
@@ -219,7 +219,11 @@ pub fn run(out: &Path, with_joint: bool) -> Result<Study> {
             }
             if with_joint {
                 bar.set_message(format!("{screen}: {} joint", image.name));
-                let joint = Method::defaults(MethodKind::Joint);
+                // The paper's study measures the per-patch error: `joint` minimises it here.
+                let joint = Method::Joint(JointOptions {
+                    objective: Objective::Patches,
+                    ..JointOptions::default()
+                });
                 let simulation = simulator.simulate(image, &joint, &Progress::new())?;
                 joint_mse.push(simulation.solution.mse);
                 runs.push(RunRecord::of(screen, &image.name, &simulation));

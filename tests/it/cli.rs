@@ -139,8 +139,9 @@ fn simulate_small(
 #[test]
 fn the_image_objective_trades_per_patch_error_for_the_images() {
     let dir = tempfile::tempdir().unwrap();
-    let (patches, _) = simulate_small(&dir, "joint", &[], "patches");
-    let (image, _) = simulate_small(&dir, "joint", &["--objective", "image"], "image");
+    let (patches, _) = simulate_small(&dir, "joint", &["--objective", "patches"], "patches");
+    // `joint`'s default.
+    let (image, _) = simulate_small(&dir, "joint", &[], "image");
     assert_eq!(patches["objective"], "patches");
     assert_eq!(image["objective"], "image");
     let of = |report: &serde_json::Value, key: &str| report[key].as_f64().unwrap();

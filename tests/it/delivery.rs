@@ -392,13 +392,14 @@ fn the_projector_image_delivers_the_reported_patch_mse() {
         (&camera, "direct"),
         (&camera, "projection"),
         (&camera, "proposed"),
+        // The image objective (the default) keeps light below full white for the detail:
+        // the patches still get theirs.
         (&camera, "joint"),
+        (&camera, "joint --objective patches"),
         (&unseen, "projection"),
         (&unseen, "proposed"),
         (&horse, "proposed"),
         (&horse, "joint"),
-        // Light kept below full white for the detail: the patches still get theirs.
-        (&camera, "joint --objective image"),
     ];
     for (target, method) in cases {
         let out = simulate(target, method, dir.path());

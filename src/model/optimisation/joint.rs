@@ -49,12 +49,16 @@ pub struct JointOptions {
 }
 
 impl Default for JointOptions {
+    /// `joint`'s settings. It minimises the image's error by default: what the
+    /// installation shows, at a per-patch error a few per cent higher (the README measures
+    /// both); where the problem has no detail (a patch-level target) that is the per-patch
+    /// error.
     fn default() -> Self {
         Self {
             max_iterations: 40,
             relative_tolerance: 1e-4,
             optimise_leds: true,
-            objective: Objective::Patches,
+            objective: Objective::Image,
         }
     }
 }
@@ -458,7 +462,7 @@ pub fn refine(
     if current.objective > start_objective {
         return Ok(Solution {
             method: method_of(options),
-            objective: options.objective,
+            objective: problem.objective(),
             ..start.clone()
         });
     }
@@ -466,7 +470,7 @@ pub fn refine(
     let split = problem.blend.split_light(&point.q);
     Ok(Solution {
         method: method_of(options),
-        objective: options.objective,
+        objective: problem.objective(),
         reflectance: current.reflectance,
         led_values: point.v,
         uv: current.uv,
@@ -920,7 +924,7 @@ mod tests {
             clipped(&image),
             clipped(&patches)
         );
-        // The per-patch error is what the default minimises.
+        // The per-patch error is what `patches` minimises.
         assert!(patches.mse <= image.mse, "{} vs {}", patches.mse, image.mse);
     }
 
@@ -936,6 +940,15 @@ mod tests {
         .unwrap();
         let joint = solve(&p, &Method::defaults(MethodKind::Joint), &Progress::new()).unwrap();
         assert_eq!(joint.method.name(), "joint");
+        // The default asks for the image objective; with no detail it minimised the
+        // per-patch error, and says so.
+        assert_eq!(
+            (
+                Method::defaults(MethodKind::Joint).objective(),
+                joint.objective
+            ),
+            (Objective::Image, Objective::Patches)
+        );
         assert!(
             joint.mse < proposed.mse,
             "joint {} vs proposed {}",

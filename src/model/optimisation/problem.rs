@@ -63,14 +63,14 @@ impl std::fmt::Display for MethodKind {
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Objective {
-    /// The per-patch squared error, as the paper measures it (every method's, and the
-    /// default).
+    /// The per-patch squared error, as the paper measures it (every method's but
+    /// `joint`'s by default).
     #[default]
     Patches,
-    /// The image's squared error within each patch (`joint` and `projection-qp`): the
-    /// per-patch error plus the target's detail finer than the patches that a patch's
-    /// headroom to white and to black cannot carry. For a patch-level target it is the
-    /// per-patch error.
+    /// The image's squared error within each patch (`joint`'s default; `projection-qp`
+    /// offers it too): the per-patch error plus the target's detail finer than the patches
+    /// that a patch's headroom to white and to black cannot carry. For a patch-level target
+    /// it is the per-patch error.
     Image,
 }
 
@@ -119,6 +119,16 @@ impl Problem<'_> {
         Self {
             detail: self.detail.filter(|_| objective == Objective::Image),
             ..*self
+        }
+    }
+
+    /// What a method minimises on this problem: [`Objective::Image`] only where it has
+    /// the detail, so that a solution is labelled with what was minimised, not asked for.
+    pub fn objective(&self) -> Objective {
+        if self.detail.is_some() {
+            Objective::Image
+        } else {
+            Objective::Patches
         }
     }
 
