@@ -117,52 +117,65 @@ impl SubPatchDetail {
             )
         };
         // Summed in fixed chunks, then in their order: the result does not depend on how the
-        // threads split the work.
-        let parts: Vec<(f64, RgbField, RgbField)> = self
-            .pixels
-            .par_chunks(1 << 14)
-            .map(|chunk| {
-                let (mut penalty, mut by_r, mut by_d) = zeros();
-                for pixel in chunk {
-                    let weight = 1.0 / self.counts[pixel.patch as usize] as f64;
-                    let black = interpolate(&pixel.taps, light.black);
-                    let white = black + interpolate(&pixel.taps, light.span);
-                    for c in 0..3 {
-                        let r = interpolate(&pixel.taps, &light.reflectance[c]);
-                        let d_y = interpolate(&pixel.taps, &light.irradiance[c]);
-                        let detail = f64::from(pixel.detail[c]);
-                        let above = (detail - r * (white - d_y)).max(0.0);
-                        let below = (-detail - r * (d_y - black)).max(0.0);
-                        if above == 0.0 && below == 0.0 {
-                            continue;
-                        }
-                        penalty += weight * (above * above + below * below);
-                        if slopes {
-                            let dr =
-                                -2.0 * weight * (above * (white - d_y) + below * (d_y - black));
-                            let dd = 2.0 * weight * r * (above - below);
-                            for &(i, w) in &pixel.taps {
-                                by_r[c][i as usize] += f64::from(w) * dr;
-                                by_d[c][i as usize] += f64::from(w) * dd;
+        // threads split the work. A few chunks per thread at a time, so that the partial
+        // slopes (two fields of every patch per chunk) are not all held at once.
+        const CHUNK: usize = 1 << 14;
+        let group = CHUNK * 2 * rayon::current_num_threads().max(1);
+        let (mut penalty, mut by_reflectance, mut by_irradiance) = zeros();
+        for pixels in self.pixels.chunks(group) {
+            let parts: Vec<(f64, RgbField, RgbField)> = pixels
+                .par_chunks(CHUNK)
+                .map(|chunk| {
+                    let (mut penalty, mut by_r, mut by_d) = zeros();
+                    for pixel in chunk {
+                        let weight = 1.0 / self.counts[pixel.patch as usize] as f64;
+                        let black = interpolate(&pixel.taps, light.black);
+                        let white = black + interpolate(&pixel.taps, light.span);
+                        for c in 0..3 {
+                            let r = interpolate(&pixel.taps, &light.reflectance[c]);
+                            let d_y = interpolate(&pixel.taps, &light.irradiance[c]);
+                            let detail = f64::from(pixel.detail[c]);
+                            let above = (detail - r * (white - d_y)).max(0.0);
+                            let below = (-detail - r * (d_y - black)).max(0.0);
+                            if above == 0.0 && below == 0.0 {
+                                continue;
+                            }
+                            penalty += weight * (above * above + below * below);
+                            if slopes {
+                                let dr =
+                                    -2.0 * weight * (above * (white - d_y) + below * (d_y - black));
+                                let dd = 2.0 * weight * r * (above - below);
+                                for &(i, w) in &pixel.taps {
+                                    by_r[c][i as usize] += f64::from(w) * dr;
+                                    by_d[c][i as usize] += f64::from(w) * dd;
+                                }
                             }
                         }
                     }
+                    (penalty, by_r, by_d)
+                })
+                .collect();
+            for (p, r, d) in parts {
+                penalty += p;
+                if slopes {
+                    add_to(&mut by_reflectance, &r);
+                    add_to(&mut by_irradiance, &d);
                 }
-                (penalty, by_r, by_d)
-            })
-            .collect();
-        let (mut penalty, mut by_reflectance, mut by_irradiance) = zeros();
-        for (p, r, d) in parts {
-            penalty += p;
-            if slopes {
-                by_reflectance = by_reflectance.zip_map(&r, |_, _, a, b| a + b);
-                by_irradiance = by_irradiance.zip_map(&d, |_, _, a, b| a + b);
             }
         }
         ClippedDetail {
             penalty,
             by_reflectance,
             by_irradiance,
+        }
+    }
+}
+
+/// `sum += part`, patch by patch.
+fn add_to(sum: &mut RgbField, part: &RgbField) {
+    for c in 0..3 {
+        for (a, b) in sum[c].iter_mut().zip(&part[c]) {
+            *a += b;
         }
     }
 }

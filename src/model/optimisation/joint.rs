@@ -185,24 +185,25 @@ fn objective(
     let Some(detail) = problem.detail else {
         return patches;
     };
-    patches + clipped_detail(problem, detail, reflectance, emission, false).penalty
+    let direct = per_reflectance(emission, reflectance);
+    patches + clipped_detail(problem, detail, reflectance, &direct, false).penalty
 }
 
 /// The detail that the light's headroom cannot carry (see [`detail`](super::detail)), for
-/// the coating `reflectance` and the emission `emission`; with `slopes`, its slopes in the
-/// reflectance and the direct irradiance `D = E / r`.
+/// the coating `reflectance` and the direct irradiance `direct` (`D = E / r`); with
+/// `slopes`, its slopes in the reflectance and in `D`.
 fn clipped_detail(
     problem: &Problem,
     detail: &SubPatchDetail,
     reflectance: &RgbField,
-    emission: &RgbField,
+    direct: &RgbField,
     slopes: bool,
 ) -> ClippedDetail {
     debug_assert_eq!(detail.n(), problem.n(), "the detail of another scene");
     let (black, span) = problem.blend.ranges();
     let light = PatchLight {
         reflectance,
-        irradiance: &per_reflectance(emission, reflectance),
+        irradiance: direct,
         black,
         span,
     };
@@ -280,11 +281,11 @@ pub(crate) fn gradient(
     // every pixel's headroom `r (G1 - D)` above and `r (D - G0)` below, `D = E / r`).
     let (detail_emission, detail_reflectance) = match problem.detail {
         Some(detail) => {
-            let clipped = clipped_detail(problem, detail, &at.reflectance, &at.emission, true);
+            let direct = per_reflectance(&at.emission, &at.reflectance);
+            let clipped = clipped_detail(problem, detail, &at.reflectance, &direct, true);
             // With `D = E / r`: `dP/dE = dP/dD / r` at fixed `r`, and at fixed `E`
             // `dP/dr = dP/dr|D - dP/dE E / r`.
             let by_emission = per_reflectance(&clipped.by_irradiance, &at.reflectance);
-            let direct = per_reflectance(&at.emission, &at.reflectance);
             let by_reflectance = RgbField::from_fn(n, |c, x| {
                 clipped.by_reflectance[c][x] - by_emission[c][x] * direct[c][x]
             });
