@@ -21,6 +21,21 @@ pub const MAX_STATE_BYTES: u64 = 4 << 30;
 /// The largest report (`report.json`) read.
 pub const MAX_REPORT_BYTES: u64 = 1 << 30;
 
+/// What an image decoder may allocate beyond the pixels it decodes: its own buffers and the
+/// metadata it parses on the way. Real ICC profiles and text chunks are kilobytes; a small
+/// PNG whose compressed profile inflates to gigabytes then has that chunk passed over (the
+/// PNG decoder drops an ancillary chunk over its budget) instead of exhausting memory.
+pub const IMAGE_METADATA_BYTES: u64 = 64 << 20;
+
+/// Decoder limits for an image whose decoded buffers take `pixel_bytes` (0 to read only its
+/// header): the pixels and [`IMAGE_METADATA_BYTES`], no more. The pixel count itself is
+/// checked by the caller against what it accepts, with a message that says so.
+pub fn image_limits(pixel_bytes: u64) -> image::Limits {
+    let mut limits = image::Limits::no_limits();
+    limits.max_alloc = Some(pixel_bytes.saturating_add(IMAGE_METADATA_BYTES));
+    limits
+}
+
 /// Refuses `path` unless it is a regular file of at most `limit` bytes; returns its size.
 pub fn check_regular(path: &Path, limit: u64) -> std::io::Result<u64> {
     let metadata = std::fs::metadata(path)?;
@@ -139,7 +154,8 @@ pub fn is_hidden(c: char) -> bool {
 /// counted (npyz multiplies the shape out unchecked, which panics or wraps) or than the
 /// bytes could hold.
 pub fn npy_file(bytes: &[u8]) -> anyhow::Result<npyz::NpyFile<&[u8]>> {
-    if let Some(shape) = npy_shape(bytes) {
+    let header = npy_header(bytes);
+    if let Some((shape, _)) = &header {
         let elements = shape
             .iter()
             .try_fold(1u64, |product, &d| product.checked_mul(d));
@@ -151,7 +167,29 @@ pub fn npy_file(bytes: &[u8]) -> anyhow::Result<npyz::NpyFile<&[u8]>> {
             ),
         }
     }
-    Ok(npyz::NpyFile::new(bytes)?)
+    let npy = npyz::NpyFile::new(bytes)?;
+    if let (Some((shape, offset)), Some(size)) = (header, npy.dtype().num_bytes()) {
+        let data = (bytes.len() - offset) as u64;
+        // The product does not overflow: the check above refused that shape.
+        let expected = shape.iter().product::<u64>().saturating_mul(size as u64);
+        if data != expected {
+            let (difference, what) = if data > expected {
+                (data - expected, "more than")
+            } else {
+                (expected - data, "fewer than")
+            };
+            anyhow::bail!(
+                "its data is {data} bytes, {difference} {what} the {expected} its header's shape {shape:?} of {}-byte values takes ({})",
+                size,
+                if data > expected {
+                    "something follows the array"
+                } else {
+                    "the file is cut short"
+                }
+            );
+        }
+    }
+    Ok(npy)
 }
 
 /// The `shape` in the header of the regular `.npy` file at `path`, from its first MiB
@@ -166,12 +204,12 @@ pub fn npy_file_shape(path: &Path) -> Option<Vec<u64>> {
         .take(1 << 20)
         .read_to_end(&mut prefix)
         .ok()?;
-    npy_shape(&prefix)
+    npy_header(&prefix).map(|(shape, _)| shape)
 }
 
-/// The `shape` of a `.npy` header, `None` when there is no readable one (npyz then says
-/// what is wrong).
-fn npy_shape(bytes: &[u8]) -> Option<Vec<u64>> {
+/// The `shape` of a `.npy` header and where its data starts, `None` when there is no
+/// readable one (npyz then says what is wrong).
+fn npy_header(bytes: &[u8]) -> Option<(Vec<u64>, usize)> {
     let rest = bytes.strip_prefix(b"\x93NUMPY")?;
     let (&major, rest) = rest.split_first()?;
     let (_minor, rest) = rest.split_first()?;
@@ -185,21 +223,72 @@ fn npy_shape(bytes: &[u8]) -> Option<Vec<u64>> {
         let (length, rest) = rest.split_at_checked(4)?;
         (u32::from_le_bytes(length.try_into().ok()?) as usize, rest)
     };
+    let offset = bytes.len() - rest.len() + length;
     let header = std::str::from_utf8(rest.get(..length)?).ok()?;
     let after = &header[header.find("'shape'")? + "'shape'".len()..];
     let inside = &after[after.find('(')? + 1..];
     let inside = &inside[..inside.find(')')?];
-    inside
+    let shape = inside
         .split(',')
         .map(str::trim)
         .filter(|d| !d.is_empty())
         .map(|d| d.trim_end_matches('L').parse().ok())
-        .collect()
+        .collect::<Option<Vec<u64>>>()?;
+    Some((shape, offset))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 16 x 16 PNG whose ICC profile is `profile_bytes` zeros, compressed.
+    fn png_with_profile(profile_bytes: usize) -> Vec<u8> {
+        let mut png = Vec::new();
+        image::RgbImage::from_pixel(16, 16, image::Rgb([200, 100, 50]))
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        let mut data = b"profile\0\0".to_vec();
+        data.extend(fdeflate::compress_to_vec(&vec![0; profile_bytes]));
+        let mut chunk = (data.len() as u32).to_be_bytes().to_vec();
+        let typed: Vec<u8> = b"iCCP".iter().chain(&data).copied().collect();
+        chunk.extend(&typed);
+        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&typed);
+        chunk.extend(crc.to_be_bytes());
+        // After the signature (8 bytes) and the header chunk (25).
+        png.splice(33..33, chunk);
+        png
+    }
+
+    fn profile_read(png: &[u8], limits: image::Limits) -> Option<usize> {
+        use image::ImageDecoder;
+        let mut decoder =
+            image::codecs::png::PngDecoder::with_limits(std::io::Cursor::new(png), limits).unwrap();
+        decoder.icc_profile().unwrap().map(|profile| profile.len())
+    }
+
+    #[test]
+    fn a_profile_that_inflates_past_the_metadata_budget_is_passed_over() {
+        let bomb = png_with_profile(IMAGE_METADATA_BYTES as usize + (1 << 20));
+        assert!(bomb.len() < 1 << 20, "{} bytes", bomb.len());
+        assert_eq!(profile_read(&bomb, image_limits(0)), None);
+        // Without the limits the decoder inflates it whole: what a file of 10 MB made
+        // 10 GiB of before.
+        assert_eq!(
+            profile_read(&bomb, image::Limits::no_limits()),
+            Some(IMAGE_METADATA_BYTES as usize + (1 << 20))
+        );
+        assert_eq!(
+            profile_read(&png_with_profile(3000), image_limits(0)),
+            Some(3000)
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bomb.png");
+        std::fs::write(&path, &bomb).unwrap();
+        let target = crate::simulate::target::load_target(&path).unwrap();
+        assert_eq!(target.pixels.dimensions(), (16, 16));
+        assert!((target.pixels.get_pixel(3, 3).0[0] - 200.0 / 255.0).abs() < 1e-6);
+    }
 
     #[test]
     fn quoted_text_shows_control_and_invisible_characters_escaped() {
@@ -249,6 +338,16 @@ mod tests {
         assert!(npy_file(&header("(1000,)")).is_err());
         let fine = header("(4, 4)");
         assert_eq!(npy_file(&fine).unwrap().shape(), &[4, 4]);
+        // The data is exactly what the shape takes: no more, no less.
+        let mut long = fine.clone();
+        long.extend([0u8; 1000]);
+        let error = npy_file(&long).err().unwrap().to_string();
+        assert!(
+            error.contains("1064 bytes, 1000 more than the 64"),
+            "{error}"
+        );
+        let error = npy_file(&fine[..fine.len() - 4]).err().unwrap().to_string();
+        assert!(error.contains("4 fewer than the 64"), "{error}");
     }
 
     #[test]

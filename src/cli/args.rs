@@ -269,8 +269,8 @@ pub struct MovieArgs {
     /// animated GIF or APNG, or a single image (with --duration).
     #[arg(long)]
     pub frames: PathBuf,
-    /// Frames per second of the output.
-    #[arg(long, default_value_t = 30.0, value_parser = positive)]
+    /// Frames per second of the output (at most 1000).
+    #[arg(long, default_value_t = 30.0, value_parser = frame_rate)]
     pub fps: f64,
     /// Seconds a single image is shown (or an animation looped).
     #[arg(long, value_parser = positive)]
@@ -403,8 +403,8 @@ pub struct ViewArgs {
     /// it comes, and show whether the compensation keeps up.
     #[arg(long, conflicts_with = "movie")]
     pub live: Option<PathBuf>,
-    /// With --live: frames per second.
-    #[arg(long, default_value_t = 30.0, value_parser = positive)]
+    /// With --live: frames per second (at most 1000).
+    #[arg(long, default_value_t = 30.0, value_parser = frame_rate)]
     pub live_fps: f64,
     /// Start the walk-through camera at this point (`X,Y,Z`, metres) instead of the
     /// viewer's pose.
@@ -556,8 +556,16 @@ impl MethodSettings {
             }
         };
         if !ignored.is_empty() {
+            let proposed_flags = ["--rule", "--phi", "--iterations", "--epsilon"];
+            let why = if kind == MethodKind::Joint
+                && ignored.iter().any(|flag| proposed_flags.contains(flag))
+            {
+                " (`joint` starts from `proposed` at its defaults)"
+            } else {
+                ""
+            };
             eprintln!(
-                "warning: {} {} of `{kind}`: ignored",
+                "warning: {} {} of `{kind}`: ignored{why}",
                 ignored.join(", "),
                 if ignored.len() == 1 {
                     "is not a setting"
@@ -598,6 +606,24 @@ fn positive(text: &str) -> Result<f64, String> {
     } else {
         Err(format!(
             "must be positive, got {}",
+            interreflect::input::shown(value)
+        ))
+    }
+}
+
+/// The most frames per second a movie is played at: above any projector's video rate, so
+/// that a slip of the keyboard (`--fps 300000`) is not a run of hundreds of thousands of
+/// compensations.
+const MAX_FPS: f64 = 1000.0;
+
+/// A frame rate: positive, at most [`MAX_FPS`].
+fn frame_rate(text: &str) -> Result<f64, String> {
+    let value = positive(text)?;
+    if value <= MAX_FPS {
+        Ok(value)
+    } else {
+        Err(format!(
+            "at most {MAX_FPS} frames per second (a projector shows at most a few hundred), got {}",
             interreflect::input::shown(value)
         ))
     }

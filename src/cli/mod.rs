@@ -303,7 +303,7 @@ fn simulate_to(
 /// Warns where the image-level figures mean less than they seem: a target stretched to
 /// the viewer's shape, or a viewer that sees the screen in a few pixels.
 fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &Path) {
-    if let Ok(size) = image::image_dimensions(target) {
+    if let Ok(size) = interreflect::simulate::target::check_target(target) {
         warn_if_stretched(
             &format!("the target {}", target.display()),
             size,
@@ -420,7 +420,7 @@ fn study(args: StudyArgs) -> Result<()> {
             viewers.sort_unstable();
             viewers.dedup();
             for target in &spec.targets {
-                if let Ok(size) = image::image_dimensions(target) {
+                if let Ok(size) = interreflect::simulate::target::check_target(target) {
                     for &viewer in &viewers {
                         warn_if_stretched(
                             &format!("the target {}", target.display()),
@@ -537,6 +537,16 @@ fn movie(args: MovieArgs) -> Result<()> {
             };
             warn_if_stretched(&image, size, installation.viewer.resolution);
         }
+    }
+    if sizes.len() > 1 {
+        let listed: Vec<String> = sizes.iter().map(|(w, h)| format!("{w} x {h}")).collect();
+        eprintln!(
+            "warning: the frames of {} differ in size ({}): each is resampled to the viewer's {} x {} on its own, so the picture changes scale between them",
+            args.frames.display(),
+            listed.join(", "),
+            installation.viewer.resolution.0,
+            installation.viewer.resolution.1
+        );
     }
     let planner = movie_planner(&args, &installation.material)?;
     let options = movie::MovieOptions {

@@ -342,7 +342,7 @@ pub(crate) fn update_images(
                 count,
                 frame,
             );
-            match image::open(&path) {
+            match read_projector_frame(&path) {
                 Ok(decoded) => {
                     let rgb = decoded.to_rgb8();
                     let (w, h) = rgb.dimensions();
@@ -467,4 +467,12 @@ fn show_patterns(
             material.0 = handle.clone();
         }
     }
+}
+
+/// A projector frame of a movie's timeline, decoded within the largest image's limits (the
+/// folder's files may have been replaced since the movie wrote them).
+fn read_projector_frame(path: &std::path::Path) -> image::ImageResult<image::DynamicImage> {
+    let mut reader = image::ImageReader::open(path)?.with_guessed_format()?;
+    reader.limits(crate::input::image_limits(crate::input::MAX_IMAGE_BYTES));
+    reader.decode()
 }

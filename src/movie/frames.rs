@@ -244,8 +244,7 @@ impl FrameSource {
     /// The size of output frame `frame`'s image as read (from a file's header).
     pub fn size_of(&self, frame: usize) -> Result<(u32, u32)> {
         Ok(match &self.shown {
-            Shown::Files(files) => image::image_dimensions(&files[frame])
-                .with_context(|| format!("{}: cannot read its size", files[frame].display()))?,
+            Shown::Files(files) => check_target(&files[frame])?,
             Shown::Timed { images, frames } => match &images[frames[frame]] {
                 Held::Animation(image) => image.dimensions(),
                 Held::Still(image) => image.dimensions(),
@@ -341,8 +340,11 @@ fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
     Ok(match extension.as_str() {
         "gif" => Some(AnimationFormat::Gif),
         "png" | "apng" => {
-            let decoder = image::codecs::png::PngDecoder::new(open_frames(path)?)
-                .with_context(|| format!("{}: not a readable PNG", path.display()))?;
+            let decoder = image::codecs::png::PngDecoder::with_limits(
+                open_frames(path)?,
+                crate::input::image_limits(0),
+            )
+            .with_context(|| format!("{}: not a readable PNG", path.display()))?;
             decoder
                 .is_apng()
                 .unwrap_or(false)
@@ -387,10 +389,20 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
             decoder.into_frames()
         }
         Some(AnimationFormat::Apng) => {
-            let decoder = image::codecs::png::PngDecoder::new(open_frames(path)?)
-                .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
-            let (width, height) = decoder.dimensions();
+            let header = image::codecs::png::PngDecoder::with_limits(
+                open_frames(path)?,
+                crate::input::image_limits(0),
+            )
+            .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+            let (width, height) = header.dimensions();
             check_size(path, width, height)?;
+            // The decoder holds the canvas twice and a frame of at most its size, in RGBA.
+            let canvas = u64::from(width) * u64::from(height) * 4;
+            let decoder = image::codecs::png::PngDecoder::with_limits(
+                open_frames(path)?,
+                crate::input::image_limits(3 * canvas),
+            )
+            .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
             decoder
                 .apng()
                 .with_context(|| format!("{}: {}", path.display(), not_readable()))?

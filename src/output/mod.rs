@@ -7,9 +7,9 @@
 //! moved aside first, so that a move that fails part way puts them back. The directory
 //! holds a manifest of the command that wrote it and its files, each with a fingerprint of
 //! its contents: the next run of the same command into the directory replaces those files
-//! and removes the ones it does not write again (a projector renamed since) unless they
-//! changed since, another command may replace them but not remove them, and no run touches
-//! a file no run wrote. A lock file (`flock`, released by the kernel when a process
+//! and removes the ones it does not write again (a projector renamed since), another
+//! command may replace them but not remove them, a file that changed since is the user's
+//! (it is neither replaced nor removed), and no run touches a file no run wrote. A lock file (`flock`, released by the kernel when a process
 //! dies) keeps a second run out while one is writing. Everything is checked in
 //! [`OutputDir::create`], before the run does any work.
 
@@ -417,11 +417,18 @@ impl OutputDir {
                 );
             }
         }
-        for name in self.planned.iter().filter(|p| !self.previous.contains(*p)) {
+        for name in &self.planned {
             let path = self.dir.join(name);
-            if path.exists() {
+            if !self.previous.contains(name) && path.exists() {
                 bail!(
                     "{} exists and was not written by an interreflect run; move it away or choose another output directory",
+                    path.display()
+                );
+            }
+            // Edited, or replaced by a link, since the earlier run wrote it: the user's now.
+            if self.previous.contains(name) && path.exists() && self.changed_since(name) {
+                bail!(
+                    "{} was written by an earlier run and has changed since; this run would replace it, so move it away or choose another output directory",
                     path.display()
                 );
             }
@@ -656,6 +663,34 @@ mod tests {
             let error = OutputDir::create("test", folder, &["b.txt"], &[]).unwrap_err();
             assert!(error.to_string().contains("not written by"), "{error}");
         }
+    }
+
+    /// A file the earlier run wrote and someone edited since is theirs: a run that would
+    /// write it again is refused before any work, the file as it was.
+    #[test]
+    fn an_earlier_runs_file_that_changed_since_is_not_replaced() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let first = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
+        write_all(&first, &["a.txt", "b.txt"], "run's");
+        first.commit().unwrap();
+        std::fs::write(dir.join("b.txt"), "my analysis").unwrap();
+        let error = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap_err();
+        let message = error.to_string();
+        assert!(
+            message.contains("b.txt was written by an earlier run and has changed since"),
+            "{message}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join("b.txt")).unwrap(),
+            "my analysis"
+        );
+        // Unchanged, it is replaced as before.
+        std::fs::write(dir.join("b.txt"), "run's").unwrap();
+        let again = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
+        write_all(&again, &["a.txt", "b.txt"], "again");
+        again.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(dir.join("b.txt")).unwrap(), "again");
     }
 
     #[test]

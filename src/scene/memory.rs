@@ -336,9 +336,163 @@ impl MemoryEstimate {
     }
 }
 
+/// Bytes of memory this process can still be handed, where known: the least of what the
+/// machine has available (`MemAvailable`), what the control groups it runs in still allow
+/// (a Slurm or Kubernetes job's limit), and what its own address-space and data-size limits
+/// leave (`ulimit -v`, `ulimit -d`). A scene checked against the machine alone would pass
+/// and then abort at the first allocation past the job's limit.
+pub fn memory_available() -> Option<u64> {
+    let read = |path: &str| std::fs::read_to_string(path).ok();
+    let machine = read("/proc/meminfo").and_then(|text| meminfo_available(&text));
+    let groups = read("/proc/self/cgroup").and_then(|text| cgroup_available(&text, &read));
+    let limits = read("/proc/self/limits").zip(read("/proc/self/status"));
+    let process = limits.and_then(|(limits, status)| rlimit_available(&limits, &status));
+    [machine, groups, process].into_iter().flatten().min()
+}
+
+/// `MemAvailable` of `/proc/meminfo`, in bytes.
+fn meminfo_available(meminfo: &str) -> Option<u64> {
+    kib_field(meminfo, "MemAvailable:")
+}
+
+/// The value of a `NAME: N kB` line, in bytes.
+fn kib_field(text: &str, name: &str) -> Option<u64> {
+    let line = text.lines().find(|l| l.starts_with(name))?;
+    let kib: u64 = line[name.len()..].split_whitespace().next()?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+/// What the tightest memory limit among the control groups of `/proc/self/cgroup` (its
+/// text: `self_cgroup`) and their ancestors leaves: the limit less the usage, counting the
+/// inactive page cache as free (the kernel reclaims it before it refuses). cgroup v2
+/// (`memory.max`) and v1 (`memory.limit_in_bytes`); `None` where no limit is set or none
+/// can be read.
+fn cgroup_available(self_cgroup: &str, read: &dyn Fn(&str) -> Option<String>) -> Option<u64> {
+    let number = |text: Option<String>| text.and_then(|t| t.trim().parse::<u64>().ok());
+    let stat = |path: String, name: &str| {
+        read(&path).and_then(|text| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(name)?.trim().parse::<u64>().ok())
+        })
+    };
+    let mut tightest: Option<u64> = None;
+    for line in self_cgroup.lines() {
+        let mut fields = line.splitn(3, ':');
+        let (Some(_), Some(controllers), Some(path)) =
+            (fields.next(), fields.next(), fields.next())
+        else {
+            continue;
+        };
+        let (root, limit_file, usage_file, inactive) = match controllers {
+            "" => (
+                "/sys/fs/cgroup",
+                "memory.max",
+                "memory.current",
+                "inactive_file ",
+            ),
+            c if c.split(',').any(|c| c == "memory") => (
+                "/sys/fs/cgroup/memory",
+                "memory.limit_in_bytes",
+                "memory.usage_in_bytes",
+                "total_inactive_file ",
+            ),
+            _ => continue,
+        };
+        // The group and each of its ancestors up to the root: a parent's limit binds too.
+        let mut group = std::path::PathBuf::from(format!("{root}{}", path.trim_end_matches('/')));
+        loop {
+            let dir = group.display().to_string();
+            // "max" (v2) does not parse: no limit at this level.
+            if let Some(limit) = number(read(&format!("{dir}/{limit_file}"))) {
+                let used = number(read(&format!("{dir}/{usage_file}"))).unwrap_or(0);
+                let reclaimable = stat(format!("{dir}/memory.stat"), inactive).unwrap_or(0);
+                let left = limit.saturating_sub(used.saturating_sub(reclaimable));
+                tightest = Some(tightest.map_or(left, |t| t.min(left)));
+            }
+            if dir == root || !group.pop() || !group.starts_with(root) {
+                break;
+            }
+        }
+    }
+    tightest
+}
+
+/// What the soft address-space and data-size limits of `/proc/self/limits` leave of the
+/// process's current sizes (`VmSize`, `VmData` of `/proc/self/status`); `None` where both
+/// are unlimited.
+fn rlimit_available(limits: &str, status: &str) -> Option<u64> {
+    let soft = |name: &str| -> Option<u64> {
+        let line = limits.lines().find(|l| l.starts_with(name))?;
+        line[name.len()..].split_whitespace().next()?.parse().ok()
+    };
+    let left = |limit: Option<u64>, used: &str| {
+        limit.map(|limit| limit.saturating_sub(kib_field(status, used).unwrap_or(0)))
+    };
+    [
+        left(soft("Max address space"), "VmSize:"),
+        left(soft("Max data size"), "VmData:"),
+    ]
+    .into_iter()
+    .flatten()
+    .min()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_available_memory_is_the_tightest_of_machine_group_and_process_limits() {
+        let meminfo =
+            "MemTotal:       24000000 kB\nMemFree: 1000 kB\nMemAvailable:   20000000 kB\n";
+        assert_eq!(meminfo_available(meminfo), Some(20_000_000 * 1024));
+
+        // cgroup v2: a job's group under a parent with a looser limit, and a level without.
+        let files = |path: &str| -> Option<String> {
+            Some(
+                match path {
+                    "/sys/fs/cgroup/job/step/memory.max" => "max\n",
+                    "/sys/fs/cgroup/job/memory.max" => "4294967296\n",
+                    "/sys/fs/cgroup/job/memory.current" => "1073741824\n",
+                    "/sys/fs/cgroup/job/memory.stat" => "anon 1\ninactive_file 536870912\n",
+                    "/sys/fs/cgroup/memory.max" => "8589934592\n",
+                    "/sys/fs/cgroup/memory.current" => "0\n",
+                    _ => return None,
+                }
+                .to_string(),
+            )
+        };
+        // 4 GiB less (1 GiB used less 0.5 GiB of inactive cache).
+        assert_eq!(
+            cgroup_available("0::/job/step\n", &files),
+            Some((4 << 30) - (1 << 29))
+        );
+        assert_eq!(cgroup_available("0::/\n", &files), Some(8 << 30));
+        assert_eq!(cgroup_available("0::/elsewhere\n", &|_| None), None);
+        // cgroup v1: the memory controller's own line.
+        let v1 = |path: &str| -> Option<String> {
+            match path {
+                "/sys/fs/cgroup/memory/slurm/memory.limit_in_bytes" => Some("2147483648".into()),
+                "/sys/fs/cgroup/memory/slurm/memory.usage_in_bytes" => Some("1073741824".into()),
+                _ => None,
+            }
+        };
+        assert_eq!(
+            cgroup_available("5:cpu,cpuacct:/slurm\n4:memory:/slurm\n", &v1),
+            Some(1 << 30)
+        );
+
+        let limits = "Limit                     Soft Limit           Hard Limit           Units\n\
+                      Max data size             unlimited            unlimited            bytes\n\
+                      Max address space         8192000000           unlimited            bytes\n";
+        let status = "VmPeak:\t  200000 kB\nVmSize:\t  100000 kB\nVmData:\t   50000 kB\n";
+        assert_eq!(
+            rlimit_available(limits, status),
+            Some(8_192_000_000 - 100_000 * 1024)
+        );
+        let unlimited = limits.replace("8192000000", "unlimited");
+        assert_eq!(rlimit_available(&unlimited, status), None);
+    }
 
     fn wall(patches: u64) -> DeclaredSurface {
         DeclaredSurface {

@@ -9,7 +9,8 @@ mod build;
 mod memory;
 mod path;
 
-pub use build::{Installation, LedArrayInfo, memory_available};
+pub use build::{Installation, LedArrayInfo};
+pub use memory::memory_available;
 pub use path::{FieldPath, PathError};
 
 use serde::{Deserialize, Serialize};

@@ -25,7 +25,7 @@ pub struct TargetImage {
 
 /// Reads any image the `image` crate decodes (PNG, JPEG; 8 or 16 bit; grey or colour).
 pub fn load_target(path: &Path) -> Result<TargetImage> {
-    check_target(path)?;
+    let (width, height) = check_target(path)?;
     let mut reader = open_target(path)?;
     if reader.format() == Some(image::ImageFormat::Png) && is_apng(path) {
         bail!(
@@ -43,9 +43,11 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
             );
         }
     }
-    // The size is checked above; the decoder's own allocation limit would refuse large
-    // images with a less useful message.
-    reader.no_limits();
+    // The size is checked above, with a message that says what is accepted; the limit is
+    // the pixels at their widest (16-bit RGBA) and what the metadata may take.
+    reader.limits(crate::input::image_limits(
+        u64::from(width) * u64::from(height) * 8,
+    ));
     // The decoder's message already holds its cause: as a context it would be said twice.
     let decoded = reader.decode().map_err(|error| {
         anyhow::anyhow!(
@@ -85,15 +87,19 @@ pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
 }
 
 /// Checks from its header that `path` is an image of a size we accept, without decoding
-/// it: what a movie's index asks of every frame before the run starts.
-pub fn check_target(path: &Path) -> Result<()> {
-    let (width, height) = open_target(path)?.into_dimensions().map_err(|error| {
+/// it (what a movie's index asks of every frame before the run starts); its width and
+/// height.
+pub fn check_target(path: &Path) -> Result<(u32, u32)> {
+    let mut reader = open_target(path)?;
+    reader.limits(crate::input::image_limits(0));
+    let (width, height) = reader.into_dimensions().map_err(|error| {
         anyhow::anyhow!(
             "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()
         )
     })?;
-    check_size(path, width, height)
+    check_size(path, width, height)?;
+    Ok((width, height))
 }
 
 fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
@@ -130,7 +136,13 @@ fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std:
 fn is_apng(path: &Path) -> bool {
     std::fs::File::open(path)
         .ok()
-        .and_then(|file| image::codecs::png::PngDecoder::new(std::io::BufReader::new(file)).ok())
+        .and_then(|file| {
+            image::codecs::png::PngDecoder::with_limits(
+                std::io::BufReader::new(file),
+                crate::input::image_limits(0),
+            )
+            .ok()
+        })
         .and_then(|decoder| decoder.is_apng().ok())
         .unwrap_or(false)
 }

@@ -637,11 +637,13 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
     for (d, record) in records.iter().enumerate() {
         if record.fingerprint == first.fingerprint
             && (record.points != first.points
+                || record.scene != first.scene
+                || record.parameters != first.parameters
                 || record.targets != first.targets
                 || record.methods != first.methods)
         {
             bail!(
-                "{} has the fingerprint of {} but other points, targets or methods: was its study.json edited?",
+                "{} has the fingerprint of {} but another base scene, parameters, points, targets or methods: was its study.json edited?",
                 dirs[d].display(),
                 dirs[0].display()
             );

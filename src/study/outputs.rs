@@ -115,24 +115,26 @@ pub fn write(dir: &OutputDir, record: &Record) -> Result<()> {
     })
 }
 
+/// The columns of `study.csv` that are not parameters: the point's index first, the rest
+/// after the parameters. A parameter may not take one of these names.
+pub const FIXED_COLUMNS: [&str; 9] = [
+    "point",
+    "target",
+    "method",
+    "mse",
+    "ssim",
+    "image_mse",
+    "image_ssim",
+    "delivered_mse",
+    "time_s",
+];
+
 /// The CSV: `point`, one column per parameter, `target`, `method`, then the figures.
 fn write_csv(path: &Path, record: &Record) -> Result<()> {
     let mut writer = csv::Writer::from_path(path)?;
-    let mut header = vec!["point".to_string()];
+    let mut header = vec![FIXED_COLUMNS[0].to_string()];
     header.extend(record.parameters.iter().map(|p| p.name.clone()));
-    header.extend(
-        [
-            "target",
-            "method",
-            "mse",
-            "ssim",
-            "image_mse",
-            "image_ssim",
-            "delivered_mse",
-            "time_s",
-        ]
-        .map(String::from),
-    );
+    header.extend(FIXED_COLUMNS[1..].iter().map(|c| c.to_string()));
     writer.write_record(&header)?;
     for row in &record.rows {
         let mut cells = vec![row.point.to_string()];

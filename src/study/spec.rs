@@ -432,8 +432,18 @@ fn parameter(spec: &str, i: usize, def: &ParameterDef, scene: &SceneFile) -> Res
             Values::Range(*range)
         }
     };
+    let name = def.name.clone().unwrap_or_else(|| texts[0].clone());
+    if name.trim().is_empty() {
+        bail!("{spec}: {field}.name: is empty; it heads the parameter's column in study.csv");
+    }
+    if super::outputs::FIXED_COLUMNS.contains(&name.as_str()) {
+        bail!(
+            "{spec}: {field}.name: `{name}` is one of study.csv's own columns ({}); give the parameter another name",
+            super::outputs::FIXED_COLUMNS.join(", ")
+        );
+    }
     Ok(Parameter {
-        name: def.name.clone().unwrap_or_else(|| texts[0].clone()),
+        name,
         paths,
         values,
     })

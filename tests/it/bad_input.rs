@@ -110,6 +110,53 @@ fn non_finite_or_negative_method_settings_are_refused_at_once() {
 }
 
 #[test]
+fn an_absurd_frame_rate_is_refused_and_frames_of_other_sizes_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = scene_file(&dir, "small.ron", &small_corner_text());
+    let out = dir.path().join("out");
+    let target = target();
+    let common = |fps: &'static str| {
+        vec![
+            "movie",
+            scene.to_str().unwrap(),
+            "--frames",
+            target.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--fps",
+            fps,
+            "--out",
+            out.to_str().unwrap(),
+        ]
+    };
+    let (output, took) = run(&common("1000000"));
+    refused(&output, &["--fps", "at most 1000 frames per second"]);
+    assert!(took < Duration::from_secs(10), "took {took:?}");
+    assert!(!out.exists());
+    let (output, _) = run(&common("1000.5"));
+    refused(&output, &["--fps"]);
+
+    let frames = dir.path().join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for (name, (w, h)) in [
+        ("0.png", (40, 40)),
+        ("1.png", (64, 64)),
+        ("2.png", (40, 40)),
+    ] {
+        image::RgbImage::from_pixel(w, h, image::Rgb([90, 60, 30]))
+            .save(frames.join(name))
+            .unwrap();
+    }
+    let (output, _) = movie(&scene, &frames, &out, &["--no-images"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let message = stderr(&output);
+    assert!(
+        message.contains("frames differ in size (40 x 40, 64 x 64)"),
+        "{message}"
+    );
+}
+
+#[test]
 fn a_nan_setting_given_to_the_app_is_an_error_not_a_hang() {
     use interreflect::model::optimisation::{Method, MethodKind};
     use interreflect::scene;

@@ -261,6 +261,12 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         !ok && stderr.contains("objective `nonexistent` is not among the methods"),
         "{stderr}"
     );
+    // A valid scene, but not the one the other shards' points were simulated on.
+    let (ok, _, stderr) = edit(&|json| {
+        json["objective"] = record(Path::new(&shards[1]))["objective"].clone();
+        json["scene"]["material"]["r_max"] = serde_json::json!([0.7, 0.7, 0.7]);
+    });
+    assert!(!ok && stderr.contains("another base scene"), "{stderr}");
     assert!(!dir.path().join("never").exists());
 
     // A stopped study resumes: points it had finished are taken as written (even a
@@ -466,6 +472,24 @@ fn bad_specs_are_refused_whole_before_any_work() {
                 "parameters[1]",
                 "`material.r_min` names an earlier parameter",
             ],
+        ),
+        (
+            // A column of its own twice over in study.csv: a reader would take either.
+            good.replace(
+                "            name: \"LEDs per wall\",\n",
+                "            name: \"mse\",\n",
+            ),
+            vec![
+                "parameters[1].name",
+                "`mse` is one of study.csv's own columns",
+            ],
+        ),
+        (
+            good.replace(
+                "            name: \"LEDs per wall\",\n",
+                "            name: \" \",\n",
+            ),
+            vec!["parameters[1].name", "is empty"],
         ),
         (
             good.replace(

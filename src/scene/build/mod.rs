@@ -120,14 +120,6 @@ impl Installation {
     }
 }
 
-/// Bytes of memory this machine can still hand out (`MemAvailable`), where known.
-pub fn memory_available() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
-}
-
 /// A forward-solver tolerance above which the solved radiosity may differ from the exact
 /// one by a level of 255 or so (the error is about the tolerance over `1 - r`).
 const LOOSE_SOLVER_TOLERANCE: f64 = 1e-3;
@@ -201,7 +193,7 @@ impl SceneFile {
     /// Validates the scene and builds its patches, projectors, LEDs and occluders. `origin`
     /// names the file in errors.
     pub fn build(&self, origin: &str) -> Result<Installation, SceneError> {
-        self.build_with_memory(origin, memory_available().unwrap_or(FALLBACK_MEMORY))
+        self.build_with_memory(origin, super::memory_available().unwrap_or(FALLBACK_MEMORY))
     }
 
     /// [`build`](Self::build) against a given memory budget in bytes.
