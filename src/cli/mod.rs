@@ -278,7 +278,7 @@ fn simulate_to(
     }
     if !simulation.delivers_method() {
         eprintln!(
-            "warning: the projector images deliver a per-patch MSE of {:.2}, not the {:.2} the method reached: their pixels cannot give every patch the light the solution asks (a projector coarser than the patches, or light clipped at full white; see report.json's delivery)",
+            "warning: the projector images deliver a per-patch MSE of {:.2}, not the {:.2} the method reached: their pixels cannot give every patch the light the solution asks (a projector coarser than the patches, light clipped at full white, or 8-bit steps too coarse near black under a gamma below 1; see report.json's delivery)",
             simulation.delivered_mse, s.mse
         );
     }

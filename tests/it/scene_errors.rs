@@ -206,6 +206,67 @@ fn a_projector_that_sees_no_patch_is_refused() {
     assert!(message.contains("sees no patch"), "{message}");
 }
 
+/// The screens are opaque: a projector behind one wall of the corner, aimed through it at
+/// the other wall's front, lights nothing (its pixels' rays stop at the first wall), and a
+/// viewer behind the corner is told that it sees the screens' backs.
+#[test]
+fn screens_hide_what_lies_behind_them_from_projectors_and_viewers() {
+    let behind_left_wall = corner_text().replace(
+        "position: (0.0, 0.05, 0.45),\n            look_at: (0.0, 0.05, 0.0),\n            fov_y_deg: 16.0",
+        "position: (-0.04, 0.05, 0.01),\n            look_at: (0.025, 0.05, 0.025),\n            fov_y_deg: 60.0",
+    );
+    assert_ne!(behind_left_wall, corner_text());
+    let message = refusal(&behind_left_wall);
+    assert!(
+        message.contains("projectors[0]") && message.contains("sees no patch"),
+        "{message}"
+    );
+
+    // The dome closed into a sphere, its audience outside it.
+    let dome = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/dome.ron"),
+    )
+    .unwrap();
+    let closed = dome.replace("cap_angle_deg: 90.0", "cap_angle_deg: 180.0");
+    assert_ne!(closed, dome);
+    let installation = scene::parse(&closed, "closed")
+        .unwrap()
+        .build("closed")
+        .unwrap();
+    assert!(
+        installation
+            .warnings
+            .iter()
+            .any(|w| w.contains("viewer: 100 % of what it sees of the screens is their back")),
+        "{:?}",
+        installation.warnings
+    );
+    // A second corner hung in front of the first takes part of its light.
+    let shadowing = with_second_corner("(0.0, 0.0, 0.2)", "(0.0, 0.0, 0.0)");
+    let installation = scene::parse(&shadowing, "shadow")
+        .unwrap()
+        .build("shadow")
+        .unwrap();
+    assert!(
+        installation
+            .warnings
+            .iter()
+            .any(|w| w.contains("projectors[0]")
+                && w.contains("lie behind another part of the screens")),
+        "{:?}",
+        installation.warnings
+    );
+    let original = installation.patches.surfaces[0].patch_range();
+    let lit = original.filter(|&x| installation.gains[0][x] > 0.0).count();
+    assert!(lit < 84 * 60 / 2, "{lit} of the first corner's patches lit");
+    // Nothing hides anything in the corner as shipped.
+    let corner = scene::parse(&corner_text(), "corner")
+        .unwrap()
+        .build("corner")
+        .unwrap();
+    assert!(corner.warnings.is_empty(), "{:?}", corner.warnings);
+}
+
 #[test]
 fn leds_must_be_behind_a_screen() {
     let message =
@@ -258,6 +319,16 @@ fn patches_too_small_to_compute_form_factors_between_are_refused() {
     let message = refusal(&dome.replace("cap_angle_deg: 90.0", "cap_angle_deg: 1e-9"));
     assert!(
         message.contains("screens[0].shape") && message.contains("too small"),
+        "{message}"
+    );
+    // A corner of 14 micrometre walls near the origin: the coordinates keep their digits,
+    // but single-precision rays no longer meet its 0.3 micrometre patches.
+    let message = refusal(&corner_text().replace(
+        "Corner(wall_width: 0.07, height: 0.1,",
+        "Corner(wall_width: 0.000014, height: 0.00002,",
+    ));
+    assert!(
+        message.contains("screens[0].shape") && message.contains("too small for the rays"),
         "{message}"
     );
 }
@@ -348,6 +419,22 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
         warnings
             .iter()
             .any(|w| w.starts_with("leds[0]:") && w.contains("reach no patch centre")),
+        "{warnings:?}"
+    );
+    // LEDs a kilometre behind the wall with 6 mm spots: the Gaussian ignores the depth.
+    let warnings = build(&corner_text().replacen("depth: 0.01", "depth: 1000.0", 1)).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("leds[0].depth: 1000 m") && w.contains("166667 times")),
+        "{warnings:?}"
+    );
+    // A response steeper than linear near black: 8-bit steps too coarse there.
+    let warnings = build(&corner_text().replace("gamma: 2.2", "gamma: 0.1")).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("projectors[0].gamma: 0.1 is below 1") && w.contains("58 %")),
         "{warnings:?}"
     );
 }

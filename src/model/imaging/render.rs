@@ -35,6 +35,8 @@ pub struct ScreenRaycaster {
     triangles: Vec<Triangle>,
     /// Surface index and the (u, v) parameters of each triangle's vertices.
     parameters: Vec<(u32, [[f64; 2]; 3])>,
+    /// The patch each triangle is half of.
+    patch_of: Vec<u32>,
 }
 
 impl std::fmt::Debug for ScreenRaycaster {
@@ -73,6 +75,7 @@ impl ScreenRaycaster {
     pub fn new(patches: &PatchTable) -> Self {
         let mut triangles = Vec::with_capacity(2 * patches.len());
         let mut parameters = Vec::with_capacity(2 * patches.len());
+        let mut patch_of = Vec::with_capacity(2 * patches.len());
         for x in 0..patches.len() {
             let c = patches.corners(x);
             let [u0, u1, v0, v1] = patches.cells[x];
@@ -89,6 +92,7 @@ impl ScreenRaycaster {
                 if barycentric_denominator(&triangle) > 0.0 {
                     triangles.push(triangle);
                     parameters.push((patches.surface_of[x], [uv[a], uv[b], uv[d]]));
+                    patch_of.push(x as u32);
                 }
             }
         }
@@ -101,6 +105,7 @@ impl ScreenRaycaster {
             bvh,
             triangles,
             parameters,
+            patch_of,
         }
     }
 
@@ -132,6 +137,34 @@ impl ScreenRaycaster {
             surface,
             u: b0 * p[0][0] + b1 * p[1][0] + b2 * p[2][0],
             v: b0 * p[0][1] + b1 * p[1][1] + b2 * p[2][1],
+        })
+    }
+
+    /// Whether a screen lies across the segment from `from` to the centre of patch
+    /// `patch`: what keeps a projector's light off a patch behind another part of the
+    /// screens. The patch's own triangles are passed over (its centre lies on the curved
+    /// surface, a little behind the flat triangles drawn through its corners).
+    pub fn blocked(&self, from: DVec3, patches: &PatchTable, patch: usize) -> bool {
+        let d = patches.centres[patch] - from;
+        let length = d.length();
+        if length == 0.0 {
+            return false;
+        }
+        // A millionth short of the centre: single precision cannot place a hit closer.
+        let ray = Ray::new(
+            to_vec3a(from),
+            to_vec3a(d / length),
+            0.0,
+            (length * (1.0 - 1e-6)) as f32,
+        );
+        let mut hit = RayHit::none();
+        self.bvh.ray_traverse(ray, &mut hit, |r, id| {
+            let index = self.bvh.primitive_indices[id] as usize;
+            if self.patch_of[index] as usize == patch {
+                f32::INFINITY
+            } else {
+                self.triangles[index].intersect(r)
+            }
         })
     }
 
@@ -241,6 +274,53 @@ mod tests {
     use super::*;
     use crate::geometry::{PlacedScreen, Pose, ScreenShape};
     use crate::imaging::camera::Projection;
+
+    /// Inside a closed sphere every patch is in sight; from outside, the far half is
+    /// behind the near one; a corner seen from in front hides nothing.
+    #[test]
+    fn only_screens_in_the_way_block_a_patch_never_its_own_triangles() {
+        let sphere = PatchTable::build(&[PlacedScreen {
+            name: "sphere".into(),
+            shape: ScreenShape::Dome {
+                radius: 1.0,
+                cap_angle: std::f64::consts::PI,
+                columns: 24,
+                rows: 12,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let caster = ScreenRaycaster::new(&sphere);
+        let centre = sphere.centres.iter().sum::<DVec3>() / sphere.len() as f64;
+        assert!((0..sphere.len()).all(|x| !caster.blocked(centre, &sphere, x)));
+        let outside = centre + DVec3::new(0.3, 0.2, 5.0);
+        let toward = (outside - centre).normalize();
+        let mut far = 0;
+        for x in 0..sphere.len() {
+            let side = (sphere.centres[x] - centre).dot(toward);
+            if side < -0.2 {
+                assert!(caster.blocked(outside, &sphere, x), "patch {x}");
+                far += 1;
+            }
+            if side > 0.2 {
+                assert!(!caster.blocked(outside, &sphere, x), "patch {x}");
+            }
+        }
+        assert!(far > 80, "{far}");
+
+        let corner = PatchTable::build(&[PlacedScreen {
+            name: "corner".into(),
+            shape: ScreenShape::Corner {
+                wall_width: 1.0,
+                height: 1.0,
+                columns: 20,
+                rows: 10,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let caster = ScreenRaycaster::new(&corner);
+        let front = DVec3::new(0.1, 0.5, 3.0);
+        assert!((0..corner.len()).all(|x| !caster.blocked(front, &corner, x)));
+    }
 
     #[test]
     fn a_linear_field_renders_as_itself() {

@@ -18,7 +18,9 @@ mod shapes;
 
 pub(super) use checker::Checker;
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
+
+use glam::DVec3;
 
 use self::devices::{brightness, material, occluder, projector, viewer};
 use self::leds::{declared_leds, led_spread, leds_reaching_no_patch, place_leds, surface_named};
@@ -29,6 +31,7 @@ use crate::model::devices::led::{self, Led, LedArray, LedSpread, LedWeights};
 use crate::model::devices::{BlendMode, PhcMaterial, ProjectorModel};
 use crate::model::geometry::{PatchTable, PlacedScreen, Pose};
 use crate::model::imaging::Camera;
+use crate::model::imaging::render::ScreenRaycaster;
 use crate::model::progress::{Cancelled, Progress};
 use crate::model::transport::radiosity::SolverOptions;
 use crate::model::transport::visibility::{Occluder, OcclusionScene};
@@ -174,6 +177,72 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
     warnings
 }
 
+/// Takes the light off the patches that another part of the screens hides from a
+/// projector at `position` (the pixels' rays stop at the first screen they meet, so the
+/// patch model must too); returns how many were lit before.
+fn shade_by_screens(
+    gain: &mut [f64],
+    position: DVec3,
+    patches: &PatchTable,
+    screens: &ScreenRaycaster,
+) -> usize {
+    use rayon::prelude::*;
+    gain.par_iter_mut()
+        .enumerate()
+        .filter(|(x, g)| **g > 0.0 && screens.blocked(position, patches, *x))
+        .map(|(_, g)| *g = 0.0)
+        .count()
+}
+
+/// The most pixels of the viewer's image [`backs_seen`] looks through, along each axis.
+const BACK_SAMPLES: u32 = 64;
+
+/// A warning when more than one in a hundred of the pixels of the viewer's image that meet
+/// a screen meet it from behind (sampled on a grid of at most [`BACK_SAMPLES`] squared):
+/// the viewer is outside a closed screen or behind one, and those pixels would show the
+/// light of its front as if the screen were transparent.
+fn backs_seen(viewer: &Camera, patches: &PatchTable, screens: &ScreenRaycaster) -> Option<String> {
+    let (width, height) = viewer.resolution;
+    let (columns, rows) = (width.min(BACK_SAMPLES), height.min(BACK_SAMPLES));
+    let mut seen = 0usize;
+    let mut backs: BTreeMap<u32, usize> = BTreeMap::new();
+    for j in 0..rows {
+        for i in 0..columns {
+            let px = (f64::from(i) + 0.5) * f64::from(width) / f64::from(columns);
+            let py = (f64::from(j) + 0.5) * f64::from(height) / f64::from(rows);
+            let (origin, direction) = viewer.ray(px, py);
+            let Some(hit) = screens.cast_ray(origin, direction) else {
+                continue;
+            };
+            seen += 1;
+            let normal = patches.surfaces[hit.surface as usize]
+                .surface
+                .point(hit.u, hit.v)
+                .normal;
+            if normal.dot(direction) > 0.0 {
+                *backs.entry(hit.surface).or_default() += 1;
+            }
+        }
+    }
+    let back: usize = backs.values().sum();
+    if back * 100 <= seen {
+        return None;
+    }
+    let names: Vec<&str> = backs
+        .keys()
+        .map(|&s| patches.surfaces[s as usize].name.as_str())
+        .collect();
+    Some(format!(
+        "viewer: {:.0} % of what it sees of the screens is their back ({}): it stands behind a screen or outside a closed one, and sees the light on the front as if through the screen",
+        100.0 * back as f64 / seen as f64,
+        names.join(", ")
+    ))
+}
+
+/// How many of its spot's sigmas a Gaussian LED array may sit behind its surface before
+/// the scene is warned about (the paper's corner: 10 mm behind, 6 mm spots).
+const FAR_GAUSSIAN_DEPTH: f64 = 100.0;
+
 /// What validation produced before the patches exist.
 struct Validated {
     screens: Vec<PlacedScreen>,
@@ -206,9 +275,18 @@ impl SceneFile {
         check_patch_sizes(&check, &patches)?;
         check_screens_apart(&check, &valid.screens, &patches)?;
         let occlusion = OcclusionScene::build(&valid.occluders);
+        let screens = ScreenRaycaster::new(&patches);
         let mut gains = Vec::new();
+        let mut shadow_warnings = Vec::new();
         for (i, projector) in valid.projectors.iter().enumerate() {
-            let gain = projector.gains(&patches, occlusion.as_ref());
+            let mut gain = projector.gains(&patches, occlusion.as_ref());
+            let shadowed = shade_by_screens(&mut gain, projector.position, &patches, &screens);
+            if shadowed > 0 {
+                shadow_warnings.push(format!(
+                    "projectors[{i}]: {shadowed} patches in the image of `{}` and facing it lie behind another part of the screens from where it stands, so they get none of its light",
+                    projector.name
+                ));
+            }
             if gain.iter().all(|&g| g == 0.0) {
                 return Err(check.fail(
                     format!("projectors[{i}]"),
@@ -238,6 +316,8 @@ impl SceneFile {
             ));
         }
         let mut warnings = surface_warnings(&patches, &gains, viewer);
+        warnings.extend(shadow_warnings);
+        warnings.extend(backs_seen(viewer, &patches, &screens));
         warnings.extend(valid.warnings);
         let mut led_arrays = Vec::new();
         let mut led_info = Vec::new();
@@ -341,7 +421,7 @@ impl SceneFile {
         MemoryEstimate::check_form_factors(check, operator, (patch_count, occluded), memory)?;
         let material = material(check, &self.material)?;
         let viewer = viewer(check, &self.viewer)?;
-        let warnings = self.check_solver(check)?.into_iter().collect();
+        let mut warnings: Vec<String> = self.check_solver(check)?.into_iter().collect();
         let occluders = self
             .occluders
             .iter()
@@ -368,12 +448,32 @@ impl SceneFile {
         for (i, def) in self.projectors.iter().enumerate() {
             check.name(format!("projectors[{i}].name"), &def.name, &mut names)?;
             projectors.push(projector(check, i, def)?);
+            if def.gamma < 1.0 {
+                let first_step =
+                    def.black_level + (1.0 - def.black_level) * (1.0f64 / 255.0).powf(def.gamma);
+                warnings.push(format!(
+                    "projectors[{i}].gamma: {} is below 1, so the 8-bit input's first step already gives {:.0} % of white: its images cannot give dark patches the fine levels the solution asks (measured projectors have a gamma of about 1.8 to 2.6; 1 for one linearised)",
+                    crate::input::shown(def.gamma),
+                    100.0 * first_step
+                ));
+            }
         }
         let mut spreads = Vec::new();
         let mut led_counts = Vec::new();
         for (i, def) in self.leds.iter().enumerate() {
             let field = format!("leds[{i}]");
-            spreads.push(led_spread(check, &field, def)?);
+            let spread = led_spread(check, &field, def)?;
+            if let LedSpread::Gaussian { sigma } = spread
+                && def.depth > FAR_GAUSSIAN_DEPTH * sigma
+            {
+                warnings.push(format!(
+                    "{field}.depth: {} m behind the surface, {:.0} times its spot's sigma ({} m): a Gaussian spot's size is its sigma whatever the depth, which only places the LEDs (leds.csv), so LEDs this far back would need optics to light such spots (a PointSource spread widens with the depth)",
+                    crate::input::shown(def.depth),
+                    def.depth / sigma,
+                    crate::input::shown(sigma)
+                ));
+            }
+            spreads.push(spread);
             led_counts.push(declared_leds(check, &field, &def.layout)?);
         }
         let blend = self.blend_mode(check)?;

@@ -197,7 +197,13 @@ fn cave_faces(check: &Checker, field: &str, faces: &[CaveFace]) -> Result<CaveFa
 /// neighbouring patches are computed from, have lost most of their digits.
 const MIN_RELATIVE_PATCH_SIZE: f64 = 1e-6;
 
-/// Refuses a screen whose smallest patch is below [`MIN_RELATIVE_PATCH_SIZE`].
+/// The smallest a patch may be across, metres, wherever it is: the pixels' rays are cast
+/// in single precision against the patches' triangles, which stop meeting them well
+/// below a micrometre (a hundred times below the finest patches of any projection screen).
+const MIN_PATCH_SIZE: f64 = 1e-5;
+
+/// Refuses a screen whose smallest patch is below [`MIN_RELATIVE_PATCH_SIZE`] of its
+/// distance from the origin, or below [`MIN_PATCH_SIZE`].
 pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
     for surface in &patches.surfaces {
         let first = surface.first_patch;
@@ -209,6 +215,15 @@ pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result
             continue;
         };
         let distance = patches.centres[x].length();
+        if size > 0.0 && size < MIN_PATCH_SIZE {
+            return Err(check.fail(
+                format!("screens[{}].shape", surface.screen),
+                format!(
+                    "`{}` has patches {size:.3e} m across: too small for the rays that render it (at least {MIN_PATCH_SIZE:e} m across); make the screen larger or its patches fewer",
+                    surface.name
+                ),
+            ));
+        }
         let large_enough = size > 0.0 && size >= MIN_RELATIVE_PATCH_SIZE * distance.max(size);
         if !large_enough {
             return Err(check.fail(
