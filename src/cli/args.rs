@@ -556,7 +556,13 @@ impl MethodSettings {
             }
         };
         if !ignored.is_empty() {
-            let proposed_flags = ["--rule", "--phi", "--iterations", "--epsilon"];
+            let proposed_flags = [
+                "--rule",
+                "--phi",
+                "--iterations",
+                "--epsilon",
+                "--relative-tolerance",
+            ];
             let why = if kind == MethodKind::Joint
                 && ignored.iter().any(|flag| proposed_flags.contains(flag))
             {

@@ -538,12 +538,28 @@ fn movie(args: MovieArgs) -> Result<()> {
             warn_if_stretched(&image, size, installation.viewer.resolution);
         }
     }
-    if sizes.len() > 1 {
-        let listed: Vec<String> = sizes.iter().map(|(w, h)| format!("{w} x {h}")).collect();
+    // Each frame fills the viewer's image: of one shape, they differ only in sharpness.
+    let aspects: Vec<f64> = sizes
+        .iter()
+        .map(|&(w, h)| f64::from(w) / f64::from(h))
+        .collect();
+    let (narrowest, widest) = aspects
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &a| {
+            (lo.min(a), hi.max(a))
+        });
+    if widest > 1.01 * narrowest {
+        let listed: Vec<String> = sizes
+            .iter()
+            .take(5)
+            .map(|(w, h)| format!("{w} x {h}"))
+            .collect();
         eprintln!(
-            "warning: the frames of {} differ in size ({}): each is resampled to the viewer's {} x {} on its own, so the picture changes scale between them",
+            "warning: the frames of {} are of {} shapes ({}{}): each is stretched to fill the viewer's {} x {} on its own, so the picture changes proportions between them",
             args.frames.display(),
+            sizes.len(),
             listed.join(", "),
+            if sizes.len() > 5 { ", ..." } else { "" },
             installation.viewer.resolution.0,
             installation.viewer.resolution.1
         );

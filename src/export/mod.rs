@@ -209,7 +209,7 @@ fn read_vectors(path: &Path, patches: usize) -> Result<Applied> {
         )
     })?;
     let npy = crate::input::npy_file(&bytes)
-        .with_context(|| format!("{}: not a .npy file", path.display()))?;
+        .with_context(|| format!("{}: not a readable .npy file", path.display()))?;
     let columns = columns_of(npy.shape(), patches, path)?;
     let fortran = npy.order() == npyz::Order::Fortran;
     let data: Vec<f64> = match npy.dtype() {
@@ -352,7 +352,7 @@ pub fn read_npy_f32(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     let bytes = crate::input::read_bytes(path, u64::MAX)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = crate::input::npy_file(&bytes)
-        .with_context(|| format!("{}: not a .npy file", path.display()))?;
+        .with_context(|| format!("{}: not a readable .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
     anyhow::ensure!(
         shape.len() == 2,

@@ -396,11 +396,12 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
             .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
             let (width, height) = header.dimensions();
             check_size(path, width, height)?;
-            // The decoder holds the canvas twice and a frame of at most its size, in RGBA.
+            // The decoder holds the canvas twice, and a frame of at most its size as read
+            // and as RGBA: four canvases of RGBA at the most.
             let canvas = u64::from(width) * u64::from(height) * 4;
             let decoder = image::codecs::png::PngDecoder::with_limits(
                 open_frames(path)?,
-                crate::input::image_limits(3 * canvas),
+                crate::input::image_limits(4 * canvas),
             )
             .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
             decoder

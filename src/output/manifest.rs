@@ -69,6 +69,12 @@ pub(super) struct Manifest {
     pub(super) fingerprints: BTreeMap<String, Fingerprint>,
 }
 
+/// The fingerprint fields of a file a run is replacing while it moves its files into
+/// place (the claim it writes first): either the earlier run's file or its own may be
+/// there if it is interrupted, and the next run may replace either.
+pub(super) const BEING_REPLACED: &str = "*";
+
+/// Reads the manifest of `dir` (empty when there is none).
 pub(super) fn read_manifest(dir: &Path) -> Result<Manifest> {
     let path = dir.join(MANIFEST);
     let text = match crate::input::read_text(&path, MAX_MANIFEST_BYTES) {
@@ -100,6 +106,12 @@ pub(super) fn read_manifest(dir: &Path) -> Result<Manifest> {
             let (Some(size), Some(crc)) = (fields.next(), fields.next()) else {
                 continue;
             };
+            // Claimed by a run that was moving its files into place: the earlier file or
+            // the new one, whichever is there, is a run's.
+            if size == BEING_REPLACED && crc.trim() == BEING_REPLACED {
+                manifest.files.insert(name.to_string());
+                continue;
+            }
             let (Ok(size), Ok(crc)) = (size.parse(), u32::from_str_radix(crc.trim(), 16)) else {
                 continue;
             };

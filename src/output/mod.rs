@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 mod manifest;
 mod paths;
 
-use manifest::{Fingerprint, Lock, Manifest, is_plain_name, lock, read_manifest};
+use manifest::{BEING_REPLACED, Fingerprint, Lock, Manifest, is_plain_name, lock, read_manifest};
 pub use paths::{
     check_writable, free_space, refuse_input, resolve, write_atomically, write_file_atomically,
 };
@@ -70,7 +70,8 @@ impl OutputDir {
     /// folders) and reads `inputs` (files, or folders it reads whole). Refuses, naming the
     /// problem, when `dir` is not a directory, when another run is writing it, when an
     /// input is one of the files the run would replace or a folder it would write into,
-    /// when a planned file exists that no earlier run wrote, or when the run would remove
+    /// when a planned file exists that no earlier run wrote or that changed since an
+    /// earlier run wrote it, or when the run would remove
     /// files another command wrote. The files are moved into place in the order planned,
     /// so the last (a report) appears only with all the others.
     pub fn create<S: AsRef<str>>(
@@ -280,15 +281,18 @@ impl OutputDir {
     ) -> Result<Vec<PathBuf>> {
         let manifest = self.dir.join(MANIFEST);
         // First the manifest claims every file the directory may hold from here on, so
-        // that an interruption leaves them replaceable by the next run.
-        let mut claimed = written.clone();
+        // that an interruption leaves them replaceable by the next run: a planned file as
+        // being replaced (the earlier one or this run's may be there), the earlier run's
+        // others as they were.
+        let mut claimed: BTreeMap<String, Option<Fingerprint>> =
+            written.keys().map(|name| (name.clone(), None)).collect();
         for name in self.previous.iter().filter(|n| !written.contains_key(*n)) {
             let recorded = self.previous_fingerprints.get(name).copied();
             if let Some(fingerprint) = recorded.or_else(|| Fingerprint::of(&self.dir.join(name))) {
-                claimed.insert(name.clone(), fingerprint);
+                claimed.insert(name.clone(), Some(fingerprint));
             }
         }
-        write_atomically(&manifest, self.manifest_text(&claimed).as_bytes())?;
+        write_atomically(&manifest, self.claim_text(&claimed).as_bytes())?;
         let mut rename = |from: PathBuf, to: PathBuf, what: &str| -> Result<()> {
             if let Some(folder) = to.parent() {
                 std::fs::create_dir_all(folder)
@@ -337,9 +341,24 @@ impl OutputDir {
 
     /// The manifest of this run's command and `files`.
     fn manifest_text(&self, files: &BTreeMap<String, Fingerprint>) -> String {
+        let files = files
+            .iter()
+            .map(|(name, f)| (name.clone(), Some(*f)))
+            .collect();
+        self.claim_text(&files)
+    }
+
+    /// The manifest of this run's command and `files`, those without a fingerprint marked
+    /// as being replaced.
+    fn claim_text(&self, files: &BTreeMap<String, Option<Fingerprint>>) -> String {
         let mut text = format!("{COMMAND_LINE}{}\n{FINGERPRINTS_LINE}\n", self.command);
-        for (name, Fingerprint { size, crc }) in files {
-            text.push_str(&format!("{name}\t{size}\t{crc:08x}\n"));
+        for (name, fingerprint) in files {
+            match fingerprint {
+                Some(Fingerprint { size, crc }) => {
+                    text.push_str(&format!("{name}\t{size}\t{crc:08x}\n"));
+                }
+                None => text.push_str(&format!("{name}\t{BEING_REPLACED}\t{BEING_REPLACED}\n")),
+            }
         }
         text
     }
@@ -353,7 +372,8 @@ impl OutputDir {
             .is_some_and(|recorded| Fingerprint::of(&self.dir.join(name)) != Some(*recorded))
     }
 
-    /// Refuses to replace an input or a file no earlier run wrote.
+    /// Refuses to replace an input, a file no earlier run wrote, or one an earlier run
+    /// wrote that changed since.
     fn refuse_overwrites(&self, inputs: &[&Path]) -> Result<()> {
         let replaced: Vec<PathBuf> = self
             .planned
@@ -417,6 +437,7 @@ impl OutputDir {
                 );
             }
         }
+        let mut changed = Vec::new();
         for name in &self.planned {
             let path = self.dir.join(name);
             if !self.previous.contains(name) && path.exists() {
@@ -427,11 +448,29 @@ impl OutputDir {
             }
             // Edited, or replaced by a link, since the earlier run wrote it: the user's now.
             if self.previous.contains(name) && path.exists() && self.changed_since(name) {
-                bail!(
-                    "{} was written by an earlier run and has changed since; this run would replace it, so move it away or choose another output directory",
-                    path.display()
-                );
+                changed.push(name.as_str());
             }
+        }
+        if let Some(first) = changed.first() {
+            let path = self.dir.join(first);
+            let how = if Fingerprint::of(&path).is_some() {
+                "has changed since"
+            } else {
+                "cannot be read now"
+            };
+            bail!(
+                "{} was written by an earlier run and {how}{}; this run would replace it, so move it away or choose another output directory",
+                path.display(),
+                match changed.len() {
+                    1 => String::new(),
+                    n => format!(
+                        " (and {} more: {}{})",
+                        n - 1,
+                        changed[1..changed.len().min(6)].join(", "),
+                        if n > 6 { ", ..." } else { "" }
+                    ),
+                }
+            );
         }
         Ok(())
     }
@@ -565,6 +604,30 @@ mod tests {
             std::fs::read_to_string(dir.join("frames/0.png")).unwrap(),
             "3"
         );
+    }
+
+    /// Killed after its claim and some of its moves, a run leaves the earlier run's files
+    /// and some of its own under the planned names: the next run replaces them all.
+    #[test]
+    fn a_run_killed_while_moving_its_files_leaves_them_replaceable() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let names = ["a.txt", "b.txt"];
+        let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        write_all(&first, &names, "1");
+        first.commit().unwrap();
+        let second = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        write_all(&second, &names, "2");
+        let claimed = names.iter().map(|n| (n.to_string(), None)).collect();
+        std::fs::write(dir.join(MANIFEST), second.claim_text(&claimed)).unwrap();
+        std::fs::write(dir.join("a.txt"), "2").unwrap();
+        drop(second);
+        let third = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        write_all(&third, &names, "3");
+        third.commit().unwrap();
+        for name in names {
+            assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), "3");
+        }
     }
 
     #[test]

@@ -340,14 +340,26 @@ impl MemoryEstimate {
 /// machine has available (`MemAvailable`), what the control groups it runs in still allow
 /// (a Slurm or Kubernetes job's limit), and what its own address-space and data-size limits
 /// leave (`ulimit -v`, `ulimit -d`). A scene checked against the machine alone would pass
-/// and then abort at the first allocation past the job's limit.
+/// and then abort at the first allocation past the job's limit. What this process holds
+/// itself (resident) counts as available: a study or placement builds a scene while it
+/// still holds the previous one, which it frees or reuses for the next.
 pub fn memory_available() -> Option<u64> {
     let read = |path: &str| std::fs::read_to_string(path).ok();
+    let status = read("/proc/self/status");
+    let own = status
+        .as_deref()
+        .and_then(|s| kib_field(s, "VmRSS:"))
+        .unwrap_or(0);
     let machine = read("/proc/meminfo").and_then(|text| meminfo_available(&text));
     let groups = read("/proc/self/cgroup").and_then(|text| cgroup_available(&text, &read));
-    let limits = read("/proc/self/limits").zip(read("/proc/self/status"));
-    let process = limits.and_then(|(limits, status)| rlimit_available(&limits, &status));
-    [machine, groups, process].into_iter().flatten().min()
+    let process = read("/proc/self/limits")
+        .zip(status.as_deref())
+        .and_then(|(limits, status)| rlimit_available(&limits, status));
+    [machine, groups, process]
+        .into_iter()
+        .flatten()
+        .min()
+        .map(|left| left.saturating_add(own))
 }
 
 /// `MemAvailable` of `/proc/meminfo`, in bytes.
@@ -419,7 +431,9 @@ fn cgroup_available(self_cgroup: &str, read: &dyn Fn(&str) -> Option<String>) ->
 
 /// What the soft address-space and data-size limits of `/proc/self/limits` leave of the
 /// process's current sizes (`VmSize`, `VmData` of `/proc/self/status`); `None` where both
-/// are unlimited.
+/// are unlimited. The address space threads started later reserve (a stack each, and up
+/// to 64 MiB of allocator arena) is not foreseen: under `ulimit -v` on a machine of many
+/// cores a scene may pass by that much and still not fit.
 fn rlimit_available(limits: &str, status: &str) -> Option<u64> {
     let soft = |name: &str| -> Option<u64> {
         let line = limits.lines().find(|l| l.starts_with(name))?;

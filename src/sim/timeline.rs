@@ -170,7 +170,7 @@ fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
     let bytes = crate::input::read_bytes(path, u64::MAX)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = crate::input::npy_file(&bytes)
-        .with_context(|| format!("{}: not a .npy file", path.display()))?;
+        .with_context(|| format!("{}: not a readable .npy file", path.display()))?;
     let shape = npy.shape().to_vec();
     if shape.len() != 3 || shape[0] as usize != frames || shape[2] != 3 {
         bail!(

@@ -110,7 +110,7 @@ fn non_finite_or_negative_method_settings_are_refused_at_once() {
 }
 
 #[test]
-fn an_absurd_frame_rate_is_refused_and_frames_of_other_sizes_are_warned_about() {
+fn an_absurd_frame_rate_is_refused_and_frames_of_other_shapes_are_warned_about() {
     let dir = tempfile::tempdir().unwrap();
     let scene = scene_file(&dir, "small.ron", &small_corner_text());
     let out = dir.path().join("out");
@@ -140,7 +140,7 @@ fn an_absurd_frame_rate_is_refused_and_frames_of_other_sizes_are_warned_about() 
     std::fs::create_dir_all(&frames).unwrap();
     for (name, (w, h)) in [
         ("0.png", (40, 40)),
-        ("1.png", (64, 64)),
+        ("1.png", (64, 48)),
         ("2.png", (40, 40)),
     ] {
         image::RgbImage::from_pixel(w, h, image::Rgb([90, 60, 30]))
@@ -151,7 +151,7 @@ fn an_absurd_frame_rate_is_refused_and_frames_of_other_sizes_are_warned_about() 
     assert!(output.status.success(), "{}", stderr(&output));
     let message = stderr(&output);
     assert!(
-        message.contains("frames differ in size (40 x 40, 64 x 64)"),
+        message.contains("are of 2 shapes (40 x 40, 64 x 48)"),
         "{message}"
     );
 }

@@ -322,7 +322,7 @@ fn patches_too_small_to_compute_form_factors_between_are_refused() {
         "{message}"
     );
     // A corner of 14 micrometre walls near the origin: the coordinates keep their digits,
-    // but single-precision rays no longer meet its 0.3 micrometre patches.
+    // but single-precision rays no longer meet it.
     let message = refusal(&corner_text().replace(
         "Corner(wall_width: 0.07, height: 0.1,",
         "Corner(wall_width: 0.000014, height: 0.00002,",

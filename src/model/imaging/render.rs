@@ -140,20 +140,30 @@ impl ScreenRaycaster {
         })
     }
 
-    /// Whether a screen lies across the segment from `from` to the centre of patch
-    /// `patch`: what keeps a projector's light off a patch behind another part of the
-    /// screens. The patch's own triangles are passed over (its centre lies on the curved
-    /// surface, a little behind the flat triangles drawn through its corners).
+    /// Whether a screen lies across the segment from `from` to patch `patch`: what keeps
+    /// a projector's light off a patch behind another part of the screens. The segment
+    /// ends on the patch's own flat triangles, where the pixels' rays meet it (at the
+    /// centroid of the larger: a curved patch's centre lies a little behind them, and
+    /// aimed at it a slanting ray would cross a neighbour's triangle first); those
+    /// triangles are passed over.
     pub fn blocked(&self, from: DVec3, patches: &PatchTable, patch: usize) -> bool {
-        let d = patches.centres[patch] - from;
-        let length = d.length();
+        let [a, b, c, d] = patches.corners(patch);
+        let halves = [(a, b, c), (a, c, d)];
+        let area = |&(p, q, r): &(DVec3, DVec3, DVec3)| (q - p).cross(r - p).length();
+        let (p, q, r) = if area(&halves[0]) >= area(&halves[1]) {
+            halves[0]
+        } else {
+            halves[1]
+        };
+        let toward = (p + q + r) / 3.0 - from;
+        let length = toward.length();
         if length == 0.0 {
             return false;
         }
-        // A millionth short of the centre: single precision cannot place a hit closer.
+        // A millionth short of the patch: single precision cannot place a hit closer.
         let ray = Ray::new(
             to_vec3a(from),
-            to_vec3a(d / length),
+            to_vec3a(toward / length),
             0.0,
             (length * (1.0 - 1e-6)) as f32,
         );
@@ -320,6 +330,35 @@ mod tests {
         let caster = ScreenRaycaster::new(&corner);
         let front = DVec3::new(0.1, 0.5, 3.0);
         assert!((0..corner.len()).all(|x| !caster.blocked(front, &corner, x)));
+
+        // The inside of a full cylinder is convex: from anywhere in it, every patch is in
+        // sight, also through tall thin cells met at a slant, whose centres lie well
+        // behind their flat triangles.
+        let cylinder = PatchTable::build(&[PlacedScreen {
+            name: "cylinder".into(),
+            shape: ScreenShape::Cylinder {
+                radius: 3.0,
+                height: 3.0,
+                angle: std::f64::consts::TAU,
+                columns: 36,
+                rows: 100,
+            },
+            pose: Pose::IDENTITY,
+        }]);
+        let caster = ScreenRaycaster::new(&cylinder);
+        let middle = cylinder.centres.iter().sum::<DVec3>() / cylinder.len() as f64;
+        for offset in [
+            DVec3::ZERO,
+            DVec3::new(1.5, 0.3, 0.0),
+            DVec3::new(-0.7, 1.2, 2.1),
+            DVec3::new(2.5, -1.4, 0.9),
+        ] {
+            let from = middle + offset;
+            let blocked = (0..cylinder.len())
+                .filter(|&x| caster.blocked(from, &cylinder, x))
+                .count();
+            assert_eq!(blocked, 0, "from {from}");
+        }
     }
 
     #[test]

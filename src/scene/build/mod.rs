@@ -158,7 +158,7 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
         let range = grid.patch_range();
         if range.clone().all(|x| gains.iter().all(|g| g[x] == 0.0)) {
             warnings.push(format!(
-                "surface `{}` is lit by no projector (it faces away from them, lies outside their images or is occluded): it stays dark, yet its {} patches count in the per-patch MSE",
+                "surface `{}` is lit by no projector (it faces away from them, lies outside their images, or is hidden by occluders or other screens): it stays dark, yet its {} patches count in the per-patch MSE",
                 grid.name,
                 range.len()
             ));
@@ -291,7 +291,7 @@ impl SceneFile {
                 return Err(check.fail(
                     format!("projectors[{i}]"),
                     format!(
-                        "projector `{}` sees no patch: check its position, look_at and fov_y_deg (patches must be inside its frustum, facing it and unoccluded)",
+                        "projector `{}` sees no patch: check its position, look_at and fov_y_deg (patches must be inside its frustum, facing it, and hidden neither by occluders nor by other screens)",
                         projector.name
                     ),
                 ));
@@ -448,9 +448,10 @@ impl SceneFile {
         for (i, def) in self.projectors.iter().enumerate() {
             check.name(format!("projectors[{i}].name"), &def.name, &mut names)?;
             projectors.push(projector(check, i, def)?);
-            if def.gamma < 1.0 {
-                let first_step =
-                    def.black_level + (1.0 - def.black_level) * (1.0f64 / 255.0).powf(def.gamma);
+            let first_step =
+                def.black_level + (1.0 - def.black_level) * (1.0f64 / 255.0).powf(def.gamma);
+            // At gamma 1 the first step is 0.4 % of white; past 1 % it shows.
+            if def.gamma < 1.0 && first_step > 0.01 {
                 warnings.push(format!(
                     "projectors[{i}].gamma: {} is below 1, so the 8-bit input's first step already gives {:.0} % of white: its images cannot give dark patches the fine levels the solution asks (measured projectors have a gamma of about 1.8 to 2.6; 1 for one linearised)",
                     crate::input::shown(def.gamma),

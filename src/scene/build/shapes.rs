@@ -197,13 +197,14 @@ fn cave_faces(check: &Checker, field: &str, faces: &[CaveFace]) -> Result<CaveFa
 /// neighbouring patches are computed from, have lost most of their digits.
 const MIN_RELATIVE_PATCH_SIZE: f64 = 1e-6;
 
-/// The smallest a patch may be across, metres, wherever it is: the pixels' rays are cast
-/// in single precision against the patches' triangles, which stop meeting them well
-/// below a micrometre (a hundred times below the finest patches of any projection screen).
-const MIN_PATCH_SIZE: f64 = 1e-5;
+/// The smallest a surface may be, metres along its longer side: the pixels' rays are
+/// cast in single precision, and against the triangles of a screen a few micrometres
+/// across, seen from tenths of a metre, they no longer meet it (any projection screen is
+/// centimetres across at least).
+const MIN_SURFACE_SIZE: f64 = 1e-3;
 
-/// Refuses a screen whose smallest patch is below [`MIN_RELATIVE_PATCH_SIZE`] of its
-/// distance from the origin, or below [`MIN_PATCH_SIZE`].
+/// Refuses a surface under [`MIN_SURFACE_SIZE`], or one whose smallest patch is below
+/// [`MIN_RELATIVE_PATCH_SIZE`] of its distance from the origin.
 pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result<(), SceneError> {
     for surface in &patches.surfaces {
         let first = surface.first_patch;
@@ -215,12 +216,14 @@ pub(super) fn check_patch_sizes(check: &Checker, patches: &PatchTable) -> Result
             continue;
         };
         let distance = patches.centres[x].length();
-        if size > 0.0 && size < MIN_PATCH_SIZE {
+        let (along_u, along_v) = surface.surface.extent();
+        if along_u.max(along_v) < MIN_SURFACE_SIZE {
             return Err(check.fail(
                 format!("screens[{}].shape", surface.screen),
                 format!(
-                    "`{}` has patches {size:.3e} m across: too small for the rays that render it (at least {MIN_PATCH_SIZE:e} m across); make the screen larger or its patches fewer",
-                    surface.name
+                    "`{}` is {} m across: too small for the rays that render it (at least {MIN_SURFACE_SIZE} m)",
+                    surface.name,
+                    crate::input::shown(along_u.max(along_v))
                 ),
             ));
         }
