@@ -617,21 +617,23 @@ fn positive(text: &str) -> Result<f64, String> {
     }
 }
 
-/// The most frames per second a movie is played at: above any projector's video rate, so
-/// that a slip of the keyboard (`--fps 300000`) is not a run of hundreds of thousands of
-/// compensations.
-const MAX_FPS: f64 = 1000.0;
-
-/// A frame rate: positive, at most [`MAX_FPS`].
+/// A frame rate: within [`MIN_FPS`](interreflect::movie::MIN_FPS) and
+/// [`MAX_FPS`](interreflect::movie::MAX_FPS).
 fn frame_rate(text: &str) -> Result<f64, String> {
     let value = positive(text)?;
-    if value <= MAX_FPS {
-        Ok(value)
-    } else {
+    use interreflect::movie::{MAX_FPS, MIN_FPS};
+    if value > MAX_FPS {
         Err(format!(
             "at most {MAX_FPS} frames per second (a projector shows at most a few hundred), got {}",
             interreflect::input::shown(value)
         ))
+    } else if value < MIN_FPS {
+        Err(format!(
+            "at least {MIN_FPS} frames per second (a frame every quarter of an hour), got {}",
+            interreflect::input::shown(value)
+        ))
+    } else {
+        Ok(value)
     }
 }
 

@@ -134,6 +134,19 @@ pub fn write_mpcdi(transport: &SceneTransport, path: &Path) -> Result<()> {
 /// Refuses to replace a file that is not an MPCDI archive (checked before any work, and
 /// again when writing).
 pub fn check_replaceable(path: &Path) -> Result<()> {
+    // `newdir/` names a folder, existing or not: the file would have no name.
+    let names_folder = path
+        .as_os_str()
+        .to_string_lossy()
+        .ends_with(std::path::MAIN_SEPARATOR)
+        || path.file_name().is_none();
+    if names_folder && !path.is_dir() {
+        anyhow::bail!(
+            "{} names a folder; name the MPCDI file to write (e.g. {}installation.mpcdi)",
+            path.display(),
+            path.display()
+        );
+    }
     if path.is_dir() {
         anyhow::bail!(
             "{} is a directory; name the MPCDI file to write (e.g. {}/installation.mpcdi)",

@@ -1,7 +1,8 @@
 //! Playing a movie's LED schedule (`interreflect movie`'s `leds.csv`) on the installation,
 //! in step with its frames: each change is sent when its frame is shown, never before; a
-//! change the link could not deliver is sent again at the next frame, reported as late,
-//! and one a newer change overtakes is reported as dropped.
+//! change the link could not deliver is sent again at the next frame shown on time
+//! (the frames catch up with the clock first), reported as late, and one a newer change
+//! overtakes is reported as dropped.
 
 use anyhow::{Context, Result, bail};
 use std::ops::Range;
@@ -38,11 +39,13 @@ impl MovieTrack {
             .with_context(|| format!("{}: not JSON", report_path.display()))?;
         let fps = report["fps"]
             .as_f64()
-            .filter(|f| f.is_finite() && *f > 0.0)
+            .filter(|f| (crate::movie::MIN_FPS..=crate::movie::MAX_FPS).contains(f))
             .with_context(|| {
                 format!(
-                    "{}: field `fps` is missing or not positive",
-                    report_path.display()
+                    "{}: field `fps` is missing, or not a rate of {} to {} frames per second",
+                    report_path.display(),
+                    crate::movie::MIN_FPS,
+                    crate::movie::MAX_FPS
                 )
             })?;
         let range = report["frames_range"]
@@ -55,9 +58,36 @@ impl MovieTrack {
                     report_path.display()
                 )
             })?;
+        // What the movie wrote: one entry per frame it rendered.
+        if let Some(frames) = report["frames"].as_array()
+            && frames.len() != range.len()
+        {
+            bail!(
+                "{}: field `frames_range` spans {} frames, but `frames` lists {}",
+                report_path.display(),
+                range.len(),
+                frames.len()
+            );
+        }
+        if range.len() > crate::movie::frames::MAX_FRAMES {
+            bail!(
+                "{}: field `frames_range` spans {} frames; a movie has at most {}",
+                report_path.display(),
+                range.len(),
+                crate::movie::frames::MAX_FRAMES
+            );
+        }
+        if let Some(leds) = report["leds"].as_u64()
+            && leds > crate::hardware::protocol::MAX_LEDS as u64
+        {
+            bail!(
+                "{}: field `leds` is {leds}; an LED array carries at most {}",
+                report_path.display(),
+                crate::hardware::protocol::MAX_LEDS
+            );
+        }
         let csv_path = dir.join("leds.csv");
-        // A movie's schedule is as long as the movie: only its kind of file is checked.
-        let text = crate::input::read_text(&csv_path, u64::MAX)
+        let text = crate::input::read_text(&csv_path, MAX_SCHEDULE_BYTES)
             .with_context(|| format!("cannot read {}", csv_path.display()))?;
         let rows = schedule_rows(&csv_path, &text, fps, &range)?;
         // The count the report gives (a file cut short must not play as a smaller
@@ -114,6 +144,10 @@ impl MovieTrack {
 /// exact to the last digit; a hundredth of a frame allows times rounded to milliseconds
 /// at up to 20 fps, and to microseconds at any rate).
 const FRAME_TIME_SLACK: f64 = 0.01;
+
+/// The largest movie `leds.csv` read: a change per LED per frame of a million frames of
+/// the paper's 120 LEDs is about 2.5 GB; the file is held whole while it is parsed.
+const MAX_SCHEDULE_BYTES: u64 = 4 << 30;
 
 /// How far apart, in seconds, two `leds.csv` times may be and still be one (times written
 /// rounded to microseconds).
@@ -232,6 +266,7 @@ pub fn play(
     let mut changes = track.changes.iter().peekable();
     // A change not yet delivered: its frame and drive.
     let mut owed: Option<(usize, &Vec<f64>)> = None;
+    let mut retrying = false;
     for k in track.frames.clone() {
         let due = start + Duration::from_secs_f64((k - track.frames.start) as f64 * period);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -249,6 +284,14 @@ pub fn play(
         let Some((frame, drive)) = owed else {
             continue;
         };
+        // A failed send took its tries' time: the frames catch up with the clock before it
+        // is tried again, so that a silent device slows the movie by one send's tries at a
+        // time, not by every frame's.
+        let next_due =
+            start + Duration::from_secs_f64((k + 1 - track.frames.start) as f64 * period);
+        if retrying && Instant::now() > next_due {
+            continue;
+        }
         match send(drive) {
             Ok(()) => {
                 let frame_end = start
@@ -259,11 +302,13 @@ pub fn play(
                     None => playback.on_time += 1,
                 }
                 owed = None;
+                retrying = false;
             }
             Err(error) => {
                 eprintln!(
-                    "frame {k}: the LED change of frame {frame} was not delivered ({error:#}); it is sent again at the next frame"
+                    "frame {k}: the LED change of frame {frame} was not delivered ({error:#}); it is sent again at the next frame on time"
                 );
+                retrying = true;
             }
         }
     }
@@ -405,5 +450,22 @@ mod tests {
         assert_eq!(playback.late[0].0, 10);
         assert_eq!(playback.dropped.len(), 1, "{playback:?}");
         assert_eq!(playback.dropped[0].0, 13);
+    }
+
+    /// A silent device, whose every send takes five frames' time to fail: the frames keep
+    /// to the clock between the tries, instead of each waiting for one.
+    #[test]
+    fn a_silent_device_is_retried_only_when_the_frames_are_on_time() {
+        let mut attempts = 0;
+        let playback = play(&track(), Instant::now(), &mut |_| Ok(()), &mut |_| {
+            attempts += 1;
+            std::thread::sleep(Duration::from_millis(50));
+            bail!("no reply")
+        })
+        .unwrap();
+        // Ten frames of 10 ms: a try at the first frame and at most one per 50 ms after.
+        assert!((1..=4).contains(&attempts), "{attempts} tries");
+        assert_eq!(playback.on_time, 0);
+        assert!(!playback.dropped.is_empty());
     }
 }

@@ -28,6 +28,16 @@ pub mod live;
 pub mod outputs;
 pub mod state;
 
+/// The most frames per second a movie is played at: above any projector's video rate, so
+/// that a slip of the keyboard (`--fps 300000`), or an edited report, is not a run of
+/// hundreds of thousands of frames.
+pub const MAX_FPS: f64 = 1000.0;
+
+/// The fewest frames per second: one every quarter of an hour, a slide show on a coating
+/// that takes a minute to switch (a rate far below it is a slip, and its frames' times
+/// would not fit a clock).
+pub const MIN_FPS: f64 = 1e-3;
+
 use anyhow::{Result, bail};
 use std::collections::HashMap;
 use std::ops::Range;

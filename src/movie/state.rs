@@ -167,11 +167,27 @@ impl ScreenState {
             }
         }
         self.check_values(&installation.material)?;
-        if self.drive.len() != leds || self.plan.iter().any(|p| p.len() != leds) {
+        if self.drive.len() != leds {
             bail!(
                 "{} drives {} LEDs, the scene has {leds}",
                 self.named(),
                 self.drive.len()
+            );
+        }
+        if let Some(j) = self.plan.iter().position(|p| p.len() != leds) {
+            bail!(
+                "{}: field `plan[{j}]` drives {} LEDs, the scene has {leds}",
+                self.named(),
+                self.plan[j].len()
+            );
+        }
+        // A plan is made at a frame already shown: it cannot start after the next one.
+        if !self.plan.is_empty() && self.plan_start > self.next_frame {
+            bail!(
+                "{}: field `plan_start` is frame {}, after the next frame {} (was the state edited?)",
+                self.named(),
+                self.plan_start,
+                self.next_frame
             );
         }
         if self.fps != fps {

@@ -42,6 +42,8 @@ const LOCK: &str = ".interreflect-lock";
 const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_secs(1);
 /// Prefix of the staging folders.
 const STAGING: &str = ".interreflect-staging-";
+/// The folder in a staging folder that the files a run replaces are moved aside into.
+const ASIDE: &str = ".replaced";
 
 /// An output directory being written by this run.
 #[derive(Debug)]
@@ -127,9 +129,9 @@ impl OutputDir {
             committed: false,
             lock,
         };
+        output.remove_stale_staging();
         output.refuse_overwrites(inputs)?;
         output.check_stale_files()?;
-        output.remove_stale_staging();
         output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
         std::fs::create_dir(&output.staging).with_context(|| {
             format!(
@@ -304,7 +306,7 @@ impl OutputDir {
         };
         // Aside (in the staging folder, under a hidden name no planned file has) go the
         // files this run replaces and those of the earlier run it does not write again.
-        let aside = self.staging.join(".replaced");
+        let aside = self.staging.join(ASIDE);
         for name in self.previous.iter().chain(&self.planned) {
             let path = self.dir.join(name);
             let Ok(metadata) = path.symlink_metadata() else {
@@ -525,16 +527,59 @@ impl OutputDir {
     }
 
     /// Removes staging folders left by runs that were killed (none is running: we hold the
-    /// lock).
+    /// lock), after putting back the earlier run's files such a run had moved aside and
+    /// not yet replaced: killed while it moved its files into place, it leaves them there.
     fn remove_stale_staging(&self) {
         let Ok(entries) = std::fs::read_dir(&self.dir) else {
             return;
         };
         for entry in entries.flatten() {
             if entry.file_name().to_string_lossy().starts_with(STAGING) {
+                let restored = self.restore_aside(&entry.path().join(ASIDE));
+                if restored > 0 {
+                    eprintln!(
+                        "{}: put back {restored} file(s) of an earlier run that an interrupted run had moved aside",
+                        self.dir.display()
+                    );
+                }
                 let _ = std::fs::remove_dir_all(entry.path());
             }
         }
+    }
+
+    /// Moves the files under `aside` (names as in the directory, one folder deep) back
+    /// where nothing took their place; returns how many.
+    fn restore_aside(&self, aside: &Path) -> usize {
+        let mut restored = 0;
+        let mut put_back = |from: PathBuf, name: PathBuf| {
+            let to = self.dir.join(&name);
+            if to.symlink_metadata().is_err()
+                && to
+                    .parent()
+                    .is_some_and(|f| std::fs::create_dir_all(f).is_ok())
+                && std::fs::rename(&from, &to).is_ok()
+            {
+                restored += 1;
+            }
+        };
+        let Ok(entries) = std::fs::read_dir(aside) else {
+            return 0;
+        };
+        for entry in entries.flatten() {
+            let name = PathBuf::from(entry.file_name());
+            if entry.path().is_dir() {
+                for inner in std::fs::read_dir(entry.path())
+                    .into_iter()
+                    .flatten()
+                    .flatten()
+                {
+                    put_back(inner.path(), name.join(inner.file_name()));
+                }
+            } else {
+                put_back(entry.path(), name);
+            }
+        }
+        restored
     }
 }
 
@@ -628,6 +673,34 @@ mod tests {
         for name in names {
             assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), "3");
         }
+    }
+
+    /// Killed after moving some of the earlier run's files aside, a run leaves them in
+    /// its staging folder: the next run puts them back before anything else.
+    #[test]
+    fn files_an_interrupted_run_moved_aside_are_put_back() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let names = ["a.txt", "frames/0.png", "report.json"];
+        let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        write_all(&first, &names, "1");
+        first.commit().unwrap();
+        // As a kill half way through the moves aside leaves the folder.
+        let aside = dir.join(format!("{STAGING}999999")).join(ASIDE);
+        std::fs::create_dir_all(aside.join("frames")).unwrap();
+        for name in ["a.txt", "frames/0.png"] {
+            std::fs::rename(dir.join(name), aside.join(name)).unwrap();
+        }
+        let second = OutputDir::create("test", &dir, &["report.json"], &[]).unwrap();
+        for name in names {
+            assert_eq!(
+                std::fs::read_to_string(dir.join(name)).unwrap(),
+                "1",
+                "{name}"
+            );
+        }
+        assert!(!dir.join(format!("{STAGING}999999")).exists());
+        drop(second);
     }
 
     #[test]

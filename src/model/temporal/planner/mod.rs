@@ -321,7 +321,8 @@ impl PlannerState {
 
     /// Whether driving `frame` makes a new plan: there is none, or the one kept has run out.
     fn plans_at(&self, frame: usize, interval: usize) -> bool {
-        self.plan.is_empty() || !(self.plan_start..self.plan_start + interval).contains(&frame)
+        self.plan.is_empty()
+            || !(self.plan_start..self.plan_start.saturating_add(interval)).contains(&frame)
     }
 
     /// The starting guess of a plan from `frame`: the previous plan moved on where it
