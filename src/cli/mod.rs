@@ -524,6 +524,16 @@ fn movie(args: MovieArgs) -> Result<()> {
     let total = source.len();
     let range = movie_frames(&args, total)?;
     let shown = range.clone().unwrap_or(0..total);
+    if let Some(path) = &args.state
+        && resume.is_none()
+        && shown.start > 0
+    {
+        eprintln!(
+            "warning: {} does not exist yet: this piece starts at frame {} on a fresh screen (or --start's), not on the screen the piece before it left; run the pieces in order, one after the other",
+            path.display(),
+            shown.start
+        );
+    }
     // Each size once: a folder's frames need not all share the first one's.
     let mut sizes = std::collections::BTreeSet::new();
     let still = movie::frames::is_still(&args.frames)?;

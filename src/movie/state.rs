@@ -113,7 +113,17 @@ impl ScreenState {
 
     /// Writes the state to `path` (atomically).
     pub fn save(&self, path: &Path) -> Result<()> {
-        crate::output::write_atomically(path, serde_json::to_string(self)?.as_bytes())
+        // Through a link to where it points: the user's link stays, its file is replaced.
+        let target = match std::fs::read_link(path) {
+            Ok(link) => match path.canonicalize() {
+                Ok(resolved) => resolved,
+                Err(_) => path
+                    .parent()
+                    .map_or(link.clone(), |folder| folder.join(&link)),
+            },
+            Err(_) => path.to_path_buf(),
+        };
+        crate::output::write_atomically(&target, serde_json::to_string(self)?.as_bytes())
     }
 
     /// Refuses a state of another scene, frame rate, planner or method, or of another
@@ -389,6 +399,37 @@ mod tests {
     }
 
     use super::*;
+
+    /// A state kept behind a link (shared between machines, say) is written where the
+    /// link points; the link stays.
+    #[cfg(unix)]
+    #[test]
+    fn a_state_saved_through_a_link_replaces_its_file_not_the_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let shared = dir.path().join("shared");
+        std::fs::create_dir(&shared).unwrap();
+        let link = dir.path().join("state.json");
+        std::os::unix::fs::symlink("shared/state.json", &link).unwrap();
+        let state = ScreenState {
+            format: FORMAT.into(),
+            next_frame: 7,
+            ..ScreenState::default()
+        };
+        // Dangling first, then pointing at the file the first save made.
+        for frame in [7, 8] {
+            let state = ScreenState {
+                next_frame: frame,
+                ..state.clone()
+            };
+            state.save(&link).unwrap();
+            assert!(link.symlink_metadata().unwrap().file_type().is_symlink());
+            let saved = std::fs::read_to_string(shared.join("state.json")).unwrap();
+            assert!(
+                saved.contains(&format!("\"next_frame\":{frame}")),
+                "{saved}"
+            );
+        }
+    }
 
     #[test]
     fn values_the_coating_cannot_have_are_named_with_their_field() {
