@@ -286,10 +286,10 @@ pub fn play(
         };
         // A failed send took its tries' time: the frames catch up with the clock before it
         // is tried again, so that a silent device slows the movie by one send's tries at a
-        // time, not by every frame's.
-        let next_due =
-            start + Duration::from_secs_f64((k + 1 - track.frames.start) as f64 * period);
-        if retrying && Instant::now() > next_due {
+        // time, not by every frame's. (Behind by less than a tenth of a second, a frame is
+        // as good as on time: the scheduler's own slips on a busy machine.)
+        let catch_up = Duration::from_secs_f64(period).max(Duration::from_millis(100));
+        if retrying && Instant::now() > due + catch_up {
             continue;
         }
         match send(drive) {
@@ -393,14 +393,36 @@ mod tests {
         // Times rounded to the millisecond still fall on their frames.
         let rounded = schedule(&[whole[0], whole[1], whole[2], "0.1001,1,wall,0,0,0,0.25"]);
         assert_eq!(rounded.unwrap().changes, track.changes);
-        // A report whose frame rate makes both times one frame (a frame of 11.6 days).
-        let slow = r#"{"fps": 1e-6, "frames_range": [0, 2], "leds": 3}"#;
+        // A report whose frame rate makes both times one frame (a frame of 17 minutes).
+        let slow = r#"{"fps": 1e-3, "frames_range": [0, 2], "leds": 3}"#;
         std::fs::write(dir.path().join("report.json"), slow).unwrap();
         let error = schedule(&whole).unwrap_err();
         assert!(
             error.contains("leds.csv:5: time_s 0.1 and the 0 s of a line above are both frame 0"),
             "{error}"
         );
+        // Slower still, or faster than any projector, the report is refused for it.
+        for fps in ["1e-6", "1e-300", "1e6"] {
+            let report = format!(r#"{{"fps": {fps}, "frames_range": [0, 2], "leds": 3}}"#);
+            std::fs::write(dir.path().join("report.json"), report).unwrap();
+            let error = schedule(&whole).unwrap_err();
+            assert!(error.contains("field `fps`"), "{fps}: {error}");
+        }
+        // Frames the report does not list, or more LEDs than a frame can carry.
+        for (report, needle) in [
+            (
+                r#"{"fps": 10.0, "frames_range": [0, 1000000000000], "leds": 3, "frames": [{}, {}]}"#,
+                "spans 1000000000000 frames, but `frames` lists 2",
+            ),
+            (
+                r#"{"fps": 10.0, "frames_range": [0, 2], "leds": 9223372036854775807}"#,
+                "an LED array carries at most 65535",
+            ),
+        ] {
+            std::fs::write(dir.path().join("report.json"), report).unwrap();
+            let error = schedule(&whole).unwrap_err();
+            assert!(error.contains(needle), "{error}");
+        }
     }
 
     #[test]
@@ -452,19 +474,19 @@ mod tests {
         assert_eq!(playback.dropped[0].0, 13);
     }
 
-    /// A silent device, whose every send takes five frames' time to fail: the frames keep
-    /// to the clock between the tries, instead of each waiting for one.
+    /// A silent device, whose every send takes longer to fail than the whole movie lasts:
+    /// the frames keep to the clock after the first try, instead of each waiting for one.
     #[test]
     fn a_silent_device_is_retried_only_when_the_frames_are_on_time() {
         let mut attempts = 0;
         let playback = play(&track(), Instant::now(), &mut |_| Ok(()), &mut |_| {
             attempts += 1;
-            std::thread::sleep(Duration::from_millis(50));
+            std::thread::sleep(Duration::from_millis(300));
             bail!("no reply")
         })
         .unwrap();
-        // Ten frames of 10 ms: a try at the first frame and at most one per 50 ms after.
-        assert!((1..=4).contains(&attempts), "{attempts} tries");
+        // Ten frames of 10 ms: after the first try every frame is overdue.
+        assert_eq!(attempts, 1, "{attempts} tries");
         assert_eq!(playback.on_time, 0);
         assert!(!playback.dropped.is_empty());
     }
