@@ -300,6 +300,57 @@ fn simulate_to(
     Ok(())
 }
 
+/// Warns about the frames the viewer will show out of proportion: stretched to its
+/// shape (each size once: a folder's frames need not all share the first one's), or of
+/// several shapes between them.
+fn warn_about_the_frames(
+    args: &MovieArgs,
+    source: &movie::FrameSource,
+    shown: std::ops::Range<usize>,
+    viewer: (u32, u32),
+) -> Result<()> {
+    let mut sizes = std::collections::BTreeSet::new();
+    let still = movie::frames::is_still(&args.frames)?;
+    for frame in shown {
+        let size = source.size_of(frame)?;
+        if sizes.insert(size) {
+            let image = if still {
+                format!("the still {}", args.frames.display())
+            } else {
+                format!("frame {frame} of {}", args.frames.display())
+            };
+            warn_if_stretched(&image, size, viewer);
+        }
+    }
+    // Each frame fills the viewer's image: of one shape, they differ only in sharpness.
+    let aspects: Vec<f64> = sizes
+        .iter()
+        .map(|&(w, h)| f64::from(w) / f64::from(h))
+        .collect();
+    let (narrowest, widest) = aspects
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &a| {
+            (lo.min(a), hi.max(a))
+        });
+    if widest > 1.01 * narrowest {
+        let listed: Vec<String> = sizes
+            .iter()
+            .take(5)
+            .map(|(w, h)| format!("{w} x {h}"))
+            .collect();
+        eprintln!(
+            "warning: the frames of {} are of {} shapes ({}{}): each is stretched to fill the viewer's {} x {} on its own, so the picture changes proportions between them",
+            args.frames.display(),
+            sizes.len(),
+            listed.join(", "),
+            if sizes.len() > 5 { ", ..." } else { "" },
+            viewer.0,
+            viewer.1
+        );
+    }
+    Ok(())
+}
+
 /// Warns where the image-level figures mean less than they seem: a target stretched to
 /// the viewer's shape, or a viewer that sees the screen in a few pixels.
 fn warn_about_the_view(simulator: &interreflect::simulate::Simulator, target: &Path) {
@@ -534,46 +585,12 @@ fn movie(args: MovieArgs) -> Result<()> {
             shown.start
         );
     }
-    // Each size once: a folder's frames need not all share the first one's.
-    let mut sizes = std::collections::BTreeSet::new();
-    let still = movie::frames::is_still(&args.frames)?;
-    for frame in shown.clone() {
-        let size = source.size_of(frame)?;
-        if sizes.insert(size) {
-            let image = if still {
-                format!("the still {}", args.frames.display())
-            } else {
-                format!("frame {frame} of {}", args.frames.display())
-            };
-            warn_if_stretched(&image, size, installation.viewer.resolution);
-        }
-    }
-    // Each frame fills the viewer's image: of one shape, they differ only in sharpness.
-    let aspects: Vec<f64> = sizes
-        .iter()
-        .map(|&(w, h)| f64::from(w) / f64::from(h))
-        .collect();
-    let (narrowest, widest) = aspects
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &a| {
-            (lo.min(a), hi.max(a))
-        });
-    if widest > 1.01 * narrowest {
-        let listed: Vec<String> = sizes
-            .iter()
-            .take(5)
-            .map(|(w, h)| format!("{w} x {h}"))
-            .collect();
-        eprintln!(
-            "warning: the frames of {} are of {} shapes ({}{}): each is stretched to fill the viewer's {} x {} on its own, so the picture changes proportions between them",
-            args.frames.display(),
-            sizes.len(),
-            listed.join(", "),
-            if sizes.len() > 5 { ", ..." } else { "" },
-            installation.viewer.resolution.0,
-            installation.viewer.resolution.1
-        );
-    }
+    warn_about_the_frames(
+        &args,
+        &source,
+        shown.clone(),
+        installation.viewer.resolution,
+    )?;
     let planner = movie_planner(&args, &installation.material)?;
     let options = movie::MovieOptions {
         fps: args.fps,

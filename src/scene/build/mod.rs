@@ -459,6 +459,29 @@ impl SceneFile {
                 ));
             }
         }
+        let (spreads, led_counts) = self.validate_leds(check, &mut warnings)?;
+        let blend = self.blend_mode(check)?;
+        Ok(Validated {
+            warnings,
+            blend,
+            operator,
+            screens,
+            projectors,
+            viewer,
+            material,
+            occluders,
+            spreads,
+            led_counts,
+        })
+    }
+
+    /// Each LED array's spread and declared count, in file order; odd but legal depths go
+    /// into `warnings`.
+    fn validate_leds(
+        &self,
+        check: &Checker,
+        warnings: &mut Vec<String>,
+    ) -> Result<(Vec<LedSpread>, Vec<u64>), SceneError> {
         let mut spreads = Vec::new();
         let mut led_counts = Vec::new();
         for (i, def) in self.leds.iter().enumerate() {
@@ -477,19 +500,7 @@ impl SceneFile {
             spreads.push(spread);
             led_counts.push(declared_leds(check, &field, &def.layout)?);
         }
-        let blend = self.blend_mode(check)?;
-        Ok(Validated {
-            warnings,
-            blend,
-            operator,
-            screens,
-            projectors,
-            viewer,
-            material,
-            occluders,
-            spreads,
-            led_counts,
-        })
+        Ok((spreads, led_counts))
     }
 
     /// What the scene is estimated to need in memory, built and run: about how much, and

@@ -1,0 +1,421 @@
+//! The output directory's guarantees, each tested on a real folder.
+
+use super::*;
+
+fn write_all(run: &OutputDir, names: &[&str], text: &str) {
+    for name in names {
+        run.write(name, |p| std::fs::write(p, text).map_err(Into::into))
+            .unwrap();
+    }
+}
+
+#[test]
+fn a_move_that_fails_puts_the_earlier_run_back() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let first = OutputDir::create("test", &dir, &["a.txt", "report.json"], &[]).unwrap();
+    write_all(&first, &["a.txt", "report.json"], "1");
+    first.commit().unwrap();
+    let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
+    let planned = ["a.txt", "frames/0.png", "report.json"];
+    let second = OutputDir::create("test", &dir, &planned, &[]).unwrap();
+    write_all(&second, &planned, "2");
+    // A file where the run's folder of frames goes: the second move fails.
+    std::fs::write(dir.join("frames"), "in the way").unwrap();
+    let error = format!("{:#}", second.commit().unwrap_err());
+    assert!(error.contains("is as it was"), "{error}");
+    for name in ["a.txt", "report.json"] {
+        assert_eq!(
+            std::fs::read_to_string(dir.join(name)).unwrap(),
+            "1",
+            "{name}"
+        );
+    }
+    assert_eq!(std::fs::read(dir.join(MANIFEST)).unwrap(), manifest);
+    let mut left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, [LOCK, MANIFEST, "a.txt", "frames", "report.json"]);
+    // With the obstacle gone, a run replaces the earlier one.
+    std::fs::remove_file(dir.join("frames")).unwrap();
+    let third = OutputDir::create("test", &dir, &planned, &[]).unwrap();
+    write_all(&third, &planned, "3");
+    third.commit().unwrap();
+    assert_eq!(
+        std::fs::read_to_string(dir.join("frames/0.png")).unwrap(),
+        "3"
+    );
+}
+
+/// Killed after its claim and some of its moves, a run leaves the earlier run's files
+/// and some of its own under the planned names: the next run replaces them all.
+#[test]
+fn a_run_killed_while_moving_its_files_leaves_them_replaceable() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let names = ["a.txt", "b.txt"];
+    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&first, &names, "1");
+    first.commit().unwrap();
+    let second = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&second, &names, "2");
+    let claimed = names.iter().map(|n| (n.to_string(), None)).collect();
+    std::fs::write(dir.join(MANIFEST), second.claim_text(&claimed)).unwrap();
+    std::fs::write(dir.join("a.txt"), "2").unwrap();
+    drop(second);
+    let third = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&third, &names, "3");
+    third.commit().unwrap();
+    for name in names {
+        assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), "3");
+    }
+}
+
+/// Killed after moving some of the earlier run's files aside, a run leaves them in
+/// its staging folder: the next run puts them back before anything else.
+#[test]
+fn files_an_interrupted_run_moved_aside_are_put_back() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let names = ["a.txt", "frames/0.png", "report.json"];
+    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&first, &names, "1");
+    first.commit().unwrap();
+    // As a kill half way through the moves aside leaves the folder.
+    let aside = dir.join(format!("{STAGING}999999")).join(ASIDE);
+    std::fs::create_dir_all(aside.join("frames")).unwrap();
+    for name in ["a.txt", "frames/0.png"] {
+        std::fs::rename(dir.join(name), aside.join(name)).unwrap();
+    }
+    let second = OutputDir::create("test", &dir, &["report.json"], &[]).unwrap();
+    for name in names {
+        assert_eq!(
+            std::fs::read_to_string(dir.join(name)).unwrap(),
+            "1",
+            "{name}"
+        );
+    }
+    assert!(!dir.join(format!("{STAGING}999999")).exists());
+    drop(second);
+}
+
+#[test]
+fn another_command_may_replace_an_earlier_runs_files_but_not_remove_them() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let study = OutputDir::create("study", &dir, &["study.csv", "study.json"], &[]).unwrap();
+    write_all(&study, &["study.csv", "study.json"], "study");
+    study.commit().unwrap();
+    let error = OutputDir::create("movie", &dir, &["report.json"], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("earlier `study` run (study.csv, study.json)"),
+        "{error}"
+    );
+    assert!(error.contains("this `movie` run would remove"), "{error}");
+    assert!(dir.join("study.csv").is_file() && dir.join("study.json").is_file());
+    // The same command removes its own leftovers; another one that writes every file
+    // again leaves nothing behind to lose.
+    let again = OutputDir::create("study", &dir, &["study.csv"], &[]).unwrap();
+    drop(again);
+    let replacing = OutputDir::create("merge", &dir, &["study.csv", "study.json"], &[]).unwrap();
+    write_all(&replacing, &["study.csv", "study.json"], "merged");
+    replacing.commit().unwrap();
+    assert_eq!(
+        std::fs::read_to_string(dir.join("study.csv")).unwrap(),
+        "merged"
+    );
+    let manifest = read_manifest(&dir).unwrap();
+    assert_eq!(manifest.command.as_deref(), Some("merge"));
+    assert_eq!(manifest.files.len(), 2);
+}
+
+#[test]
+fn a_committed_run_replaces_the_previous_one_and_removes_its_leftovers() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let first = OutputDir::create("test", &dir, &["a.txt", "old.txt"], &[]).unwrap();
+    write_all(&first, &["a.txt", "old.txt"], "1");
+    first.commit().unwrap();
+    std::fs::write(dir.join("mine.txt"), "user's").unwrap();
+    let second = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
+    write_all(&second, &["a.txt", "b.txt"], "2");
+    // Nothing moves before the commit.
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "1");
+    assert!(!dir.join("b.txt").exists());
+    second.commit().unwrap();
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "2");
+    assert_eq!(std::fs::read_to_string(dir.join("b.txt")).unwrap(), "2");
+    assert!(!dir.join("old.txt").exists(), "the earlier run's leftover");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("mine.txt")).unwrap(),
+        "user's"
+    );
+}
+
+/// A file the earlier run wrote but someone changed since, or a name added to the
+/// manifest by hand, is not the run's to remove; a copy of the folder still is.
+#[test]
+fn an_earlier_runs_file_that_changed_since_is_kept() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let first = OutputDir::create("test", &dir, &["a.txt", "b.txt", "c.txt"], &[]).unwrap();
+    write_all(&first, &["a.txt", "b.txt", "c.txt"], "run's");
+    first.commit().unwrap();
+    std::fs::write(dir.join("b.txt"), "edited").unwrap();
+    std::fs::write(dir.join("notes.txt"), "user's").unwrap();
+    let mut manifest = std::fs::read_to_string(dir.join(MANIFEST)).unwrap();
+    manifest.push_str("notes.txt\n");
+    std::fs::write(dir.join(MANIFEST), manifest).unwrap();
+    // The folder copied: c.txt has new times but the same contents.
+    let copy = root.path().join("copy");
+    std::fs::create_dir(&copy).unwrap();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), copy.join(entry.file_name())).unwrap();
+    }
+    for folder in [&dir, &copy] {
+        let second = OutputDir::create("test", folder, &["a.txt"], &[]).unwrap();
+        write_all(&second, &["a.txt"], "again");
+        second.commit().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(folder.join("b.txt")).unwrap(),
+            "edited"
+        );
+        assert_eq!(
+            std::fs::read_to_string(folder.join("notes.txt")).unwrap(),
+            "user's"
+        );
+        assert!(!folder.join("c.txt").exists(), "{}", folder.display());
+        let manifest = read_manifest(folder).unwrap();
+        assert_eq!(Vec::from_iter(manifest.files), ["a.txt"]);
+        // Kept, they are no run's: a run that writes them now is refused.
+        let error = OutputDir::create("test", folder, &["b.txt"], &[]).unwrap_err();
+        assert!(error.to_string().contains("not written by"), "{error}");
+    }
+}
+
+/// A file the earlier run wrote and someone edited since is theirs: a run that would
+/// write it again is refused before any work, the file as it was.
+#[test]
+fn an_earlier_runs_file_that_changed_since_is_not_replaced() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let first = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
+    write_all(&first, &["a.txt", "b.txt"], "run's");
+    first.commit().unwrap();
+    std::fs::write(dir.join("b.txt"), "my analysis").unwrap();
+    let error = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap_err();
+    let message = error.to_string();
+    assert!(
+        message.contains("b.txt was written by an earlier run and has changed since"),
+        "{message}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("b.txt")).unwrap(),
+        "my analysis"
+    );
+    // Unchanged, it is replaced as before.
+    std::fs::write(dir.join("b.txt"), "run's").unwrap();
+    let again = OutputDir::create("test", &dir, &["a.txt", "b.txt"], &[]).unwrap();
+    write_all(&again, &["a.txt", "b.txt"], "again");
+    again.commit().unwrap();
+    assert_eq!(std::fs::read_to_string(dir.join("b.txt")).unwrap(), "again");
+}
+
+#[test]
+fn fingerprints_tell_a_files_ends_and_size_apart() {
+    let root = tempfile::tempdir().unwrap();
+    let path = root.path().join("f");
+    let mut bytes = vec![7u8; 20_000];
+    std::fs::write(&path, &bytes).unwrap();
+    let whole = Fingerprint::of(&path).unwrap();
+    assert_eq!(whole.size, 20_000);
+    // Past the ends read, a change is not seen; at either end, or in the size, it is.
+    bytes[10_000] = 8;
+    std::fs::write(&path, &bytes).unwrap();
+    assert_eq!(Fingerprint::of(&path), Some(whole));
+    for at in [0, 19_999] {
+        let mut changed = vec![7u8; 20_000];
+        changed[at] = 8;
+        std::fs::write(&path, &changed).unwrap();
+        assert_ne!(Fingerprint::of(&path), Some(whole), "byte {at}");
+    }
+    std::fs::write(&path, vec![7u8; 20_001]).unwrap();
+    assert_ne!(Fingerprint::of(&path), Some(whole));
+    assert_eq!(Fingerprint::of(root.path()), None);
+}
+
+#[test]
+fn files_in_one_folder_level_are_written_and_replaced() {
+    let root = tempfile::tempdir().unwrap();
+    let first =
+        OutputDir::create("test", root.path(), &["frames/0.png", "frames/1.png"], &[]).unwrap();
+    write_all(&first, &["frames/0.png", "frames/1.png"], "1");
+    first.commit().unwrap();
+    assert!(root.path().join("frames/1.png").is_file());
+    let second = OutputDir::create("test", root.path(), &["frames/0.png"], &[]).unwrap();
+    write_all(&second, &["frames/0.png"], "2");
+    second.commit().unwrap();
+    assert!(!root.path().join("frames/1.png").exists());
+    let left: Vec<_> = std::fs::read_dir(root.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(STAGING))
+        .collect();
+    assert!(left.is_empty(), "staging left behind: {left:?}");
+    assert!(OutputDir::create("test", root.path(), &["../x.png"], &[]).is_err());
+    assert!(OutputDir::create("test", root.path(), &["a/b/c.png"], &[]).is_err());
+}
+
+#[test]
+fn a_failed_run_leaves_the_directory_as_it_was() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("new");
+    {
+        let run = OutputDir::create("test", &dir, &["a.txt"], &[]).unwrap();
+        run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))
+            .unwrap();
+    }
+    assert!(
+        !dir.exists(),
+        "a directory the failed run created is removed"
+    );
+    // A folder of the user's, refused because it holds one of the run's inputs under
+    // the name of an output: the folder is left with exactly what it had.
+    let folder = root.path().join("photos");
+    std::fs::create_dir(&folder).unwrap();
+    std::fs::write(folder.join("a.txt"), "user's").unwrap();
+    assert!(OutputDir::create("test", &folder, &["a.txt"], &[&folder.join("a.txt")]).is_err());
+    let left: Vec<_> = std::fs::read_dir(&folder)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(left, ["a.txt"]);
+}
+
+#[test]
+fn a_second_run_is_refused_while_the_first_writes() {
+    let root = tempfile::tempdir().unwrap();
+    let _first = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap();
+    let error = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap_err();
+    assert!(
+        error.to_string().contains("another interreflect run"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_lock_released_while_other_threads_spawn_processes_can_be_taken_again() {
+    // Each spawned child holds the lock file's descriptor until its exec; without the
+    // retry about a third of these takes failed on the machine this was found on.
+    let root = tempfile::tempdir().unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let spawners: Vec<_> = (0..2)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let _ = std::process::Command::new("true").status();
+                }
+            })
+        })
+        .collect();
+    let outcome = (0..300).try_for_each(|_| {
+        let run = OutputDir::create("test", root.path(), &["a.txt"], &[])?;
+        run.write("a.txt", |p| std::fs::write(p, "x").map_err(Into::into))?;
+        run.commit().map(drop)
+    });
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for spawner in spawners {
+        spawner.join().unwrap();
+    }
+    outcome.unwrap();
+}
+
+#[test]
+fn a_file_or_folder_in_the_way_is_refused_before_any_work() {
+    let root = tempfile::tempdir().unwrap();
+    std::fs::write(root.path().join("perceived"), "a file").unwrap();
+    std::fs::create_dir(root.path().join("report.json")).unwrap();
+    let error = OutputDir::create("test", root.path(), &["perceived/00000.png"], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("perceived is a file where this run writes a folder"),
+        "{error}"
+    );
+    let error = OutputDir::create("test", root.path(), &["report.json"], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("report.json is a folder where this run writes a file"),
+        "{error}"
+    );
+}
+
+#[test]
+fn inputs_and_foreign_files_are_never_replaced() {
+    let root = tempfile::tempdir().unwrap();
+    let input = root.path().join("a.txt");
+    std::fs::write(&input, "the user's").unwrap();
+    let error = OutputDir::create("test", root.path(), &["a.txt"], &[&input]).unwrap_err();
+    assert!(error.to_string().contains("is an input"), "{error}");
+    let error = OutputDir::create("test", root.path(), &["a.txt"], &[]).unwrap_err();
+    assert!(error.to_string().contains("not written by"), "{error}");
+    assert_eq!(std::fs::read_to_string(&input).unwrap(), "the user's");
+}
+
+/// A movie's state file or frames folder may sit beside the outputs, not on them.
+#[test]
+fn a_folder_the_run_reads_is_not_written_into() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let frames = dir.join("perceived");
+    std::fs::create_dir_all(&frames).unwrap();
+    let error = OutputDir::create("test", &dir, &["perceived/00000.png"], &[&frames]).unwrap_err();
+    assert!(
+        format!("{error:#}").contains("a folder this run reads"),
+        "{error:#}"
+    );
+    let error = OutputDir::create("test", &dir, &["report.json"], &[&dir]).unwrap_err();
+    assert!(format!("{error:#}").contains("out"), "{error:#}");
+    // A folder beside the outputs, or above them, is not written into.
+    let elsewhere = root.path().join("frames");
+    std::fs::create_dir(&elsewhere).unwrap();
+    let out = OutputDir::create("test", &dir, &["report.json"], &[&elsewhere, root.path()]);
+    assert!(out.is_ok(), "{:#}", out.unwrap_err());
+}
+
+#[test]
+fn a_path_on_the_runs_own_outputs_is_refused() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let output = OutputDir::create("test", &dir, &["report.json", "frames/000.png"], &[]).unwrap();
+    for (path, problem) in [
+        (dir.join("report.json"), "one of the files this run writes"),
+        (
+            dir.join("frames/000.png"),
+            "one of the files this run writes",
+        ),
+        (dir.clone(), "is the output directory"),
+        (dir.join("."), "is the output directory"),
+    ] {
+        let error = output.refuse_own_path(&path, "--state").unwrap_err();
+        assert!(
+            error.to_string().contains(problem),
+            "{}: {error}",
+            path.display()
+        );
+    }
+    for path in [
+        dir.join("state.json"),
+        root.path().join("report.json"),
+        root.path().join("elsewhere/report.json"),
+    ] {
+        output.refuse_own_path(&path, "--state").unwrap();
+    }
+}
