@@ -540,6 +540,8 @@ impl MethodSettings {
                 other
             }
         };
+        // `proposed`'s own settings, the only ones ignored so far.
+        let proposed_ignored = !ignored.is_empty();
         let method = match method {
             Method::Joint(options) => Method::Joint(self.gradient_options(options)),
             Method::ProjectionQp(options) => Method::ProjectionQp(self.gradient_options(options)),
@@ -556,16 +558,7 @@ impl MethodSettings {
             }
         };
         if !ignored.is_empty() {
-            let proposed_flags = [
-                "--rule",
-                "--phi",
-                "--iterations",
-                "--epsilon",
-                "--relative-tolerance",
-            ];
-            let why = if kind == MethodKind::Joint
-                && ignored.iter().any(|flag| proposed_flags.contains(flag))
-            {
+            let why = if kind == MethodKind::Joint && proposed_ignored {
                 " (`joint` starts from `proposed` at its defaults)"
             } else {
                 ""

@@ -267,6 +267,9 @@ pub fn play(
     // A change not yet delivered: its frame and drive.
     let mut owed: Option<(usize, &Vec<f64>)> = None;
     let mut retrying = false;
+    // Behind by less than this, a frame is as good as on time: the scheduler's own slips
+    // on a busy machine.
+    let catch_up = Duration::from_secs_f64(period).max(Duration::from_millis(100));
     for k in track.frames.clone() {
         let due = start + Duration::from_secs_f64((k - track.frames.start) as f64 * period);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
@@ -286,9 +289,7 @@ pub fn play(
         };
         // A failed send took its tries' time: the frames catch up with the clock before it
         // is tried again, so that a silent device slows the movie by one send's tries at a
-        // time, not by every frame's. (Behind by less than a tenth of a second, a frame is
-        // as good as on time: the scheduler's own slips on a busy machine.)
-        let catch_up = Duration::from_secs_f64(period).max(Duration::from_millis(100));
+        // time, not by every frame's.
         if retrying && Instant::now() > due + catch_up {
             continue;
         }

@@ -328,7 +328,11 @@ pub const MAX_ANIMATION_BYTES: u64 = 4 << 30;
 /// How an animation is stored.
 enum AnimationFormat {
     Gif,
-    Apng,
+    /// With its canvas, from the header that told it apart from a still PNG.
+    Apng {
+        width: u32,
+        height: u32,
+    },
 }
 
 /// Whether `path` is an animated GIF or APNG, from its name and header.
@@ -340,15 +344,17 @@ fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
     Ok(match extension.as_str() {
         "gif" => Some(AnimationFormat::Gif),
         "png" | "apng" => {
+            use image::ImageDecoder;
             let decoder = image::codecs::png::PngDecoder::with_limits(
                 open_frames(path)?,
                 crate::input::image_limits(0),
             )
             .with_context(|| format!("{}: not a readable PNG", path.display()))?;
+            let (width, height) = decoder.dimensions();
             decoder
                 .is_apng()
                 .unwrap_or(false)
-                .then_some(AnimationFormat::Apng)
+                .then_some(AnimationFormat::Apng { width, height })
         }
         _ => None,
     })
@@ -388,13 +394,7 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
             check_size(path, width, height)?;
             decoder.into_frames()
         }
-        Some(AnimationFormat::Apng) => {
-            let header = image::codecs::png::PngDecoder::with_limits(
-                open_frames(path)?,
-                crate::input::image_limits(0),
-            )
-            .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
-            let (width, height) = header.dimensions();
+        Some(AnimationFormat::Apng { width, height }) => {
             check_size(path, width, height)?;
             // The decoder holds the canvas twice, and a frame of at most its size as read
             // and as RGBA: four canvases of RGBA at the most.

@@ -112,12 +112,7 @@ impl ScreenRaycaster {
     /// The first screen point along a ray (unit `direction`), if any.
     pub fn cast_ray(&self, origin: DVec3, direction: DVec3) -> Option<Hit> {
         let ray = Ray::new(to_vec3a(origin), to_vec3a(direction), 0.0, f32::INFINITY);
-        let mut hit = RayHit::none();
-        if !self.bvh.ray_traverse(ray, &mut hit, |r, id| {
-            self.triangles[self.bvh.primitive_indices[id] as usize].intersect(r)
-        }) {
-            return None;
-        }
+        let hit = self.first_hit(ray, None)?;
         let index = self.bvh.primitive_indices[hit.primitive_id as usize] as usize;
         let triangle = &self.triangles[index];
         // Barycentric coordinates of the hit point (obvhs' helper assumes unit-area
@@ -167,15 +162,22 @@ impl ScreenRaycaster {
             0.0,
             (length * (1.0 - 1e-6)) as f32,
         );
+        self.first_hit(ray, Some(patch)).is_some()
+    }
+
+    /// The nearest triangle along `ray` within its span, passing over those of patch
+    /// `except`.
+    fn first_hit(&self, ray: Ray, except: Option<usize>) -> Option<RayHit> {
         let mut hit = RayHit::none();
-        self.bvh.ray_traverse(ray, &mut hit, |r, id| {
+        let found = self.bvh.ray_traverse(ray, &mut hit, |r, id| {
             let index = self.bvh.primitive_indices[id] as usize;
-            if self.patch_of[index] as usize == patch {
+            if except == Some(self.patch_of[index] as usize) {
                 f32::INFINITY
             } else {
                 self.triangles[index].intersect(r)
             }
-        })
+        });
+        found.then_some(hit)
     }
 
     /// The screen point `camera` sees at pixel coordinates `(px, py)`. A ray along the
@@ -287,18 +289,23 @@ mod tests {
 
     /// Inside a closed sphere every patch is in sight; from outside, the far half is
     /// behind the near one; a corner seen from in front hides nothing.
+    /// The patches of one screen of `shape`, unmoved.
+    fn one_screen(shape: ScreenShape) -> PatchTable {
+        PatchTable::build(&[PlacedScreen {
+            name: "screen".into(),
+            shape,
+            pose: Pose::IDENTITY,
+        }])
+    }
+
     #[test]
     fn only_screens_in_the_way_block_a_patch_never_its_own_triangles() {
-        let sphere = PatchTable::build(&[PlacedScreen {
-            name: "sphere".into(),
-            shape: ScreenShape::Dome {
-                radius: 1.0,
-                cap_angle: std::f64::consts::PI,
-                columns: 24,
-                rows: 12,
-            },
-            pose: Pose::IDENTITY,
-        }]);
+        let sphere = one_screen(ScreenShape::Dome {
+            radius: 1.0,
+            cap_angle: std::f64::consts::PI,
+            columns: 24,
+            rows: 12,
+        });
         let caster = ScreenRaycaster::new(&sphere);
         let centre = sphere.centres.iter().sum::<DVec3>() / sphere.len() as f64;
         assert!((0..sphere.len()).all(|x| !caster.blocked(centre, &sphere, x)));
@@ -317,16 +324,12 @@ mod tests {
         }
         assert!(far > 80, "{far}");
 
-        let corner = PatchTable::build(&[PlacedScreen {
-            name: "corner".into(),
-            shape: ScreenShape::Corner {
-                wall_width: 1.0,
-                height: 1.0,
-                columns: 20,
-                rows: 10,
-            },
-            pose: Pose::IDENTITY,
-        }]);
+        let corner = one_screen(ScreenShape::Corner {
+            wall_width: 1.0,
+            height: 1.0,
+            columns: 20,
+            rows: 10,
+        });
         let caster = ScreenRaycaster::new(&corner);
         let front = DVec3::new(0.1, 0.5, 3.0);
         assert!((0..corner.len()).all(|x| !caster.blocked(front, &corner, x)));
@@ -334,17 +337,13 @@ mod tests {
         // The inside of a full cylinder is convex: from anywhere in it, every patch is in
         // sight, also through tall thin cells met at a slant, whose centres lie well
         // behind their flat triangles.
-        let cylinder = PatchTable::build(&[PlacedScreen {
-            name: "cylinder".into(),
-            shape: ScreenShape::Cylinder {
-                radius: 3.0,
-                height: 3.0,
-                angle: std::f64::consts::TAU,
-                columns: 36,
-                rows: 100,
-            },
-            pose: Pose::IDENTITY,
-        }]);
+        let cylinder = one_screen(ScreenShape::Cylinder {
+            radius: 3.0,
+            height: 3.0,
+            angle: std::f64::consts::TAU,
+            columns: 36,
+            rows: 100,
+        });
         let caster = ScreenRaycaster::new(&cylinder);
         let middle = cylinder.centres.iter().sum::<DVec3>() / cylinder.len() as f64;
         for offset in [
