@@ -259,12 +259,20 @@ fn screens_hide_what_lies_behind_them_from_projectors_and_viewers() {
     let original = installation.patches.surfaces[0].patch_range();
     let lit = original.filter(|&x| installation.gains[0][x] > 0.0).count();
     assert!(lit < 84 * 60 / 2, "{lit} of the first corner's patches lit");
+    // It stands between the first corner's walls in the form factors too.
+    assert!(
+        installation
+            .occlusion
+            .as_ref()
+            .is_some_and(|o| o.has_screen_shading())
+    );
     // Nothing hides anything in the corner as shipped.
     let corner = scene::parse(&corner_text(), "corner")
         .unwrap()
         .build("corner")
         .unwrap();
     assert!(corner.warnings.is_empty(), "{:?}", corner.warnings);
+    assert!(corner.occlusion.is_none());
 }
 
 #[test]

@@ -274,7 +274,16 @@ impl SceneFile {
         let patches = PatchTable::build(&valid.screens);
         check_patch_sizes(&check, &patches)?;
         check_screens_apart(&check, &valid.screens, &patches)?;
-        let occlusion = OcclusionScene::build(&valid.occluders);
+        let occlusion = OcclusionScene::for_installation(&valid.occluders, &patches);
+        if valid.occluders.is_empty()
+            && occlusion
+                .as_ref()
+                .is_some_and(OcclusionScene::has_screen_shading)
+        {
+            // Screens standing between others store their shadows' edges as occluders do.
+            self.memory_estimate_with(&valid, true)
+                .check(&check, memory)?;
+        }
         let screens = ScreenRaycaster::new(&patches);
         let mut gains = Vec::new();
         let mut shadow_warnings = Vec::new();
@@ -512,6 +521,11 @@ impl SceneFile {
     }
 
     fn memory_estimate(&self, valid: &Validated) -> MemoryEstimate {
+        self.memory_estimate_with(valid, !valid.occluders.is_empty())
+    }
+
+    /// The estimate with the operator's shadows (`occluded`) or without.
+    fn memory_estimate_with(&self, valid: &Validated, occluded: bool) -> MemoryEstimate {
         let led_arrays: Vec<DeclaredLeds> = self
             .leds
             .iter()
@@ -524,7 +538,7 @@ impl SceneFile {
             })
             .collect();
         MemoryEstimate::of(
-            (valid.operator, !valid.occluders.is_empty()),
+            (valid.operator, occluded),
             &valid.screens,
             &led_arrays,
             &valid.viewer,

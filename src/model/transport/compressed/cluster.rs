@@ -28,6 +28,8 @@ pub(super) struct Cluster {
     pub extent: Aabb,
     /// The surface, when the cluster lies on one planar surface.
     pub plane: Option<u32>,
+    /// The surfaces its patches lie on (a cluster spans whole surfaces or lies within one).
+    pub surfaces: Range<u32>,
     /// The two halves, for inner nodes.
     pub children: Option<[usize; 2]>,
 }
@@ -82,11 +84,19 @@ impl ClusterTree {
             .all(|&x| patches.surface_of[x as usize] == first_surface);
         let plane = (one_surface && patches.surfaces[first_surface as usize].surface.is_planar())
             .then_some(first_surface);
+        // Surfaces are contiguous runs, so the last patch's surface ends the range.
+        let last_surface = part
+            .iter()
+            .map(|&x| patches.surface_of[x as usize])
+            .max()
+            .unwrap_or(first_surface);
+        let surfaces = first_surface..last_surface + 1;
         self.clusters.push(Cluster {
             range: offset..offset + part.len(),
             centres,
             extent,
             plane,
+            surfaces,
             children: None,
         });
         if part.len() <= LEAF_SIZE {

@@ -219,8 +219,12 @@ impl Builder<'_> {
     }
 
     fn shadowed(&self, s: &Cluster, t: &Cluster) -> bool {
-        self.occlusion
-            .is_some_and(|o| o.may_block_between(&s.centres, &t.centres))
+        self.occlusion.is_some_and(|o| {
+            o.may_block_patches_between(
+                (&s.centres, s.surfaces.clone()),
+                (&t.centres, t.surfaces.clone()),
+            )
+        })
     }
 
     /// Whether two different clusters cannot exchange light: one plane, or planar clusters
@@ -280,9 +284,12 @@ impl Builder<'_> {
         }
         let shadowed = self.shadowed(cs, ct);
         if shadowed
-            && self
-                .occlusion
-                .is_some_and(|o| o.hides_between(&cs.centres, &ct.centres))
+            && self.occlusion.is_some_and(|o| {
+                o.hides_patches_between(
+                    (&cs.centres, cs.surfaces.clone()),
+                    (&ct.centres, ct.surfaces.clone()),
+                )
+            })
         {
             return;
         }

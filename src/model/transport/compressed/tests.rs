@@ -46,8 +46,16 @@ fn both(
     screen: PlacedScreen,
     occluders: &[Occluder],
 ) -> (PatchTable, FormFactors, CompressedTransport) {
-    let patches = PatchTable::build(&[screen]);
-    let occlusion = OcclusionScene::build(occluders);
+    all_of(&[screen], occluders)
+}
+
+/// The dense and compressed operators of `screens`, shading each other, with `occluders`.
+fn all_of(
+    screens: &[PlacedScreen],
+    occluders: &[Occluder],
+) -> (PatchTable, FormFactors, CompressedTransport) {
+    let patches = PatchTable::build(screens);
+    let occlusion = OcclusionScene::for_installation(occluders, &patches);
     let dense = form_factor::compute(&patches, occlusion.as_ref(), &Progress::new()).unwrap();
     let compressed = CompressedTransport::build(
         &patches,
@@ -166,6 +174,33 @@ fn an_occluder_changes_the_compressed_operator_as_it_changes_the_dense_one() {
     assert!(
         product_error(&open, &compressed) > 1e-3,
         "the visitor casts a shadow the operator keeps"
+    );
+    let error = radiosity_error(&patches, &dense, &compressed);
+    assert!(error < 1e-4, "radiosity error {error}");
+}
+
+#[test]
+fn a_screen_in_the_room_changes_the_compressed_operator_as_it_changes_the_dense_one() {
+    // A free-standing panel in the CAVE, facing the audience: it shades the walls, floor
+    // and front from one another where it stands between them.
+    let panel = PlacedScreen {
+        name: "panel".into(),
+        shape: ScreenShape::Cave {
+            width: 1.0,
+            height: 1.2,
+            depth: 1.0,
+            faces: CaveFaces::FRONT,
+            patches_per_metre: 8.0,
+        },
+        pose: Pose::from_position_ypr_deg(DVec3::new(0.2, 0.5, -0.5), DVec3::new(20.0, 0.0, 0.0)),
+    };
+    let (patches, dense, compressed) = all_of(&[cave(8.0), panel.clone()], &[]);
+    let unshaded = form_factor::compute(&patches, None, &Progress::new()).unwrap();
+    let error = product_error(&dense, &compressed);
+    assert!(error < 1e-4, "product error {error}");
+    assert!(
+        product_error(&unshaded, &compressed) > 1e-3,
+        "the panel casts a shadow the operator keeps"
     );
     let error = radiosity_error(&patches, &dense, &compressed);
     assert!(error < 1e-4, "radiosity error {error}");

@@ -218,10 +218,9 @@ fn check_invariants(name: &str, table: &PatchTable, ff: &Operator, negative: f64
     }
 }
 
-#[test]
-fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
-    // A CAVE is open toward the audience; a second, mirrored CAVE shuts it into a closed
-    // box, whose rows must then sum to 1 (every ray leaving a face lands on a face).
+/// A closed 2 m box, x in [-1, 1], y in [0, 2], z in [-1, 1]: a CAVE and a second one
+/// rotated by pi about X and lifted by the height, which shuts it.
+fn closed_box(per_metre: f64) -> [PlacedScreen; 2] {
     let cave = |name: &str, pose| PlacedScreen {
         name: name.into(),
         shape: ScreenShape::Cave {
@@ -229,16 +228,23 @@ fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
             height: 2.0,
             depth: 1.0,
             faces: CaveFaces::ALL,
-            patches_per_metre: 6.0,
+            patches_per_metre: per_metre,
         },
         pose,
     };
-    // Rotating by pi about X and lifting by the height puts the second CAVE at z in [0, 1].
     let mirrored = Pose {
         position: DVec3::new(0.0, 2.0, 0.0),
         rotation: glam::DQuat::from_rotation_x(PI),
     };
-    let table = PatchTable::build(&[cave("a", Pose::IDENTITY), cave("b", mirrored)]);
+    [cave("a", Pose::IDENTITY), cave("b", mirrored)]
+}
+
+#[test]
+fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
+    // A CAVE is open toward the audience; a second, mirrored CAVE shuts it into a closed
+    // box, whose rows must then sum to 1 (every ray leaving a face lands on a face).
+    let table = PatchTable::build(&closed_box(6.0));
+    assert!(OcclusionScene::for_installation(&[], &table).is_none());
     let ff = compute(&table, None, &Progress::new()).unwrap();
     for (x, sum) in ff.row_sums().iter().enumerate() {
         assert!(
@@ -246,4 +252,224 @@ fn a_closed_cave_with_its_open_side_shut_is_an_enclosure() {
             "row {x} of the closed box sums to {sum}"
         );
     }
+}
+
+/// Coaxial parallel rectangles `a` x `b` at distance `c`: factor from one to the other
+/// (Howell's catalogue, C-11).
+fn parallel_coaxial(a: f64, b: f64, c: f64) -> f64 {
+    let (x, y) = (a / c, b / c);
+    let (x1, y1) = ((1.0 + x * x).sqrt(), (1.0 + y * y).sqrt());
+    2.0 / (PI * x * y)
+        * (((1.0 + x * x) * (1.0 + y * y) / (1.0 + x * x + y * y))
+            .sqrt()
+            .ln()
+            + x * y1 * (x / y1).atan()
+            + y * x1 * (y / x1).atan()
+            - x * x.atan()
+            - y * y.atan())
+}
+
+/// A flat `width` x `height` screen (a CAVE's front face, one metre in front of `pose`'s
+/// origin, x in [-width/2, width/2] and y in [0, height] of its frame), facing +Z there.
+fn panel(name: &str, (width, height): (f64, f64), per_metre: f64, pose: Pose) -> PlacedScreen {
+    PlacedScreen {
+        name: name.into(),
+        shape: ScreenShape::Cave {
+            width,
+            height,
+            depth: 1.0,
+            faces: CaveFaces::FRONT,
+            patches_per_metre: per_metre,
+        },
+        pose,
+    }
+}
+
+#[test]
+fn the_parallel_closed_form_is_the_published_value() {
+    // Unit squares a unit apart: 0.1998 (Howell, C-11).
+    assert!((parallel_coaxial(1.0, 1.0, 1.0) - 0.19982).abs() < 1e-5);
+}
+
+/// Two facing unit squares a metre apart, and a third screen halfway between them over
+/// the half-space x > 0. A segment from `(x1, .., 0)` to `(x2, .., 1)` crosses the middle
+/// plane at `(x1 + x2) / 2`, so the screen blocks it where `x1 + x2 > 0`: by the squares'
+/// mirror symmetry, exactly half of their exchange. The grids differ (24 and 25 patches
+/// across) so that no pair of centres aims at the screen's edge.
+#[test]
+fn a_screen_halfway_between_two_others_blocks_half_their_exchange() {
+    let facing_back = |z: f64| Pose {
+        position: DVec3::new(0.0, 0.0, z),
+        rotation: glam::DQuat::from_rotation_y(PI),
+    };
+    let near = panel("near", (1.0, 1.0), 24.0, Pose::IDENTITY);
+    // Its face at z = 0: one metre in front of the near square (z = -1), facing it.
+    let far = panel("far", (1.0, 1.0), 25.0, facing_back(-1.0));
+    let half_screen = |z: f64| {
+        panel(
+            "half",
+            (2.0, 3.0),
+            2.0,
+            Pose::from_position_ypr_deg(DVec3::new(1.0, -1.0, z), DVec3::ZERO),
+        )
+    };
+    let exact = parallel_coaxial(1.0, 1.0, 1.0);
+    // Halfway (its face at z = -0.5), and then set aside behind the far square.
+    for (z, expected, tolerance) in [(0.5, 0.5 * exact, 0.01), (3.0, exact, 1e-3)] {
+        let table = PatchTable::build(&[near.clone(), far.clone(), half_screen(z)]);
+        // Set aside, it is still shaded from the near square by the far one.
+        let occlusion = OcclusionScene::for_installation(&[], &table);
+        assert!(occlusion.is_some(), "screen at z = {z}");
+        let ff = compute(&table, occlusion.as_ref(), &Progress::new()).unwrap();
+        let from: Vec<usize> = table.surfaces[0].patch_range().collect();
+        let to: Vec<usize> = table.surfaces[1].patch_range().collect();
+        let got = aggregate(&table, &ff, &from, &to);
+        let error = (got - expected).abs() / expected;
+        assert!(
+            error < tolerance,
+            "screen at z = {z}: {got} against {expected} ({:.3} %)",
+            100.0 * error
+        );
+    }
+}
+
+/// The rows of a closed box (two mirrored CAVEs, `per_metre` patches) with a partition in
+/// the middle (two screens back to back, a centimetre apart, twice as fine): the largest
+/// and mean `|sum - 1|` with the screens shading each other, and the largest sum without.
+fn partitioned_box_rows(per_metre: f64) -> (f64, f64, f64) {
+    let [a, b] = closed_box(per_metre);
+    let partition = |name: &str, pose| panel(name, (1.2, 1.2), 2.0 * per_metre, pose);
+    let table = PatchTable::build(&[
+        a,
+        b,
+        partition(
+            "partition-front",
+            Pose::from_position_ypr_deg(DVec3::new(0.0, 0.4, 1.005), DVec3::ZERO),
+        ),
+        partition(
+            "partition-back",
+            Pose {
+                position: DVec3::new(0.0, 0.4, -1.005),
+                rotation: glam::DQuat::from_rotation_y(PI),
+            },
+        ),
+    ]);
+    let occlusion = OcclusionScene::for_installation(&[], &table);
+    assert!(occlusion.as_ref().is_some_and(|o| o.has_screen_shading()));
+    let shaded = compute(&table, occlusion.as_ref(), &Progress::new()).unwrap();
+    let open = compute(&table, None, &Progress::new()).unwrap();
+    let (worst, sum) = shaded
+        .row_sums()
+        .iter()
+        .map(|s| (s - 1.0).abs())
+        .fold((0.0f64, 0.0), |(w, t), e| (w.max(e), t + e));
+    let overcounted = open.row_sums().iter().fold(0.0f64, |m, s| m.max(*s));
+    (worst, sum / table.len() as f64, overcounted)
+}
+
+/// A closed box with a partition in it is still an enclosure, whose rows sum to 1, only
+/// when the partition takes the light it stands in the way of: without it, the box's
+/// faces count the light to the partition and to the faces behind it both. The rest is
+/// the visibility of each pair taken at the patch centres (a patch half in the
+/// partition's shadow is in it or out of it whole), which halves with the patch size.
+#[test]
+fn a_partition_in_a_closed_box_keeps_it_an_enclosure() {
+    let (worst, mean, overcounted) = partitioned_box_rows(6.0);
+    assert!(
+        worst < 0.025 && mean < 0.006,
+        "rows of the partitioned box: worst |sum - 1| {worst}, mean {mean}"
+    );
+    assert!(
+        overcounted > 1.1,
+        "without the shading a row sums to {overcounted}"
+    );
+    let (finer_worst, finer_mean, _) = partitioned_box_rows(12.0);
+    assert!(
+        finer_mean < 0.6 * mean && finer_worst < worst,
+        "patches half the size: worst {finer_worst} (was {worst}), mean {finer_mean} (was {mean})"
+    );
+}
+
+/// A room of separate screens (a CAVE's faces, each its own screen) shades nothing: every
+/// face has the others on one side of its plane. Its patches are the one CAVE's. Tiles of
+/// one cylinder have each other inside it.
+#[test]
+fn separate_walls_of_a_room_shade_nothing() {
+    let face = |faces: CaveFaces| PlacedScreen {
+        name: "face".into(),
+        shape: ScreenShape::Cave {
+            width: 3.0,
+            height: 2.5,
+            depth: 2.0,
+            faces,
+            patches_per_metre: 4.0,
+        },
+        pose: Pose::IDENTITY,
+    };
+    let none = CaveFaces {
+        front: false,
+        left: false,
+        right: false,
+        floor: false,
+        ceiling: false,
+    };
+    let walls: Vec<PlacedScreen> = [
+        CaveFaces {
+            front: true,
+            ..none
+        },
+        CaveFaces { left: true, ..none },
+        CaveFaces {
+            right: true,
+            ..none
+        },
+        CaveFaces {
+            floor: true,
+            ..none
+        },
+        CaveFaces {
+            ceiling: true,
+            ..none
+        },
+    ]
+    .into_iter()
+    .map(face)
+    .collect();
+    let table = PatchTable::build(&walls);
+    assert!(OcclusionScene::for_installation(&[], &table).is_none());
+    let one = PatchTable::build(&[face(CaveFaces::ALL)]);
+    assert_eq!(table.centres, one.centres);
+
+    // Nor does a cylinder of six separate tiles, or those tiles with a floor inside them
+    // (a floor reaching outside the cylinder would see some tiles through others).
+    let tile = |k: u32| PlacedScreen {
+        name: format!("tile-{k}"),
+        shape: ScreenShape::Cylinder {
+            radius: 2.0,
+            height: 2.0,
+            angle: 40f64.to_radians(),
+            columns: 8,
+            rows: 10,
+        },
+        pose: Pose::from_position_ypr_deg(DVec3::ZERO, DVec3::new(40.0 * f64::from(k), 0.0, 0.0)),
+    };
+    let mut tiles: Vec<PlacedScreen> = (0..6).map(tile).collect();
+    let table = PatchTable::build(&tiles);
+    assert!(OcclusionScene::for_installation(&[], &table).is_none());
+    tiles.push(PlacedScreen {
+        name: "floor".into(),
+        shape: ScreenShape::Cave {
+            width: 2.8,
+            height: 1.0,
+            depth: 2.8,
+            faces: CaveFaces {
+                floor: true,
+                ..none
+            },
+            patches_per_metre: 3.0,
+        },
+        pose: Pose::from_position_ypr_deg(DVec3::new(0.0, 0.0, 1.4), DVec3::ZERO),
+    });
+    let table = PatchTable::build(&tiles);
+    assert!(OcclusionScene::for_installation(&[], &table).is_none());
 }

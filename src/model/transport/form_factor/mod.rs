@@ -135,7 +135,7 @@ impl<'a> PairIntegrator<'a> {
     }
 
     /// The exchange `S_xy` as stored: the self-exchange on the diagonal, and off it the pair's
-    /// exchange unless an occluder blocks the ray between the two centres.
+    /// exchange unless an occluder or another screen blocks the ray between the two centres.
     /// `known_facing`: the two are known to face each other.
     pub(crate) fn entry(
         &self,
@@ -148,9 +148,8 @@ impl<'a> PairIntegrator<'a> {
             return self.self_exchange(x);
         }
         let s = self.exchange(x, y, known_facing);
-        let centres = &self.patches.centres;
         match occlusion {
-            Some(scene) if s > 0.0 && scene.blocked(centres[x], centres[y]) => 0.0,
+            Some(scene) if s > 0.0 && scene.blocked_between_patches(self.patches, x, y) => 0.0,
             _ => s,
         }
     }

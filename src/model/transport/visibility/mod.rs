@@ -1,12 +1,20 @@
-//! Occluders in the room (a visitor, a table, a lectern) and the visibility term `H` of the
-//! form factors, answered by ray casting against an obvhs compressed wide BVH.
+//! Occluders in the room (a visitor, a table, a lectern), the screens themselves, and the
+//! visibility term `H` of the form factors, answered by ray casting against obvhs
+//! compressed wide BVHs.
+
+mod screens;
+
+pub use screens::ScreenShading;
 
 use glam::DVec3;
 use obvhs::{
     BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray,
     triangle::Triangle,
 };
+use std::ops::Range;
 use std::time::Duration;
+
+use crate::geometry::PatchTable;
 
 /// An axis-aligned box.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -108,11 +116,12 @@ impl Shaft {
         Self { planes }
     }
 
-    /// Whether the triangle lies wholly outside one of the half-spaces.
-    fn excludes(&self, triangle: &[DVec3; 3]) -> bool {
+    /// Whether the points (a triangle, or the corners of a convex hull) lie wholly outside
+    /// one of the half-spaces.
+    fn excludes(&self, points: &[DVec3]) -> bool {
         self.planes
             .iter()
-            .any(|&(n, offset)| triangle.iter().all(|v| n.dot(*v) > offset))
+            .any(|&(n, offset)| points.iter().all(|v| n.dot(*v) > offset))
     }
 }
 
@@ -179,8 +188,9 @@ fn box_triangles(min: DVec3, max: DVec3) -> Vec<[DVec3; 3]> {
         .collect()
 }
 
-/// The occluders, ready for visibility queries: boxes tested directly, mesh triangles in a
-/// BVH.
+/// What blocks light, ready for visibility queries: the occluders (boxes tested directly,
+/// mesh triangles in a BVH) for every ray, and for the light between patches the screens
+/// that may stand between two others.
 pub struct OcclusionScene {
     /// BVH over the mesh occluders' triangles (`None` without meshes).
     bvh: Option<CwBvh>,
@@ -190,18 +200,38 @@ pub struct OcclusionScene {
     exact: Vec<[DVec3; 3]>,
     /// The box occluders, for the test that a box hides one region from another.
     boxes: Vec<Aabb>,
+    /// The screens that may shade the light between patches (`None`: none can).
+    screens: Option<ScreenShading>,
 }
 
 impl std::fmt::Debug for OcclusionScene {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OcclusionScene")
             .field("triangles", &self.triangles.len())
+            .field("screens", &self.screens)
             .finish()
     }
 }
 
 impl OcclusionScene {
-    /// Builds the BVH; `None` when there is nothing to occlude.
+    /// What blocks light in an installation: its occluders, and its screens between
+    /// patches; `None` when nothing can.
+    pub fn for_installation(occluders: &[Occluder], patches: &PatchTable) -> Option<Self> {
+        let screens = ScreenShading::build(patches);
+        match Self::build(occluders) {
+            Some(scene) => Some(Self { screens, ..scene }),
+            None => screens.map(|screens| Self {
+                bvh: None,
+                triangles: Vec::new(),
+                exact: Vec::new(),
+                boxes: Vec::new(),
+                screens: Some(screens),
+            }),
+        }
+    }
+
+    /// The occluders alone (no screen shades another); `None` when there is nothing to
+    /// occlude.
     pub fn build(occluders: &[Occluder]) -> Option<Self> {
         if occluders.iter().all(|o| o.triangles().is_empty()) {
             return None;
@@ -264,7 +294,54 @@ impl OcclusionScene {
             triangles,
             exact,
             boxes,
+            screens: None,
         })
+    }
+
+    /// Whether some screen may shade the light between two patches.
+    pub fn has_screen_shading(&self) -> bool {
+        self.screens.is_some()
+    }
+
+    /// Whether something may block a segment between a patch centre in box `a` on the
+    /// surfaces `sa` and one in box `b` on the surfaces `sb`: an occluder
+    /// ([`may_block_between`](Self::may_block_between)) or a screen standing between them.
+    /// `false` guarantees nothing does.
+    pub fn may_block_patches_between(
+        &self,
+        (a, sa): (&Aabb, Range<u32>),
+        (b, sb): (&Aabb, Range<u32>),
+    ) -> bool {
+        self.may_block_between(a, b)
+            || self
+                .screens
+                .as_ref()
+                .is_some_and(|screens| screens.may_shade(a, sa, b, sb))
+    }
+
+    /// Whether one occluder box or one flat screen lies across every segment between a
+    /// patch centre in box `a` on the surfaces `sa` and one in box `b` on the surfaces `sb`
+    /// ([`hides_between`](Self::hides_between)); `true` guarantees it.
+    pub fn hides_patches_between(
+        &self,
+        (a, sa): (&Aabb, Range<u32>),
+        (b, sb): (&Aabb, Range<u32>),
+    ) -> bool {
+        self.hides_between(a, b)
+            || self
+                .screens
+                .as_ref()
+                .is_some_and(|screens| screens.hides(a, sa, b, sb))
+    }
+
+    /// Whether an occluder or another screen blocks the segment between the centres of
+    /// patches `x` and `y`.
+    pub fn blocked_between_patches(&self, patches: &PatchTable, x: usize, y: usize) -> bool {
+        self.blocked(patches.centres[x], patches.centres[y])
+            || self
+                .screens
+                .as_ref()
+                .is_some_and(|screens| screens.blocked(patches, x, y))
     }
 
     /// Whether some occluder may block a segment from a point of box `a` to a point of box
@@ -317,7 +394,9 @@ impl OcclusionScene {
         })
     }
 
-    /// Whether the open segment from `a` to `b` is blocked. The ends are trimmed by a
+    /// Whether an occluder blocks the open segment from `a` to `b` (the screens are not
+    /// tested: a projector's or the viewer's ray meets them in
+    /// [`ScreenRaycaster`](crate::imaging::render::ScreenRaycaster)). The ends are trimmed by a
     /// relative 1e-4 so surfaces touching an occluder do not shadow themselves.
     pub fn blocked(&self, a: DVec3, b: DVec3) -> bool {
         let d = b - a;
