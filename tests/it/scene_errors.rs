@@ -266,6 +266,25 @@ fn screens_hide_what_lies_behind_them_from_projectors_and_viewers() {
             .as_ref()
             .is_some_and(|o| o.has_screen_shading())
     );
+    // `check` counts the shadow's edges in the compressed operator's memory as an
+    // occluder's (off to the side, shading nothing) are counted.
+    let compressed = shadowing.replacen(
+        "    viewer: Viewer(",
+        "    solver: Solver(operator: Compressed(tolerance: 0.001)),\n    viewer: Viewer(",
+        1,
+    );
+    let end = compressed.rfind(')').unwrap();
+    let with_occluder = format!(
+        "{}    occluders: [Mesh(vertices: [(5.0, 0.0, 0.0), (5.1, 0.0, 0.0), (5.0, 0.1, 0.0)], triangles: [(0, 1, 2)])],\n)",
+        &compressed[..end]
+    );
+    let estimate = |text: &str| {
+        scene::parse(text, "shadow")
+            .unwrap()
+            .estimated_memory("shadow")
+            .unwrap()
+    };
+    assert_eq!(estimate(&compressed), estimate(&with_occluder));
     // Nothing hides anything in the corner as shipped.
     let corner = scene::parse(&corner_text(), "corner")
         .unwrap()

@@ -516,8 +516,26 @@ impl SceneFile {
     /// what needs it (the parts over a hundredth of the total, largest first). Checked by
     /// [`build`](Self::build), which refuses a scene that needs more than the machine has.
     pub fn estimated_memory(&self, origin: &str) -> Result<String, SceneError> {
-        let valid = self.validate(&Checker { path: origin }, u64::MAX)?;
-        Ok(self.memory_estimate(&valid).summary())
+        let check = Checker { path: origin };
+        let valid = self.validate(&check, u64::MAX)?;
+        let estimate = self.memory_estimate(&valid);
+        // Screens standing between others store their shadows' edges as occluders do,
+        // which only the patches tell; a scene too large to build is not laid out to
+        // find out.
+        let fits = || {
+            let memory = super::memory_available().unwrap_or(FALLBACK_MEMORY);
+            estimate.check(&check, memory).is_ok()
+        };
+        let shaded_by_screens = valid.occluders.is_empty()
+            && valid.screens.len() > 1
+            && fits()
+            && OcclusionScene::for_installation(&[], &PatchTable::build(&valid.screens))
+                .is_some_and(|o| o.has_screen_shading());
+        Ok(if shaded_by_screens {
+            self.memory_estimate_with(&valid, true).summary()
+        } else {
+            estimate.summary()
+        })
     }
 
     fn memory_estimate(&self, valid: &Validated) -> MemoryEstimate {

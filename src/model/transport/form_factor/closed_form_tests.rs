@@ -473,3 +473,147 @@ fn separate_walls_of_a_room_shade_nothing() {
     let table = PatchTable::build(&tiles);
     assert!(OcclusionScene::for_installation(&[], &table).is_none());
 }
+
+/// A closed sphere's shell hides a panel outside it from the inside: the panel's light
+/// reaches the shell's back only (which faces away), and the shell's far side is behind
+/// its near side. So the sphere stays an enclosure, its rows summing to 1, and the panel
+/// exchanges nothing with it; without the shell's own shadow the far side's rows count the
+/// panel too.
+#[test]
+fn a_closed_sphere_hides_what_stands_outside_it() {
+    let sphere = PlacedScreen {
+        name: "sphere".into(),
+        shape: ScreenShape::Sphere {
+            radius: 1.0,
+            columns: 24,
+            rows: 12,
+        },
+        pose: Pose::IDENTITY,
+    };
+    // Its face at z = 1.5, facing the sphere (-Z), 1.2 m square.
+    let outside = panel(
+        "outside",
+        (1.2, 1.2),
+        8.0,
+        Pose {
+            position: DVec3::new(0.0, -0.6, 0.5),
+            rotation: glam::DQuat::from_rotation_y(PI),
+        },
+    );
+    let table = PatchTable::build(&[sphere, outside]);
+    let occlusion = OcclusionScene::for_installation(&[], &table);
+    assert!(occlusion.as_ref().is_some_and(|o| o.has_screen_shading()));
+    let shaded = compute(&table, occlusion.as_ref(), &Progress::new()).unwrap();
+    let open = compute(&table, None, &Progress::new()).unwrap();
+    let on_sphere: Vec<usize> = table.surfaces[0].patch_range().collect();
+    let on_panel: Vec<usize> = table.surfaces[1].patch_range().collect();
+    let through_the_shell = aggregate(&table, &open, &on_panel, &on_sphere);
+    assert!(
+        through_the_shell > 0.2,
+        "unshaded, the panel sends {through_the_shell} to the sphere"
+    );
+    let leaked = aggregate(&table, &shaded, &on_panel, &on_sphere);
+    assert_eq!(leaked, 0.0, "the panel sends {leaked} into the sphere");
+    let rows = shaded.row_sums();
+    let open_rows = open.row_sums();
+    let worst = on_sphere
+        .iter()
+        .map(|&x| (rows[x] - 1.0).abs())
+        .fold(0.0, f64::max);
+    let open_worst = on_sphere.iter().map(|&x| open_rows[x]).fold(0.0, f64::max);
+    assert!(worst < 1e-5, "a row of the sphere is {worst} from 1");
+    assert!(
+        open_worst > 1.02,
+        "unshaded, a row of the sphere sums to {open_worst}"
+    );
+}
+
+/// A panel above a hemispherical dome's opening, facing into it, sees the dome's inside
+/// through the opening: the ball's upper half, which its rays cross, is no part of the
+/// screen and shades nothing. What it sends into the dome is what it sends through the
+/// opening disk, whose factor from a coaxial element at height `h` is `R^2 / (R^2 + h^2)`
+/// (Howell, B-13).
+#[test]
+fn a_dome_shades_nothing_seen_through_its_opening() {
+    let (radius, height) = (1.0, 1.5);
+    let dome = PlacedScreen {
+        name: "dome".into(),
+        shape: ScreenShape::Dome {
+            radius,
+            cap_angle: PI / 2.0,
+            columns: 48,
+            rows: 16,
+        },
+        pose: Pose::IDENTITY,
+    };
+    let side = 0.04;
+    let above = panel(
+        "above",
+        (side, side),
+        100.0,
+        Pose {
+            position: DVec3::new(0.0, -side / 2.0, height - 1.0),
+            rotation: glam::DQuat::from_rotation_y(PI),
+        },
+    );
+    let table = PatchTable::build(&[dome, above]);
+    let occlusion = OcclusionScene::for_installation(&[], &table);
+    assert!(occlusion.as_ref().is_some_and(|o| o.has_screen_shading()));
+    let shaded = compute(&table, occlusion.as_ref(), &Progress::new()).unwrap();
+    let open = compute(&table, None, &Progress::new()).unwrap();
+    let on_dome: Vec<usize> = table.surfaces[0].patch_range().collect();
+    let on_panel: Vec<usize> = table.surfaces[1].patch_range().collect();
+    let got = aggregate(&table, &shaded, &on_panel, &on_dome);
+    assert_eq!(got, aggregate(&table, &open, &on_panel, &on_dome));
+    let exact = radius * radius / (radius * radius + height * height);
+    let error = (got - exact).abs() / exact;
+    assert!(
+        error < 1e-3,
+        "{got} against {exact} ({:.3} %)",
+        100.0 * error
+    );
+}
+
+/// A panel mounted a little in front of a wall, and larger than it, hides the wall wholly
+/// from a screen facing both: every segment from the wall to that screen crosses the
+/// panel's plane inside the panel. Nothing leaks between the panel's patches, and a gap
+/// far smaller than the wall's patches still puts the panel in the way.
+#[test]
+fn a_panel_mounted_in_front_of_a_wall_hides_it_wholly() {
+    // (gap, wall's patches per metre): fine, then coarser than the gap by far.
+    for (gap, wall_per_metre) in [(0.02, 10.0), (0.005, 1.0)] {
+        // Faces at z = 0 and z = gap, facing +Z; the facing screen's at z = 1.5.
+        let wall = panel(
+            "wall",
+            (2.0, 2.0),
+            wall_per_metre,
+            Pose::from_position_ypr_deg(DVec3::new(0.0, 0.0, 1.0), DVec3::ZERO),
+        );
+        let mounted = panel(
+            "mounted",
+            (2.4, 2.4),
+            13.0,
+            Pose::from_position_ypr_deg(DVec3::new(0.0, -0.2, 1.0 + gap), DVec3::ZERO),
+        );
+        let facing = panel(
+            "facing",
+            (2.0, 2.0),
+            6.0,
+            Pose {
+                position: DVec3::new(0.0, 0.0, 0.5),
+                rotation: glam::DQuat::from_rotation_y(PI),
+            },
+        );
+        let table = PatchTable::build(&[wall, mounted, facing]);
+        let occlusion = OcclusionScene::for_installation(&[], &table);
+        assert!(occlusion.as_ref().is_some_and(|o| o.has_screen_shading()));
+        let shaded = compute(&table, occlusion.as_ref(), &Progress::new()).unwrap();
+        let open = compute(&table, None, &Progress::new()).unwrap();
+        let on_wall: Vec<usize> = table.surfaces[0].patch_range().collect();
+        let on_facing: Vec<usize> = table.surfaces[2].patch_range().collect();
+        let unshaded = aggregate(&table, &open, &on_wall, &on_facing);
+        assert!(unshaded > 0.1, "gap {gap}: unshaded exchange {unshaded}");
+        let leaked = aggregate(&table, &shaded, &on_wall, &on_facing);
+        assert_eq!(leaked, 0.0, "gap {gap}: the wall still sends {leaked}");
+    }
+}

@@ -1,34 +1,35 @@
 //! The screens as blockers of the light between patches: one screen standing between two
 //! others, or between two parts of one, casts a shadow on the light they exchange.
 //!
-//! One screen never shades its own light: each shape is the inside of a convex region (a
-//! plane, a corner's two walls, a box's faces, a cylinder's or sphere's inside), and a
-//! segment between two points of such a boundary stays inside it. So for a pair of
-//! patches on surfaces `s` and `t`, the surfaces that may stand between them are those of
-//! other screens, and, when `s` and `t` lie on different screens, those screens' other
-//! surfaces too. Which of them can actually reach between the two is decided once per pair
-//! of surfaces (a plane with both surfaces on one side of it cannot, nor can a surface
-//! outside the shaft between them); the rays between patch centres are tested against
-//! those only, so that a surface touching the pair (a floor under two walls) is never hit
-//! by a ray that grazes it in single precision.
+//! Two patches of one screen never shade each other's light: each shape is the inside of
+//! a convex region (a plane, a corner's two walls, a box's faces, a cylinder's or ball's
+//! inside), and a segment between two points of its boundary stays inside it. For a pair
+//! of patches on surfaces `s` and `t`, the surfaces that may stand between them are those
+//! of other screens; when `s` and `t` lie on different screens, those screens' other
+//! surfaces; and a curved `s` itself, when `t` lies outside its ball or cylinder (the
+//! segment leaves through `s`'s own shell). Which of them can reach between the two is
+//! decided once per pair of surfaces: not a plane with both on one side of it, nor a ball
+//! or cylinder with both inside it, nor a surface outside the shaft between them. The
+//! segments between patch centres are then tested against those surfaces only, exactly
+//! (the smooth surface, in double precision): no ray slips through the seam between two
+//! triangles, and none grazes a floor under two walls.
 
 use glam::DVec3;
-use obvhs::{
-    BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray,
-    triangle::Triangle,
-};
 use std::ops::Range;
-use std::time::Duration;
 
-use super::{Aabb, Shaft, to_vec3a};
+use super::{Aabb, Shaft};
 use crate::geometry::{PatchTable, Surface};
 
 /// Patches per leaf of a surface's hull tree.
 const HULL_LEAF: usize = 16;
 
+/// Pairs of surfaces a cluster test looks at one by one; a pair of clusters spanning more
+/// is taken to be shaded (it is split, and its parts are tested).
+const PAIRS_TESTED: usize = 64;
+
 /// A surface's patches as nested convex hulls, for the shaft test: every node's box, and
-/// at the leaves the corners of their patches (whose convex hull holds the flat triangles
-/// the rays meet).
+/// at the leaves points whose convex hull holds its patches (a flat patch's corners; a
+/// curved patch's box, widened by a bound on how far it bulges past its corners).
 #[derive(Debug)]
 struct HullTree {
     nodes: Vec<HullNode>,
@@ -62,8 +63,24 @@ impl HullTree {
         });
         if part.len() <= HULL_LEAF {
             let start = self.points.len();
-            self.points
-                .extend(part.iter().flat_map(|&x| patches.corners(x)));
+            let corners = part.iter().flat_map(|&x| patches.corners(x));
+            match curvature_radius(&patches.surface(part[0]).surface) {
+                None => self.points.extend(corners),
+                Some(radius) => {
+                    // A patch of a ball or cylinder of radius R, of radius r about its
+                    // centre, lies within r^2 / R of its corners' box (twice its sagitta).
+                    let bulge = part
+                        .iter()
+                        .map(|&x| patches.radius(x).powi(2) / radius)
+                        .fold(0.0, f64::max);
+                    let corners = Aabb::of(corners);
+                    let widened = Aabb {
+                        min: corners.min - DVec3::splat(bulge * (1.0 + 1e-6)),
+                        max: corners.max + DVec3::splat(bulge * (1.0 + 1e-6)),
+                    };
+                    self.points.extend(widened.corners());
+                }
+            }
             let points = start..self.points.len();
             self.nodes[index].bounds = Aabb::of(self.points[points.clone()].iter().copied());
             self.nodes[index].points = points;
@@ -105,210 +122,302 @@ impl HullTree {
     }
 }
 
-/// The screens' triangles that may shade the light between patches, with the surfaces
-/// that may stand between each pair of surfaces.
+/// The radius of a curved surface's ball or cylinder; `None` for a flat one.
+fn curvature_radius(surface: &Surface) -> Option<f64> {
+    match *surface {
+        Surface::Rectangle { .. } => None,
+        Surface::Cylinder { radius, .. } | Surface::Sphere { radius, .. } => Some(radius),
+    }
+}
+
+/// Whether `p` lies inside (or within `tolerance` of) the ball or the infinite cylinder
+/// a curved surface is part of; `false` for a flat one.
+fn inside_solid(surface: &Surface, p: DVec3, tolerance: f64) -> bool {
+    match *surface {
+        Surface::Rectangle { .. } => false,
+        Surface::Cylinder {
+            base, axis, radius, ..
+        } => {
+            let d = p - base;
+            (d - axis * d.dot(axis)).length() <= radius + tolerance
+        }
+        Surface::Sphere { centre, radius, .. } => p.distance(centre) <= radius + tolerance,
+    }
+}
+
+/// Whether the segment from `from` arrives at the point `on` of a curved surface from
+/// outside its ball or cylinder; `false` for a flat one.
+fn reached_from_outside(surface: &Surface, on: DVec3, from: DVec3) -> bool {
+    match *surface {
+        Surface::Rectangle { .. } => false,
+        Surface::Cylinder { base, axis, .. } => {
+            let flat = |v: DVec3| v - axis * v.dot(axis);
+            flat(on - base).dot(flat(from - on)) > 0.0
+        }
+        Surface::Sphere { centre, .. } => (on - centre).dot(from - on) > 0.0,
+    }
+}
+
+/// The ends of a segment left out of the crossing test, as fractions of its length: a
+/// segment starts and ends on a patch, which must not block it.
+const TRIM: f64 = 1e-4;
+
+/// Whether the segment from `a` to `b` (less its trimmed ends) crosses `surface`: the
+/// plane, ball or cylinder, solved in closed form, at a point inside the surface's
+/// parameter square.
+fn crosses(surface: &Surface, a: DVec3, b: DVec3) -> bool {
+    let d = b - a;
+    let on_surface = |t: f64| {
+        if !(t > TRIM && t < 1.0 - TRIM) {
+            return false;
+        }
+        let (u, v) = surface.nearest_coordinates(a + d * t, 0.5);
+        (0.0..=1.0).contains(&u) && (0.0..=1.0).contains(&v)
+    };
+    // Roots of `A t^2 + B t + C` in the stable form.
+    let quadratic = |qa: f64, qb: f64, qc: f64| {
+        let discriminant = qb * qb - 4.0 * qa * qc;
+        if qa <= 0.0 || discriminant < 0.0 {
+            return false;
+        }
+        let q = -0.5 * (qb + qb.signum() * discriminant.sqrt());
+        let roots = [q / qa, if q != 0.0 { qc / q } else { q / qa }];
+        roots.into_iter().any(on_surface)
+    };
+    match *surface {
+        Surface::Rectangle {
+            origin,
+            edge_u,
+            edge_v,
+        } => {
+            let normal = edge_u.cross(edge_v);
+            let across = normal.dot(d);
+            across != 0.0 && on_surface(normal.dot(origin - a) / across)
+        }
+        Surface::Cylinder {
+            base, axis, radius, ..
+        } => {
+            let flat = |v: DVec3| v - axis * v.dot(axis);
+            let (ap, dp) = (flat(a - base), flat(d));
+            quadratic(dp.dot(dp), 2.0 * dp.dot(ap), ap.dot(ap) - radius * radius)
+        }
+        Surface::Sphere { centre, radius, .. } => {
+            let ac = a - centre;
+            quadratic(d.dot(d), 2.0 * d.dot(ac), ac.dot(ac) - radius * radius)
+        }
+    }
+}
+
+/// Where every surface's patch centres lie against every other surface:
+/// `beside[s * count + u]`. A surface within a hundredth of its smallest patch, and at
+/// most a millimetre, of another's plane lies on it (tiles of one wall placed to the
+/// millimetre shade one another in slivers of that width at most); one on a ball or
+/// cylinder is inside it.
+fn beside(patches: &PatchTable, ranges: &[Range<usize>]) -> Vec<Beside> {
+    let count = ranges.len();
+    let scale = 1e-9 * Aabb::of(patches.centres.iter().copied()).diameter();
+    let tolerances: Vec<f64> = ranges
+        .iter()
+        .map(|r| {
+            let smallest = r
+                .clone()
+                .map(|x| patches.radius(x))
+                .fold(f64::INFINITY, f64::min);
+            scale + (1e-2 * smallest).min(1e-3)
+        })
+        .collect();
+    (0..count * count)
+        .map(|k| {
+            let (s, u) = (k / count, k % count);
+            let centres = &patches.centres[ranges[s].clone()];
+            let tolerance = tolerances[s];
+            match patches.surfaces[u].surface {
+                Surface::Rectangle {
+                    origin,
+                    edge_u,
+                    edge_v,
+                } => {
+                    let normal = edge_u.cross(edge_v).normalize();
+                    let height = |c: &DVec3| normal.dot(*c - origin);
+                    Beside {
+                        front: centres.iter().all(|c| height(c) >= -tolerance),
+                        behind: centres.iter().all(|c| height(c) <= tolerance),
+                    }
+                }
+                ref curved => Beside {
+                    front: centres.iter().all(|&c| inside_solid(curved, c, tolerance)),
+                    behind: false,
+                },
+            }
+        })
+        .collect()
+}
+
+/// The screens that may shade the light between patches, with the surfaces that may
+/// stand between each pair of surfaces.
 pub struct ScreenShading {
-    surfaces: usize,
-    /// `between[s * surfaces + t]`: the surfaces that may stand between a patch of `s` and
-    /// a patch of `t`, ascending.
-    between: Vec<Vec<u32>>,
-    /// The hull tree of every surface that stands between some pair.
+    /// Every surface's geometry.
+    surfaces: Vec<Surface>,
+    /// `s * surfaces + t` (`s <= t`) of the pairs some surface may stand between,
+    /// ascending, and where their surfaces lie in `standing`.
+    pairs: Vec<(u64, Range<u32>)>,
+    /// The surfaces that may stand between each pair, ascending within a pair.
+    standing: Vec<u32>,
+    /// The hull tree of every surface that stands between two others.
     hulls: Vec<Option<HullTree>>,
-    /// Every flat surface as its parallelogram: origin and edges.
-    rectangles: Vec<Option<[DVec3; 3]>>,
-    bvh: CwBvh,
-    triangles: Vec<Triangle>,
-    /// The surface of each triangle.
-    surface_of: Vec<u32>,
 }
 
 impl std::fmt::Debug for ScreenShading {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ScreenShading")
-            .field("surfaces", &self.surfaces)
-            .field("triangles", &self.triangles.len())
+            .field("surfaces", &self.surfaces.len())
+            .field("pairs", &self.pairs.len())
             .finish()
     }
+}
+
+/// Which side of a surface another surface's patch centres lie on.
+#[derive(Clone, Copy, Default)]
+struct Beside {
+    /// All in front of the plane, or inside the ball or cylinder (within the tolerance).
+    front: bool,
+    /// All behind the plane (never for a curved surface).
+    behind: bool,
 }
 
 impl ScreenShading {
     /// The screens of `patches` as blockers; `None` when no screen can stand between two
     /// patches (a single screen, or screens that all face one inside).
     pub fn build(patches: &PatchTable) -> Option<Self> {
-        let surfaces = patches.surfaces.len();
+        let count = patches.surfaces.len();
         let screen_of: Vec<usize> = patches.surfaces.iter().map(|s| s.screen).collect();
         if screen_of.iter().all(|&s| s == screen_of[0]) {
             return None;
         }
         let ranges: Vec<Range<usize>> = patches.surfaces.iter().map(|s| s.patch_range()).collect();
+        let surfaces: Vec<Surface> = patches.surfaces.iter().map(|g| g.surface.clone()).collect();
+        let beside = beside(patches, &ranges);
+        let side = |s: usize, u: usize| beside[s * count + u];
         let boxes: Vec<Aabb> = ranges
             .iter()
             .map(|r| Aabb::of(patches.centres[r.clone()].iter().copied()))
             .collect();
-        // A surface within a hundredth of its smallest patch of another's plane lies on it:
-        // tiles of one wall placed to the millimetre shade one another in slivers of that
-        // width at most.
-        let scale = 1e-9 * Aabb::of(patches.centres.iter().copied()).diameter();
-        let tolerances: Vec<f64> = ranges
-            .iter()
-            .map(|r| {
-                scale
-                    + 1e-2
-                        * r.clone()
-                            .map(|x| patches.radius(x))
-                            .fold(f64::INFINITY, f64::min)
-            })
-            .collect();
-        // `beside[s * surfaces + u]`: whether every centre of `s` lies in front of flat `u`
-        // (or inside curved `u`'s ball or cylinder), and whether every one lies behind it.
-        // Between two surfaces both in front, both behind or both inside, no segment
-        // crosses it (the ball and the cylinder are convex, and a segment between two
-        // points of one cylinder's wall along it meets no patch face on).
-        let beside: Vec<(bool, bool)> = (0..surfaces * surfaces)
-            .map(|k| {
-                let (s, u) = (k / surfaces, k % surfaces);
-                let centres = &patches.centres[ranges[s].clone()];
-                let tolerance = tolerances[s];
-                match patches.surfaces[u].surface {
-                    Surface::Rectangle {
-                        origin,
-                        edge_u,
-                        edge_v,
-                    } => {
-                        let normal = edge_u.cross(edge_v).normalize();
-                        let height = |c: &DVec3| normal.dot(*c - origin);
-                        (
-                            centres.iter().all(|c| height(c) >= -tolerance),
-                            centres.iter().all(|c| height(c) <= tolerance),
-                        )
-                    }
-                    Surface::Cylinder {
-                        base, axis, radius, ..
-                    } => {
-                        let off_axis = |c: &DVec3| {
-                            let d = *c - base;
-                            (d - axis * d.dot(axis)).length()
-                        };
-                        (
-                            centres.iter().all(|c| off_axis(c) <= radius + tolerance),
-                            false,
-                        )
-                    }
-                    Surface::Sphere { centre, radius, .. } => (
-                        centres
-                            .iter()
-                            .all(|c| c.distance(centre) <= radius + tolerance),
-                        false,
-                    ),
-                }
-            })
-            .collect();
-        let mut hulls: Vec<Option<HullTree>> = (0..surfaces).map(|_| None).collect();
-        let mut between = vec![Vec::new(); surfaces * surfaces];
-        let mut standing = vec![false; surfaces];
-        for s in (0..surfaces).filter(|&s| !ranges[s].is_empty()) {
-            for t in (s..surfaces).filter(|&t| !ranges[t].is_empty()) {
-                let mut shaft = None;
-                let mut found = Vec::new();
-                for u in 0..surfaces {
-                    let own = u == s
-                        || u == t
-                        || (screen_of[s] == screen_of[t] && screen_of[u] == screen_of[s]);
-                    let ((front_s, behind_s), (front_t, behind_t)) =
-                        (beside[s * surfaces + u], beside[t * surfaces + u]);
-                    if own || ranges[u].is_empty() || (front_s && front_t) || (behind_s && behind_t)
-                    {
+        let mut hulls: Vec<Option<HullTree>> = (0..count).map(|_| None).collect();
+        let mut stands = vec![false; count];
+        let mut found: Vec<(u64, u32)> = Vec::new();
+        for u in (0..count).filter(|&u| !ranges[u].is_empty()) {
+            let flat = curvature_radius(&surfaces[u]).is_none();
+            // A pair both in front or both behind is never crossed: so one of them is
+            // not in front, and one (the same or the other) is not behind.
+            let not_front: Vec<usize> = (0..count)
+                .filter(|&s| !ranges[s].is_empty() && !side(s, u).front)
+                .collect();
+            for &s in &not_front {
+                for t in (0..count).filter(|&t| !ranges[t].is_empty()) {
+                    if (side(s, u).behind && side(t, u).behind) || (!side(t, u).front && t < s) {
                         continue;
                     }
-                    let shaft = shaft.get_or_insert_with(|| Shaft::between(&boxes[s], &boxes[t]));
-                    let hull =
-                        hulls[u].get_or_insert_with(|| HullTree::build(patches, ranges[u].clone()));
-                    if hull.meets(shaft) {
-                        found.push(u as u32);
-                        standing[u] = true;
+                    let (low, high) = (s.min(t), s.max(t));
+                    let own = u == low || u == high;
+                    let one_screen =
+                        screen_of[low] == screen_of[high] && screen_of[u] == screen_of[low];
+                    if (own && flat) || (one_screen && !own) {
+                        continue;
                     }
+                    // A curved surface's own shell: the other end lies outside it.
+                    if !own {
+                        let shaft = Shaft::between(&boxes[low], &boxes[high]);
+                        let hull = hulls[u]
+                            .get_or_insert_with(|| HullTree::build(patches, ranges[u].clone()));
+                        if !hull.meets(&shaft) {
+                            continue;
+                        }
+                        stands[u] = true;
+                    }
+                    found.push(((low * count + high) as u64, u as u32));
                 }
-                between[t * surfaces + s].clone_from(&found);
-                between[s * surfaces + t] = found;
             }
         }
-        if !standing.iter().any(|&b| b) {
+        if found.is_empty() {
             return None;
         }
-        let mut triangles = Vec::new();
-        let mut surface_of = Vec::new();
-        for (u, range) in ranges.iter().enumerate().filter(|(u, _)| standing[*u]) {
-            for x in range.clone() {
-                let c = patches.corners(x);
-                for [a, b, d] in [[0, 1, 2], [0, 2, 3]] {
-                    let [p, q, r] = [c[a], c[b], c[d]].map(to_vec3a);
-                    // A pole patch is a triangle: its other half has no area and blocks
-                    // nothing.
-                    if (q - p).cross(r - p).length_squared() > 0.0 {
-                        triangles.push(Triangle {
-                            v0: p,
-                            v1: q,
-                            v2: r,
-                        });
-                        surface_of.push(u as u32);
-                    }
-                }
+        found.sort_unstable();
+        found.dedup();
+        let mut pairs: Vec<(u64, Range<u32>)> = Vec::new();
+        let standing: Vec<u32> = found.iter().map(|&(_, u)| u).collect();
+        for (i, &(key, _)) in found.iter().enumerate() {
+            match pairs.last_mut() {
+                Some((last, range)) if *last == key => range.end = i as u32 + 1,
+                _ => pairs.push((key, i as u32..i as u32 + 1)),
             }
         }
-        let bvh = build_cwbvh_from_tris(
-            &triangles,
-            BvhBuildParams::medium_build(),
-            &mut Duration::default(),
-        );
         let hulls = hulls
             .into_iter()
-            .zip(&standing)
-            .map(|(hull, &standing)| hull.filter(|_| standing))
-            .collect();
-        let rectangles = patches
-            .surfaces
-            .iter()
-            .map(|grid| match grid.surface {
-                Surface::Rectangle {
-                    origin,
-                    edge_u,
-                    edge_v,
-                } => Some([origin, edge_u, edge_v]),
-                _ => None,
-            })
+            .zip(&stands)
+            .map(|(hull, &stands)| hull.filter(|_| stands))
             .collect();
         Some(Self {
             surfaces,
-            between,
+            pairs,
+            standing,
             hulls,
-            rectangles,
-            bvh,
-            triangles,
-            surface_of,
         })
+    }
+
+    /// The surfaces that may stand between a patch of `s` and a patch of `t`, ascending.
+    fn between(&self, s: u32, t: u32) -> &[u32] {
+        let key = u64::from(s.min(t)) * self.surfaces.len() as u64 + u64::from(s.max(t));
+        match self.pairs.binary_search_by_key(&key, |(k, _)| *k) {
+            Ok(i) => {
+                let range = &self.pairs[i].1;
+                &self.standing[range.start as usize..range.end as usize]
+            }
+            Err(_) => &[],
+        }
     }
 
     /// Whether some screen may stand between a point of box `a` on the surfaces `sa` and a
     /// point of box `b` on the surfaces `sb`: `false` guarantees none does.
     pub fn may_shade(&self, a: &Aabb, sa: Range<u32>, b: &Aabb, sb: Range<u32>) -> bool {
-        let mut candidates: Vec<u32> = sa
-            .flat_map(|s| {
-                sb.clone()
-                    .flat_map(move |t| self.between[s as usize * self.surfaces + t as usize].iter())
-            })
-            .copied()
-            .collect();
-        if candidates.is_empty() {
+        if sa.len() * sb.len() > PAIRS_TESTED {
+            return true;
+        }
+        let inside = |bx: &Aabb, u: u32| {
+            let surface = &self.surfaces[u as usize];
+            bx.corners().iter().all(|&c| inside_solid(surface, c, 0.0))
+        };
+        let mut others: Vec<u32> = Vec::new();
+        for s in sa {
+            for t in sb.clone() {
+                for &u in self.between(s, t) {
+                    if self.is_curved(u) && (u == s || u == t) {
+                        // Its own shell: from it to a box inside its ball or cylinder, a
+                        // segment stays inside.
+                        let far_side = if u == s { b } else { a };
+                        if !inside(far_side, u) {
+                            return true;
+                        }
+                        continue;
+                    }
+                    others.push(u);
+                }
+            }
+        }
+        if others.is_empty() {
             return false;
         }
-        candidates.sort_unstable();
-        candidates.dedup();
+        others.sort_unstable();
+        others.dedup();
         let shaft = Shaft::between(a, b);
-        candidates.iter().any(|&u| {
+        others.iter().any(|&u| {
             self.hulls[u as usize]
                 .as_ref()
-                .is_some_and(|hull| hull.meets(&shaft))
+                .is_none_or(|hull| hull.meets(&shaft))
         })
+    }
+
+    fn is_curved(&self, u: u32) -> bool {
+        curvature_radius(&self.surfaces[u as usize]).is_some()
     }
 
     /// Whether one flat screen surface lies across every segment from a point of box `a`
@@ -320,11 +429,11 @@ impl ScreenShading {
     /// it (the hull of the two boxes, cut by the plane); when those all lie inside the
     /// parallelogram, so does every crossing.
     pub fn hides(&self, a: &Aabb, sa: Range<u32>, b: &Aabb, sb: Range<u32>) -> bool {
-        let pairs: Vec<&Vec<u32>> = sa
-            .flat_map(|s| {
-                sb.clone()
-                    .map(move |t| &self.between[s as usize * self.surfaces + t as usize])
-            })
+        if sa.len() * sb.len() > PAIRS_TESTED {
+            return false;
+        }
+        let pairs: Vec<&[u32]> = sa
+            .flat_map(|s| sb.clone().map(move |t| self.between(s, t)))
             .collect();
         let Some((first, rest)) = pairs.split_first() else {
             return false;
@@ -334,7 +443,14 @@ impl ScreenShading {
         first
             .iter()
             .filter(|u| rest.iter().all(|list| list.contains(u)))
-            .filter_map(|&u| self.rectangles[u as usize])
+            .filter_map(|&u| match self.surfaces[u as usize] {
+                Surface::Rectangle {
+                    origin,
+                    edge_u,
+                    edge_v,
+                } => Some([origin, edge_u, edge_v]),
+                _ => None,
+            })
             .any(|[origin, edge_u, edge_v]| {
                 let normal = edge_u.cross(edge_v).normalize();
                 let height = |p: DVec3| normal.dot(p - origin);
@@ -363,31 +479,20 @@ impl ScreenShading {
 
     /// Whether a screen blocks the segment between the centres of patches `x` and `y`.
     /// The ends are trimmed by a relative 1e-4, as for the occluders.
+    ///
+    /// A curved patch reached from outside its ball or cylinder (its centre turned away
+    /// from the other end) is hidden by its own shell: what of it faces the other end is
+    /// its inside, and the line to that part enters the shell just before, through the
+    /// patch's neighbourhood. (Its centre alone would leave open the ring of patches on
+    /// the silhouette, whose exchange comes from their inward-facing part.)
     pub fn blocked(&self, patches: &PatchTable, x: usize, y: usize) -> bool {
         let (s, t) = (patches.surface_of[x], patches.surface_of[y]);
-        let standing = &self.between[s as usize * self.surfaces + t as usize];
-        if standing.is_empty() {
-            return false;
-        }
         let (a, b) = (patches.centres[x], patches.centres[y]);
-        let d = b - a;
-        let length = d.length();
-        if length <= 0.0 {
-            return false;
-        }
-        let ray = Ray::new(
-            to_vec3a(a),
-            to_vec3a(d / length),
-            (1e-4 * length) as f32,
-            ((1.0 - 1e-4) * length) as f32,
-        );
-        !self.bvh.ray_traverse_miss(ray, |ray, id| {
-            let index = self.bvh.primitive_indices[id] as usize;
-            if standing.binary_search(&self.surface_of[index]).is_ok() {
-                self.triangles[index].intersect(ray)
-            } else {
-                f32::INFINITY
-            }
+        self.between(s, t).iter().any(|&u| {
+            let surface = &self.surfaces[u as usize];
+            crosses(surface, a, b)
+                || (u == s && reached_from_outside(surface, a, b))
+                || (u == t && reached_from_outside(surface, b, a))
         })
     }
 }
@@ -481,7 +586,7 @@ mod tests {
         let panel = patches.surfaces.len() - 1;
         for s in 0..patches.surfaces.len() {
             for t in 0..patches.surfaces.len() {
-                let between = &shading.between[s * shading.surfaces + t];
+                let between = shading.between(s as u32, t as u32);
                 assert!(!between.contains(&(s as u32)) && !between.contains(&(t as u32)));
                 if s != panel && t != panel {
                     assert!(between.iter().all(|&u| u as usize == panel), "{s}, {t}");
@@ -497,9 +602,6 @@ mod tests {
                 .unwrap()
         };
         let (left, right) = (named("cave/left"), named("cave/right"));
-        assert_eq!(
-            shading.between[left * shading.surfaces + right],
-            vec![panel as u32]
-        );
+        assert_eq!(shading.between(left as u32, right as u32), [panel as u32]);
     }
 }
