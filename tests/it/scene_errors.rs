@@ -285,6 +285,15 @@ fn screens_hide_what_lies_behind_them_from_projectors_and_viewers() {
             .unwrap()
     };
     assert_eq!(estimate(&compressed), estimate(&with_occluder));
+    // A scene far too large for any machine is not laid out to find its shadows, and
+    // says so.
+    let enormous = compressed.replace("columns: 84, rows: 60", "columns: 84000, rows: 60000");
+    assert_ne!(enormous, compressed);
+    assert!(
+        estimate(&enormous).contains("not counting the shadows"),
+        "{}",
+        estimate(&enormous)
+    );
     // Nothing hides anything in the corner as shipped.
     let corner = scene::parse(&corner_text(), "corner")
         .unwrap()

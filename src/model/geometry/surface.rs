@@ -226,6 +226,40 @@ impl Surface {
         }
     }
 
+    /// How far the surface over the parameter rectangle [u0, u1] x [v0, v1] may stray
+    /// from the bilinear surface through its four corners, which lies in their convex
+    /// hull: the tensor-product interpolation error `(du^2 max|S_uu| + dv^2 max|S_vv|) / 8`.
+    /// A bound, exact in the limit of small cells; zero for a flat surface.
+    pub fn bulge(&self, u0: f64, u1: f64, v0: f64, v1: f64) -> f64 {
+        match *self {
+            Surface::Rectangle { .. } => 0.0,
+            Surface::Cylinder {
+                radius, phi_span, ..
+            } => {
+                let swept = (u1 - u0) * phi_span;
+                radius * swept * swept / 8.0
+            }
+            Surface::Sphere {
+                radius,
+                theta_start,
+                theta_end,
+                ..
+            } => {
+                let swept = (u1 - u0) * TAU;
+                let theta = |v: f64| theta_start + v * (theta_end - theta_start);
+                let (low, high) = (theta(v0).min(theta(v1)), theta(v0).max(theta(v1)));
+                // A latitude circle's radius over the cell, R sin(theta), at its widest.
+                let widest = if (low..=high).contains(&std::f64::consts::FRAC_PI_2) {
+                    1.0
+                } else {
+                    low.sin().max(high.sin())
+                };
+                let polar = high - low;
+                radius * (polar * polar + widest * swept * swept) / 8.0
+            }
+        }
+    }
+
     /// Lengths in metres of the surface along u and v, measured through its middle: the
     /// coordinates LED layouts are given in.
     pub fn extent(&self) -> (f64, f64) {
@@ -310,6 +344,50 @@ impl Surface {
 mod tests {
     use super::*;
     use crate::geometry::ScreenShape;
+
+    /// Every point of a cell lies within `bulge` of the box of its corners, and on a
+    /// cylinder, curved one way only, the bound is the arc's sagitta: the cell's middle
+    /// lies nearly that far from its corners' mean.
+    #[test]
+    fn a_cell_stays_within_its_bulge_of_its_corners() {
+        for surface in surfaces() {
+            for [u0, u1, v0, v1] in [
+                [0.0, 0.25, 0.0, 0.1],
+                [0.3, 0.8, 0.45, 0.55],
+                [0.9, 1.0, 0.0, 1.0],
+                [0.0, 0.05, 0.9, 1.0],
+            ] {
+                let bulge = surface.bulge(u0, u1, v0, v1);
+                let corners = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
+                    .map(|(u, v)| surface.point(u, v).position);
+                let low = corners.iter().fold(DVec3::INFINITY, |a, &c| a.min(c));
+                let high = corners.iter().fold(DVec3::NEG_INFINITY, |a, &c| a.max(c));
+                let mut farthest = 0.0_f64;
+                for i in 0..=32 {
+                    for j in 0..=32 {
+                        let (s, t) = (f64::from(i) / 32.0, f64::from(j) / 32.0);
+                        let p = surface
+                            .point(u0 + s * (u1 - u0), v0 + t * (v1 - v0))
+                            .position;
+                        let outside = (low - p).max(p - high).max(DVec3::ZERO).max_element();
+                        farthest = farthest.max(outside);
+                    }
+                }
+                assert!(
+                    farthest <= bulge * (1.0 + 1e-9) + 1e-12,
+                    "{surface:?} cell {u0}..{u1} x {v0}..{v1}: {farthest} outside, bulge {bulge}"
+                );
+                let middle = surface.point(0.5 * (u0 + u1), 0.5 * (v0 + v1)).position;
+                let mean = corners.iter().sum::<DVec3>() / 4.0;
+                if matches!(surface, Surface::Cylinder { .. }) {
+                    assert!(
+                        middle.distance(mean) > 0.9 * bulge,
+                        "{surface:?}: loose bound"
+                    );
+                }
+            }
+        }
+    }
 
     fn surfaces() -> Vec<Surface> {
         let shapes = [

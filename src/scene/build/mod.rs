@@ -519,17 +519,21 @@ impl SceneFile {
         let check = Checker { path: origin };
         let valid = self.validate(&check, u64::MAX)?;
         let estimate = self.memory_estimate(&valid);
+        if !valid.occluders.is_empty() || valid.screens.len() < 2 {
+            return Ok(estimate.summary());
+        }
         // Screens standing between others store their shadows' edges as occluders do,
         // which only the patches tell; a scene too large to build is not laid out to
-        // find out.
-        let fits = || {
-            let memory = super::memory_available().unwrap_or(FALLBACK_MEMORY);
-            estimate.check(&check, memory).is_ok()
-        };
-        let shaded_by_screens = valid.occluders.is_empty()
-            && valid.screens.len() > 1
-            && fits()
-            && OcclusionScene::for_installation(&[], &PatchTable::build(&valid.screens))
+        // find out, and says so.
+        let memory = super::memory_available().unwrap_or(FALLBACK_MEMORY);
+        if estimate.check(&check, memory).is_err() {
+            return Ok(format!(
+                "{}; not counting the shadows of screens that may stand between others (too large to lay out on this machine)",
+                estimate.summary()
+            ));
+        }
+        let shaded_by_screens =
+            OcclusionScene::for_installation(&[], &PatchTable::build(&valid.screens))
                 .is_some_and(|o| o.has_screen_shading());
         Ok(if shaded_by_screens {
             self.memory_estimate_with(&valid, true).summary()

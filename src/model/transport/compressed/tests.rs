@@ -206,6 +206,37 @@ fn a_screen_in_the_room_changes_the_compressed_operator_as_it_changes_the_dense_
     assert!(error < 1e-4, "radiosity error {error}");
 }
 
+/// A dome over a floor twice its width, in its rim's plane: the floor outside the dome
+/// sees the shell's back only. The compressed
+/// operator keeps the dense one's exchange, and skips the floor outside without
+/// computing its blocks.
+#[test]
+fn a_dome_hides_the_floor_outside_it_as_the_dense_operator_does() {
+    let screens = crate::transport::visibility::screens::dome_over_a_wide_floor(48, 16, 12.0);
+    let (patches, dense, compressed) = all_of(&screens, &[]);
+    let error = product_error(&dense, &compressed);
+    assert!(error < 1e-4, "product error {error}");
+    // What the floor outside gets from the dome: nothing, where the unshaded factors
+    // count what the shell's back would pass.
+    let on_dome = patches.surfaces[0].patch_range();
+    let outside: Vec<usize> = patches.surfaces[1]
+        .patch_range()
+        .filter(|&x| patches.centres[x].length() > 1.05)
+        .collect();
+    let from_dome = RgbField::from_fn(patches.len(), |_, y| f64::from(on_dome.contains(&y)));
+    let unshaded = form_factor::compute(&patches, None, &Progress::new()).unwrap();
+    let received = |f: &dyn LightTransport| {
+        let into = f.product(&from_dome);
+        outside.iter().map(|&x| into[0][x]).fold(0.0, f64::max)
+    };
+    assert!(received(&unshaded) > 1e-3, "{}", received(&unshaded));
+    assert_eq!(received(&dense), 0.0);
+    assert_eq!(received(&compressed), 0.0);
+    // The shell's shadow is known before any exact block is computed: none is found
+    // empty.
+    assert_eq!(compressed.stats().empty_blocks, 0);
+}
+
 #[test]
 fn the_closed_sphere_passes_the_furnace_test() {
     let patches = PatchTable::build(&[PlacedScreen {

@@ -2,7 +2,7 @@
 //! visibility term `H` of the form factors, answered by ray casting against obvhs
 //! compressed wide BVHs.
 
-mod screens;
+pub(crate) mod screens;
 
 pub use screens::ScreenShading;
 

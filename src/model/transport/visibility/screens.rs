@@ -7,12 +7,15 @@
 //! of patches on surfaces `s` and `t`, the surfaces that may stand between them are those
 //! of other screens; when `s` and `t` lie on different screens, those screens' other
 //! surfaces; and a curved `s` itself, when `t` lies outside its ball or cylinder (the
-//! segment leaves through `s`'s own shell). Which of them can reach between the two is
+//! segment may pass through `s`'s own shell, or reach its patch from behind). Which of
+//! them can reach between the two is
 //! decided once per pair of surfaces: not a plane with both on one side of it, nor a ball
 //! or cylinder with both inside it, nor a surface outside the shaft between them. The
 //! segments between patch centres are then tested against those surfaces only, exactly
 //! (the smooth surface, in double precision): no ray slips through the seam between two
-//! triangles, and none grazes a floor under two walls.
+//! triangles, and none grazes a floor under two walls. Whole clusters are cleared
+//! ([`ScreenShading::may_shade`]) or found hidden ([`ScreenShading::hides`]) for the
+//! compressed operator, which then stores or skips their exchange without a segment.
 
 use glam::DVec3;
 use std::ops::Range;
@@ -63,24 +66,7 @@ impl HullTree {
         });
         if part.len() <= HULL_LEAF {
             let start = self.points.len();
-            let corners = part.iter().flat_map(|&x| patches.corners(x));
-            match curvature_radius(&patches.surface(part[0]).surface) {
-                None => self.points.extend(corners),
-                Some(radius) => {
-                    // A patch of a ball or cylinder of radius R, of radius r about its
-                    // centre, lies within r^2 / R of its corners' box (twice its sagitta).
-                    let bulge = part
-                        .iter()
-                        .map(|&x| patches.radius(x).powi(2) / radius)
-                        .fold(0.0, f64::max);
-                    let corners = Aabb::of(corners);
-                    let widened = Aabb {
-                        min: corners.min - DVec3::splat(bulge * (1.0 + 1e-6)),
-                        max: corners.max + DVec3::splat(bulge * (1.0 + 1e-6)),
-                    };
-                    self.points.extend(widened.corners());
-                }
-            }
+            hull_points(patches, part, &mut self.points);
             let points = start..self.points.len();
             self.nodes[index].bounds = Aabb::of(self.points[points.clone()].iter().copied());
             self.nodes[index].points = points;
@@ -122,6 +108,34 @@ impl HullTree {
     }
 }
 
+/// Points whose convex hull holds the patches `part` (all of one surface): a flat
+/// patch's corners; for curved ones their corners' box, widened by their bulge.
+fn hull_points(patches: &PatchTable, part: &[usize], points: &mut Vec<DVec3>) {
+    let corners = part.iter().flat_map(|&x| patches.corners(x));
+    let surface = &patches.surface(part[0]).surface;
+    if surface.is_planar() {
+        points.extend(corners);
+        return;
+    }
+    let bulge = part
+        .iter()
+        .map(|&x| {
+            let [u0, u1, v0, v1] = patches.cells[x];
+            surface.bulge(u0, u1, v0, v1)
+        })
+        .fold(0.0, f64::max);
+    let corners = Aabb::of(corners);
+    // Relative slack for the rounding of the corners and the bound.
+    let margin = DVec3::splat(bulge * (1.0 + 1e-6));
+    points.extend(
+        Aabb {
+            min: corners.min - margin,
+            max: corners.max + margin,
+        }
+        .corners(),
+    );
+}
+
 /// The radius of a curved surface's ball or cylinder; `None` for a flat one.
 fn curvature_radius(surface: &Surface) -> Option<f64> {
     match *surface {
@@ -145,16 +159,110 @@ fn inside_solid(surface: &Surface, p: DVec3, tolerance: f64) -> bool {
     }
 }
 
-/// Whether the segment from `from` arrives at the point `on` of a curved surface from
-/// outside its ball or cylinder; `false` for a flat one.
-fn reached_from_outside(surface: &Surface, on: DVec3, from: DVec3) -> bool {
-    match *surface {
-        Surface::Rectangle { .. } => false,
+/// Whether a point of a surface's plane, ball or cylinder lies inside its parameter
+/// square: on the screen, not in the rest of the plane, ball or cylinder.
+fn in_square(surface: &Surface, p: DVec3) -> bool {
+    let (u, v) = surface.nearest_coordinates(p, 0.5);
+    (0.0..=1.0).contains(&u) && (0.0..=1.0).contains(&v)
+}
+
+/// Whether a curved surface's own shell stops the segment from `from` to its point `on`.
+///
+/// From inside its ball or cylinder a segment to a point of the boundary stays inside.
+/// From outside, the segment either reaches `on` from outside (its patch's back: the
+/// centre turned away from `from`, as on the ring of patches on the silhouette) or enters
+/// the solid once before `on`, through the surface (stopped) or through its opening. The
+/// entry is the line's other root, `-B / A` with `on` on the boundary: no trim near `on`
+/// lets a segment grazing the shell slip through.
+fn behind_own_shell(surface: &Surface, on: DVec3, from: DVec3) -> bool {
+    if inside_solid(surface, from, 0.0) {
+        return false;
+    }
+    let d = from - on;
+    let (qa, qb) = match *surface {
+        Surface::Rectangle { .. } => return false,
         Surface::Cylinder { base, axis, .. } => {
             let flat = |v: DVec3| v - axis * v.dot(axis);
-            flat(on - base).dot(flat(from - on)) > 0.0
+            let dp = flat(d);
+            (dp.dot(dp), 2.0 * dp.dot(flat(on - base)))
         }
-        Surface::Sphere { centre, .. } => (on - centre).dot(from - on) > 0.0,
+        Surface::Sphere { centre, .. } => (d.dot(d), 2.0 * d.dot(on - centre)),
+    };
+    if qb > 0.0 {
+        return true;
+    }
+    let entry = -qb / qa;
+    qa > 0.0 && entry < 1.0 - TRIM && in_square(surface, on + d * entry)
+}
+
+/// Whether a curved surface's own shell stops every segment from its points to the box
+/// `far` (`reach`: an upper bound on the segments' lengths): a sufficient test.
+///
+/// The box lies outside the ball or cylinder, by more than a segment's trimmed end, and
+/// inside the convex region that cuts the surface out of it (a sphere zone's slab, a
+/// cylinder section's slab and, up to half a turn, its wedge). A segment from the surface
+/// stays in that region, so where it enters the solid is on the surface: every segment is
+/// stopped (`behind_own_shell`).
+fn shell_hides(surface: &Surface, far: &Aabb, reach: f64) -> bool {
+    let corners = far.corners();
+    let gap = 2.0 * TRIM * reach;
+    let scale = far.min.abs().max(far.max.abs()).max_element() + reach;
+    let tolerance = 4.0 * f64::EPSILON * scale;
+    match *surface {
+        Surface::Rectangle { .. } => false,
+        Surface::Sphere {
+            centre,
+            pole,
+            radius,
+            theta_start,
+            theta_end,
+            ..
+        } => {
+            let nearest = centre.clamp(far.min, far.max);
+            let (low, high) = (theta_start.min(theta_end), theta_start.max(theta_end));
+            // Heights along the pole of the zone's ends (the whole ball at 0 and pi).
+            let (top, bottom) = (radius * low.cos(), radius * high.cos());
+            nearest.distance(centre) > radius + gap
+                && corners.iter().all(|&c| {
+                    let height = (c - centre).dot(pole);
+                    (low <= 0.0 || height <= top + tolerance)
+                        && (high >= std::f64::consts::PI || height >= bottom - tolerance)
+                })
+        }
+        Surface::Cylinder {
+            base,
+            axis,
+            reference,
+            side,
+            radius,
+            height,
+            phi_start,
+            phi_span,
+        } => {
+            let flat = |v: DVec3| v - axis * v.dot(axis);
+            let middle = 0.5 * (far.min + far.max);
+            let nearest = flat(middle - base).length() - 0.5 * far.diameter();
+            let turn = std::f64::consts::TAU;
+            if nearest <= radius + gap || (phi_span.abs() < turn && phi_span.abs() > turn / 2.0) {
+                return false;
+            }
+            let radial = |phi: f64| reference * phi.cos() + side * phi.sin();
+            let (first, last) = if phi_span > 0.0 {
+                (radial(phi_start), radial(phi_start + phi_span))
+            } else {
+                (radial(phi_start + phi_span), radial(phi_start))
+            };
+            // Turning from `reference` toward `side` is positive about `normal`.
+            let normal = reference.cross(side);
+            corners.iter().all(|&c| {
+                let along = (c - base).dot(axis);
+                let w = flat(c - base);
+                let in_wedge = phi_span.abs() >= turn
+                    || (normal.dot(first.cross(w)) >= -tolerance
+                        && normal.dot(w.cross(last)) >= -tolerance);
+                along >= -tolerance && along <= height + tolerance && in_wedge
+            })
+        }
     }
 }
 
@@ -171,8 +279,7 @@ fn crosses(surface: &Surface, a: DVec3, b: DVec3) -> bool {
         if !(t > TRIM && t < 1.0 - TRIM) {
             return false;
         }
-        let (u, v) = surface.nearest_coordinates(a + d * t, 0.5);
-        (0.0..=1.0).contains(&u) && (0.0..=1.0).contains(&v)
+        in_square(surface, a + d * t)
     };
     // Roots of `A t^2 + B t + C` in the stable form.
     let quadratic = |qa: f64, qb: f64, qc: f64| {
@@ -251,6 +358,38 @@ fn beside(patches: &PatchTable, ranges: &[Range<usize>]) -> Vec<Beside> {
             }
         })
         .collect()
+}
+
+/// Whether the parallelogram `origin + u edge_u + v edge_v` lies across every segment
+/// from a point of box `a` to a point of box `b`, `margin` inside its edges.
+///
+/// With the boxes on either side of its plane, the segments cross the plane inside the
+/// convex hull of the 64 points where the corner-to-corner segments cross it (the hull of
+/// the two boxes, cut by the plane); when those all lie inside the parallelogram, so does
+/// every crossing.
+fn plane_hides([origin, edge_u, edge_v]: [DVec3; 3], a: &Aabb, b: &Aabb, margin: f64) -> bool {
+    let normal = edge_u.cross(edge_v).normalize();
+    let height = |p: DVec3| normal.dot(p - origin);
+    let (ca, cb) = (a.corners(), b.corners());
+    let above = |c: &[DVec3; 8]| c.iter().all(|&p| height(p) > margin);
+    let below = |c: &[DVec3; 8]| c.iter().all(|&p| height(p) < -margin);
+    if !((above(&ca) && below(&cb)) || (below(&ca) && above(&cb))) {
+        return false;
+    }
+    // Coordinates along the edges through the dual basis of the parallelogram.
+    let (uu, uv, vv) = (edge_u.dot(edge_u), edge_u.dot(edge_v), edge_v.dot(edge_v));
+    let determinant = uu * vv - uv * uv;
+    let (mu, mv) = (margin / uu.sqrt(), margin / vv.sqrt());
+    ca.iter().all(|&p| {
+        cb.iter().all(|&q| {
+            let (hp, hq) = (height(p), height(q));
+            let crossing = p + (q - p) * (hp / (hp - hq)) - origin;
+            let (du, dv) = (crossing.dot(edge_u), crossing.dot(edge_v));
+            let u = (vv * du - uv * dv) / determinant;
+            let v = (uu * dv - uv * du) / determinant;
+            u > mu && u < 1.0 - mu && v > mv && v < 1.0 - mv
+        })
+    })
 }
 
 /// The screens that may shade the light between patches, with the surfaces that may
@@ -420,81 +559,95 @@ impl ScreenShading {
         curvature_radius(&self.surfaces[u as usize]).is_some()
     }
 
-    /// Whether one flat screen surface lies across every segment from a point of box `a`
-    /// on the surfaces `sa` to a point of box `b` on the surfaces `sb`; `true` guarantees it
-    /// (a sufficient test, not a necessary one).
-    ///
-    /// With the boxes on either side of the surface's plane, the segments cross the plane
-    /// inside the convex hull of the 64 points where the corner-to-corner segments cross
-    /// it (the hull of the two boxes, cut by the plane); when those all lie inside the
-    /// parallelogram, so does every crossing.
+    /// Whether a screen stops every segment from a point of box `a` on the surfaces `sa`
+    /// to a point of box `b` on the surfaces `sb`; `true` guarantees it (a sufficient
+    /// test, not a necessary one): one flat surface lies across them all
+    /// (`plane_hides`), or one box lies on a curved surface whose own shell hides the
+    /// other (`shell_hides`).
     pub fn hides(&self, a: &Aabb, sa: Range<u32>, b: &Aabb, sb: Range<u32>) -> bool {
         if sa.len() * sb.len() > PAIRS_TESTED {
             return false;
         }
+        let only = |range: &Range<u32>, u: u32| range.start == u && range.end == u + 1;
         let pairs: Vec<&[u32]> = sa
+            .clone()
             .flat_map(|s| sb.clone().map(move |t| self.between(s, t)))
             .collect();
         let Some((first, rest)) = pairs.split_first() else {
             return false;
         };
-        let scale = a.max.max(b.max).distance(a.min.min(b.min));
-        let margin = 1e-5 * scale;
+        let reach = a.max.max(b.max).distance(a.min.min(b.min));
         first
             .iter()
             .filter(|u| rest.iter().all(|list| list.contains(u)))
-            .filter_map(|&u| match self.surfaces[u as usize] {
+            .any(|&u| match self.surfaces[u as usize] {
                 Surface::Rectangle {
                     origin,
                     edge_u,
                     edge_v,
-                } => Some([origin, edge_u, edge_v]),
-                _ => None,
-            })
-            .any(|[origin, edge_u, edge_v]| {
-                let normal = edge_u.cross(edge_v).normalize();
-                let height = |p: DVec3| normal.dot(p - origin);
-                let (ca, cb) = (a.corners(), b.corners());
-                let above = |c: &[DVec3; 8]| c.iter().all(|&p| height(p) > margin);
-                let below = |c: &[DVec3; 8]| c.iter().all(|&p| height(p) < -margin);
-                if !((above(&ca) && below(&cb)) || (below(&ca) && above(&cb))) {
-                    return false;
-                }
-                // Coordinates along the edges through the dual basis of the parallelogram.
-                let (uu, uv, vv) = (edge_u.dot(edge_u), edge_u.dot(edge_v), edge_v.dot(edge_v));
-                let determinant = uu * vv - uv * uv;
-                let (mu, mv) = (margin / uu.sqrt(), margin / vv.sqrt());
-                ca.iter().all(|&p| {
-                    cb.iter().all(|&q| {
-                        let (hp, hq) = (height(p), height(q));
-                        let crossing = p + (q - p) * (hp / (hp - hq)) - origin;
-                        let (du, dv) = (crossing.dot(edge_u), crossing.dot(edge_v));
-                        let u = (vv * du - uv * dv) / determinant;
-                        let v = (uu * dv - uv * du) / determinant;
-                        u > mu && u < 1.0 - mu && v > mv && v < 1.0 - mv
-                    })
-                })
+                } => plane_hides([origin, edge_u, edge_v], a, b, 1e-5 * reach),
+                ref curved if only(&sa, u) => shell_hides(curved, b, reach),
+                ref curved if only(&sb, u) => shell_hides(curved, a, reach),
+                _ => false,
             })
     }
 
     /// Whether a screen blocks the segment between the centres of patches `x` and `y`.
-    /// The ends are trimmed by a relative 1e-4, as for the occluders.
-    ///
-    /// A curved patch reached from outside its ball or cylinder (its centre turned away
-    /// from the other end) is hidden by its own shell: what of it faces the other end is
-    /// its inside, and the line to that part enters the shell just before, through the
-    /// patch's neighbourhood. (Its centre alone would leave open the ring of patches on
-    /// the silhouette, whose exchange comes from their inward-facing part.)
+    /// The ends are trimmed by a relative 1e-4, as for the occluders; a curved surface of
+    /// the pair stops it by its own shell (`behind_own_shell`).
     pub fn blocked(&self, patches: &PatchTable, x: usize, y: usize) -> bool {
         let (s, t) = (patches.surface_of[x], patches.surface_of[y]);
         let (a, b) = (patches.centres[x], patches.centres[y]);
         self.between(s, t).iter().any(|&u| {
             let surface = &self.surfaces[u as usize];
-            crosses(surface, a, b)
-                || (u == s && reached_from_outside(surface, a, b))
-                || (u == t && reached_from_outside(surface, b, a))
+            if u == s {
+                behind_own_shell(surface, a, b)
+            } else if u == t {
+                behind_own_shell(surface, b, a)
+            } else {
+                crosses(surface, a, b)
+            }
         })
     }
+}
+
+/// A hemisphere of radius 1 opening toward +Z (`columns` x `rows` patches) and, in its
+/// rim's plane, a 4 m square floor (`per_metre`) facing into it: the floor's part outside
+/// the dome sees only the shell's back. For the tests of the shell's own shadow.
+#[cfg(test)]
+pub(crate) fn dome_over_a_wide_floor(
+    columns: u32,
+    rows: u32,
+    per_metre: f64,
+) -> Vec<crate::geometry::PlacedScreen> {
+    use crate::geometry::{CaveFaces, PlacedScreen, Pose, ScreenShape};
+    vec![
+        PlacedScreen {
+            name: "dome".into(),
+            shape: ScreenShape::Dome {
+                radius: 1.0,
+                cap_angle: std::f64::consts::FRAC_PI_2,
+                columns,
+                rows,
+            },
+            pose: Pose::IDENTITY,
+        },
+        PlacedScreen {
+            name: "floor".into(),
+            shape: ScreenShape::Cave {
+                width: 4.0,
+                height: 4.0,
+                depth: 1.0,
+                faces: CaveFaces::FRONT,
+                patches_per_metre: per_metre,
+            },
+            // Its face at z = 0, facing -Z.
+            pose: Pose {
+                position: DVec3::new(0.0, -2.0, -1.0),
+                rotation: glam::DQuat::from_rotation_y(std::f64::consts::PI),
+            },
+        },
+    ]
 }
 
 #[cfg(test)]
@@ -536,13 +689,12 @@ mod tests {
         ])
     }
 
-    /// Where the shaft test says no screen stands between two groups of patches, no ray
-    /// between them is blocked, and where the panel hides one group from the other, every
-    /// ray is; the panel does block some, and hide some groups wholly.
-    #[test]
-    fn the_shaft_test_never_contradicts_the_rays() {
-        let patches = room_with_a_panel();
-        let shading = ScreenShading::build(&patches).expect("the panel stands in the room");
+    /// Where the cluster tests say no screen stands between two groups of patches, no
+    /// segment between them is blocked, and where they say a screen hides one group from
+    /// the other, every segment is. Returns how many segments were blocked, how many
+    /// groups cleared and how many groups (of more than one patch) hidden.
+    fn clusters_against_segments(patches: &PatchTable) -> (usize, usize, usize) {
+        let shading = ScreenShading::build(patches).expect("a screen stands between others");
         let n = patches.len();
         let group = |start: usize, len: usize| {
             let range = start..(start + len).min(n);
@@ -563,7 +715,7 @@ mod tests {
                     hidden += usize::from(hides && len > 1);
                     for x in xs.clone() {
                         for y in ys.clone() {
-                            let hit = shading.blocked(&patches, x, y);
+                            let hit = shading.blocked(patches, x, y);
                             blocked += usize::from(hit);
                             assert!(may || !hit, "patches {x} and {y}: cleared, yet blocked");
                             assert!(!hides || hit, "patches {x} and {y}: hidden, yet open");
@@ -572,10 +724,85 @@ mod tests {
                 }
             }
         }
+        (blocked, cleared, hidden)
+    }
+
+    /// The cluster tests never contradict the segments: for a panel in a room (a flat
+    /// screen hiding one group from another), and for a dome over a wider floor (the
+    /// dome's own shell hiding the floor outside it).
+    #[test]
+    fn the_cluster_tests_never_contradict_the_segments() {
+        let (blocked, cleared, hidden) = clusters_against_segments(&room_with_a_panel());
         assert!(
             blocked > 100 && cleared > 100 && hidden > 100,
-            "{blocked} blocked, {cleared} cleared, {hidden} groups hidden"
+            "room: {blocked} blocked, {cleared} cleared, {hidden} groups hidden"
         );
+        let (blocked, _, hidden) =
+            clusters_against_segments(&PatchTable::build(&dome_over_a_wide_floor(24, 8, 6.0)));
+        assert!(
+            blocked > 100 && hidden > 100,
+            "dome: {blocked} blocked, {hidden} groups hidden"
+        );
+    }
+
+    /// A hull tree's leaf points hold every point of their curved patches, not only their
+    /// corners: on a shallow dome of few columns the rim's latitude arcs bulge far past
+    /// the corners' box (7.5 mm beyond it at R = 5 m, 20 degrees, 18 columns).
+    #[test]
+    fn hull_trees_hold_every_point_of_their_curved_patches() {
+        let shapes = [
+            ScreenShape::Dome {
+                radius: 5.0,
+                cap_angle: 20f64.to_radians(),
+                columns: 18,
+                rows: 10,
+            },
+            ScreenShape::Dome {
+                radius: 1.0,
+                cap_angle: 30f64.to_radians(),
+                columns: 8,
+                rows: 4,
+            },
+            ScreenShape::Cylinder {
+                radius: 2.0,
+                height: 1.0,
+                angle: 3.0,
+                columns: 5,
+                rows: 2,
+            },
+        ];
+        let poses = [
+            Pose::IDENTITY,
+            Pose::from_position_ypr_deg(DVec3::new(0.4, -1.0, 0.2), DVec3::new(10.0, 35.0, -50.0)),
+        ];
+        for shape in shapes {
+            for pose in poses {
+                let screen = PlacedScreen {
+                    name: "curved".into(),
+                    shape: shape.clone(),
+                    pose,
+                };
+                let patches = PatchTable::build(&[screen]);
+                for x in 0..patches.len() {
+                    let surface = &patches.surface(x).surface;
+                    let [u0, u1, v0, v1] = patches.cells[x];
+                    let mut points = Vec::new();
+                    hull_points(&patches, &[x], &mut points);
+                    let hull = Aabb::of(points);
+                    for i in 0..=16 {
+                        for j in 0..=16 {
+                            let (s, t) = (f64::from(i) / 16.0, f64::from(j) / 16.0);
+                            let p = surface.point(u0 + s * (u1 - u0), v0 + t * (v1 - v0));
+                            assert!(
+                                p.position.cmpge(hull.min).all()
+                                    && p.position.cmple(hull.max).all(),
+                                "{shape:?}: patch {x} at ({s}, {t}) lies outside its hull"
+                            );
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// The panel stands between the CAVE's faces, never between the CAVE and itself.
