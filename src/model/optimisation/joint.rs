@@ -650,6 +650,28 @@ mod tests {
         }
     }
 
+    /// A step too small to move any reflectance would leave the MSE where it is, which
+    /// the paper's test reads as converged: it is refused instead; a small step that does
+    /// move runs.
+    #[test]
+    fn a_step_that_moves_no_reflectance_is_refused_not_called_converged() {
+        use crate::optimisation::proposed::{ProposedOptions, proposed};
+        let s = setup();
+        let p = problem(&s);
+        let run = |phi| {
+            let options = ProposedOptions {
+                phi,
+                ..ProposedOptions::default()
+            };
+            proposed(&p, &options, &Progress::new())
+        };
+        match run(1e-300) {
+            Err(MethodError::InvalidOption(invalid)) => assert_eq!(invalid.option, "phi"),
+            other => panic!("phi 1e-300: {:?}", other.map(|s| s.converged)),
+        }
+        assert!(run(1e-3).is_ok());
+    }
+
     #[test]
     fn a_method_stopped_at_its_cap_says_it_did_not_converge() {
         use crate::optimisation::proposed::{ProposedOptions, proposed};

@@ -138,6 +138,9 @@ pub fn proposed(
         }
         let iteration_start = Instant::now();
         let wanted = wanted_reflectance(problem, options, &reflectance, &current.radiosity);
+        if iteration == 1 && wanted == reflectance {
+            refuse_a_step_that_moves_nothing(problem, options, &reflectance, &current)?;
+        }
         let fit_start = Instant::now();
         let importance = led_importance(problem, options.weighting, &reflectance, &current);
         let fit = fitter.fit(
@@ -215,6 +218,29 @@ fn wanted_reflectance(
             UpdateRule::Eq16 => r - options.phi * e / problem.white,
         };
         next.clamp(material.r_min[c], material.r_max[c])
+    })
+}
+
+/// Refuses a step `phi` too small to move any patch's reflectance in floating point when
+/// a step of 1 would: the MSE would not change, and the paper's test would read that as
+/// converged. (Where a step of 1 moves nothing either, uniform `r_max` is the fixed point.)
+fn refuse_a_step_that_moves_nothing(
+    problem: &Problem,
+    options: &ProposedOptions,
+    reflectance: &RgbField,
+    current: &Evaluation,
+) -> Result<(), InvalidOption> {
+    let unit = ProposedOptions {
+        phi: 1.0,
+        ..*options
+    };
+    if wanted_reflectance(problem, &unit, reflectance, &current.radiosity) == *reflectance {
+        return Ok(());
+    }
+    Err(InvalidOption {
+        option: "phi",
+        value: options.phi,
+        expected: "large enough to move a patch's reflectance (its first step moves none, where a step of 1 would)",
     })
 }
 
