@@ -565,6 +565,10 @@ fn movie_planner(
 
 fn movie(args: MovieArgs) -> Result<()> {
     check_movie_options(&args)?;
+    let _held = match &args.state {
+        Some(path) => movie::state::hold(path)?,
+        None => None,
+    };
     let resume = match &args.state {
         Some(path) if path.exists() => Some(movie::ScreenState::load(path)?),
         _ => None,

@@ -14,6 +14,29 @@ use crate::simulate::Simulator;
 /// What the file starts with, so that another JSON file is not taken for a state.
 const FORMAT: &str = "interreflect movie state 1";
 
+/// Holds the movie state at `path` for one run: while a run holds it, another run given
+/// the same `--state` is refused, so that two pieces cannot start from one state at once
+/// (an advisory lock on the file, released when the run ends). `None` when there is no
+/// state yet to hold, or its file system keeps no locks.
+pub fn hold(path: &Path) -> Result<Option<std::fs::File>> {
+    let file = match std::fs::File::open(path) {
+        Ok(file) => file,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(e)
+                .with_context(|| format!("{}: cannot open the movie state", path.display()));
+        }
+    };
+    match file.try_lock() {
+        Ok(()) => Ok(Some(file)),
+        Err(std::fs::TryLockError::WouldBlock) => bail!(
+            "{}: the movie state is in use by another run; wait for it to finish, or give this run another --state",
+            path.display()
+        ),
+        Err(std::fs::TryLockError::Error(_)) => Ok(None),
+    }
+}
+
 /// The screen after a frame.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct ScreenState {
@@ -399,6 +422,24 @@ mod tests {
     }
 
     use super::*;
+
+    /// A state held by one run is refused to another until the first lets it go; a state
+    /// not yet written holds nothing.
+    #[test]
+    fn a_state_in_use_by_another_run_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("state.json");
+        assert!(hold(&path).unwrap().is_none());
+        std::fs::write(&path, "{}").unwrap();
+        let first = hold(&path).unwrap().expect("a state file is held");
+        let refused = hold(&path).unwrap_err().to_string();
+        assert!(
+            refused.contains("state.json") && refused.contains("in use by another run"),
+            "{refused}"
+        );
+        drop(first);
+        assert!(hold(&path).unwrap().is_some());
+    }
 
     /// A state kept behind a link (shared between machines, say) is written where the
     /// link points; the link stays.
