@@ -132,6 +132,29 @@ impl PlacedScreen {
             pose: Pose::IDENTITY,
         }
     }
+
+    /// A flat `width` x `height` screen (a CAVE's front face, one metre in front of
+    /// `pose`'s origin, x in [-width/2, width/2] and y in [0, height] of its frame), facing
+    /// +Z there: the fixture of the shading tests.
+    #[cfg(test)]
+    pub(crate) fn panel(
+        name: &str,
+        (width, height): (f64, f64),
+        per_metre: f64,
+        pose: Pose,
+    ) -> Self {
+        Self {
+            name: name.into(),
+            shape: ScreenShape::Cave {
+                width,
+                height,
+                depth: 1.0,
+                faces: super::CaveFaces::FRONT,
+                patches_per_metre: per_metre,
+            },
+            pose,
+        }
+    }
 }
 
 /// One surface of a shape in the shape's local frame, with its patch grid.

@@ -34,7 +34,7 @@ use crate::model::imaging::Camera;
 use crate::model::imaging::render::ScreenRaycaster;
 use crate::model::progress::{Cancelled, Progress};
 use crate::model::transport::radiosity::SolverOptions;
-use crate::model::transport::visibility::{Occluder, OcclusionScene};
+use crate::model::transport::visibility::{Occluder, OcclusionScene, ScreenShading};
 use crate::model::transport::{Operator, OperatorChoice};
 
 /// A validated scene in the model's terms: everything the pipeline needs, patches built.
@@ -532,9 +532,7 @@ impl SceneFile {
                 estimate.summary()
             ));
         }
-        let shaded_by_screens =
-            OcclusionScene::for_installation(&[], &PatchTable::build(&valid.screens))
-                .is_some_and(|o| o.has_screen_shading());
+        let shaded_by_screens = ScreenShading::build(&PatchTable::build(&valid.screens)).is_some();
         Ok(if shaded_by_screens {
             self.memory_estimate_with(&valid, true).summary()
         } else {

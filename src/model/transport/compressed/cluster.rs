@@ -84,12 +84,11 @@ impl ClusterTree {
             .all(|&x| patches.surface_of[x as usize] == first_surface);
         let plane = (one_surface && patches.surfaces[first_surface as usize].surface.is_planar())
             .then_some(first_surface);
-        // Surfaces are contiguous runs, so the last patch's surface ends the range.
+        // A part spanning surfaces keeps their order (it is split at their boundaries), so
+        // its last patch's surface ends the range.
         let last_surface = part
-            .iter()
-            .map(|&x| patches.surface_of[x as usize])
-            .max()
-            .unwrap_or(first_surface);
+            .last()
+            .map_or(first_surface, |&x| patches.surface_of[x as usize]);
         let surfaces = first_surface..last_surface + 1;
         self.clusters.push(Cluster {
             range: offset..offset + part.len(),

@@ -183,17 +183,12 @@ fn an_occluder_changes_the_compressed_operator_as_it_changes_the_dense_one() {
 fn a_screen_in_the_room_changes_the_compressed_operator_as_it_changes_the_dense_one() {
     // A free-standing panel in the CAVE, facing the audience: it shades the walls, floor
     // and front from one another where it stands between them.
-    let panel = PlacedScreen {
-        name: "panel".into(),
-        shape: ScreenShape::Cave {
-            width: 1.0,
-            height: 1.2,
-            depth: 1.0,
-            faces: CaveFaces::FRONT,
-            patches_per_metre: 8.0,
-        },
-        pose: Pose::from_position_ypr_deg(DVec3::new(0.2, 0.5, -0.5), DVec3::new(20.0, 0.0, 0.0)),
-    };
+    let panel = PlacedScreen::panel(
+        "panel",
+        (1.0, 1.2),
+        8.0,
+        Pose::from_position_ypr_deg(DVec3::new(0.2, 0.5, -0.5), DVec3::new(20.0, 0.0, 0.0)),
+    );
     let (patches, dense, compressed) = all_of(&[cave(8.0), panel.clone()], &[]);
     let unshaded = form_factor::compute(&patches, None, &Progress::new()).unwrap();
     let error = product_error(&dense, &compressed);
@@ -207,9 +202,8 @@ fn a_screen_in_the_room_changes_the_compressed_operator_as_it_changes_the_dense_
 }
 
 /// A dome over a floor twice its width, in its rim's plane: the floor outside the dome
-/// sees the shell's back only. The compressed
-/// operator keeps the dense one's exchange, and skips the floor outside without
-/// computing its blocks.
+/// sees the shell's back only. The compressed operator keeps the dense one's exchange,
+/// and skips the floor outside without computing its blocks.
 #[test]
 fn a_dome_hides_the_floor_outside_it_as_the_dense_operator_does() {
     let screens = crate::transport::visibility::screens::dome_over_a_wide_floor(48, 16, 12.0);

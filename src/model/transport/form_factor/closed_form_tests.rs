@@ -269,22 +269,6 @@ fn parallel_coaxial(a: f64, b: f64, c: f64) -> f64 {
             - y * y.atan())
 }
 
-/// A flat `width` x `height` screen (a CAVE's front face, one metre in front of `pose`'s
-/// origin, x in [-width/2, width/2] and y in [0, height] of its frame), facing +Z there.
-fn panel(name: &str, (width, height): (f64, f64), per_metre: f64, pose: Pose) -> PlacedScreen {
-    PlacedScreen {
-        name: name.into(),
-        shape: ScreenShape::Cave {
-            width,
-            height,
-            depth: 1.0,
-            faces: CaveFaces::FRONT,
-            patches_per_metre: per_metre,
-        },
-        pose,
-    }
-}
-
 #[test]
 fn the_parallel_closed_form_is_the_published_value() {
     // Unit squares a unit apart: 0.1998 (Howell, C-11).
@@ -302,11 +286,11 @@ fn a_screen_halfway_between_two_others_blocks_half_their_exchange() {
         position: DVec3::new(0.0, 0.0, z),
         rotation: glam::DQuat::from_rotation_y(PI),
     };
-    let near = panel("near", (1.0, 1.0), 24.0, Pose::IDENTITY);
+    let near = PlacedScreen::panel("near", (1.0, 1.0), 24.0, Pose::IDENTITY);
     // Its face at z = 0: one metre in front of the near square (z = -1), facing it.
-    let far = panel("far", (1.0, 1.0), 25.0, facing_back(-1.0));
+    let far = PlacedScreen::panel("far", (1.0, 1.0), 25.0, facing_back(-1.0));
     let half_screen = |z: f64| {
-        panel(
+        PlacedScreen::panel(
             "half",
             (2.0, 3.0),
             2.0,
@@ -338,7 +322,7 @@ fn a_screen_halfway_between_two_others_blocks_half_their_exchange() {
 /// and mean `|sum - 1|` with the screens shading each other, and the largest sum without.
 fn partitioned_box_rows(per_metre: f64) -> (f64, f64, f64) {
     let [a, b] = closed_box(per_metre);
-    let partition = |name: &str, pose| panel(name, (1.2, 1.2), 2.0 * per_metre, pose);
+    let partition = |name: &str, pose| PlacedScreen::panel(name, (1.2, 1.2), 2.0 * per_metre, pose);
     let table = PatchTable::build(&[
         a,
         b,
@@ -491,7 +475,7 @@ fn a_closed_sphere_hides_what_stands_outside_it() {
         pose: Pose::IDENTITY,
     };
     // Its face at z = 1.5, facing the sphere (-Z), 1.2 m square.
-    let outside = panel(
+    let outside = PlacedScreen::panel(
         "outside",
         (1.2, 1.2),
         8.0,
@@ -547,7 +531,7 @@ fn a_dome_shades_nothing_seen_through_its_opening() {
         pose: Pose::IDENTITY,
     };
     let side = 0.04;
-    let above = panel(
+    let above = PlacedScreen::panel(
         "above",
         (side, side),
         100.0,
@@ -583,19 +567,19 @@ fn a_panel_mounted_in_front_of_a_wall_hides_it_wholly() {
     // (gap, wall's patches per metre): fine, then coarser than the gap by far.
     for (gap, wall_per_metre) in [(0.02, 10.0), (0.005, 1.0)] {
         // Faces at z = 0 and z = gap, facing +Z; the facing screen's at z = 1.5.
-        let wall = panel(
+        let wall = PlacedScreen::panel(
             "wall",
             (2.0, 2.0),
             wall_per_metre,
             Pose::from_position_ypr_deg(DVec3::new(0.0, 0.0, 1.0), DVec3::ZERO),
         );
-        let mounted = panel(
+        let mounted = PlacedScreen::panel(
             "mounted",
             (2.4, 2.4),
             13.0,
             Pose::from_position_ypr_deg(DVec3::new(0.0, -0.2, 1.0 + gap), DVec3::ZERO),
         );
-        let facing = panel(
+        let facing = PlacedScreen::panel(
             "facing",
             (2.0, 2.0),
             6.0,

@@ -136,14 +136,6 @@ fn hull_points(patches: &PatchTable, part: &[usize], points: &mut Vec<DVec3>) {
     );
 }
 
-/// The radius of a curved surface's ball or cylinder; `None` for a flat one.
-fn curvature_radius(surface: &Surface) -> Option<f64> {
-    match *surface {
-        Surface::Rectangle { .. } => None,
-        Surface::Cylinder { radius, .. } | Surface::Sphere { radius, .. } => Some(radius),
-    }
-}
-
 /// Whether `p` lies inside (or within `tolerance` of) the ball or the infinite cylinder
 /// a curved surface is part of; `false` for a flat one.
 fn inside_solid(surface: &Surface, p: DVec3, tolerance: f64) -> bool {
@@ -445,7 +437,7 @@ impl ScreenShading {
         let mut stands = vec![false; count];
         let mut found: Vec<(u64, u32)> = Vec::new();
         for u in (0..count).filter(|&u| !ranges[u].is_empty()) {
-            let flat = curvature_radius(&surfaces[u]).is_none();
+            let flat = surfaces[u].is_planar();
             // A pair both in front or both behind is never crossed: so one of them is
             // not in front, and one (the same or the other) is not behind.
             let not_front: Vec<usize> = (0..count)
@@ -556,7 +548,7 @@ impl ScreenShading {
     }
 
     fn is_curved(&self, u: u32) -> bool {
-        curvature_radius(&self.surfaces[u as usize]).is_some()
+        !self.surfaces[u as usize].is_planar()
     }
 
     /// Whether a screen stops every segment from a point of box `a` on the surfaces `sa`
@@ -620,7 +612,7 @@ pub(crate) fn dome_over_a_wide_floor(
     rows: u32,
     per_metre: f64,
 ) -> Vec<crate::geometry::PlacedScreen> {
-    use crate::geometry::{CaveFaces, PlacedScreen, Pose, ScreenShape};
+    use crate::geometry::{PlacedScreen, Pose, ScreenShape};
     vec![
         PlacedScreen {
             name: "dome".into(),
@@ -632,21 +624,16 @@ pub(crate) fn dome_over_a_wide_floor(
             },
             pose: Pose::IDENTITY,
         },
-        PlacedScreen {
-            name: "floor".into(),
-            shape: ScreenShape::Cave {
-                width: 4.0,
-                height: 4.0,
-                depth: 1.0,
-                faces: CaveFaces::FRONT,
-                patches_per_metre: per_metre,
-            },
-            // Its face at z = 0, facing -Z.
-            pose: Pose {
+        // Its face at z = 0, facing -Z.
+        PlacedScreen::panel(
+            "floor",
+            (4.0, 4.0),
+            per_metre,
+            Pose {
                 position: DVec3::new(0.0, -2.0, -1.0),
                 rotation: glam::DQuat::from_rotation_y(std::f64::consts::PI),
             },
-        },
+        ),
     ]
 }
 
