@@ -5,6 +5,7 @@
 
 use super::SceneError;
 use super::build::Checker;
+use crate::model::delivery::{self, PointLight};
 use crate::model::devices::{LedSpread, ProjectorModel};
 use crate::model::geometry::PlacedScreen;
 use crate::model::imaging::Camera;
@@ -17,15 +18,33 @@ use crate::model::transport::OperatorChoice;
 /// (three channels of `f64` each).
 const PER_PATCH: u64 = 1024;
 
-/// Bytes per viewer pixel: the ray hit, and the images rendered from it (perceived, target,
-/// difference, intensity, reflectance, UV: three `f64` each), plus the resampled target,
-/// and the target's sub-patch detail that `--objective image` builds (48 bytes: the patch,
-/// four interpolation taps and the detail per channel). The estimate is the most a run
-/// takes, so it counts the detail always.
-const PER_VIEWER_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 8 * 24 + 12 + 48) as u64;
+/// Bytes per viewer pixel: the ray hit (twice: as the target maps and as the viewer sees
+/// it past the occluders), the delivered light there, and the images rendered from it
+/// (perceived, target, difference, intensity, reflectance, UV: three `f64` each), plus the
+/// resampled target, the target's sub-patch detail that `--objective image` builds (48
+/// bytes: the patch, four interpolation taps and the detail per channel), and SSIM's
+/// working planes (two images' channel, their products and five filtered planes: nine
+/// `f64`). The estimate is the most a run takes, so it counts the detail always.
+/// Measured (`simulate --method joint`): 409 bytes a pixel more at 4000 x 4000 than at
+/// 396 x 400, peak resident, where this counts 476.
+const PER_VIEWER_PIXEL: u64 =
+    (2 * size_of::<Option<Hit>>() + size_of::<Option<PointLight>>() + 8 * 24 + 12 + 48 + 9 * 8)
+        as u64;
 
-/// Bytes per projector pixel: the ray hit and the rendered image.
-const PER_PROJECTOR_PIXEL: u64 = (std::mem::size_of::<Option<Hit>>() + 24 + 3) as u64;
+/// Bytes per projector pixel, besides its shares: what the delivery holds while it
+/// composes the image ([`delivery::HELD_PER_PIXEL`]). Measured: 345 bytes a pixel more at
+/// 4000 x 4000 than at 2000 x 2000, peak resident, where this counts 351 and the shares
+/// about 17.
+const PER_PROJECTOR_PIXEL: u64 = delivery::HELD_PER_PIXEL as u64;
+
+/// The shares of `pixels` pixels' light in `patches` patches, at most: a pixel meets one
+/// patch and, where its footprint crosses patch borders, its neighbours; a patch smaller
+/// than a pixel is met by one pixel or more. `(sqrt(pixels) + sqrt(patches))^2` counts both,
+/// as if the two grids covered one square.
+fn pixel_shares(pixels: u128, patches: u64) -> u128 {
+    let side = (pixels as f64).sqrt() + (patches as f64).sqrt();
+    (side * side).ceil() as u128
+}
 
 /// One LED array as the estimate sees it: the surface it is behind, its LED count, and its
 /// spot (how many patches and neighbouring LEDs each LED reaches).
@@ -78,7 +97,10 @@ pub(super) struct MemoryEstimate {
 
 fn gib(bytes: u128) -> String {
     let gib = bytes as f64 / f64::from(1u32 << 30);
-    if gib >= 1.0 {
+    if gib >= 1e6 {
+        // A count that overflowed a patch grid would print twenty digits.
+        format!("{gib:.1e} GiB")
+    } else if gib >= 1.0 {
         format!("{gib:.1} GiB")
     } else {
         format!("{:.0} MiB", bytes as f64 / f64::from(1u32 << 20))
@@ -179,7 +201,11 @@ impl MemoryEstimate {
             parts.push(Part {
                 what: format!("projector `{}` image of {w} x {h} pixels", projector.name),
                 field: format!("projectors[{i}].resolution"),
-                bytes: u128::from(w) * u128::from(h) * u128::from(PER_PROJECTOR_PIXEL),
+                bytes: {
+                    let pixels = u128::from(w) * u128::from(h);
+                    pixels * u128::from(PER_PROJECTOR_PIXEL)
+                        + pixel_shares(pixels, n) * delivery::HELD_PER_SHARE as u128
+                },
             });
         }
         Self { parts }
@@ -454,6 +480,13 @@ fn rlimit_available(limits: &str, status: &str) -> Option<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sizes_read_in_mib_gib_and_beyond_a_million_gib_in_powers_of_ten() {
+        assert_eq!(gib(300 << 20), "300 MiB");
+        assert_eq!(gib(3 << 30), "3.0 GiB");
+        assert_eq!(gib(u128::from(u64::MAX) * 100), "1.7e12 GiB");
+    }
 
     #[test]
     fn the_available_memory_is_the_tightest_of_machine_group_and_process_limits() {

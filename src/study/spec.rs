@@ -610,15 +610,19 @@ fn validated_scenes(
     use rayon::prelude::*;
     // Checking a large study's points takes a while before anything else shows.
     let bar = if points.len() >= SHOWN_CHECK {
-        indicatif::ProgressBar::new(points.len() as u64).with_style(
-            indicatif::ProgressStyle::with_template(
-                "checking every point's scene {bar:40} {pos}/{len} {elapsed} (eta {eta})",
+        indicatif::ProgressBar::new(points.len() as u64)
+            .with_style(
+                indicatif::ProgressStyle::with_template(
+                    "{msg} {bar:40} {pos}/{len} {elapsed} (eta {eta})",
+                )
+                .expect("valid template"),
             )
-            .expect("valid template"),
-        )
+            .with_message("checking every point's scene")
     } else {
         indicatif::ProgressBar::hidden()
     };
+    // Where standard error is no terminal (a log, a cluster job) the bar shows nothing.
+    let lines = (points.len() >= SHOWN_CHECK).then(|| crate::progress_lines::BarLines::new(&bar));
     let results: Vec<Result<(SceneFile, Vec<String>)>> = points
         .par_iter()
         .map(|point| {
@@ -635,6 +639,7 @@ fn validated_scenes(
         })
         .inspect(|_| bar.inc(1))
         .collect();
+    drop(lines);
     bar.finish_and_clear();
     let refused = results.iter().filter(|r| r.is_err()).count();
     let mut scenes = Vec::with_capacity(results.len());

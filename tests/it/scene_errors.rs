@@ -197,6 +197,21 @@ fn a_matrix_too_large_for_memory_says_how_much_it_needs() {
 }
 
 #[test]
+fn a_projector_image_too_large_for_memory_is_refused_by_its_resolution() {
+    // 64 million pixels: their footprints, shares and the delivery's terms need about
+    // 22 GiB (a run aborted at 15.5 GB when the estimate counted only their hits, 3.6 GiB).
+    let text = corner_text().replace("resolution: (1024, 768)", "resolution: (8000, 8000)");
+    let scene = scene::parse(&text, "large.ron").unwrap();
+    let error = scene.build_with_memory("large.ron", 16 << 30).unwrap_err();
+    let message = error.to_string();
+    assert!(message.contains("projectors[0].resolution"), "{message}");
+    assert!(message.contains("8000 x 8000 pixels"), "{message}");
+    // The paper's 1024 x 768 fits in a quarter of that.
+    let scene = scene::parse(&corner_text(), "corner.ron").unwrap();
+    assert!(scene.build_with_memory("corner.ron", 4 << 30).is_ok());
+}
+
+#[test]
 fn a_projector_that_sees_no_patch_is_refused() {
     let message = refusal(&corner_text().replace(
         "look_at: (0.0, 0.05, 0.0),\n            fov_y_deg",

@@ -33,6 +33,24 @@ use crate::transport::LightTransport;
 use crate::transport::radiosity::{self, SolveError, SolveReport, SolverOptions};
 use crate::transport::visibility::OcclusionScene;
 
+/// Bytes the delivery holds per projector pixel at its peak, while it composes an image,
+/// for memory estimates; each of the pixel's shares of the patches adds
+/// [`HELD_PER_SHARE`]. Per pixel: its centre hit, its footprint and the start of its
+/// shares, its terms and their flux total, its wanted light, the balance's offsets and the
+/// exact balance's shifts (three channels, then merged), and its 8-bit image.
+pub const HELD_PER_PIXEL: usize = size_of::<Option<crate::imaging::render::Hit>>()
+    + size_of::<Option<super::PixelFootprint>>()
+    + size_of::<u32>()
+    + size_of::<Option<PixelTerms>>()
+    + size_of::<f64>()
+    + size_of::<Option<Wanted>>()
+    + 3 * size_of::<[f64; 3]>()
+    + size_of::<[u8; 3]>();
+
+/// Bytes per share of a pixel's light in a patch: the share, and the same in the list of
+/// the patch's pixels.
+pub const HELD_PER_SHARE: usize = 2 * size_of::<(u32, f32)>();
+
 /// Passes of composition and agreement at most.
 const MAX_PASSES: usize = 4;
 /// Agreement: the largest change of any patch's emission, relative to the largest emission.

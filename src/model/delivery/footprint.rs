@@ -290,6 +290,12 @@ impl Tracer<'_> {
     }
 }
 
+/// One row of pixels' shares: where each pixel's begin in `shares`, and all of them.
+struct RowShares {
+    starts: Vec<u32>,
+    shares: Vec<(u32, f32)>,
+}
+
 impl ProjectorFootprints {
     /// Finds every pixel's footprint. `centre_hits` are the screens' hits of the pixel
     /// centres (as [`ScreenRaycaster::hits`] gives them for the projector's camera).
@@ -319,26 +325,37 @@ impl ProjectorFootprints {
             .into_par_iter()
             .map(|k| caster.hit_at(&tracer.camera, (k % stride) as f64, (k / stride) as f64))
             .collect();
-        let per_pixel: Vec<Vec<(u32, f32)>> = (0..pixels.len())
+        // Row by row, each row's shares in one list: a list per pixel would cost more than
+        // its shares.
+        let rows: Vec<RowShares> = (0..h as usize)
             .into_par_iter()
-            .map(|i| {
-                let Some(centre) = &pixels[i] else {
-                    return Vec::new();
-                };
-                let (column, row) = (i % w as usize, i / w as usize);
-                let corner = |dc: usize, dr: usize| corner_hits[(row + dr) * stride + column + dc];
-                tracer.shares(
-                    i,
-                    centre,
-                    [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)],
-                )
+            .map(|row| {
+                let mut starts = Vec::with_capacity(w as usize);
+                let mut shares = Vec::new();
+                for column in 0..w as usize {
+                    let i = row * w as usize + column;
+                    starts.push(shares.len() as u32);
+                    if let Some(centre) = &pixels[i] {
+                        let corner =
+                            |dc: usize, dr: usize| corner_hits[(row + dr) * stride + column + dc];
+                        shares.extend(tracer.shares(
+                            i,
+                            centre,
+                            [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)],
+                        ));
+                    }
+                }
+                RowShares { starts, shares }
             })
             .collect();
-        let mut shares = Vec::new();
+        drop(corner_hits);
+        let total: usize = rows.iter().map(|row| row.shares.len()).sum();
+        let mut shares = Vec::with_capacity(total);
         let mut share_start = Vec::with_capacity(pixels.len() + 1);
-        for list in per_pixel {
-            share_start.push(shares.len() as u32);
-            shares.extend(list);
+        for row in rows {
+            let base = shares.len() as u32;
+            share_start.extend(row.starts.iter().map(|&start| base + start));
+            shares.extend(row.shares);
         }
         share_start.push(shares.len() as u32);
         Self {

@@ -12,8 +12,8 @@ pub mod footprint;
 pub mod light;
 
 pub use compose::{
-    Delivery, DeliveryInputs, LightScene, ProjectorImage, ResponseTable, deliver,
-    delivered_emission, reached_taps, response_table,
+    Delivery, DeliveryInputs, HELD_PER_PIXEL, HELD_PER_SHARE, LightScene, ProjectorImage,
+    ResponseTable, deliver, delivered_emission, reached_taps, response_table,
 };
 pub use footprint::{PixelFootprint, ProjectorFootprints};
 pub use light::{DeliveredLight, PointLight};

@@ -7,12 +7,14 @@
 //! concave side.
 //!
 //! * [`pose`]: rigid placements;
+//! * [`bvh`]: triangle BVHs that a ray traversal walks whole, whatever the triangles;
 //! * [`surface`]: rectangles, cylinder sections and sphere zones over the unit square;
 //! * [`shape`]: the screen shapes and the surfaces each consists of;
 //! * [`patches`]: every surface split into patches (centres, normals, exact areas);
 //! * [`overlap`]: screens lying on or passing through each other (a scene mistake);
 //! * [`quadrature`]: Gauss–Legendre rules for integrating over patches.
 
+pub mod bvh;
 pub mod overlap;
 pub mod patches;
 pub mod pose;

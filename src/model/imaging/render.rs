@@ -7,14 +7,11 @@
 //! grid (smooth across patches, clamped at surface borders, wrapped around spheres).
 
 use glam::{DVec3, Vec3A};
-use obvhs::{
-    BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray, ray::RayHit,
-    triangle::Triangle,
-};
+use obvhs::{cwbvh::CwBvh, ray::Ray, ray::RayHit, triangle::Triangle};
 use rayon::prelude::*;
-use std::time::Duration;
 
 use crate::field::RgbField;
+use crate::geometry::bvh::traceable_cwbvh;
 use crate::geometry::{PatchTable, Surface};
 use crate::imaging::camera::Camera;
 
@@ -96,11 +93,7 @@ impl ScreenRaycaster {
                 }
             }
         }
-        let bvh = build_cwbvh_from_tris(
-            &triangles,
-            BvhBuildParams::medium_build(),
-            &mut Duration::default(),
-        );
+        let bvh = traceable_cwbvh(&triangles);
         Self {
             bvh,
             triangles,

@@ -7,14 +7,11 @@ pub(crate) mod screens;
 pub use screens::ScreenShading;
 
 use glam::DVec3;
-use obvhs::{
-    BvhBuildParams, cwbvh::CwBvh, cwbvh::builder::build_cwbvh_from_tris, ray::Ray,
-    triangle::Triangle,
-};
+use obvhs::{cwbvh::CwBvh, ray::Ray, triangle::Triangle};
 use std::ops::Range;
-use std::time::Duration;
 
 use crate::geometry::PatchTable;
+use crate::geometry::bvh::traceable_cwbvh;
 
 /// An axis-aligned box.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -282,13 +279,7 @@ impl OcclusionScene {
             .flat_map(Occluder::triangles)
             .chain(mesh)
             .collect();
-        let bvh = (!triangles.is_empty()).then(|| {
-            build_cwbvh_from_tris(
-                &triangles,
-                BvhBuildParams::medium_build(),
-                &mut Duration::default(),
-            )
-        });
+        let bvh = (!triangles.is_empty()).then(|| traceable_cwbvh(&triangles));
         Some(Self {
             bvh,
             triangles,
