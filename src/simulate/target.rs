@@ -92,14 +92,38 @@ pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
 pub fn check_target(path: &Path) -> Result<(u32, u32)> {
     let mut reader = open_target(path)?;
     reader.limits(crate::input::image_limits(0));
-    let (width, height) = reader.into_dimensions().map_err(|error| {
-        anyhow::anyhow!(
+    let (width, height) = match reader.into_dimensions() {
+        Ok(size) => size,
+        // A header the decoder will not even set up for (a PNG row of two billion pixels)
+        // is refused for its size, as any image too large is.
+        Err(image::ImageError::Limits(error)) => {
+            if let Some((width, height)) = png_size(path) {
+                check_size(path, width, height)?;
+            }
+            bail!(
+                "{}: the image is too large to read ({error}); at most {:.0} megapixels (8192 x 8192) are accepted, so scale it down first",
+                path.display(),
+                MAX_TARGET_PIXELS as f64 / 1e6
+            )
+        }
+        Err(error) => bail!(
             "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()
-        )
-    })?;
+        ),
+    };
     check_size(path, width, height)?;
     Ok((width, height))
+}
+
+/// The width and height a PNG's header declares: the first chunk, `IHDR`, right after
+/// the signature (`None` for anything else).
+fn png_size(path: &Path) -> Option<(u32, u32)> {
+    use std::io::Read;
+    let mut head = [0u8; 24];
+    std::fs::File::open(path).ok()?.read_exact(&mut head).ok()?;
+    let is_png = head[..8] == *b"\x89PNG\r\n\x1a\n" && head[12..16] == *b"IHDR";
+    let number = |at: usize| u32::from_be_bytes(head[at..at + 4].try_into().expect("4 bytes"));
+    is_png.then(|| (number(16), number(20)))
 }
 
 fn open_target(path: &Path) -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {

@@ -374,6 +374,18 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         .collect::<Result<Vec<_>>>()?;
     let points_dir = points_folder(out)?;
     let point_file = |index: usize| points_dir.join(format!("{index:05}.json"));
+    // Something else where a finished point is to be written (a folder, a link) would be
+    // found only once that point had run.
+    if let Some(blocked) = mine
+        .iter()
+        .map(|&index| point_file(index))
+        .find(|path| path.symlink_metadata().is_ok_and(|m| !m.is_file()))
+    {
+        bail!(
+            "{}: not a regular file, where the study keeps a finished point; move it away or choose another output directory",
+            blocked.display()
+        );
+    }
     let per_point = targets.len() * spec.methods.len();
     let bar = ProgressBar::new((mine.len() * per_point) as u64).with_style(
         ProgressStyle::with_template("{msg:40} {bar:30} {pos}/{len} {elapsed} (eta {eta})")

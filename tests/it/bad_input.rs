@@ -790,6 +790,17 @@ fn a_huge_target_is_called_too_large_with_its_size() {
             && message.contains("20000 x 20000"),
         "{message}"
     );
+    // A row too long for the decoder to set up for is as large: said so, not "memory
+    // limit exceeded".
+    std::fs::write(&path, png_header(2_147_483_647, 1)).unwrap();
+    let message = format!(
+        "{:#}",
+        interreflect::simulate::load_target(&path).unwrap_err()
+    );
+    assert!(
+        message.contains("too large") && message.contains("2147483647 x 1"),
+        "{message}"
+    );
 }
 
 #[test]

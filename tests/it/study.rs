@@ -604,6 +604,29 @@ fn a_folder_of_points_no_study_made_is_left_alone() {
         "{stderr}"
     );
     assert_eq!(std::fs::read_to_string(&notes).unwrap(), "my notes");
+    // A study's own points folder with a folder where a point goes: refused before any
+    // point runs, the folder left.
+    std::fs::remove_dir_all(out.join("points")).unwrap();
+    let shard = |shard: &str| {
+        interreflect(&[
+            "study",
+            spec.to_str().unwrap(),
+            "--shard",
+            shard,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let (ok, _, stderr) = shard("1/12");
+    assert!(ok, "{stderr}");
+    let in_the_way = out.join("points/00000.json");
+    std::fs::create_dir(&in_the_way).unwrap();
+    let (ok, _, stderr) = shard("0/12");
+    assert!(
+        !ok && stderr.contains("00000.json: not a regular file"),
+        "{stderr}"
+    );
+    assert!(in_the_way.is_dir());
     // More shards than points: every one is refused (the first too, which would hold a
     // point), not only those that would be written empty.
     for shard in ["12/13", "0/13"] {
