@@ -214,7 +214,8 @@ pub fn run(
             form_factors.clone(),
             previous.as_ref().map(|p| &p.transport),
         );
-        let simulator = Simulator::reusing(transport, previous.as_ref());
+        // The old simulator goes once the new one has copied what it reuses.
+        let simulator = Simulator::reusing(transport, previous.take().as_ref());
         simulator.check_white_scale()?;
         let (entry, placement) = place_count(&simulator, count, &arrays, &images, options, &bar)?;
         report.counts.push(entry);

@@ -34,16 +34,22 @@ const PER_VIEWER_PIXEL: u64 =
 /// Bytes per projector pixel, besides its shares: what the delivery holds while it
 /// composes the image ([`delivery::HELD_PER_PIXEL`]). Measured: 345 bytes a pixel more at
 /// 4000 x 4000 than at 2000 x 2000, peak resident, where this counts 351 and the shares
-/// about 17.
+/// about 21 (4000 x (84 + 60) x 2 shares where patch borders cross the pixels).
 const PER_PROJECTOR_PIXEL: u64 = delivery::HELD_PER_PIXEL as u64;
 
-/// The shares of `pixels` pixels' light in `patches` patches, at most: a pixel meets one
-/// patch and, where its footprint crosses patch borders, its neighbours; a patch smaller
-/// than a pixel is met by one pixel or more. `(sqrt(pixels) + sqrt(patches))^2` counts both,
-/// as if the two grids covered one square.
-fn pixel_shares(pixels: u128, patches: u64) -> u128 {
-    let side = (pixels as f64).sqrt() + (patches as f64).sqrt();
-    (side * side).ceil() as u128
+/// The shares of a `width` x `height` projector's light in the patches of `surfaces`, at
+/// most. On one surface the pixels that land there make at most a `width` x `height` grid
+/// and its patches a `columns` x `rows` one; two grids over one region overlap in
+/// `(a + columns)(b + rows)` places for an `a` x `b` grid of pixels, which is at most the
+/// pixels, the patches and `max(width, height) (columns + rows)`. A pixel wider than two
+/// cells (at a dome's pole) is sampled instead, its 64 rays landing on fewer places than
+/// the cells it spans.
+fn pixel_shares(width: u32, height: u32, surfaces: &[DeclaredSurface]) -> u128 {
+    let pixels = u128::from(width) * u128::from(height);
+    let side = u128::from(width.max(height));
+    surfaces.iter().fold(pixels, |shares, surface| {
+        shares + u128::from(surface.patches) + side * u128::from(surface.sides)
+    })
 }
 
 /// One LED array as the estimate sees it: the surface it is behind, its LED count, and its
@@ -61,6 +67,8 @@ pub(super) struct DeclaredLeds<'a> {
 struct DeclaredSurface {
     name: String,
     patches: u64,
+    /// Its columns of patches plus its rows.
+    sides: u64,
     area: f64,
 }
 
@@ -169,6 +177,7 @@ impl MemoryEstimate {
                     DeclaredSurface {
                         name,
                         patches: u64::from(s.columns) * u64::from(s.rows),
+                        sides: u64::from(s.columns) + u64::from(s.rows),
                         area: u * v,
                     }
                 })
@@ -201,11 +210,8 @@ impl MemoryEstimate {
             parts.push(Part {
                 what: format!("projector `{}` image of {w} x {h} pixels", projector.name),
                 field: format!("projectors[{i}].resolution"),
-                bytes: {
-                    let pixels = u128::from(w) * u128::from(h);
-                    pixels * u128::from(PER_PROJECTOR_PIXEL)
-                        + pixel_shares(pixels, n) * delivery::HELD_PER_SHARE as u128
-                },
+                bytes: u128::from(w) * u128::from(h) * u128::from(PER_PROJECTOR_PIXEL)
+                    + pixel_shares(w, h, &surfaces) * delivery::HELD_PER_SHARE as u128,
             });
         }
         Self { parts }
@@ -229,6 +235,7 @@ impl MemoryEstimate {
         let everything = DeclaredSurface {
             name: String::new(),
             patches: surfaces.iter().map(|s| s.patches).max().unwrap_or(0),
+            sides: 0,
             area: 0.0,
         };
         let (mut stored, mut modelled, mut fit) = (0u128, 0u128, 0u128);
@@ -541,10 +548,46 @@ mod tests {
         assert_eq!(rlimit_available(&unlimited, status), None);
     }
 
+    #[test]
+    fn the_shares_bound_every_overlap_of_a_pixel_grid_and_a_patch_grid() {
+        // Pixels and patches as two grids over one square, counted cell by cell: the
+        // bound holds whatever their shapes (a square estimate missed grids unlike in
+        // shape: 40,000 x 1 patches under 4000 x 4000 pixels).
+        let overlaps = |(a, b): (u32, u32), (c, d): (u32, u32)| {
+            let meets = |i: u32, n: u32, k: u32, m: u32| {
+                let (lo, hi) = (f64::from(i) / f64::from(n), f64::from(i + 1) / f64::from(n));
+                let (from, to) = (f64::from(k) / f64::from(m), f64::from(k + 1) / f64::from(m));
+                lo.max(from) < hi.min(to)
+            };
+            let along = |n: u32, m: u32| {
+                (0..n)
+                    .map(|i| (0..m).filter(|&k| meets(i, n, k, m)).count() as u128)
+                    .collect::<Vec<_>>()
+            };
+            let (x, y) = (along(a, c), along(b, d));
+            x.iter().sum::<u128>() * y.iter().sum::<u128>()
+        };
+        for (pixels, patches) in [((7, 5), (13, 3)), ((40, 40), (400, 1)), ((9, 9), (2, 2))] {
+            let surface = DeclaredSurface {
+                name: "wall".into(),
+                patches: u64::from(patches.0 * patches.1),
+                sides: u64::from(patches.0 + patches.1),
+                area: 1.0,
+            };
+            let exact = overlaps(pixels, patches);
+            let bound = pixel_shares(pixels.0, pixels.1, &[surface]);
+            assert!(
+                bound >= exact,
+                "{pixels:?} over {patches:?}: {bound} < {exact}"
+            );
+        }
+    }
+
     fn wall(patches: u64) -> DeclaredSurface {
         DeclaredSurface {
             name: "wall".into(),
             patches,
+            sides: 0,
             area: 9.0,
         }
     }

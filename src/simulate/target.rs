@@ -96,16 +96,19 @@ pub fn check_target(path: &Path) -> Result<(u32, u32)> {
         Ok(size) => size,
         // A header the decoder will not even set up for (a PNG row of two billion pixels)
         // is refused for its size, as any image too large is.
-        Err(image::ImageError::Limits(error)) => {
-            if let Some((width, height)) = png_size(path) {
+        Err(image::ImageError::Limits(error)) => match png_size(path) {
+            Some((width, height)) => {
                 check_size(path, width, height)?;
+                bail!(
+                    "{}: its rows of {width} pixels are too long to decode ({error}); scale it down first",
+                    path.display()
+                )
             }
-            bail!(
-                "{}: the image is too large to read ({error}); at most {:.0} megapixels (8192 x 8192) are accepted, so scale it down first",
-                path.display(),
-                MAX_TARGET_PIXELS as f64 / 1e6
-            )
-        }
+            None => bail!(
+                "{}: the image is too large to read ({error}); scale it down first",
+                path.display()
+            ),
+        },
         Err(error) => bail!(
             "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()

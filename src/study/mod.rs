@@ -374,15 +374,15 @@ pub fn run(spec: &Spec, out: &Path, shard: Shard) -> Result<Record> {
         .collect::<Result<Vec<_>>>()?;
     let points_dir = points_folder(out)?;
     let point_file = |index: usize| points_dir.join(format!("{index:05}.json"));
-    // Something else where a finished point is to be written (a folder, a link) would be
-    // found only once that point had run.
+    // A folder where a finished point is to be written (which the rename into place
+    // cannot replace) would be found only once that point had run.
     if let Some(blocked) = mine
         .iter()
         .map(|&index| point_file(index))
-        .find(|path| path.symlink_metadata().is_ok_and(|m| !m.is_file()))
+        .find(|path| path.symlink_metadata().is_ok_and(|m| m.is_dir()))
     {
         bail!(
-            "{}: not a regular file, where the study keeps a finished point; move it away or choose another output directory",
+            "{}: a folder, where the study keeps a finished point; move it away or choose another output directory",
             blocked.display()
         );
     }
@@ -491,6 +491,9 @@ impl PointRunner {
             previous.as_ref().map(|p| &p.transport),
         );
         let simulator = Simulator::reusing(transport, previous.as_ref());
+        // What the new simulator reuses is copied: the old one's hits and footprints would
+        // otherwise stay through every run of this point, outside the memory check.
+        drop(previous);
         let mut rows = Vec::with_capacity(targets.len() * methods.len());
         for target in targets {
             let name = stem(Path::new(&target.name));

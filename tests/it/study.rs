@@ -622,10 +622,7 @@ fn a_folder_of_points_no_study_made_is_left_alone() {
     let in_the_way = out.join("points/00000.json");
     std::fs::create_dir(&in_the_way).unwrap();
     let (ok, _, stderr) = shard("0/12");
-    assert!(
-        !ok && stderr.contains("00000.json: not a regular file"),
-        "{stderr}"
-    );
+    assert!(!ok && stderr.contains("00000.json: a folder"), "{stderr}");
     assert!(in_the_way.is_dir());
     // More shards than points: every one is refused (the first too, which would hold a
     // point), not only those that would be written empty.

@@ -47,9 +47,9 @@ pub const HELD_PER_PIXEL: usize = size_of::<Option<crate::imaging::render::Hit>>
     + 3 * size_of::<[f64; 3]>()
     + size_of::<[u8; 3]>();
 
-/// Bytes per share of a pixel's light in a patch: the share, and the same in the list of
-/// the patch's pixels.
-pub const HELD_PER_SHARE: usize = 2 * size_of::<(u32, f32)>();
+/// Bytes per share of a pixel's light in a patch: the share, the same in the list of the
+/// patch's pixels, and at most one entry in the patch's list of neighbours.
+pub const HELD_PER_SHARE: usize = 2 * size_of::<(u32, f32)>() + size_of::<u32>();
 
 /// Passes of composition and agreement at most.
 const MAX_PASSES: usize = 4;

@@ -374,7 +374,12 @@ impl ProjectorFootprints {
     /// For every patch, the pixels that give it light, with their shares: the inverse of
     /// [`shares`](Self::shares).
     pub fn pixels_of_patches(&self, patches: usize) -> Vec<Vec<(u32, f32)>> {
-        let mut lists = vec![Vec::new(); patches];
+        // Counted first: lists grown by pushing hold up to twice their shares.
+        let mut counts = vec![0usize; patches];
+        for &(patch, _) in &self.shares {
+            counts[patch as usize] += 1;
+        }
+        let mut lists: Vec<Vec<(u32, f32)>> = counts.into_iter().map(Vec::with_capacity).collect();
         for i in 0..self.pixels.len() {
             for &(patch, share) in self.shares(i) {
                 lists[patch as usize].push((i as u32, share));
