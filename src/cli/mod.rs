@@ -111,7 +111,10 @@ fn check(scene: &Path) -> Result<()> {
         installation.led_count(),
         installation.occluders.len()
     );
-    println!("  memory: {}", file.estimated_memory(&origin)?);
+    println!(
+        "  memory: {}",
+        file.estimated_memory(&origin, Some(&installation.patches))?
+    );
     Ok(())
 }
 

@@ -27,12 +27,6 @@ pub struct TargetImage {
 pub fn load_target(path: &Path) -> Result<TargetImage> {
     let (width, height) = check_target(path)?;
     let mut reader = open_target(path)?;
-    if reader.format() == Some(image::ImageFormat::Png) && is_apng(path) {
-        bail!(
-            "{}: an animated PNG (APNG); a target is one image (play an animation with `movie --frames`, or save the frame you want as a PNG)",
-            path.display()
-        );
-    }
     if reader.format() == Some(image::ImageFormat::Jpeg) {
         let bytes = crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
             .with_context(|| format!("{}: cannot read the target image", path.display()))?;
@@ -91,6 +85,7 @@ pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
 /// height.
 pub fn check_target(path: &Path) -> Result<(u32, u32)> {
     let mut reader = open_target(path)?;
+    let png = reader.format() == Some(image::ImageFormat::Png);
     reader.limits(crate::input::image_limits(0));
     let (width, height) = match reader.into_dimensions() {
         Ok(size) => size,
@@ -115,6 +110,14 @@ pub fn check_target(path: &Path) -> Result<(u32, u32)> {
         ),
     };
     check_size(path, width, height)?;
+    // Refused from the header too, so that an animation among a movie's frames stops the
+    // run before it starts, not when its frame comes up.
+    if png && is_apng(path) {
+        bail!(
+            "{}: an animated PNG (APNG), where one image is expected (play an animation with `movie --frames` on the file itself, or save the frame you want as a PNG)",
+            path.display()
+        );
+    }
     Ok((width, height))
 }
 
@@ -207,11 +210,16 @@ pub fn image_files(folder: &Path) -> Result<Vec<std::path::PathBuf>> {
         // missing frame or target, not a file to pass over.
         let metadata = std::fs::metadata(&path)
             .with_context(|| format!("{}: cannot read this image", path.display()))?;
-        if metadata.is_file() {
-            files.push(path);
-        } else if !metadata.is_dir() {
+        if metadata.is_dir() {
+            // Passed over, it would be a frame or target missing without a word.
+            bail!(
+                "{}: a folder with an image's name, where images are read; rename it or move it out",
+                path.display()
+            );
+        } else if !metadata.is_file() {
             bail!("{}: not a regular file", path.display());
         }
+        files.push(path);
     }
     files.sort_by(|a, b| natural_order(a, b));
     Ok(files)
@@ -443,11 +451,17 @@ mod tests {
         bytes.splice(header_end..header_end, actl);
         let apng = dir.path().join("moving.png");
         std::fs::write(&apng, bytes).unwrap();
-        let error = format!("{:#}", load_target(&apng).unwrap_err());
-        assert!(
-            error.contains("moving.png: an animated PNG (APNG)"),
-            "{error}"
-        );
+        // From its header alone, as a movie's index checks each frame of a folder.
+        for error in [
+            load_target(&apng).unwrap_err(),
+            check_target(&apng).unwrap_err(),
+        ] {
+            let error = format!("{error:#}");
+            assert!(
+                error.contains("moving.png: an animated PNG (APNG)"),
+                "{error}"
+            );
+        }
     }
 
     #[test]
@@ -463,12 +477,24 @@ mod tests {
         ] {
             std::fs::write(dir.path().join(name), b"").unwrap();
         }
-        std::fs::create_dir(dir.path().join("d.png")).unwrap();
+        std::fs::create_dir(dir.path().join("d")).unwrap();
         let names: Vec<String> = image_files(dir.path())
             .unwrap()
             .iter()
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
             .collect();
         assert_eq!(names, ["a.png", "b.JPG", "c.jpeg"]);
+    }
+
+    #[test]
+    fn a_folder_named_as_an_image_is_refused_not_passed_over() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("frame1.png"), b"").unwrap();
+        std::fs::create_dir(dir.path().join("frame2.png")).unwrap();
+        let error = format!("{:#}", image_files(dir.path()).unwrap_err());
+        assert!(
+            error.contains("frame2.png: a folder with an image's name"),
+            "{error}"
+        );
     }
 }

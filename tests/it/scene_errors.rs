@@ -296,7 +296,7 @@ fn screens_hide_what_lies_behind_them_from_projectors_and_viewers() {
     let estimate = |text: &str| {
         scene::parse(text, "shadow")
             .unwrap()
-            .estimated_memory("shadow")
+            .estimated_memory("shadow", None)
             .unwrap()
     };
     assert_eq!(estimate(&compressed), estimate(&with_occluder));

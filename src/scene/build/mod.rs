@@ -515,7 +515,13 @@ impl SceneFile {
     /// What the scene is estimated to need in memory, built and run: about how much, and
     /// what needs it (the parts over a hundredth of the total, largest first). Checked by
     /// [`build`](Self::build), which refuses a scene that needs more than the machine has.
-    pub fn estimated_memory(&self, origin: &str) -> Result<String, SceneError> {
+    /// `patches` are the scene's, where it was built already (they tell whether screens
+    /// shade each other); without them the screens are laid out again.
+    pub fn estimated_memory(
+        &self,
+        origin: &str,
+        patches: Option<&PatchTable>,
+    ) -> Result<String, SceneError> {
         let check = Checker { path: origin };
         let valid = self.validate(&check, u64::MAX)?;
         let estimate = self.memory_estimate(&valid);
@@ -532,7 +538,10 @@ impl SceneFile {
                 estimate.summary()
             ));
         }
-        let shaded_by_screens = ScreenShading::build(&PatchTable::build(&valid.screens)).is_some();
+        let shaded_by_screens = match patches {
+            Some(patches) => ScreenShading::build(patches).is_some(),
+            None => ScreenShading::build(&PatchTable::build(&valid.screens)).is_some(),
+        };
         Ok(if shaded_by_screens {
             self.memory_estimate_with(&valid, true).summary()
         } else {
