@@ -241,6 +241,31 @@ impl FrameSource {
         Ok(index)
     }
 
+    /// A checksum of what output frame `frame` shows (its file's bytes, or its image's
+    /// pixels), the same in every run and on every machine: what a movie's state keeps to
+    /// tell its movie from another.
+    pub fn checksum_of(&self, frame: usize) -> Result<u32> {
+        let crc = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+        Ok(match &self.shown {
+            Shown::Files(files) => {
+                let path = &files[frame];
+                let bytes = crate::input::read_bytes(path, crate::input::MAX_IMAGE_BYTES)
+                    .with_context(|| format!("{}: cannot read the frame", path.display()))?;
+                crc.checksum(&bytes)
+            }
+            Shown::Timed { images, frames } => match &images[frames[frame]] {
+                Held::Animation(image) => crc.checksum(image.as_raw()),
+                Held::Still(image) => {
+                    let mut digest = crc.digest();
+                    for value in image.as_raw() {
+                        digest.update(&value.to_le_bytes());
+                    }
+                    digest.finalize()
+                }
+            },
+        })
+    }
+
     /// The size of output frame `frame`'s image as read (from a file's header).
     pub fn size_of(&self, frame: usize) -> Result<(u32, u32)> {
         Ok(match &self.shown {

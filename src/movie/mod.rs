@@ -264,6 +264,7 @@ pub fn run(
     }
     if let Some(state) = &resume {
         state.check(simulator, (options.fps, &options.settings()), range.start)?;
+        state.check_movie(source)?;
     }
     let window = frames_needed(options, total, resume.as_ref());
     let first = window.start;
@@ -356,7 +357,8 @@ pub fn run(
         planner.plan(),
         screen.warm.as_ref(),
         &options.settings(),
-    );
+    )
+    .of_movie(source)?;
     Ok(movie)
 }
 

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+use super::FrameSource;
 use crate::model::RgbField;
 use crate::model::devices::{CoatingField, PhcMaterial, UvField};
 use crate::simulate::Simulator;
@@ -19,6 +20,15 @@ const FORMAT: &str = "interreflect movie state 1";
 /// (an advisory lock on the file, released when the run ends). `None` when there is no
 /// state yet to hold, or its file system keeps no locks.
 pub fn hold(path: &Path) -> Result<Option<std::fs::File>> {
+    // Asked first: opening a pipe would wait for a writer that never comes.
+    match crate::input::check_regular(path, u64::MAX) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(e)
+                .with_context(|| format!("{}: cannot open the movie state", path.display()));
+        }
+        Ok(_) => {}
+    }
     let file = match std::fs::File::open(path) {
         Ok(file) => file,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -70,6 +80,14 @@ pub struct ScreenState {
     pub plan_start: usize,
     /// Per channel, the last frame's radiosity.
     pub radiosity: Option<[Vec<f64>; 3]>,
+    /// The movie's frame count (0 in a state written before it was kept).
+    #[serde(default)]
+    pub movie_frames: usize,
+    /// [`FrameSource::checksum_of`] the last frame shown, frame `next_frame - 1`: with the
+    /// frame count, what tells a piece of another movie (whose plan looked ahead at other
+    /// frames) from one of this movie.
+    #[serde(default)]
+    pub last_frame_checksum: Option<u32>,
     /// The file it was read from, for errors that refuse it.
     #[serde(skip)]
     pub source: Option<PathBuf>,
@@ -105,8 +123,46 @@ impl ScreenState {
             plan: plan.to_vec(),
             plan_start,
             radiosity: radiosity.map(channels),
+            movie_frames: 0,
+            last_frame_checksum: None,
             source: None,
         }
+    }
+
+    /// Records which movie this state is of: `source`'s frame count and its last frame
+    /// shown.
+    pub fn of_movie(mut self, source: &FrameSource) -> Result<Self> {
+        self.movie_frames = source.len();
+        if let Some(last) = self.next_frame.checked_sub(1) {
+            self.last_frame_checksum = Some(source.checksum_of(last)?);
+        }
+        Ok(self)
+    }
+
+    /// Refuses a state of another movie than `source`: another frame count, or another
+    /// last frame shown (a state written before they were kept passes).
+    pub fn check_movie(&self, source: &FrameSource) -> Result<()> {
+        if self.movie_frames != 0 && self.movie_frames != source.len() {
+            bail!(
+                "{} is of a movie of {} frames; {} has {}",
+                self.named(),
+                self.movie_frames,
+                source.name(),
+                source.len()
+            );
+        }
+        if let (Some(recorded), Some(last)) =
+            (self.last_frame_checksum, self.next_frame.checked_sub(1))
+            && last < source.len()
+            && source.checksum_of(last)? != recorded
+        {
+            bail!(
+                "{} is of another movie: the frame it last showed is not frame {last} of {}",
+                self.named(),
+                source.name()
+            );
+        }
+        Ok(())
     }
 
     /// Reads a state file.
@@ -470,6 +526,27 @@ mod tests {
                 "{saved}"
             );
         }
+    }
+
+    #[test]
+    fn a_pipe_as_the_state_is_refused_not_waited_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let pipe = dir.path().join("state.fifo");
+        let made = std::process::Command::new("mkfifo").arg(&pipe).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        // On a thread: opened, a pipe would block the test until a writer came.
+        let (sender, receiver) = std::sync::mpsc::channel();
+        let asked = pipe.clone();
+        std::thread::spawn(move || sender.send(hold(&asked).map(|_| ())).unwrap());
+        let held = receiver
+            .recv_timeout(std::time::Duration::from_secs(20))
+            .expect("hold returned");
+        let message = format!("{:#}", held.unwrap_err());
+        assert!(
+            message.contains("state.fifo") && message.contains("not a regular file"),
+            "{message}"
+        );
+        assert!(hold(&dir.path().join("none.json")).unwrap().is_none());
     }
 
     #[test]

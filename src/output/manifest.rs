@@ -115,9 +115,13 @@ pub(super) fn read_manifest(dir: &Path) -> Result<Manifest> {
             let (Ok(size), Ok(crc)) = (size.parse(), u32::from_str_radix(crc.trim(), 16)) else {
                 continue;
             };
+            // The body's CRC, in manifests written since it was kept.
+            let body = fields
+                .next()
+                .and_then(|body| u32::from_str_radix(body.trim(), 16).ok());
             manifest
                 .fingerprints
-                .insert(name.to_string(), Fingerprint { size, crc });
+                .insert(name.to_string(), Fingerprint { size, crc, body });
         }
         manifest.files.insert(name.to_string());
     }
@@ -125,17 +129,27 @@ pub(super) fn read_manifest(dir: &Path) -> Result<Manifest> {
 }
 
 /// What a run's file held, cheaply told apart from anything else put under its name: its
-/// size and a CRC-32 of its first and last 4 KiB (a copy of the folder keeps it, an edit
-/// or another file almost never does).
+/// size, a CRC-32 of its first and last 4 KiB, and one of its body (a copy of the folder
+/// keeps them; an edit, or another file, almost never does).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Fingerprint {
     pub(super) size: u64,
     pub(super) crc: u32,
+    /// A CRC-32 of the whole file up to [`WHOLE`](Self::WHOLE) bytes, and of
+    /// [`BLOCKS`](Self::BLOCKS) blocks spread over a larger one: a hand edit in the middle
+    /// of a `leds.csv` keeps its size and ends. `None` in a manifest written before it was
+    /// kept, whose files are told apart by their ends alone.
+    pub(super) body: Option<u32>,
 }
 
 impl Fingerprint {
     /// How much of each end of a file is read.
     const END: u64 = 4096;
+    /// The largest file whose body is read whole: anything a person edits by hand.
+    const WHOLE: u64 = 16 << 20;
+    /// The blocks of [`END`](Self::END) bytes read from a larger body: arrays and images
+    /// the tool writes, read back in a few milliseconds each.
+    const BLOCKS: u64 = 64;
 
     /// The fingerprint of the regular file at `path`; `None` where there is none to read.
     pub(super) fn of(path: &Path) -> Option<Self> {
@@ -146,15 +160,42 @@ impl Fingerprint {
         }
         let size = metadata.len();
         let mut file = File::open(path).ok()?;
-        let mut bytes = Vec::with_capacity((2 * Self::END).min(size) as usize);
-        (&mut file).take(Self::END).read_to_end(&mut bytes).ok()?;
+        let mut read_at = |at: u64, length: u64, into: &mut Vec<u8>| -> Option<()> {
+            file.seek(SeekFrom::Start(at)).ok()?;
+            (&mut file).take(length).read_to_end(into).ok()?;
+            Some(())
+        };
+        let mut ends = Vec::with_capacity((2 * Self::END).min(size) as usize);
+        read_at(0, Self::END, &mut ends)?;
         if size > Self::END {
-            file.seek(SeekFrom::Start((size - Self::END).max(Self::END)))
-                .ok()?;
-            file.take(Self::END).read_to_end(&mut bytes).ok()?;
+            read_at((size - Self::END).max(Self::END), Self::END, &mut ends)?;
         }
-        let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&bytes);
-        Some(Self { size, crc })
+        let crc = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+        let mut body = Vec::new();
+        if size <= Self::WHOLE {
+            read_at(0, size, &mut body)?;
+        } else {
+            for block in 0..Self::BLOCKS {
+                read_at(
+                    block * (size - Self::END) / (Self::BLOCKS - 1),
+                    Self::END,
+                    &mut body,
+                )?;
+            }
+        }
+        Some(Self {
+            size,
+            crc: crc.checksum(&ends),
+            body: Some(crc.checksum(&body)),
+        })
+    }
+
+    /// Whether `now`, read from a file, holds what this recorded fingerprint says (its
+    /// body where one was recorded).
+    pub(super) fn matches(&self, now: &Self) -> bool {
+        self.size == now.size
+            && self.crc == now.crc
+            && self.body.is_none_or(|b| now.body == Some(b))
     }
 }
 

@@ -35,6 +35,10 @@ const COMMAND_LINE: &str = "# command ";
 /// The manifest's line that says its files carry fingerprints (`name<TAB>size<TAB>crc`);
 /// in a manifest without it (written before fingerprints) every name counts as written.
 const FINGERPRINTS_LINE: &str = "# fingerprints: size, CRC-32 of the first and last 4 KiB";
+/// What the fingerprints' fourth field is, for a person reading the manifest (a manifest
+/// written before it was kept has three).
+const BODY_LINE: &str =
+    "# and a CRC-32 of the body: the whole file up to 16 MiB, 64 blocks of 4 KiB beyond";
 /// The lock file.
 const LOCK: &str = ".interreflect-lock";
 /// How long a held lock is tried again before the directory is called busy: far longer
@@ -353,12 +357,22 @@ impl OutputDir {
     /// The manifest of this run's command and `files`, those without a fingerprint marked
     /// as being replaced.
     fn claim_text(&self, files: &BTreeMap<String, Option<Fingerprint>>) -> String {
-        let mut text = format!("{COMMAND_LINE}{}\n{FINGERPRINTS_LINE}\n", self.command);
+        let mut text = format!(
+            "{COMMAND_LINE}{}\n{FINGERPRINTS_LINE}\n{BODY_LINE}\n",
+            self.command
+        );
         for (name, fingerprint) in files {
             match fingerprint {
-                Some(Fingerprint { size, crc }) => {
-                    text.push_str(&format!("{name}\t{size}\t{crc:08x}\n"));
-                }
+                Some(Fingerprint {
+                    size,
+                    crc,
+                    body: Some(body),
+                }) => text.push_str(&format!("{name}\t{size}\t{crc:08x}\t{body:08x}\n")),
+                Some(Fingerprint {
+                    size,
+                    crc,
+                    body: None,
+                }) => text.push_str(&format!("{name}\t{size}\t{crc:08x}\n")),
                 None => text.push_str(&format!("{name}\t{BEING_REPLACED}\t{BEING_REPLACED}\n")),
             }
         }
@@ -371,7 +385,9 @@ impl OutputDir {
     fn changed_since(&self, name: &str) -> bool {
         self.previous_fingerprints
             .get(name)
-            .is_some_and(|recorded| Fingerprint::of(&self.dir.join(name)) != Some(*recorded))
+            .is_some_and(|recorded| {
+                !Fingerprint::of(&self.dir.join(name)).is_some_and(|now| recorded.matches(&now))
+            })
     }
 
     /// Refuses to replace an input, a file no earlier run wrote, or one an earlier run

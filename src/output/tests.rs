@@ -227,26 +227,54 @@ fn an_earlier_runs_file_that_changed_since_is_not_replaced() {
 }
 
 #[test]
-fn fingerprints_tell_a_files_ends_and_size_apart() {
+fn fingerprints_tell_a_files_body_ends_and_size_apart() {
     let root = tempfile::tempdir().unwrap();
     let path = root.path().join("f");
-    let mut bytes = vec![7u8; 20_000];
+    let bytes = vec![7u8; 20_000];
     std::fs::write(&path, &bytes).unwrap();
     let whole = Fingerprint::of(&path).unwrap();
     assert_eq!(whole.size, 20_000);
-    // Past the ends read, a change is not seen; at either end, or in the size, it is.
-    bytes[10_000] = 8;
-    std::fs::write(&path, &bytes).unwrap();
     assert_eq!(Fingerprint::of(&path), Some(whole));
+    // An edit in the middle keeps the size and both ends: only the body tells it.
+    let mut edited = bytes.clone();
+    edited[10_000] = 8;
+    std::fs::write(&path, &edited).unwrap();
+    let now = Fingerprint::of(&path).unwrap();
+    assert!(!whole.matches(&now));
+    // A manifest written before bodies were kept sees the ends alone.
+    assert!(
+        Fingerprint {
+            body: None,
+            ..whole
+        }
+        .matches(&now)
+    );
     for at in [0, 19_999] {
-        let mut changed = vec![7u8; 20_000];
+        let mut changed = bytes.clone();
         changed[at] = 8;
         std::fs::write(&path, &changed).unwrap();
-        assert_ne!(Fingerprint::of(&path), Some(whole), "byte {at}");
+        let now = Fingerprint::of(&path).unwrap();
+        assert!(
+            !Fingerprint {
+                body: None,
+                ..whole
+            }
+            .matches(&now),
+            "byte {at}"
+        );
     }
     std::fs::write(&path, vec![7u8; 20_001]).unwrap();
-    assert_ne!(Fingerprint::of(&path), Some(whole));
+    assert!(!whole.matches(&Fingerprint::of(&path).unwrap()));
     assert_eq!(Fingerprint::of(root.path()), None);
+    // Beyond 16 MiB the body is read in spread blocks: one of them changed is seen.
+    let large = vec![1u8; (16 << 20) + 1];
+    std::fs::write(&path, &large).unwrap();
+    let before = Fingerprint::of(&path).unwrap();
+    let mut changed = large;
+    let in_a_block = 32 * (changed.len() - 4096) / 63 + 10;
+    changed[in_a_block] = 2;
+    std::fs::write(&path, &changed).unwrap();
+    assert!(!before.matches(&Fingerprint::of(&path).unwrap()));
 }
 
 #[test]

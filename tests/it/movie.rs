@@ -409,6 +409,8 @@ fn pieces_of_a_movie_match_one_whole_run() {
     let state = dir.path().join("screen.json");
     let state_arg = state.to_str().unwrap();
     let (first, _) = run("first", &["--frames-range", "0..30", "--state", state_arg]);
+    let halfway = dir.path().join("halfway.json");
+    std::fs::copy(&state, &halfway).unwrap();
     let (second, second_r) = run("second", &["--frames-range", "30..", "--state", state_arg]);
     assert_eq!(first, whole[..30].to_vec());
     assert_eq!(
@@ -418,29 +420,50 @@ fn pieces_of_a_movie_match_one_whole_run() {
     );
     let n3 = whole_r.len() / 60;
     assert_eq!(second_r, whole_r[30 * n3..].to_vec());
+    // Resumed from `state` on `frames`, a piece of `range` is refused: its message.
+    let refused = |frames: &Path, out: &str, range: &str, state: &Path| {
+        let (ok, _, err) = interreflect(&[
+            "movie",
+            scene.to_str().unwrap(),
+            "--frames",
+            frames.to_str().unwrap(),
+            "--out",
+            dir.path().join(out).to_str().unwrap(),
+            "--fps",
+            "10",
+            "--duration",
+            "6",
+            "--planner",
+            "lookahead",
+            "--frames-range",
+            range,
+            "--state",
+            state.to_str().unwrap(),
+        ]);
+        assert!(!ok, "{out} runs");
+        err
+    };
     // A state that does not follow on is refused, naming the frames.
-    let (ok, _, err) = interreflect(&[
-        "movie",
-        scene.to_str().unwrap(),
-        "--frames",
-        frames.to_str().unwrap(),
-        "--out",
-        dir.path().join("wrong").to_str().unwrap(),
-        "--fps",
-        "10",
-        "--duration",
-        "6",
-        "--planner",
-        "lookahead",
-        "--frames-range",
-        "10..20",
-        "--state",
-        state_arg,
-    ]);
-    assert!(!ok);
+    let err = refused(&frames, "wrong", "10..20", &state);
     assert!(
         err.contains("frame 60") && err.contains("starts at 10") && err.contains("screen.json"),
         "the refusal names the state file and the frames: {err}"
+    );
+    // A state of another movie is refused, though scene, rate and frames follow on: its
+    // plan looked ahead at other frames.
+    let other = gif(
+        dir.path(),
+        "cab.gif",
+        &[
+            ("coffee.png", 700),
+            ("camera.png", 700),
+            ("chelsea.png", 700),
+        ],
+    );
+    let err = refused(&other, "other", "30..", &halfway);
+    assert!(
+        err.contains("halfway.json") && err.contains("of another movie") && err.contains("cab.gif"),
+        "{err}"
     );
     // A saved state is where the screen starts: a --start beside it would go unheard.
     let (ok, _, err) = interreflect(&[
