@@ -218,7 +218,7 @@ fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: 
     match (scene, &track.scene_digest) {
         (Some(scene), Some(digest)) => {
             let installation = super::load(Some(scene))?;
-            if interreflect::movie::state::scene_digest(&installation) != *digest {
+            if installation.digest() != *digest {
                 anyhow::bail!(
                     "the movie in {} was made for another scene than {} (its report's scene_digest differs): its LED schedule would drive the wrong LEDs",
                     dir.display(),

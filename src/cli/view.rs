@@ -170,7 +170,7 @@ fn movie_for(
         );
     }
     if let Some(digest) = &timeline.scene_digest
-        && *digest != interreflect::movie::state::scene_digest(installation)
+        && *digest != installation.digest()
     {
         bail!(
             "{}: the movie was made for another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",

@@ -325,7 +325,7 @@ pub fn write_movie(
     };
     let report = Report {
         scene: &installation.name,
-        scene_digest: super::state::scene_digest(installation),
+        scene_digest: installation.digest(),
         leds: installation.led_count(),
         frames_source: source,
         fps: options.fps,

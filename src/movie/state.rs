@@ -112,7 +112,7 @@ impl ScreenState {
         Self {
             format: FORMAT.into(),
             scene: installation.name.clone(),
-            scene_digest: scene_digest(installation),
+            scene_digest: installation.digest(),
             settings: settings.into(),
             patches: reflectance.len(),
             fps,
@@ -224,7 +224,7 @@ impl ScreenState {
                 installation.name
             );
         }
-        if !self.scene_digest.is_empty() && self.scene_digest != scene_digest(installation) {
+        if !self.scene_digest.is_empty() && self.scene_digest != installation.digest() {
             bail!(
                 "{} is of another version of the scene `{}` (its screens, projectors, viewer, coating, LEDs or occluders differ)",
                 self.named(),
@@ -408,24 +408,6 @@ impl ScreenState {
         }
         Ok(coating)
     }
-}
-
-/// A digest of what `installation` builds that a piece's screen depends on, from the
-/// exact (shortest round-trip) text of its parts; not its name or where it was read from.
-pub fn scene_digest(installation: &crate::scene::Installation) -> String {
-    let parts = format!(
-        "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
-        installation.screens,
-        installation.projectors,
-        installation.viewer,
-        installation.material,
-        installation.led_arrays,
-        installation.occluders,
-        installation.white_scale,
-        installation.blend,
-    );
-    let crc = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
-    format!("{:016x}", crc.checksum(parts.as_bytes()))
 }
 
 /// A state's planner settings (kept as the planner's debug form, which every saved state

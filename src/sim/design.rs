@@ -94,7 +94,10 @@ impl StudyRequest {
                 self.steps
             ));
         }
-        let mut points = Vec::new();
+        let mut points: Vec<DesignPoint> = Vec::new();
+        // A range narrower than the field can tell apart (or of one value) builds one
+        // scene again and again.
+        let mut built = std::collections::HashMap::new();
         for k in 0..self.steps {
             let t = f64::from(k) / f64::from(self.steps - 1);
             // Not `from + (to - from) t`: the width of a range near the largest floats
@@ -106,9 +109,18 @@ impl StudyRequest {
             let scene = scene
                 .with_fields([(&path, &json)])
                 .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
-            scene
+            let digest = scene
                 .build(&format!("design study point {k}"))
-                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?;
+                .map_err(|e| format!("point {k} ({path} = {value}): {e}"))?
+                .simulation_digest();
+            if let Some(&earlier) = built.get(&digest) {
+                let earlier: &DesignPoint = &points[earlier];
+                return Err(format!(
+                    "point {k} ({path} = {value}) builds the same scene as {path} = {}: every point would be simulated twice; give a wider range or fewer values",
+                    earlier.value
+                ));
+            }
+            built.insert(digest, points.len());
             points.push(DesignPoint {
                 value,
                 scene,

@@ -25,6 +25,7 @@ use anyhow::{Context, Result, bail};
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use crate::model::optimisation::MethodKind;
@@ -623,7 +624,7 @@ fn validated_scenes(
     };
     // Where standard error is no terminal (a log, a cluster job) the bar shows nothing.
     let lines = (points.len() >= SHOWN_CHECK).then(|| crate::progress_lines::BarLines::new(&bar));
-    let results: Vec<Result<(SceneFile, Vec<String>)>> = points
+    let results: Vec<Result<(SceneFile, Vec<String>, u64)>> = points
         .par_iter()
         .map(|point| {
             let assignments = parameters
@@ -634,8 +635,9 @@ fn validated_scenes(
                 .with_fields(assignments)
                 .map_err(|e| anyhow::anyhow!("{spec}: {}: {e}", describe(parameters, point)))?;
             let origin = format!("{spec}, {}", describe(parameters, point));
-            let warnings = scene.build(&origin)?.warnings;
-            Ok((scene, warnings))
+            let built = scene.build(&origin)?;
+            let digest = built.simulation_digest();
+            Ok((scene, built.warnings, digest))
         })
         .inspect(|_| bar.inc(1))
         .collect();
@@ -645,9 +647,20 @@ fn validated_scenes(
     let mut scenes = Vec::with_capacity(results.len());
     // Each odd thing once, with the points it is found at, not once per point.
     let mut warned: Vec<(String, Vec<usize>)> = Vec::new();
+    // Values told apart as written may build one scene (rounded to a range's twelve
+    // digits, or converted to the field's type).
+    let mut built: HashMap<u64, usize> = HashMap::with_capacity(points.len());
     for (k, result) in results.into_iter().enumerate() {
         match result {
-            Ok((scene, warnings)) => {
+            Ok((scene, warnings, digest)) => {
+                if let Some(&earlier) = built.get(&digest) {
+                    bail!(
+                        "{spec}: {} builds the same scene as {}: the values differ only as written (a range's values are rounded to twelve significant digits, and a value is converted to its field's type); every point would be simulated twice",
+                        describe(parameters, &points[k]),
+                        describe(parameters, &points[earlier])
+                    );
+                }
+                built.insert(digest, k);
                 scenes.push(scene);
                 for warning in warnings {
                     match warned.iter_mut().find(|(w, _)| *w == warning) {

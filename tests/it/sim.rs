@@ -175,6 +175,18 @@ fn the_design_panel_jobs_study_a_field_and_move_the_leds() {
         .start_study(&scene, target.clone(), request("material.r_mn"))
         .unwrap_err();
     assert!(error.contains("r_mn"), "{error}");
+    // Values the scene cannot tell apart are one point, not three.
+    let mut narrow = request("material.r_min");
+    narrow.to = narrow.from;
+    let error = jobs
+        .start_study(&scene, target.clone(), narrow)
+        .unwrap_err();
+    assert!(
+        error.contains(
+            "point 1 (material.r_min = 0.3) builds the same scene as material.r_min = 0.3"
+        ),
+        "{error}"
+    );
     // `view --design-study` asks for the study on the command line; it starts once the
     // scene is solved.
     let asked = StudyRequest::parse("material.r_min = 0.3..0.5:3", MethodKind::Proposed).unwrap();

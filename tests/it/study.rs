@@ -534,6 +534,19 @@ fn bad_specs_are_refused_whole_before_any_work() {
             vec!["parameters[0].values[1]", "repeats values[0]"],
         ),
         (
+            // Told apart as written, one scene built: a grey and its three channels.
+            good.replace("values: [0.2, 0.4,", "values: [(0.2, 0.2, 0.2), 0.2,"),
+            vec![
+                "point 4 (material.r_min = 0.2,",
+                "builds the same scene as point 0 (material.r_min = (0.2, 0.2, 0.2),",
+            ],
+        ),
+        (
+            // A range narrower than its twelve significant digits.
+            good.replace("from: 10, to: 100,", "from: 10, to: 10.0000000000001,"),
+            vec!["builds the same scene as point 0"],
+        ),
+        (
             good.replace("from: 10, to: 100,", "from: 10, to: 10,"),
             vec![
                 "parameters[1].range",

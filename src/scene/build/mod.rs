@@ -89,6 +89,40 @@ pub struct LedArrayInfo {
 }
 
 impl Installation {
+    /// A digest of what the installation builds that a movie's screen depends on (its
+    /// screens, projectors, viewer, coating, LEDs, occluders, white scale and blend), from
+    /// the exact (shortest round-trip) text of its parts; not its name or where it was
+    /// read from. A movie's state and report keep it, to refuse another scene's.
+    pub fn digest(&self) -> String {
+        let parts = format!(
+            "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+            self.screens,
+            self.projectors,
+            self.viewer,
+            self.material,
+            self.led_arrays,
+            self.occluders,
+            self.white_scale,
+            self.blend,
+        );
+        let crc = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
+        format!("{:016x}", crc.checksum(parts.as_bytes()))
+    }
+
+    /// A digest of everything a simulation of the installation depends on: its
+    /// [`digest`](Self::digest), its solver and operator settings and its projectors'
+    /// gains. Two scenes written differently (`28` and `28.0`, a grey and its three
+    /// equal channels) that build the same have the same.
+    pub fn simulation_digest(&self) -> u64 {
+        let parts = format!(
+            "{}|{:?}|{:?}|{:?}",
+            self.digest(),
+            self.solver,
+            self.operator,
+            self.gains
+        );
+        crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182).checksum(parts.as_bytes())
+    }
     /// Form factors of all patches, with occluders, stored as the scene chooses.
     pub fn form_factors(&self, progress: &Progress) -> Result<Operator, Cancelled> {
         Operator::build(
