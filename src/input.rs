@@ -167,7 +167,19 @@ pub fn npy_file(bytes: &[u8]) -> anyhow::Result<npyz::NpyFile<&[u8]>> {
             ),
         }
     }
-    let npy = npyz::NpyFile::new(bytes)?;
+    // The decoder quotes the header it could not parse, which may be a megabyte of it.
+    let npy = npyz::NpyFile::new(bytes).map_err(|error| {
+        const MOST: usize = 300;
+        let text = error.to_string();
+        match text.char_indices().nth(MOST) {
+            Some((cut, _)) => anyhow::anyhow!(
+                "{} ... ({} characters more)",
+                &text[..cut],
+                text[cut..].chars().count()
+            ),
+            None => anyhow::anyhow!(text),
+        }
+    })?;
     if let (Some((shape, offset)), Some(size)) = (header, npy.dtype().num_bytes()) {
         let data = (bytes.len() - offset) as u64;
         // The product does not overflow: the check above refused that shape.
@@ -335,6 +347,13 @@ mod tests {
             .to_string();
         assert!(error.contains("[160, 4611686018427387904]"), "{error}");
         assert!(npy_file(&header("(18446744073709551615, 2)")).is_err());
+        // A header the decoder cannot parse is quoted in part, not whole.
+        let unparsable = header(&format!("(4,), 'x': {}", "[".repeat(20_000)));
+        let error = format!("{:#}", npy_file(&unparsable).err().unwrap());
+        assert!(
+            error.len() < 1000 && error.contains("characters more"),
+            "{error}"
+        );
         assert!(npy_file(&header("(1000,)")).is_err());
         let fine = header("(4, 4)");
         assert_eq!(npy_file(&fine).unwrap().shape(), &[4, 4]);

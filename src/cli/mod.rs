@@ -543,10 +543,11 @@ fn check_movie_options(args: &MovieArgs) -> Result<()> {
     Ok(())
 }
 
-/// The planner `args` ask for, for a coating of `material`.
+/// The planner `args` ask for, for a coating of `material` and a movie of `seconds`.
 fn movie_planner(
     args: &MovieArgs,
     material: &interreflect::model::devices::PhcMaterial,
+    seconds: f64,
 ) -> Result<Planner> {
     Ok(match args.planner {
         PlannerKind::Greedy => Planner::Greedy,
@@ -561,10 +562,27 @@ fn movie_planner(
                     interreflect::input::shown(options.control_interval_s)
                 );
             }
+            // Each plan optimises every interval of its horizon up to the movie's end; far
+            // beyond the coating's memory (a few switching times) that is work for nothing,
+            // hours of it.
+            let intervals = options.horizon_s.min(seconds) / options.control_interval_s;
+            if intervals > MAX_PLAN_INTERVALS {
+                bail!(
+                    "--horizon {} s has each plan cover {} control intervals of {} s (up to the movie's end); at most {MAX_PLAN_INTERVALS:.0} are planned ({} s, 125 switching times of this coating, which forgets within a few)",
+                    interreflect::input::shown(options.horizon_s),
+                    interreflect::input::shown(intervals.round()),
+                    interreflect::input::shown(options.control_interval_s),
+                    interreflect::input::shown(MAX_PLAN_INTERVALS * options.control_interval_s)
+                );
+            }
             Planner::Lookahead(options)
         }
     })
 }
+
+/// The most control intervals one lookahead plan covers: 125 switching times (the default
+/// horizon is two, 16 intervals).
+const MAX_PLAN_INTERVALS: f64 = 1000.0;
 
 fn movie(args: MovieArgs) -> Result<()> {
     check_movie_options(&args)?;
@@ -598,7 +616,7 @@ fn movie(args: MovieArgs) -> Result<()> {
         shown.clone(),
         installation.viewer.resolution,
     )?;
-    let planner = movie_planner(&args, &installation.material)?;
+    let planner = movie_planner(&args, &installation.material, total as f64 / args.fps)?;
     let options = movie::MovieOptions {
         fps: args.fps,
         start: args.start.unwrap_or(movie::Start::Fresh),
@@ -697,13 +715,18 @@ fn refuse_too_large_movie(
     };
     let needed = movie::outputs::estimated_bytes(installation, frames, images);
     if needed > free {
-        let gb = |bytes: u64| bytes as f64 / 1e9;
+        // In the unit that shows the two apart: 260 kB, not 0.0 GB.
+        let shown = |bytes: u64| match bytes as f64 {
+            b if b < 1e6 => format!("{:.0} kB", (b / 1e3).ceil()),
+            b if b < 1e9 => format!("{:.1} MB", b / 1e6),
+            b => format!("{:.1} GB", b / 1e9),
+        };
         bail!(
-            "{frames} frames would write about {:.1} GB into {} (reflectance.npy and radiosity.npy{}), and {:.1} GB are free there; render fewer frames (--frames-range, a lower --fps){}",
-            gb(needed),
+            "{frames} frames would write about {} into {} (reflectance.npy and radiosity.npy{}), and {} are free there; render fewer frames (--frames-range, a lower --fps){}",
+            shown(needed),
             out.display(),
             if images { ", the frames' images" } else { "" },
-            gb(free),
+            shown(free),
             if images { ", or add --no-images" } else { "" }
         );
     }

@@ -78,13 +78,18 @@ pub fn planned_files(
     files
 }
 
+/// What a movie writes besides its arrays and images, at least: the report, the plot, the
+/// preview and the first rows of `leds.csv` (which grows with the LED changes the planner
+/// makes, a row each, not counted).
+const SMALL_FILES: u64 = 1 << 20;
+
 /// About how many bytes a movie of `frames` frames writes: `reflectance.npy` and
 /// `radiosity.npy` exactly (a row of `f32` per patch and channel each), and with `images`
 /// every frame's perceived and projector PNGs at a quarter of their raw size (what PNG
 /// gives on natural images; flat content compresses far better).
 pub fn estimated_bytes(installation: &Installation, frames: usize, images: bool) -> u64 {
     let frames = frames as u64;
-    let arrays = 2 * frames * installation.patches.len() as u64 * 3 * 4;
+    let arrays = 2 * frames * installation.patches.len() as u64 * 3 * 4 + SMALL_FILES;
     if !images {
         return arrays;
     }
@@ -96,6 +101,11 @@ pub fn estimated_bytes(installation: &Installation, frames: usize, images: bool)
             .map(|p| pixels(p.resolution))
             .sum::<u64>();
     arrays + frames * per_frame * 3 / 4
+}
+
+/// What a failed write of the output `name` says: its path in the output directory.
+fn cannot_write(out: &OutputDir, name: &str) -> String {
+    format!("cannot write {}", out.dir().join(name).display())
 }
 
 /// A `.npy` file written frame by frame.
@@ -151,14 +161,15 @@ impl<'a> FrameWriter<'a> {
     /// Writes one frame's LED changes, its reflectance and, when it has them, its perceived
     /// and projector images.
     pub fn write(&mut self, frame: RenderedFrame) -> Result<()> {
+        let out = self.out;
         self.write_led_changes(frame.led_changes)
             .with_context(|| self.leds_failed())?;
         self.reflectance
             .extend(frame.reflectance.interleaved_f32(1.0))
-            .context("cannot write reflectance.npy")?;
+            .with_context(|| cannot_write(out, "reflectance.npy"))?;
         self.radiosity
             .extend(frame.radiosity.interleaved_f32(1.0))
-            .context("cannot write radiosity.npy")?;
+            .with_context(|| cannot_write(out, "radiosity.npy"))?;
         let Some((perceived, projectors)) = frame.images else {
             return Ok(());
         };
@@ -190,7 +201,7 @@ impl<'a> FrameWriter<'a> {
 
     /// What a failed write of `leds.csv` says: the file as the user will know it.
     fn leds_failed(&self) -> String {
-        format!("cannot write {}", self.out.dir().join(LEDS_CSV).display())
+        cannot_write(self.out, LEDS_CSV)
     }
 
     /// `leds.csv`'s rows: each LED's position and array with its change.
@@ -210,13 +221,14 @@ impl<'a> FrameWriter<'a> {
     /// Completes `leds.csv`, `reflectance.npy` and `radiosity.npy` and, with images, writes
     /// `preview.gif` from the frames kept (looping, at the movie's pace).
     pub fn finish(mut self, fps: f64, images: bool) -> Result<()> {
+        let out = self.out;
         self.leds.flush().with_context(|| self.leds_failed())?;
         self.reflectance
             .finish()
-            .context("cannot write reflectance.npy")?;
+            .with_context(|| cannot_write(out, "reflectance.npy"))?;
         self.radiosity
             .finish()
-            .context("cannot write radiosity.npy")?;
+            .with_context(|| cannot_write(out, "radiosity.npy"))?;
         if !images {
             return Ok(());
         }

@@ -48,6 +48,9 @@ const LOCK_PATIENCE: std::time::Duration = std::time::Duration::from_secs(1);
 const STAGING: &str = ".interreflect-staging-";
 /// The folder in a staging folder that the files a run replaces are moved aside into.
 const ASIDE: &str = ".replaced";
+/// The file every staging folder holds from its first moment: a folder named like one
+/// without it is someone's, and is left alone.
+const STAGING_MARK: &str = ".made-by-interreflect";
 
 /// An output directory being written by this run.
 #[derive(Debug)]
@@ -137,13 +140,15 @@ impl OutputDir {
         output.refuse_overwrites(inputs)?;
         output.check_stale_files()?;
         output.staging = dir.join(format!("{STAGING}{}", std::process::id()));
-        std::fs::create_dir(&output.staging).with_context(|| {
-            format!(
-                "cannot write into {} (creating {})",
-                dir.display(),
-                output.staging.display()
-            )
-        })?;
+        std::fs::create_dir(&output.staging)
+            .and_then(|()| std::fs::write(output.staging.join(STAGING_MARK), b""))
+            .with_context(|| {
+                format!(
+                    "cannot write into {} (creating {})",
+                    dir.display(),
+                    output.staging.display()
+                )
+            })?;
         Ok(output)
     }
 
@@ -550,7 +555,20 @@ impl OutputDir {
             return;
         };
         for entry in entries.flatten() {
-            if entry.file_name().to_string_lossy().starts_with(STAGING) {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let is_staging = name
+                .strip_prefix(STAGING)
+                .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+            // Not through a link, and only a folder a run made.
+            let made_by_a_run = entry.file_type().is_ok_and(|t| t.is_dir())
+                && entry.path().join(STAGING_MARK).is_file();
+            if is_staging && !made_by_a_run {
+                eprintln!(
+                    "warning: {}: left alone: named like a staging folder of an interreflect run, but no run made it",
+                    entry.path().display()
+                );
+            }
+            if is_staging && made_by_a_run {
                 let restored = self.restore_aside(&entry.path().join(ASIDE));
                 if restored > 0 {
                     eprintln!(

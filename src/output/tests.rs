@@ -86,6 +86,11 @@ fn files_an_interrupted_run_moved_aside_are_put_back() {
     // As a kill half way through the moves aside leaves the folder.
     let aside = dir.join(format!("{STAGING}999999")).join(ASIDE);
     std::fs::create_dir_all(aside.join("frames")).unwrap();
+    std::fs::write(dir.join(format!("{STAGING}999999/{STAGING_MARK}")), "").unwrap();
+    // A folder named so that no run made holds someone's files: it stays.
+    let theirs = dir.join(format!("{STAGING}1"));
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("mine.txt"), "mine").unwrap();
     for name in ["a.txt", "frames/0.png"] {
         std::fs::rename(dir.join(name), aside.join(name)).unwrap();
     }
@@ -98,6 +103,10 @@ fn files_an_interrupted_run_moved_aside_are_put_back() {
         );
     }
     assert!(!dir.join(format!("{STAGING}999999")).exists());
+    assert_eq!(
+        std::fs::read_to_string(theirs.join("mine.txt")).unwrap(),
+        "mine"
+    );
     drop(second);
 }
 

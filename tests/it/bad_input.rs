@@ -373,7 +373,7 @@ fn a_run_that_fails_after_starting_leaves_the_earlier_results_alone() {
         "failing.ron",
         &small_corner_text().replace(
             "    leds: [",
-            "    solver: Solver(tolerance: 1e-15, max_iterations: 1),\n    leds: [",
+            "    solver: Solver(tolerance: 1e-12, max_iterations: 1),\n    leds: [",
         ),
     );
     let (output, _) = simulate(&failing, &out, &["--method", "proposed"]);
@@ -600,6 +600,29 @@ fn a_piece_of_another_scene_or_plan_is_refused_and_a_long_horizon_ends_with_the_
         &["--no-images", "--planner", "lookahead", "--horizon", "1e20"],
     );
     assert!(output.status.success(), "{}", stderr(&output));
+    // Within a long movie (a still held for 5.6 hours), one of thousands of control
+    // intervals (7.5 s on this coating) is refused before the hours its plans would take.
+    let (output, _) = movie(
+        &scene,
+        &target(),
+        &dir.path().join("long"),
+        &[
+            "--no-images",
+            "--planner",
+            "lookahead",
+            "--horizon",
+            "1e6",
+            "--duration",
+            "2e4",
+        ],
+    );
+    refused(
+        &output,
+        &[
+            "--horizon 1000000 s has each plan cover 2667 control intervals",
+            "at most 1000",
+        ],
+    );
     // One shorter than a control interval would be planned as one, reported as given.
     let (output, _) = movie(
         &scene,

@@ -422,6 +422,26 @@ fn a_screen_lying_on_or_passing_through_another_is_refused_with_both_named() {
 }
 
 #[test]
+fn a_lens_or_a_solver_tolerance_no_run_can_use_is_refused_by_its_field() {
+    // A lens that reaches 90 degrees off its axis by itself: the lens is named, not the
+    // shift it does not have.
+    let message = refusal(&corner_text().replace("fov_y_deg: 16.0", "fov_y_deg: 179.0"));
+    assert!(
+        message.contains("projectors[0].fov_y_deg") && message.contains("aspect ratio"),
+        "{message}"
+    );
+    // Tighter than double precision reaches: refused, not found out after the work.
+    let message = refusal(&corner_text().replace(
+        "    leds: [",
+        "    solver: Solver(tolerance: 1e-300),\n    leds: [",
+    ));
+    assert!(
+        message.contains("solver.tolerance") && message.contains("at least 1e-12"),
+        "{message}"
+    );
+}
+
+#[test]
 fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about() {
     let build = |text: &str| {
         let dir = tempfile::tempdir().unwrap();

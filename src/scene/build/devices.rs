@@ -201,6 +201,21 @@ fn lens(check: &Checker, field: &str, def: &ProjectorDef) -> Result<f64, SceneEr
     let widest = (def.lens_shift[0].abs() * 2.0 + 1.0) * half_tan * aspect;
     let tallest = (def.lens_shift[1].abs() * 2.0 + 1.0) * half_tan;
     if widest.atan().to_degrees() >= 89.5 || tallest.atan().to_degrees() >= 89.5 {
+        // Unshifted, the lens and the image's shape put the edge there.
+        if def.lens_shift == [0.0, 0.0] {
+            let lens = if def.fov_y_deg.is_some() {
+                "fov_y_deg"
+            } else {
+                "throw_ratio"
+            };
+            return Err(check.fail(
+                format!("{field}.{lens}"),
+                format!(
+                    "with the resolution's aspect ratio ({}) the image's edge lies 90 degrees off the axis or beyond: give a narrower lens or a less elongated resolution",
+                    crate::input::shown((aspect * 1000.0).round() / 1000.0)
+                ),
+            ));
+        }
         return Err(check.fail(
             format!("{field}.lens_shift"),
             "moves the image's edge to 90 degrees off the axis or beyond: reduce the shift or the field of view",

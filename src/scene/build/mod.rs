@@ -161,6 +161,11 @@ impl Installation {
 /// one by a level of 255 or so (the error is about the tolerance over `1 - r`).
 const LOOSE_SOLVER_TOLERANCE: f64 = 1e-3;
 
+/// The tightest forward-solver tolerance a scene may ask for: the residual's rounding
+/// floor in double precision (1e-16 on the corner, more on larger scenes) with room to
+/// spare.
+const TIGHTEST_SOLVER_TOLERANCE: f64 = 1e-12;
+
 /// Budget used when the available memory cannot be read.
 const FALLBACK_MEMORY: u64 = 8 << 30;
 
@@ -657,6 +662,16 @@ impl SceneFile {
                 format!(
                     "must lie in (0, 1), got {}",
                     crate::input::shown(self.solver.tolerance)
+                ),
+            ));
+        }
+        if self.solver.tolerance < TIGHTEST_SOLVER_TOLERANCE {
+            return Err(check.fail(
+                "solver.tolerance",
+                format!(
+                    "{} is tighter than double precision reaches (a forward solve ends with a relative residual of 1e-16 to 1e-13, and would run out of iterations after all its work); give at least {}",
+                    crate::input::shown(self.solver.tolerance),
+                    crate::input::shown(TIGHTEST_SOLVER_TOLERANCE)
                 ),
             ));
         }
