@@ -376,9 +376,10 @@ fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
             )
             .with_context(|| format!("{}: not a readable PNG", path.display()))?;
             let (width, height) = decoder.dimensions();
+            // An animation control the decoder refuses (four billion frames) is no still.
             decoder
                 .is_apng()
-                .unwrap_or(false)
+                .with_context(|| format!("{}: not a readable APNG", path.display()))?
                 .then_some(AnimationFormat::Apng { width, height })
         }
         _ => None,

@@ -106,6 +106,15 @@ impl OutputDir {
                 dir.display()
             );
         }
+        if !dir.exists()
+            && let Ok(link) = std::fs::read_link(dir)
+        {
+            bail!(
+                "{} is a link to {}, which does not exist; create that directory or choose another for the outputs",
+                dir.display(),
+                link.display()
+            );
+        }
         let created_dir = !dir.exists();
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create the output directory {}", dir.display()))?;

@@ -456,3 +456,18 @@ fn a_path_on_the_runs_own_outputs_is_refused() {
         output.refuse_own_path(&path, "--state").unwrap();
     }
 }
+
+#[test]
+fn an_output_directory_that_is_a_broken_link_is_named_as_one() {
+    let root = tempfile::tempdir().unwrap();
+    let link = root.path().join("out");
+    std::os::unix::fs::symlink(root.path().join("gone"), &link).unwrap();
+    let error = format!(
+        "{:#}",
+        OutputDir::create("test", &link, &["a.txt"], &[]).unwrap_err()
+    );
+    assert!(
+        error.contains("is a link to") && error.contains("gone, which does not exist"),
+        "{error}"
+    );
+}

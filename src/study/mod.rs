@@ -164,9 +164,21 @@ pub struct Record {
     pub points_resumed: usize,
     /// The best computed point.
     pub best: Option<Best>,
+    /// [`Record::content_digest`] as the study wrote it: a base scene, parameter or point
+    /// edited since is found by it (`None` in a record written before it was kept).
+    #[serde(default)]
+    pub content_digest: Option<String>,
 }
 
 impl Record {
+    /// A digest of the base scene, the parameters and the points, from their JSON.
+    pub fn content_digest(&self) -> String {
+        let text = serde_json::to_string(&(&self.scene, &self.parameters, &self.points))
+            .expect("a record is JSON");
+        let crc = crc::Crc::<u64>::new(&crc::CRC_64_ECMA_182);
+        format!("{:016x}", crc.checksum(text.as_bytes()))
+    }
+
     /// Refuses a record that does not hold together (a `study.json` edited by hand or cut
     /// short): a point without a value per parameter, or out of its place; rows of a point
     /// the study does not have, out of order, or of a target or method it does not run.
@@ -213,6 +225,12 @@ impl Record {
             {
                 bail!("rows[{k}] holds a negative MSE or time");
             }
+            if ![row.ssim, row.image_ssim]
+                .iter()
+                .all(|v| (-1.0..=1.0).contains(v))
+            {
+                bail!("rows[{k}] holds an SSIM outside [-1, 1]");
+            }
             if !self.targets.contains(&row.target) || !self.methods.contains(&row.method) {
                 bail!(
                     "rows[{k}] is of target `{}` and method `{}`, which the study does not run",
@@ -230,6 +248,14 @@ impl Record {
                     rows.len()
                 );
             }
+        }
+        // Last: a record that holds together may still have been edited.
+        if let Some(digest) = &self.content_digest
+            && *digest != self.content_digest()
+        {
+            bail!(
+                "its base scene, parameters or points were edited since the study wrote it (field `content_digest` does not match them)"
+            );
         }
         Ok(())
     }
@@ -292,7 +318,7 @@ struct PointFile {
 
 /// The record a study starts from: everything but its rows.
 fn empty_record(spec: &Spec, fingerprint: String, shard: Shard) -> Record {
-    Record {
+    let mut record = Record {
         name: spec.name.clone(),
         description: spec.description.clone(),
         fingerprint,
@@ -315,7 +341,10 @@ fn empty_record(spec: &Spec, fingerprint: String, shard: Shard) -> Record {
         operators_built: 0,
         points_resumed: 0,
         best: None,
-    }
+        content_digest: None,
+    };
+    record.content_digest = Some(record.content_digest());
+    record
 }
 
 /// What identifies a study's results: every point's scene, the targets' names and bytes,

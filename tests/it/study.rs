@@ -266,7 +266,30 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         json["objective"] = record(Path::new(&shards[1]))["objective"].clone();
         json["scene"]["material"]["r_max"] = serde_json::json!([0.7, 0.7, 0.7]);
     });
-    assert!(!ok && stderr.contains("another base scene"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("shard_0/study.json")
+            && stderr.contains("base scene, parameters or points were edited"),
+        "{stderr}"
+    );
+    // A point's value changed to another the study could have had: found by the digest
+    // too, in the shard that was edited.
+    let (ok, _, stderr) = edit(&|json| {
+        json["scene"]["material"]["r_max"] =
+            record(Path::new(&shards[1]))["scene"]["material"]["r_max"].clone();
+        json["points"][1]["values"][0] = 0.3.into();
+    });
+    assert!(
+        !ok && stderr.contains("shard_0/study.json") && stderr.contains("were edited"),
+        "{stderr}"
+    );
+    let (ok, _, stderr) = edit(&|json| {
+        json["points"][1] = record(Path::new(&shards[1]))["points"][1].clone();
+        json["rows"][0]["ssim"] = 2.5.into();
+    });
+    assert!(
+        !ok && stderr.contains("rows[0] holds an SSIM outside [-1, 1]"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("never").exists());
 
     // A stopped study resumes: points it had finished are taken as written (even a
