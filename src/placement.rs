@@ -240,12 +240,36 @@ fn checked_arrays(scene: &SceneFile, origin: &str, options: &PlaceOptions) -> Re
         bail!("{origin}: leds: the scene has no LED array to place");
     }
     let arrays = placed_arrays(scene, options.surface.as_deref())?;
+    if options.spread
+        && !arrays
+            .iter()
+            .any(|&a| matches!(scene.leds[a].spread, LedSpreadDef::Gaussian { .. }))
+    {
+        bail!(
+            "--spread chooses a Gaussian spread's sigma, and the placed arrays ({}) have point-source spreads: leave --spread out, or give them `spread: Gaussian(sigma: ..)`",
+            arrays
+                .iter()
+                .map(|&a| format!("leds[{a}]"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
     // Every count's scene is validated before any work, the largest first (it is the one
     // that does not fit).
     for &count in options.counts.iter().rev() {
-        with_even(scene, &arrays, count)
+        let material = with_even(scene, &arrays, count)
             .build(origin)
-            .with_context(|| format!("--count {count}"))?;
+            .with_context(|| format!("--count {count}"))?
+            .material;
+        // A coating that does not darken makes every layout the same.
+        if material.sensitivity == 0.0 || material.r_min == material.r_max {
+            bail!(
+                "{origin}: material: the coating's reflectance cannot change (sensitivity {}, r_min {:?}, r_max {:?}), so no LED layout changes anything; place LEDs on a scene whose coating darkens",
+                crate::input::shown(material.sensitivity),
+                material.r_min,
+                material.r_max
+            );
+        }
     }
     Ok(arrays)
 }

@@ -90,8 +90,18 @@ impl MovieTimeline {
             .map(|frames| frames.iter().filter_map(|f| f["mse"].as_f64()).collect())
             .unwrap_or_default();
         let frames = track.frames.len();
-        let (reflectance, patches) = read_frames_npy(&dir.join("reflectance.npy"), frames)?;
-        let (radiosity, patches_b) = read_frames_npy(&dir.join("radiosity.npy"), frames)?;
+        let reflectance_range = Values {
+            valid: |r| (0.0..=1.0).contains(&r),
+            what: "a reflectance in [0, 1]",
+        };
+        let radiosity_range = Values {
+            valid: |b| b.is_finite() && b >= 0.0,
+            what: "a finite, non-negative radiosity",
+        };
+        let (reflectance, patches) =
+            read_frames_npy(&dir.join("reflectance.npy"), frames, reflectance_range)?;
+        let (radiosity, patches_b) =
+            read_frames_npy(&dir.join("radiosity.npy"), frames, radiosity_range)?;
         if patches != patches_b {
             bail!(
                 "{}: reflectance.npy has {patches} patches, radiosity.npy {patches_b}",
@@ -165,8 +175,14 @@ impl MovieTimeline {
     }
 }
 
-/// A float32 `.npy` of shape `frames x N x 3`: the data and N.
-fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
+/// What an array's values may be, and how a message says it.
+struct Values {
+    valid: fn(f32) -> bool,
+    what: &'static str,
+}
+
+/// A float32 `.npy` of shape `frames x N x 3` whose values are all `values`: the data and N.
+fn read_frames_npy(path: &Path, frames: usize, values: Values) -> Result<(Vec<f32>, usize)> {
     let bytes = crate::input::read_bytes(path, u64::MAX)
         .with_context(|| format!("cannot read {}", path.display()))?;
     let npy = crate::input::npy_file(&bytes)
@@ -187,7 +203,20 @@ fn read_frames_npy(path: &Path, frames: usize) -> Result<(Vec<f32>, usize)> {
     let data = npy
         .into_vec::<f32>()
         .with_context(|| format!("{}: not float32", path.display()))?;
-    Ok((data, shape[1] as usize))
+    let patches = shape[1] as usize;
+    // A damaged or hand-made array would play as black or white patches without a word.
+    if let Some(at) = data.iter().position(|&v| !(values.valid)(v)) {
+        bail!(
+            "{}: frame {}, patch {}, channel {} holds {}, not {}",
+            path.display(),
+            at / (3 * patches.max(1)),
+            at / 3 % patches.max(1),
+            at % 3,
+            data[at],
+            values.what
+        );
+    }
+    Ok((data, patches))
 }
 
 /// The file of `frame`'s image for the projector called `name` (of `projectors` in the
@@ -252,5 +281,26 @@ mod tests {
         timeline.playing = false;
         timeline.advance(1.0);
         assert_eq!(timeline.frame(), 23, "paused");
+    }
+
+    #[test]
+    fn an_array_of_values_a_movie_cannot_hold_is_refused_at_its_frame_and_patch() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("reflectance.npy");
+        let mut data = vec![0.5f32; 2 * 4 * 3];
+        data[(4 + 2) * 3 + 1] = f32::NAN;
+        crate::export::write_npy_f32_shaped(&path, &[2, 4, 3], &data).unwrap();
+        let reflectance = || Values {
+            valid: |r| (0.0..=1.0).contains(&r),
+            what: "a reflectance in [0, 1]",
+        };
+        let error = format!(
+            "{:#}",
+            read_frames_npy(&path, 2, reflectance()).unwrap_err()
+        );
+        assert!(
+            error.contains("frame 1, patch 2, channel 1 holds NaN, not a reflectance in [0, 1]"),
+            "{error}"
+        );
     }
 }

@@ -157,6 +157,32 @@ fn bad_placement_arguments_are_refused_before_any_work() {
     assert!(largest.contains("--count 4000000000"), "{largest}");
     assert!(base(&["--count", "10", "--surface", "corner/middle"]).contains("corner/left"));
     assert!(base(&["--count", "10", "--method", "direct"]).contains("proposed"));
+    // A spread to choose where there is none, or a coating the LEDs cannot darken.
+    let refused_on = |name: &str, text: String, extra: &[&str]| {
+        let other = scene_file(&dir, name, &text);
+        let targets = assets("targets");
+        let mut args = vec!["place-leds", other.to_str().unwrap(), "--targets", &targets];
+        args.extend_from_slice(&["--count", "10", "--out", out.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        let (ok, _, stderr) = interreflect(&args);
+        assert!(!ok && !out.exists(), "{name} ran");
+        stderr
+    };
+    let points = small_corner_text().replace(
+        "spread: Gaussian(sigma: 0.006)",
+        "spread: PointSource(exponent: 1.0)",
+    );
+    let stderr = refused_on("points.ron", points, &["--spread"]);
+    assert!(
+        stderr.contains("--spread chooses a Gaussian spread's sigma"),
+        "{stderr}"
+    );
+    let flat = small_corner_text().replace("r_min: (0.4, 0.4, 0.4)", "r_min: (0.8, 0.8, 0.8)");
+    let stderr = refused_on("flat.ron", flat, &[]);
+    assert!(
+        stderr.contains("the coating's reflectance cannot change"),
+        "{stderr}"
+    );
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
     let (ok, _, stderr) = interreflect(&[
