@@ -374,12 +374,12 @@ fn animation_format(path: &Path) -> Result<Option<AnimationFormat>> {
                 open_frames(path)?,
                 crate::input::image_limits(0),
             )
-            .with_context(|| format!("{}: not a readable PNG", path.display()))?;
+            .map_err(|e| unreadable(path, "not a readable PNG", &e))?;
             let (width, height) = decoder.dimensions();
             // An animation control the decoder refuses (four billion frames) is no still.
             decoder
                 .is_apng()
-                .with_context(|| format!("{}: not a readable APNG", path.display()))?
+                .map_err(|e| unreadable(path, "not a readable APNG", &e))?
                 .then_some(AnimationFormat::Apng { width, height })
         }
         _ => None,
@@ -391,6 +391,12 @@ fn open_frames(path: &Path) -> Result<BufReader<std::fs::File>> {
         .and_then(|_| std::fs::File::open(path))
         .map(BufReader::new)
         .with_context(|| format!("{}: cannot open the frames", path.display()))
+}
+
+/// The decoder's error for the animation at `path`, which is `what`: as the decoder says it
+/// once (its message already holds its causes, which a chain would repeat).
+fn unreadable(path: &Path, what: &str, error: &image::ImageError) -> anyhow::Error {
+    anyhow::anyhow!("{}: {what}: {error}", path.display())
 }
 
 /// An animation as decoded.
@@ -415,7 +421,7 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
         None => return Ok(None),
         Some(AnimationFormat::Gif) => {
             let decoder = image::codecs::gif::GifDecoder::new(open_frames(path)?)
-                .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+                .map_err(|e| unreadable(path, not_readable(), &e))?;
             let (width, height) = decoder.dimensions();
             check_size(path, width, height)?;
             decoder.into_frames()
@@ -429,10 +435,10 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
                 open_frames(path)?,
                 crate::input::image_limits(4 * canvas),
             )
-            .with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+            .map_err(|e| unreadable(path, not_readable(), &e))?;
             decoder
                 .apng()
-                .with_context(|| format!("{}: {}", path.display(), not_readable()))?
+                .map_err(|e| unreadable(path, not_readable(), &e))?
                 .into_frames()
         }
     };
@@ -448,7 +454,7 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
                 path.display()
             );
         }
-        let frame = frame.with_context(|| format!("{}: {}", path.display(), not_readable()))?;
+        let frame = frame.map_err(|e| unreadable(path, not_readable(), &e))?;
         let (numerator, denominator) = frame.delay().numer_denom_ms();
         let seconds = f64::from(numerator) / f64::from(denominator.max(1)) / 1e3;
         // Browsers show a frame without a delay for 0.1 s; so do we.
