@@ -680,7 +680,7 @@ fn movie(args: MovieArgs) -> Result<()> {
     )?;
     // The state goes first: a run whose state could not be saved leaves no outputs either.
     if let Some(path) = &args.state {
-        result.state.save(path)?;
+        result.state.save(path, resumed)?;
     }
     output.commit()?;
     let n = result.records.len().max(1) as f64;

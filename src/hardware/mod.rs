@@ -26,6 +26,14 @@ pub fn read_leds_csv(path: &Path) -> Result<Vec<f64>> {
         .enumerate();
     match lines.next() {
         Some((_, "index,screen,x,y,z,value")) => {}
+        Some((_, "time_s,index,screen,x,y,z,value")) => bail!(
+            "{}: a movie's LED schedule (its times in the first column), not one drive; play it with `hardware run --movie {}`",
+            path.display(),
+            path.parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."))
+                .display()
+        ),
         Some((_, header)) => bail!(
             "{}:1: expected the header `index,screen,x,y,z,value`, found `{header}`",
             path.display()
@@ -132,6 +140,17 @@ mod tests {
         )
         .unwrap();
         assert_eq!(values, [0.25, 1.0]);
+    }
+
+    #[test]
+    fn a_movies_schedule_is_pointed_to_hardware_run() {
+        let error = read("time_s,index,screen,x,y,z,value\n0,0,corner/left,0,0,0,1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("a movie's LED schedule") && error.contains("hardware run --movie"),
+            "{error}"
+        );
     }
 
     #[test]

@@ -124,7 +124,15 @@ impl MovieTrack {
         }
         let mut drive = vec![0.0; leds];
         let mut changes: Vec<(usize, Vec<f64>)> = Vec::new();
+        // Two values for one LED at one time: which the driver shows is anyone's guess.
+        let mut changed_at = vec![usize::MAX; leds];
         for (frame, index, value) in rows {
+            if std::mem::replace(&mut changed_at[index], frame) == frame {
+                bail!(
+                    "{}: frame {frame} changes LED {index} twice",
+                    csv_path.display()
+                );
+            }
             drive[index] = value;
             match changes.last_mut() {
                 Some((f, d)) if *f == frame => *d = drive.clone(),
@@ -374,6 +382,10 @@ mod tests {
         // Three rows, but LED 0 twice and LED 2 not at all.
         let error = schedule(&[whole[0], whole[1], whole[0]]).unwrap_err();
         assert!(error.contains("sets LED 0 twice"), "{error}");
+        // A later frame that changes one LED to two values.
+        let error =
+            schedule(&[whole[0], whole[1], whole[2], whole[3], "0.1,1,wall,0,0,0,1"]).unwrap_err();
+        assert!(error.contains("frame 1 changes LED 1 twice"), "{error}");
         let error = schedule(&[whole[0], whole[1], whole[2], "0.1,3,wall,0,0,0,1"]).unwrap_err();
         assert!(
             error.contains("LED 3 is set") && error.contains("3 LEDs"),

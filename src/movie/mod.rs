@@ -38,7 +38,7 @@ pub const MAX_FPS: f64 = 1000.0;
 /// would not fit a clock).
 pub const MIN_FPS: f64 = 1e-3;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use std::collections::HashMap;
 use std::ops::Range;
 use std::time::Instant;
@@ -455,7 +455,8 @@ impl<'a> ContentStore<'a> {
         };
         let started = Instant::now();
         let content = self.index.content_of(frame);
-        let solved = solve_content(self.simulator, image, self.method)?;
+        let solved = solve_content(self.simulator, image, self.method)
+            .with_context(|| format!("the steady state of the content of frame {frame}"))?;
         self.held.insert(content, solved);
         self.solving_ms += started.elapsed().as_secs_f64() * 1e3;
         self.solved_count += 1;
@@ -548,7 +549,8 @@ fn show_frame(
         uv,
         &options.method.compensation(),
         screen.warm.as_ref(),
-    )?;
+    )
+    .with_context(|| format!("frame {frame} ({} s)", crate::input::shown(time_s)))?;
     let compensation_ms = started.elapsed().as_secs_f64() * 1e3;
     let radiosity_255 = solution.radiosity.scaled(255.0 / simulator.white);
     let (w, h) = simulator.viewer().resolution;

@@ -190,8 +190,10 @@ impl ScreenState {
         }
     }
 
-    /// Writes the state to `path` (atomically).
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// Writes the state to `path` (atomically). `resumed` says whether the run started from
+    /// the state there: a run that found none does not replace one another run wrote
+    /// meanwhile (two first pieces of one movie at once), it is refused.
+    pub fn save(&self, path: &Path, resumed: bool) -> Result<()> {
         // Through a link to where it points: the user's link stays, its file is replaced.
         let target = match std::fs::read_link(path) {
             Ok(link) => match path.canonicalize() {
@@ -202,7 +204,17 @@ impl ScreenState {
             },
             Err(_) => path.to_path_buf(),
         };
-        crate::output::write_atomically(&target, serde_json::to_string(self)?.as_bytes())
+        let text = serde_json::to_string(self)?;
+        if resumed {
+            crate::output::write_atomically(&target, text.as_bytes())
+        } else {
+            crate::output::write_new_atomically(&target, text.as_bytes()).with_context(|| {
+                format!(
+                    "{}: this run started without a movie state and another run wrote one meanwhile; it is kept, and this run's outputs are not written (run the pieces of a movie one after the other)",
+                    path.display()
+                )
+            })
+        }
     }
 
     /// Refuses a state of another scene, frame rate, planner or method, or of another
@@ -500,7 +512,7 @@ mod tests {
                 next_frame: frame,
                 ..state.clone()
             };
-            state.save(&link).unwrap();
+            state.save(&link, frame > 7).unwrap();
             assert!(link.symlink_metadata().unwrap().file_type().is_symlink());
             let saved = std::fs::read_to_string(shared.join("state.json")).unwrap();
             assert!(
@@ -508,6 +520,37 @@ mod tests {
                 "{saved}"
             );
         }
+    }
+
+    /// Two first pieces of one movie at once: the one that finishes second is refused, and
+    /// the state the first wrote stays.
+    #[test]
+    fn a_first_piece_does_not_replace_a_state_another_run_wrote_meanwhile() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("state.json");
+        let state = |next_frame| ScreenState {
+            format: FORMAT.into(),
+            next_frame,
+            ..ScreenState::default()
+        };
+        state(10).save(&path, false).unwrap();
+        let refused = format!("{:#}", state(20).save(&path, false).unwrap_err());
+        assert!(
+            refused.contains("state.json") && refused.contains("another run wrote one meanwhile"),
+            "{refused}"
+        );
+        let kept = std::fs::read_to_string(&path).unwrap();
+        assert!(kept.contains("\"next_frame\":10"), "{kept}");
+        // Nothing of the refused write is left beside it.
+        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+        // A resumed piece replaces the state it started from.
+        state(20).save(&path, true).unwrap();
+        assert!(
+            std::fs::read_to_string(&path)
+                .unwrap()
+                .contains("\"next_frame\":20")
+        );
     }
 
     #[test]

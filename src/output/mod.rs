@@ -23,6 +23,7 @@ mod paths;
 use manifest::{BEING_REPLACED, Fingerprint, Lock, Manifest, is_plain_name, lock, read_manifest};
 pub use paths::{
     check_writable, free_space, refuse_input, resolve, write_atomically, write_file_atomically,
+    write_new_atomically,
 };
 
 /// The manifest: the command of the last complete run (a first line `# command NAME`) and

@@ -114,9 +114,32 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// Runs `write` on a temporary path beside `path` and renames the result into place;
-/// on failure the temporary file is removed and `path` is untouched.
-pub fn write_file_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+/// Writes `bytes` to `path` as [`write_atomically`] does, but only where `path` does not
+/// exist: one that another process made meanwhile is kept and the write refused (the new
+/// file is linked into place, which fails where a name exists, rather than renamed over
+/// it).
+pub fn write_new_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let temporary = temporary_beside(path)?;
+    let outcome = std::fs::write(&temporary, bytes)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| match std::fs::hard_link(&temporary, path) {
+            Ok(()) => Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                bail!("{} was made by another process meanwhile", path.display())
+            }
+            // A file system without hard links: the rename, after a look.
+            Err(_) if std::fs::symlink_metadata(path).is_ok() => {
+                bail!("{} was made by another process meanwhile", path.display())
+            }
+            Err(_) => std::fs::rename(&temporary, path)
+                .with_context(|| format!("cannot move {} into place", path.display())),
+        });
+    let _ = std::fs::remove_file(&temporary);
+    outcome.with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// A hidden name for a file of this process being written in place of `path`, beside it.
+fn temporary_beside(path: &Path) -> Result<PathBuf> {
     let name = path
         .file_name()
         .with_context(|| format!("{} names no file", path.display()))?;
@@ -128,7 +151,13 @@ pub fn write_file_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()
         temporary_name.push(".");
         temporary_name.push(extension);
     }
-    let temporary = path.with_file_name(temporary_name);
+    Ok(path.with_file_name(temporary_name))
+}
+
+/// Runs `write` on a temporary path beside `path` and renames the result into place;
+/// on failure the temporary file is removed and `path` is untouched.
+pub fn write_file_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let temporary = temporary_beside(path)?;
     let outcome = write(&temporary).and_then(|()| {
         std::fs::rename(&temporary, path)
             .with_context(|| format!("cannot move {} into place", path.display()))

@@ -500,6 +500,30 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
             .any(|w| w.starts_with("leds[0].depth: 1000 m") && w.contains("166667 times")),
         "{warnings:?}"
     );
+    // A box standing in the fold: the patches inside it are named, per wall; a box in
+    // front of the walls cuts nothing.
+    let with_box = |corners: &str| {
+        let text = corner_text();
+        let end = text.rfind(')').unwrap();
+        build(&format!(
+            "{}    occluders: [Box({corners})],\n)",
+            &text[..end]
+        ))
+        .warnings
+    };
+    let warnings = with_box("min: (-0.02, 0.04, -0.02), max: (0.02, 0.06, 0.02)");
+    for surface in ["corner/left", "corner/right"] {
+        assert!(
+            warnings.iter().any(|w| w.starts_with("occluders[0], a box")
+                && w.contains(&format!("cuts through surface `{surface}`"))),
+            "{warnings:?}"
+        );
+    }
+    let warnings = with_box("min: (-0.005, 0.045, 0.2), max: (0.005, 0.055, 0.21)");
+    assert!(
+        !warnings.iter().any(|w| w.contains("cuts through")),
+        "{warnings:?}"
+    );
     // A response steeper than linear near black: 8-bit steps too coarse there.
     let warnings = build(&corner_text().replace("gamma: 2.2", "gamma: 0.1")).warnings;
     assert!(

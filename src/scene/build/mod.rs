@@ -216,6 +216,35 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
     warnings
 }
 
+/// The surfaces a box occluder cuts through: the patches whose centres lie inside it are
+/// hidden from the projectors, the viewer and the other patches, yet count in the
+/// per-patch figures.
+fn occluders_cutting_screens(occluders: &[Occluder], patches: &PatchTable) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for (i, occluder) in occluders.iter().enumerate() {
+        let Occluder::Box { min, max } = occluder else {
+            continue;
+        };
+        for grid in &patches.surfaces {
+            let inside = grid
+                .patch_range()
+                .filter(|&x| {
+                    let centre = patches.centres[x];
+                    centre.cmpgt(*min).all() && centre.cmplt(*max).all()
+                })
+                .count();
+            if inside > 0 {
+                warnings.push(format!(
+                    "occluders[{i}], a box, cuts through surface `{}`: {inside} of its {} patch centres lie inside the box, so they get no light and exchange none, yet count in the per-patch MSE; move the box off the screen or make it smaller",
+                    grid.name,
+                    grid.patch_range().len()
+                ));
+            }
+        }
+    }
+    warnings
+}
+
 /// Takes the light off the patches that another part of the screens hides from a
 /// projector at `position` (the pixels' rays stop at the first screen they meet, so the
 /// patch model must too); returns how many were lit before.
@@ -366,6 +395,7 @@ impl SceneFile {
         let mut warnings = surface_warnings(&patches, &gains, viewer);
         warnings.extend(shadow_warnings);
         warnings.extend(backs_seen(viewer, &patches, &screens));
+        warnings.extend(occluders_cutting_screens(&valid.occluders, &patches));
         warnings.extend(valid.warnings);
         let mut led_arrays = Vec::new();
         let mut led_info = Vec::new();
