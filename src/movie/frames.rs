@@ -420,10 +420,16 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
     let decoded: image::Frames = match animation_format(path)? {
         None => return Ok(None),
         Some(AnimationFormat::Gif) => {
-            let decoder = image::codecs::gif::GifDecoder::new(open_frames(path)?)
+            let mut decoder = image::codecs::gif::GifDecoder::new(open_frames(path)?)
                 .map_err(|e| unreadable(path, not_readable(), &e))?;
             let (width, height) = decoder.dimensions();
             check_size(path, width, height)?;
+            // The canvas, a frame and the frame composed onto a canvas: a frame whose
+            // header claims more than twice the canvas is refused before it is allocated.
+            let canvas = u64::from(width) * u64::from(height) * 4;
+            decoder
+                .set_limits(crate::input::image_limits(4 * canvas))
+                .map_err(|e| unreadable(path, not_readable(), &e))?;
             decoder.into_frames()
         }
         Some(AnimationFormat::Apng { width, height }) => {
@@ -454,7 +460,14 @@ fn animation(path: &Path, longest: Option<f64>) -> Result<Option<Animation>> {
                 path.display()
             );
         }
-        let frame = frame.map_err(|e| unreadable(path, not_readable(), &e))?;
+        let frame = frame.map_err(|e| match e {
+            image::ImageError::Limits(_) => anyhow::anyhow!(
+                "{}: frame {} claims a size far beyond the animation's canvas ({e}); the file is damaged or not meant to be played",
+                path.display(),
+                shown.len()
+            ),
+            e => unreadable(path, not_readable(), &e),
+        })?;
         let (numerator, denominator) = frame.delay().numer_denom_ms();
         let seconds = f64::from(numerator) / f64::from(denominator.max(1)) / 1e3;
         // Browsers show a frame without a delay for 0.1 s; so do we.
@@ -604,6 +617,32 @@ mod tests {
         assert_eq!(
             FrameSource::open(&path, 4e6, Some(0.1)).unwrap().len(),
             400_000
+        );
+    }
+
+    /// A 35-byte GIF whose 40 x 30 canvas holds a frame claiming 65535 x 65535 pixels
+    /// (17 GB as RGBA): refused from the frame's header, nothing allocated for it.
+    #[test]
+    fn a_gif_frame_claiming_more_than_its_canvas_is_refused_before_it_is_allocated() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge-frame.gif");
+        let mut bytes = b"GIF89a".to_vec();
+        bytes.extend(40u16.to_le_bytes());
+        bytes.extend(30u16.to_le_bytes());
+        // A two-colour global palette, black and black.
+        bytes.extend([0x80, 0, 0, 0, 0, 0, 0, 0, 0]);
+        bytes.push(0x2C);
+        for field in [0u16, 0, 65535, 65535] {
+            bytes.extend(field.to_le_bytes());
+        }
+        bytes.extend([0x00, 0x02, 0x02, 0x44, 0x01, 0x00, 0x3B]);
+        std::fs::write(&path, bytes).unwrap();
+        let error = format!("{:#}", FrameSource::open(&path, 10.0, None).err().unwrap());
+        assert!(
+            error.contains(
+                "huge-frame.gif: frame 0 claims a size far beyond the animation's canvas"
+            ),
+            "{error}"
         );
     }
 

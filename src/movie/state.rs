@@ -321,8 +321,9 @@ impl ScreenState {
         for (c, channel) in channels {
             if let Some((x, r)) = channel.iter().enumerate().find(|&(_, &r)| !within(c, r)) {
                 bail!(
-                    "{}: field `patch_reflectance[{c}][{x}]`: {r} is outside the coating's range {}..={} for that channel",
+                    "{}: field `patch_reflectance[{c}][{x}]`: {} is outside the coating's range {}..={} for that channel",
                     self.named(),
+                    crate::input::shown(*r),
                     material.r_min[c],
                     material.r_max[c]
                 );
@@ -333,7 +334,7 @@ impl ScreenState {
                 bail!(
                     "{}: field `coating[{k}][{c}]`: {} is outside the coating's range {}..={} for that channel",
                     self.named(),
-                    node[c],
+                    crate::input::shown(node[c]),
                     material.r_min[c],
                     material.r_max[c]
                 );
@@ -373,8 +374,9 @@ impl ScreenState {
                 .find(|&(_, &v)| !(0.0..=1.0).contains(&v))
             {
                 bail!(
-                    "{}: field `{field}[{k}]`: {v} is outside 0..=1",
-                    self.named()
+                    "{}: field `{field}[{k}]`: {} is outside 0..=1",
+                    self.named(),
+                    crate::input::shown(*v)
                 );
             }
         }

@@ -110,6 +110,15 @@ impl OutputDir {
         if !dir.exists()
             && let Ok(link) = std::fs::read_link(dir)
         {
+            let target = dir.parent().unwrap_or(Path::new("")).join(&link);
+            // A link to a link that leads nowhere: a loop, or a chain broken further on.
+            if std::fs::symlink_metadata(&target).is_ok() {
+                bail!(
+                    "{} is a link to {}, itself a link that leads to no directory (a loop of links, or one broken further on); choose another directory for the outputs",
+                    dir.display(),
+                    link.display()
+                );
+            }
             bail!(
                 "{} is a link to {}, which does not exist; create that directory or choose another for the outputs",
                 dir.display(),

@@ -458,6 +458,22 @@ fn a_path_on_the_runs_own_outputs_is_refused() {
 }
 
 #[test]
+fn an_output_directory_that_is_a_loop_of_links_is_named_as_one() {
+    let root = tempfile::tempdir().unwrap();
+    let (a, b) = (root.path().join("loopA"), root.path().join("loopB"));
+    std::os::unix::fs::symlink("loopB", &a).unwrap();
+    std::os::unix::fs::symlink("loopA", &b).unwrap();
+    let error = format!(
+        "{:#}",
+        OutputDir::create("test", &a, &["a.txt"], &[]).unwrap_err()
+    );
+    assert!(
+        error.contains("loopA is a link to loopB, itself a link that leads to no directory"),
+        "{error}"
+    );
+}
+
+#[test]
 fn an_output_directory_that_is_a_broken_link_is_named_as_one() {
     let root = tempfile::tempdir().unwrap();
     let link = root.path().join("out");

@@ -59,6 +59,7 @@ pub struct SceneFile {
 /// blending, the default) or `Optimal(misregistration_px: 1.0)` (the split least hurt by
 /// projectors that many pixels off their calibration, rms in each direction).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum BlendDef {
     /// Feathered weights, with water filling where a projector runs out of headroom.
     #[default]
@@ -418,6 +419,7 @@ impl Default for SolverDef {
 /// How the form factors are stored: `Auto` (dense below 4,000 patches, compressed from
 /// there), `Dense`, or `Compressed(tolerance: 1e-4)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub enum OperatorDef {
     /// By patch count.
     #[default]

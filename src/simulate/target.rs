@@ -298,7 +298,7 @@ pub(crate) fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
             "{}: the image is too large: {width} x {height} pixels ({:.0} megapixels, {:.1} GiB decoded); at most {:.0} megapixels (8192 x 8192) are accepted, so scale it down first",
             path.display(),
             pixels as f64 / 1e6,
-            (pixels * 12) as f64 / f64::from(1u32 << 30),
+            pixels as f64 * 12.0 / f64::from(1u32 << 30),
             MAX_TARGET_PIXELS as f64 / 1e6
         );
     }
@@ -401,6 +401,18 @@ mod tests {
                 "f/frame2.png",
                 "f/frame10.png"
             ]
+        );
+    }
+
+    /// The largest sizes a PNG header can claim are called too large, not overflowed.
+    #[test]
+    fn any_header_size_is_named_too_large() {
+        let error = check_size(Path::new("h.png"), u32::MAX, u32::MAX)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("h.png: the image is too large: 4294967295 x 4294967295"),
+            "{error}"
         );
     }
 

@@ -91,6 +91,7 @@ pub struct RangeDef {
 
 /// How points are drawn from the parameters' values.
 #[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub enum Sampling {
     /// Every combination, the first parameter varying slowest.
     #[default]
@@ -768,6 +769,13 @@ mod tests {
                 .contains("more than the 55 different points"),
             "{error}"
         );
+    }
+
+    /// A misspelt field of the sampling is named, not dropped for its default.
+    #[test]
+    fn a_sampling_with_an_unknown_field_is_refused() {
+        let error = ron::from_str::<Sampling>("Random(count: 1, seed: 1, sead: 2)").unwrap_err();
+        assert!(error.to_string().contains("sead"), "{error}");
     }
 
     #[test]

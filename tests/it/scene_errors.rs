@@ -65,6 +65,18 @@ fn unknown_fields_are_named() {
         .unwrap()
         + 1;
     assert!(message.contains(&format!(":{line}:")), "{message}");
+    // In the variants that hold fields too: a misspelt one would fall back to its default.
+    for (typo, field) in [
+        ("blend: Optimal(misregistration: 40.0)", "misregistration"),
+        (
+            "solver: Solver(operator: Compressed(tolerence: 0.01))",
+            "tolerence",
+        ),
+    ] {
+        let message =
+            refusal(&corner_text().replace("    leds: [", &format!("    {typo},\n    leds: [")));
+        assert!(message.contains(&format!("`{field}`")), "{message}");
+    }
 }
 
 #[test]
@@ -94,6 +106,14 @@ fn a_cave_without_a_positive_patch_density_is_refused() {
             "{bad}: {message}"
         );
     }
+    // So large that a side's patch count would not fit: named as such, not as a count
+    // that saturated.
+    let message = refusal(&cave.replace("patches_per_metre: 34.0", "patches_per_metre: 1e300"));
+    assert!(
+        message.contains("screens[0].shape.patches_per_metre")
+            && message.contains("1e300 patches per metre cut the"),
+        "{message}"
+    );
 }
 
 /// A curved patch of half a turn or more has no quad to see (`check` accepted a whole
@@ -490,6 +510,16 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
         warnings
             .iter()
             .any(|w| w.starts_with("leds[0]:") && w.contains("reach no patch centre")),
+        "{warnings:?}"
+    );
+    // Point sources so narrow (cos^1000000) that even the patch in front gets nothing.
+    let warnings =
+        build(&corner_text().replace("Gaussian(sigma: 0.006)", "PointSource(exponent: 1000000.0)"))
+            .warnings;
+    assert!(
+        warnings.iter().any(
+            |w| w.starts_with("leds[0]:") && w.contains("of its 60 LEDs reach no patch centre")
+        ),
         "{warnings:?}"
     );
     // LEDs a kilometre behind the wall with 6 mm spots: the Gaussian ignores the depth.

@@ -159,15 +159,16 @@ pub(super) fn surface_named(
         })
 }
 
-/// How many of an array's LEDs reach no patch centre of their surface (every centre lies
-/// beyond their spread's reach): they would change nothing. The nearest centre to an LED is
-/// that of the patch in front of it or of one of its grid neighbours.
+/// How many of an array's LEDs reach no patch centre of their surface (their weight on
+/// every centre is below `e^-32` of their peak, where a Gaussian spot's reach of 8 sigma
+/// ends; a point source of a very high exponent too): they would change nothing. The
+/// nearest centre to an LED is that of the patch in front of it or of one of its grid
+/// neighbours.
 pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> usize {
-    let reach = array.spread.reach();
-    array
-        .leds
-        .iter()
-        .filter(|led| {
+    let negligible = array.peak * (-32.0f64).exp();
+    (0..array.leds.len())
+        .filter(|&k| {
+            let led = &array.leds[k];
             let grid = &patches.surfaces[led.surface];
             let (length_u, length_v) = grid.surface.extent();
             let (s, t) = led.coordinates;
@@ -183,7 +184,7 @@ pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> 
                 .map(|(i, j)| grid.first_patch + (j * i64::from(grid.columns) + i) as usize);
             !near
                 .into_iter()
-                .any(|x| patches.centres[x].distance(led.foot) <= reach)
+                .any(|x| array.weight_at(k, patches.centres[x], patches.normals[x]) >= negligible)
         })
         .count()
 }

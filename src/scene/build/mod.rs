@@ -410,7 +410,7 @@ impl SceneFile {
             let idle = leds_reaching_no_patch(&patches, &array);
             if idle > 0 {
                 warnings.push(format!(
-                    "{field}: {idle} of its {} LEDs reach no patch centre of `{}` (their spread is narrow against the patches), so they change nothing; widen the spread or cut the surface into finer patches",
+                    "{field}: {idle} of its {} LEDs reach no patch centre of `{}` (their spread is narrow against the patches), so they change nothing; widen the spread (a lower exponent for a point source) or cut the surface into finer patches",
                     array.leds.len(),
                     def.surface
                 ));
@@ -569,9 +569,9 @@ impl SceneFile {
                 && def.depth > FAR_GAUSSIAN_DEPTH * sigma
             {
                 warnings.push(format!(
-                    "{field}.depth: {} m behind the surface, {:.0} times its spot's sigma ({} m): a Gaussian spot's size is its sigma whatever the depth, which only places the LEDs (leds.csv), so LEDs this far back would need optics to light such spots (a PointSource spread widens with the depth)",
+                    "{field}.depth: {} m behind the surface, {} times its spot's sigma ({} m): a Gaussian spot's size is its sigma whatever the depth, which only places the LEDs (leds.csv), so LEDs this far back would need optics to light such spots (a PointSource spread widens with the depth)",
                     crate::input::shown(def.depth),
-                    def.depth / sigma,
+                    crate::input::shown((def.depth / sigma).round()),
                     crate::input::shown(sigma)
                 ));
             }

@@ -49,6 +49,20 @@ pub(super) fn shape(
             check.positive(f("height"), height)?;
             check.positive(f("depth"), depth)?;
             patch_density(check, f("patches_per_metre"), patches_per_metre)?;
+            let longest = width.max(height).max(depth);
+            let across = (longest * patches_per_metre).round();
+            if across > f64::from(u32::MAX) {
+                return Err(check.fail(
+                    f("patches_per_metre"),
+                    format!(
+                        "{} patches per metre cut the {} m side into {} patches, more than {} (the most a side holds); the memory check refuses far fewer",
+                        crate::input::shown(patches_per_metre),
+                        crate::input::shown(longest),
+                        crate::input::shown(across),
+                        u32::MAX
+                    ),
+                ));
+            }
             ScreenShape::Cave {
                 width,
                 height,
