@@ -490,7 +490,7 @@ pub struct MethodSettings {
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub iterations: Option<u64>,
     /// Stop `proposed` when the MSE changes by less than this (0-255 scale; default the
-    /// paper's 1.0).
+    /// paper's 1.0), times `--phi` where it is below 1 (a smaller step moves the MSE less).
     #[arg(long, value_parser = non_negative)]
     pub epsilon: Option<f64>,
     /// Also stop when the MSE changes by less than this fraction of itself (below 1).

@@ -670,6 +670,15 @@ mod tests {
             other => panic!("phi 1e-300: {:?}", other.map(|s| s.converged)),
         }
         assert!(run(1e-3).is_ok());
+        // Just above what moves nothing: every step barely moves, which is not converging
+        // (the paper's epsilon compared per unit of step).
+        let crawling = run(1e-10).unwrap();
+        assert!(
+            !crawling.converged,
+            "phi 1e-10 after {} iterations",
+            crawling.iterations
+        );
+        assert!(run(1.0).unwrap().converged, "the paper's step");
     }
 
     #[test]

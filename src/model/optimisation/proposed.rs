@@ -48,9 +48,11 @@ pub struct ProposedOptions {
     pub phi: f64,
     /// Iteration limit `M`.
     pub max_iterations: usize,
-    /// Stop when the MSE (0–255 scale) changes by less than this (the paper's 1.0).
+    /// Stop when the MSE (0–255 scale) changes by less than this (the paper's 1.0), times
+    /// `phi` where `phi` is below 1 (a smaller step changes the MSE less).
     pub epsilon: f64,
-    /// Also stop when it changes by less than this fraction of itself.
+    /// Also stop when it changes by less than this fraction of itself (times `phi` below
+    /// 1).
     pub relative_tolerance: Option<f64>,
     /// The LED fit run every iteration.
     pub led_fit: LedFitOptions,
@@ -174,10 +176,14 @@ pub fn proposed(
                 uv: fit.illuminance,
             });
         }
-        converged = change < options.epsilon
+        // The paper's test, per unit of step: a step of phi < 1 changes the MSE about phi
+        // times as much, and compared with the paper's epsilon as it is, a small step
+        // would read as converged after one iteration of barely moving.
+        let per_step = options.phi.min(1.0);
+        converged = change < options.epsilon * per_step
             || options
                 .relative_tolerance
-                .is_some_and(|tol| change < tol * previous_mse);
+                .is_some_and(|tol| change < tol * per_step * previous_mse);
         current = evaluation;
         if converged {
             break;
