@@ -21,10 +21,10 @@ pub fn run(command: HardwareCommand) -> Result<()> {
         HardwareCommand::Ports => {
             let ports = link::ports();
             if ports.is_empty() {
-                println!("no serial ports found");
+                say!("no serial ports found");
             }
             for port in ports {
-                println!("{port}");
+                say!("{port}");
             }
             Ok(())
         }
@@ -137,7 +137,7 @@ fn drive(
                 .to_string()
         })
         .collect();
-    println!(
+    say!(
         "MSE {:.2}; projector images: {}",
         simulation.solution.mse,
         images.join(", ")
@@ -273,7 +273,7 @@ fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: 
             projector_frames.join(", ")
         )
     };
-    println!(
+    say!(
         "playing {} frames at {} fps, {} LED changes{frames_note}",
         track.frames.len(),
         track.fps,
@@ -293,7 +293,7 @@ fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: 
                 Some(link) => {
                     link.send(&duties)?;
                 }
-                None => println!(
+                None => say!(
                     "{:.3} s: {}",
                     frame.get() as f64 / track.fps,
                     protocol::hex(&protocol::encode_frame(1, &duties)?)
@@ -302,17 +302,17 @@ fn play_movie(dir: &Path, scene: Option<&Path>, port: Option<&str>, timeout_ms: 
             Ok(())
         },
     )?;
-    println!(
+    say!(
         "{} changes on time, {} late, {} dropped",
         playback.on_time,
         playback.late.len(),
         playback.dropped.len()
     );
     for (frame, ms) in &playback.late {
-        println!("  frame {frame}: applied {ms:.1} ms after its frame ended");
+        say!("  frame {frame}: applied {ms:.1} ms after its frame ended");
     }
     for (frame, why) in &playback.dropped {
-        println!("  frame {frame}: dropped ({why})");
+        say!("  frame {frame}: dropped ({why})");
     }
     if !playback.dropped.is_empty() {
         anyhow::bail!(
@@ -341,11 +341,11 @@ fn open_link(port: Option<&str>, timeout_ms: u64) -> Result<Option<link::LedLink
 fn send_frame(values: &[f64], link: Option<&mut link::LedLink>) -> Result<()> {
     let duties = hardware::duties(values);
     let Some(link) = link else {
-        println!("{}", protocol::hex(&protocol::encode_frame(1, &duties)?));
+        say!("{}", protocol::hex(&protocol::encode_frame(1, &duties)?));
         return Ok(());
     };
     let sequence = link.send(&duties)?;
-    println!(
+    say!(
         "frame {sequence} with {} LEDs acknowledged by {} ({} retries)",
         duties.len(),
         link.config().port,

@@ -2,6 +2,30 @@
 //! can before any work starts (arguments, input files, the scene, the output directory),
 //! then running, then writing its files in one step.
 
+/// Prints a line to standard output as `println!` does, but a standard output that cannot
+/// be written (a full disk behind `> file`) ends the command with an error naming it, not
+/// a panic. (A closed pipe ends it quietly: `main` restores SIGPIPE.)
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        anyhow::Context::context(
+            writeln!(std::io::stdout().lock(), $($arg)*),
+            "cannot write to the standard output",
+        )?
+    }};
+}
+
+/// [`say!`] without the line's end.
+macro_rules! say_text {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        anyhow::Context::context(
+            write!(std::io::stdout().lock(), $($arg)*),
+            "cannot write to the standard output",
+        )?
+    }};
+}
+
 mod args;
 mod hardware;
 mod view;
@@ -89,7 +113,7 @@ pub fn run(cli: Cli) -> Result<()> {
 
 fn summary(scene: Option<&Path>) -> Result<()> {
     let transport = prepare(load(scene)?)?;
-    print!("{}", pipeline::summary(&transport)?);
+    say_text!("{}", pipeline::summary(&transport)?);
     Ok(())
 }
 
@@ -97,21 +121,23 @@ fn check(scene: &Path) -> Result<()> {
     let (file, origin) = scene::load_or_default(Some(scene))?;
     let installation = build_scene(&file, &origin)?;
     interreflect::simulate::check_views(&installation)?;
-    println!("{}: ok", installation.origin);
+    say!("{}: ok", installation.origin);
     for s in &installation.patches.surfaces {
-        println!(
+        say!(
             "  surface {:<16} {} x {} patches",
-            s.name, s.columns, s.rows
+            s.name,
+            s.columns,
+            s.rows
         );
     }
-    println!(
+    say!(
         "  {} patches, {} projector(s), {} UV LEDs, {} occluder(s)",
         installation.patches.len(),
         installation.projectors.len(),
         installation.led_count(),
         installation.occluders.len()
     );
-    println!(
+    say!(
         "  memory: {}",
         file.estimated_memory(&origin, Some(&installation.patches))?
     );
@@ -142,10 +168,10 @@ fn export_scene(
     }
     let transport = prepare(installation)?;
     export::export(&transport, &plan, output)?;
-    println!("wrote {} to {}", files.join(", "), out.display());
+    say!("wrote {} to {}", files.join(", "), out.display());
     if let Some(path) = mpcdi {
         export::mpcdi::write_mpcdi(&transport, path)?;
-        println!(
+        say!(
             "wrote {} ({} projector regions, VESA MPCDI profile 3d)",
             path.display(),
             transport.installation.projectors.len()
@@ -285,7 +311,7 @@ fn simulate_to(
             simulation.delivered_mse, s.mse
         );
     }
-    println!(
+    say!(
         "{}: {} on {}: MSE {:.2}, SSIM {:.4}, {} iteration(s) (best {}), {:.0} ms; image MSE {:.1}, image SSIM {:.3}, delivered MSE {:.2}; wrote {}",
         simulator.transport.installation.name,
         s.method,
@@ -434,7 +460,7 @@ fn place_leds(args: PlaceLedsArgs) -> Result<()> {
             }
             _ => String::new(),
         };
-        println!(
+        say!(
             "{} LEDs per array: mean {} MSE on the training images: honeycomb {:.3}, placed {:.3} ({:.3}x){validation}; {} rounds in {:.0} s",
             c.count,
             report.method,
@@ -445,7 +471,7 @@ fn place_leds(args: PlaceLedsArgs) -> Result<()> {
             c.seconds
         );
     }
-    println!("wrote {}", args.out.join("scene.ron").display());
+    say!("wrote {}", args.out.join("scene.ron").display());
     Ok(())
 }
 
@@ -454,7 +480,7 @@ fn study(args: StudyArgs) -> Result<()> {
     let record = match args.command {
         Some(StudyCommand::Merge { dirs, out }) => {
             let record = study::merge(&dirs, &out)?;
-            println!(
+            say!(
                 "{}: merged {} shard(s), {} points, {} rows into {}",
                 record.name,
                 dirs.len(),
@@ -487,7 +513,7 @@ fn study(args: StudyArgs) -> Result<()> {
             let shard = args.shard.unwrap_or(Shard::ALL);
             let started = Instant::now();
             let record = study::run(&spec, &out, shard)?;
-            println!(
+            say!(
                 "{}: {} of {} point(s) x {} target(s) x {} method(s) in {:.1} s ({} resumed, {} form factor operator(s) built); wrote {}",
                 record.name,
                 record.computed_points().len(),
@@ -503,7 +529,7 @@ fn study(args: StudyArgs) -> Result<()> {
         }
     };
     if let Some(best) = &record.best {
-        println!(
+        say!(
             "  best: point {} ({}), mean {} MSE {:.3}",
             best.point,
             study::spec::describe_values(&record, best.point),
@@ -686,7 +712,7 @@ fn movie(args: MovieArgs) -> Result<()> {
     let n = result.records.len().max(1) as f64;
     let mean =
         |f: &dyn Fn(&movie::FrameRecord) -> f64| result.records.iter().map(f).sum::<f64>() / n;
-    println!(
+    say!(
         "{}: {} frames at {} fps ({} planner, {}): mean MSE {:.2} (projection only {:.2}, instant-switching screen {:.2}), mean SSIM {:.4}; {:.1} s; wrote {}",
         simulator.transport.installation.name,
         result.records.len(),
@@ -780,8 +806,8 @@ fn movie_frames(args: &MovieArgs, total: usize) -> Result<Option<std::ops::Range
 
 fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
     let study = reproduce::run(out, with_joint)?;
-    print!("{}", reproduce::table(&study));
-    println!(
+    say_text!("{}", reproduce::table(&study));
+    say!(
         "wrote fig6_*.png, fig8_*.png and reproduce.json to {}",
         out.display()
     );
@@ -790,8 +816,8 @@ fn reproduce_study(out: &Path, with_joint: bool) -> Result<()> {
 
 fn rooms_study(out: &Path) -> Result<()> {
     let study = reproduce::rooms::run(out)?;
-    print!("{}", reproduce::rooms::table(&study));
-    println!("wrote rooms_*.png and rooms.json to {}", out.display());
+    say_text!("{}", reproduce::rooms::table(&study));
+    say!("wrote rooms_*.png and rooms.json to {}", out.display());
     Ok(())
 }
 
@@ -806,15 +832,17 @@ fn run_bench(
     file.override_operator(operator);
     let result = bench::run(&file, &origin, repeats)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&result)?);
+        say!("{}", serde_json::to_string_pretty(&result)?);
         return Ok(());
     }
-    println!(
+    say!(
         "scene           {} ({} patches, {} threads)",
-        result.scene, result.patches, result.threads
+        result.scene,
+        result.patches,
+        result.threads
     );
     let operator = &result.operator;
-    println!(
+    say!(
         "form factors    {:8.1} ms (median of {}): {} operator, {:.1} MiB{}",
         result.form_factors_ms,
         result.repeats,
@@ -828,29 +856,34 @@ fn run_bench(
             None => String::new(),
         }
     );
-    println!(
+    say!(
         "forward RGB     {:8.1} ms ({} iterations)",
-        result.forward_rgb_ms, result.forward_iterations
+        result.forward_rgb_ms,
+        result.forward_iterations
     );
-    println!("reverse RGB     {:8.1} ms", result.reverse_rgb_ms);
-    println!(
+    say!("reverse RGB     {:8.1} ms", result.reverse_rgb_ms);
+    say!(
         "proposed        {:8.1} ms per iteration, {:.1} ms per run ({} iterations, camera target)",
-        result.proposed_iteration_ms, result.proposed_run_ms, result.proposed_iterations
+        result.proposed_iteration_ms,
+        result.proposed_run_ms,
+        result.proposed_iterations
     );
-    println!(
+    say!(
         "delivery        {:8.1} ms (projector images composed and integrated back)",
         result.delivery_ms
     );
-    println!(
+    say!(
         "image SSIM      {:8.1} ms (at the viewer's resolution)",
         result.image_ssim_ms
     );
-    println!(
+    say!(
         "movie frame     {:8.1} ms compensation, {:.1} ms with its forward solve; a lookahead plan {:.1} ms",
-        result.movie_frame_ms, result.movie_frame_evaluated_ms, result.movie_plan_ms
+        result.movie_frame_ms,
+        result.movie_frame_evaluated_ms,
+        result.movie_plan_ms
     );
     if let (Some(ms), Some(sweeps)) = (result.optimal_split_ms, result.optimal_split_sweeps) {
-        println!("optimal blend   {ms:8.1} ms ({sweeps} sweeps, 1 pixel misregistration)");
+        say!("optimal blend   {ms:8.1} ms ({sweeps} sweeps, 1 pixel misregistration)");
     }
     Ok(())
 }

@@ -76,7 +76,13 @@ pub(super) const BEING_REPLACED: &str = "*";
 
 /// Reads the manifest of `dir` (empty when there is none).
 pub(super) fn read_manifest(dir: &Path) -> Result<Manifest> {
-    let path = dir.join(MANIFEST);
+    read_manifest_at(&dir.join(MANIFEST))
+}
+
+/// Reads a manifest from `path` (empty when there is none): a directory's, or the journal
+/// of a commit, which lists the files it moves in the same form.
+pub(super) fn read_manifest_at(path: &Path) -> Result<Manifest> {
+    let path = path.to_path_buf();
     let text = match crate::input::read_text(&path, MAX_MANIFEST_BYTES) {
         Ok(text) => text,
         Err(error) if error.kind() == std::io::ErrorKind::NotFound => {

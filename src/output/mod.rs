@@ -20,7 +20,10 @@ use std::path::{Path, PathBuf};
 mod manifest;
 mod paths;
 
-use manifest::{BEING_REPLACED, Fingerprint, Lock, Manifest, is_plain_name, lock, read_manifest};
+use manifest::{
+    BEING_REPLACED, Fingerprint, Lock, Manifest, is_plain_name, lock, read_manifest,
+    read_manifest_at,
+};
 pub use paths::{
     check_writable, free_space, refuse_input, resolve, write_atomically, write_file_atomically,
     write_new_atomically,
@@ -52,6 +55,19 @@ const ASIDE: &str = ".replaced";
 /// The file every staging folder holds from its first moment: a folder named like one
 /// without it is someone's, and is left alone.
 const STAGING_MARK: &str = ".made-by-interreflect";
+/// The journal of a commit, in a staging folder: the files it moves into place with their
+/// fingerprints (a manifest's form), written before anything moves. A run killed while it
+/// moves its files is undone from it by the next run.
+const JOURNAL: &str = ".commit-journal";
+/// The directory's manifest as it was before a commit began (absent where there was
+/// none), for undoing it.
+const EARLIER_MANIFEST: &str = ".earlier-manifest";
+/// Written once a commit's last move and its manifest are done: a staging folder left
+/// with it holds only what the commit replaced.
+const COMMITTED: &str = ".committed";
+/// Added to a file's name for the earlier run's version of it that an undone commit could
+/// not put back (the file at its name changed since the interrupted run placed it).
+const EARLIER_SUFFIX: &str = ".earlier";
 
 /// An output directory being written by this run.
 #[derive(Debug)]
@@ -73,6 +89,10 @@ pub struct OutputDir {
     committed: bool,
     // Held for the lifetime of the run; the kernel releases the lock if the process dies.
     lock: Lock,
+    /// A kill the tests stage: the commit stops (panics) after this many moves and the
+    /// run leaves the directory as a killed process would.
+    #[cfg(test)]
+    killed_after_moves: Option<usize>,
 }
 
 impl OutputDir {
@@ -154,6 +174,8 @@ impl OutputDir {
             created_dir,
             committed: false,
             lock,
+            #[cfg(test)]
+            killed_after_moves: None,
         };
         output.remove_stale_staging();
         output.refuse_overwrites(inputs)?;
@@ -267,6 +289,14 @@ impl OutputDir {
                 return Err(error).with_context(|| format!("cannot read {}", manifest.display()));
             }
         };
+        // The journal goes last: where it is, the earlier manifest's copy is whole.
+        if let Some(bytes) = &earlier {
+            write_atomically(&self.staging.join(EARLIER_MANIFEST), bytes)?;
+        }
+        write_atomically(
+            &self.staging.join(JOURNAL),
+            self.manifest_text(&fingerprints).as_bytes(),
+        )?;
         let mut moves = Vec::new();
         let written = match self.move_into_place(&fingerprints, &mut moves) {
             Ok(written) => written,
@@ -285,6 +315,7 @@ impl OutputDir {
             }
         };
         self.committed = true;
+        let _ = std::fs::write(self.staging.join(COMMITTED), b"");
         // A folder of frames the earlier run wrote goes when it is empty.
         for stale in self
             .previous
@@ -324,6 +355,10 @@ impl OutputDir {
         }
         write_atomically(&manifest, self.claim_text(&claimed).as_bytes())?;
         let mut rename = |from: PathBuf, to: PathBuf, what: &str| -> Result<()> {
+            #[cfg(test)]
+            if self.killed_after_moves == Some(moves.len()) {
+                panic!("killed after {} moves", moves.len());
+            }
             if let Some(folder) = to.parent() {
                 std::fs::create_dir_all(folder)
                     .with_context(|| format!("cannot create {}", folder.display()))?;
@@ -567,9 +602,12 @@ impl OutputDir {
     }
 
     /// Removes staging folders left by runs that were killed (none is running: we hold the
-    /// lock), after putting back the earlier run's files such a run had moved aside and
-    /// not yet replaced: killed while it moved its files into place, it leaves them there.
-    fn remove_stale_staging(&self) {
+    /// lock), after undoing what such a run had done: killed while it moved its files into
+    /// place, it leaves some of its files in place and the earlier run's aside, which its
+    /// journal tells apart ([`undo_interrupted_commit`](Self::undo_interrupted_commit);
+    /// without a journal, from a version that kept none, the earlier files come back
+    /// where nothing took their place).
+    fn remove_stale_staging(&mut self) {
         let Ok(entries) = std::fs::read_dir(&self.dir) else {
             return;
         };
@@ -588,16 +626,114 @@ impl OutputDir {
                 );
             }
             if is_staging && made_by_a_run {
-                let restored = self.restore_aside(&entry.path().join(ASIDE));
-                if restored > 0 {
-                    eprintln!(
-                        "{}: put back {restored} file(s) of an earlier run that an interrupted run had moved aside",
-                        self.dir.display()
-                    );
+                let staging = entry.path();
+                if staging.join(JOURNAL).is_file() && !staging.join(COMMITTED).exists() {
+                    if !self.undo_interrupted_commit(&staging) {
+                        continue;
+                    }
+                } else {
+                    let restored = self.restore_aside(&staging.join(ASIDE));
+                    if restored > 0 {
+                        eprintln!(
+                            "{}: put back {restored} file(s) of an earlier run that an interrupted run had moved aside",
+                            self.dir.display()
+                        );
+                    }
                 }
-                let _ = std::fs::remove_dir_all(entry.path());
+                let _ = std::fs::remove_dir_all(&staging);
             }
         }
+    }
+
+    /// Undoes the commit of a run killed while it moved its files into place, from the
+    /// journal in its staging folder: the files it had moved in go (those still holding
+    /// what it wrote), the earlier run's files it had moved aside come back, and so does
+    /// the earlier manifest, so the directory holds one run's results, not two runs'
+    /// mixed. Returns whether the staging folder may go: not while it holds the earlier
+    /// version of a file someone changed since the killed run placed it.
+    fn undo_interrupted_commit(&mut self, staging: &Path) -> bool {
+        let Ok(journal) = read_manifest_at(&staging.join(JOURNAL)) else {
+            return false;
+        };
+        let mut removed = 0;
+        let mut kept = Vec::new();
+        for name in &journal.files {
+            // Still staged: never moved in.
+            if staging.join(name).symlink_metadata().is_ok() {
+                continue;
+            }
+            let placed = self.dir.join(name);
+            let Some(now) = Fingerprint::of(&placed) else {
+                continue;
+            };
+            if journal
+                .fingerprints
+                .get(name)
+                .is_some_and(|written| written.matches(&now))
+            {
+                if std::fs::remove_file(&placed).is_ok() {
+                    removed += 1;
+                }
+                if name.contains('/')
+                    && let Some(folder) = placed.parent()
+                {
+                    let _ = std::fs::remove_dir(folder);
+                }
+            } else if staging.join(ASIDE).join(name).symlink_metadata().is_ok() {
+                kept.push(name.clone());
+            }
+        }
+        let restored = self.restore_aside(&staging.join(ASIDE));
+        let earlier = staging.join(EARLIER_MANIFEST);
+        let manifest = self.dir.join(MANIFEST);
+        let _ = match std::fs::read(&earlier) {
+            Ok(bytes) => write_atomically(&manifest, &bytes),
+            Err(_) => std::fs::remove_file(&manifest).map_err(Into::into),
+        };
+        // This run checks what it may replace against the manifest as it now is.
+        if let Ok(Manifest {
+            command,
+            files,
+            fingerprints,
+        }) = read_manifest(&self.dir)
+        {
+            self.previous_command = command;
+            self.previous = files;
+            self.previous_fingerprints = fingerprints;
+        }
+        if removed + restored > 0 {
+            eprintln!(
+                "{}: undid a run interrupted while it moved its files into place: removed {removed} of its files and put back {restored} of the earlier run's",
+                self.dir.display()
+            );
+        }
+        // A file changed since the killed run placed it is someone's now: it stays, and the
+        // earlier run's version is kept beside it under a name no run writes.
+        let mut all_kept = true;
+        for name in kept {
+            let beside = self.dir.join(format!("{name}{EARLIER_SUFFIX}"));
+            let saved = beside.symlink_metadata().is_err()
+                && std::fs::rename(staging.join(ASIDE).join(&name), &beside).is_ok();
+            if saved {
+                eprintln!(
+                    "warning: {}: kept {name} (changed since the interrupted run placed it); the earlier run's version is {}",
+                    self.dir.display(),
+                    beside.display()
+                );
+            } else {
+                all_kept = false;
+                eprintln!(
+                    "warning: {}: kept {name} (changed since the interrupted run placed it); the earlier run's version is left in {}",
+                    self.dir.display(),
+                    staging.join(ASIDE).display()
+                );
+            }
+        }
+        if !all_kept {
+            // Undone once: what is left is only what was moved aside.
+            let _ = std::fs::remove_file(staging.join(JOURNAL));
+        }
+        all_kept
     }
 
     /// Moves the files under `aside` (names as in the directory, one folder deep) back
@@ -638,6 +774,10 @@ impl OutputDir {
 
 impl Drop for OutputDir {
     fn drop(&mut self) {
+        #[cfg(test)]
+        if self.killed_after_moves.is_some() {
+            return;
+        }
         if !self.committed {
             if !self.staging.as_os_str().is_empty() {
                 let _ = std::fs::remove_dir_all(&self.staging);

@@ -73,6 +73,123 @@ fn a_run_killed_while_moving_its_files_leaves_them_replaceable() {
     }
 }
 
+/// Killed at every point of its moves, a run is undone by the next one: the folder holds
+/// the earlier run's files, each as it was, and its manifest, so an edit made after is
+/// still refused; nothing of the killed run stays, and no staging folder.
+#[test]
+fn a_run_killed_while_it_moves_its_files_is_undone_whole_by_the_next() {
+    let names = ["a.txt", "frames/0.png", "report.json"];
+    let planned = [
+        "a.txt",
+        "frames/0.png",
+        "frames/1.png",
+        "b.txt",
+        "report.json",
+    ];
+    // Aside: the three earlier files; in: the five new ones.
+    for killed_after in 0..8 {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("out");
+        let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        write_all(&first, &names, "1");
+        first.commit().unwrap();
+        let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
+        let mut second = OutputDir::create("test", &dir, &planned, &[]).unwrap();
+        write_all(&second, &planned, "2");
+        second.killed_after_moves = Some(killed_after);
+        let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| second.commit()));
+        assert!(killed.is_err(), "killed after {killed_after} moves");
+        let third = OutputDir::create("test", &dir, &names, &[]).unwrap();
+        for name in names {
+            assert_eq!(
+                std::fs::read_to_string(dir.join(name)).unwrap(),
+                "1",
+                "{name}, killed after {killed_after} moves"
+            );
+        }
+        for name in ["frames/1.png", "b.txt"] {
+            assert!(
+                !dir.join(name).exists(),
+                "{name}, killed after {killed_after}"
+            );
+        }
+        assert_eq!(
+            std::fs::read(dir.join(MANIFEST)).unwrap(),
+            manifest,
+            "killed after {killed_after}"
+        );
+        drop(third);
+        let left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with(STAGING))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+        // The earlier run's fingerprints are back: an edit is someone's work again.
+        std::fs::write(dir.join("report.json"), "edited").unwrap();
+        let refused = OutputDir::create("test", &dir, &names, &[]).unwrap_err();
+        assert!(
+            format!("{refused:#}").contains("has changed since"),
+            "{refused:#}"
+        );
+    }
+}
+
+/// A file the killed run placed and someone changed since is theirs: the undo keeps it,
+/// and the earlier run's version of it beside it.
+#[test]
+fn an_undone_commit_keeps_a_file_changed_since_and_the_earlier_one_beside_it() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let names = ["a.txt", "report.json"];
+    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&first, &names, "1");
+    first.commit().unwrap();
+    let mut second = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&second, &names, "2");
+    // Both aside, then a.txt in.
+    second.killed_after_moves = Some(3);
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| second.commit()));
+    assert!(killed.is_err());
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "2");
+    std::fs::write(dir.join("a.txt"), "mine").unwrap();
+    drop(OutputDir::create("test", &dir, &["report.json"], &[]).unwrap());
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "mine");
+    assert_eq!(
+        std::fs::read_to_string(dir.join(format!("a.txt{EARLIER_SUFFIX}"))).unwrap(),
+        "1"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("report.json")).unwrap(),
+        "1"
+    );
+}
+
+/// Killed after its moves and its manifest, a run's commit stands: the next run removes
+/// only what it had moved aside.
+#[test]
+fn a_run_killed_after_its_last_move_stands() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let names = ["a.txt", "report.json"];
+    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&first, &names, "1");
+    first.commit().unwrap();
+    let second = OutputDir::create("test", &dir, &names, &[]).unwrap();
+    write_all(&second, &names, "2");
+    let staging = second.staging.clone();
+    second.commit().unwrap();
+    // As if killed before the staging folder went: the commit's mark is there.
+    std::fs::create_dir_all(staging.join(ASIDE)).unwrap();
+    std::fs::write(staging.join(STAGING_MARK), "").unwrap();
+    std::fs::write(staging.join(JOURNAL), "# command test\n").unwrap();
+    std::fs::write(staging.join(COMMITTED), "").unwrap();
+    std::fs::write(staging.join(ASIDE).join("a.txt"), "1").unwrap();
+    drop(OutputDir::create("test", &dir, &names, &[]).unwrap());
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "2");
+    assert!(!staging.exists());
+}
+
 /// Killed after moving some of the earlier run's files aside, a run leaves them in
 /// its staging folder: the next run puts them back before anything else.
 #[test]

@@ -213,11 +213,12 @@ fn scenes_too_large_for_memory_are_refused_by_check_with_what_they_need() {
             ),
             vec!["leds[", "GiB"],
         ),
-        // A CAVE at 10^12 patches per metre: more patches than a count holds, said so.
+        // A CAVE at 10^9 patches per metre: more patches than a count holds, said so (at
+        // 10^12 a side alone holds more than a count of columns, refused by its field).
         (
             std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/cave.ron"))
                 .unwrap()
-                .replace("patches_per_metre: 34.0", "patches_per_metre: 1e12"),
+                .replace("patches_per_metre: 34.0", "patches_per_metre: 1e9"),
             vec!["screens:", "more than 1.8e19 patches need", "GiB"],
         ),
         // 65536 x 65536 LEDs: counted without overflow (not "120 UV LEDs").

@@ -198,3 +198,26 @@ fn joint_iterations_cap_the_gradient_steps_of_joint_only() {
     );
     assert!(longer["mse"].as_f64().unwrap() <= joint["mse"].as_f64().unwrap());
 }
+
+/// A standard output that cannot be written (a full disk) ends a command with an error
+/// naming it, not a panic; a closed pipe ends it quietly.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_full_standard_output_is_an_error_not_a_panic() {
+    let path = format!("{}/scenes/corner.ron", env!("CARGO_MANIFEST_DIR"));
+    let full = std::fs::File::options()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_interreflect"))
+        .args(["check", &path])
+        .stdout(full)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("error: cannot write to the standard output") && !err.contains("panicked"),
+        "{err}"
+    );
+}
