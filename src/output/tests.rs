@@ -9,6 +9,20 @@ fn write_all(run: &OutputDir, names: &[&str], text: &str) {
     }
 }
 
+/// A folder `out` in a new temporary directory holding a committed run of `earlier`
+/// (each file "1"), and a second run of `planned` that has written them all ("2") and
+/// not yet committed.
+fn earlier_and_next(earlier: &[&str], planned: &[&str]) -> (tempfile::TempDir, PathBuf, OutputDir) {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("out");
+    let first = OutputDir::create("test", &dir, earlier, &[]).unwrap();
+    write_all(&first, earlier, "1");
+    first.commit().unwrap();
+    let next = OutputDir::create("test", &dir, planned, &[]).unwrap();
+    write_all(&next, planned, "2");
+    (root, dir, next)
+}
+
 #[test]
 fn a_move_that_fails_puts_the_earlier_run_back() {
     let root = tempfile::tempdir().unwrap();
@@ -53,14 +67,8 @@ fn a_move_that_fails_puts_the_earlier_run_back() {
 /// and some of its own under the planned names: the next run replaces them all.
 #[test]
 fn a_run_killed_while_moving_its_files_leaves_them_replaceable() {
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("out");
     let names = ["a.txt", "b.txt"];
-    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&first, &names, "1");
-    first.commit().unwrap();
-    let second = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&second, &names, "2");
+    let (_root, dir, second) = earlier_and_next(&names, &names);
     let claimed = names.iter().map(|n| (n.to_string(), None)).collect();
     std::fs::write(dir.join(MANIFEST), second.claim_text(&claimed)).unwrap();
     std::fs::write(dir.join("a.txt"), "2").unwrap();
@@ -88,14 +96,8 @@ fn a_run_killed_while_it_moves_its_files_is_undone_whole_by_the_next() {
     ];
     // Aside: the three earlier files; in: the five new ones.
     for killed_after in 0..8 {
-        let root = tempfile::tempdir().unwrap();
-        let dir = root.path().join("out");
-        let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
-        write_all(&first, &names, "1");
-        first.commit().unwrap();
+        let (_root, dir, mut second) = earlier_and_next(&names, &planned);
         let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
-        let mut second = OutputDir::create("test", &dir, &planned, &[]).unwrap();
-        write_all(&second, &planned, "2");
         second.killed_after_moves = Some(killed_after);
         let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| second.commit()));
         assert!(killed.is_err(), "killed after {killed_after} moves");
@@ -139,14 +141,8 @@ fn a_run_killed_while_it_moves_its_files_is_undone_whole_by_the_next() {
 /// and the earlier run's version of it beside it.
 #[test]
 fn an_undone_commit_keeps_a_file_changed_since_and_the_earlier_one_beside_it() {
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("out");
-    let names = ["a.txt", "report.json"];
-    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&first, &names, "1");
-    first.commit().unwrap();
-    let mut second = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&second, &names, "2");
+    let (_root, dir, mut second) =
+        earlier_and_next(&["a.txt", "report.json"], &["a.txt", "report.json"]);
     // Both aside, then a.txt in.
     second.killed_after_moves = Some(3);
     let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| second.commit()));
@@ -169,14 +165,8 @@ fn an_undone_commit_keeps_a_file_changed_since_and_the_earlier_one_beside_it() {
 /// only what it had moved aside.
 #[test]
 fn a_run_killed_after_its_last_move_stands() {
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("out");
     let names = ["a.txt", "report.json"];
-    let first = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&first, &names, "1");
-    first.commit().unwrap();
-    let second = OutputDir::create("test", &dir, &names, &[]).unwrap();
-    write_all(&second, &names, "2");
+    let (_root, dir, second) = earlier_and_next(&names, &names);
     let staging = second.staging.clone();
     second.commit().unwrap();
     // As if killed before the staging folder went: the commit's mark is there.
