@@ -62,9 +62,12 @@ const JOURNAL: &str = ".commit-journal";
 /// The directory's manifest as it was before a commit began (absent where there was
 /// none), for undoing it.
 const EARLIER_MANIFEST: &str = ".earlier-manifest";
-/// Written once a commit's last move and its manifest are done: a staging folder left
-/// with it holds only what the commit replaced.
+/// Written once a commit's last move and its manifest are done, or an undo of it: a
+/// staging folder left with it holds only what is to go.
 const COMMITTED: &str = ".committed";
+/// Written once an undo has removed the interrupted run's files, before it puts anything
+/// back.
+const UNDO_REMOVED: &str = ".undo-removed";
 /// Added to a file's name for the earlier run's version of it that an undone commit could
 /// not put back (the file at its name changed since the interrupted run placed it).
 const EARLIER_SUFFIX: &str = ".earlier";
@@ -632,7 +635,7 @@ impl OutputDir {
                         continue;
                     }
                 } else {
-                    let restored = self.restore_aside(&staging.join(ASIDE));
+                    let (restored, _) = self.restore_aside(&staging.join(ASIDE));
                     if restored > 0 {
                         eprintln!(
                             "{}: put back {restored} file(s) of an earlier run that an interrupted run had moved aside",
@@ -649,47 +652,83 @@ impl OutputDir {
     /// journal in its staging folder: the files it had moved in go (those still holding
     /// what it wrote), the earlier run's files it had moved aside come back, and so does
     /// the earlier manifest, so the directory holds one run's results, not two runs'
-    /// mixed. Returns whether the staging folder may go: not while it holds the earlier
-    /// version of a file someone changed since the killed run placed it.
+    /// mixed. Each step can be repeated: an undo killed in its turn is finished by the
+    /// run after. Returns whether the staging folder may go.
     fn undo_interrupted_commit(&mut self, staging: &Path) -> bool {
-        let Ok(journal) = read_manifest_at(&staging.join(JOURNAL)) else {
-            return false;
-        };
+        let removals_done = staging.join(UNDO_REMOVED);
         let mut removed = 0;
-        let mut kept = Vec::new();
-        for name in &journal.files {
-            // Still staged: never moved in.
-            if staging.join(name).symlink_metadata().is_ok() {
-                continue;
-            }
-            let placed = self.dir.join(name);
-            let Some(now) = Fingerprint::of(&placed) else {
-                continue;
+        // Only before anything is put back: an earlier file equal to the killed run's
+        // (the same target's image) would otherwise be taken for it once back.
+        if !removals_done.exists() {
+            let Ok(journal) = read_manifest_at(&staging.join(JOURNAL)) else {
+                return false;
             };
-            if journal
-                .fingerprints
-                .get(name)
-                .is_some_and(|written| written.matches(&now))
-            {
-                if std::fs::remove_file(&placed).is_ok() {
-                    removed += 1;
+            for name in &journal.files {
+                // Still staged: never moved in.
+                if staging.join(name).symlink_metadata().is_ok() {
+                    continue;
                 }
-                if name.contains('/')
-                    && let Some(folder) = placed.parent()
+                let placed = self.dir.join(name);
+                let Some(now) = Fingerprint::of(&placed) else {
+                    continue;
+                };
+                if journal
+                    .fingerprints
+                    .get(name)
+                    .is_some_and(|written| written.matches(&now))
+                    && std::fs::remove_file(&placed).is_ok()
                 {
-                    let _ = std::fs::remove_dir(folder);
+                    removed += 1;
+                    if name.contains('/')
+                        && let Some(folder) = placed.parent()
+                    {
+                        let _ = std::fs::remove_dir(folder);
+                    }
                 }
-            } else if staging.join(ASIDE).join(name).symlink_metadata().is_ok() {
-                kept.push(name.clone());
+            }
+            if std::fs::write(&removals_done, b"").is_err() {
+                return false;
             }
         }
-        let restored = self.restore_aside(&staging.join(ASIDE));
-        let earlier = staging.join(EARLIER_MANIFEST);
+        let (restored, taken) = self.restore_aside(&staging.join(ASIDE));
+        // A name taken by a file the killed run placed and someone changed since (or one
+        // put there since): that file stays, and the earlier run's beside it.
+        let mut all_kept = true;
+        for name in taken {
+            let from = staging.join(ASIDE).join(&name);
+            let beside = (1..100)
+                .map(|k| match k {
+                    1 => self.dir.join(format!("{name}{EARLIER_SUFFIX}")),
+                    k => self.dir.join(format!("{name}{EARLIER_SUFFIX}-{k}")),
+                })
+                .find(|p| p.symlink_metadata().is_err());
+            match beside {
+                Some(beside) if std::fs::rename(&from, &beside).is_ok() => eprintln!(
+                    "warning: {}: kept {name} (changed since an interrupted run placed it); the earlier run's version is {}",
+                    self.dir.display(),
+                    beside.display()
+                ),
+                _ => {
+                    all_kept = false;
+                    eprintln!(
+                        "warning: {}: kept {name} (changed since an interrupted run placed it); the earlier run's version is left in {}",
+                        self.dir.display(),
+                        from.display()
+                    );
+                }
+            }
+        }
         let manifest = self.dir.join(MANIFEST);
-        let _ = match std::fs::read(&earlier) {
+        let put_back = match std::fs::read(staging.join(EARLIER_MANIFEST)) {
             Ok(bytes) => write_atomically(&manifest, &bytes),
-            Err(_) => std::fs::remove_file(&manifest).map_err(Into::into),
+            Err(_) => match std::fs::remove_file(&manifest) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e.into()),
+                _ => Ok(()),
+            },
         };
+        if put_back.is_err() {
+            return false;
+        }
         // This run checks what it may replace against the manifest as it now is.
         if let Ok(Manifest {
             command,
@@ -707,52 +746,31 @@ impl OutputDir {
                 self.dir.display()
             );
         }
-        // A file changed since the killed run placed it is someone's now: it stays, and the
-        // earlier run's version is kept beside it under a name no run writes.
-        let mut all_kept = true;
-        for name in kept {
-            let beside = self.dir.join(format!("{name}{EARLIER_SUFFIX}"));
-            let saved = beside.symlink_metadata().is_err()
-                && std::fs::rename(staging.join(ASIDE).join(&name), &beside).is_ok();
-            if saved {
-                eprintln!(
-                    "warning: {}: kept {name} (changed since the interrupted run placed it); the earlier run's version is {}",
-                    self.dir.display(),
-                    beside.display()
-                );
-            } else {
-                all_kept = false;
-                eprintln!(
-                    "warning: {}: kept {name} (changed since the interrupted run placed it); the earlier run's version is left in {}",
-                    self.dir.display(),
-                    staging.join(ASIDE).display()
-                );
-            }
-        }
-        if !all_kept {
-            // Undone once: what is left is only what was moved aside.
-            let _ = std::fs::remove_file(staging.join(JOURNAL));
-        }
+        // Undone: a run after this one only removes what is left.
+        let _ = std::fs::write(staging.join(COMMITTED), b"");
         all_kept
     }
 
     /// Moves the files under `aside` (names as in the directory, one folder deep) back
-    /// where nothing took their place; returns how many.
-    fn restore_aside(&self, aside: &Path) -> usize {
+    /// where nothing took their place; returns how many, and the names of those whose
+    /// place was taken.
+    fn restore_aside(&self, aside: &Path) -> (usize, Vec<String>) {
         let mut restored = 0;
+        let mut taken = Vec::new();
         let mut put_back = |from: PathBuf, name: PathBuf| {
             let to = self.dir.join(&name);
-            if to.symlink_metadata().is_err()
-                && to
-                    .parent()
-                    .is_some_and(|f| std::fs::create_dir_all(f).is_ok())
+            if to.symlink_metadata().is_ok() {
+                taken.push(name.to_string_lossy().into_owned());
+            } else if to
+                .parent()
+                .is_some_and(|f| std::fs::create_dir_all(f).is_ok())
                 && std::fs::rename(&from, &to).is_ok()
             {
                 restored += 1;
             }
         };
         let Ok(entries) = std::fs::read_dir(aside) else {
-            return 0;
+            return (0, taken);
         };
         for entry in entries.flatten() {
             let name = PathBuf::from(entry.file_name());
@@ -768,7 +786,7 @@ impl OutputDir {
                 put_back(entry.path(), name);
             }
         }
-        restored
+        (restored, taken)
     }
 }
 

@@ -161,6 +161,39 @@ fn an_undone_commit_keeps_a_file_changed_since_and_the_earlier_one_beside_it() {
     );
 }
 
+/// An undo killed after it put the earlier files back is finished by the next run without
+/// taking them for the killed run's, even where they hold the same (the same target's
+/// image, written again).
+#[test]
+fn an_undo_killed_in_its_turn_keeps_the_files_it_put_back() {
+    let names = ["a.txt", "report.json"];
+    let (_root, dir, mut second) = earlier_and_next(&names, &names);
+    // The same contents as the earlier run's.
+    write_all(&second, &names, "1");
+    second.killed_after_moves = Some(3);
+    let staging = second.staging.clone();
+    let killed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| second.commit()));
+    assert!(killed.is_err());
+    let journal = std::fs::read(staging.join(JOURNAL)).unwrap();
+    let earlier_manifest = std::fs::read(staging.join(EARLIER_MANIFEST)).unwrap();
+    drop(OutputDir::create("test", &dir, &names, &[]).unwrap());
+    // As an undo killed after its removals and restores leaves its staging folder.
+    std::fs::create_dir_all(staging.join(ASIDE)).unwrap();
+    std::fs::write(staging.join(STAGING_MARK), "").unwrap();
+    std::fs::write(staging.join(JOURNAL), journal).unwrap();
+    std::fs::write(staging.join(EARLIER_MANIFEST), earlier_manifest).unwrap();
+    std::fs::write(staging.join(UNDO_REMOVED), "").unwrap();
+    drop(OutputDir::create("test", &dir, &names, &[]).unwrap());
+    for name in names {
+        assert_eq!(
+            std::fs::read_to_string(dir.join(name)).unwrap(),
+            "1",
+            "{name}"
+        );
+    }
+    assert!(!staging.exists());
+}
+
 /// Killed after its moves and its manifest, a run's commit stands: the next run removes
 /// only what it had moved aside.
 #[test]
