@@ -65,6 +65,9 @@ const EARLIER_MANIFEST: &str = ".earlier-manifest";
 /// Written once a commit's last move and its manifest are done, or an undo of it: a
 /// staging folder left with it holds only what is to go.
 const COMMITTED: &str = ".committed";
+/// Prefix a staging folder is renamed to, in one step, before it is removed: a removal cut
+/// short leaves a folder that is only ever removed, never taken for a commit to undo.
+const DISCARDED: &str = ".interreflect-discarded-";
 /// Written once an undo has removed the interrupted run's files, before it puts anything
 /// back.
 const UNDO_REMOVED: &str = ".undo-removed";
@@ -332,7 +335,7 @@ impl OutputDir {
             }
         }
         // With the earlier run's files moved aside in it.
-        let _ = std::fs::remove_dir_all(&self.staging);
+        discard_staging(&self.staging);
         Ok(written)
     }
 
@@ -614,15 +617,40 @@ impl OutputDir {
         let Ok(entries) = std::fs::read_dir(&self.dir) else {
             return;
         };
+        let numbered = |name: &str, prefix: &str| {
+            name.strip_prefix(prefix)
+                .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+        };
         for entry in entries.flatten() {
+            // Renamed to a discarded folder and removed earlier in this loop.
+            if entry.path().symlink_metadata().is_err() {
+                continue;
+            }
             let name = entry.file_name().to_string_lossy().into_owned();
-            let is_staging = name
-                .strip_prefix(STAGING)
-                .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+            let is_folder = entry.file_type().is_ok_and(|t| t.is_dir());
+            // A manifest a killed run was writing: never a person's file.
+            if numbered(&name, &format!(".{MANIFEST}.partial-"))
+                && entry.file_type().is_ok_and(|t| t.is_file())
+            {
+                let _ = std::fs::remove_file(entry.path());
+                continue;
+            }
+            let is_discarded = numbered(&name, DISCARDED);
+            let is_staging = numbered(&name, STAGING);
+            // An empty one loses nothing, marked or not (its mark goes last).
+            if (is_staging || is_discarded)
+                && is_folder
+                && std::fs::remove_dir(entry.path()).is_ok()
+            {
+                continue;
+            }
             // Not through a link, and only a folder a run made.
-            let made_by_a_run = entry.file_type().is_ok_and(|t| t.is_dir())
-                && entry.path().join(STAGING_MARK).is_file();
-            if is_staging && !made_by_a_run {
+            let made_by_a_run = is_folder && entry.path().join(STAGING_MARK).is_file();
+            if is_discarded && made_by_a_run {
+                remove_marked_folder(&entry.path());
+                continue;
+            }
+            if (is_staging || is_discarded) && !made_by_a_run {
                 eprintln!(
                     "warning: {}: left alone: named like a staging folder of an interreflect run, but no run made it",
                     entry.path().display()
@@ -630,7 +658,9 @@ impl OutputDir {
             }
             if is_staging && made_by_a_run {
                 let staging = entry.path();
-                if staging.join(JOURNAL).is_file() && !staging.join(COMMITTED).exists() {
+                if staging.join(COMMITTED).exists() {
+                    // A commit (or an undo) that was done: what is aside is to go.
+                } else if staging.join(JOURNAL).is_file() {
                     if !self.undo_interrupted_commit(&staging) {
                         continue;
                     }
@@ -643,7 +673,7 @@ impl OutputDir {
                         );
                     }
                 }
-                let _ = std::fs::remove_dir_all(&staging);
+                discard_staging(&staging);
             }
         }
     }
@@ -790,6 +820,47 @@ impl OutputDir {
     }
 }
 
+/// Removes a staging folder: renamed first to a discarded one (one step), then emptied,
+/// its mark last, so that a removal cut short is finished by the next run and never
+/// taken for a commit to undo or for someone's folder.
+fn discard_staging(staging: &Path) {
+    let discarded = staging
+        .file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.strip_prefix(STAGING))
+        .map(|pid| staging.with_file_name(format!("{DISCARDED}{pid}")));
+    let Some(discarded) = discarded else {
+        return;
+    };
+    if std::fs::rename(staging, &discarded).is_err() {
+        // One left by an earlier process of this number: gone first.
+        remove_marked_folder(&discarded);
+        if std::fs::rename(staging, &discarded).is_err() {
+            return;
+        }
+    }
+    remove_marked_folder(&discarded);
+}
+
+/// Removes a folder a run made: everything in it, then its mark, then the folder.
+fn remove_marked_folder(folder: &Path) {
+    if !folder.join(STAGING_MARK).is_file() {
+        return;
+    }
+    for entry in std::fs::read_dir(folder).into_iter().flatten().flatten() {
+        if entry.file_name() == STAGING_MARK {
+            continue;
+        }
+        let _ = if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            std::fs::remove_dir_all(entry.path())
+        } else {
+            std::fs::remove_file(entry.path())
+        };
+    }
+    let _ = std::fs::remove_file(folder.join(STAGING_MARK));
+    let _ = std::fs::remove_dir(folder);
+}
+
 impl Drop for OutputDir {
     fn drop(&mut self) {
         #[cfg(test)]
@@ -798,7 +869,7 @@ impl Drop for OutputDir {
         }
         if !self.committed {
             if !self.staging.as_os_str().is_empty() {
-                let _ = std::fs::remove_dir_all(&self.staging);
+                discard_staging(&self.staging);
             }
             // A refused or failed run leaves a folder as it found it.
             if self.created_dir || self.lock.created {

@@ -194,6 +194,41 @@ fn an_undo_killed_in_its_turn_keeps_the_files_it_put_back() {
     assert!(!staging.exists());
 }
 
+/// What a removal or a manifest write cut short leaves is finished by the next run: a
+/// discarded staging folder (its mark removed last), an empty staging folder, a manifest
+/// half written; a person's folder of such a name stays.
+#[test]
+fn leftovers_of_a_removal_cut_short_are_removed_by_the_next_run() {
+    let names = ["a.txt"];
+    let (_root, dir, second) = earlier_and_next(&names, &names);
+    second.commit().unwrap();
+    let discarded = dir.join(format!("{DISCARDED}77"));
+    std::fs::create_dir_all(discarded.join(ASIDE)).unwrap();
+    std::fs::write(discarded.join(STAGING_MARK), "").unwrap();
+    std::fs::write(discarded.join(JOURNAL), "# command test\n").unwrap();
+    std::fs::write(discarded.join(ASIDE).join("a.txt"), "1").unwrap();
+    std::fs::create_dir(dir.join(format!("{STAGING}78"))).unwrap();
+    std::fs::write(
+        dir.join(format!(".{MANIFEST}.partial-79")),
+        "# command test",
+    )
+    .unwrap();
+    let theirs = dir.join(format!("{DISCARDED}80"));
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("mine.txt"), "mine").unwrap();
+    drop(OutputDir::create("test", &dir, &names, &[]).unwrap());
+    let mut left: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(
+        left,
+        [format!("{DISCARDED}80").as_str(), LOCK, MANIFEST, "a.txt"]
+    );
+    assert_eq!(std::fs::read_to_string(dir.join("a.txt")).unwrap(), "2");
+}
+
 /// Killed after its moves and its manifest, a run's commit stands: the next run removes
 /// only what it had moved aside.
 #[test]
