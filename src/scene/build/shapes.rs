@@ -48,21 +48,8 @@ pub(super) fn shape(
             check.positive(f("width"), width)?;
             check.positive(f("height"), height)?;
             check.positive(f("depth"), depth)?;
-            patch_density(check, f("patches_per_metre"), patches_per_metre)?;
             let longest = width.max(height).max(depth);
-            let across = (longest * patches_per_metre).round();
-            if across > f64::from(u32::MAX) {
-                return Err(check.fail(
-                    f("patches_per_metre"),
-                    format!(
-                        "{} patches per metre cut the {} m side into {} patches, more than {} (the most a side holds); the memory check refuses far fewer",
-                        crate::input::shown(patches_per_metre),
-                        crate::input::shown(longest),
-                        crate::input::shown(across),
-                        u32::MAX
-                    ),
-                ));
-            }
+            patch_density(check, f("patches_per_metre"), patches_per_metre, longest)?;
             ScreenShape::Cave {
                 width,
                 height,
@@ -139,16 +126,34 @@ pub(super) fn shape(
     })
 }
 
-/// Refuses a density of patches (`field`, per metre) that is not a positive number.
-fn patch_density(check: &Checker, field: String, per_metre: f64) -> Result<(), SceneError> {
-    if per_metre.is_finite() && per_metre > 0.0 {
-        Ok(())
-    } else {
-        Err(check.fail(
+/// Refuses a CAVE's patch density that is not a positive number, or one that cuts its
+/// longest side (`longest` metres) into more patches than a side's count holds.
+fn patch_density(
+    check: &Checker,
+    field: String,
+    per_metre: f64,
+    longest: f64,
+) -> Result<(), SceneError> {
+    if !(per_metre.is_finite() && per_metre > 0.0) {
+        return Err(check.fail(
             field,
             format!("must be positive, got {}", crate::input::shown(per_metre)),
-        ))
+        ));
     }
+    let across = (longest * per_metre).round();
+    if across > f64::from(u32::MAX) {
+        return Err(check.fail(
+            field,
+            format!(
+                "{} patches per metre cut the {} m side into {} patches, more than {} (the most a side holds); the memory check refuses far fewer",
+                crate::input::shown(per_metre),
+                crate::input::shown(longest),
+                crate::input::shown(across),
+                u32::MAX
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Refuses `count` patches across `degrees` of a curve (the field `field`) when each spans
