@@ -2,20 +2,9 @@
 //! can before any work starts (arguments, input files, the scene, the output directory),
 //! then running, then writing its files in one step.
 
-/// Prints a line to standard output as `println!` does, but a standard output that cannot
-/// be written (a full disk behind `> file`) ends the command with an error naming it, not
-/// a panic. (A closed pipe ends it quietly: `main` restores SIGPIPE.)
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        anyhow::Context::context(
-            writeln!(std::io::stdout().lock(), $($arg)*),
-            "cannot write to the standard output",
-        )?
-    }};
-}
-
-/// [`say!`] without the line's end.
+/// Prints to standard output as `print!` does, but a standard output that cannot be
+/// written (a full disk behind `> file`) ends the command with an error naming it, not a
+/// panic. (A closed pipe ends it quietly: `main` restores SIGPIPE.)
 macro_rules! say_text {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
@@ -24,6 +13,13 @@ macro_rules! say_text {
             "cannot write to the standard output",
         )?
     }};
+}
+
+/// [`say_text!`] with the line's end, as `println!`.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        say_text!("{}\n", format_args!($($arg)*))
+    };
 }
 
 mod args;

@@ -222,16 +222,10 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
 fn occluders_cutting_screens(occluders: &[Occluder], patches: &PatchTable) -> Vec<String> {
     let mut warnings = Vec::new();
     for (i, occluder) in occluders.iter().enumerate() {
-        let Occluder::Box { min, max } = occluder else {
-            continue;
-        };
         for grid in &patches.surfaces {
             let inside = grid
                 .patch_range()
-                .filter(|&x| {
-                    let centre = patches.centres[x];
-                    centre.cmpgt(*min).all() && centre.cmplt(*max).all()
-                })
+                .filter(|&x| occluder.holds(patches.centres[x]))
                 .count();
             if inside > 0 {
                 warnings.push(format!(
@@ -507,12 +501,7 @@ impl SceneFile {
             .map(|(i, def)| occluder(check, i, def))
             .collect::<Result<Vec<_>, _>>()?;
         // The perceived image is of the screens alone: an eye inside a box would see none.
-        if let Some(i) = occluders.iter().position(|o| match o {
-            Occluder::Box { min, max } => {
-                viewer.position.cmpgt(*min).all() && viewer.position.cmplt(*max).all()
-            }
-            Occluder::Mesh { .. } => false,
-        }) {
+        if let Some(i) = occluders.iter().position(|o| o.holds(viewer.position)) {
             return Err(check.fail(
                 "viewer.position",
                 format!("lies inside occluders[{i}], a box, which would hide every screen from it"),

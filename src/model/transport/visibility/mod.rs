@@ -142,6 +142,15 @@ pub enum Occluder {
 }
 
 impl Occluder {
+    /// Whether `point` lies strictly inside the occluder: a box's interior; never for a
+    /// mesh, which need not be closed.
+    pub fn holds(&self, point: DVec3) -> bool {
+        match self {
+            Occluder::Box { min, max } => point.cmpgt(*min).all() && point.cmplt(*max).all(),
+            Occluder::Mesh { .. } => false,
+        }
+    }
+
     /// The occluder as triangles.
     pub fn triangles(&self) -> Vec<[DVec3; 3]> {
         match self {
