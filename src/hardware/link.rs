@@ -78,6 +78,16 @@ pub enum LinkError {
         /// Tries made.
         attempts: usize,
     },
+    /// What came back holds a frame's own start: the port echoes what it is sent (a
+    /// loopback plug, a jumper between RX and TX, an adapter set to echo), and an echoed
+    /// frame's bytes could read as an ACK.
+    #[error(
+        "{port} sent back the frame it was sent (its bytes A5 5A 01): the port echoes, so no LED board answers there (a loopback plug, RX joined to TX, or an adapter set to echo?)"
+    )]
+    Echo {
+        /// The port.
+        port: String,
+    },
     /// No reply to any try.
     #[error(
         "no reply from {port} to frame {sequence} after {attempts} tries of {timeout_ms} ms each"
@@ -256,12 +266,23 @@ impl LedLink {
     ) -> Result<Option<Reply>, LinkError> {
         let deadline = Instant::now() + self.config.timeout;
         let mut pending: Vec<u8> = Vec::new();
+        // The last bytes read, for a frame's start split between two reads.
+        let mut recent: Vec<u8> = Vec::new();
         let mut buffer = [0u8; 64];
         while Instant::now() < deadline {
             let read = self.port.as_mut().expect("connected").read(&mut buffer);
             match read {
                 Ok(0) => std::thread::sleep(Duration::from_millis(1)),
-                Ok(n) => pending.extend_from_slice(&buffer[..n]),
+                Ok(n) => {
+                    recent.extend_from_slice(&buffer[..n]);
+                    if protocol::holds_frame_start(&recent) {
+                        return Err(LinkError::Echo {
+                            port: self.config.port.clone(),
+                        });
+                    }
+                    recent.drain(..recent.len().saturating_sub(protocol::FRAME_START.len() - 1));
+                    pending.extend_from_slice(&buffer[..n]);
+                }
                 Err(e)
                     if matches!(
                         e.kind(),

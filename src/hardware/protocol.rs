@@ -71,6 +71,15 @@ pub enum Reply {
     Nak(u8),
 }
 
+/// How every frame starts: its magic and the protocol version. A device only ever answers
+/// with ACK or NAK and a sequence number, so these bytes coming back are an echo.
+pub const FRAME_START: [u8; 3] = [MAGIC[0], MAGIC[1], VERSION];
+
+/// Whether `bytes` hold the start of a frame ([`FRAME_START`]).
+pub fn holds_frame_start(bytes: &[u8]) -> bool {
+    bytes.windows(FRAME_START.len()).any(|w| w == FRAME_START)
+}
+
 /// Finds the first complete reply in `bytes`; returns it and the bytes consumed. Bytes that
 /// are neither ACK nor NAK are skipped (line noise).
 pub fn parse_reply(bytes: &[u8]) -> (Option<Reply>, usize) {

@@ -428,7 +428,7 @@ pub enum OperatorDef {
     Dense,
     /// The hierarchical matrix: near field exact, far field low-rank.
     Compressed {
-        /// Relative error of each far-field block, in (0, 0.01].
+        /// Relative error of each far-field block, in [1e-7, 0.01] (the blocks are f32).
         #[serde(default = "default_operator_tolerance")]
         tolerance: f64,
     },

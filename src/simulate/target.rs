@@ -43,12 +43,18 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
         u64::from(width) * u64::from(height) * 8,
     ));
     // The decoder's message already holds its cause: as a context it would be said twice.
-    let decoded = reader.decode().map_err(|error| {
+    let unreadable = |error: image::ImageError| {
         anyhow::anyhow!(
             "{}: not a readable image (PNG or JPEG expected): {error}",
             path.display()
         )
-    })?;
+    };
+    let mut decoder = reader.into_decoder().map_err(unreadable)?;
+    let orientation = shown_orientation(&mut decoder);
+    let mut decoded = image::DynamicImage::from_decoder(decoder).map_err(unreadable)?;
+    // As every viewer shows it: a camera's portrait is stored sideways, with its EXIF
+    // orientation saying how to turn it.
+    decoded.apply_orientation(orientation);
     Ok(TargetImage {
         name: path.display().to_string(),
         pixels: over_black(&decoded),
@@ -82,13 +88,24 @@ pub(crate) fn rgba8_over_black(image: &image::RgbaImage) -> Rgb32FImage {
 
 /// Checks from its header that `path` is an image of a size we accept, without decoding
 /// it (what a movie's index asks of every frame before the run starts); its width and
-/// height.
+/// height as it is shown (turned as its EXIF orientation says).
 pub fn check_target(path: &Path) -> Result<(u32, u32)> {
     let mut reader = open_target(path)?;
     let png = reader.format() == Some(image::ImageFormat::Png);
     reader.limits(crate::input::image_limits(0));
-    let (width, height) = match reader.into_dimensions() {
-        Ok(size) => size,
+    let (width, height, turned) = match reader.into_decoder() {
+        Ok(mut decoder) => {
+            use image::ImageDecoder;
+            let (width, height) = decoder.dimensions();
+            let turned = matches!(
+                shown_orientation(&mut decoder),
+                image::metadata::Orientation::Rotate90
+                    | image::metadata::Orientation::Rotate270
+                    | image::metadata::Orientation::Rotate90FlipH
+                    | image::metadata::Orientation::Rotate270FlipH
+            );
+            (width, height, turned)
+        }
         // A header the decoder will not even set up for (a PNG row of two billion pixels)
         // is refused for its size, as any image too large is.
         Err(image::ImageError::Limits(error)) => match png_size(path) {
@@ -118,7 +135,19 @@ pub fn check_target(path: &Path) -> Result<(u32, u32)> {
             path.display()
         );
     }
-    Ok((width, height))
+    Ok(if turned {
+        (height, width)
+    } else {
+        (width, height)
+    })
+}
+
+/// How the image is to be turned to be seen as it was taken (its EXIF orientation; none
+/// where it has none, or one that cannot be read: the pixels are still the image).
+fn shown_orientation(decoder: &mut impl image::ImageDecoder) -> image::metadata::Orientation {
+    decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms)
 }
 
 /// The width and height a PNG's header declares: the first chunk, `IHDR`, right after
@@ -430,6 +459,33 @@ mod tests {
         assert_eq!(pixel(0), [1.0, 128.0 / 255.0, 0.0]);
         assert_eq!(pixel(1), [0.0, 0.0, 0.0]);
         assert!((pixel(2)[0] - 0.2).abs() < 1e-6, "{:?}", pixel(2));
+    }
+
+    #[test]
+    fn a_photo_is_turned_as_its_exif_orientation_says() {
+        use image::ImageEncoder;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("portrait.jpg");
+        // Stored 32 x 16 and sideways, its left half white; orientation 6 (turn 90 degrees
+        // clockwise to show it): shown 16 x 32, its top half white.
+        let stored =
+            image::RgbImage::from_fn(32, 16, |x, _| image::Rgb([if x < 16 { 255 } else { 0 }; 3]));
+        let file = std::fs::File::create(&path).unwrap();
+        let mut encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(file, 95);
+        // A big-endian TIFF header and one IFD entry: Orientation (0x0112), a SHORT, 6.
+        let exif = vec![
+            b'M', b'M', 0, 42, 0, 0, 0, 8, 0, 1, 0x01, 0x12, 0, 3, 0, 0, 0, 1, 0, 6, 0, 0, 0, 0, 0,
+            0,
+        ];
+        encoder.set_exif_metadata(exif).unwrap();
+        encoder
+            .write_image(&stored, 32, 16, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        assert_eq!(check_target(&path).unwrap(), (16, 32));
+        let target = load_target(&path).unwrap();
+        assert_eq!(target.pixels.dimensions(), (16, 32));
+        assert!(target.pixels.get_pixel(8, 4).0[0] > 0.9, "top");
+        assert!(target.pixels.get_pixel(8, 28).0[0] < 0.1, "bottom");
     }
 
     #[test]

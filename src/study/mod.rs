@@ -165,7 +165,8 @@ pub struct Record {
     /// The best computed point.
     pub best: Option<Best>,
     /// [`Record::content_digest`] as the study wrote it: a base scene, parameter or point
-    /// edited since is found by it (`None` in a record written before it was kept).
+    /// edited since is found by it (`None` only while a record is being made: one read
+    /// without it is refused, since without it an edit would go unseen).
     #[serde(default)]
     pub content_digest: Option<String>,
 }
@@ -183,6 +184,9 @@ impl Record {
     /// short): a point without a value per parameter, or out of its place; rows of a point
     /// the study does not have, out of order, or of a target or method it does not run.
     pub fn check(&self) -> Result<()> {
+        if self.points.is_empty() {
+            bail!("it has no points, and a study has at least one");
+        }
         for (k, point) in self.points.iter().enumerate() {
             if point.index != k {
                 bail!("points[{k}] has index {}, not {k}", point.index);
@@ -248,16 +252,39 @@ impl Record {
                     rows.len()
                 );
             }
+            if !self.in_run_order(rows) {
+                bail!(
+                    "point {}'s rows are not one per target and method in the order a run writes them (targets {}, each with methods {})",
+                    rows[0].point,
+                    self.targets.join(", "),
+                    self.methods.join(", ")
+                );
+            }
         }
         // Last: a record that holds together may still have been edited.
-        if let Some(digest) = &self.content_digest
-            && *digest != self.content_digest()
-        {
-            bail!(
+        match &self.content_digest {
+            None => bail!(
+                "it has no `content_digest`, without which an edit of its base scene, parameters or points would go unseen (rerun the study, which writes it)"
+            ),
+            Some(digest) if *digest != self.content_digest() => bail!(
                 "its base scene, parameters or points were edited since the study wrote it (field `content_digest` does not match them)"
-            );
+            ),
+            Some(_) => Ok(()),
         }
-        Ok(())
+    }
+
+    /// Whether `rows` are a point's rows as a run writes them: per target in order, each
+    /// method in order.
+    fn in_run_order(&self, rows: &[Row]) -> bool {
+        let expected = self
+            .targets
+            .iter()
+            .flat_map(|t| self.methods.iter().map(move |m| (t, m)));
+        rows.len() == self.targets.len() * self.methods.len()
+            && rows
+                .iter()
+                .zip(expected)
+                .all(|(row, (target, method))| row.target == *target && row.method == *method)
     }
 
     /// The points this record has rows for.
@@ -615,29 +642,16 @@ fn finished(path: &Path, record: &Record, point: usize) -> Option<Vec<Row>> {
     let file: PointFile = serde_json::from_str(&text).ok()?;
     // Exactly the rows a run of this point writes, in its order, with values a run can
     // give: a file edited, or copied from another point, is computed again.
-    let expected = record
-        .targets
-        .iter()
-        .flat_map(|t| record.methods.iter().map(move |m| (t, m)));
     let plausible = |row: &Row| {
-        [row.mse, row.image_mse, row.delivered_mse, row.time_s]
-            .iter()
-            .all(|v| v.is_finite() && *v >= 0.0)
+        row.point == point
+            && [row.mse, row.image_mse, row.delivered_mse, row.time_s]
+                .iter()
+                .all(|v| v.is_finite() && *v >= 0.0)
             && [row.ssim, row.image_ssim]
                 .iter()
                 .all(|v| (-1.0..=1.0).contains(v))
     };
-    let matches = file.rows.len() == record.targets.len() * record.methods.len()
-        && file
-            .rows
-            .iter()
-            .zip(expected)
-            .all(|(row, (target, method))| {
-                row.point == point
-                    && row.target == *target
-                    && row.method == *method
-                    && plausible(row)
-            });
+    let matches = record.in_run_order(&file.rows) && file.rows.iter().all(plausible);
     (file.fingerprint == record.fingerprint && matches).then_some(file.rows)
 }
 
@@ -690,6 +704,19 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
                 "{} has the fingerprint of {} but another base scene, parameters, points, targets or methods: was its study.json edited?",
                 dirs[d].display(),
                 dirs[0].display()
+            );
+        }
+        if (&record.name, &record.description, &record.objective)
+            != (&first.name, &first.description, &first.objective)
+        {
+            bail!(
+                "{} and {} come from different specs: name `{}`, description and objective `{}` against `{}` and `{}` (the best point depends on the objective); run every shard from the same spec",
+                dirs[d].display(),
+                dirs[0].display(),
+                crate::input::excerpt(&record.name),
+                record.objective,
+                crate::input::excerpt(&first.name),
+                first.objective
             );
         }
         if record.fingerprint != first.fingerprint {

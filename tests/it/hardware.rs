@@ -18,6 +18,8 @@ pub enum Answer {
     Silence,
     /// An ACK for another frame than the one received.
     OtherFrame,
+    /// The frame sent back as it came (a loopback), its magic split between two writes.
+    Echo,
 }
 
 fn crc16_ccitt_false(bytes: &[u8]) -> u16 {
@@ -100,6 +102,14 @@ fn fake_device(
             Answer::Nak => Some([protocol::NAK, sequence]),
             Answer::Silence => None,
             Answer::OtherFrame => Some([protocol::ACK, sequence.wrapping_add(100)]),
+            Answer::Echo => {
+                for part in [&frame[..1], &frame[1..]] {
+                    master.write_all(part).unwrap();
+                    master.flush().unwrap();
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                None
+            }
         };
         if let Some(reply) = reply {
             master.write_all(&reply).unwrap();
@@ -174,6 +184,20 @@ fn a_clean_send_is_acknowledged_and_arrives_intact() {
             valid: true
         }]
     );
+}
+
+#[test]
+fn a_port_that_echoes_the_frame_is_no_board_even_where_the_frame_holds_an_ack() {
+    let dir = tempfile::tempdir().unwrap();
+    let device = start(&dir.path().join("ttyLED"), 2, vec![Answer::Echo; 4]);
+    let mut link = LedLink::new(config(&device.path));
+    // The first frame's sequence is 1, and a duty of 0x0106 is the bytes 06 01 in the
+    // frame: an ACK of frame 1, to a reader that skips what it does not know.
+    let error = link.send(&[0x0106, 0]).unwrap_err();
+    assert!(matches!(error, LinkError::Echo { .. }), "{error}");
+    assert!(error.to_string().contains("echoes"), "{error}");
+    assert_eq!(link.stats.acknowledged, 0);
+    device.unplug();
 }
 
 #[test]

@@ -221,6 +221,28 @@ fn bench_reports_the_operator_and_a_bad_tolerance_is_refused() {
         message.contains("bad.ron") && message.contains("solver.operator.tolerance"),
         "{message}"
     );
+    // Below f32's precision nothing compresses: every block is kept exactly, far beyond
+    // the memory estimate (a probe's 20,000 patches at 5e-324 aborted at 600 MB).
+    for tolerance in ["5e-324", "1e-9"] {
+        let tight = scene_file(
+            &dir,
+            "tight.ron",
+            &medium_corner_text().replace(
+                "    viewer: Viewer(",
+                &format!(
+                    "    solver: Solver(operator: Compressed(tolerance: {tolerance})),\n    viewer: Viewer("
+                ),
+            ),
+        );
+        let (ok, _, message) = interreflect(&["check", tight.to_str().unwrap()]);
+        assert!(!ok, "{tolerance}");
+        assert!(
+            message.contains("tight.ron")
+                && message.contains("solver.operator.tolerance")
+                && message.contains("f32"),
+            "{message}"
+        );
+    }
 }
 
 #[test]

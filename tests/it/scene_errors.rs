@@ -232,6 +232,35 @@ fn a_projector_image_too_large_for_memory_is_refused_by_its_resolution() {
 }
 
 #[test]
+fn names_one_file_system_would_take_for_the_same_file_are_refused() {
+    // A second projector beside `front`, called `second`.
+    let two = |second: &str| {
+        corner_text().replacen(
+            "            intensity: Constant,\n        ),\n    ],",
+            &format!(
+                "            intensity: Constant,\n        ),\n        Projector(name: \"{second}\", position: (0.0, 0.05, 0.45), look_at: (0.0, 0.05, 0.0), fov_y_deg: 16.0, resolution: (1024, 768)),\n    ],"
+            ),
+            1,
+        )
+    };
+    for (second, problem) in [
+        ("FRONT", "only in upper and lower case"),
+        ("front", "is used twice"),
+        ("front ", "end with a space or '.'"),
+        ("front.", "end with a space or '.'"),
+        (" front", "begin with a space"),
+    ] {
+        let text = two(second);
+        assert!(text.contains(&format!("name: \"{second}\"")), "{text}");
+        let message = refusal(&text);
+        assert!(
+            message.contains("projectors[1].name") && message.contains(problem),
+            "{second:?}: {message}"
+        );
+    }
+}
+
+#[test]
 fn a_projector_that_sees_no_patch_is_refused() {
     let message = refusal(&corner_text().replace(
         "look_at: (0.0, 0.05, 0.0),\n            fov_y_deg",
@@ -530,6 +559,21 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
             .any(|w| w.starts_with("leds[0].depth: 1000 m") && w.contains("166667 times")),
         "{warnings:?}"
     );
+    // A projector of 128 x 96 pixels: about one pixel a patch, where the patch solution
+    // needs each patch's light set on its own (the delivered MSE is three times the
+    // reported one on `camera`); 512 x 384 puts about 20 on each, which is enough.
+    let coarse = |resolution: &str| {
+        build(&corner_text().replace("resolution: (1024, 768)", resolution)).warnings
+    };
+    let warnings = coarse("resolution: (128, 96)");
+    assert!(
+        warnings.iter().any(
+            |w| w.starts_with("projectors[0]: `front` puts fewer than 4")
+                && w.contains("on 5040 of the 5040 patches it lights (100 % of their area")
+        ),
+        "{warnings:?}"
+    );
+    assert!(coarse("resolution: (512, 384)").is_empty());
     // A box standing in the fold: the patches inside it are named, per wall; a box in
     // front of the walls cuts nothing.
     let with_box = |corners: &str| {

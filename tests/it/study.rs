@@ -290,6 +290,36 @@ fn shards_merge_to_the_unsharded_study_row_for_row() {
         !ok && stderr.contains("rows[0] holds an SSIM outside [-1, 1]"),
         "{stderr}"
     );
+    // Point 0's `proposed` row replaced by a copy of its `projection` row: the counts
+    // hold, but one method is there twice and the other not at all.
+    let (ok, _, stderr) = edit(&|json| {
+        json["rows"][0]["ssim"] = record(Path::new(&shards[0]))["rows"][0]["ssim"].clone();
+        json["rows"][1] = json["rows"][0].clone();
+    });
+    assert!(
+        !ok && stderr.contains("shard_0/study.json")
+            && stderr.contains("point 0's rows are not one per target and method"),
+        "{stderr}"
+    );
+    // A shard of the same study run from a spec with another objective: the best point
+    // would depend on which shard is named first.
+    let (ok, _, stderr) = edit(&|json| {
+        json["rows"][1] = record(Path::new(&shards[0]))["rows"][1].clone();
+        json["objective"] = "projection".into();
+    });
+    assert!(
+        !ok && stderr.contains("come from different specs"),
+        "{stderr}"
+    );
+    // Without its digest, an edit would go unseen.
+    let (ok, _, stderr) = edit(&|json| {
+        json["objective"] = record(Path::new(&shards[0]))["objective"].clone();
+        json.as_object_mut().unwrap().remove("content_digest");
+    });
+    assert!(
+        !ok && stderr.contains("shard_0/study.json") && stderr.contains("no `content_digest`"),
+        "{stderr}"
+    );
     assert!(!dir.path().join("never").exists());
 
     // A stopped study resumes: points it had finished are taken as written (even a

@@ -57,7 +57,9 @@ impl OperatorChoice {
     pub fn estimated_bytes(&self, patches: u64, occluded: bool) -> u128 {
         match self {
             Self::Dense => FormFactors::dense_bytes(patches),
-            Self::Compressed { .. } => compressed::estimated_bytes(patches, occluded),
+            Self::Compressed { tolerance } => {
+                compressed::estimated_bytes(patches, occluded, *tolerance)
+            }
         }
     }
 }

@@ -153,7 +153,8 @@ impl Checker<'_> {
     }
 
     /// A name that becomes part of file names and CSV fields: short, of letters, digits,
-    /// spaces, `-`, `_` and `.`, not starting with a dot, and unique among its kind.
+    /// spaces, `-`, `_` and `.`, not starting with a dot or a space nor ending with either,
+    /// and unique among its kind whatever the case of its letters.
     pub(super) fn name(
         &self,
         field: String,
@@ -172,8 +173,17 @@ impl Checker<'_> {
                 "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{}' (names become file names)",
                 crate::input::shown_char(c)
             ))
-        } else if !taken.insert(name.to_string()) {
-            Some("is used twice (names become file names and must be unique)".to_string())
+        } else if name.starts_with(' ') || name.ends_with([' ', '.']) {
+            // Windows drops a file name's trailing spaces and dots: `front ` would be
+            // `front`'s file there, and a space at either end is seldom meant.
+            Some(
+                "must not begin with a space or end with a space or '.' (names become file names)"
+                    .to_string(),
+            )
+        } else if !taken.insert(name.to_ascii_lowercase()) {
+            // File systems that ignore case (macOS's, Windows') would make `front` and
+            // `FRONT` one file.
+            Some("is used twice, or differs from another name only in upper and lower case (names become file names and must be unique, also where a file system ignores case)".to_string())
         } else {
             None
         };

@@ -184,6 +184,10 @@ pub(super) const MAX_PIXELS_ACROSS: u32 = 65536;
 /// test the occluders (a mesh vertex at 1e39 m overflowed them).
 pub(super) const MAX_METRES: f64 = 1e6;
 
+/// The tightest far-field tolerance of the compressed operator: the precision of the f32
+/// it stores.
+pub const MIN_COMPRESSION_TOLERANCE: f64 = 1e-7;
+
 /// The largest coating sensitivity: a quarter of a million times the paper's coating (4).
 /// Far beyond it the reflectance's derivative in the drive underflows, and the LEDs would
 /// stay off without a word.
@@ -210,6 +214,53 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
             warnings.push(format!(
                 "surface `{}` faces away from the viewer, yet lies in its image: the target is mapped onto it through whatever is in front, though no one sees it (turn the screen round with rotation_deg if its front was meant for the audience)",
                 grid.name
+            ));
+        }
+    }
+    warnings
+}
+
+/// Fewer of a projector's pixels than this on a patch (2 x 2) and its image cannot give the
+/// patches their own light: the patch solution assumes each patch's light is set on its
+/// own. Measured on the corner (`camera`, `proposed`): 8 pixels a patch deliver the
+/// reported MSE within 6 %, 5 within 16 %, 3 are 26 % off, 1.3 nearly three times (README).
+pub const MIN_PIXELS_PER_PATCH: f64 = 4.0;
+
+/// Patches may fall short of [`MIN_PIXELS_PER_PATCH`] at the rim of a projector's reach
+/// (grazing light) or at a dome's pole (slivers) without a warning; over more than this
+/// fraction of the area it lights, the delivered light is no longer the patch solution's.
+const COARSE_AREA_FRACTION: f64 = 0.01;
+
+/// The projectors whose pixels are too coarse for the patches they light: there the image
+/// cannot deliver what the patch solution promises, and `delivered_mse` will say so.
+fn coarse_projectors(
+    projectors: &[ProjectorModel],
+    patches: &PatchTable,
+    gains: &[Vec<f64>],
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for (i, (projector, gain)) in projectors.iter().zip(gains).enumerate() {
+        // Per lit patch: its area and how many pixels cover it.
+        let lit: Vec<(f64, f64)> = (0..patches.len())
+            .filter(|&x| gain[x] > 0.0)
+            .filter_map(|x| {
+                let size = projector.pixel_size_at(patches.centres[x], patches.normals[x])?;
+                (size > 0.0).then(|| (patches.areas[x], patches.areas[x] / (size * size)))
+            })
+            .collect();
+        let area: f64 = lit.iter().map(|(a, _)| a).sum();
+        let (coarse, coarse_area) = lit
+            .iter()
+            .filter(|(_, pixels)| *pixels < MIN_PIXELS_PER_PATCH)
+            .fold((0, 0.0), |(n, sum), (a, _)| (n + 1, sum + a));
+        if coarse_area > COARSE_AREA_FRACTION * area {
+            let fewest = lit.iter().map(|(_, p)| *p).fold(f64::INFINITY, f64::min);
+            warnings.push(format!(
+                "projectors[{i}]: `{}` puts fewer than {MIN_PIXELS_PER_PATCH} of its pixels (2 x 2) on {coarse} of the {} patches it lights ({} % of their area; {} pixels at the fewest), so its image cannot give each patch its own light and delivers less than the patch solution (`delivered_mse` in the report says how much); raise its resolution, or use larger patches (the shape's columns and rows, or patches_per_metre)",
+                projector.name,
+                lit.len(),
+                (100.0 * coarse_area / area).round(),
+                crate::input::shown((fewest * 100.0).round() / 100.0)
             ));
         }
     }
@@ -390,6 +441,7 @@ impl SceneFile {
         warnings.extend(shadow_warnings);
         warnings.extend(backs_seen(viewer, &patches, &screens));
         warnings.extend(occluders_cutting_screens(&valid.occluders, &patches));
+        warnings.extend(coarse_projectors(&valid.projectors, &patches, &gains));
         warnings.extend(valid.warnings);
         let mut led_arrays = Vec::new();
         let mut led_info = Vec::new();
@@ -641,11 +693,15 @@ impl SceneFile {
             }
             OperatorDef::Dense => OperatorChoice::Dense,
             OperatorDef::Compressed { tolerance } => {
-                if !(tolerance > 0.0 && tolerance <= 0.01) {
+                // The blocks are stored in f32: a tolerance below its precision compresses
+                // nothing (every block is kept exactly, 400 MB at 20,000 patches where the
+                // estimate counts 32 MB), and the dense operator is exact.
+                if !(MIN_COMPRESSION_TOLERANCE..=0.01).contains(&tolerance) {
                     return Err(check.fail(
                         "solver.operator.tolerance",
                         format!(
-                            "must lie in (0, 0.01], got {}",
+                            "must lie in [{}, 0.01] (the stored form factors are f32, precise to about 1e-7; for exact ones use `operator: Dense`), got {}",
+                            crate::input::shown(MIN_COMPRESSION_TOLERANCE),
                             crate::input::shown(tolerance)
                         ),
                     ));

@@ -664,17 +664,23 @@ impl LightTransport for CompressedTransport {
     }
 }
 
-/// A rough upper estimate of the bytes the operator of `patches` patches holds, for the
-/// memory check before the build. Without occluders the near field grows with N and the
-/// far field with N log N; an occluder adds the exact blocks along its shadow's edge, which
+/// A rough upper estimate of the bytes the operator of `patches` patches holds at the
+/// far-field `tolerance`, for the memory check before the build. Without occluders the near
+/// field grows with N and the far field with N log N, both with the digits the tolerance
+/// asks for; an occluder adds the exact blocks along its shadow's edge, which
 /// grow faster (about N^1.5 at a fixed room size).
-pub fn estimated_bytes(patches: u64, occluded: bool) -> u128 {
+pub fn estimated_bytes(patches: u64, occluded: bool, tolerance: f64) -> u128 {
     let n = u128::from(patches);
     let levels = u128::from(64 - (patches / LEAF_SIZE as u64).max(1).leading_zeros());
     // Measured on the shipped corner and CAVE at 5,000 to 330,000 patches: at most about
-    // 1.2 kB per patch without occluders, and 5 to 9 kB with the CAVE's visitor at 36,000
-    // and 146,000 patches.
-    let open = n * (1024 + 64 * levels);
+    // 1.2 kB per patch without occluders at the default tolerance (1e-4), and 5 to 9 kB with
+    // the CAVE's visitor at 36,000 and 146,000 patches. The corner's operator grows from
+    // 3.1 MB at 1e-4 to 5.7 MB at 1e-7, the CAVE at 20 patches a metre from 15.3 to 28.8 MB
+    // (ranks about in proportion to the digits, and blocks that no rank within the bound
+    // compresses stored exactly).
+    let digits = (-tolerance.log10()).max(4.0);
+    let open = (n * (1024 + 64 * levels)) as f64 * digits / 4.0;
+    let open = open.ceil() as u128;
     if occluded {
         let shadow = (2500.0 * (patches as f64 / 1e4).sqrt()) as u128;
         open + n * shadow

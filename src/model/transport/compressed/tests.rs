@@ -272,3 +272,23 @@ fn a_cancelled_build_stops() {
     progress.cancel();
     assert!(CompressedTransport::build(&patches, None, DEFAULT_TOLERANCE, &progress).is_err());
 }
+
+#[test]
+fn the_memory_estimate_covers_the_operator_at_any_tolerance_the_scenes_allow() {
+    // The paper's corner and the CAVE, at the default and at the tightest tolerance a
+    // scene may ask for (f32's precision), where the far field's ranks are highest.
+    for screen in [PlacedScreen::paper_corner(84, 60), cave(6.0), cave(20.0)] {
+        let patches = PatchTable::build(&[screen]);
+        for tolerance in [DEFAULT_TOLERANCE, 1e-7] {
+            let operator =
+                CompressedTransport::build(&patches, None, tolerance, &Progress::new()).unwrap();
+            let estimate = estimated_bytes(patches.len() as u64, false, tolerance);
+            assert!(
+                operator.stored_bytes() as u128 <= estimate,
+                "{} patches at {tolerance}: {} bytes stored, {estimate} estimated",
+                patches.len(),
+                operator.stored_bytes()
+            );
+        }
+    }
+}
