@@ -118,7 +118,13 @@ pub fn scale_patches(scene: &mut SceneFile, factor: u32) -> Result<()> {
 /// Times form factors, a forward RGB solve and a reverse RGB step, `repeats` times each.
 pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResult> {
     let repeats = repeats.max(1);
+    // Each stage of a large scene takes minutes: a line as each starts says where it is.
+    let stage = |what: &str| eprintln!("bench: {what}");
     let installation = scene.build(origin)?;
+    stage(&format!(
+        "form factors of {} patches",
+        installation.patches.len()
+    ));
     let mut ff_times = Vec::new();
     for _ in 0..repeats.saturating_sub(1) {
         ff_times.push(time_ms(|| {
@@ -137,6 +143,7 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
         gain[x] * reflectance[c][x] * (0.2 + 0.6 * ((x * (c + 1)) % 97) as f64 / 97.0)
     });
     let solver = transport.installation.solver;
+    stage("reverse and forward radiosity solves");
     let mut reverse_times = Vec::new();
     let mut emission = None;
     for _ in 0..repeats {
@@ -174,7 +181,8 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     let mut iteration_times = Vec::new();
     let mut proposed_iterations = 0;
     let mut light = None;
-    for _ in 0..repeats {
+    for k in 0..repeats {
+        stage(&format!("proposed on camera, {} of {repeats}", k + 1));
         let simulation = simulator.simulate(&target, &method, &Progress::new())?;
         let timings = &simulation.solution.timings_ms;
         run_times.push(timings.total);
@@ -194,10 +202,12 @@ pub fn run(scene: &SceneFile, origin: &str, repeats: usize) -> Result<BenchResul
     }
     let split = match light {
         Some(light) if simulator.transport.installation.projectors.len() > 1 => {
+            stage("the optimal blend's split");
             Some(optimal_split_figures(&simulator, &light, repeats))
         }
         _ => None,
     };
+    stage("movie frames and a lookahead plan");
     let movie = movie_figures(&simulator, &target, repeats)?;
     Ok(BenchResult {
         optimal_split_ms: split.map(|s| s.0),

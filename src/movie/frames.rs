@@ -111,6 +111,14 @@ impl FrameSource {
             .then_some((MAX_FRAMES as f64 + 0.5) / fps);
         let (images, timed) = match animation(source, longest)? {
             Some(Animation { images, shown }) => {
+                // One frame is a still, whatever its file: played as an animation it would
+                // last its delay (0.1 s where it has none), a few frames.
+                if shown.len() == 1 && duration.is_none() {
+                    bail!(
+                        "{}: the animation has a single frame, a still: it needs --duration SECONDS (how long it is shown)",
+                        source.display()
+                    );
+                }
                 (images.into_iter().map(Held::Animation).collect(), shown)
             }
             None => {
@@ -618,6 +626,25 @@ mod tests {
             FrameSource::open(&path, 4e6, Some(0.1)).unwrap().len(),
             400_000
         );
+    }
+
+    #[test]
+    fn a_one_frame_animation_is_a_still_and_needs_a_duration() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("still.gif");
+        let mut encoder =
+            image::codecs::gif::GifEncoder::new(std::fs::File::create(&path).unwrap());
+        let rgba = image::RgbaImage::from_pixel(8, 6, image::Rgba([90, 90, 90, 255]));
+        encoder.encode_frame(image::Frame::new(rgba)).unwrap();
+        drop(encoder);
+        let error = format!("{:#}", FrameSource::open(&path, 30.0, None).err().unwrap());
+        assert!(
+            error.contains(
+                "still.gif: the animation has a single frame, a still: it needs --duration"
+            ),
+            "{error}"
+        );
+        assert_eq!(FrameSource::open(&path, 30.0, Some(2.0)).unwrap().len(), 60);
     }
 
     /// A 35-byte GIF whose 40 x 30 canvas holds a frame claiming 65535 x 65535 pixels

@@ -599,9 +599,6 @@ fn points(spec: &str, parameters: &[Parameter], sampling: Sampling) -> Result<Ve
     }
 }
 
-/// From how many points the check of their scenes shows its progress.
-const SHOWN_CHECK: usize = 1000;
-
 /// Each point's scene, built and validated; the first failure names the point and field.
 fn validated_scenes(
     spec: &str,
@@ -610,21 +607,18 @@ fn validated_scenes(
     points: &[Point],
 ) -> Result<Vec<SceneFile>> {
     use rayon::prelude::*;
-    // Checking a large study's points takes a while before anything else shows.
-    let bar = if points.len() >= SHOWN_CHECK {
-        indicatif::ProgressBar::new(points.len() as u64)
-            .with_style(
-                indicatif::ProgressStyle::with_template(
-                    "{msg} {bar:40} {pos}/{len} {elapsed} (eta {eta})",
-                )
-                .expect("valid template"),
+    // Checking the points takes a while before anything else shows: many points, or a few
+    // of a large scene (a dense CAVE's takes seconds each).
+    let bar = indicatif::ProgressBar::new(points.len() as u64)
+        .with_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} {bar:40} {pos}/{len} {elapsed} (eta {eta})",
             )
-            .with_message("checking every point's scene")
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+            .expect("valid template"),
+        )
+        .with_message("checking every point's scene");
     // Where standard error is no terminal (a log, a cluster job) the bar shows nothing.
-    let lines = (points.len() >= SHOWN_CHECK).then(|| crate::progress_lines::BarLines::new(&bar));
+    let lines = crate::progress_lines::BarLines::new(&bar);
     let results: Vec<Result<(SceneFile, Vec<String>, u64)>> = points
         .par_iter()
         .map(|point| {

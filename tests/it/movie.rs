@@ -657,4 +657,24 @@ fn a_state_or_frames_path_on_the_movies_outputs_is_refused() {
             "{args:?} wrote a state among the frames"
         );
     }
+    // A state not yet written, at the output directory's own path (also not yet made).
+    std::fs::remove_dir_all(&out).unwrap();
+    let (ok, _, stderr) = interreflect(&[
+        "movie",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--state",
+        out.to_str().unwrap(),
+        "--fps",
+        "2",
+        "--no-images",
+    ]);
+    assert!(
+        !ok && stderr.contains("--state") && stderr.contains("is the output directory"),
+        "{stderr}"
+    );
+    assert!(!out.exists());
 }

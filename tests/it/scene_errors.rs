@@ -574,6 +574,28 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
         "{warnings:?}"
     );
     assert!(coarse("resolution: (512, 384)").is_empty());
+    // Patches of 17.5 mm under 6 mm spots: the reflectance varies across each patch.
+    let warnings =
+        build(&corner_text().replace("columns: 84, rows: 60", "columns: 8, rows: 6")).warnings;
+    assert!(
+        warnings.iter().any(
+            |w| w.starts_with("leds[1]: 60 of its 60 LEDs light spots narrower than the patch")
+        ),
+        "{warnings:?}"
+    );
+    // Two LEDs where one is.
+    let twice = corner_text().replacen(
+        "layout: Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
+        "layout: Explicit(positions: [(0.01, 0.02), (0.03, 0.04), (0.01, 0.02)])",
+        1,
+    );
+    let warnings = build(&twice).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("leds[0]: LEDs 0 and 2 stand at the same place")),
+        "{warnings:?}"
+    );
     // A box standing in the fold: the patches inside it are named, per wall; a box in
     // front of the walls cuts nothing.
     let with_box = |corners: &str| {
@@ -606,4 +628,23 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
             .any(|w| w.starts_with("projectors[0].gamma: 0.1 is below 1") && w.contains("58 %")),
         "{warnings:?}"
     );
+}
+
+#[test]
+fn a_mesh_occluder_that_hides_nothing_is_refused() {
+    let text = corner_text();
+    let end = text.rfind(')').unwrap();
+    for (mesh, problem) in [
+        ("Mesh(vertices: [], triangles: [])", "is empty"),
+        (
+            "Mesh(vertices: [(0.0, 0.0, 0.1), (0.01, 0.0, 0.1), (0.02, 0.0, 0.1)], triangles: [(0, 1, 2)])",
+            "none of its 1 triangles has an area",
+        ),
+    ] {
+        let message = refusal(&format!("{}    occluders: [{mesh}],\n)", &text[..end]));
+        assert!(
+            message.contains("occluders[0].triangles") && message.contains(problem),
+            "{message}"
+        );
+    }
 }

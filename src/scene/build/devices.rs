@@ -318,6 +318,25 @@ pub(super) fn occluder(
                     ),
                 ));
             }
+            // A mesh of no triangle, or of triangles without area, hides nothing: an
+            // occluder that was meant to and does not is a mistake, not a choice.
+            let has_area = |t: &[u32; 3]| {
+                let [a, b, c] = t.map(|v| vertices[v as usize]);
+                (b - a).cross(c - a).length() > 0.0
+            };
+            if !triangles.iter().any(has_area) {
+                return Err(check.fail(
+                    format!("{field}.triangles"),
+                    if triangles.is_empty() {
+                        "is empty: the mesh hides nothing (give at least one triangle, or leave the occluder out)".to_string()
+                    } else {
+                        format!(
+                            "none of its {} triangles has an area (their corners lie on a line or on one point), so the mesh hides nothing",
+                            triangles.len()
+                        )
+                    },
+                ));
+            }
             Ok(Occluder::Mesh {
                 vertices,
                 triangles: triangles.clone(),

@@ -126,7 +126,9 @@ pub(super) fn place_leds(
                     check.fail(
                         format!("{field}.layout.positions[{k}]"),
                         format!(
-                            "({s}, {t}) is not behind `{}`, whose surface spans (0..{length_u:.4}, 0..{length_v:.4}) m",
+                            "({}, {}) is not behind `{}`, whose surface spans (0..{length_u:.4}, 0..{length_v:.4}) m",
+                            crate::input::shown(s),
+                            crate::input::shown(t),
                             def.surface
                         ),
                     )
@@ -187,4 +189,45 @@ pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> 
                 .any(|x| array.weight_at(k, patches.centres[x], patches.normals[x]) >= negligible)
         })
         .count()
+}
+
+/// How many of `array`'s LEDs light a spot narrower than the patch in front of them (its
+/// light falls to half within half the patch's side of the foot: the spot's full width at
+/// half its peak is less than the patch): there the coating's reflectance varies across the
+/// patch, which the patch model takes at the patch centre, and the image composed per point
+/// departs from what the patches promise.
+pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedArray) -> usize {
+    (0..array.leds.len())
+        .filter(|&k| {
+            let led = &array.leds[k];
+            let grid = &patches.surfaces[led.surface];
+            let (length_u, length_v) = grid.surface.extent();
+            let (s, t) = led.coordinates;
+            let front = patches.patch_at(led.surface, s / length_u, t / length_v);
+            let normal = patches.normals[front];
+            let aside = normal.any_orthonormal_vector() * (0.5 * patches.areas[front].sqrt());
+            let peak = array.weight_at(k, led.foot, normal);
+            array.weight_at(k, led.foot + aside, normal) < 0.5 * peak
+        })
+        .count()
+}
+
+/// The first two LEDs of `array` that stand at the same place (to a micrometre), by index:
+/// two LEDs where one is make the same spot, and the optimiser cannot tell them apart.
+pub(super) fn coincident_leds(array: &LedArray) -> Option<(usize, usize)> {
+    const APART: f64 = 1e-6;
+    let mut order: Vec<usize> = (0..array.leds.len()).collect();
+    let key = |k: usize| array.leds[k].position;
+    order.sort_by(|&a, &b| key(a).x.total_cmp(&key(b).x));
+    for (n, &a) in order.iter().enumerate() {
+        for &b in &order[n + 1..] {
+            if key(b).x - key(a).x > APART {
+                break;
+            }
+            if key(a).distance(key(b)) <= APART && array.leds[a].surface == array.leds[b].surface {
+                return Some((a.min(b), a.max(b)));
+            }
+        }
+    }
+    None
 }

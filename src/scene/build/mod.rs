@@ -23,7 +23,10 @@ use std::collections::{BTreeMap, HashSet};
 use glam::DVec3;
 
 use self::devices::{brightness, material, occluder, projector, viewer};
-use self::leds::{declared_leds, led_spread, leds_reaching_no_patch, place_leds, surface_named};
+use self::leds::{
+    coincident_leds, declared_leds, led_spread, leds_narrower_than_their_patch,
+    leds_reaching_no_patch, place_leds, surface_named,
+};
 use self::shapes::{check_patch_sizes, check_screens_apart, shape};
 use super::memory::{DeclaredLeds, MemoryEstimate};
 use super::{BlendDef, OperatorDef, SceneError, SceneFile};
@@ -461,6 +464,19 @@ impl SceneFile {
                     def.surface
                 ));
             }
+            let narrow = leds_narrower_than_their_patch(&patches, &array);
+            if narrow > 0 {
+                warnings.push(format!(
+                    "{field}: {narrow} of its {} LEDs light spots narrower than the patch in front of them (their light falls to half within half its side), so the coating's reflectance varies across a patch, which the patches take at their centres: the image departs from the patch solution (widen the spread, or cut `{}` into finer patches)",
+                    array.leds.len(),
+                    def.surface
+                ));
+            }
+            if let Some((a, b)) = coincident_leds(&array) {
+                warnings.push(format!(
+                    "{field}: LEDs {a} and {b} stand at the same place (within a micrometre), so they make one spot twice (check the layout's pitch or positions)"
+                ));
+            }
             led_arrays.push(array);
             led_info.push(LedArrayInfo {
                 surface: def.surface.clone(),
@@ -612,7 +628,12 @@ impl SceneFile {
                 warnings.push(format!(
                     "{field}.depth: {} m behind the surface, {} times its spot's sigma ({} m): a Gaussian spot's size is its sigma whatever the depth, which only places the LEDs (leds.csv), so LEDs this far back would need optics to light such spots (a PointSource spread widens with the depth)",
                     crate::input::shown(def.depth),
-                    crate::input::shown((def.depth / sigma).round()),
+                    // A sigma of a subnormal metre would make the ratio infinite.
+                    if (def.depth / sigma).is_finite() {
+                        crate::input::shown((def.depth / sigma).round())
+                    } else {
+                        "countless".to_string()
+                    },
                     crate::input::shown(sigma)
                 ));
             }
