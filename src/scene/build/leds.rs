@@ -172,9 +172,7 @@ pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> 
         .filter(|&k| {
             let led = &array.leds[k];
             let grid = &patches.surfaces[led.surface];
-            let (length_u, length_v) = grid.surface.extent();
-            let (s, t) = led.coordinates;
-            let front = patches.patch_at(led.surface, s / length_u, t / length_v);
+            let front = front_patch(patches, led);
             let (i, j) = patches.grid[front];
             let (i, j) = (i64::from(i), i64::from(j));
             let near = (j - 1..=j + 1)
@@ -191,6 +189,13 @@ pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> 
         .count()
 }
 
+/// The patch in front of `led`.
+fn front_patch(patches: &PatchTable, led: &Led) -> usize {
+    let (length_u, length_v) = patches.surfaces[led.surface].surface.extent();
+    let (s, t) = led.coordinates;
+    patches.patch_at(led.surface, s / length_u, t / length_v)
+}
+
 /// How many of `array`'s LEDs light a spot narrower than the patch in front of them (its
 /// light falls to half within half the patch's side of the foot: the spot's full width at
 /// half its peak is less than the patch): there the coating's reflectance varies across the
@@ -200,10 +205,7 @@ pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedAr
     (0..array.leds.len())
         .filter(|&k| {
             let led = &array.leds[k];
-            let grid = &patches.surfaces[led.surface];
-            let (length_u, length_v) = grid.surface.extent();
-            let (s, t) = led.coordinates;
-            let front = patches.patch_at(led.surface, s / length_u, t / length_v);
+            let front = front_patch(patches, led);
             let normal = patches.normals[front];
             let aside = normal.any_orthonormal_vector() * (0.5 * patches.areas[front].sqrt());
             let peak = array.weight_at(k, led.foot, normal);
