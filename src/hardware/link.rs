@@ -82,7 +82,7 @@ pub enum LinkError {
     /// loopback plug, a jumper between RX and TX, an adapter set to echo), and an echoed
     /// frame's bytes could read as an ACK.
     #[error(
-        "{port} sent back the frame it was sent (its bytes A5 5A 01): the port echoes, so no LED board answers there (a loopback plug, RX joined to TX, or an adapter set to echo?)"
+        "{port} sent back the frame it was sent (its bytes A5 5A 01): the port echoes, and an echoed frame cannot be told from a board's reply (a loopback plug, RX joined to TX, or an adapter set to echo?)"
     )]
     Echo {
         /// The port.
@@ -276,6 +276,9 @@ impl LedLink {
                 Ok(n) => {
                     recent.extend_from_slice(&buffer[..n]);
                     if protocol::holds_frame_start(&recent) {
+                        // The rest of the echo is still on its way: read by the next send,
+                        // its duty bytes could pass for an ACK. Reconnecting clears it.
+                        self.disconnect();
                         return Err(LinkError::Echo {
                             port: self.config.port.clone(),
                         });

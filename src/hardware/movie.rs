@@ -313,9 +313,24 @@ pub fn play(
                 owed = None;
                 retrying = false;
             }
+            // An echoing port delivers nothing, whatever is tried: the movie would show
+            // without its LEDs and say so at every frame.
+            Err(error)
+                if matches!(
+                    error.downcast_ref::<super::link::LinkError>(),
+                    Some(super::link::LinkError::Echo { .. })
+                ) =>
+            {
+                return Err(error.context(format!("frame {k}: the LED change of frame {frame}")));
+            }
             Err(error) => {
+                let then = if k + 1 < track.frames.end {
+                    "it is sent again at the next frame on time"
+                } else {
+                    "this was the movie's last frame, so it is not sent again"
+                };
                 eprintln!(
-                    "frame {k}: the LED change of frame {frame} was not delivered ({error:#}); it is sent again at the next frame on time"
+                    "frame {k}: the LED change of frame {frame} was not delivered ({error:#}); {then}"
                 );
                 retrying = true;
             }
@@ -485,6 +500,25 @@ mod tests {
         assert_eq!(playback.late[0].0, 10);
         assert_eq!(playback.dropped.len(), 1, "{playback:?}");
         assert_eq!(playback.dropped[0].0, 13);
+    }
+
+    #[test]
+    fn an_echoing_port_stops_the_movie_at_its_first_change() {
+        let mut attempts = 0;
+        let error = play(&track(), Instant::now(), &mut |_| Ok(()), &mut |_| {
+            attempts += 1;
+            Err(super::super::link::LinkError::Echo {
+                port: "/dev/ttyLOOP".into(),
+            }
+            .into())
+        })
+        .unwrap_err();
+        assert_eq!(attempts, 1);
+        let message = format!("{error:#}");
+        assert!(
+            message.contains("frame 10: the LED change of frame 10") && message.contains("echoes"),
+            "{message}"
+        );
     }
 
     /// A silent device, whose every send takes longer to fail than the whole movie lasts:

@@ -39,9 +39,8 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
     }
     // The size is checked above, with a message that says what is accepted; the limit is
     // the pixels at their widest (16-bit RGBA) and what the metadata may take.
-    reader.limits(crate::input::image_limits(
-        u64::from(width) * u64::from(height) * 8,
-    ));
+    let limits = crate::input::image_limits(u64::from(width) * u64::from(height) * 8);
+    reader.limits(limits.clone());
     // The decoder's message already holds its cause: as a context it would be said twice.
     let unreadable = |error: image::ImageError| {
         anyhow::anyhow!(
@@ -50,6 +49,12 @@ pub fn load_target(path: &Path) -> Result<TargetImage> {
         )
     };
     let mut decoder = reader.into_decoder().map_err(unreadable)?;
+    // What the decoder may hold besides the image it returns (as `ImageReader::decode`
+    // leaves it): the pixel buffer counts against the limit too.
+    let mut left = limits;
+    left.reserve(image::ImageDecoder::total_bytes(&decoder))
+        .map_err(unreadable)?;
+    image::ImageDecoder::set_limits(&mut decoder, left).map_err(unreadable)?;
     let orientation = shown_orientation(&mut decoder);
     let mut decoded = image::DynamicImage::from_decoder(decoder).map_err(unreadable)?;
     // As every viewer shows it: a camera's portrait is stored sideways, with its EXIF

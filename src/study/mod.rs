@@ -706,17 +706,25 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
                 dirs[0].display()
             );
         }
-        if (&record.name, &record.description, &record.objective)
-            != (&first.name, &first.description, &first.objective)
-        {
+        let differs = [
+            ("name", &record.name, &first.name),
+            ("description", &record.description, &first.description),
+            ("objective", &record.objective, &first.objective),
+        ]
+        .into_iter()
+        .find(|(_, a, b)| a != b);
+        if let Some((field, theirs, first_one)) = differs {
             bail!(
-                "{} and {} come from different specs: name `{}`, description and objective `{}` against `{}` and `{}` (the best point depends on the objective); run every shard from the same spec",
+                "{} and {} come from different specs: their {field} is `{}` against `{}`{}; run every shard from the same spec",
                 dirs[d].display(),
                 dirs[0].display(),
-                crate::input::excerpt(&record.name),
-                record.objective,
-                crate::input::excerpt(&first.name),
-                first.objective
+                crate::input::excerpt(theirs),
+                crate::input::excerpt(first_one),
+                if field == "objective" {
+                    " (the best point depends on it)"
+                } else {
+                    ""
+                }
             );
         }
         if record.fingerprint != first.fingerprint {

@@ -7,6 +7,10 @@ use crate::model::devices::led::{self, Led, LedArray, LedSpread};
 use crate::model::geometry::PatchTable;
 use crate::scene::{LedArrayDef, LedLayoutDef, LedSpreadDef, SceneError};
 
+/// The narrowest Gaussian spot, metres: far below any LED's, and far above where its
+/// square underflows.
+const MIN_SIGMA: f64 = 1e-9;
+
 /// The spread of an LED array.
 pub(super) fn led_spread(
     check: &Checker,
@@ -18,6 +22,17 @@ pub(super) fn led_spread(
     match def.spread {
         LedSpreadDef::Gaussian { sigma } => {
             check.positive(format!("{field}.spread.sigma"), sigma)?;
+            // Below about 1e-162 m, 2 sigma^2 underflows to zero and the spot is NaN.
+            if sigma < MIN_SIGMA {
+                return Err(check.fail(
+                    format!("{field}.spread.sigma"),
+                    format!(
+                        "must be at least {} m (a nanometre), got {}",
+                        crate::input::shown(MIN_SIGMA),
+                        crate::input::shown(sigma)
+                    ),
+                ));
+            }
             Ok(LedSpread::Gaussian { sigma })
         }
         LedSpreadDef::PointSource { exponent } => {
@@ -214,22 +229,33 @@ pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedAr
         .count()
 }
 
-/// The first two LEDs of `array` that stand at the same place (to a micrometre), by index:
-/// two LEDs where one is make the same spot, and the optimiser cannot tell them apart.
+/// Two LEDs of `array` that stand at the same place (to a micrometre), the lower index
+/// first, with the second as low as can be: two LEDs where one is make the same spot, and
+/// the optimiser cannot tell them apart.
 pub(super) fn coincident_leds(array: &LedArray) -> Option<(usize, usize)> {
     const APART: f64 = 1e-6;
-    let mut order: Vec<usize> = (0..array.leds.len()).collect();
-    let key = |k: usize| array.leds[k].position;
-    order.sort_by(|&a, &b| key(a).x.total_cmp(&key(b).x));
-    for (n, &a) in order.iter().enumerate() {
-        for &b in &order[n + 1..] {
-            if key(b).x - key(a).x > APART {
-                break;
-            }
-            if key(a).distance(key(b)) <= APART && array.leds[a].surface == array.leds[b].surface {
-                return Some((a.min(b), a.max(b)));
+    // A grid of cells a micrometre wide: a pair this close lies in neighbouring cells, so
+    // each LED is compared with a few others, not with all (a CAVE wall's LEDs share an x).
+    let cell = |p: glam::DVec3| (p / APART).floor().as_i64vec3();
+    let mut cells: std::collections::HashMap<glam::I64Vec3, Vec<usize>> =
+        std::collections::HashMap::new();
+    for (b, led) in array.leds.iter().enumerate() {
+        let home = cell(led.position);
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let near = cells.get(&(home + glam::I64Vec3::new(dx, dy, dz)));
+                    if let Some(&a) = near.into_iter().flatten().find(|&&a| {
+                        let other = &array.leds[a];
+                        other.surface == led.surface
+                            && other.position.distance(led.position) <= APART
+                    }) {
+                        return Some((a, b));
+                    }
+                }
             }
         }
+        cells.entry(home).or_default().push(b);
     }
     None
 }
