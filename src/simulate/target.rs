@@ -147,6 +147,18 @@ pub fn check_target(path: &Path) -> Result<(u32, u32)> {
     })
 }
 
+/// Whether the image at `path` is turned to be shown (its EXIF orientation is not the
+/// identity): what it shows differs from what a reader blind to the orientation saw, so
+/// results kept from before it was applied are not this image's.
+pub fn is_turned(path: &Path) -> bool {
+    open_target(path)
+        .ok()
+        .and_then(|reader| reader.into_decoder().ok())
+        .is_some_and(|mut decoder| {
+            shown_orientation(&mut decoder) != image::metadata::Orientation::NoTransforms
+        })
+}
+
 /// How the image is to be turned to be seen as it was taken (its EXIF orientation; none
 /// where it has none, or one that cannot be read: the pixels are still the image).
 fn shown_orientation(decoder: &mut impl image::ImageDecoder) -> image::metadata::Orientation {
@@ -487,6 +499,11 @@ mod tests {
             .write_image(&stored, 32, 16, image::ExtendedColorType::Rgb8)
             .unwrap();
         assert_eq!(check_target(&path).unwrap(), (16, 32));
+        assert!(is_turned(&path));
+        let plain = dir.path().join("plain.png");
+        stored.save(&plain).unwrap();
+        assert!(!is_turned(&plain));
+        assert_eq!(check_target(&plain).unwrap(), (32, 16));
         let target = load_target(&path).unwrap();
         assert_eq!(target.pixels.dimensions(), (16, 32));
         assert!(target.pixels.get_pixel(8, 4).0[0] > 0.9, "top");

@@ -387,6 +387,11 @@ fn fingerprint(spec: &Spec) -> Result<String> {
         let bytes = crate::input::read_bytes(target, crate::input::MAX_IMAGE_BYTES)
             .with_context(|| format!("{}: cannot read the target", target.display()))?;
         digest.update(&crc.checksum(&bytes).to_le_bytes());
+        // Points computed before targets were turned by their EXIF orientation are of
+        // another image; the fingerprint of every other target is as it was.
+        if crate::simulate::target::is_turned(target) {
+            digest.update(b"turned by its EXIF orientation");
+        }
     }
     for method in &spec.methods {
         digest.update(method.name().as_bytes());

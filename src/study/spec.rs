@@ -640,8 +640,10 @@ fn validated_scenes(
     bar.finish_and_clear();
     let refused = results.iter().filter(|r| r.is_err()).count();
     let mut scenes = Vec::with_capacity(results.len());
-    // Each odd thing once, with the points it is found at, not once per point.
-    let mut warned: Vec<(String, Vec<usize>)> = Vec::new();
+    // Each odd thing once, with the points it is found at, not once per point: warnings
+    // that differ only in their figures (a count, a size) are one, as its first point says
+    // it, and whether the others said it alike.
+    let mut warned: Vec<Warned> = Vec::new();
     // Values told apart as written may build one scene (rounded to a range's twelve
     // digits, or converted to the field's type).
     let mut built: HashMap<u64, usize> = HashMap::with_capacity(points.len());
@@ -658,9 +660,18 @@ fn validated_scenes(
                 built.insert(digest, k);
                 scenes.push(scene);
                 for warning in warnings {
-                    match warned.iter_mut().find(|(w, _)| *w == warning) {
-                        Some((_, at)) => at.push(points[k].index),
-                        None => warned.push((warning, vec![points[k].index])),
+                    let shape = without_figures(&warning);
+                    match warned.iter_mut().find(|w| w.shape == shape) {
+                        Some(w) => {
+                            w.alike &= w.text == warning;
+                            w.at.push(points[k].index);
+                        }
+                        None => warned.push(Warned {
+                            text: warning,
+                            shape,
+                            alike: true,
+                            at: vec![points[k].index],
+                        }),
                     }
                 }
             }
@@ -673,7 +684,14 @@ fn validated_scenes(
             Err(error) => return Err(error),
         }
     }
-    for (warning, at) in warned {
+    for Warned {
+        text: warning,
+        alike,
+        at,
+        ..
+    } in warned
+    {
+        let first = at[0];
         let at = if at.len() == points.len() {
             format!("every point ({})", at.len())
         } else {
@@ -686,9 +704,53 @@ fn validated_scenes(
                 shown.join(", ")
             )
         };
-        eprintln!("warning: {spec}: at {at}: {warning}");
+        let figures = if alike {
+            String::new()
+        } else {
+            format!(" (the figures are point {first}'s; they differ between the points)")
+        };
+        eprintln!("warning: {spec}: at {at}: {warning}{figures}");
     }
     Ok(scenes)
+}
+
+/// A scene warning as the points of a study share it.
+struct Warned {
+    /// Its text at the first point that gave it.
+    text: String,
+    /// The text with its figures taken out.
+    shape: String,
+    /// Whether every point gave the same text.
+    alike: bool,
+    /// The points that gave it.
+    at: Vec<usize>,
+}
+
+/// `text` with every run of digits (and the decimal points and exponents between them)
+/// as `#`: what tells one warning from another, whatever the counts and sizes in it. An
+/// index in brackets (`leds[1]`) names what the warning is of, and is kept.
+fn without_figures(text: &str) -> String {
+    let mut shape = String::with_capacity(text.len());
+    let mut in_figure = false;
+    let mut in_index = false;
+    for c in text.chars() {
+        match c {
+            '[' => in_index = true,
+            ']' => in_index = false,
+            _ => {}
+        }
+        let figure =
+            !in_index && (c.is_ascii_digit() || (in_figure && matches!(c, '.' | 'e' | '-')));
+        if figure {
+            if !in_figure {
+                shape.push('#');
+            }
+        } else {
+            shape.push(c);
+        }
+        in_figure = figure;
+    }
+    shape
 }
 
 /// The target images: files as given, folders as their PNG and JPEG files by name.
@@ -718,6 +780,29 @@ fn target_files(spec: &str, folder: &Path, targets: &[PathBuf]) -> Result<Vec<Pa
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn warnings_that_differ_in_their_figures_alone_are_one() {
+        use super::without_figures;
+        let at = |n: &str, fewest: &str| {
+            format!(
+                "projectors[0]: `front` puts fewer than 4 of its pixels on {n} of the 5040 patches ({fewest} at the fewest)"
+            )
+        };
+        assert_eq!(
+            without_figures(&at("5040", "2.77")),
+            without_figures(&at("12", "1e-3"))
+        );
+        // Names and fields are kept: another projector's warning is another warning.
+        assert_ne!(
+            without_figures("projectors[0]: `front` is dim"),
+            without_figures("projectors[0]: `side` is dim")
+        );
+        assert_ne!(
+            without_figures("leds[0]: LEDs 0 and 2 stand at the same place"),
+            without_figures("leds[1]: LEDs 0 and 2 stand at the same place")
+        );
+    }
+
     use super::*;
 
     fn range(from: f64, to: f64, steps: u32) -> Parameter {

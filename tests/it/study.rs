@@ -754,9 +754,13 @@ fn what_is_odd_at_some_points_is_warned_about_once_naming_them() {
         out.to_str().unwrap(),
     ]);
     assert!(ok, "{stderr}");
-    for (point, tolerance) in [(1, "0.01"), (2, "0.02")] {
-        let line = format!("at 1 of 3 points ({point}): solver.tolerance: {tolerance} is loose");
-        assert_eq!(stderr.matches(&line).count(), 1, "{line} in: {stderr}");
-    }
-    assert!(!stderr.contains("1e-6 is loose"), "{stderr}");
+    // The two points' warnings differ in their figures alone: one line for both, in the
+    // first one's words.
+    let line = "at 2 of 3 points (1, 2): solver.tolerance: 0.01 is loose";
+    assert_eq!(stderr.matches(line).count(), 1, "{line} in: {stderr}");
+    assert!(
+        stderr.contains("(the figures are point 1's; they differ between the points)"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches("is loose").count(), 1, "{stderr}");
 }
