@@ -244,11 +244,13 @@ fn names_one_file_system_would_take_for_the_same_file_are_refused() {
         )
     };
     for (second, problem) in [
-        ("FRONT", "only in upper and lower case"),
+        ("FRONT", "differs from `front` only in upper and lower case"),
         ("front", "is used twice"),
         ("front ", "end with a space or '.'"),
         ("front.", "end with a space or '.'"),
         (" front", "begin with a space"),
+        // A no-break space, which would read as the space that is allowed.
+        ("front\u{a0}", "not '\\u{a0}'"),
     ] {
         let text = two(second);
         assert!(text.contains(&format!("name: \"{second}\"")), "{text}");
@@ -583,6 +585,23 @@ fn an_unlit_or_back_facing_surface_and_leds_that_reach_no_patch_are_warned_about
         ),
         "{warnings:?}"
     );
+    // The same LEDs in two arrays behind one wall.
+    let text = corner_text();
+    let right = text
+        .find("        LedArray(\n            surface: \"corner/right\"")
+        .unwrap();
+    let left_again = text[..right].to_string()
+        + &text[text
+            .find("        LedArray(\n            surface: \"corner/left\"")
+            .unwrap()..right]
+        + &text[right..];
+    let warnings = build(&left_again).warnings;
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.starts_with("leds[0]'s LED 0 and leds[1]'s LED 0 stand at the same place")),
+        "{warnings:?}"
+    );
     // Two LEDs where one is.
     let twice = corner_text().replacen(
         "layout: Honeycomb(pitch: 0.0115, columns: 6, rows: 10)",
@@ -638,7 +657,7 @@ fn a_mesh_occluder_that_hides_nothing_is_refused() {
         ("Mesh(vertices: [], triangles: [])", "is empty"),
         (
             "Mesh(vertices: [(0.0, 0.0, 0.1), (0.01, 0.0, 0.1), (0.02, 0.0, 0.1)], triangles: [(0, 1, 2)])",
-            "none of its 1 triangles has an area",
+            "its one triangle has no area",
         ),
     ] {
         let message = refusal(&format!("{}    occluders: [{mesh}],\n)", &text[..end]));

@@ -2,7 +2,7 @@
 //! image sizes and names, each failing with the file and the field path.
 
 use glam::DVec3;
-use std::collections::HashSet;
+use std::collections::HashMap;
 
 use super::{MAX_METRES, MAX_PIXELS_ACROSS};
 use crate::scene::SceneError;
@@ -159,7 +159,7 @@ impl Checker<'_> {
         &self,
         field: String,
         name: &str,
-        taken: &mut HashSet<String>,
+        taken: &mut HashMap<String, String>,
     ) -> Result<(), SceneError> {
         let allowed = |c: char| c.is_ascii_alphanumeric() || matches!(c, ' ' | '-' | '_' | '.');
         let problem = if name.trim().is_empty() {
@@ -169,9 +169,15 @@ impl Checker<'_> {
         } else if name.starts_with('.') {
             Some("must not start with '.'".to_string())
         } else if let Some(c) = name.chars().find(|&c| !allowed(c)) {
+            // A character that shows as something else (a no-break space as a space) is
+            // named by its code.
+            let shown = if c.is_ascii_graphic() {
+                c.to_string()
+            } else {
+                format!("\\u{{{:x}}}", u32::from(c))
+            };
             Some(format!(
-                "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{}' (names become file names)",
-                crate::input::shown_char(c)
+                "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{shown}' (names become file names)"
             ))
         } else if name.starts_with(' ') || name.ends_with([' ', '.']) {
             // Windows drops a file name's trailing spaces and dots: `front ` would be
@@ -180,11 +186,18 @@ impl Checker<'_> {
                 "must not begin with a space or end with a space or '.' (names become file names)"
                     .to_string(),
             )
-        } else if !taken.insert(name.to_ascii_lowercase()) {
+        } else if let Some(other) = taken.get(&name.to_ascii_lowercase()) {
             // File systems that ignore case (macOS's, Windows') would make `front` and
             // `FRONT` one file.
-            Some("is used twice, or differs from another name only in upper and lower case (names become file names and must be unique, also where a file system ignores case)".to_string())
+            Some(if other == name {
+                "is used twice (names become file names and must be unique)".to_string()
+            } else {
+                format!(
+                    "differs from `{other}` only in upper and lower case (names become file names, and where a file system ignores case those are one file)"
+                )
+            })
         } else {
+            taken.insert(name.to_ascii_lowercase(), name.to_string());
             None
         };
         match problem {

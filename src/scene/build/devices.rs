@@ -329,6 +329,8 @@ pub(super) fn occluder(
                     format!("{field}.triangles"),
                     if triangles.is_empty() {
                         "is empty: the mesh hides nothing (give at least one triangle, or leave the occluder out)".to_string()
+                    } else if triangles.len() == 1 {
+                        "its one triangle has no area (its corners lie on a line or on one point), so the mesh hides nothing".to_string()
                     } else {
                         format!(
                             "none of its {} triangles has an area (their corners lie on a line or on one point), so the mesh hides nothing",

@@ -229,33 +229,35 @@ pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedAr
         .count()
 }
 
-/// Two LEDs of `array` that stand at the same place (to a micrometre), the lower index
-/// first, with the second as low as can be: two LEDs where one is make the same spot, and
-/// the optimiser cannot tell them apart.
-pub(super) fn coincident_leds(array: &LedArray) -> Option<(usize, usize)> {
+/// Two LEDs that stand at the same place (to a micrometre) behind one surface, in any of
+/// `arrays` (as `(array, LED)`, the first in scene order): two LEDs where one is make the
+/// same spot, and the optimiser cannot tell them apart.
+pub(super) fn coincident_leds(arrays: &[LedArray]) -> Option<((usize, usize), (usize, usize))> {
     const APART: f64 = 1e-6;
     // A grid of cells a micrometre wide: a pair this close lies in neighbouring cells, so
     // each LED is compared with a few others, not with all (a CAVE wall's LEDs share an x).
     let cell = |p: glam::DVec3| (p / APART).floor().as_i64vec3();
-    let mut cells: std::collections::HashMap<glam::I64Vec3, Vec<usize>> =
+    let led = |(i, k): (usize, usize)| &arrays[i].leds[k];
+    let mut cells: std::collections::HashMap<glam::I64Vec3, Vec<(usize, usize)>> =
         std::collections::HashMap::new();
-    for (b, led) in array.leds.iter().enumerate() {
-        let home = cell(led.position);
-        for dz in -1..=1 {
-            for dy in -1..=1 {
-                for dx in -1..=1 {
-                    let near = cells.get(&(home + glam::I64Vec3::new(dx, dy, dz)));
-                    if let Some(&a) = near.into_iter().flatten().find(|&&a| {
-                        let other = &array.leds[a];
-                        other.surface == led.surface
-                            && other.position.distance(led.position) <= APART
-                    }) {
-                        return Some((a, b));
+    for (i, array) in arrays.iter().enumerate() {
+        for (k, this) in array.leds.iter().enumerate() {
+            let home = cell(this.position);
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let near = cells.get(&(home + glam::I64Vec3::new(dx, dy, dz)));
+                        if let Some(&earlier) = near.into_iter().flatten().find(|&&earlier| {
+                            led(earlier).surface == this.surface
+                                && led(earlier).position.distance(this.position) <= APART
+                        }) {
+                            return Some((earlier, (i, k)));
+                        }
                     }
                 }
             }
+            cells.entry(home).or_default().push((i, k));
         }
-        cells.entry(home).or_default().push(b);
     }
     None
 }

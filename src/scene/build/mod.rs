@@ -18,7 +18,7 @@ mod shapes;
 
 pub(super) use checker::Checker;
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap};
 
 use glam::DVec3;
 
@@ -230,9 +230,10 @@ fn surface_warnings(patches: &PatchTable, gains: &[Vec<f64>], viewer: &Camera) -
 pub const MIN_PIXELS_PER_PATCH: f64 = 4.0;
 
 /// Patches may fall short of [`MIN_PIXELS_PER_PATCH`] at the rim of a projector's reach
-/// (grazing light) or at a dome's pole (slivers) without a warning; over more than this
-/// fraction of the area it lights, the delivered light is no longer the patch solution's.
-const COARSE_AREA_FRACTION: f64 = 0.01;
+/// (grazing light) or at a dome's pole (slivers: 2 % of the shipped dome's area at 512 x 512)
+/// without a warning; over more than this fraction of the area it lights, the delivered
+/// light is no longer the patch solution's.
+const COARSE_AREA_FRACTION: f64 = 0.05;
 
 /// The projectors whose pixels are too coarse for the patches they light: there the image
 /// cannot deliver what the patch solution promises, and `delivered_mse` will say so.
@@ -472,16 +473,24 @@ impl SceneFile {
                     def.surface
                 ));
             }
-            if let Some((a, b)) = coincident_leds(&array) {
-                warnings.push(format!(
-                    "{field}: LEDs {a} and {b} stand at the same place (within a micrometre), so they make one spot twice (check the layout's pitch or positions)"
-                ));
-            }
             led_arrays.push(array);
             led_info.push(LedArrayInfo {
                 surface: def.surface.clone(),
                 surface_index,
             });
+        }
+        if let Some(((i, a), (j, b))) = coincident_leds(&led_arrays) {
+            let (first, second) = if i == j {
+                (format!("leds[{i}]: LEDs {a} and {b}"), String::new())
+            } else {
+                (
+                    format!("leds[{i}]'s LED {a} and leds[{j}]'s LED {b}"),
+                    " (two arrays on one surface)".to_string(),
+                )
+            };
+            warnings.push(format!(
+                "{first} stand at the same place (within a micrometre){second}, so they make one spot twice (check the layouts' pitch or positions)"
+            ));
         }
         Ok(Installation {
             name: self.name.clone(),
@@ -539,7 +548,7 @@ impl SceneFile {
         if self.screens.is_empty() {
             return Err(check.fail("screens", "a scene needs at least one screen"));
         }
-        let mut names = HashSet::new();
+        let mut names = HashMap::new();
         let mut screens = Vec::new();
         for (i, def) in self.screens.iter().enumerate() {
             let field = format!("screens[{i}]");
@@ -578,7 +587,7 @@ impl SceneFile {
         if self.projectors.is_empty() {
             return Err(check.fail("projectors", "a scene needs at least one projector"));
         }
-        let mut names = HashSet::new();
+        let mut names = HashMap::new();
         let mut projectors = Vec::new();
         for (i, def) in self.projectors.iter().enumerate() {
             check.name(format!("projectors[{i}].name"), &def.name, &mut names)?;
