@@ -561,6 +561,7 @@ fn check_movie_options(args: &MovieArgs) -> Result<()> {
     }
     if let Some(state) = &args.state {
         interreflect::output::refuse_input(state, &[&args.scene, &args.frames], "--state")?;
+        OutputDir::refuse_output_dir(state, &args.out, "--state")?;
     }
     Ok(())
 }
@@ -651,9 +652,6 @@ fn movie(args: MovieArgs) -> Result<()> {
     let mut inputs: Vec<&Path> = vec![&args.scene, &args.frames];
     inputs.extend(args.state.as_deref());
     OutputDir::refuse_output_dir(&args.frames, &args.out, "--frames")?;
-    if let Some(state) = &args.state {
-        OutputDir::refuse_output_dir(state, &args.out, "--state")?;
-    }
     refuse_too_large_movie(&args.out, &installation, shown.len(), options.images)?;
     let output = OutputDir::create(
         "movie",

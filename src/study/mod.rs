@@ -660,6 +660,56 @@ fn finished(path: &Path, record: &Record, point: usize) -> Option<Vec<Row>> {
     (file.fingerprint == record.fingerprint && matches).then_some(file.rows)
 }
 
+/// Refuses `record` (of shard `dir`) where it is not of the same study as `first` (of
+/// `first_dir`): another spec's name, description or objective, another fingerprint, or the
+/// same fingerprint with other points, scene, parameters, targets or methods (an edit).
+fn same_study(record: &Record, dir: &Path, first: &Record, first_dir: &Path) -> Result<()> {
+    if record.fingerprint == first.fingerprint
+        && (record.points != first.points
+            || record.scene != first.scene
+            || record.parameters != first.parameters
+            || record.targets != first.targets
+            || record.methods != first.methods)
+    {
+        bail!(
+            "{} has the fingerprint of {} but another base scene, parameters, points, targets or methods: was its study.json edited?",
+            dir.display(),
+            first_dir.display()
+        );
+    }
+    let differs = [
+        ("name", &record.name, &first.name),
+        ("description", &record.description, &first.description),
+        ("objective", &record.objective, &first.objective),
+    ]
+    .into_iter()
+    .find(|(_, a, b)| a != b);
+    if let Some((field, theirs, first_one)) = differs {
+        bail!(
+            "{} and {} come from different specs: their {field} is `{}` against `{}`{}; run every shard from the same spec",
+            dir.display(),
+            first_dir.display(),
+            crate::input::excerpt(theirs),
+            crate::input::excerpt(first_one),
+            if field == "objective" {
+                " (the best point depends on it)"
+            } else {
+                ""
+            }
+        );
+    }
+    if record.fingerprint != first.fingerprint {
+        bail!(
+            "{} is a different study from {} (fingerprint {} against {}): its scenes, targets or methods differ",
+            dir.display(),
+            first_dir.display(),
+            record.fingerprint,
+            first.fingerprint
+        );
+    }
+    Ok(())
+}
+
 /// Each shard's `study.json`, read and checked to hold together.
 fn read_records(dirs: &[PathBuf]) -> Result<Vec<Record>> {
     dirs.iter()
@@ -698,49 +748,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Record> {
     };
     let mut owner: Vec<Option<usize>> = vec![None; first.points.len()];
     for (d, record) in records.iter().enumerate() {
-        if record.fingerprint == first.fingerprint
-            && (record.points != first.points
-                || record.scene != first.scene
-                || record.parameters != first.parameters
-                || record.targets != first.targets
-                || record.methods != first.methods)
-        {
-            bail!(
-                "{} has the fingerprint of {} but another base scene, parameters, points, targets or methods: was its study.json edited?",
-                dirs[d].display(),
-                dirs[0].display()
-            );
-        }
-        let differs = [
-            ("name", &record.name, &first.name),
-            ("description", &record.description, &first.description),
-            ("objective", &record.objective, &first.objective),
-        ]
-        .into_iter()
-        .find(|(_, a, b)| a != b);
-        if let Some((field, theirs, first_one)) = differs {
-            bail!(
-                "{} and {} come from different specs: their {field} is `{}` against `{}`{}; run every shard from the same spec",
-                dirs[d].display(),
-                dirs[0].display(),
-                crate::input::excerpt(theirs),
-                crate::input::excerpt(first_one),
-                if field == "objective" {
-                    " (the best point depends on it)"
-                } else {
-                    ""
-                }
-            );
-        }
-        if record.fingerprint != first.fingerprint {
-            bail!(
-                "{} is a different study from {} (fingerprint {} against {}): its scenes, targets or methods differ",
-                dirs[d].display(),
-                dirs[0].display(),
-                record.fingerprint,
-                first.fingerprint
-            );
-        }
+        same_study(record, &dirs[d], first, &dirs[0])?;
         for point in record.computed_points() {
             if let Some(other) = owner[point].replace(d) {
                 bail!(

@@ -181,7 +181,7 @@ pub(super) fn surface_named(
 /// ends; a point source of a very high exponent too): they would change nothing. The
 /// nearest centre to an LED is that of the patch in front of it or of one of its grid
 /// neighbours.
-pub(super) fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> usize {
+fn leds_reaching_no_patch(patches: &PatchTable, array: &LedArray) -> usize {
     let negligible = array.peak * (-32.0f64).exp();
     (0..array.leds.len())
         .filter(|&k| {
@@ -216,7 +216,7 @@ fn front_patch(patches: &PatchTable, led: &Led) -> usize {
 /// half its peak is less than the patch): there the coating's reflectance varies across the
 /// patch, which the patch model takes at the patch centre, and the image composed per point
 /// departs from what the patches promise.
-pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedArray) -> usize {
+fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedArray) -> usize {
     (0..array.leds.len())
         .filter(|&k| {
             let led = &array.leds[k];
@@ -229,10 +229,53 @@ pub(super) fn leds_narrower_than_their_patch(patches: &PatchTable, array: &LedAr
         .count()
 }
 
-/// Two LEDs that stand at the same place (to a micrometre) behind one surface, in any of
-/// `arrays` (as `(array, LED)`, the first in scene order): two LEDs where one is make the
-/// same spot, and the optimiser cannot tell them apart.
-pub(super) fn coincident_leds(arrays: &[LedArray]) -> Option<((usize, usize), (usize, usize))> {
+/// What is odd about the spots of `array` (`field`, behind `surface`): LEDs that reach no
+/// patch centre, and spots narrower than the patches in front of them.
+pub(super) fn spot_warnings(
+    field: &str,
+    surface: &str,
+    patches: &PatchTable,
+    array: &LedArray,
+) -> Vec<String> {
+    let mut warnings = Vec::new();
+    let idle = leds_reaching_no_patch(patches, array);
+    if idle > 0 {
+        warnings.push(format!(
+            "{field}: {idle} of its {} LEDs reach no patch centre of `{surface}` (their spread is narrow against the patches), so they change nothing; widen the spread (a lower exponent for a point source) or cut the surface into finer patches",
+            array.leds.len()
+        ));
+    }
+    let narrow = leds_narrower_than_their_patch(patches, array);
+    if narrow > 0 {
+        warnings.push(format!(
+            "{field}: {narrow} of its {} LEDs light spots narrower than the patch in front of them (their light falls to half within half its side), so the coating's reflectance varies across a patch, which the patches take at their centres: the image departs from the patch solution (widen the spread, or cut `{surface}` into finer patches)",
+            array.leds.len()
+        ));
+    }
+    warnings
+}
+
+/// The warning for two LEDs of `arrays` that stand at the same place behind a surface,
+/// if any do: two LEDs where one is make the same spot, and the optimiser cannot tell them
+/// apart.
+pub(super) fn coincident_leds(arrays: &[LedArray]) -> Option<String> {
+    let ((i, a), (j, b)) = first_coincident_pair(arrays)?;
+    let (first, second) = if i == j {
+        (format!("leds[{i}]: LEDs {a} and {b}"), "")
+    } else {
+        (
+            format!("leds[{i}]'s LED {a} and leds[{j}]'s LED {b}"),
+            " (two arrays on one surface)",
+        )
+    };
+    Some(format!(
+        "{first} stand at the same place (within a micrometre){second}, so they make one spot twice (check the layouts' pitch or positions)"
+    ))
+}
+
+/// The first two LEDs (as `(array, LED)`, in scene order) of `arrays` that stand at the
+/// same place, to a micrometre, behind one surface.
+fn first_coincident_pair(arrays: &[LedArray]) -> Option<((usize, usize), (usize, usize))> {
     const APART: f64 = 1e-6;
     // A grid of cells a micrometre wide: a pair this close lies in neighbouring cells, so
     // each LED is compared with a few others, not with all (a CAVE wall's LEDs share an x).

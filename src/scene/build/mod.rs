@@ -24,8 +24,7 @@ use glam::DVec3;
 
 use self::devices::{brightness, material, occluder, projector, viewer};
 use self::leds::{
-    coincident_leds, declared_leds, led_spread, leds_narrower_than_their_patch,
-    leds_reaching_no_patch, place_leds, surface_named,
+    coincident_leds, declared_leds, led_spread, place_leds, spot_warnings, surface_named,
 };
 use self::shapes::{check_patch_sizes, check_screens_apart, shape};
 use super::memory::{DeclaredLeds, MemoryEstimate};
@@ -457,41 +456,14 @@ impl SceneFile {
                 spread,
                 peak: def.peak,
             };
-            let idle = leds_reaching_no_patch(&patches, &array);
-            if idle > 0 {
-                warnings.push(format!(
-                    "{field}: {idle} of its {} LEDs reach no patch centre of `{}` (their spread is narrow against the patches), so they change nothing; widen the spread (a lower exponent for a point source) or cut the surface into finer patches",
-                    array.leds.len(),
-                    def.surface
-                ));
-            }
-            let narrow = leds_narrower_than_their_patch(&patches, &array);
-            if narrow > 0 {
-                warnings.push(format!(
-                    "{field}: {narrow} of its {} LEDs light spots narrower than the patch in front of them (their light falls to half within half its side), so the coating's reflectance varies across a patch, which the patches take at their centres: the image departs from the patch solution (widen the spread, or cut `{}` into finer patches)",
-                    array.leds.len(),
-                    def.surface
-                ));
-            }
+            warnings.extend(spot_warnings(&field, &def.surface, &patches, &array));
             led_arrays.push(array);
             led_info.push(LedArrayInfo {
                 surface: def.surface.clone(),
                 surface_index,
             });
         }
-        if let Some(((i, a), (j, b))) = coincident_leds(&led_arrays) {
-            let (first, second) = if i == j {
-                (format!("leds[{i}]: LEDs {a} and {b}"), String::new())
-            } else {
-                (
-                    format!("leds[{i}]'s LED {a} and leds[{j}]'s LED {b}"),
-                    " (two arrays on one surface)".to_string(),
-                )
-            };
-            warnings.push(format!(
-                "{first} stand at the same place (within a micrometre){second}, so they make one spot twice (check the layouts' pitch or positions)"
-            ));
-        }
+        warnings.extend(coincident_leds(&led_arrays));
         Ok(Installation {
             name: self.name.clone(),
             origin: origin.to_string(),
