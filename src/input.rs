@@ -113,9 +113,10 @@ pub fn excerpt(text: &str) -> String {
 }
 
 /// `c` as a message shows it: itself, or `\u{...}` when it is [hidden](is_hidden) (its
-/// Debug form would show some, such as the Hangul filler, as they are).
+/// Debug form would show some, such as the Hangul filler, as they are) or a space other
+/// than the plain one (a no-break space would read as the space a message allows).
 pub fn shown_char(c: char) -> String {
-    if is_hidden(c) {
+    if is_hidden(c) || (c.is_whitespace() && c != ' ') {
         format!("\\u{{{:x}}}", u32::from(c))
     } else {
         c.to_string()

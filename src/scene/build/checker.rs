@@ -169,15 +169,9 @@ impl Checker<'_> {
         } else if name.starts_with('.') {
             Some("must not start with '.'".to_string())
         } else if let Some(c) = name.chars().find(|&c| !allowed(c)) {
-            // A character that shows as something else (a no-break space as a space) is
-            // named by its code.
-            let shown = if c.is_ascii_graphic() {
-                c.to_string()
-            } else {
-                format!("\\u{{{:x}}}", u32::from(c))
-            };
             Some(format!(
-                "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{shown}' (names become file names)"
+                "may hold only ASCII letters and digits, spaces, '-', '_' and '.', not '{}' (names become file names)",
+                crate::input::shown_char(c)
             ))
         } else if name.starts_with(' ') || name.ends_with([' ', '.']) {
             // Windows drops a file name's trailing spaces and dots: `front ` would be
